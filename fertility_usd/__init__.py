@@ -1,0 +1,17 @@
+"""fertility-usd: a USD-native fur system built around a robust Mesh Style GOP.
+
+The geometry lives in :mod:`fertility_usd.core` (numpy/scipy only), the fur operators in
+:mod:`fertility_usd.gops`, and everything that touches USD in :mod:`fertility_usd.usd`.
+"""
+
+from __future__ import annotations
+
+__version__ = "0.1.0"
+
+from fertility_usd.errors import (  # noqa: F401  (re-exported)
+    FertilityError,
+    InputError,
+    OutputError,
+    UsageError,
+    ValidationError,
+)

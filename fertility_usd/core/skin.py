@@ -1,0 +1,191 @@
+"""The skin: a polygon mesh turned into triangles, with the bookkeeping back to its faces.
+
+Shapes used throughout the core:
+
+- ``points``: ``(V, 3)`` float64, world space.
+- ``face_counts``: ``(F,)`` int, vertices per polygon; ``face_indices``: ``(sum(face_counts),)`` int.
+- ``triangles``: ``(T, 3)`` int64 point indices, counter-clockwise seen from outside (a
+  ``leftHanded`` mesh is flipped on the way in, so the core sees one convention).
+- ``tri_face``: ``(T,)`` the polygon each triangle comes from; ``tri_fan``: ``(T,)`` which fan
+  triangle of that polygon it is. Polygon ``f`` with corners ``c0..c(k-1)`` becomes the fan
+  ``(c0, c(j+1), c(j+2))`` for ``j = 0..k-3``; a point ``(face, fan, u, v)`` is
+  ``(1-u-v)*c0 + u*c(j+1) + v*c(j+2)`` (for a left-handed face the same corners apply: only
+  the winding used for normals is flipped).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fertility_usd.errors import InputError
+
+
+@dataclass(eq=False)
+class Skin:
+    """A triangulated skin. Build it with :func:`triangulate`, not by hand."""
+
+    points: np.ndarray
+    triangles: np.ndarray
+    tri_face: np.ndarray
+    tri_fan: np.ndarray
+    n_faces: int
+    name: str = "skin"
+    #: faces with fewer than 3 corners, or listed in holeIndices: no triangle, no fur
+    skipped_faces: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    left_handed: bool = False
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def n_points(self) -> int:
+        return int(self.points.shape[0])
+
+    @property
+    def n_triangles(self) -> int:
+        return int(self.triangles.shape[0])
+
+    def triangle_corners(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The three corner positions of every triangle, each ``(T, 3)``."""
+        tri = self.triangles
+        return (np.take(self.points, tri[:, 0], axis=0), np.take(self.points, tri[:, 1], axis=0),
+                np.take(self.points, tri[:, 2], axis=0))
+
+    def triangle_areas(self) -> np.ndarray:
+        """``(T,)`` triangle areas (zero for degenerate triangles)."""
+        if "areas" not in self._cache:
+            a, b, c = self.triangle_corners()
+            self._cache["areas"] = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+        return self._cache["areas"]
+
+    def face_normals(self) -> np.ndarray:
+        """``(T, 3)`` unit triangle normals; zero rows for degenerate triangles."""
+        if "face_normals" not in self._cache:
+            a, b, c = self.triangle_corners()
+            n = np.cross(b - a, c - a)
+            length = np.linalg.norm(n, axis=1, keepdims=True)
+            self._cache["face_normals"] = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+        return self._cache["face_normals"]
+
+    def vertex_normals(self) -> np.ndarray:
+        """``(V, 3)`` area-weighted unit vertex normals (zero where a point has no triangle).
+
+        Smooth normals matter: hair frames built from them turn continuously across edges, so
+        neighbouring hairs on a curved patch never jump in direction.
+        """
+        if "vertex_normals" not in self._cache:
+            a, b, c = self.triangle_corners()
+            weighted = np.cross(b - a, c - a)  # length = 2 * area
+            n = np.zeros_like(self.points)
+            for k in range(3):
+                np.add.at(n, self.triangles[:, k], weighted)
+            length = np.linalg.norm(n, axis=1, keepdims=True)
+            self._cache["vertex_normals"] = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+        return self._cache["vertex_normals"]
+
+    def evaluate(self, tri: np.ndarray, bary: np.ndarray, values: np.ndarray | None = None) -> np.ndarray:
+        """Interpolate per-point ``values`` (default: positions) at ``(tri (Q,), bary (Q,3))``."""
+        values = self.points if values is None else values
+        corners = self.triangles[tri]
+        out = bary[:, 0:1] * values[corners[:, 0]]
+        out += bary[:, 1:2] * values[corners[:, 1]]
+        out += bary[:, 2:3] * values[corners[:, 2]]
+        return out
+
+    def smooth_normals_at(self, tri: np.ndarray, bary: np.ndarray) -> np.ndarray:
+        """``(Q, 3)`` unit normals interpolated from vertex normals (face normal as fallback)."""
+        n = self.evaluate(tri, bary, self.vertex_normals())
+        length = np.linalg.norm(n, axis=1, keepdims=True)
+        bad = length[:, 0] < 1e-12
+        if bad.any():
+            n[bad] = self.face_normals()[tri[bad]]
+            length[bad] = 1.0
+        return n / length
+
+    def bounding_size(self) -> float:
+        """Length of the bounding box diagonal: the scale that tolerances are relative to."""
+        if self.n_points == 0:
+            return 0.0
+        return float(np.linalg.norm(self.points.max(axis=0) - self.points.min(axis=0)))
+
+
+def triangulate(points, face_counts, face_indices, hole_indices=None, *, left_handed=False,
+                name="skin") -> Skin:
+    """Validate a polygon mesh and fan-triangulate it.
+
+    Parameters
+    ----------
+    points : (V, 3) array_like of float
+    face_counts : (F,) array_like of int
+    face_indices : (sum(face_counts),) array_like of int
+    hole_indices : (H,) array_like of int, optional
+        Faces to leave out (USD ``holeIndices``).
+    left_handed : bool
+        USD ``orientation = "leftHanded"``: triangles are re-wound so normals point outward.
+    name : str
+        Where the mesh comes from (a prim path); every error message starts with it.
+
+    Raises
+    ------
+    InputError
+        No faces, counts that do not add up, indices out of range, or non-finite points.
+        Degenerate faces (fewer than 3 corners) are not errors: they are skipped and listed.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise InputError(f"{name}: points must be an (N, 3) array, found shape {points.shape}")
+    bad = ~np.isfinite(points).all(axis=1)
+    if bad.any():
+        raise InputError(f"{name}: {int(bad.sum())} point(s) are NaN or infinite, first at point index "
+                         f"{int(np.flatnonzero(bad)[0])}")
+    counts = np.asarray(face_counts, dtype=np.int64).reshape(-1)
+    indices = np.asarray(face_indices, dtype=np.int64).reshape(-1)
+    if counts.size == 0:
+        raise InputError(f"{name}: the mesh has no faces (faceVertexCounts is empty)")
+    if (counts < 0).any():
+        f = int(np.flatnonzero(counts < 0)[0])
+        raise InputError(f"{name}: face {f} has a negative vertex count ({int(counts[f])})")
+    if int(counts.sum()) != indices.size:
+        raise InputError(f"{name}: faceVertexCounts add up to {int(counts.sum())} but faceVertexIndices "
+                         f"has {indices.size} entries")
+    out_of_range = (indices < 0) | (indices >= points.shape[0])
+    if out_of_range.any():
+        i = int(np.flatnonzero(out_of_range)[0])
+        face = int(np.searchsorted(np.cumsum(counts), i, side="right"))
+        raise InputError(f"{name}: face {face} uses point index {int(indices[i])}, but the mesh has "
+                         f"{points.shape[0]} points")
+    n_faces = counts.size
+    keep = counts >= 3
+    if hole_indices is not None and len(hole_indices):
+        holes = np.asarray(hole_indices, dtype=np.int64).reshape(-1)
+        holes = holes[(holes >= 0) & (holes < n_faces)]
+        keep[holes] = False
+    skipped = np.flatnonzero(~keep)
+
+    starts = np.zeros(n_faces, np.int64)
+    np.cumsum(counts[:-1], out=starts[1:])
+    fans = np.where(keep, counts - 2, 0)
+    tri_face = np.repeat(np.arange(n_faces, dtype=np.int64), fans)
+    first_of_face = np.repeat(np.cumsum(fans) - fans, fans)
+    tri_fan = (np.arange(tri_face.size, dtype=np.int64) - first_of_face)
+    base = starts[tri_face]
+    triangles = np.stack([indices[base], indices[base + tri_fan + 1], indices[base + tri_fan + 2]], axis=1)
+    if left_handed:
+        triangles = triangles[:, [0, 2, 1]]
+    if triangles.shape[0] == 0:
+        raise InputError(f"{name}: the mesh has no usable faces ({n_faces} faces, all holes or with "
+                         f"fewer than 3 corners)")
+    return Skin(points=points, triangles=np.ascontiguousarray(triangles), tri_face=tri_face,
+                tri_fan=tri_fan.astype(np.int32), n_faces=n_faces, name=name, skipped_faces=skipped,
+                left_handed=left_handed)
+
+
+def triangle_bary_to_face_uv(skin: Skin, tri: np.ndarray, bary: np.ndarray) -> np.ndarray:
+    """``(Q, 2)`` the ``(u, v)`` stored in ``surfaceBary``: weights of fan corners j+1 and j+2.
+
+    For a left-handed skin the core's triangles are re-wound ``(c0, c(j+2), c(j+1))``, so the two
+    weights swap back to the polygon's own corner order here.
+    """
+    if skin.left_handed:
+        return np.ascontiguousarray(bary[:, [2, 1]])
+    return np.ascontiguousarray(bary[:, 1:3])
