@@ -15,3 +15,5 @@ from fertility_usd.errors import (  # noqa: F401  (re-exported)
     UsageError,
     ValidationError,
 )
+
+from fertility_usd.usd.schema import register_plugins_if_available as _reg; _reg()  # noqa: E402,E702
