@@ -149,39 +149,57 @@ def dense_arc(points: np.ndarray) -> np.ndarray:
     return s
 
 
-def sample_dense_at(points: np.ndarray, u: np.ndarray, arc: np.ndarray | None = None,
-                    out: np.ndarray | None = None) -> np.ndarray:
-    """Points at normalised arc parameters ``u (H, K)`` in ``[0, 1]`` along ``points (H, C, 3)``.
+def locate_dense(points: np.ndarray, u, arc: np.ndarray | None = None):
+    """Where normalised arc parameters ``u (H, K)`` (or ``(K,)``) fall along ``points (H, C, 3)``.
 
-    Returns ``(H, K, 3)``. Zero-length rows give their first point. Chunked over rows.
+    Returns ``(i0 (H, K) int64, f (H, K) float64)``: the parameter lies at
+    ``(1 - f) * row[i0] + f * row[i0 + 1]``; any per-point attribute interpolates the same way.
+    Zero-length rows give ``f = 0``. ``arc`` may pass precomputed :func:`dense_arc` values.
     """
     H, C, _ = points.shape
-    u = np.broadcast_to(np.asarray(u, np.float64), (H, np.shape(u)[-1]))
+    u = np.clip(np.broadcast_to(np.asarray(u, np.float64), (H, np.shape(u)[-1])), 0.0, 1.0)
     K = u.shape[1]
+    s = dense_arc(points) if arc is None else arc
+    L = s[:, -1:]
+    sn = np.divide(s, L, out=np.zeros_like(s), where=L > 0)
+    rows = np.arange(H, dtype=np.float64)[:, None]
+    # one flat searchsorted: row r occupies keys [2r, 2r + 1], sorted row after row
+    keys = (sn + 2.0 * rows).ravel()
+    j = np.searchsorted(keys, (u + 2.0 * rows).ravel(), side="right").reshape(H, K)
+    j -= (np.arange(H, dtype=np.int64) * C)[:, None]
+    np.clip(j, 1, C - 1, out=j)
+    i0 = j - 1
+    s0 = np.take_along_axis(sn, i0, axis=1)
+    d = np.take_along_axis(sn, j, axis=1) - s0
+    f = np.divide(u - s0, d, out=np.zeros_like(s0), where=d > 0)
+    np.clip(f, 0.0, 1.0, out=f)
+    return i0, f
+
+
+def interpolate_dense(values: np.ndarray, i0: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Per-point ``values (H, C, ...)`` at the locations from :func:`locate_dense`."""
+    extra = values.shape[2:]
+    idx = i0.reshape(i0.shape + (1,) * len(extra))
+    v0 = np.take_along_axis(values, idx, axis=1)
+    v1 = np.take_along_axis(values, idx + 1, axis=1)
+    ff = f.reshape(f.shape + (1,) * len(extra))
+    return v0 + ff * (v1 - v0)
+
+
+def sample_dense_at(points: np.ndarray, u, arc: np.ndarray | None = None,
+                    out: np.ndarray | None = None) -> np.ndarray:
+    """Points at normalised arc parameters ``u (H, K)`` or ``(K,)`` in ``[0, 1]`` along
+    ``points (H, C, 3)``: ``(H, K, 3)``. Zero-length rows give their first point. Chunked."""
+    H = points.shape[0]
+    u = np.asarray(u, np.float64)
+    K = u.shape[-1]
     if out is None:
         out = np.empty((H, K, 3), np.float64)
     for a in range(0, H, CHUNK):
         b = min(H, a + CHUNK)
-        p = points[a:b]
-        s = dense_arc(p) if arc is None else arc[a:b]
-        L = s[:, -1:]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            sn = np.where(L > 0, s / L, 0.0)
-        rows = np.arange(b - a, dtype=np.float64)[:, None]
-        # one flat searchsorted: row r occupies keys [2r, 2r + 1]
-        keys = (sn + 2.0 * rows).ravel()
-        q = np.clip(u[a:b], 0.0, 1.0) + 2.0 * rows
-        j = np.searchsorted(keys, q.ravel(), side="right").reshape(b - a, K)
-        j -= (np.arange(b - a) * C)[:, None]
-        np.clip(j, 1, C - 1, out=j)
-        i0 = j - 1
-        r = np.arange(b - a)[:, None]
-        s0 = sn[r, i0]
-        d = sn[r, j] - s0
-        f = np.divide(np.clip(u[a:b], 0, 1) - s0, d, out=np.zeros_like(s0), where=d > 0)
-        np.clip(f, 0.0, 1.0, out=f)
-        p0 = p[r, i0]
-        out[a:b] = p0 + f[..., None] * (p[r, j] - p0)
+        uu = u[a:b] if u.ndim == 2 else u[None, :]
+        i0, f = locate_dense(points[a:b], uu, None if arc is None else arc[a:b])
+        out[a:b] = interpolate_dense(points[a:b], i0, f)
     return out
 
 

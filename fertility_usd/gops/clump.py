@@ -1,0 +1,96 @@
+"""Clump: pull hairs towards the centre hair of their clump.
+
+Clump centres are fur roots of their own: :func:`core.sampling.sample_roots` at ``density``
+(centres per unit area; a primvar name gives a painted density map) with a seed derived from the
+groom seed, so they are stable under the same rules as hair roots. Membership is decided *over
+the surface*: the skin's vertices are coloured by geodesic (edge-graph Dijkstra) distance from
+each centre's nearest vertex, and a hair joins the clump of its root triangle's dominant corner
+(largest barycentric weight). Two sides of a thin part (an ear, a lip) therefore never share a
+clump even when close in space. The centre hair of a clump is the member whose root is nearest
+the clump centre (ties: the lower id).
+
+Defining property: with ``c`` the centre hair and ``t_i = i / (C - 1)`` (fur points are evenly
+spaced along the arc, so the point index is the arc parameter),
+``p'_i = p_i + amount * t_i ** profile * (c_i - p_i)``: roots stay where they are, and at the tip
+the distance to the centre hair's tip shrinks by exactly ``amount`` (``|p'_tip - c_tip| =
+(1 - amount) |p_tip - c_tip|``). Hairs on an island without a centre are left alone.
+``fur.extra["clump"]`` receives the clump index of every hair (-1: none).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from fertility_usd.core.sampling import sample_roots
+from fertility_usd.gops.context import chunks, output_points, rows_of
+from fertility_usd.gops.registry import Param, PrimvarRef, register
+
+
+def clump_membership(fur, ctx, density):
+    """``(clump (H,) int64 index or -1, centre_hair (K,) row index of each clump's centre hair)``."""
+    skin = ctx.skin
+    seed = ctx.key("Clump", 1) & 0x7FFFFFFFFFFFFFFF
+    if isinstance(density, PrimvarRef):
+        centres = sample_roots(skin, 1.0, seed, density_map=ctx.primvar(density.name))
+    else:
+        centres = sample_roots(skin, float(density), seed)
+    H = fur.count
+    if centres.count == 0 or H == 0:
+        return np.full(H, -1, np.int64), np.zeros(0, np.int64)
+    cvert = skin.triangles[centres.tri, np.argmax(centres.bary, axis=1)]
+    seeds, first = np.unique(cvert, return_index=True)   # one centre per vertex
+    cpos = skin.evaluate(centres.tri[first], centres.bary[first])
+    label, _ = ctx.colour_vertices(seeds)
+    hvert = skin.triangles[fur.root_tri, np.argmax(fur.root_bary, axis=1)]
+    hc = label[hvert]
+    member = np.flatnonzero(hc >= 0)
+    d = fur.root_position[member] - cpos[hc[member]]
+    d2 = np.einsum("ij,ij->i", d, d)
+    order = member[np.lexsort((fur.ids[member], d2, hc[member]))]
+    grp = hc[order]
+    head = np.ones(order.size, bool)
+    head[1:] = grp[1:] != grp[:-1]
+    used = grp[head]
+    centre_hair = order[head]
+    # renumber clumps densely over the used ones
+    remap = np.full(seeds.size, -1, np.int64)
+    remap[used] = np.arange(used.size)
+    clump = np.where(hc >= 0, remap[np.maximum(hc, 0)], -1)
+    return clump, centre_hair
+
+
+@register("Clump", params=[
+    Param("density", 50.0, (1e-9, 1e12), "clump centres per unit area (a primvar: a density map)",
+          per_hair=False),
+    Param("amount", 0.5, (0.0, 1.0), "share of the distance to the centre hair closed at the tip"),
+    Param("profile", 1.0, (0.01, 100.0), "exponent of the root-to-tip ramp t**profile"),
+], doc=__doc__)
+def clump(fur, ctx, density=50.0, amount=0.5, profile=1.0):
+    H, C = fur.count, fur.points_per_curve
+    clump_id, centre_hair = clump_membership(fur, ctx, density)
+    centre_pts = fur.points[centre_hair].copy()          # (K, C, 3), read before any write
+    out = output_points(fur, ctx)
+    t = np.linspace(0.0, 1.0, C)[None, :]
+    for a, b in chunks(H):
+        p = fur.points[a:b]
+        cid = clump_id[a:b]
+        o = out[a:b]
+        if out is not fur.points:
+            o[...] = p
+        rows = np.flatnonzero(cid >= 0)
+        if rows.size == 0:
+            continue
+        w = np.power(t, rows_of(profile, a, b)) * rows_of(amount, a, b)   # (n or 1, C)
+        if w.shape[0] != 1:
+            w = w[rows]
+        pr = p[rows]
+        delta = centre_pts[cid[rows]]
+        delta -= pr
+        delta *= w[..., None]
+        delta += pr
+        o[rows] = delta
+    extra = dict(fur.extra)
+    extra["clump"] = clump_id
+    return replace(fur, points=out, extra=extra)

@@ -1,0 +1,183 @@
+"""What a GOP may read besides the fur: the skin, the seed, skin primvars and cached helpers.
+
+Per-hair randomness comes from :meth:`GroomContext.random`, a hash of
+``(groom seed, operator name, stream, hair id)``: never from array position, so changing the
+density (which adds hairs), another operator, or the order of hairs does not reshuffle a hair's
+random values.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fertility_usd.core import sampling
+from fertility_usd.errors import FertilityError, UsageError
+
+
+@dataclass(eq=False)
+class GroomContext:
+    """Shared read-only inputs of one groom evaluation.
+
+    ``primvars``: name -> per-point ``(V,)`` or per-triangle-corner ``(T, 3)`` array over the
+    triangulated skin. ``style``: the style-mesh result, if any. ``graph``: the skin's edge graph
+    (CSR ``(V, V)``), built on first use if not given. ``in_place``: operators may overwrite the
+    incoming fur's arrays instead of allocating new ones (the pipeline sets it when it owns the
+    fur; the default keeps every GOP a pure function).
+    """
+
+    skin: object
+    seed: int = 0
+    primvars: dict = field(default_factory=dict)
+    style: object = None
+    graph: object = None
+    in_place: bool = False
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    # ------------------------------------------------------------------ primvars
+    def primvar(self, name: str) -> np.ndarray:
+        """The skin primvar ``name`` as ``(V,)`` or ``(T, 3)`` float64; UsageError if unknown."""
+        if name not in self.primvars:
+            have = ", ".join(sorted(self.primvars)) or "(none)"
+            raise UsageError(f"{self.skin.name}: no primvar {name!r} on the skin; available: {have}")
+        a = np.asarray(self.primvars[name], dtype=np.float64)
+        V, T = self.skin.n_points, self.skin.n_triangles
+        if a.shape == (V, 1):
+            a = a[:, 0]
+        if a.shape not in ((V,), (T, 3)):
+            raise UsageError(f"{self.skin.name}: primvar {name!r} has shape {a.shape}; a GOP needs one "
+                             f"value per point ({V},) or per triangle corner ({T}, 3)")
+        return a
+
+    def hair_values(self, fur, name: str) -> np.ndarray:
+        """``(H,)`` primvar ``name`` interpolated at every hair root (barycentric)."""
+        a = self.primvar(name)
+        if a.ndim == 1:
+            return self.skin.evaluate(fur.root_tri, fur.root_bary, a[:, None])[:, 0]
+        return np.einsum("hk,hk->h", a[fur.root_tri], fur.root_bary)
+
+    # ------------------------------------------------------------------ randomness
+    def key(self, gop: str, stream: int = 0) -> int:
+        return sampling.key_of("fertility.gop", int(self.seed), gop, int(stream))
+
+    def random(self, gop: str, ids: np.ndarray, stream: int = 0) -> np.ndarray:
+        """``(H,)`` uniforms in ``[0, 1)`` hashed from ``(seed, gop, stream, hair id)``."""
+        return sampling.hash_uniform(self.key(gop, stream), ids)
+
+    # ------------------------------------------------------------------ graph / geodesics
+    def edge_graph(self):
+        """The skin's edge graph, CSR ``(V, V)`` of edge lengths (built once, cached).
+
+        Triangle edges plus the "across the quad" edges between the opposite corners of
+        neighbouring triangles (``core.graph``), which keep edge paths close to surface distance.
+        """
+        if self.graph is None:
+            try:
+                from fertility_usd.core import graph as g
+            except ImportError:
+                self.graph = _fallback_edge_graph(self.skin)
+            else:
+                sk = self.skin
+                edges = np.concatenate([g.unique_edges(sk.triangles, sk.n_points),
+                                        g.opposite_vertex_edges(sk.triangles, sk.n_points)])
+                self.graph = g.edge_graph(sk.points, edges)
+        return self.graph
+
+    def colour_vertices(self, seed_vertices: np.ndarray):
+        """Geodesic Voronoi colouring: ``(label (V,) int64 into seeds or -1, dist (V,))``."""
+        try:
+            from fertility_usd.core.geodesic import colour_vertices
+        except ImportError:
+            colour_vertices = _fallback_colour_vertices
+        return colour_vertices(self.edge_graph(), np.asarray(seed_vertices, np.int64))
+
+    # ------------------------------------------------------------------ rays
+    def ray_scene(self):
+        """One embreex scene of the skin (float32 points, int32 triangles), built once."""
+        if "ray_scene" not in self._cache:
+            try:
+                from embreex import rtcore_scene, mesh_construction
+            except ImportError as exc:  # e.g. Linux aarch64: no wheel
+                raise FertilityError(
+                    "the Collide operator needs embreex (Embree ray casting), which is not installed "
+                    f"or has no build for this platform ({exc}); drop Collide from the groom or "
+                    "install embreex") from None
+            scene = rtcore_scene.EmbreeScene()
+            mesh_construction.TriangleMesh(scene, np.ascontiguousarray(self.skin.points, np.float32),
+                                           np.ascontiguousarray(self.skin.triangles, np.int32))
+            self._cache["ray_scene"] = scene
+        return self._cache["ray_scene"]
+
+
+def _fallback_edge_graph(skin):
+    """Symmetric CSR of triangle-edge lengths (used where ``core.graph`` is absent)."""
+    from scipy.sparse import csr_matrix
+
+    tri = skin.triangles
+    V = skin.n_points
+    a = np.concatenate([tri[:, 0], tri[:, 1], tri[:, 2]])
+    b = np.concatenate([tri[:, 1], tri[:, 2], tri[:, 0]])
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    keys = np.unique(lo * V + hi)
+    lo, hi = keys // V, keys % V
+    w = np.linalg.norm(skin.points[lo] - skin.points[hi], axis=1)
+    w = np.maximum(w, 1e-300)  # zero-length edges would vanish from the sparse matrix
+    return csr_matrix((np.concatenate([w, w]), (np.concatenate([lo, hi]), np.concatenate([hi, lo]))),
+                      shape=(V, V))
+
+
+def _fallback_colour_vertices(graph, seeds):
+    from scipy.sparse.csgraph import dijkstra
+
+    seeds = np.asarray(seeds, np.int64)
+    V = graph.shape[0]
+    if seeds.size == 0:
+        return np.full(V, -1, np.int64), np.full(V, np.inf)
+    dist, _, sources = dijkstra(graph, directed=False, indices=seeds, min_only=True,
+                                return_predecessors=True)
+    lookup = np.full(V, -1, np.int64)
+    lookup[seeds[::-1]] = np.arange(seeds.size)[::-1]
+    label = np.where(sources >= 0, lookup[np.maximum(sources, 0)], -1)
+    return label.astype(np.int64), dist
+
+
+def straight_fur(skin, roots, length=1.0, n_points: int = 16, width: float = 0.01):
+    """Straight fur along the smooth skin normal: a starting point for GOPs, tests, benchmarks.
+
+    ``roots`` is a ``core.sampling.Roots``; ``length`` a scalar or ``(H,)``.
+    """
+    from fertility_usd.gops.fur import Fur
+
+    H = roots.count
+    pos = skin.evaluate(roots.tri, roots.bary)
+    nrm = skin.smooth_normals_at(roots.tri, roots.bary)
+    t = np.linspace(0.0, 1.0, int(n_points))
+    L = np.asarray(length, np.float64).reshape(-1, 1, 1) if np.ndim(length) else float(length)
+    points = pos[:, None, :] + (nrm[:, None, :] * t[None, :, None]) * L
+    return Fur(ids=roots.ids, root_tri=roots.tri, root_bary=roots.bary, root_position=pos,
+               root_normal=nrm, points=points, widths=np.full((H, int(n_points)), float(width)),
+               guide_indices=np.full((H, 3), -1, np.int64), guide_weights=np.zeros((H, 3)))
+
+
+# ---------------------------------------------------------------------- helpers for operators
+
+#: hairs per chunk inside operators: bounded temporaries (~CHUNK * C * 3 doubles each)
+CHUNK = 1 << 14
+
+
+def chunks(n: int, size: int = CHUNK):
+    """``(start, stop)`` row ranges covering ``n`` rows."""
+    for a in range(0, n, size):
+        yield a, min(n, a + size)
+
+
+def rows_of(value, a: int, b: int):
+    """Slice a per-hair parameter (scalar stays scalar) and shape it to broadcast over (n, C)."""
+    v = np.asarray(value, np.float64)
+    return v[a:b, None] if v.ndim == 1 else v
+
+
+def output_points(fur, ctx) -> np.ndarray:
+    """Where an operator writes its points: the fur's own array when ``ctx.in_place``."""
+    return fur.points if getattr(ctx, "in_place", False) else np.empty_like(fur.points)

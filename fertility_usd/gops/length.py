@@ -1,0 +1,35 @@
+"""Length: scale every hair about its root.
+
+Defining property: every segment vector of hair ``h`` is multiplied by
+``f_h = scale * (1 + random * (2 u_h - 1))``, ``u_h`` hashed from ``(seed, "Length", id)``; the
+root does not move, the shape is kept and the arc length becomes ``f_h * L_h``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from fertility_usd.gops.context import chunks, output_points
+from fertility_usd.gops.registry import Param, register
+
+
+@register("Length", params=[
+    Param("scale", 1.0, (0.0, 1e6), "length multiplier"),
+    Param("random", 0.0, (0.0, 1.0), "relative variation: the factor is uniform in scale*[1-r, 1+r]"),
+], doc=__doc__)
+def length(fur, ctx, scale=1.0, random=0.0):
+    H = fur.count
+    f = np.asarray(scale, np.float64) * np.ones(H)
+    r = np.asarray(random, np.float64)
+    if np.any(r > 0):
+        f = f * (1.0 + r * (2.0 * ctx.random("Length", fur.ids) - 1.0))
+    out = output_points(fur, ctx)
+    for a, b in chunks(H):
+        p = fur.points[a:b]
+        root = p[:, :1].copy()
+        o = np.subtract(p, root, out=out[a:b])
+        o *= f[a:b, None, None]
+        o += root
+    return replace(fur, points=out)
