@@ -1,0 +1,126 @@
+#!/usr/bin/env python3
+"""Build the sample assets from :mod:`fertility_usd.shapes`.
+
+    python samples/build_samples.py            # rewrites samples/*.usda
+    python samples/build_samples.py --out DIR  # writes them into DIR instead
+
+The output is deterministic: the same sources give the same bytes (tests/test_samples.py
+rebuilds into a temporary folder and compares with the committed files).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+# Build from this checkout's sources, installed or not.
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from pxr import Gf, Sdf, Usd, UsdGeom, Vt  # noqa: E402
+
+from fertility_usd import shapes  # noqa: E402
+
+#: name -> settings of each asset
+ASSETS = {
+    "creature_head": dict(
+        build=shapes.creature_head, root="/Creature", up="Y", meters_per_unit=0.01,
+        translate=(0.5, 2.0, -0.3), rotate=(10.0, 35.0, 0.0),
+        spacing=0.1, n_points=6, length=0.3, seed=7, density=True,
+        doc="A creature head: a quad head, two thin ear shells and an eye, four closed islands.",
+    ),
+    "hand": dict(
+        build=shapes.hand, root="/Hand", up="Z", meters_per_unit=1.0,
+        translate=(0.2, -0.4, 1.0), rotate=(-20.0, 0.0, 30.0),
+        spacing=0.1, n_points=6, length=0.2, seed=11, density=False,
+        doc="A hand: a palm and five finger tubes ~0.03 apart; neighbouring fingers' guides lean opposite ways.",
+    ),
+}
+
+
+def _f32(a: np.ndarray) -> np.ndarray:
+    """Round to 1e-6 before float32 so tiny float64 differences do not change the bytes."""
+    return np.round(np.asarray(a, np.float64), 6).astype(np.float32)
+
+
+def build_asset(name: str, out_dir: Path) -> Path:
+    """Write ``out_dir/<name>.usda`` and return its path."""
+    cfg = ASSETS[name]
+    mesh = cfg["build"]()
+    guides = shapes.sample_guides(mesh, cfg["spacing"], n_points=cfg["n_points"],
+                                  length=cfg["length"], seed=cfg["seed"])
+    path = out_dir / f"{name}.usda"
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    stage = Usd.Stage.Open(layer)
+    UsdGeom.SetStageUpAxis(stage, cfg["up"])
+    UsdGeom.SetStageMetersPerUnit(stage, cfg["meters_per_unit"])
+    layer.documentation = cfg["doc"] + " Built by samples/build_samples.py."
+
+    root = UsdGeom.Xform.Define(stage, cfg["root"])
+    stage.SetDefaultPrim(root.GetPrim())
+    root.AddTranslateOp().Set(Gf.Vec3d(*cfg["translate"]))
+    root.AddRotateXYZOp().Set(Gf.Vec3f(*cfg["rotate"]))
+    part_names = Vt.StringArray(list(mesh.part_names))
+
+    skin = UsdGeom.Mesh.Define(stage, f"{cfg['root']}/Skin")
+    pts = Vt.Vec3fArray.FromNumpy(_f32(mesh.points))
+    skin.CreatePointsAttr(pts)
+    skin.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(mesh.face_counts.astype(np.int32)))
+    skin.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(mesh.face_indices.astype(np.int32)))
+    skin.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    skin.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
+    skin.CreateExtentAttr(UsdGeom.Boundable.ComputeExtentFromPlugins(skin, Usd.TimeCode.Default()))
+    pv = UsdGeom.PrimvarsAPI(skin)
+    st = pv.CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.faceVarying)
+    st.Set(Vt.Vec2fArray.FromNumpy(_f32(mesh.st)))
+    part = pv.CreatePrimvar("part", Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.uniform)
+    part.Set(Vt.IntArray.FromNumpy(mesh.face_part.astype(np.int32)))
+    part.GetAttr().SetCustomDataByKey("partNames", part_names)
+    if cfg["density"]:
+        dens = pv.CreatePrimvar("density", Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex)
+        dens.Set(Vt.FloatArray.FromNumpy(mesh.density().astype(np.float32)))
+
+    curves = UsdGeom.BasisCurves.Define(stage, f"{cfg['root']}/Guides")
+    g, c = guides.curves.shape[:2]
+    cpts = Vt.Vec3fArray.FromNumpy(_f32(guides.curves.reshape(-1, 3)))
+    widths = np.tile(np.linspace(0.012, 0.004, c), g)
+    vwidths = Vt.FloatArray.FromNumpy(_f32(widths))
+    curves.CreateTypeAttr(UsdGeom.Tokens.cubic)
+    curves.CreateBasisAttr(UsdGeom.Tokens.bspline)
+    curves.CreateWrapAttr(UsdGeom.Tokens.nonperiodic)
+    curves.CreatePointsAttr(cpts)
+    curves.CreateCurveVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(g, c, np.int32)))
+    curves.CreateWidthsAttr(vwidths)
+    curves.SetWidthsInterpolation(UsdGeom.Tokens.vertex)
+    curves.CreateExtentAttr(UsdGeom.Curves.ComputeExtent(cpts, vwidths))
+    cpv = UsdGeom.PrimvarsAPI(curves)
+    gpart = cpv.CreatePrimvar("part", Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.uniform)
+    gpart.Set(Vt.IntArray.FromNumpy(guides.part.astype(np.int32)))
+    gpart.GetAttr().SetCustomDataByKey("partNames", part_names)
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    layer.Export(str(tmp))
+    tmp.replace(path)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent,
+                    help="output folder (default: samples/)")
+    ap.add_argument("names", nargs="*", help=f"assets to build, of {sorted(ASSETS)} (default: all)")
+    args = ap.parse_args(argv)
+    unknown = sorted(set(args.names) - set(ASSETS))
+    if unknown:
+        ap.error(f"unknown assets: {unknown}")
+    for name in args.names or list(ASSETS):
+        path = build_asset(name, args.out)
+        print(f"{path} ({path.stat().st_size / 1e6:.2f} MB)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
