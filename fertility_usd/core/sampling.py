@@ -108,6 +108,11 @@ def hash_uniform(key: int, values, stream: int = 0) -> np.ndarray:
 def _triangle_map(skin, density_map) -> np.ndarray:
     T, V = skin.n_triangles, skin.n_points
     m = np.asarray(density_map, dtype=np.float64)
+    bad_in = ~np.isfinite(m) | (m < 0)
+    if bad_in.any() and m.shape in ((V,), (T, 3), (T,)):
+        at = np.unravel_index(int(np.flatnonzero(bad_in.ravel())[0]), m.shape)
+        raise InputError(f"{skin.name}: density map must be finite and >= 0; found "
+                         f"{m[at]!r} at index {tuple(int(i) for i in at)}")
     if m.shape == (V,):
         tm = m[skin.triangles].mean(axis=1)
     elif m.shape == (T, 3):
