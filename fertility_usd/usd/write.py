@@ -1,0 +1,656 @@
+"""Writing a groom: the fur layer, and the entry layer that puts it over the input.
+
+The layer contract
+==================
+
+``write_groom_layers(output_path, input_path, metadata, grooms, provenance)`` writes two files:
+
+``<output>`` (``.usdc`` or ``.usda``): the **fur layer**. A sparse layer meant to be sublayered
+over the input asset (it does not sublayer the input itself). For each groom, with
+``P = <parent of the skin>`` (e.g. skin ``/Creature/Skin`` -> ``P = /Creature``):
+
+``def BasisCurves "<P>/<name>"`` -- the fur
+    - ``uniform token type`` = ``cubic`` | ``linear``; ``uniform token basis`` = ``bspline``;
+      ``uniform token wrap`` = ``pinned`` for cubic (the curve starts exactly at the root on
+      the skin and ends at the tip), ``nonperiodic`` for linear. All three always authored.
+    - ``point3f[] points``: in the space of ``P`` (world points times the inverse of P's
+      local-to-world), so the transforms above the skin apply to the fur as to the skin.
+    - ``int[] curveVertexCounts``: the same count ``C`` for every hair.
+    - ``float[] widths``: the *attribute* (never a widths primvar), ``interpolation = "vertex"``
+      (one per point), or ``"constant"`` (one value) when all widths are equal.
+      Nothing is ever ``varying``.
+    - ``float3[] extent`` (``UsdGeom.Curves.ComputeExtent``), ``uniform token purpose = "render"``.
+    - per-hair primvars, one element per curve, all ``interpolation = "uniform"``:
+      ``int3[] primvars:fertility:guideIndices`` (global guide numbers: guide prims in the order
+      given, then curve order), ``float3[] primvars:fertility:guideWeights`` (rows sum to 1),
+      ``int[] primvars:fertility:surfaceFace`` (polygon of the skin),
+      ``int[] primvars:fertility:surfaceTriangle`` (fan triangle ``j`` inside that polygon),
+      ``float2[] primvars:fertility:surfaceBary`` (``(u, v)``: the root is
+      ``(1-u-v)*c0 + u*c(j+1) + v*c(j+2)`` over the polygon's corners),
+      ``int[] primvars:fertility:id`` (stable hair id), and ``texCoord2f[] primvars:st`` (the
+      skin UV at the root) when given.
+
+``def Mesh "<P>/<name>StyleMesh"`` -- the style mesh (one vertex per usable guide)
+    ``uniform token purpose = "guide"`` (hidden by default in usdview), ``uniform token
+    subdivisionScheme = "none"``, ``point3f[] points`` = guide roots (space of P), triangles
+    (``faceVertexCounts`` all 3), ``int[] primvars:fertility:guideIndex`` (vertex: the global
+    guide number of each point), ``color3f[] primvars:displayColor`` (vertex: a distinct
+    colour per guide, from the guide number alone), ``float3[] extent``; ``orientation =
+    "leftHanded"`` only when P's transform mirrors.
+
+``over "<skin path>"`` -- on the input's skin
+    ``int[] primvars:fertility:cell`` (vertex): the guide whose cell each skin point is in
+    (-1: island without guides). When several grooms share one skin, each writes
+    ``primvars:fertility:cell:<name>`` instead.
+
+Ancestors are ``over`` s, so the layer carries no claim about the input's prims: opened alone it
+loads, but the fur shows where it is composed over the input (open the entry layer).
+
+Layer metadata: ``upAxis``, ``metersPerUnit``, ``defaultPrim``, ``timeCodesPerSecond``,
+``framesPerSecond`` (and ``startTimeCode`` / ``endTimeCode`` when the input has them), copied
+from the input; ``customLayerData["fertility"]`` holds the provenance: ``toolVersion``,
+``input`` (the input path relative to the layer), ``parameters`` and whatever else the caller
+passes, plus ``grooms`` (per groom: skin path, hair count, points per curve). No timestamps:
+the same input and parameters give the same bytes.
+
+``<stem>.entry.usda`` beside it: the **entry layer**, the file to open in usdview or to
+reference. ``subLayers = [@./<fur layer>@, @<input, relative when possible>@]`` (fur
+strongest) and the same stage metadata (the root layer's metadata is the stage's). Not
+written when the input has no file (an in-memory stage).
+
+Safety: each layer is exported to a temporary file beside its target
+(``.<name>.tmp-<pid><ext>``), reopened with ``Sdf.Layer.FindOrOpen`` to check it loads, fsynced
+and moved into place with ``os.replace`` (the entry layer last). An existing file is never
+saved over in place; temporary files are removed on any error. :func:`check_output_path`
+refuses a missing or read-only folder, an unknown extension, and an output equal to the input
+(or to any layer the input stage uses); the CLI calls it before doing any work.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+from pxr import Sdf, UsdGeom, Vt
+
+from fertility_usd.errors import OutputError
+
+__all__ = ["GroomLayerContent", "check_output_path", "entry_path_for", "write_groom_layers",
+           "guide_colors"]
+
+SUFFIXES = (".usdc", ".usda")
+_INT32 = np.iinfo(np.int32)
+
+
+@dataclass(eq=False)
+class GroomLayerContent:
+    """Everything one groom writes. World-space arrays; ``H`` hairs, ``C`` points per hair.
+
+    ``parent_to_world`` (4, 4) is the local-to-world matrix (USD row-vector convention) of the
+    skin's parent at the groom time (``read.SkinSource.parent_to_world``). When ``None``,
+    :func:`write_groom_layers` computes it on ``input_stage`` (or the input file) at the
+    metadata's default time.
+    """
+
+    name: str                       # prim name of the fur, e.g. "Fur"
+    skin_path: str                  # skin prim path in the input, e.g. "/Creature/Skin"
+    points: np.ndarray              # (H, C, 3) world
+    widths: np.ndarray              # (H, C) or (H,)
+    guide_indices: np.ndarray       # (H, 3) int
+    guide_weights: np.ndarray       # (H, 3) float
+    surface_face: np.ndarray        # (H,) int polygon of the skin
+    surface_triangle: np.ndarray    # (H,) int fan triangle within the polygon
+    surface_bary: np.ndarray        # (H, 2) float (u, v) over the fan triangle
+    ids: np.ndarray                 # (H,) int, must fit int32
+    style_points: np.ndarray        # (G, 3) world guide roots (non-finite rows: left out)
+    style_triangles: np.ndarray     # (S, 3) rows of style_points
+    style_guide_index: np.ndarray   # (G,) global guide number of each style point
+    skin_cell: np.ndarray           # (V,) int cell (guide) per skin point, -1 = none
+    curve_type: str = "cubic"       # "cubic" | "linear"
+    st: np.ndarray | None = None    # (H, 2) skin UV at the roots
+    style_cell_colors: np.ndarray | None = None   # (G, 3) float in [0, 1]
+    skin_local_to_world: np.ndarray | None = None  # (4, 4) for the record; not needed to write
+    parent_to_world: np.ndarray | None = None     # (4, 4) see above
+
+    @property
+    def fur_path(self) -> str:
+        return str(Sdf.Path(self.skin_path).GetParentPath().AppendChild(self.name))
+
+    @property
+    def style_path(self) -> str:
+        return str(Sdf.Path(self.skin_path).GetParentPath().AppendChild(self.name + "StyleMesh"))
+
+
+# --------------------------------------------------------------------------------------------
+# paths
+
+
+def entry_path_for(output_path) -> str:
+    """``<dir>/<stem>.entry.usda`` for the fur layer ``<dir>/<stem>.<usdc|usda>``."""
+    out = os.path.abspath(os.fspath(output_path))
+    stem = os.path.splitext(os.path.basename(out))[0]
+    return os.path.join(os.path.dirname(out), stem + ".entry.usda")
+
+
+def check_output_path(output_path, input_path=None, *, stage=None) -> tuple[str, str]:
+    """Refuse an output that cannot be written; return ``(fur_path, entry_path)`` (absolute).
+
+    Raises :class:`OutputError` for: an extension other than ``.usdc`` / ``.usda``, a missing
+    output folder, a read-only folder, an output that is a folder, an output (or its entry
+    layer) equal to the input, or to any layer the input ``stage`` uses.
+    """
+    try:
+        raw = os.fspath(output_path)
+    except TypeError:
+        raise OutputError(f"output must be a file path, found {type(output_path).__name__}") from None
+    out = os.path.abspath(raw)
+    ext = os.path.splitext(out)[1]
+    if ext not in SUFFIXES:
+        raise OutputError(f"{raw}: output must end in .usdc or .usda, found {ext or '(no extension)'!r}")
+    if out.endswith(".entry.usda"):
+        raise OutputError(f"{raw}: the output name must not end in .entry.usda (that name is the entry layer's)")
+    folder = os.path.dirname(out)
+    if not os.path.isdir(folder):
+        raise OutputError(f"{raw}: the output folder {folder} does not exist")
+    if os.path.isdir(out):
+        raise OutputError(f"{raw}: the output is a folder")
+    if not os.access(folder, os.W_OK | os.X_OK) or not _can_create_in(folder):
+        raise OutputError(f"{raw}: the output folder {folder} is read-only")
+    entry = entry_path_for(out)
+    used = []
+    if input_path is not None:
+        used.append(os.path.realpath(os.fspath(input_path)))
+    if stage is not None:
+        for layer in stage.GetUsedLayers():
+            if layer.realPath:
+                used.append(os.path.realpath(layer.realPath))
+    for target in (out, entry):
+        real = os.path.realpath(target)
+        if real in used:
+            what = "the input" if input_path is not None and real == used[0] else "a layer the input uses"
+            raise OutputError(f"{raw}: writing {target} would overwrite {what} ({real})")
+    return out, entry
+
+
+def _can_create_in(folder: str) -> bool:
+    probe = os.path.join(folder, f".fertility-probe-{os.getpid()}")
+    try:
+        fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except FileExistsError:
+        return True
+    except OSError:
+        return False
+    os.close(fd)
+    os.unlink(probe)
+    return True
+
+
+def _temp_path(target: str) -> str:
+    folder, base = os.path.split(target)
+    stem, ext = os.path.splitext(base)
+    return os.path.join(folder, f".{stem}.tmp-{os.getpid()}{ext}")
+
+
+def _relative_asset(target: str, anchor_dir: str) -> str:
+    """``./x`` / ``../x`` relative to ``anchor_dir`` when possible, else the absolute path."""
+    try:
+        rel = os.path.relpath(target, anchor_dir)
+    except ValueError:  # another drive
+        return target.replace(os.sep, "/")
+    rel = rel.replace(os.sep, "/")
+    return rel if rel.startswith("../") else "./" + rel
+
+
+# --------------------------------------------------------------------------------------------
+# checking the arrays
+
+
+def _fail(groom: str, msg: str):
+    raise OutputError(f"groom {groom!r}: {msg}")
+
+
+def _finite(groom, field_name, a, unit="hair"):
+    bad = ~np.isfinite(a.reshape(a.shape[0], -1)).all(axis=1) if a.shape[0] else np.zeros(0, bool)
+    if bad.any():
+        _fail(groom, f"{field_name} has {int(bad.sum())} non-finite {unit}(s), first at {unit} {int(np.flatnonzero(bad)[0])}")
+
+
+def _shaped(groom, field_name, value, shape, dtype):
+    a = np.asarray(value)
+    if a.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, a.shape)):
+        want = "(" + ", ".join("?" if s is None else str(s) for s in shape) + ")"
+        _fail(groom, f"{field_name} must have shape {want}, found {a.shape}")
+    if dtype is np.int32:
+        if a.size and not np.issubdtype(a.dtype, np.integer):
+            _fail(groom, f"{field_name} must be integers, found {a.dtype}")
+        if a.size and (a.min() < _INT32.min or a.max() > _INT32.max):
+            i = int(np.flatnonzero((a.reshape(a.shape[0], -1) < _INT32.min).any(axis=1)
+                                   | (a.reshape(a.shape[0], -1) > _INT32.max).any(axis=1))[0])
+            _fail(groom, f"{field_name} does not fit int32 (row {i})")
+    return a
+
+
+def _check(g: GroomLayerContent):
+    name = g.name
+    if not Sdf.Path.IsValidIdentifier(name):
+        _fail(name, "the name is not a valid USD prim name")
+    try:
+        skin = Sdf.Path(g.skin_path)
+    except Exception:  # noqa: BLE001
+        skin = None
+    if skin is None or not skin.IsAbsolutePath() or not skin.IsPrimPath() or skin == Sdf.Path.absoluteRootPath:
+        _fail(name, f"skin_path {g.skin_path!r} is not an absolute prim path")
+    if g.curve_type not in ("cubic", "linear"):
+        _fail(name, f"curve_type must be 'cubic' or 'linear', found {g.curve_type!r}")
+    pts = np.asarray(g.points)
+    if pts.ndim != 3 or pts.shape[2] != 3:
+        _fail(name, f"points must have shape (H, C, 3), found {pts.shape}")
+    h, c = pts.shape[:2]
+    if h and c < 2:
+        _fail(name, f"every hair needs at least 2 points, found {c}")
+    _finite(name, "points", pts)
+    widths = np.asarray(g.widths, dtype=np.float64)
+    if widths.shape not in ((h, c), (h,)):
+        _fail(name, f"widths must have shape ({h}, {c}) or ({h},), found {widths.shape}")
+    _finite(name, "widths", widths)
+    if widths.size and widths.min() < 0:
+        _fail(name, f"widths must be >= 0, found {widths.min():g}")
+    gi = _shaped(name, "guide_indices", g.guide_indices, (h, 3), np.int32)
+    gw = _shaped(name, "guide_weights", g.guide_weights, (h, 3), np.float32)
+    _finite(name, "guide_weights", gw)
+    sf = _shaped(name, "surface_face", g.surface_face, (h,), np.int32)
+    st_ = _shaped(name, "surface_triangle", g.surface_triangle, (h,), np.int32)
+    sb = _shaped(name, "surface_bary", g.surface_bary, (h, 2), np.float32)
+    _finite(name, "surface_bary", sb)
+    ids = _shaped(name, "ids", g.ids, (h,), np.int32)
+    uv = None
+    if g.st is not None:
+        uv = _shaped(name, "st", g.st, (h, 2), np.float32)
+        _finite(name, "st", uv)
+    sp = _shaped(name, "style_points", g.style_points, (None, 3), np.float64)
+    n_style = sp.shape[0]
+    tris = _shaped(name, "style_triangles", g.style_triangles, (None, 3), np.int32).reshape(-1, 3)
+    if tris.size and (tris.min() < 0 or tris.max() >= n_style):
+        row = int(np.flatnonzero(((tris < 0) | (tris >= n_style)).any(axis=1))[0])
+        _fail(name, f"style triangle {row} uses point {tris[row].tolist()}, but there are {n_style} style points")
+    sgi = _shaped(name, "style_guide_index", g.style_guide_index, (n_style,), np.int32)
+    colors = None
+    if g.style_cell_colors is not None:
+        colors = _shaped(name, "style_cell_colors", g.style_cell_colors, (n_style, 3), np.float32)
+        _finite(name, "style_cell_colors", colors, unit="point")
+    cell = _shaped(name, "skin_cell", g.skin_cell, (None,), np.int32)
+    for key, m in (("parent_to_world", g.parent_to_world), ("skin_local_to_world", g.skin_local_to_world)):
+        if m is not None:
+            m = np.asarray(m, dtype=np.float64)
+            if m.shape != (4, 4) or not np.isfinite(m).all():
+                _fail(name, f"{key} must be a finite (4, 4) matrix, found shape {m.shape}")
+    # style points of dropped guides (NaN) are left out; a triangle must not use one
+    keep = np.isfinite(sp).all(axis=1) if n_style else np.zeros(0, bool)
+    if not keep.all() and tris.size and (~keep[tris]).any():
+        row = int(np.flatnonzero((~keep[tris]).any(axis=1))[0])
+        _fail(name, f"style triangle {row} uses a non-finite style point ({tris[row].tolist()})")
+    return dict(points=pts, widths=widths, gi=gi, gw=gw, sf=sf, stri=st_, sb=sb, ids=ids, uv=uv,
+                sp=sp, tris=tris, sgi=sgi, colors=colors, cell=cell, keep=keep)
+
+
+# --------------------------------------------------------------------------------------------
+# colours
+
+
+def guide_colors(guide_index) -> np.ndarray:
+    """``(G, 3)`` float32 readable colours, distinct for neighbouring numbers, from the numbers alone.
+
+    Hue steps by the golden ratio (neighbouring guides far apart on the wheel); saturation and
+    value cycle over three levels so that hues that come close again still differ.
+    """
+    i = np.asarray(guide_index, dtype=np.int64).reshape(-1)
+    h = np.mod(i * 0.6180339887498949, 1.0)
+    s = np.array([0.70, 0.50, 0.85])[np.mod(i, 3)]
+    v = np.array([0.95, 0.80, 0.65])[np.mod(i // 3, 3)]
+    k = np.mod(np.array([5.0, 3.0, 1.0])[None, :] + h[:, None] * 6.0, 6.0)
+    rgb = v[:, None] - v[:, None] * s[:, None] * np.clip(np.minimum(k, 4.0 - k), 0.0, 1.0)
+    rgb[i < 0] = 0.3  # no guide: grey
+    return rgb.astype(np.float32)
+
+
+# --------------------------------------------------------------------------------------------
+# authoring (Sdf, inside one ChangeBlock)
+
+
+def _attr(prim_spec, name, type_name, value, *, uniform=False, interpolation=None):
+    spec = Sdf.AttributeSpec(prim_spec, name, type_name,
+                             Sdf.VariabilityUniform if uniform else Sdf.VariabilityVarying)
+    spec.default = value
+    if interpolation is not None:
+        spec.SetInfo("interpolation", interpolation)
+    return spec
+
+
+def _to_parent(points: np.ndarray, parent_to_world: np.ndarray) -> np.ndarray:
+    inv = np.linalg.inv(parent_to_world)
+    out = points @ inv[:3, :3]
+    out += inv[3, :3]
+    return out
+
+
+def _vec3f(a) -> Vt.Vec3fArray:
+    return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(a, dtype=np.float32).reshape(-1, 3))
+
+
+def _ints(a) -> Vt.IntArray:
+    return Vt.IntArray.FromNumpy(np.ascontiguousarray(a, dtype=np.int32).reshape(-1))
+
+
+def _prepare(g: GroomLayerContent, arrays: dict, parent_to_world: np.ndarray, cell_name: str) -> dict:
+    """Every Vt value of one groom, built outside the ChangeBlock (numpy + Vt + extents)."""
+    m = np.asarray(parent_to_world, dtype=np.float64)
+    if not np.isfinite(m).all() or abs(np.linalg.det(m[:3, :3])) < 1e-300:
+        _fail(g.name, "the skin's parent transform is singular; the fur cannot be put in its space")
+    h, c = arrays["points"].shape[:2]
+    local = _to_parent(arrays["points"].reshape(-1, 3), m)
+    vt_points = _vec3f(local)
+    w = arrays["widths"]
+    if w.size and (w == w.flat[0]).all():
+        vt_widths = Vt.FloatArray([float(w.flat[0])])
+        widths_interp = UsdGeom.Tokens.constant
+    else:
+        full = w if w.ndim == 2 else np.repeat(w[:, None], c, axis=1)
+        vt_widths = Vt.FloatArray.FromNumpy(np.ascontiguousarray(full, dtype=np.float32).reshape(-1))
+        widths_interp = UsdGeom.Tokens.vertex
+    extent = UsdGeom.Curves.ComputeExtent(vt_points, vt_widths) if h else None
+
+    keep = arrays["keep"]
+    sp, tris, sgi = arrays["sp"], arrays["tris"], arrays["sgi"]
+    colors = arrays["colors"] if arrays["colors"] is not None else guide_colors(sgi)
+    if not keep.all():
+        renumber = np.cumsum(keep) - 1
+        tris = renumber[tris]
+        sp, sgi, colors = sp[keep], sgi[keep], colors[keep]
+    style_local = _to_parent(sp.astype(np.float64), m)
+    vt_style_points = _vec3f(style_local)
+    style_extent = UsdGeom.PointBased.ComputeExtent(vt_style_points) if len(sp) else None
+    out = dict(
+        fur_path=g.fur_path, style_path=g.style_path, skin_path=str(Sdf.Path(g.skin_path)),
+        curve_type=g.curve_type, points=vt_points, widths=vt_widths, widths_interp=widths_interp,
+        extent=extent, counts=_ints(np.full(h, c)),
+        gi=Vt.Vec3iArray.FromNumpy(np.ascontiguousarray(arrays["gi"], dtype=np.int32).reshape(-1, 3)),
+        gw=_vec3f(arrays["gw"]),
+        sf=_ints(arrays["sf"]), stri=_ints(arrays["stri"]),
+        sb=Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(arrays["sb"], dtype=np.float32).reshape(-1, 2)),
+        ids=_ints(arrays["ids"]),
+        uv=None if arrays["uv"] is None else
+        Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(arrays["uv"], dtype=np.float32).reshape(-1, 2)),
+        style_points=vt_style_points, style_extent=style_extent,
+        style_counts=_ints(np.full(tris.shape[0], 3)), style_indices=_ints(tris),
+        style_gi=_ints(sgi), style_colors=_vec3f(colors),
+        style_left_handed=bool(np.linalg.det(m[:3, :3]) < 0),
+        cell=_ints(arrays["cell"]), cell_name=cell_name,
+        hairs=int(h), points_per_curve=int(c), style_points_count=int(len(sp)),
+    )
+    return out
+
+
+def _author_groom(layer, v: dict):
+    T = Sdf.ValueTypeNames
+    fur = Sdf.CreatePrimInLayer(layer, v["fur_path"])
+    fur.specifier = Sdf.SpecifierDef
+    fur.typeName = "BasisCurves"
+    cubic = v["curve_type"] == "cubic"
+    _attr(fur, "basis", T.Token, UsdGeom.Tokens.bspline, uniform=True)
+    _attr(fur, "curveVertexCounts", T.IntArray, v["counts"])
+    if v["extent"] is not None:
+        _attr(fur, "extent", T.Float3Array, v["extent"])
+    _attr(fur, "points", T.Point3fArray, v["points"])
+    _attr(fur, "primvars:fertility:guideIndices", T.Int3Array, v["gi"], interpolation=UsdGeom.Tokens.uniform)
+    _attr(fur, "primvars:fertility:guideWeights", T.Float3Array, v["gw"], interpolation=UsdGeom.Tokens.uniform)
+    _attr(fur, "primvars:fertility:id", T.IntArray, v["ids"], interpolation=UsdGeom.Tokens.uniform)
+    _attr(fur, "primvars:fertility:surfaceBary", T.Float2Array, v["sb"], interpolation=UsdGeom.Tokens.uniform)
+    _attr(fur, "primvars:fertility:surfaceFace", T.IntArray, v["sf"], interpolation=UsdGeom.Tokens.uniform)
+    _attr(fur, "primvars:fertility:surfaceTriangle", T.IntArray, v["stri"], interpolation=UsdGeom.Tokens.uniform)
+    if v["uv"] is not None:
+        _attr(fur, "primvars:st", T.TexCoord2fArray, v["uv"], interpolation=UsdGeom.Tokens.uniform)
+    _attr(fur, "purpose", T.Token, UsdGeom.Tokens.render, uniform=True)
+    _attr(fur, "type", T.Token, UsdGeom.Tokens.cubic if cubic else UsdGeom.Tokens.linear, uniform=True)
+    _attr(fur, "widths", T.FloatArray, v["widths"], interpolation=v["widths_interp"])
+    _attr(fur, "wrap", T.Token, UsdGeom.Tokens.pinned if cubic else UsdGeom.Tokens.nonperiodic, uniform=True)
+
+    style = Sdf.CreatePrimInLayer(layer, v["style_path"])
+    style.specifier = Sdf.SpecifierDef
+    style.typeName = "Mesh"
+    if v["style_extent"] is not None:
+        _attr(style, "extent", T.Float3Array, v["style_extent"])
+    _attr(style, "faceVertexCounts", T.IntArray, v["style_counts"])
+    _attr(style, "faceVertexIndices", T.IntArray, v["style_indices"])
+    if v["style_left_handed"]:
+        _attr(style, "orientation", T.Token, UsdGeom.Tokens.leftHanded, uniform=True)
+    _attr(style, "points", T.Point3fArray, v["style_points"])
+    _attr(style, "primvars:displayColor", T.Color3fArray, v["style_colors"], interpolation=UsdGeom.Tokens.vertex)
+    _attr(style, "primvars:fertility:guideIndex", T.IntArray, v["style_gi"], interpolation=UsdGeom.Tokens.vertex)
+    _attr(style, "purpose", T.Token, UsdGeom.Tokens.guide, uniform=True)
+    _attr(style, "subdivisionScheme", T.Token, UsdGeom.Tokens.none, uniform=True)
+
+    skin = Sdf.CreatePrimInLayer(layer, v["skin_path"])  # over (CreatePrimInLayer's specifier)
+    _attr(skin, v["cell_name"], T.IntArray, v["cell"], interpolation=UsdGeom.Tokens.vertex)
+
+
+def _set_stage_metadata(layer, md: dict):
+    root = layer.pseudoRoot
+    root.SetInfo("upAxis", md["up_axis"])
+    root.SetInfo("metersPerUnit", float(md["meters_per_unit"]))
+    if md.get("default_prim"):
+        layer.defaultPrim = md["default_prim"]
+    layer.timeCodesPerSecond = float(md["time_codes_per_second"])
+    layer.framesPerSecond = float(md["frames_per_second"])
+    if md.get("start_time_code") is not None:
+        layer.startTimeCode = float(md["start_time_code"])
+    if md.get("end_time_code") is not None:
+        layer.endTimeCode = float(md["end_time_code"])
+
+
+def _metadata_dict(metadata) -> dict:
+    defaults = dict(up_axis="Y", meters_per_unit=0.01, default_prim=None, time_codes_per_second=24.0,
+                    frames_per_second=24.0, start_time_code=None, end_time_code=None, default_time=None)
+    if metadata is None:
+        return defaults
+    if isinstance(metadata, Mapping):
+        src = dict(metadata)
+    else:
+        src = {k: getattr(metadata, k) for k in defaults if hasattr(metadata, k)}
+    defaults.update({k: v for k, v in src.items() if k in defaults})
+    if defaults["up_axis"] not in ("Y", "Z"):
+        raise OutputError(f"upAxis must be 'Y' or 'Z', found {defaults['up_axis']!r}")
+    return defaults
+
+
+def _plain(value):
+    """A value USD dictionaries hold, deterministically: scalars as is, the rest as JSON text."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        v = int(value)
+        return v if -(2 ** 63) <= v < 2 ** 63 else str(v)
+    if isinstance(value, (float, np.floating)):
+        return float(value)
+    if isinstance(value, str):
+        return value
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in sorted(value.items(), key=lambda kv: str(kv[0]))}
+    if value is None:
+        return "none"
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    try:
+        return json.dumps(value, sort_keys=True, default=str)
+    except (TypeError, ValueError):
+        return str(value)
+
+
+# --------------------------------------------------------------------------------------------
+# the entry point
+
+
+def write_groom_layers(output_path, input_path, metadata, grooms, provenance=None, *,
+                       input_stage=None) -> list[str]:
+    """Write the fur layer at ``output_path`` and its entry layer; return the paths written.
+
+    Parameters
+    ----------
+    output_path : str | os.PathLike
+        ``.usdc`` (fast, for production) or ``.usda``.
+    input_path : str | None
+        The input asset (``open_stage``'s second value). ``None``: no entry layer is written.
+    metadata : read.StageMetadata | Mapping | None
+        Stage metadata to copy (``read.stage_metadata(stage)``).
+    grooms : GroomLayerContent | sequence of GroomLayerContent
+    provenance : Mapping | None
+        ``parameters`` (dict) and any other keys: stored in ``customLayerData["fertility"]``.
+    input_stage : Usd.Stage, optional
+        The input stage: used to compute a missing ``parent_to_world``, to refuse fur / style
+        prim paths that already hold a prim in the input, and by :func:`check_output_path`.
+
+    Returns
+    -------
+    list[str]
+        ``[fur_layer_path, entry_layer_path]`` (absolute), or just the fur layer.
+
+    Raises
+    ------
+    OutputError
+        Bad output path (see :func:`check_output_path`), inconsistent arrays (naming the groom,
+        the field and the first bad row), name clashes, or a layer that fails to export/reload.
+    """
+    if isinstance(grooms, GroomLayerContent):
+        grooms = [grooms]
+    grooms = list(grooms)
+    if not grooms:
+        raise OutputError("no groom to write")
+    fur_target, entry_target = check_output_path(output_path, input_path, stage=input_stage)
+    md = _metadata_dict(metadata)
+
+    # names: unique prim paths, no clash with the input
+    paths_seen: dict[str, str] = {}
+    skins: dict[str, int] = {}
+    for g in grooms:
+        skins[str(g.skin_path)] = skins.get(str(g.skin_path), 0) + 1
+    checked = [_check(g) for g in grooms]
+    for g in grooms:
+        for p in (g.fur_path, g.style_path):
+            if p in paths_seen or p in skins:
+                raise OutputError(f"groom {g.name!r}: prim path {p} is used twice in this output")
+            paths_seen[p] = g.name
+            if input_stage is not None:
+                prim = input_stage.GetPrimAtPath(p)
+                if prim and not (prim.HasAttribute("primvars:fertility:guideIndices")
+                                 or prim.HasAttribute("primvars:fertility:guideIndex")):
+                    raise OutputError(f"groom {g.name!r}: {p} already holds a {prim.GetTypeName() or 'typeless'} "
+                                      f"prim in the input; choose another groom name")
+
+    stage_for_xform = input_stage
+    prepared = []
+    for g, arrays in zip(grooms, checked):
+        p2w = g.parent_to_world
+        if p2w is None:
+            if stage_for_xform is None and input_path is not None:
+                from fertility_usd.usd.stage import open_stage  # local: only needed here
+                stage_for_xform, _ = open_stage(input_path, load_all=False)
+            if stage_for_xform is None:
+                _fail(g.name, "parent_to_world is missing and there is no input stage to compute it on")
+            from fertility_usd.usd.read import parent_to_world
+            p2w = parent_to_world(stage_for_xform, g.skin_path, md["default_time"])
+        cell_name = "primvars:fertility:cell" if skins[str(g.skin_path)] == 1 else f"primvars:fertility:cell:{g.name}"
+        prepared.append(_prepare(g, arrays, p2w, cell_name))
+
+    from fertility_usd import __version__
+    fur_dir = os.path.dirname(fur_target)
+    info = {"toolVersion": __version__}
+    if input_path is not None:
+        info["input"] = _relative_asset(os.path.realpath(os.fspath(input_path)), os.path.realpath(fur_dir))
+    for k, val in (provenance or {}).items():
+        if str(k) not in ("toolVersion", "input", "grooms"):
+            info[str(k)] = _plain(val)
+    info.setdefault("parameters", {})
+    info["grooms"] = {v["fur_path"]: {"skinPath": v["skin_path"], "hairs": v["hairs"],
+                                      "pointsPerCurve": v["points_per_curve"],
+                                      "curveType": v["curve_type"],
+                                      "styleMeshPoints": v["style_points_count"]} for v in prepared}
+
+    fur_layer = Sdf.Layer.CreateAnonymous("fur" + os.path.splitext(fur_target)[1])
+    with Sdf.ChangeBlock():
+        _set_stage_metadata(fur_layer, md)
+        fur_layer.customLayerData = {"fertility": info}
+        for v in sorted(prepared, key=lambda v: v["fur_path"]):
+            _author_groom(fur_layer, v)
+
+    entry_layer = None
+    if input_path is not None:
+        entry_layer = Sdf.Layer.CreateAnonymous("entry.usda")
+        _set_stage_metadata(entry_layer, md)
+        entry_layer.customLayerData = {"fertility": {"toolVersion": __version__,
+                                                     "furLayer": "./" + os.path.basename(fur_target)}}
+        entry_layer.subLayerPaths = ["./" + os.path.basename(fur_target), info["input"]]
+
+    jobs = [(fur_layer, fur_target, [v["fur_path"] for v in prepared])]
+    if entry_layer is not None:
+        jobs.append((entry_layer, entry_target, []))
+    temps = []
+    try:
+        for layer, target, must_have in jobs:
+            tmp = _temp_path(target)
+            temps.append(tmp)
+            _export_checked(layer, tmp, target, must_have)
+        for (layer, target, _), tmp in zip(jobs, temps):
+            os.replace(tmp, target)
+            _fsync_dir(os.path.dirname(target))
+            existing = Sdf.Layer.Find(target)
+            if existing:
+                existing.Reload(True)
+    finally:
+        for tmp in temps:
+            if os.path.exists(tmp):
+                try:
+                    os.unlink(tmp)
+                except OSError:
+                    pass
+    return [target for _, target, _ in jobs]
+
+
+def _export_checked(layer, tmp: str, target: str, must_have) -> None:
+    if os.path.exists(tmp):
+        os.unlink(tmp)
+    try:
+        ok = layer.Export(tmp)
+    except Exception as exc:  # noqa: BLE001 - Tf.ErrorException and OS errors alike
+        raise OutputError(f"{target}: could not write the layer ({str(exc).strip().splitlines()[-1]})") from None
+    if not ok or not os.path.exists(tmp):
+        raise OutputError(f"{target}: could not write the layer (export failed)")
+    try:
+        check = Sdf.Layer.FindOrOpen(tmp)
+    except Exception as exc:  # noqa: BLE001
+        raise OutputError(f"{target}: the layer written does not load back ({str(exc).strip().splitlines()[-1]})") from None
+    if check is None:
+        raise OutputError(f"{target}: the layer written does not load back")
+    for path in must_have:
+        if not check.GetPrimAtPath(path):
+            raise OutputError(f"{target}: the layer written lacks {path}")
+    del check
+    fd = os.open(tmp, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _fsync_dir(folder: str) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
