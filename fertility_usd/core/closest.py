@@ -1,0 +1,242 @@
+"""Closest points on triangles, vectorised over ``(N,)`` point/triangle pairs.
+
+Degenerate triangles are fine: a triangle ``(a, b, b)`` is the segment ``ab`` and ``(a, a, a)``
+the point ``a`` (the region tests below never divide by a zero they reach), which is how the
+style mesh's loose edges and lone guides share one code path with its triangles.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def _dot(x, y):
+    return np.einsum("ij,ij->i", x, y)
+
+
+def closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray):
+    """Closest point of each triangle ``(a[i], b[i], c[i])`` to ``p[i]`` (Ericson's region test).
+
+    Parameters
+    ----------
+    p, a, b, c : (N, 3) float arrays
+
+    Returns
+    -------
+    bary : (N, 3) float64, barycentric coordinates of the closest point (>= 0, sum 1)
+    dist2 : (N,) float64, squared distance
+    """
+    ab = b - a
+    ac = c - a
+    ap = p - a
+    d1 = _dot(ab, ap)
+    d2 = _dot(ac, ap)
+    bp = p - b
+    d3 = _dot(ab, bp)
+    d4 = _dot(ac, bp)
+    cp = p - c
+    d5 = _dot(ab, cp)
+    d6 = _dot(ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    n = p.shape[0]
+    v = np.zeros(n)
+    w = np.zeros(n)
+    done = np.zeros(n, bool)
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # vertex a
+        m = (d1 <= 0) & (d2 <= 0)
+        done |= m
+        # vertex b
+        m = ~done & (d3 >= 0) & (d4 <= d3)
+        v[m] = 1.0
+        done |= m
+        # edge ab
+        m = ~done & (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+        denom = d1 - d3
+        v[m] = np.where(denom[m] > 0, d1[m] / denom[m], 0.0)
+        done |= m
+        # vertex c
+        m = ~done & (d6 >= 0) & (d5 <= d6)
+        w[m] = 1.0
+        done |= m
+        # edge ac
+        m = ~done & (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+        denom = d2 - d6
+        w[m] = np.where(denom[m] > 0, d2[m] / denom[m], 0.0)
+        done |= m
+        # edge bc
+        m = ~done & (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
+        denom = (d4 - d3) + (d5 - d6)
+        t = np.where(denom[m] > 0, (d4[m] - d3[m]) / denom[m], 0.0)
+        v[m] = 1.0 - t
+        w[m] = t
+        done |= m
+        # interior
+        m = ~done
+        denom = va[m] + vb[m] + vc[m]
+        ok = denom > 0
+        v[m] = np.where(ok, vb[m] / denom, 0.0)
+        w[m] = np.where(ok, vc[m] / denom, 0.0)
+    np.clip(v, 0.0, 1.0, out=v)
+    np.clip(w, 0.0, 1.0, out=w)
+    over = v + w > 1.0
+    if over.any():
+        s = v[over] + w[over]
+        v[over] /= s
+        w[over] /= s
+    u = 1.0 - v - w
+    q = a + ab * v[:, None] + ac * w[:, None]
+    diff = p - q
+    return np.stack([u, v, w], axis=1), _dot(diff, diff)
+
+
+def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: np.ndarray, *,
+                           candidates: int = 16, chunk: int = 65536):
+    """Closest point on a triangle mesh for every query point.
+
+    Candidates are the triangles around the ``candidates`` nearest mesh points plus the
+    triangles with the nearest centroids, then an exact test picks the closest of them. It is
+    exact whenever the closest triangle is among those, which holds for the meshes a groom
+    uses (queries near the surface); far-away queries may get a near-closest triangle.
+
+    Returns
+    -------
+    tri : (Q,) int64
+    bary : (Q, 3) float64
+    dist : (Q,) float64
+    """
+    points = np.asarray(points, np.float64)
+    triangles = np.asarray(triangles, np.int64)
+    queries = np.asarray(queries, np.float64)
+    nq = queries.shape[0]
+    out_tri = np.zeros(nq, np.int64)
+    out_bary = np.zeros((nq, 3))
+    out_d2 = np.full(nq, np.inf)
+    if nq == 0:
+        return out_tri, out_bary, np.sqrt(out_d2)
+    a = points[triangles[:, 0]]
+    b = points[triangles[:, 1]]
+    c = points[triangles[:, 2]]
+    centroid_tree = cKDTree((a + b + c) / 3.0)
+    # triangles around each point, as CSR (point -> incident triangles)
+    corner_tri = np.repeat(np.arange(triangles.shape[0]), 3)
+    order = np.argsort(triangles.ravel(), kind="stable")
+    incident = corner_tri[order]
+    ptr = np.searchsorted(triangles.ravel()[order], np.arange(points.shape[0] + 1))
+    point_tree = cKDTree(points)
+    k_pts = int(min(4, points.shape[0]))
+    k_cen = int(min(candidates, triangles.shape[0]))
+    for s in range(0, nq, chunk):
+        q = queries[s:s + chunk]
+        m = q.shape[0]
+        _, near_pts = point_tree.query(q, k=k_pts)
+        _, near_cen = centroid_tree.query(q, k=k_cen)
+        near_pts = near_pts.reshape(m, -1)
+        near_cen = near_cen.reshape(m, -1)
+        starts = ptr[near_pts.ravel()]
+        counts = ptr[near_pts.ravel() + 1] - starts
+        owner = np.repeat(np.repeat(np.arange(m), k_pts), counts)
+        flat = incident[np.repeat(starts - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())]
+        cand_q = np.concatenate([np.repeat(np.arange(m), k_cen), owner])
+        cand_t = np.concatenate([near_cen.ravel(), flat])
+        bary, d2 = closest_on_triangles(q[cand_q], a[cand_t], b[cand_t], c[cand_t])
+        order = np.lexsort((d2, cand_q))
+        first = order[np.concatenate(([True], cand_q[order][1:] != cand_q[order][:-1]))]
+        rows = cand_q[first] + s
+        out_tri[rows] = cand_t[first]
+        out_bary[rows] = bary[first]
+        out_d2[rows] = d2[first]
+    return out_tri, out_bary, np.sqrt(out_d2)
+
+
+def _unit_clip(x):
+    """Clamp to [0, 1] in place, NaN (from a zero-length edge) to 0."""
+    np.maximum(x, 0.0, out=x)  # NaN propagates here...
+    np.minimum(x, 1.0, out=x)
+    np.copyto(x, 0.0, where=np.isnan(x))  # ...and is cleared here
+    return x
+
+
+class TrianglePrims:
+    """Per-triangle constants for many point queries against one fixed set of triangles.
+
+    Closest point on a triangle needs only three dot products per (point, triangle) pair
+    (``r.e1``, ``r.e2``, ``r.r`` with ``r = p - a``) once the triangle's edge products and Gram
+    inverse are stored; everything else is scalar arithmetic on one gathered row per pair. Call
+    :meth:`closest` on blocks of ~100k pairs: larger temporaries page-fault and run ~5x slower.
+    Degenerate triangles (segments ``(a, b, b)``, points ``(a, a, a)``) skip the interior case.
+    """
+
+    # columns of the packed per-triangle table
+    _A, _E1, _E2 = slice(0, 3), slice(3, 6), slice(6, 9)
+    _E11, _E12, _E22, _E33, _I11, _I12, _I22, _FLAT = range(9, 17)
+
+    def __init__(self, a: np.ndarray, b: np.ndarray, c: np.ndarray):
+        a = np.asarray(a, np.float64)
+        e1 = np.asarray(b, np.float64) - a
+        e2 = np.asarray(c, np.float64) - a
+        e11, e12, e22 = _dot(e1, e1), _dot(e1, e2), _dot(e2, e2)
+        det = e11 * e22 - e12 ** 2
+        flat = det > 1e-12 * np.maximum(e11 * e22, 1e-300)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.where(flat, 1.0 / det, 0.0)
+        table = np.empty((a.shape[0], 17))
+        table[:, self._A], table[:, self._E1], table[:, self._E2] = a, e1, e2
+        table[:, self._E11], table[:, self._E12], table[:, self._E22] = e11, e12, e22
+        table[:, self._E33] = e11 + e22 - 2.0 * e12
+        table[:, self._I11], table[:, self._I12], table[:, self._I22] = e22 * inv, -e12 * inv, e11 * inv
+        table[:, self._FLAT] = flat
+        self.columns = np.ascontiguousarray(table.T)
+
+    def closest(self, p: np.ndarray, prim: np.ndarray):
+        """Barycentrics ``(N, 3)`` and squared distances ``(N,)`` for pairs ``(p[i], prim[i])``.
+
+        Works on columns (structure of arrays): row-wise dot products over ``(N, 3)`` blocks
+        cost ~10x more per element in numpy than three multiply-adds over contiguous columns.
+        """
+        t = np.take(self.columns, prim, axis=1)
+        ax, ay, az, e1x, e1y, e1z, e2x, e2y, e2z, e11, e12, e22, e33, i11, i12, i22, flat = t
+        rx = p[:, 0] - ax
+        ry = p[:, 1] - ay
+        rz = p[:, 2] - az
+        d1 = rx * e1x + ry * e1y + rz * e1z
+        d2 = rx * e2x + ry * e2y + rz * e2z
+        rr = rx * rx + ry * ry + rz * rz
+        with np.errstate(divide="ignore", invalid="ignore"):
+            # interior: solve the 2x2 normal equations
+            v = i11 * d1 + i12 * d2
+            w = i12 * d1 + i22 * d2
+            inside = (flat > 0) & (v >= 0) & (w >= 0) & (v + w <= 1)
+            best = np.where(inside, rr - v * d1 - w * d2, np.inf)
+            # edge a->b (parameter along e1)
+            s = _unit_clip(d1 / e11)
+            dist = rr - 2.0 * s * d1 + s * s * e11
+            m = dist < best
+            np.copyto(best, dist, where=m)
+            np.copyto(v, s, where=m)
+            np.copyto(w, 0.0, where=m)
+            # edge a->c (parameter along e2)
+            s = _unit_clip(d2 / e22)
+            dist = rr - 2.0 * s * d2 + s * s * e22
+            m = dist < best
+            np.copyto(best, dist, where=m)
+            np.copyto(v, 0.0, where=m)
+            np.copyto(w, s, where=m)
+            # edge b->c, from b = a + e1 along e3 = e2 - e1
+            d3 = (d2 - d1) - (e12 - e11)
+            s = _unit_clip(d3 / e33)
+            dist = (rr - 2.0 * d1 + e11) - 2.0 * s * d3 + s * s * e33
+            m = dist < best
+            np.copyto(best, dist, where=m)
+            np.copyto(v, 1.0 - s, where=m)
+            np.copyto(w, s, where=m)
+        bary = np.empty((p.shape[0], 3))
+        bary[:, 1] = v
+        bary[:, 2] = w
+        bary[:, 0] = 1.0 - v - w
+        np.clip(bary, 0.0, 1.0, out=bary)
+        return bary, np.maximum(best, 0.0)

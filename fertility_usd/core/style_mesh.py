@@ -1,0 +1,341 @@
+"""The style mesh: one vertex per guide root, connected where the guides' cells touch on the skin.
+
+Pipeline (each step a whole-array function; see docs/architecture.md):
+
+1. snap every guide root to the closest point of the skin (``core.closest``), drop unusable ones
+   with a reason (not finite, far from the skin, duplicate of another root);
+2. insert the roots into the skin so each guide owns a vertex (``core.refine``);
+3. colour the refined skin by nearest guide over the surface (``core.geodesic``);
+4. cells sharing a border become style edges; where three cells meet, a style triangle.
+
+``method="legacy"`` builds the old point-cloud style mesh instead (the talk's Figure 1, left):
+it never looks at the skin, it triangulates the roots in 3D and keeps triangles whose edges are
+shorter than a multiple of the guide spacing, and its weights search the mesh by straight-line
+proximity. It exists for comparison only.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import Delaunay, cKDTree
+
+from fertility_usd.core import closest, geodesic, graph, refine
+from fertility_usd.core.skin import Skin
+
+
+@dataclass
+class DroppedGuide:
+    index: int
+    reason: str     # "not finite" | "far from skin" | "duplicate"
+    detail: str
+
+    def as_dict(self):
+        return {"index": self.index, "reason": self.reason, "detail": self.detail}
+
+
+@dataclass(eq=False)
+class StyleMesh:
+    """The style mesh and everything learnt while building it (diagnostics are plain data)."""
+
+    method: str
+    roots: np.ndarray              # (G, 3) snapped roots (NaN rows for dropped guides)
+    root_tri: np.ndarray           # (G,) skin triangle of each root (-1 if dropped)
+    root_bary: np.ndarray          # (G, 3)
+    used: np.ndarray               # (G,) bool
+    dropped: list                  # [DroppedGuide]
+    triangles: np.ndarray          # (S, 3) guide ids, wound like the skin under them
+    edges: np.ndarray              # (E, 2) every style edge (guide ids, lo < hi)
+    loose_edges: np.ndarray        # (L, 2) edges that belong to no style triangle
+    lone_guides: np.ndarray        # (K,) used guides with no style edge at all
+    vertex_cell: np.ndarray        # (V,) guide id per ORIGINAL skin point, -1 = island without guide
+    n_components: int
+    islands_without_guides: list   # [{"component", "points", "first_point"}]
+    # search structures for weights
+    prims: np.ndarray = field(repr=False, default=None)          # (P, 3) guide ids, edges as (a,b,b)
+    ring_ptr: np.ndarray = field(repr=False, default=None)       # (G+1,) CSR guide -> prims
+    ring_prims: np.ndarray = field(repr=False, default=None)
+    tri_cells: np.ndarray = field(repr=False, default=None)      # (T, 3) cell of each skin triangle corner
+    extra_tri: np.ndarray = field(repr=False, default=None)      # (R,) sorted skin triangles holding roots
+    extra_cell: np.ndarray = field(repr=False, default=None)     # (R,) guide inserted there
+    spacing: np.ndarray = field(repr=False, default=None)        # (G,) local guide spacing (3rd neighbour)
+    timings: dict = field(default_factory=dict)
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def guide_count(self) -> int:
+        return int(self.used.shape[0])
+
+    def summary(self) -> dict:
+        return {
+            "method": self.method,
+            "guides": self.guide_count,
+            "used": int(self.used.sum()),
+            "dropped": [d.as_dict() for d in self.dropped],
+            "triangles": int(self.triangles.shape[0]),
+            "edges": int(self.edges.shape[0]),
+            "loose_edges": int(self.loose_edges.shape[0]),
+            "guides_without_triangles": int(self.stats.get("guides_without_triangles", 0)),
+            "lone_guides": [int(g) for g in self.lone_guides],
+            "components": self.n_components,
+            "islands_without_guides": self.islands_without_guides,
+            **{k: v for k, v in self.stats.items() if k != "guides_without_triangles"},
+        }
+
+
+def _canonical_triangles(tri: np.ndarray) -> np.ndarray:
+    """Deduplicate ``(S, 3)`` triangles regardless of winding, keeping the first winding seen."""
+    if tri.shape[0] == 0:
+        return tri.reshape(0, 3)
+    s = np.sort(tri, axis=1)
+    m = int(tri.max()) + 1
+    key = (s[:, 0] * m + s[:, 1]) * m + s[:, 2]
+    _, first = np.unique(key, return_index=True)
+    out = tri[np.sort(first)]
+    # rotate so the smallest id comes first (cyclic order, hence winding, kept)
+    shift = np.argmin(out, axis=1)
+    idx = (shift[:, None] + np.arange(3)[None, :]) % 3
+    return np.take_along_axis(out, idx, axis=1)
+
+
+def _unique_pairs(pairs: np.ndarray, m: int) -> np.ndarray:
+    if pairs.shape[0] == 0:
+        return pairs.reshape(0, 2)
+    lo = pairs.min(axis=1)
+    hi = pairs.max(axis=1)
+    key = np.unique(lo * m + hi)
+    return np.stack([key // m, key % m], axis=1)
+
+
+def _search_tables(n_guides, triangles, loose_edges, lone):
+    prims = np.concatenate([triangles.reshape(-1, 3),
+                            np.stack([loose_edges[:, 0], loose_edges[:, 1], loose_edges[:, 1]], 1),
+                            np.stack([lone, lone, lone], 1)]).astype(np.int64)
+    owner = prims.ravel()
+    pid = np.repeat(np.arange(prims.shape[0]), 3)
+    # an edge prim (a, b, b) lists b twice; keep one entry per (guide, prim)
+    key = np.unique(owner * max(prims.shape[0], 1) + pid)
+    owner = key // max(prims.shape[0], 1)
+    pid = key % max(prims.shape[0], 1)
+    ptr = np.searchsorted(owner, np.arange(n_guides + 1))
+    return prims, ptr, pid
+
+
+def _prepare_roots(skin: Skin, roots: np.ndarray, far_tolerance: float, duplicate_tolerance: float):
+    g = roots.shape[0]
+    dropped = []
+    finite = np.isfinite(roots).all(axis=1)
+    for i in np.flatnonzero(~finite):
+        dropped.append(DroppedGuide(int(i), "not finite", f"guide {int(i)}: root has NaN or infinite coordinates"))
+    live = np.flatnonzero(finite)
+    tri = np.full(g, -1, np.int64)
+    bary = np.zeros((g, 3))
+    snapped = np.full((g, 3), np.nan)
+    t, b, d = closest.closest_points_on_mesh(skin.points, skin.triangles, roots[live])
+    # tolerance relative to the local edge length (the mean edge of the triangle hit)
+    pa, pb, pc = (skin.points[skin.triangles[t, k]] for k in range(3))
+    local_edge = (np.linalg.norm(pa - pb, axis=1) + np.linalg.norm(pb - pc, axis=1)
+                  + np.linalg.norm(pc - pa, axis=1)) / 3.0
+    far = d > far_tolerance * np.maximum(local_edge, 1e-300)
+    for i, dist, edge in zip(live[far], d[far], local_edge[far]):
+        dropped.append(DroppedGuide(int(i), "far from skin",
+                                    f"guide {int(i)}: root is {dist:.6g} from the skin, more than "
+                                    f"{far_tolerance:g} x the local edge length {edge:.6g}"))
+    ok = live[~far]
+    tri[ok] = t[~far]
+    bary[ok] = b[~far]
+    snapped[ok] = skin.evaluate(t[~far], b[~far])
+    # duplicates: roots closer than a tiny fraction of the skin's size; the lower index wins
+    if ok.size > 1:
+        r = duplicate_tolerance * max(skin.bounding_size(), 1e-300)
+        pairs = cKDTree(snapped[ok]).query_pairs(r, output_type="ndarray")
+        if pairs.size:
+            pairs = np.sort(ok[pairs], axis=1)
+            pairs = pairs[np.lexsort((pairs[:, 0], pairs[:, 1]))]
+            gone = set()
+            for keep, dup in pairs:
+                if dup in gone or keep in gone:
+                    continue
+                gone.add(int(dup))
+                dropped.append(DroppedGuide(int(dup), "duplicate",
+                                            f"guide {int(dup)}: root coincides with guide {int(keep)} "
+                                            f"(within {r:.3g}); guide {int(keep)} is kept"))
+            gone = np.fromiter(gone, np.int64)
+            tri[gone] = -1
+            snapped[gone] = np.nan
+    dropped.sort(key=lambda d: d.index)
+    return snapped, tri, bary, dropped
+
+
+def _guide_spacing(roots, used, skin, k=3):
+    """``(G,)`` local guide spacing: distance to the k-th nearest other used root (NaN if unused).
+
+    The k-th rather than the first neighbour, because two guides a groomer put side by side
+    would otherwise make the spacing there look tiny.
+    """
+    spacing = np.full(roots.shape[0], np.nan)
+    ids = np.flatnonzero(used)
+    if ids.size >= 2:
+        kk = min(k, ids.size - 1)
+        d, _ = cKDTree(roots[ids]).query(roots[ids], k=kk + 1)
+        spacing[ids] = d[:, kk]
+    elif ids.size == 1:
+        spacing[ids] = skin.bounding_size()
+    return spacing
+
+
+def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_tolerance: float = 2.0,
+                     duplicate_tolerance: float = 1e-7, straighten: bool = True,
+                     opposite_edges: bool = False, legacy_edge_factor: float = 2.0) -> StyleMesh:
+    """Build the style mesh of ``roots (G, 3)`` on ``skin``.
+
+    Parameters
+    ----------
+    skin : Skin
+    roots : (G, 3) array_like, guide root positions (the first point of every guide)
+    method : "geodesic" (the robust method) or "legacy" (point-cloud baseline, for comparison)
+    far_tolerance : float
+        A root farther from the skin than this many local edge lengths is dropped.
+    duplicate_tolerance : float
+        Roots closer than this fraction of the skin's bounding diagonal are one root.
+    straighten : bool
+        Correct cell borders for the zig-zag of edge paths (:func:`geodesic.straighten_borders`).
+    opposite_edges : bool
+        Also give the graph an edge across every pair of neighbouring triangles (the other
+        accuracy fix; slower, see the benchmark).
+    """
+    if method not in ("geodesic", "legacy"):
+        raise ValueError(f"unknown style mesh method {method!r}; valid: 'geodesic', 'legacy'")
+    timings = {}
+    t0 = time.perf_counter()
+    roots = np.asarray(roots, np.float64).reshape(-1, 3)
+    g = roots.shape[0]
+    snapped, root_tri, root_bary, dropped = _prepare_roots(skin, roots, far_tolerance, duplicate_tolerance)
+    used = root_tri >= 0
+    timings["snap"] = time.perf_counter() - t0
+    if method == "legacy":
+        return _build_legacy(skin, snapped, root_tri, root_bary, used, dropped, timings, legacy_edge_factor)
+
+    t = time.perf_counter()
+    ref = refine.insert_roots(skin.points, skin.triangles, root_tri, root_bary)
+    timings["insert_roots"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    n_ref = ref.points.shape[0]
+    edges = graph.unique_edges(ref.triangles, n_ref)
+    search_edges = edges
+    if opposite_edges:
+        search_edges = np.concatenate([edges, graph.opposite_vertex_edges(ref.triangles, n_ref)])
+    csr = graph.edge_graph(ref.points, search_edges)
+    timings["graph"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    seeds = ref.root_vertex[used]
+    guide_of_seed = np.flatnonzero(used)
+    label, dist = geodesic.colour_vertices(csr, seeds)
+    timings["colour"] = time.perf_counter() - t
+    t = time.perf_counter()
+    changed = 0
+    if straighten and seeds.size:
+        label, changed = geodesic.straighten_borders(csr, ref.points, ref.points[seeds], label, dist)
+    timings["straighten"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    cell = np.where(label >= 0, guide_of_seed[np.maximum(label, 0)], -1)
+    n_comp, comp = graph.components(csr)
+    comp_has_guide = np.zeros(n_comp, bool)
+    comp_has_guide[comp[seeds]] = True
+    islands = []
+    # only islands that carry faces matter (stray points are not skin)
+    has_face = np.zeros(n_comp, bool)
+    has_face[comp[ref.triangles[:, 0]]] = True
+    for c in np.flatnonzero(~comp_has_guide & has_face):
+        members = np.flatnonzero(comp[: ref.n_original_points] == c)
+        islands.append({"component": int(c), "points": int(members.size),
+                        "first_point": int(members[0]) if members.size else -1})
+    guides_per_comp = np.bincount(comp[seeds], minlength=n_comp)
+
+    tc = cell[ref.triangles]
+    three = (tc[:, 0] != tc[:, 1]) & (tc[:, 1] != tc[:, 2]) & (tc[:, 0] != tc[:, 2]) & (tc >= 0).all(axis=1)
+    style_tris = _canonical_triangles(tc[three])
+    ec = cell[edges]
+    border = (ec[:, 0] != ec[:, 1]) & (ec >= 0).all(axis=1)
+    style_edges = _unique_pairs(ec[border], max(g, 1))
+    tri_edges = _unique_pairs(np.concatenate([style_tris[:, [0, 1]], style_tris[:, [1, 2]],
+                                              style_tris[:, [2, 0]]]), max(g, 1))
+    m = max(g, 1)
+    loose = style_edges[~np.isin(style_edges[:, 0] * m + style_edges[:, 1], tri_edges[:, 0] * m + tri_edges[:, 1])]
+    touched = np.zeros(g, bool)
+    touched[style_edges.ravel()] = True
+    in_tri = np.zeros(g, bool)
+    in_tri[style_tris.ravel()] = True
+    lone = np.flatnonzero(used & ~touched)
+    prims, ptr, ring = _search_tables(g, style_tris, loose, lone)
+
+    # cells seen by each ORIGINAL skin triangle: its corners, plus roots inserted inside it
+    tri_cells = cell[skin.triangles]
+    extra_rows = np.flatnonzero(used & (ref.root_vertex >= ref.n_original_points))
+    order = np.argsort(root_tri[extra_rows], kind="stable")
+    extra_tri = root_tri[extra_rows][order]
+    extra_cell = extra_rows[order]
+
+    spacing = _guide_spacing(snapped, used, skin)
+    timings["cells"] = time.perf_counter() - t
+    timings["total"] = time.perf_counter() - t0
+
+    stats = {
+        "refined_points": int(n_ref),
+        "inserted_roots": int(extra_rows.size),
+        "border_vertices_moved": int(changed),
+        "guides_without_triangles": int((used & ~in_tri).sum()),
+        "guides_alone_on_island": [int(x) for x in guide_of_seed[guides_per_comp[comp[seeds]] == 1]],
+        "degenerate_triangles": int((skin.triangle_areas() <= 0).sum()),
+        "skipped_faces": int(skin.skipped_faces.size),
+    }
+    return StyleMesh(method="geodesic", roots=snapped, root_tri=root_tri, root_bary=root_bary, used=used,
+                     dropped=dropped, triangles=style_tris, edges=style_edges, loose_edges=loose, lone_guides=lone,
+                     vertex_cell=cell[: ref.n_original_points], n_components=n_comp, islands_without_guides=islands,
+                     prims=prims, ring_ptr=ptr, ring_prims=ring, tri_cells=tri_cells, extra_tri=extra_tri,
+                     extra_cell=extra_cell, spacing=spacing, timings=timings, stats=stats)
+
+
+def _build_legacy(skin, snapped, root_tri, root_bary, used, dropped, timings, edge_factor):
+    t = time.perf_counter()
+    g = snapped.shape[0]
+    ids = np.flatnonzero(used)
+    pts = snapped[ids]
+    spacing = _guide_spacing(snapped, used, skin)
+    tris = np.zeros((0, 3), np.int64)
+    if ids.size >= 4:
+        try:
+            tet = Delaunay(pts).simplices
+            faces = np.concatenate([tet[:, [0, 1, 2]], tet[:, [0, 1, 3]], tet[:, [0, 2, 3]], tet[:, [1, 2, 3]]])
+            faces = np.unique(np.sort(faces, axis=1), axis=0)
+            limit = edge_factor * np.median(spacing[ids])  # ~ the spacing a groom's triangles have
+            e = np.stack([np.linalg.norm(pts[faces[:, i]] - pts[faces[:, j]], axis=1)
+                          for i, j in ((0, 1), (1, 2), (2, 0))], axis=1)
+            tris = ids[faces[(e <= limit).all(axis=1)]]
+        except Exception:  # coplanar or too few roots: no triangles, edges below still interpolate
+            tris = np.zeros((0, 3), np.int64)
+    m = max(g, 1)
+    edges = _unique_pairs(np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]]), m)
+    touched = np.zeros(g, bool)
+    touched[edges.ravel()] = True
+    lone = np.flatnonzero(used & ~touched)
+    prims, ptr, ring = _search_tables(g, tris, np.zeros((0, 2), np.int64), lone)
+    cell = np.full(skin.n_points, -1, np.int64)
+    if ids.size:
+        _, near = cKDTree(pts).query(skin.points)
+        cell = ids[near]
+    timings["cells"] = time.perf_counter() - t
+    timings["total"] = sum(timings.values())
+    n_comp, _ = graph.components(graph.edge_graph(skin.points, graph.unique_edges(skin.triangles, skin.n_points)))
+    in_tri = np.zeros(g, bool)
+    in_tri[tris.ravel()] = True
+    return StyleMesh(method="legacy", roots=snapped, root_tri=root_tri, root_bary=root_bary, used=used,
+                     dropped=dropped, triangles=tris, edges=edges, loose_edges=np.zeros((0, 2), np.int64),
+                     lone_guides=lone, vertex_cell=cell, n_components=n_comp, islands_without_guides=[],
+                     prims=prims, ring_ptr=ptr, ring_prims=ring, spacing=spacing, timings=timings,
+                     stats={"guides_without_triangles": int((used & ~in_tri).sum())})
