@@ -48,7 +48,8 @@ loads, but the fur shows where it is composed over the input (open the entry lay
 
 Layer metadata: ``upAxis``, ``metersPerUnit``, ``defaultPrim``, ``timeCodesPerSecond``,
 ``framesPerSecond`` (and ``startTimeCode`` / ``endTimeCode`` when the input has them), copied
-from the input; ``customLayerData["fertility"]`` holds the provenance: ``toolVersion``,
+from the input (an input without ``defaultPrim`` gets the top prim above the first skin, so
+the entry layer can be referenced without a prim path); ``customLayerData["fertility"]`` holds the provenance: ``toolVersion``,
 ``input`` (the input path relative to the layer), ``parameters`` and whatever else the caller
 passes, plus ``grooms`` (per groom: skin path, hair count, points per curve). No timestamps:
 the same input and parameters give the same bytes.
@@ -70,6 +71,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -213,6 +215,8 @@ def _fail(groom: str, msg: str):
 
 
 def _finite(groom, field_name, a, unit="hair"):
+    if a.size == 0 or np.isfinite(np.sum(a, dtype=np.float64)):
+        return  # fast path: a NaN or inf anywhere makes the sum non-finite
     bad = ~np.isfinite(a.reshape(a.shape[0], -1)).all(axis=1) if a.shape[0] else np.zeros(0, bool)
     if bad.any():
         _fail(groom, f"{field_name} has {int(bad.sum())} non-finite {unit}(s), first at {unit} {int(np.flatnonzero(bad)[0])}")
@@ -330,9 +334,22 @@ def _attr(prim_spec, name, type_name, value, *, uniform=False, interpolation=Non
 
 
 def _to_parent(points: np.ndarray, parent_to_world: np.ndarray) -> np.ndarray:
+    """``(P, 3)`` float32: world points in the parent's space, in chunks (no big temporaries)."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     inv = np.linalg.inv(parent_to_world)
-    out = points @ inv[:3, :3]
-    out += inv[3, :3]
+    out = np.empty(points.shape, np.float32)
+    if np.array_equal(inv, np.eye(4)):
+        out[...] = points
+        return out
+    rot, move = inv[:3, :3].copy(), inv[3, :3].copy()
+    chunk = 1 << 16
+    buf = np.empty((min(chunk, points.shape[0]), 3))
+    for start in range(0, points.shape[0], chunk):  # chunks of 65536 points, not a per-curve loop
+        stop = min(start + chunk, points.shape[0])
+        b = buf[: stop - start]
+        np.matmul(points[start:stop], rot, out=b)
+        b += move
+        out[start:stop] = b
     return out
 
 
@@ -369,7 +386,7 @@ def _prepare(g: GroomLayerContent, arrays: dict, parent_to_world: np.ndarray, ce
         renumber = np.cumsum(keep) - 1
         tris = renumber[tris]
         sp, sgi, colors = sp[keep], sgi[keep], colors[keep]
-    style_local = _to_parent(sp.astype(np.float64), m)
+    style_local = _to_parent(sp, m)
     vt_style_points = _vec3f(style_local)
     style_extent = UsdGeom.PointBased.ComputeExtent(vt_style_points) if len(sp) else None
     out = dict(
@@ -493,7 +510,7 @@ def _plain(value):
 
 
 def write_groom_layers(output_path, input_path, metadata, grooms, provenance=None, *,
-                       input_stage=None) -> list[str]:
+                       input_stage=None, timings: dict | None = None) -> list[str]:
     """Write the fur layer at ``output_path`` and its entry layer; return the paths written.
 
     Parameters
@@ -510,6 +527,8 @@ def write_groom_layers(output_path, input_path, metadata, grooms, provenance=Non
     input_stage : Usd.Stage, optional
         The input stage: used to compute a missing ``parent_to_world``, to refuse fur / style
         prim paths that already hold a prim in the input, and by :func:`check_output_path`.
+    timings : dict, optional
+        Filled with seconds per step (``check``, ``prepare``, ``author``, ``export``, ``replace``).
 
     Returns
     -------
@@ -522,6 +541,8 @@ def write_groom_layers(output_path, input_path, metadata, grooms, provenance=Non
         Bad output path (see :func:`check_output_path`), inconsistent arrays (naming the groom,
         the field and the first bad row), name clashes, or a layer that fails to export/reload.
     """
+    clock = time.perf_counter
+    t0 = clock()
     if isinstance(grooms, GroomLayerContent):
         grooms = [grooms]
     grooms = list(grooms)
@@ -529,6 +550,10 @@ def write_groom_layers(output_path, input_path, metadata, grooms, provenance=Non
         raise OutputError("no groom to write")
     fur_target, entry_target = check_output_path(output_path, input_path, stage=input_stage)
     md = _metadata_dict(metadata)
+    if not md["default_prim"]:
+        # the input has none: the skin's top prim, so the entry layer can be referenced as is
+        md["default_prim"] = str(Sdf.Path(str(grooms[0].skin_path)).GetPrefixes()[0].name) \
+            if Sdf.Path.IsValidPathString(str(grooms[0].skin_path)) else None
 
     # names: unique prim paths, no clash with the input
     paths_seen: dict[str, str] = {}
@@ -548,6 +573,7 @@ def write_groom_layers(output_path, input_path, metadata, grooms, provenance=Non
                     raise OutputError(f"groom {g.name!r}: {p} already holds a {prim.GetTypeName() or 'typeless'} "
                                       f"prim in the input; choose another groom name")
 
+    t1 = clock()
     stage_for_xform = input_stage
     prepared = []
     for g, arrays in zip(grooms, checked):
@@ -563,6 +589,7 @@ def write_groom_layers(output_path, input_path, metadata, grooms, provenance=Non
         cell_name = "primvars:fertility:cell" if skins[str(g.skin_path)] == 1 else f"primvars:fertility:cell:{g.name}"
         prepared.append(_prepare(g, arrays, p2w, cell_name))
 
+    t2 = clock()
     from fertility_usd import __version__
     fur_dir = os.path.dirname(fur_target)
     info = {"toolVersion": __version__}
@@ -592,6 +619,7 @@ def write_groom_layers(output_path, input_path, metadata, grooms, provenance=Non
                                                      "furLayer": "./" + os.path.basename(fur_target)}}
         entry_layer.subLayerPaths = ["./" + os.path.basename(fur_target), info["input"]]
 
+    t3 = clock()
     jobs = [(fur_layer, fur_target, [v["fur_path"] for v in prepared])]
     if entry_layer is not None:
         jobs.append((entry_layer, entry_target, []))
@@ -601,12 +629,16 @@ def write_groom_layers(output_path, input_path, metadata, grooms, provenance=Non
             tmp = _temp_path(target)
             temps.append(tmp)
             _export_checked(layer, tmp, target, must_have)
+        t4 = clock()
         for (layer, target, _), tmp in zip(jobs, temps):
             os.replace(tmp, target)
             _fsync_dir(os.path.dirname(target))
             existing = Sdf.Layer.Find(target)
             if existing:
                 existing.Reload(True)
+        if timings is not None:
+            timings.update(check=t1 - t0, prepare=t2 - t1, author=t3 - t2, export=t4 - t3,
+                           replace=clock() - t4, total=clock() - t0)
     finally:
         for tmp in temps:
             if os.path.exists(tmp):
