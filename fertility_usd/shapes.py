@@ -518,9 +518,9 @@ def flat_sheet(n: int = 400, seed: int = 0, irregular: bool = True) -> Mesh:
     Parameters
     ----------
     n : int
-        About this many points. Irregular: the four corners, ``4 * m`` jittered border points
-        and random interior points (Delaunay); regular: an ``m x m`` grid split along one
-        diagonal, ``m = round(sqrt(n))``.
+        About this many points, ``m = round(sqrt(n))``. Irregular: the four corners, ``4 (m-2)``
+        jittered border points and an ``(m-2) x (m-2)`` jittered grid inside, Delaunay
+        triangulated; regular: an ``m x m`` grid, each square split along one diagonal.
     seed : int
     irregular : bool
 
@@ -531,16 +531,19 @@ def flat_sheet(n: int = 400, seed: int = 0, irregular: bool = True) -> Mesh:
     """
     m = max(int(round(np.sqrt(n))), 2)
     if irregular:
+        # jittered grid inside, jittered even spacing on the border: irregular, no slivers
         rng = Generator(PCG64(seed))
-        t = np.sort(rng.uniform(0.02, 0.98, size=(4, m - 1)), axis=1)
-        zeros, ones = np.zeros(m - 1), np.ones(m - 1)
+        q = max(m - 2, 1)
+        cell = (np.arange(q) + 0.5) / q
+        t = np.clip(cell + rng.uniform(-0.3, 0.3, size=(4, q)) / q, 0.5 / (2 * q + 2), 1.0 - 0.5 / (2 * q + 2))
+        zeros, ones = np.zeros(q), np.ones(q)
         border = np.concatenate([
             np.stack([t[0], zeros], 1), np.stack([ones, t[1]], 1),
             np.stack([t[2], ones], 1), np.stack([zeros, t[3]], 1),
         ])
         corners = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
-        n_inner = max(n - corners.shape[0] - border.shape[0], 1)
-        inner = rng.uniform(0.01, 0.99, size=(n_inner, 2))
+        gx, gy = np.meshgrid(cell, cell, indexing="xy")
+        inner = np.stack([gx.ravel(), gy.ravel()], 1) + rng.uniform(-0.35, 0.35, size=(q * q, 2)) / q
         xy = np.concatenate([corners, border, inner])
         tri = Delaunay(xy).simplices.astype(np.int64)
         a, b, c = xy[tri[:, 0]], xy[tri[:, 1]], xy[tri[:, 2]]

@@ -1,0 +1,21 @@
+"""Shared fixtures (keep this minimal; fixtures used by one test file live in that file)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="session")
+def repo_root() -> Path:
+    """The root of the source checkout."""
+    return REPO_ROOT
+
+
+@pytest.fixture(scope="session")
+def samples_dir(repo_root: Path) -> Path:
+    """``samples/``: build_samples.py and the committed .usda assets."""
+    return repo_root / "samples"
