@@ -162,6 +162,8 @@ def check_output_path(output_path, input_path=None, *, stage=None) -> tuple[str,
     if not os.access(folder, os.W_OK | os.X_OK) or not _can_create_in(folder):
         raise OutputError(f"{raw}: the output folder {folder} is read-only")
     entry = entry_path_for(out)
+    if os.path.isdir(entry):
+        raise OutputError(f"{raw}: the entry layer path {entry} is a folder")
     used = []
     if input_path is not None:
         used.append(os.path.realpath(os.fspath(input_path)))

@@ -1,0 +1,364 @@
+"""usd.write: a small synthetic groom written, reopened, composed and validated (no mocks)."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+from pxr import Gf, Sdf, Usd, UsdGeom, UsdValidation, Vt
+
+from fertility_usd.errors import OutputError
+from fertility_usd.usd import read, write
+from fertility_usd.usd.stage import open_stage
+
+H, C = 5, 4
+
+
+def _build_input(folder, mirrored=False):
+    path = os.path.join(str(folder), "creature.usda")
+    stage = Usd.Stage.CreateNew(path)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
+    UsdGeom.SetStageMetersPerUnit(stage, 0.01)
+    stage.SetTimeCodesPerSecond(30)
+    stage.SetFramesPerSecond(30)
+    root = UsdGeom.Xform.Define(stage, "/Creature")
+    stage.SetDefaultPrim(root.GetPrim())
+    root.AddTranslateOp().Set(Gf.Vec3d(1, -2, 3))
+    root.AddRotateXYZOp().Set(Gf.Vec3f(20, 30, 40))
+    root.AddScaleOp().Set(Gf.Vec3f(-2 if mirrored else 2, 2, 2))
+    mesh = UsdGeom.Mesh.Define(stage, "/Creature/Skin")
+    mesh.AddTranslateOp().Set(Gf.Vec3d(0, 0, 0.5))
+    mesh.GetPointsAttr().Set([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (2, 0, 0), (2, 1, 0)])
+    mesh.GetFaceVertexCountsAttr().Set([4, 4])
+    mesh.GetFaceVertexIndicesAttr().Set([0, 1, 2, 3, 1, 4, 5, 2])
+    mesh.CreateExtentAttr().Set(UsdGeom.PointBased.ComputeExtent(mesh.GetPointsAttr().Get()))
+    guides = UsdGeom.BasisCurves.Define(stage, "/Creature/Guides")
+    guides.GetPointsAttr().Set([(0, 0, 0), (0, 0, 1), (2, 1, 0), (2, 1, 1), (1, 0, 0), (1, 0, 1)])
+    guides.GetCurveVertexCountsAttr().Set([2, 2, 2])
+    guides.GetTypeAttr().Set("linear")
+    guides.CreateWidthsAttr().Set([0.01])
+    guides.SetWidthsInterpolation(UsdGeom.Tokens.constant)
+    guides.CreateExtentAttr().Set(UsdGeom.Curves.ComputeExtent(guides.GetPointsAttr().Get(),
+                                                               guides.GetWidthsAttr().Get()))
+    stage.Save()
+    return path
+
+
+def _groom(skin, *, widths=None, curve_type="cubic", name="Fur"):
+    rng = np.random.default_rng(7)
+    roots = skin.points[[0, 1, 2, 4, 5]]
+    up = np.array([0.0, 0.0, 1.0])
+    points = roots[:, None, :] + np.linspace(0.0, 0.3, C)[None, :, None] * up + rng.normal(0, 0.01, (H, C, 3))
+    points[:, 0] = roots
+    if widths is None:
+        widths = np.linspace(0.02, 0.002, C)[None, :].repeat(H, 0)
+    weights = rng.random((H, 3))
+    weights /= weights.sum(axis=1, keepdims=True)
+    return write.GroomLayerContent(
+        name=name, skin_path=skin.prim_path, points=points, widths=widths, curve_type=curve_type,
+        guide_indices=rng.integers(0, 3, (H, 3)), guide_weights=weights,
+        surface_face=np.array([0, 0, 0, 1, 1]), surface_triangle=np.array([0, 0, 1, 0, 1]),
+        surface_bary=rng.random((H, 2)) * 0.5, ids=np.array([3, 8, 13, 21, 34]), st=rng.random((H, 2)),
+        style_points=skin.points[[0, 5, 4]], style_triangles=np.array([[0, 2, 1]]),
+        style_guide_index=np.array([0, 1, 2]), skin_cell=np.array([0, 0, 1, 0, 2, 1]),
+        skin_local_to_world=skin.local_to_world, parent_to_world=skin.parent_to_world)
+
+
+@pytest.fixture()
+def setup(tmp_path):
+    in_path = _build_input(tmp_path)
+    stage, input_path = open_stage(in_path)
+    skin = read.read_skin(stage, "/Creature/Skin")
+    return tmp_path, stage, input_path, skin
+
+
+def _write(tmp_path, stage, input_path, grooms, name="creature_fur.usdc", **kw):
+    return write.write_groom_layers(tmp_path / name, input_path, read.stage_metadata(stage), grooms,
+                                    {"parameters": {"density": 100.0, "seed": 1, "method": "geodesic"}},
+                                    input_stage=stage, **kw)
+
+
+def _world(prim, time=Usd.TimeCode.Default()):
+    m = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(time))
+    p = np.asarray(UsdGeom.PointBased(prim).GetPointsAttr().Get(), dtype=np.float64)
+    return p @ m[:3, :3] + m[3, :3]
+
+
+def _no_temp_files(folder):
+    return [f for f in os.listdir(folder) if ".tmp-" in f or f.startswith(".fertility-probe")]
+
+
+def test_written_attributes_types_interpolations_counts(setup):
+    tmp_path, stage, input_path, skin = setup
+    g = _groom(skin)
+    written = _write(tmp_path, stage, input_path, [g])
+    assert written == [str(tmp_path / "creature_fur.usdc"), str(tmp_path / "creature_fur.entry.usda")]
+    layer = Sdf.Layer.FindOrOpen(written[0])
+    fur = layer.GetPrimAtPath("/Creature/Fur")
+    assert fur.specifier == Sdf.SpecifierDef and fur.typeName == "BasisCurves"
+    assert layer.GetPrimAtPath("/Creature").specifier == Sdf.SpecifierOver
+    a = fur.attributes
+    for key, value in (("type", "cubic"), ("basis", "bspline"), ("wrap", "pinned"), ("purpose", "render")):
+        assert a[key].default == value and a[key].variability == Sdf.VariabilityUniform
+    assert a["points"].typeName == Sdf.ValueTypeNames.Point3fArray and len(a["points"].default) == H * C
+    assert list(a["curveVertexCounts"].default) == [C] * H
+    assert a["widths"].typeName == Sdf.ValueTypeNames.FloatArray
+    assert a["widths"].GetInfo("interpolation") == "vertex" and len(a["widths"].default) == H * C
+    assert len(a["extent"].default) == 2
+    expected = {
+        "primvars:fertility:guideIndices": Sdf.ValueTypeNames.Int3Array,
+        "primvars:fertility:guideWeights": Sdf.ValueTypeNames.Float3Array,
+        "primvars:fertility:surfaceFace": Sdf.ValueTypeNames.IntArray,
+        "primvars:fertility:surfaceTriangle": Sdf.ValueTypeNames.IntArray,
+        "primvars:fertility:surfaceBary": Sdf.ValueTypeNames.Float2Array,
+        "primvars:fertility:id": Sdf.ValueTypeNames.IntArray,
+        "primvars:st": Sdf.ValueTypeNames.TexCoord2fArray,
+    }
+    for name, type_name in expected.items():
+        assert a[name].typeName == type_name, name
+        assert a[name].GetInfo("interpolation") == "uniform", name
+        assert len(a[name].default) == H, name
+    assert not any(k.startswith("primvars:widths") for k in a.keys())
+    assert all(s.GetInfo("interpolation") != "varying" for s in a)
+    assert list(a["primvars:fertility:id"].default) == [3, 8, 13, 21, 34]
+    np.testing.assert_allclose(np.asarray(a["primvars:fertility:guideWeights"].default), g.guide_weights, atol=1e-6)
+
+    style = layer.GetPrimAtPath("/Creature/FurStyleMesh")
+    s = style.attributes
+    assert style.typeName == "Mesh"
+    assert s["purpose"].default == "guide" and s["subdivisionScheme"].default == "none"
+    assert list(s["faceVertexCounts"].default) == [3] and list(s["faceVertexIndices"].default) == [0, 2, 1]
+    assert s["primvars:fertility:guideIndex"].GetInfo("interpolation") == "vertex"
+    assert list(s["primvars:fertility:guideIndex"].default) == [0, 1, 2]
+    colors = np.asarray(s["primvars:displayColor"].default)
+    assert s["primvars:displayColor"].typeName == Sdf.ValueTypeNames.Color3fArray
+    assert colors.shape == (3, 3) and len({tuple(c) for c in colors.round(3)}) == 3
+    assert "orientation" not in s  # the parent does not mirror
+
+    over = layer.GetPrimAtPath("/Creature/Skin")
+    assert over.specifier == Sdf.SpecifierOver and over.typeName == ""
+    cell = over.attributes["primvars:fertility:cell"]
+    assert cell.typeName == Sdf.ValueTypeNames.IntArray and cell.GetInfo("interpolation") == "vertex"
+    assert list(cell.default) == [0, 0, 1, 0, 2, 1]
+
+    root = layer.pseudoRoot
+    assert root.GetInfo("upAxis") == "Z" and root.GetInfo("metersPerUnit") == 0.01
+    assert layer.defaultPrim == "Creature" and layer.timeCodesPerSecond == 30
+    info = layer.customLayerData["fertility"]
+    assert info["input"] == "./creature.usda" and info["parameters"]["density"] == 100.0
+    assert info["grooms"]["/Creature/Fur"]["hairs"] == H
+    assert _no_temp_files(tmp_path) == []
+
+
+def test_composed_world_points_match(setup):
+    tmp_path, stage, input_path, skin = setup
+    g = _groom(skin)
+    fur_path, entry_path = _write(tmp_path, stage, input_path, [g])
+    entry = Usd.Stage.Open(entry_path)
+    assert entry.GetRootLayer().subLayerPaths == ["./creature_fur.usdc", "./creature.usda"]
+    assert UsdGeom.GetStageUpAxis(entry) == "Z" and entry.GetTimeCodesPerSecond() == 30
+    fur = entry.GetPrimAtPath("/Creature/Fur")
+    assert fur.IsA(UsdGeom.BasisCurves) and UsdGeom.Imageable(fur).ComputePurpose() == "render"
+    np.testing.assert_allclose(_world(fur), g.points.reshape(-1, 3), atol=1e-5)
+    style = entry.GetPrimAtPath("/Creature/FurStyleMesh")
+    np.testing.assert_allclose(_world(style), g.style_points, atol=1e-5)
+    # the skin is untouched apart from the cell primvar
+    composed_skin = read.read_skin(entry, "/Creature/Skin")
+    np.testing.assert_allclose(composed_skin.points, skin.points)
+    assert UsdGeom.PrimvarsAPI(entry.GetPrimAtPath("/Creature/Skin")).GetPrimvar("fertility:cell").GetInterpolation() == "vertex"
+    # extent covers the curves in their own space
+    ext = np.asarray(UsdGeom.Boundable(fur).GetExtentAttr().Get())
+    local = np.asarray(UsdGeom.PointBased(fur).GetPointsAttr().Get())
+    assert (local >= ext[0] - 1e-6).all() and (local <= ext[1] + 1e-6).all()
+    # our outputs are not offered as inputs when the entry layer is the input
+    assert read.resolve_sources(entry) == ("/Creature/Skin", ["/Creature/Guides"])
+
+
+def test_layer_opens_alone_and_sublayered(setup):
+    tmp_path, stage, input_path, skin = setup
+    g = _groom(skin)
+    fur_path, _ = _write(tmp_path, stage, input_path, [g])
+    alone = Usd.Stage.Open(fur_path)
+    assert alone.GetPrimAtPath("/Creature/Fur").GetTypeName() == "BasisCurves"
+    composed = Usd.Stage.CreateInMemory()
+    composed.GetRootLayer().subLayerPaths = [fur_path, input_path]
+    fur = composed.GetPrimAtPath("/Creature/Fur")
+    np.testing.assert_allclose(_world(fur), g.points.reshape(-1, 3), atol=1e-5)
+    assert composed.GetPrimAtPath("/Creature/Skin").GetTypeName() == "Mesh"
+
+
+def test_validation_reports_no_errors(setup):
+    tmp_path, stage, input_path, skin = setup
+    _, entry_path = _write(tmp_path, stage, input_path, [_groom(skin)])
+    entry = Usd.Stage.Open(entry_path)
+    validators = UsdValidation.ValidationRegistry().GetOrLoadAllValidators()
+    assert len(validators) > 10
+    errors = [e for e in UsdValidation.ValidationContext(validators).Validate(entry)
+              if e.GetType() == UsdValidation.ValidationErrorType.Error]
+    assert errors == [], [(e.GetName(), e.GetMessage()) for e in errors]
+    assert entry.GetCompositionErrors() == []
+
+
+@pytest.mark.parametrize("name", ["fur.usdc", "fur.usda"])
+def test_deterministic_bytes(setup, name):
+    tmp_path, stage, input_path, skin = setup
+    g = _groom(skin)
+    first = [open(p, "rb").read() for p in _write(tmp_path, stage, input_path, [g], name=name)]
+    second = [open(p, "rb").read() for p in _write(tmp_path, stage, input_path, [g], name=name)]
+    assert first == second
+    assert _no_temp_files(tmp_path) == []
+
+
+def test_rewrite_replaces_file_seen_by_open_layers(setup):
+    tmp_path, stage, input_path, skin = setup
+    g = _groom(skin)
+    fur_path, entry_path = _write(tmp_path, stage, input_path, [g])
+    held = Usd.Stage.Open(entry_path)  # keeps both layers open in this process
+    g.points = g.points + np.array([0.0, 0.0, 1.0])
+    g.points[:, 0] -= [0.0, 0.0, 1.0]  # roots stay on the skin
+    _write(tmp_path, stage, input_path, [g])
+    again = Usd.Stage.Open(entry_path)
+    np.testing.assert_allclose(_world(again.GetPrimAtPath("/Creature/Fur")), g.points.reshape(-1, 3), atol=1e-5)
+    assert held  # still usable
+
+
+def test_widths_constant_and_per_hair_and_linear(setup):
+    tmp_path, stage, input_path, skin = setup
+    g = _groom(skin, widths=np.full((H, C), 0.01), curve_type="linear")
+    fur_path, _ = _write(tmp_path, stage, input_path, [g], name="c.usda")
+    layer = Sdf.Layer.FindOrOpen(fur_path)  # keep the layer alive while its specs are used
+    a = layer.GetPrimAtPath("/Creature/Fur").attributes
+    assert a["widths"].GetInfo("interpolation") == "constant" and list(a["widths"].default) == [pytest.approx(0.01)]
+    assert a["type"].default == "linear" and a["basis"].default == "bspline" and a["wrap"].default == "nonperiodic"
+    g2 = _groom(skin, widths=np.linspace(0.01, 0.05, H))
+    fur_path, _ = _write(tmp_path, stage, input_path, [g2], name="d.usda")
+    layer2 = Sdf.Layer.FindOrOpen(fur_path)
+    w = layer2.GetPrimAtPath("/Creature/Fur").attributes["widths"]
+    assert w.GetInfo("interpolation") == "vertex"
+    np.testing.assert_allclose(np.asarray(w.default).reshape(H, C), np.linspace(0.01, 0.05, H)[:, None].repeat(C, 1), rtol=1e-6)
+
+
+def test_two_grooms_on_one_skin_and_dropped_style_points(setup):
+    tmp_path, stage, input_path, skin = setup
+    a = _groom(skin, name="Body")
+    b = _groom(skin, name="Mane")
+    b.style_points = b.style_points.copy()
+    b.style_points = np.vstack([b.style_points, [np.nan, np.nan, np.nan]])  # a dropped guide
+    b.style_guide_index = np.array([0, 1, 2, 3])
+    fur_path, entry_path = _write(tmp_path, stage, input_path, [b, a])
+    entry = Usd.Stage.Open(entry_path)
+    assert entry.GetPrimAtPath("/Creature/Body") and entry.GetPrimAtPath("/Creature/Mane")
+    attrs = entry.GetPrimAtPath("/Creature/Skin").GetAuthoredPropertyNames()
+    assert "primvars:fertility:cell:Body" in attrs and "primvars:fertility:cell:Mane" in attrs
+    mane = UsdGeom.Mesh(entry.GetPrimAtPath("/Creature/ManeStyleMesh"))
+    assert len(mane.GetPointsAttr().Get()) == 3
+    assert list(UsdGeom.PrimvarsAPI(mane).GetPrimvar("fertility:guideIndex").Get()) == [0, 1, 2]
+
+
+def test_mirrored_parent_sets_left_handed_style_mesh(tmp_path):
+    stage, input_path = open_stage(_build_input(tmp_path, mirrored=True))
+    skin = read.read_skin(stage, "/Creature/Skin")
+    g = _groom(skin)
+    _, entry_path = _write(tmp_path, stage, input_path, [g])
+    entry = Usd.Stage.Open(entry_path)
+    np.testing.assert_allclose(_world(entry.GetPrimAtPath("/Creature/Fur")), g.points.reshape(-1, 3), atol=1e-5)
+    assert UsdGeom.Mesh(entry.GetPrimAtPath("/Creature/FurStyleMesh")).GetOrientationAttr().Get() == "leftHanded"
+
+
+def test_parent_to_world_computed_from_input_when_missing(setup):
+    tmp_path, stage, input_path, skin = setup
+    g = _groom(skin)
+    g.parent_to_world = None
+    _, entry_path = write.write_groom_layers(tmp_path / "x.usdc", input_path, read.stage_metadata(stage), g, {})
+    entry = Usd.Stage.Open(entry_path)
+    np.testing.assert_allclose(_world(entry.GetPrimAtPath("/Creature/Fur")), g.points.reshape(-1, 3), atol=1e-5)
+
+
+def test_output_path_refusals(setup):
+    tmp_path, stage, input_path, skin = setup
+    g = _groom(skin)
+    md = read.stage_metadata(stage)
+    before = open(input_path, "rb").read()
+    with pytest.raises(OutputError, match="would overwrite the input"):
+        write.write_groom_layers(input_path, input_path, md, [g], {})
+    with pytest.raises(OutputError, match="would overwrite the input"):
+        write.check_output_path(tmp_path / "sub" / ".." / "creature.usda", input_path)
+    with pytest.raises(OutputError, match=r"output folder .*missing_dir does not exist"):
+        write.check_output_path(tmp_path / "missing_dir" / "fur.usdc", input_path)
+    with pytest.raises(OutputError, match=r"must end in \.usdc or \.usda, found '\.abc'"):
+        write.check_output_path(tmp_path / "fur.abc", input_path)
+    (tmp_path / "dir.usdc").mkdir()
+    with pytest.raises(OutputError, match="is a folder"):
+        write.check_output_path(tmp_path / "dir.usdc", input_path)
+    # a layer the input stage uses (the previous fur layer, when the entry layer is the input)
+    _, entry_path = _write(tmp_path, stage, input_path, [g])
+    entry_stage, entry_input = open_stage(entry_path)
+    with pytest.raises(OutputError, match="a layer the input uses"):
+        write.check_output_path(tmp_path / "creature_fur.usdc", entry_input, stage=entry_stage)
+    assert open(input_path, "rb").read() == before
+    assert _no_temp_files(tmp_path) == []
+
+
+@pytest.mark.skipif(hasattr(os, "geteuid") and os.geteuid() == 0, reason="root ignores folder permissions")
+def test_read_only_folder_refused(setup):
+    tmp_path, stage, input_path, skin = setup
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        with pytest.raises(OutputError, match="is read-only"):
+            write.check_output_path(ro / "fur.usdc", input_path)
+    finally:
+        ro.chmod(0o755)
+
+
+def test_bad_arrays_refused_before_writing(setup):
+    tmp_path, stage, input_path, skin = setup
+    g = _groom(skin)
+    g.points = g.points.copy()
+    g.points[3, 2, 1] = np.nan
+    with pytest.raises(OutputError, match=r"groom 'Fur': points has 1 non-finite hair\(s\), first at hair 3"):
+        _write(tmp_path, stage, input_path, [g])
+    g = _groom(skin)
+    g.guide_indices = g.guide_indices[:-1]
+    with pytest.raises(OutputError, match=r"guide_indices must have shape \(5, 3\), found \(4, 3\)"):
+        _write(tmp_path, stage, input_path, [g])
+    g = _groom(skin)
+    g.ids = np.array([0, 1, 2, 3, 2 ** 40])
+    with pytest.raises(OutputError, match=r"ids does not fit int32 \(row 4\)"):
+        _write(tmp_path, stage, input_path, [g])
+    g = _groom(skin, name="Guides")  # clashes with the input's guide prim
+    with pytest.raises(OutputError, match=r"/Creature/Guides already holds a BasisCurves prim in the input"):
+        _write(tmp_path, stage, input_path, [g])
+    assert not (tmp_path / "creature_fur.usdc").exists()
+    assert _no_temp_files(tmp_path) == []
+
+
+def test_in_memory_input_writes_fur_layer_only(tmp_path):
+    stage = Usd.Stage.CreateInMemory()
+    UsdGeom.Mesh.Define(stage, "/Skin").GetPointsAttr().Set([(0, 0, 0), (1, 0, 0), (0, 1, 0)])
+    skin_prim = UsdGeom.Mesh(stage.GetPrimAtPath("/Skin"))
+    skin_prim.GetFaceVertexCountsAttr().Set([3])
+    skin_prim.GetFaceVertexIndicesAttr().Set([0, 1, 2])
+    s, input_path = open_stage(stage)
+    skin = read.read_skin(s, "/Skin")
+    g = write.GroomLayerContent(
+        name="Fur", skin_path="/Skin", points=np.array([[[0.2, 0.2, 0], [0.2, 0.2, 1]]]), widths=np.array([0.1]),
+        guide_indices=np.zeros((1, 3), int), guide_weights=np.array([[1.0, 0, 0]]), surface_face=np.zeros(1, int),
+        surface_triangle=np.zeros(1, int), surface_bary=np.array([[0.2, 0.2]]), ids=np.zeros(1, int),
+        style_points=skin.points[:1], style_triangles=np.zeros((0, 3), int), style_guide_index=np.zeros(1, int),
+        skin_cell=np.zeros(3, int), parent_to_world=skin.parent_to_world)
+    written = write.write_groom_layers(tmp_path / "f.usda", input_path, read.stage_metadata(s), [g], {})
+    assert written == [str(tmp_path / "f.usda")]
+    layer = Sdf.Layer.FindOrOpen(written[0])
+    assert layer.GetPrimAtPath("/Fur") and layer.defaultPrim == "Skin"
+
+
+def test_guide_colors_distinct_and_deterministic():
+    c = write.guide_colors(np.arange(50))
+    assert c.shape == (50, 3) and c.dtype == np.float32
+    assert ((c >= 0) & (c <= 1)).all()
+    assert np.array_equal(c, write.guide_colors(np.arange(50)))
+    d = np.linalg.norm(c[1:] - c[:-1], axis=1)
+    assert d.min() > 0.1  # neighbouring guide numbers get clearly different colours
