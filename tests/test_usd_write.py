@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 import pytest
-from pxr import Gf, Sdf, Usd, UsdGeom, UsdValidation, Vt
+from pxr import Gf, Sdf, Usd, UsdGeom, UsdValidation
 
 from fertility_usd.errors import OutputError
 from fertility_usd.usd import read, write

@@ -49,10 +49,12 @@ loads, but the fur shows where it is composed over the input (open the entry lay
 Layer metadata: ``upAxis``, ``metersPerUnit``, ``defaultPrim``, ``timeCodesPerSecond``,
 ``framesPerSecond`` (and ``startTimeCode`` / ``endTimeCode`` when the input has them), copied
 from the input (an input without ``defaultPrim`` gets the top prim above the first skin, so
-the entry layer can be referenced without a prim path); ``customLayerData["fertility"]`` holds the provenance: ``toolVersion``,
-``input`` (the input path relative to the layer), ``parameters`` and whatever else the caller
-passes, plus ``grooms`` (per groom: skin path, hair count, points per curve). No timestamps:
-the same input and parameters give the same bytes.
+the entry layer can be referenced without a prim path). ``customLayerData["fertility"]``
+holds the provenance: ``toolVersion``, ``input`` (the input path relative to the layer),
+``parameters`` and whatever else the caller passes (scalars as is, lists as JSON text), plus
+``grooms`` (per fur prim: skin path, hair count, points per curve, curve type, style points).
+No timestamps, sorted keys, prims authored in path order: the same input and parameters give
+the same bytes.
 
 ``<stem>.entry.usda`` beside it: the **entry layer**, the file to open in usdview or to
 reference. ``subLayers = [@./<fur layer>@, @<input, relative when possible>@]`` (fur
@@ -73,7 +75,7 @@ import json
 import os
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from pxr import Sdf, UsdGeom, Vt
@@ -221,7 +223,8 @@ def _finite(groom, field_name, a, unit="hair"):
         return  # fast path: a NaN or inf anywhere makes the sum non-finite
     bad = ~np.isfinite(a.reshape(a.shape[0], -1)).all(axis=1) if a.shape[0] else np.zeros(0, bool)
     if bad.any():
-        _fail(groom, f"{field_name} has {int(bad.sum())} non-finite {unit}(s), first at {unit} {int(np.flatnonzero(bad)[0])}")
+        first = int(np.flatnonzero(bad)[0])
+        _fail(groom, f"{field_name} has {int(bad.sum())} non-finite {unit}(s), first at {unit} {first}")
 
 
 def _shaped(groom, field_name, value, shape, dtype):
@@ -663,7 +666,8 @@ def _export_checked(layer, tmp: str, target: str, must_have) -> None:
     try:
         check = Sdf.Layer.FindOrOpen(tmp)
     except Exception as exc:  # noqa: BLE001
-        raise OutputError(f"{target}: the layer written does not load back ({str(exc).strip().splitlines()[-1]})") from None
+        why = str(exc).strip().splitlines()[-1]
+        raise OutputError(f"{target}: the layer written does not load back ({why})") from None
     if check is None:
         raise OutputError(f"{target}: the layer written does not load back")
     for path in must_have:
