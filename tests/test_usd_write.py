@@ -362,3 +362,21 @@ def test_guide_colors_distinct_and_deterministic():
     assert np.array_equal(c, write.guide_colors(np.arange(50)))
     d = np.linalg.norm(c[1:] - c[:-1], axis=1)
     assert d.min() > 0.1  # neighbouring guide numbers get clearly different colours
+
+
+def test_guide_count_written_and_fertility_validators_pass(setup):
+    from fertility_usd.usd import validators
+
+    tmp_path, stage, input_path, skin = setup
+    g = _groom(skin)
+    g.guide_count = 3
+    fur_path, entry_path = _write(tmp_path, stage, input_path, [g])
+    layer = Sdf.Layer.FindOrOpen(fur_path)
+    assert layer.GetPrimAtPath("/Creature/Fur").customData["fertility"]["guideCount"] == 3
+    entry = Usd.Stage.Open(entry_path)
+    assert entry.GetPrimAtPath("/Creature/Fur").GetCustomDataByKey("fertility:guideCount") == 3
+    issues = validators.errors_in(validators.validate_stage(entry))
+    assert issues == []
+    g.guide_count = 2
+    with pytest.raises(OutputError, match="guide_indices use guide 2, but guide_count is 2"):
+        _write(tmp_path, stage, input_path, [g], name="other.usdc")

@@ -20,6 +20,8 @@ over the input asset (it does not sublayer the input itself). For each groom, wi
       (one per point), or ``"constant"`` (one value) when all widths are equal.
       Nothing is ever ``varying``.
     - ``float3[] extent`` (``UsdGeom.Curves.ComputeExtent``), ``uniform token purpose = "render"``.
+    - ``customData = {"fertility": {"guideCount": G}}`` (key path ``fertility:guideCount``)
+      when the guide count is given: the GuideIndices validator checks every index against it.
     - per-hair primvars, one element per curve, all ``interpolation = "uniform"``:
       ``int3[] primvars:fertility:guideIndices`` (global guide numbers: guide prims in the order
       given, then curve order), ``float3[] primvars:fertility:guideWeights`` (rows sum to 1),
@@ -118,6 +120,7 @@ class GroomLayerContent:
     style_cell_colors: np.ndarray | None = None   # (G, 3) float in [0, 1]
     skin_local_to_world: np.ndarray | None = None  # (4, 4) for the record; not needed to write
     parent_to_world: np.ndarray | None = None     # (4, 4) see above
+    guide_count: int | None = None  # number of guides (global numbering); written for validators
 
     @property
     def fur_path(self) -> str:
@@ -291,6 +294,8 @@ def _check(g: GroomLayerContent):
         colors = _shaped(name, "style_cell_colors", g.style_cell_colors, (n_style, 3), np.float32)
         _finite(name, "style_cell_colors", colors, unit="point")
     cell = _shaped(name, "skin_cell", g.skin_cell, (None,), np.int32)
+    if g.guide_count is not None and h and int(g.guide_count) <= int(gi.max()):
+        _fail(name, f"guide_indices use guide {int(gi.max())}, but guide_count is {int(g.guide_count)}")
     for key, m in (("parent_to_world", g.parent_to_world), ("skin_local_to_world", g.skin_local_to_world)):
         if m is not None:
             m = np.asarray(m, dtype=np.float64)
@@ -411,6 +416,7 @@ def _prepare(g: GroomLayerContent, arrays: dict, parent_to_world: np.ndarray, ce
         style_left_handed=bool(np.linalg.det(m[:3, :3]) < 0),
         cell=_ints(arrays["cell"]), cell_name=cell_name,
         hairs=int(h), points_per_curve=int(c), style_points_count=int(len(sp)),
+        guide_count=None if g.guide_count is None else int(g.guide_count),
     )
     return out
 
@@ -420,6 +426,8 @@ def _author_groom(layer, v: dict):
     fur = Sdf.CreatePrimInLayer(layer, v["fur_path"])
     fur.specifier = Sdf.SpecifierDef
     fur.typeName = "BasisCurves"
+    if v["guide_count"] is not None:
+        fur.customData = {"fertility": {"guideCount": int(v["guide_count"])}}  # key path fertility:guideCount
     cubic = v["curve_type"] == "cubic"
     _attr(fur, "basis", T.Token, UsdGeom.Tokens.bspline, uniform=True)
     _attr(fur, "curveVertexCounts", T.IntArray, v["counts"])
