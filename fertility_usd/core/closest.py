@@ -95,13 +95,14 @@ def closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndar
 
 
 def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: np.ndarray, *,
-                           candidates: int = 16, chunk: int = 65536):
+                           near_points: int = 8, chunk: int = 16384):
     """Closest point on a triangle mesh for every query point.
 
-    Candidates are the triangles around the ``candidates`` nearest mesh points plus the
-    triangles with the nearest centroids, then an exact test picks the closest of them. It is
-    exact whenever the closest triangle is among those, which holds for the meshes a groom
-    uses (queries near the surface); far-away queries may get a near-closest triangle.
+    Candidates are the triangles around the ``near_points`` mesh points nearest to the query,
+    then an exact test picks the closest of them. That is exact whenever the closest triangle
+    touches one of those points, which holds for queries near a reasonably even surface (guide
+    roots, fur roots); a query far off a mesh of very long, thin triangles may get a
+    near-closest triangle. One k-d tree over the points is all the set-up it needs.
 
     Returns
     -------
@@ -118,36 +119,29 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
     out_d2 = np.full(nq, np.inf)
     if nq == 0:
         return out_tri, out_bary, np.sqrt(out_d2)
-    a = points[triangles[:, 0]]
-    b = points[triangles[:, 1]]
-    c = points[triangles[:, 2]]
-    centroid_tree = cKDTree((a + b + c) / 3.0)
-    # triangles around each point, as CSR (point -> incident triangles)
-    corner_tri = np.repeat(np.arange(triangles.shape[0]), 3)
-    order = np.argsort(triangles.ravel(), kind="stable")
-    incident = corner_tri[order]
-    ptr = np.searchsorted(triangles.ravel()[order], np.arange(points.shape[0] + 1))
-    point_tree = cKDTree(points)
-    k_pts = int(min(4, points.shape[0]))
-    k_cen = int(min(candidates, triangles.shape[0]))
+    # point -> incident triangles, as CSR
+    corners = triangles.ravel()
+    order = np.argsort(corners, kind="stable")
+    incident = order // 3
+    ptr = np.searchsorted(corners[order], np.arange(points.shape[0] + 1))
+    used_points = np.flatnonzero(np.diff(ptr) > 0)
+    tree = cKDTree(points[used_points], balanced_tree=False, compact_nodes=False)
+    k = int(min(near_points, used_points.size))
     for s in range(0, nq, chunk):
         q = queries[s:s + chunk]
         m = q.shape[0]
-        _, near_pts = point_tree.query(q, k=k_pts)
-        _, near_cen = centroid_tree.query(q, k=k_cen)
-        near_pts = near_pts.reshape(m, -1)
-        near_cen = near_cen.reshape(m, -1)
-        starts = ptr[near_pts.ravel()]
-        counts = ptr[near_pts.ravel() + 1] - starts
-        owner = np.repeat(np.repeat(np.arange(m), k_pts), counts)
-        flat = incident[np.repeat(starts - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())]
-        cand_q = np.concatenate([np.repeat(np.arange(m), k_cen), owner])
-        cand_t = np.concatenate([near_cen.ravel(), flat])
-        bary, d2 = closest_on_triangles(q[cand_q], a[cand_t], b[cand_t], c[cand_t])
-        order = np.lexsort((d2, cand_q))
-        first = order[np.concatenate(([True], cand_q[order][1:] != cand_q[order][:-1]))]
-        rows = cand_q[first] + s
-        out_tri[rows] = cand_t[first]
+        _, near = tree.query(q, k=k)
+        near = used_points[near.reshape(m, k)].ravel()
+        starts = ptr[near]
+        counts = ptr[near + 1] - starts
+        owner = np.repeat(np.repeat(np.arange(m), k), counts)
+        cand = incident[np.repeat(starts - np.cumsum(counts) + counts, counts) + np.arange(int(counts.sum()))]
+        a, b, c = points[triangles[cand, 0]], points[triangles[cand, 1]], points[triangles[cand, 2]]
+        bary, d2 = closest_on_triangles(q[owner], a, b, c)
+        best = np.lexsort((cand, d2, owner))
+        first = best[np.concatenate(([True], owner[best][1:] != owner[best][:-1]))]
+        rows = owner[first] + s
+        out_tri[rows] = cand[first]
         out_bary[rows] = bary[first]
         out_d2[rows] = d2[first]
     return out_tri, out_bary, np.sqrt(out_d2)

@@ -69,35 +69,35 @@ def straighten_borders(graph: csr_matrix, points: np.ndarray, seed_points: np.nd
     """
     label = label.copy()
     dist = dist.copy()
-    rows = np.repeat(np.arange(graph.shape[0], dtype=np.int64), np.diff(graph.indptr))
-    cols = graph.indices.astype(np.int64)
-    weight = graph.data
+    indptr = graph.indptr.astype(np.int64)
+    cols_all = graph.indices.astype(np.int64)
+    weight_all = graph.data
+    n = label.shape[0]
 
     def estimate(vertex, cell, path):
         straight = np.linalg.norm(points[vertex] - seed_points[cell], axis=1)
         return np.where(path <= max_stretch * straight, straight, path)
 
     reached = label >= 0
-    own = np.full(label.shape[0], np.inf)
+    own = np.full(n, np.inf)
     own[reached] = estimate(np.flatnonzero(reached), label[reached], dist[reached])
+    # round 1 looks at every edge; later rounds only at edges leaving vertices that changed
+    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
+    e = np.arange(rows.size)
     changed_total = 0
-    active = np.ones(rows.shape[0], bool)
     for _ in range(max_rounds):
-        lu = label[rows]
-        lv = label[cols]
-        cross = active & (lu != lv) & (lu >= 0) & (lv >= 0)
-        e = np.flatnonzero(cross)
+        u, v = rows[e], cols_all[e]
+        lu, lv = label[u], label[v]
+        keep = (lu != lv) & (lu >= 0) & (lv >= 0)
+        e, u, v, cand = e[keep], u[keep], v[keep], lu[keep]
         if e.size == 0:
             break
-        u, v = rows[e], cols[e]
-        cand = lu[e]
-        path = dist[u] + weight[e]
+        path = dist[u] + weight_all[e]
         est = estimate(v, cand, path)
         better = est < own[v] * (1.0 - 1e-9)
         if not better.any():
             break
-        e, u, v, cand, path, est = e[better], u[better], v[better], cand[better], path[better], est[better]
-        # best candidate per vertex
+        u, v, cand, path, est = u[better], v[better], cand[better], path[better], est[better]
         order = np.lexsort((est, v))
         first = order[np.concatenate(([True], v[order][1:] != v[order][:-1]))]
         v_new = v[first]
@@ -105,8 +105,8 @@ def straighten_borders(graph: csr_matrix, points: np.ndarray, seed_points: np.nd
         own[v_new] = est[first]
         dist[v_new] = path[first]
         changed_total += int(v_new.size)
-        # only edges touching changed vertices can change next round
-        touched = np.zeros(label.shape[0], bool)
-        touched[v_new] = True
-        active = touched[rows] | touched[cols]
+        # edges leaving the changed vertices (their neighbours may now prefer the new cell)
+        start = indptr[v_new]
+        count = indptr[v_new + 1] - start
+        e = np.repeat(start - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
     return label, changed_total

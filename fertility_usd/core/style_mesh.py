@@ -20,6 +20,8 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import Delaunay, cKDTree
 
 from fertility_usd.core import closest, geodesic, graph, refine
@@ -169,6 +171,28 @@ def _prepare_roots(skin: Skin, roots: np.ndarray, far_tolerance: float, duplicat
     return snapped, tri, bary, dropped
 
 
+def _islands_without_guides(csr, label, ref) -> list:
+    """Islands that no guide reached: ``[{"component", "points", "first_point"}]``.
+
+    Only the unreached part of the skin is searched (normally empty), and stray points that
+    belong to no triangle are not skin.
+    """
+    lost = np.flatnonzero(label[: ref.n_original_points] < 0)
+    if lost.size == 0:
+        return []
+    in_face = np.zeros(label.shape[0], bool)
+    in_face[ref.triangles.ravel()] = True
+    lost = lost[in_face[lost]]
+    if lost.size == 0:
+        return []
+    n_sub, sub = connected_components(csr[lost][:, lost], directed=False)
+    out = []
+    for c in range(n_sub):
+        members = lost[sub == c]
+        out.append({"component": int(c), "points": int(members.size), "first_point": int(members[0])})
+    return out
+
+
 def _guide_spacing(roots, used, skin, k=3):
     """``(G,)`` local guide spacing: distance to the k-th nearest other used root (NaN if unused).
 
@@ -244,19 +268,7 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
 
     t = time.perf_counter()
     cell = np.where(label >= 0, guide_of_seed[np.maximum(label, 0)], -1)
-    n_comp, comp = graph.components(csr)
-    comp_has_guide = np.zeros(n_comp, bool)
-    comp_has_guide[comp[seeds]] = True
-    islands = []
-    # only islands that carry faces matter (stray points are not skin)
-    has_face = np.zeros(n_comp, bool)
-    has_face[comp[ref.triangles[:, 0]]] = True
-    for c in np.flatnonzero(~comp_has_guide & has_face):
-        members = np.flatnonzero(comp[: ref.n_original_points] == c)
-        islands.append({"component": int(c), "points": int(members.size),
-                        "first_point": int(members[0]) if members.size else -1})
-    guides_per_comp = np.bincount(comp[seeds], minlength=n_comp)
-
+    islands = _islands_without_guides(csr, label, ref)
     tc = cell[ref.triangles]
     three = (tc[:, 0] != tc[:, 1]) & (tc[:, 1] != tc[:, 2]) & (tc[:, 0] != tc[:, 2]) & (tc >= 0).all(axis=1)
     style_tris = _canonical_triangles(tc[three])
@@ -273,6 +285,11 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     in_tri[style_tris.ravel()] = True
     lone = np.flatnonzero(used & ~touched)
     prims, ptr, ring = _search_tables(g, style_tris, loose, lone)
+    # cells of one island always share borders, so islands with guides are the components of
+    # the style edge graph: no pass over the whole skin graph needed
+    style_graph = coo_matrix((np.ones(style_edges.shape[0]), (style_edges[:, 0], style_edges[:, 1])), shape=(g, g))
+    _, guide_island = connected_components(style_graph, directed=False)
+    n_comp = int(np.unique(guide_island[used]).size) + len(islands)
 
     # cells seen by each ORIGINAL skin triangle: its corners, plus roots inserted inside it
     tri_cells = cell[skin.triangles]
@@ -290,7 +307,7 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
         "inserted_roots": int(extra_rows.size),
         "border_vertices_moved": int(changed),
         "guides_without_triangles": int((used & ~in_tri).sum()),
-        "guides_alone_on_island": [int(x) for x in guide_of_seed[guides_per_comp[comp[seeds]] == 1]],
+        "guides_alone_on_island": [int(x) for x in lone],
         "degenerate_triangles": int((skin.triangle_areas() <= 0).sum()),
         "skipped_faces": int(skin.skipped_faces.size),
     }

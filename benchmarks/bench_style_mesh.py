@@ -1,0 +1,109 @@
+"""Style mesh build time against the bare minimum, accuracy of the colouring, and weights speed.
+
+Run: ``python benchmarks/bench_style_mesh.py [--n 289] [--guides 5000] [--queries 1000000]``
+(n=289 gives ~1M triangles). Prints tables; nothing is asserted here.
+
+"Bare minimum" is what any geodesic style mesh must do at least: a CSR edge graph built from
+the triangles (the fastest way we know: packed int64 keys sorted, no COO conversion) and one
+multi-source ``scipy.sparse.csgraph.dijkstra(min_only=True)`` from the guide vertices.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import Delaunay, cKDTree
+
+sys.path.insert(0, os.path.dirname(__file__))
+from common import cube_sphere, fibonacci_sphere  # noqa: E402
+
+from fertility_usd.core import graph  # noqa: E402
+from fertility_usd.core.skin import triangulate  # noqa: E402
+from fertility_usd.core.style_mesh import build_style_mesh  # noqa: E402
+from fertility_usd.core.weights import interpolation_weights  # noqa: E402
+
+
+def best_of(fn, repeat):
+    best, out = np.inf, None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t)
+    return best, out
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--n", type=int, default=289)
+    ap.add_argument("--guides", type=int, default=5000)
+    ap.add_argument("--queries", type=int, default=1_000_000)
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+
+    P, T = cube_sphere(args.n)
+    skin = triangulate(P, np.full(len(T), 3), T.ravel(), name="/Sphere")
+    roots = fibonacci_sphere(args.guides)
+    print(f"skin: {skin.n_points} points, {skin.n_triangles} triangles; guides: {args.guides}")
+
+    # bare minimum: CSR edge graph from the triangles + one multi-source Dijkstra
+    _, seeds = cKDTree(P).query(roots)
+    seeds = np.unique(seeds)
+
+    def bare():
+        csr = graph.edge_graph(P, graph.unique_edges(T, len(P)))
+        return dijkstra(csr, directed=False, indices=seeds, min_only=True, return_predecessors=True)
+
+    t_bare, _ = best_of(bare, args.repeat)
+    rows = [("bare minimum (CSR graph + 1 Dijkstra)", t_bare, None)]
+    styles = {}
+    for label, kw in [("style mesh, plain edges", dict(straighten=False)),
+                      ("style mesh, straightened borders (default)", dict()),
+                      ("style mesh, opposite-vertex edges", dict(straighten=False, opposite_edges=True))]:
+        t, style = best_of(lambda: build_style_mesh(skin, roots, **kw), args.repeat)
+        styles[label] = style
+        rows.append((label, t, style.timings))
+    print()
+    print(f"{'build':46s} {'seconds':>8s} {'x bare':>7s}   stages")
+    for label, t, stages in rows:
+        st = "" if stages is None else "  ".join(f"{k}={v:.3f}" for k, v in stages.items() if k != "total")
+        print(f"{label:46s} {t:8.3f} {t / t_bare:7.2f}   {st}")
+
+    # colouring accuracy on a flat irregular sheet (exact answer: Voronoi of the roots)
+    rng = np.random.default_rng(1)
+    m = 400
+    g = np.stack(np.meshgrid(np.linspace(0, 1, m), np.linspace(0, 1, m)), -1).reshape(-1, 2)
+    inner = ((g > 0) & (g < 1)).all(1)
+    g[inner] += rng.uniform(-0.3, 0.3, (int(inner.sum()), 2)) / (m - 1)
+    tri = Delaunay(g).simplices
+    sheet = triangulate(np.c_[g, np.zeros(len(g))], np.full(len(tri), 3), tri.ravel())
+    sroots = np.c_[rng.random((2000, 2)), np.zeros(2000)]
+    _, exact = cKDTree(sroots).query(sheet.points)
+    print()
+    print(f"flat sheet {sheet.n_triangles} triangles, 2000 random guides: vertices labelled like the exact Voronoi")
+    for label, kw in [("plain edges", dict(straighten=False)), ("straightened borders (default)", dict()),
+                      ("opposite-vertex edges", dict(straighten=False, opposite_edges=True)),
+                      ("both", dict(opposite_edges=True))]:
+        t = time.perf_counter()
+        s = build_style_mesh(sheet, sroots, **kw)
+        dt = time.perf_counter() - t
+        print(f"  {label:34s} {100 * (s.vertex_cell == exact).mean():6.2f} %   build {dt:.3f} s")
+
+    # weights
+    style = styles["style mesh, straightened borders (default)"]
+    area = skin.triangle_areas()
+    qt = rng.choice(skin.n_triangles, args.queries, p=area / area.sum())
+    qb = rng.dirichlet([1, 1, 1], args.queries)
+    t_w, (gi, gw) = best_of(lambda: interpolation_weights(style, skin, qt, qb), args.repeat)
+    t_w1, _ = best_of(lambda: interpolation_weights(style, skin, qt, qb, threads=1), 1)
+    print()
+    print(f"weights for {args.queries} query points: {t_w:.3f} s ({os.cpu_count()} threads), "
+          f"{t_w1:.3f} s (1 thread); min weight {gw.min():.2e}, max |sum-1| {np.abs(gw.sum(1) - 1).max():.1e}")
+
+
+if __name__ == "__main__":
+    main()
