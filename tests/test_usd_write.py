@@ -380,3 +380,32 @@ def test_guide_count_written_and_fertility_validators_pass(setup):
     g.guide_count = 2
     with pytest.raises(OutputError, match="guide_indices use guide 2, but guide_count is 2"):
         _write(tmp_path, stage, input_path, [g], name="other.usdc")
+
+
+@pytest.mark.slow
+def test_one_million_curves_write_fast(tmp_path):
+    """1M hairs x 6 points as .usdc: well under 2 s (best of three, the machine may be busy)."""
+    import time
+
+    hairs, cpc, n_guides = 1_000_000, 6, 5000
+    rng = np.random.default_rng(0)
+    roots = rng.random((hairs, 3))
+    points = roots[:, None, :] + np.linspace(0, 0.1, cpc)[None, :, None] * np.array([0, 0, 1.0])
+    g = write.GroomLayerContent(
+        name="Fur", skin_path="/Creature/Skin", points=points,
+        widths=np.broadcast_to(np.linspace(0.01, 0.001, cpc), (hairs, cpc)),
+        guide_indices=rng.integers(0, n_guides, (hairs, 3)), guide_weights=rng.random((hairs, 3)),
+        surface_face=np.sort(rng.integers(0, 500_000, hairs)), surface_triangle=rng.integers(0, 2, hairs),
+        surface_bary=rng.random((hairs, 2)) * 0.5, ids=np.arange(hairs), st=rng.random((hairs, 2)),
+        style_points=rng.random((n_guides, 3)), style_triangles=rng.integers(0, n_guides, (2 * n_guides, 3)),
+        style_guide_index=np.arange(n_guides), skin_cell=np.repeat(np.arange(n_guides), 100),
+        parent_to_world=np.array([[0, 2.0, 0, 0], [-2, 0, 0, 0], [0, 0, 2, 0], [1, 2, 3, 1]]))
+    input_path = tmp_path / "in.usda"
+    input_path.write_text("#usda 1.0\n")
+    best = float("inf")
+    for _ in range(3):
+        timings = {}
+        write.write_groom_layers(tmp_path / "fur.usdc", input_path, {"up_axis": "Z"}, [g], {}, timings=timings)
+        best = min(best, timings["total"])
+    print(f"1M curves x {cpc} points -> .usdc: best {best:.2f} s ({timings})")
+    assert best < 2.0
