@@ -266,11 +266,11 @@ def test_curl_radius_and_turns_measured(radius, frequency):
     np.testing.assert_allclose(off[..., 2], 0.0, atol=1e-12)
     u = np.linspace(0, 1, C)
     r = np.linalg.norm(off, axis=2)
-    np.testing.assert_allclose(r[:, u >= 0.1], radius, rtol=1e-9)
+    np.testing.assert_allclose(r[:, u >= 0.1], radius, rtol=1e-6)   # float32 angles
     assert (r[:, u < 0.1] < radius).all()
     ang = np.unwrap(np.arctan2(off[:, u >= 0.1, 1], off[:, u >= 0.1, 0]), axis=1)
     turns = np.abs(ang[:, -1] - ang[:, 0]) / (2 * np.pi)
-    np.testing.assert_allclose(turns, frequency * (1 - u[u >= 0.1][0]), rtol=1e-6)
+    np.testing.assert_allclose(turns, frequency * (1 - u[u >= 0.1][0]), rtol=1e-5)
 
 
 def test_curl_phase_zero_winds_in_step():
@@ -287,7 +287,7 @@ def test_curl_on_a_bent_path_keeps_radius():
     out = run("Curl", fur, GroomContext(SPHERE), {"radius": 0.01, "frequency": 3.0})
     d = np.linalg.norm(out.points - fur.points, axis=2)
     s = dense_arc(fur.points)
-    np.testing.assert_allclose(d[s / s[:, -1:] >= 0.1], 0.01, rtol=1e-9)
+    np.testing.assert_allclose(d[s / s[:, -1:] >= 0.1], 0.01, rtol=1e-6)
 
 
 # ---------------------------------------------------------------------- Frizz

@@ -28,44 +28,57 @@ from fertility_usd.gops.registry import Param, register
 RAMP = 0.1
 
 
-def _normalise(v, fallback=None):
-    n = np.sqrt(np.einsum("...i,...i->...", v, v))[..., None]
-    if fallback is not None:
-        bad = n[..., 0] < 1e-300
-        if bad.any():
-            v = v.copy()
-            v[bad] = fallback[bad] if np.ndim(fallback) == v.ndim else fallback
-            n = np.sqrt(np.einsum("...i,...i->...", v, v))[..., None]
-    return np.divide(v, n, out=np.zeros_like(v), where=n > 0)
+def _normalise_cm(v):
+    """Normalise component-major vectors ``v (3, ...)`` in place; returns their old lengths."""
+    n = v[0] * v[0]
+    n += v[1] * v[1]
+    n += v[2] * v[2]
+    np.sqrt(n, out=n)
+    inv = np.divide(1.0, n, out=np.zeros_like(n), where=n > 1e-300)
+    v *= inv
+    return n
 
 
-def transport_frames(p, root_normal):
-    """Unit tangents ``T`` and parallel-transported normals ``N``, each ``(n, C, 3)``."""
-    n, C, _ = p.shape
-    T = np.empty_like(p)
-    T[:, 1:-1] = p[:, 2:] - p[:, :-2]
-    T[:, 0] = p[:, 1] - p[:, 0]
-    T[:, -1] = p[:, -1] - p[:, -2]
-    T = _normalise(T, np.repeat(root_normal[:, None, :], C, axis=1))
+def transport_frames(P, root_normal):
+    """Tangents and parallel-transported normals of component-major curves ``P (3, C, n)``.
+
+    Returns unit ``T (3, C, n)`` (central differences, one-sided at the ends; a zero tangent
+    falls back to the root normal ``(n, 3)``) and unit ``N (3, C, n)`` perpendicular to ``T``.
+    Component-major layout keeps every step a contiguous ``(n,)`` expression.
+    """
+    _, C, n = P.shape
+    T = np.empty_like(P)
+    np.subtract(P[:, 2:], P[:, :-2], out=T[:, 1:-1])
+    np.subtract(P[:, 1], P[:, 0], out=T[:, 0])
+    np.subtract(P[:, -1], P[:, -2], out=T[:, -1])
+    length = _normalise_cm(T)
+    bad = length <= 1e-300
+    if bad.any():
+        c, r = np.nonzero(bad)
+        T[:, c, r] = root_normal[r].T
     t0 = T[:, 0]
-    ref = np.zeros((n, 3))
-    near_x = np.abs(t0[:, 0]) > 0.9
-    ref[~near_x, 0] = 1.0
-    ref[near_x, 1] = 1.0
-    N = np.empty_like(p)
-    cur = ref - np.einsum("ij,ij->i", ref, t0)[:, None] * t0
-    cur = _normalise(cur)
-    N[:, 0] = cur
-    for i in range(1, C):  # along the hair (C steps), every hair at once
+    near_x = np.abs(t0[0]) > 0.9
+    cur = np.zeros((3, n))
+    cur[0] = ~near_x
+    cur[1] = near_x
+    N = np.empty_like(P)
+    cur = cur - np.einsum("kn,kn->n", cur, t0) * t0
+    tmp = np.empty((3, n))
+    for i in range(C):  # along the hair (C steps), every hair at once: project, no normalising
         ti = T[:, i]
-        cur = cur - np.einsum("ij,ij->i", cur, ti)[:, None] * ti
-        nn = np.sqrt(np.einsum("ij,ij->i", cur, cur))
-        bad = nn < 1e-12   # tangent flipped onto the previous normal: keep the last good one
-        if bad.any():
-            cur[bad] = N[bad, i - 1]
-            nn[bad] = 1.0
-        cur = cur / nn[:, None]
-        N[:, i] = cur
+        np.multiply(ti, np.einsum("kn,kn->n", cur, ti), out=tmp)
+        np.subtract(cur, tmp, out=N[:, i])
+        cur = N[:, i]
+    length = _normalise_cm(N)      # projections only shrink N (by cos of each turn): rescale once
+    bad = length < 1e-9            # a kink of ~90 degrees or more: rebuild from the tangent there
+    if bad.any():
+        c, r = np.nonzero(bad)
+        t = T[:, c, r]
+        alt = np.where(np.abs(t[0]) > 0.9, 0.0, 1.0)
+        ref = np.stack([alt, 1.0 - alt, np.zeros_like(alt)])
+        ref -= np.einsum("kn,kn->n", ref, t) * t
+        _normalise_cm(ref)
+        N[:, c, r] = ref
     return T, N
 
 
@@ -75,27 +88,43 @@ def transport_frames(p, root_normal):
     Param("random_phase", 1.0, (0.0, 1.0), "share of a random per-hair phase offset (0: in step)"),
 ], doc=__doc__)
 def curl(fur, ctx, radius=0.05, frequency=2.0, random_phase=1.0):
-    H = fur.count
+    H, C = fur.count, fur.points_per_curve
     out = output_points(fur, ctx)
-    phase = (2.0 * np.pi) * np.asarray(random_phase, np.float64) * ctx.random("Curl", fur.ids)
+    phase = ((2.0 * np.pi) * np.asarray(random_phase, np.float64)
+             * ctx.random("Curl", fur.ids)).astype(np.float32)
+    two_pi_f = 2.0 * np.pi * np.broadcast_to(np.asarray(frequency, np.float64), (H,))
+    rad = np.broadcast_to(np.asarray(radius, np.float64), (H,))
     for a, b in chunks(H):
         p = fur.points[a:b]
-        T, N = transport_frames(p, fur.root_normal[a:b])
-        B = np.cross(T, N)
-        s = dense_arc(p)
-        L = s[:, -1:]
-        u = np.divide(s, L, out=np.zeros_like(s), where=L > 0)
-        th = u * (2.0 * np.pi * rows_of(frequency, a, b))
-        th += phase[a:b, None]
-        r = np.clip(u * (1.0 / RAMP), 0.0, 1.0)
-        r = r * r * (3.0 - 2.0 * r) * rows_of(radius, a, b)
-        c = np.cos(th)
-        c *= r
-        sn = np.sin(th)
-        sn *= r
-        N *= c[..., None]
-        B *= sn[..., None]
-        N += B
-        N += p
-        out[a:b] = N
+        P = np.ascontiguousarray(p.transpose(2, 1, 0))            # (3, C, n)
+        T, N = transport_frames(P, fur.root_normal[a:b])
+        # normalised arc length u (C, n)
+        seg = P[:, 1:] - P[:, :-1]
+        seg *= seg
+        u = np.empty((C, b - a))
+        u[0] = 0.0
+        np.add(seg[0], seg[1], out=u[1:])
+        u[1:] += seg[2]
+        np.sqrt(u[1:], out=u[1:])
+        np.cumsum(u[1:], axis=0, out=u[1:])
+        L = u[-1].copy()
+        u *= np.divide(1.0, L, out=np.zeros_like(L), where=L > 0)
+        # angle in float32: ~1e-6 rad error is far below anything visible, and trig is 10x faster
+        th = (u * two_pi_f[a:b]).astype(np.float32)
+        th += phase[a:b]
+        c = np.cos(th).astype(np.float64)
+        s = np.sin(th, out=th).astype(np.float64)
+        r = np.clip(u * (1.0 / RAMP), 0.0, 1.0, out=u)
+        r *= r * (3.0 - 2.0 * r)
+        r *= rad[a:b]
+        c *= r              # r cos(th)
+        s *= r              # r sin(th)
+        # offset = rc N + rs (T x N), written over seg's memory pattern into P
+        for k, (k1, k2) in enumerate(((1, 2), (2, 0), (0, 1))):
+            bk = T[k1] * N[k2]
+            bk -= T[k2] * N[k1]
+            bk *= s
+            bk += c * N[k]
+            P[k] += bk
+        out[a:b] = P.transpose(2, 1, 0)
     return replace(fur, points=out)
