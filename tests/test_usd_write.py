@@ -409,3 +409,15 @@ def test_one_million_curves_write_fast(tmp_path):
         best = min(best, timings["total"])
     print(f"1M curves x {cpc} points -> .usdc: best {best:.2f} s ({timings})")
     assert best < 2.0
+
+
+def test_skin_cell_size_checked_against_input(setup):
+    tmp_path, stage, input_path, skin = setup
+    g = _groom(skin)
+    g.skin_cell = np.zeros(5, int)
+    with pytest.raises(OutputError, match=r"skin_cell has 5 values but /Creature/Skin has 6 points"):
+        _write(tmp_path, stage, input_path, [g])
+    g = _groom(skin)
+    g.skin_path = "/Creature/Guides"
+    with pytest.raises(OutputError, match=r"skin_path /Creature/Guides is a BasisCurves prim in the input, not a Mesh"):
+        _write(tmp_path, stage, input_path, [g], name="x.usdc")

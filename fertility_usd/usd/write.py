@@ -80,7 +80,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
-from pxr import Sdf, UsdGeom, Vt
+from pxr import Sdf, Usd, UsdGeom, Vt
 
 from fertility_usd.errors import OutputError
 
@@ -587,6 +587,9 @@ def write_groom_layers(output_path, input_path, metadata, grooms, provenance=Non
                                       f"prim in the input; choose another groom name")
 
     t1 = clock()
+    if input_stage is not None:
+        for g, arrays in zip(grooms, checked):
+            _check_against_input(g, arrays, input_stage, md["default_time"])
     stage_for_xform = input_stage
     prepared = []
     for g, arrays in zip(grooms, checked):
@@ -660,6 +663,19 @@ def write_groom_layers(output_path, input_path, metadata, grooms, provenance=Non
                 except OSError:
                     pass
     return [target for _, target, _ in jobs]
+
+
+def _check_against_input(g: GroomLayerContent, arrays: dict, stage, default_time) -> None:
+    """The skin exists in the input as a Mesh and ``skin_cell`` has one value per skin point."""
+    prim = stage.GetPrimAtPath(str(g.skin_path))
+    if not prim or not prim.IsA(UsdGeom.Mesh):
+        found = "nothing" if not prim else f"a {prim.GetTypeName() or 'typeless'} prim"
+        _fail(g.name, f"skin_path {g.skin_path} is {found} in the input, not a Mesh")
+    attr = UsdGeom.Mesh(prim).GetPointsAttr()
+    value = attr.Get(default_time if default_time is not None else Usd.TimeCode.EarliestTime())
+    n = 0 if value is None else len(value)
+    if arrays["cell"].shape[0] != n:
+        _fail(g.name, f"skin_cell has {arrays['cell'].shape[0]} values but {g.skin_path} has {n} points")
 
 
 def _export_checked(layer, tmp: str, target: str, must_have) -> None:
