@@ -35,6 +35,9 @@ class Skin:
     #: faces with fewer than 3 corners, or listed in holeIndices: no triangle, no fur
     skipped_faces: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     left_handed: bool = False
+    #: (T, 3) face-vertex index (into faceVertexIndices) of each triangle corner, for reading
+    #: faceVarying primvars at triangle corners
+    tri_face_vertex: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.int64))
     _cache: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -169,15 +172,57 @@ def triangulate(points, face_counts, face_indices, hole_indices=None, *, left_ha
     first_of_face = np.repeat(np.cumsum(fans) - fans, fans)
     tri_fan = (np.arange(tri_face.size, dtype=np.int64) - first_of_face)
     base = starts[tri_face]
-    triangles = np.stack([indices[base], indices[base + tri_fan + 1], indices[base + tri_fan + 2]], axis=1)
+    face_vertex = np.stack([base, base + tri_fan + 1, base + tri_fan + 2], axis=1)
     if left_handed:
-        triangles = triangles[:, [0, 2, 1]]
+        face_vertex = face_vertex[:, [0, 2, 1]]
+    triangles = indices[face_vertex]
     if triangles.shape[0] == 0:
         raise InputError(f"{name}: the mesh has no usable faces ({n_faces} faces, all holes or with "
                          f"fewer than 3 corners)")
     return Skin(points=points, triangles=np.ascontiguousarray(triangles), tri_face=tri_face,
                 tri_fan=tri_fan.astype(np.int32), n_faces=n_faces, name=name, skipped_faces=skipped,
-                left_handed=left_handed)
+                left_handed=left_handed, tri_face_vertex=face_vertex)
+
+
+def corner_values(skin: Skin, values, interpolation: str, indices=None) -> np.ndarray:
+    """A USD-style primvar as ``(T, 3, ...)`` values at the triangle corners.
+
+    ``interpolation`` is ``constant``, ``uniform`` (per face), ``vertex``/``varying`` (per point)
+    or ``faceVarying`` (per face-vertex); ``indices`` (for indexed primvars) maps elements to
+    ``values`` rows. Raises ``InputError`` when the element count does not fit the mesh.
+    """
+    values = np.asarray(values, np.float64)
+    if indices is not None and len(indices):
+        idx = np.asarray(indices, np.int64)
+        if (idx < 0).any() or (idx >= len(values)).any():
+            raise InputError(f"{skin.name}: primvar indices out of range [0, {len(values)})")
+        values = values[idx]
+    n = values.shape[0] if values.ndim else 1
+    if interpolation == "constant":
+        flat = values.reshape(1, -1)[0] if values.ndim else values
+        return np.broadcast_to(flat, (skin.n_triangles, 3) + np.shape(flat)).copy()
+    expected = {"uniform": skin.n_faces, "vertex": skin.n_points, "varying": skin.n_points,
+                "faceVarying": int(skin.tri_face_vertex.max(initial=-1)) + 1}
+    if interpolation not in expected:
+        raise InputError(f"{skin.name}: primvar interpolation {interpolation!r} is not one of "
+                         f"constant, uniform, vertex, varying, faceVarying")
+    if interpolation == "faceVarying":
+        if n < expected["faceVarying"]:
+            raise InputError(f"{skin.name}: faceVarying primvar has {n} values, the mesh needs "
+                             f"{expected['faceVarying']}")
+        return values[skin.tri_face_vertex]
+    if n != expected[interpolation]:
+        raise InputError(f"{skin.name}: {interpolation} primvar has {n} values, the mesh needs "
+                         f"{expected[interpolation]}")
+    if interpolation == "uniform":
+        return np.repeat(values[skin.tri_face][:, None], 3, axis=1)
+    return values[skin.triangles]
+
+
+def interpolate_corners(corner: np.ndarray, tri: np.ndarray, bary: np.ndarray) -> np.ndarray:
+    """Interpolate ``(T, 3, ...)`` corner values at ``(tri (Q,), bary (Q, 3))``."""
+    c = corner[tri]
+    return np.einsum("qk,qk...->q...", bary, c)
 
 
 def triangle_bary_to_face_uv(skin: Skin, tri: np.ndarray, bary: np.ndarray) -> np.ndarray:

@@ -24,7 +24,7 @@ from dataclasses import replace
 import numpy as np
 
 from fertility_usd.core.sampling import sample_roots
-from fertility_usd.gops.context import chunks, output_points, rows_of
+from fertility_usd.gops.context import for_chunks, output_points, rows_of
 from fertility_usd.gops.registry import Param, PrimvarRef, register
 
 
@@ -45,19 +45,24 @@ def clump_membership(fur, ctx, density):
     label, _ = ctx.colour_vertices(seeds)
     hvert = skin.triangles[fur.root_tri, np.argmax(fur.root_bary, axis=1)]
     hc = label[hvert]
-    member = np.flatnonzero(hc >= 0)
-    d = fur.root_position[member] - cpos[hc[member]]
+    member = hc >= 0
+    d = fur.root_position - cpos[np.maximum(hc, 0)]
     d2 = np.einsum("ij,ij->i", d, d)
-    order = member[np.lexsort((fur.ids[member], d2, hc[member]))]
-    grp = hc[order]
-    head = np.ones(order.size, bool)
+    d2[~member] = np.inf
+    # nearest member per clump (scatter-min, no sort), ties broken by the lower hair id
+    best = np.full(seeds.size, np.inf)
+    np.minimum.at(best, hc[member], d2[member])
+    cand = np.flatnonzero(member & (d2 == best[np.maximum(hc, 0)]))
+    cand = cand[np.lexsort((fur.ids[cand], hc[cand]))]
+    grp = hc[cand]
+    head = np.ones(cand.size, bool)
     head[1:] = grp[1:] != grp[:-1]
     used = grp[head]
-    centre_hair = order[head]
+    centre_hair = cand[head]
     # renumber clumps densely over the used ones
     remap = np.full(seeds.size, -1, np.int64)
     remap[used] = np.arange(used.size)
-    clump = np.where(hc >= 0, remap[np.maximum(hc, 0)], -1)
+    clump = np.where(member, remap[np.maximum(hc, 0)], -1)
     return clump, centre_hair
 
 
@@ -70,27 +75,31 @@ def clump_membership(fur, ctx, density):
 def clump(fur, ctx, density=50.0, amount=0.5, profile=1.0):
     H, C = fur.count, fur.points_per_curve
     clump_id, centre_hair = clump_membership(fur, ctx, density)
+    extra = dict(fur.extra)
+    extra["clump"] = clump_id
+    if centre_hair.size == 0:   # no centre landed on the skin (tiny density): nothing to pull
+        out = output_points(fur, ctx)
+        if out is not fur.points:
+            out[...] = fur.points
+        return replace(fur, points=out, extra=extra)
     centre_pts = fur.points[centre_hair].copy()          # (K, C, 3), read before any write
     out = output_points(fur, ctx)
     t = np.linspace(0.0, 1.0, C)[None, :]
-    for a, b in chunks(H):
+    amount = np.asarray(amount, np.float64)
+    amount_h = np.where(clump_id >= 0, amount, 0.0) if amount.ndim else None
+
+    def work(a, b):
         p = fur.points[a:b]
-        cid = clump_id[a:b]
         o = out[a:b]
-        if out is not fur.points:
-            o[...] = p
-        rows = np.flatnonzero(cid >= 0)
-        if rows.size == 0:
-            continue
-        w = np.power(t, rows_of(profile, a, b)) * rows_of(amount, a, b)   # (n or 1, C)
-        if w.shape[0] != 1:
-            w = w[rows]
-        pr = p[rows]
-        delta = centre_pts[cid[rows]]
-        delta -= pr
+        cid = clump_id[a:b]
+        amt = amount_h[a:b, None] if amount_h is not None else amount
+        w = np.power(t, rows_of(profile, a, b)) * amt                      # (n or 1, C)
+        if amount_h is None and (cid < 0).any():
+            w = w * (cid >= 0)[:, None]
+        delta = centre_pts[np.maximum(cid, 0)]                            # (n, C, 3)
+        delta -= p
         delta *= w[..., None]
-        delta += pr
-        o[rows] = delta
-    extra = dict(fur.extra)
-    extra["clump"] = clump_id
+        np.add(p, delta, out=o)
+
+    for_chunks(H, work, getattr(ctx, "threads", None))
     return replace(fur, points=out, extra=extra)

@@ -8,6 +8,8 @@ random values.
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,7 +26,8 @@ class GroomContext:
     triangulated skin. ``style``: the style-mesh result, if any. ``graph``: the skin's edge graph
     (CSR ``(V, V)``), built on first use if not given. ``in_place``: operators may overwrite the
     incoming fur's arrays instead of allocating new ones (the pipeline sets it when it owns the
-    fur; the default keeps every GOP a pure function).
+    fur; the default keeps every GOP a pure function). ``threads``: workers for the operators'
+    chunk loops (default: ``FERTILITY_THREADS`` or the core count).
     """
 
     skin: object
@@ -33,6 +36,7 @@ class GroomContext:
     style: object = None
     graph: object = None
     in_place: bool = False
+    threads: int | None = None
     _cache: dict = field(default_factory=dict, repr=False)
 
     # ------------------------------------------------------------------ primvars
@@ -162,8 +166,33 @@ def straight_fur(skin, roots, length=1.0, n_points: int = 16, width: float = 0.0
 
 # ---------------------------------------------------------------------- helpers for operators
 
-#: hairs per chunk inside operators: bounded temporaries (~CHUNK * C * 3 doubles each)
-CHUNK = 1 << 14
+#: hairs per chunk inside operators: bounded, cache-sized temporaries (~CHUNK * C * 3 doubles)
+CHUNK = 1 << 12
+
+
+def default_threads() -> int:
+    """Worker threads for chunk loops: ``FERTILITY_THREADS`` or the core count (at most 8)."""
+    env = os.environ.get("FERTILITY_THREADS", "")
+    if env.isdigit() and int(env) > 0:
+        return int(env)
+    return max(1, min(8, os.cpu_count() or 1))
+
+
+def for_chunks(n: int, fn, threads: int | None = None, size: int = CHUNK) -> None:
+    """Call ``fn(start, stop)`` over row ranges covering ``n`` rows, on a few threads.
+
+    numpy releases the GIL inside its loops, so disjoint chunks run in parallel; ``fn`` must
+    only write rows ``start:stop`` of shared outputs. Results do not depend on the thread count.
+    """
+    ranges = list(chunks(n, size))
+    threads = default_threads() if threads is None else int(threads)
+    if threads <= 1 or len(ranges) < 2:
+        for a, b in ranges:
+            fn(a, b)
+        return
+    with ThreadPoolExecutor(max_workers=min(threads, len(ranges))) as pool:
+        for f in [pool.submit(fn, a, b) for a, b in ranges]:
+            f.result()
 
 
 def chunks(n: int, size: int = CHUNK):

@@ -22,7 +22,7 @@ from dataclasses import replace
 import numpy as np
 
 from fertility_usd.core.curves import dense_arc
-from fertility_usd.gops.context import chunks, output_points, rows_of
+from fertility_usd.gops.context import for_chunks, output_points, rows_of
 from fertility_usd.gops.registry import Param, register
 
 RAMP = 0.1
@@ -94,7 +94,7 @@ def curl(fur, ctx, radius=0.05, frequency=2.0, random_phase=1.0):
              * ctx.random("Curl", fur.ids)).astype(np.float32)
     two_pi_f = 2.0 * np.pi * np.broadcast_to(np.asarray(frequency, np.float64), (H,))
     rad = np.broadcast_to(np.asarray(radius, np.float64), (H,))
-    for a, b in chunks(H):
+    def work(a, b):
         p = fur.points[a:b]
         P = np.ascontiguousarray(p.transpose(2, 1, 0))            # (3, C, n)
         T, N = transport_frames(P, fur.root_normal[a:b])
@@ -127,4 +127,6 @@ def curl(fur, ctx, radius=0.05, frequency=2.0, random_phase=1.0):
             bk += c * N[k]
             P[k] += bk
         out[a:b] = P.transpose(2, 1, 0)
+
+    for_chunks(H, work, getattr(ctx, "threads", None))
     return replace(fur, points=out)

@@ -12,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 
 from fertility_usd.core.curves import dense_arc, interpolate_dense, locate_dense
-from fertility_usd.gops.context import chunks, output_points, rows_of
+from fertility_usd.gops.context import for_chunks, output_points, rows_of
 from fertility_usd.gops.registry import Param, register
 
 
@@ -24,7 +24,7 @@ def cut(fur, ctx, amount=0.0):
     out = output_points(fur, ctx)
     widths = fur.widths if getattr(ctx, "in_place", False) else np.empty_like(fur.widths)
     grid = np.linspace(0.0, 1.0, C)[None, :]
-    for a, b in chunks(H):
+    def work(a, b):
         p = fur.points[a:b]
         u = (1.0 - rows_of(amount, a, b)) * grid
         i0, f = locate_dense(p, np.broadcast_to(u, (b - a, C)), dense_arc(p))
@@ -32,4 +32,6 @@ def cut(fur, ctx, amount=0.0):
         new_w = interpolate_dense(fur.widths[a:b], i0, f)
         out[a:b] = new_p
         widths[a:b] = new_w
+
+    for_chunks(H, work, getattr(ctx, "threads", None))
     return replace(fur, points=out, widths=widths)

@@ -17,7 +17,7 @@ import numpy as np
 
 from fertility_usd.core.curves import dense_arc
 from fertility_usd.core.sampling import hash_u64
-from fertility_usd.gops.context import chunks, output_points
+from fertility_usd.gops.context import for_chunks, output_points
 from fertility_usd.gops.registry import Param, register
 
 _MULT = np.array([1.0, 1.93, 3.71])
@@ -42,14 +42,14 @@ def frizz(fur, ctx, amount=0.1, fraction=1.0, frequency=3.0):
     if freq.ndim == 0:  # one basis for every hair: the noise is a small matrix product
         x = (2.0 * np.pi * float(freq)) * _MULT[:, None] * t[None, :]          # (K, C)
         basis = np.concatenate([np.sin(x), np.cos(x)]) * env[None, :]          # (2K, C)
-    for a, b in chunks(H):
+    def work(a, b):
         o = out[a:b]
         p = fur.points[a:b]
         if o is not p:
             o[...] = p
         rows = np.flatnonzero(sel[a:b])
         if rows.size == 0:
-            continue
+            return
         ids = fur.ids[a:b][rows]
         # 3 axes x K phases from two 64-bit hashes: 16-bit fields, 2 pi / 65536 resolution
         h = np.stack([hash_u64(key, ids, 2), hash_u64(key, ids, 3), hash_u64(key, ids, 4)], axis=1)
@@ -68,4 +68,6 @@ def frizz(fur, ctx, amount=0.1, fraction=1.0, frequency=3.0):
             d = np.einsum("k,nakc->nac", _AMP, np.sin(x[:, None, :, :] + phi[..., None])) * env
         d *= scale
         o[rows] = pr + d.transpose(0, 2, 1)
+
+    for_chunks(H, work, getattr(ctx, "threads", None))
     return replace(fur, points=out)

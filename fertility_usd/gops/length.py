@@ -11,7 +11,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from fertility_usd.gops.context import chunks, output_points
+from fertility_usd.gops.context import for_chunks, output_points
 from fertility_usd.gops.registry import Param, register
 
 
@@ -26,10 +26,12 @@ def length(fur, ctx, scale=1.0, random=0.0):
     if np.any(r > 0):
         f = f * (1.0 + r * (2.0 * ctx.random("Length", fur.ids) - 1.0))
     out = output_points(fur, ctx)
-    for a, b in chunks(H):
+    def work(a, b):  # p' = f p + (1 - f) root: two passes
         p = fur.points[a:b]
-        root = p[:, :1].copy()
-        o = np.subtract(p, root, out=out[a:b])
-        o *= f[a:b, None, None]
-        o += root
+        fa = f[a:b, None, None]
+        shift = p[:, :1] * (1.0 - fa)
+        o = np.multiply(p, fa, out=out[a:b])
+        o += shift
+
+    for_chunks(H, work, getattr(ctx, "threads", None))
     return replace(fur, points=out)

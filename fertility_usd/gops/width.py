@@ -11,7 +11,7 @@ from dataclasses import replace
 import numpy as np
 
 from fertility_usd.core.curves import dense_arc
-from fertility_usd.gops.context import chunks, rows_of
+from fertility_usd.gops.context import for_chunks, rows_of
 from fertility_usd.gops.registry import Param, register
 
 
@@ -24,7 +24,7 @@ def width(fur, ctx, root=0.01, tip=0.001, profile=1.0):
     H, C = fur.count, fur.points_per_curve
     out = fur.widths if getattr(ctx, "in_place", False) and fur.widths.shape == (H, C) else np.empty((H, C))
     fallback = np.linspace(0.0, 1.0, C)
-    for a, b in chunks(H):
+    def work(a, b):
         s = dense_arc(fur.points[a:b])
         L = s[:, -1:]
         t = np.divide(s, L, out=np.broadcast_to(fallback, s.shape).copy(), where=L > 0)
@@ -35,4 +35,6 @@ def width(fur, ctx, root=0.01, tip=0.001, profile=1.0):
         t *= rows_of(tip, a, b) - r0
         t += r0
         out[a:b] = t
+
+    for_chunks(H, work, getattr(ctx, "threads", None))
     return replace(fur, widths=out)

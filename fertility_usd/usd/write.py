@@ -523,7 +523,7 @@ def _plain(value):
 
 
 def write_groom_layers(output_path, input_path, metadata, grooms, provenance=None, *,
-                       input_stage=None, timings: dict | None = None) -> list[str]:
+                       input_stage=None, timings: dict | None = None, validate=None) -> list[str]:
     """Write the fur layer at ``output_path`` and its entry layer; return the paths written.
 
     Parameters
@@ -542,6 +542,9 @@ def write_groom_layers(output_path, input_path, metadata, grooms, provenance=Non
         prim paths that already hold a prim in the input, and by :func:`check_output_path`.
     timings : dict, optional
         Filled with seconds per step (``check``, ``prepare``, ``author``, ``export``, ``replace``).
+    validate : callable, optional
+        ``validate(temp_fur_layer_path)`` runs on the exported fur layer before anything is moved
+        into place; an exception from it leaves the previous output untouched.
 
     Returns
     -------
@@ -645,6 +648,8 @@ def write_groom_layers(output_path, input_path, metadata, grooms, provenance=Non
             tmp = _temp_path(target)
             temps.append(tmp)
             _export_checked(layer, tmp, target, must_have)
+            if validate is not None and layer is fur_layer:
+                validate(tmp)
         t4 = clock()
         for (layer, target, _), tmp in zip(jobs, temps):
             os.replace(tmp, target)

@@ -1,0 +1,104 @@
+"""The ``fertility-usd`` command: a thin layer over :mod:`fertility_usd.pipeline` and friends.
+
+Exit codes: 0 success, 2 usage or input error (one line on stderr, no traceback), 1 internal
+error (a bug: the traceback is kept), 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from fertility_usd import __version__
+from fertility_usd.errors import FertilityError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2, like every other user error
+        self.exit(2, f"fertility-usd: error: {message} (see: {self.prog} --help)\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="fertility-usd", description="USD-native fur: robust Mesh Style GOP, fur layers for USD.")
+    p.add_argument("--version", action="version", version=f"fertility-usd {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    g = sub.add_parser("groom", help="grow fur on a USD asset and write it on a new layer")
+    g.add_argument("input", help="USD asset (.usda, .usdc, .usd, .usdz)")
+    g.add_argument("-o", "--output", required=True, help="fur layer to write (.usdc or .usda)")
+    g.add_argument("--skin", help="UsdGeomMesh prim path of the skin")
+    g.add_argument("--guides", nargs="+", metavar="PRIM", help="UsdGeomBasisCurves prim path(s) of the guides")
+    g.add_argument("--density", type=float, help="fur roots per unit of skin area (stage units)")
+    g.add_argument("--seed", type=int, help="random seed")
+    g.add_argument("--cvs", type=int, help="points per output curve (default: the guides' count)")
+    g.add_argument("--time", type=float, help="time code to read (default: the stage's default time)")
+    g.add_argument("--curve-type", choices=("cubic", "linear"), help="output curve type (default cubic)")
+    g.add_argument("--islands", choices=("bald", "nearest"),
+                   help="skin islands without guides: no fur (bald, default) or take the nearest guide")
+    g.add_argument("--method", choices=("geodesic", "legacy"),
+                   help="style mesh: geodesic (default) or the legacy point-cloud one, for comparison")
+    g.add_argument("--report", metavar="REPORT.json", help="write a JSON report")
+    g.add_argument("--crosstalk", type=int, default=0, metavar="N",
+                   help="check N sample hairs for cross-talk and report the share (default 0: off)")
+    g.add_argument("--no-validate", action="store_true", help="skip validating the written layer")
+    g.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
+
+    v = sub.add_parser("validate", help="run the project's and USD's validators on a layer")
+    v.add_argument("layer")
+    v.add_argument("--no-builtin", action="store_true", help="only the project's validators")
+
+    sub.add_parser("gops", help="list the fur operators with their parameters")
+    return p
+
+
+def _cmd_groom(a):
+    from fertility_usd.pipeline import groom
+
+    groom(a.input, a.output, skin=a.skin, guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs,
+          time=a.time, curve_type=a.curve_type, islands=a.islands, method=a.method, report=a.report,
+          quiet=a.quiet, crosstalk_samples=a.crosstalk, validate=not a.no_validate)
+    return 0
+
+
+def _cmd_validate(a):
+    from fertility_usd.usd import validators
+
+    issues = validators.validate_layer_file(a.layer, include_builtin=not a.no_builtin)
+    errors = validators.errors_in(issues)
+    for issue in issues:
+        print(f"{issue.severity}: {issue.prim}: {issue.rule}: {issue.message}")
+    print(f"{a.layer}: {len(errors)} error(s), {len(issues) - len(errors)} other issue(s)")
+    return 1 if errors else 0
+
+
+def _cmd_gops(a):
+    from fertility_usd import gops
+
+    for name in gops.list_gops():
+        spec = gops.get(name)
+        print(f"{name}: {spec.doc.splitlines()[0] if spec.doc else ''}")
+        for p in spec.params:
+            print(f"    {p.describe()}")
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help(sys.stderr)
+        return 2
+    handler = {"groom": _cmd_groom, "validate": _cmd_validate, "gops": _cmd_gops}[args.command]
+    try:
+        return handler(args)
+    except FertilityError as exc:
+        msg = " ".join(str(exc).split("\n"))
+        print(f"fertility-usd: error: {msg}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("fertility-usd: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,58 @@
+"""MeshStyle: every hair takes the blended shape of its three guides (the talk's Mesh Style GOP).
+
+The guides and weights come from the style mesh (``core.style_mesh`` / ``core.weights``); the
+pipeline stores the weights on the fur (``guide_indices``, ``guide_weights``) and the guide
+shapes on the context (``ctx.guides``: a :class:`GuideShapes`). Each guide's offsets from its
+root are turned by the minimal rotation from the guide's root normal to the hair's root normal
+(``core.frames``), weighted and summed, and grown from the hair's root. So a hair on a curved
+part leaves the skin the way its guides leave theirs, and never grows into it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from fertility_usd.core.frames import minimal_rotations
+from fertility_usd.errors import FertilityError
+from fertility_usd.gops.context import chunks, output_points
+from fertility_usd.gops.registry import register
+
+
+@dataclass(eq=False)
+class GuideShapes:
+    offsets: np.ndarray   # (G, C, 3) guide points minus the guide's first point, world space
+    normals: np.ndarray   # (G, 3) unit skin normal at each guide's snapped root (zeros if unused)
+
+
+@register("MeshStyle", params=[], doc="Shape every hair by blending its three guides (weights from the style "
+                                      "mesh), each guide turned from its root frame into the hair's root frame.")
+def mesh_style(fur, ctx):
+    guides = getattr(ctx, "guides", None)
+    if guides is None:
+        raise FertilityError("MeshStyle needs the groom's guide shapes on the context (ctx.guides)")
+    H = fur.count
+    C = guides.offsets.shape[1]
+    out = output_points(fur, ctx) if fur.points.shape[1:] == (C, 3) else np.empty((H, C, 3))
+    gi = fur.guide_indices
+    gw = fur.guide_weights
+    for a, b in chunks(H):
+        n_h = fur.root_normal[a:b]
+        acc = np.zeros((b - a, C, 3))
+        for k in range(3):
+            w = gw[a:b, k]
+            rows = np.flatnonzero(w > 0)
+            if rows.size == 0:
+                continue
+            g = gi[a:b, k][rows]
+            R = minimal_rotations(guides.normals[g], n_h[rows])
+            turned = np.matmul(guides.offsets[g], R.transpose(0, 2, 1))
+            turned *= w[rows, None, None]
+            acc[rows] += turned
+        acc += fur.root_position[a:b, None, :]
+        out[a:b] = acc
+    widths = fur.widths
+    if widths.shape[1] != C:  # the chain starts from roots only: keep each hair's root width
+        widths = np.repeat(widths[:, :1], C, axis=1)
+    return replace(fur, points=out, widths=widths)

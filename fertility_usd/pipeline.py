@@ -1,0 +1,438 @@
+"""The main job: a USD asset in, a fur layer out. ``groom()`` is the one call a pipeline makes.
+
+    from fertility_usd.pipeline import groom
+    report = groom("asset.usda", "fur.usdc", density=2000, seed=7)
+
+Steps (each timed in the report): read the skin and guides (``usd.read``), build the style mesh
+(``core.style_mesh``), scatter the roots (``core.sampling``), compute the weights
+(``core.weights``), run the GOP chain (``gops``), write the layers (``usd.write``).
+
+Which grooms run: every ``FertilityGroom`` prim of the stage (``usd.schema``); with none, one
+groom named ``Fur`` on the skin and guides given by ``skin=``/``guides=`` or, when the stage
+holds exactly one mesh and one curves prim, those. Arguments override a groom's own values.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time as _time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from fertility_usd import __version__
+from fertility_usd.core import curves as curves_mod
+from fertility_usd.core import sampling
+from fertility_usd.core.crosstalk import cross_talk
+from fertility_usd.core.skin import corner_values, interpolate_corners, triangle_bary_to_face_uv, triangulate
+from fertility_usd.core.style_mesh import build_style_mesh
+from fertility_usd.core.weights import interpolation_weights
+from fertility_usd.errors import InputError, UsageError
+from fertility_usd.gops import registry
+from fertility_usd.gops.context import GroomContext
+from fertility_usd.gops.fur import Fur
+from fertility_usd.gops.mesh_style import GuideShapes
+
+#: width of hairs when the groom has no Width operator, as a fraction of the guide spacing
+DEFAULT_WIDTH_OF_SPACING = 0.02
+
+
+@dataclass
+class GroomRequest:
+    """What one groom evaluates: the schema's ``GroomSpec`` fields, after overrides."""
+
+    name: str
+    skin: str
+    guides: list
+    density: float = 1000.0
+    seed: int = 0
+    points_per_curve: int = 0
+    curve_type: str = "cubic"
+    density_primvar: str = ""
+    islands: str = "bald"
+    method: str = "geodesic"
+    gops: list = field(default_factory=list)      # [(gop name, params dict)]
+    source: str = "flags"                         # "schema" (a FertilityGroom prim) or "flags"
+
+
+class _Log:
+    def __init__(self, stream, quiet):
+        self.stream = stream
+        self.quiet = quiet
+
+    def __call__(self, msg):
+        if not self.quiet and self.stream is not None:
+            print(f"fertility-usd: {msg}", file=self.stream, flush=True)
+
+
+def _check_choice(name, value, valid):
+    if value not in valid:
+        raise UsageError(f"{name} must be one of {', '.join(valid)}; got {value!r}")
+
+
+def _requests(stage, skin, guides, overrides) -> list[GroomRequest]:
+    from fertility_usd.usd import read, schema
+
+    specs = schema.read_grooms(stage)
+    reqs = []
+    if specs:
+        for s in specs:
+            gops = [(g.gop_name, dict(g.params)) for g in s.gops if g.active]
+            method = "geodesic"
+            for name, params in gops:
+                if name == "MeshStyle":
+                    method = params.pop("method", "geodesic") or "geodesic"
+                    params.pop("tolerance", None)
+            reqs.append(GroomRequest(name=s.output_name or s.name, skin=skin or s.skin,
+                                     guides=list(guides) if guides else list(s.guides), density=s.density,
+                                     seed=s.seed, points_per_curve=s.points_per_curve, curve_type=s.curve_type,
+                                     density_primvar=s.density_primvar, islands=s.islands_without_guides,
+                                     method=method, gops=gops, source="schema"))
+    else:
+        skin_path, guide_paths = read.resolve_sources(stage, skin, guides)
+        reqs.append(GroomRequest(name="Fur", skin=skin_path, guides=list(guide_paths),
+                                 gops=[("MeshStyle", {})]))
+    out = []
+    for r in reqs:
+        r = replace(r, **{k: v for k, v in overrides.items() if v is not None})
+        if not any(name == "MeshStyle" for name, _ in r.gops):
+            r.gops.insert(0, ("MeshStyle", {}))  # a groom always starts from its guides
+        out.append(r)
+    return out
+
+
+def _validate_request(r: GroomRequest):
+    if not (np.isfinite(r.density) and r.density > 0):
+        raise UsageError(f"groom {r.name!r}: density must be > 0 hairs per unit area; got {r.density!r}")
+    if r.points_per_curve == 1 or r.points_per_curve < 0:
+        raise UsageError(f"groom {r.name!r}: points per curve must be >= 2 (or 0: the guides' count); "
+                         f"got {r.points_per_curve}")
+    _check_choice("curve type", r.curve_type, ("cubic", "linear"))
+    _check_choice("islands without guides", r.islands, ("bald", "nearest"))
+    _check_choice("style mesh method", r.method, ("geodesic", "legacy"))
+    for name, params in r.gops:
+        registry.bind_params(name, params)  # unknown operator / parameter / range -> UsageError
+
+
+def _skin_primvar_corners(skin, src, name, components):
+    pv = src.primvars.get(name)
+    if pv is None:
+        have = ", ".join(sorted(src.primvars)) or "(none)"
+        raise InputError(f"{src.prim_path}: no primvar {name!r}; the skin has: {have}")
+    if getattr(pv, "problem", None):
+        raise InputError(f"{src.prim_path}: primvar {name!r}: {pv.problem}")
+    values = np.asarray(pv.values, np.float64).reshape(len(pv.values), -1) if np.ndim(pv.values) else pv.values
+    if components == 1:
+        values = values[:, 0]
+    else:
+        values = values[:, :components]
+    return corner_values(skin, values, pv.interpolation, pv.indices)
+
+
+def _uv_name(src):
+    if "st" in src.primvars:
+        return "st"
+    for name, pv in sorted(src.primvars.items()):
+        if str(pv.type_name).startswith("texCoord2"):
+            return name
+    return None
+
+
+def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_samples=0):
+    """Evaluate one groom on an open stage; returns ``(GroomLayerContent, report dict, timings)``."""
+    from fertility_usd.usd import read
+    from fertility_usd.usd.write import GroomLayerContent
+
+    log = log or (lambda m: None)
+    timings = {}
+    clock = _time.perf_counter
+    t = clock()
+    src = read.read_skin(stage, req.skin, time)
+    gsrc = read.read_guides(stage, req.guides, time)
+    notes = [n for n in (src.time_note, gsrc.time_note) if n]
+    for n in notes:
+        log(n)
+    skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
+                       left_handed=src.world_left_handed, name=src.prim_path)
+    guide_curves = curves_mod.CurveSet(gsrc.points, gsrc.counts)
+    usable, curve_reasons = curves_mod.validate_guides(guide_curves)
+    timings["read"] = clock() - t
+
+    t = clock()
+    n_guides = guide_curves.n_curves
+    offsets = guide_curves.offsets
+    roots = np.full((n_guides, 3), np.nan)
+    has_points = guide_curves.counts > 0
+    roots[has_points] = guide_curves.points[offsets[has_points]]
+    roots[~usable] = np.nan
+    style = build_style_mesh(skin, roots, method=req.method)
+    dropped = [{"index": i, "reason": reason} for i, reason in curve_reasons]
+    curve_bad = {i for i, _ in curve_reasons}
+    dropped += [{"index": d.index, "reason": f"{d.reason}: {d.detail}"} for d in style.dropped
+                if d.index not in curve_bad]
+    dropped.sort(key=lambda d: d["index"])
+    for d in dropped:
+        where = gsrc.prim_paths[int(gsrc.prim_of_curve[d["index"]])]
+        d["prim"] = where
+        d["curve"] = int(gsrc.curve_in_prim[d["index"]])
+    timings["style_mesh"] = clock() - t
+    if not style.used.any():
+        first = dropped[0] if dropped else {"index": "-", "reason": "no guides"}
+        raise InputError(f"groom {req.name!r}: no usable guide among {n_guides} on {', '.join(req.guides)} "
+                         f"(guide {first['index']}: {first['reason']})")
+
+    t = clock()
+    density_map = None
+    if req.density_primvar:
+        density_map = _skin_primvar_corners(skin, src, req.density_primvar, 1)
+    roots_s = sampling.sample_roots(skin, req.density, req.seed, density_map)
+    timings["roots"] = clock() - t
+
+    t = clock()
+    gi, gw = interpolation_weights(style, skin, roots_s.tri, roots_s.bary, islands=req.islands)
+    keep = gi[:, 0] >= 0
+    bald = int((~keep).sum())
+    if bald:
+        roots_s = sampling.Roots(roots_s.ids[keep], roots_s.tri[keep], roots_s.bary[keep])
+        gi, gw = gi[keep], gw[keep]
+    timings["weights"] = clock() - t
+
+    t = clock()
+    used_counts = guide_curves.counts[style.used]
+    C = int(req.points_per_curve) or int(np.max(used_counts))
+    C = max(C, 2)
+    safe = curves_mod.CurveSet(np.where(np.isfinite(guide_curves.points), guide_curves.points, 0.0),
+                               guide_curves.counts)
+    shapes = np.zeros((n_guides, C, 3))
+    ok_rows = np.flatnonzero(style.used)
+    point_used = np.repeat(style.used, safe.counts)
+    shapes[ok_rows] = curves_mod.resample(curves_mod.CurveSet(safe.points[point_used], safe.counts[ok_rows]), C)
+    guide_normals = np.zeros((n_guides, 3))
+    guide_normals[ok_rows] = skin.smooth_normals_at(style.root_tri[ok_rows], style.root_bary[ok_rows])
+    guides = GuideShapes(offsets=shapes - shapes[:, :1, :], normals=guide_normals)
+
+    pos = skin.evaluate(roots_s.tri, roots_s.bary)
+    nrm = skin.smooth_normals_at(roots_s.tri, roots_s.bary)
+    width = DEFAULT_WIDTH_OF_SPACING * float(np.nanmedian(style.spacing))
+    H = roots_s.count
+    fur = Fur(ids=roots_s.ids, root_tri=roots_s.tri, root_bary=roots_s.bary, root_position=pos, root_normal=nrm,
+              points=np.empty((H, C, 3)), widths=np.full((H, 1), width), guide_indices=gi, guide_weights=gw)
+    primvars = {}
+    for name, pv in src.primvars.items():
+        try:
+            if np.ndim(pv.values) == 1 or (np.ndim(pv.values) == 2 and np.shape(pv.values)[1] == 1):
+                primvars[name] = _skin_primvar_corners(skin, src, name, 1)
+        except InputError:
+            continue
+    ctx = GroomContext(skin=skin, seed=req.seed, primvars=primvars, style=style, in_place=True)
+    ctx.guides = guides
+    for name, params in req.gops:
+        fur = registry.run(name, fur, ctx, params)
+    if fur.widths.shape[1] != fur.points.shape[1]:
+        fur = replace(fur, widths=np.repeat(fur.widths[:, :1], fur.points.shape[1], axis=1))
+    timings["gops"] = clock() - t
+
+    uv_name = _uv_name(src)
+    st = None
+    if uv_name is not None:
+        try:
+            st = interpolate_corners(_skin_primvar_corners(skin, src, uv_name, 2), fur.root_tri, fur.root_bary)
+        except InputError as exc:
+            log(f"UVs not carried to the fur: {exc}")
+    content = GroomLayerContent(
+        name=req.name, skin_path=src.prim_path, points=fur.points, widths=fur.widths,
+        guide_indices=fur.guide_indices, guide_weights=fur.guide_weights,
+        surface_face=skin.tri_face[fur.root_tri], surface_triangle=skin.tri_fan[fur.root_tri],
+        surface_bary=triangle_bary_to_face_uv(skin, fur.root_tri, fur.root_bary), ids=fur.ids,
+        style_points=style.roots, style_triangles=style.triangles, style_guide_index=np.arange(n_guides),
+        skin_cell=style.vertex_cell, curve_type=req.curve_type, st=st, skin_local_to_world=src.local_to_world,
+        parent_to_world=src.parent_to_world, guide_count=n_guides)
+
+    summary = style.summary()
+    report = {
+        "name": req.name, "source": req.source, "guide_prims": list(gsrc.prim_paths),
+        "time": src.time, "notes": notes,
+        "guides": {"count": n_guides, "used": int(style.used.sum()), "dropped": dropped},
+        "style_mesh": {"method": summary["method"], "triangles": summary["triangles"], "edges": summary["edges"],
+                       "loose_edges": summary["loose_edges"], "components": summary["components"],
+                       "guides_without_triangles": summary["guides_without_triangles"],
+                       "guides_alone_on_island": summary.get("guides_alone_on_island", []),
+                       "islands_without_guides": summary["islands_without_guides"]},
+        "skin": {"path": src.prim_path, "points": skin.n_points, "faces": skin.n_faces,
+                 "triangles": skin.n_triangles, "skipped_faces": int(skin.skipped_faces.size),
+                 "degenerate_triangles": int((skin.triangle_areas() <= 0).sum())},
+        "fur": {"count": fur.count, "points_per_curve": int(fur.points.shape[1]), "curve_type": req.curve_type,
+                "bald_on_islands_without_guides": bald, "density": req.density, "seed": req.seed,
+                "gops": [name for name, _ in req.gops]},
+    }
+    if crosstalk_samples:
+        ct = cross_talk(skin, style, fur.root_tri, fur.root_bary, fur.guide_indices, fur.guide_weights,
+                        max_samples=crosstalk_samples, seed=req.seed)
+        report["style_mesh"]["cross_talk"] = ct.as_dict()
+    return content, report, timings
+
+
+def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
+          curve_type=None, islands=None, method=None, report=None, log_stream=sys.stderr, quiet=False,
+          crosstalk_samples=0, validate=True) -> dict:
+    """Groom ``input`` (a path or an open ``Usd.Stage``) and write the fur layer ``output``.
+
+    Parameters
+    ----------
+    input : str | os.PathLike | Usd.Stage
+    output : str | os.PathLike, a ``.usdc`` or ``.usda`` path; an ``<stem>.entry.usda`` beside it
+        sublayers the fur over the input.
+    skin, guides : prim paths (a Mesh; one or more BasisCurves), overriding the grooms' own.
+    density, seed, cvs, curve_type, islands, method : override every groom's values
+        (hairs per unit area; random seed; points per curve; "cubic"/"linear"; "bald"/"nearest";
+        "geodesic"/"legacy").
+    time : the time code to read (default: the stage's default time).
+    report : optional path of a JSON report.
+
+    Returns
+    -------
+    dict, the report (also written to ``report`` when given).
+
+    Raises
+    ------
+    FertilityError
+        Every problem with the input, the request or the output location.
+    """
+    from fertility_usd.usd import read, stage as stage_mod, write
+
+    log = _Log(log_stream, quiet)
+    clock = _time.perf_counter
+    t0 = clock()
+    input_path = None if not isinstance(input, (str, os.PathLike)) else os.fspath(input)
+    if cvs is not None and int(cvs) < 2:
+        raise UsageError(f"--cvs must be >= 2 points per curve; got {cvs}")
+    if density is not None and not (np.isfinite(float(density)) and float(density) > 0):
+        raise UsageError(f"--density must be > 0 hairs per unit area; got {density}")
+    if input_path is not None:
+        write.check_output_path(output, input_path)
+    t = clock()
+    st, opened_path = stage_mod.open_stage(input)
+    input_path = input_path or opened_path
+    if input_path is not None:
+        write.check_output_path(output, input_path, stage=st)
+    overrides = {"density": None if density is None else float(density), "seed": None if seed is None else int(seed),
+                 "points_per_curve": None if cvs is None else int(cvs), "curve_type": curve_type,
+                 "islands": islands, "method": method}
+    for note in read.find_candidates(st).notes():
+        log(note)
+    requests = _requests(st, skin, guides, overrides)
+    for r in requests:
+        _validate_request(r)
+    t_open = clock() - t
+
+    contents, reports = [], []
+    totals = {"read": t_open, "style_mesh": 0.0, "roots": 0.0, "weights": 0.0, "gops": 0.0}
+    for r in requests:
+        log(f"groom {r.name!r}: skin {r.skin}, guides {', '.join(r.guides)}")
+        content, rep, tm = evaluate_groom(st, r, time=time, log=log, crosstalk_samples=crosstalk_samples)
+        for k, v in tm.items():
+            totals[k] += v
+        contents.append(content)
+        reports.append(rep)
+
+    t = clock()
+    metadata = read.stage_metadata(st)
+    provenance = {"parameters": {"skin": skin, "guides": list(guides) if guides else None, "density": density,
+                                 "seed": seed, "cvs": cvs, "time": time, "curveType": curve_type,
+                                 "islands": islands, "method": method},
+                  "grooms": [r.name for r in requests]}
+    validator = _output_validator() if validate else None
+    written = write.write_groom_layers(output, input_path, metadata, contents, provenance, input_stage=st,
+                                       **({"validate": validator} if validator else {}))
+    totals["write"] = clock() - t
+    totals["total"] = clock() - t0
+
+    result = _combine(reports, totals, input_path, written)
+    for line in _summary_lines(result):
+        log(line)
+    if report:
+        _write_json_atomically(report, result)
+    return result
+
+
+def _output_validator():
+    """Our validators, run on the written layer before it replaces anything (when available)."""
+    try:
+        from fertility_usd.usd import validators
+    except ImportError:  # pragma: no cover - validators ship with the package
+        return None
+    if not hasattr(validators, "raise_for_errors"):
+        return None
+
+    def check(layer_path):
+        issues = validators.validate_layer_file(layer_path, include_builtin=False)
+        validators.raise_for_errors(issues, f"the fur layer written for {os.path.basename(layer_path)}")
+
+    return check
+
+
+def _combine(reports, totals, input_path, written):
+    dropped = []
+    for rep in reports:
+        for d in rep["guides"]["dropped"]:
+            dropped.append({**d, "groom": rep["name"]})
+    first = reports[0]
+    return {
+        "tool": "fertility-usd", "version": __version__, "input": input_path, "outputs": written,
+        "timings": {k: round(float(v), 4) for k, v in totals.items()},
+        "guides": {"count": sum(r["guides"]["count"] for r in reports),
+                   "used": sum(r["guides"]["used"] for r in reports), "dropped": dropped},
+        "style_mesh": {k: sum(r["style_mesh"][k] for r in reports)
+                       for k in ("triangles", "edges", "loose_edges", "components", "guides_without_triangles")}
+        | {"islands_without_guides": sum(len(r["style_mesh"]["islands_without_guides"]) for r in reports)},
+        "fur": {"count": sum(r["fur"]["count"] for r in reports), "points_per_curve": first["fur"]["points_per_curve"],
+                "bald_on_islands_without_guides": sum(r["fur"]["bald_on_islands_without_guides"] for r in reports)},
+        "grooms": reports,
+    }
+
+
+def _summary_lines(result):
+    t = result["timings"]
+    lines = []
+    for rep in result["grooms"]:
+        g, s, f = rep["guides"], rep["style_mesh"], rep["fur"]
+        lines.append(f"{rep['name']}: {f['count']} hairs x {f['points_per_curve']} points on {rep['skin']['path']}; "
+                     f"guides {g['used']}/{g['count']} used, {len(g['dropped'])} dropped")
+        lines.append(f"{rep['name']}: style mesh {s['triangles']} triangles, {s['edges']} edges, "
+                     f"{s['components']} islands ({len(s['islands_without_guides'])} "
+                     f"without guides: bald)")
+        for d in g["dropped"][:5]:
+            lines.append(f"{rep['name']}: dropped guide {d['index']} ({d['prim']} curve {d['curve']}): {d['reason']}")
+        if len(g["dropped"]) > 5:
+            lines.append(f"{rep['name']}: ... and {len(g['dropped']) - 5} more dropped guides (see --report)")
+    lines.append("timings: " + ", ".join(f"{k} {v:.3f}s" for k, v in t.items()))
+    lines.append("wrote " + ", ".join(result["outputs"]))
+    return lines
+
+
+def _write_json_atomically(path, data):
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise UsageError(f"--report: folder {folder} does not exist")
+    tmp = f"{path}.tmp-{os.getpid()}"
+    try:
+        with open(tmp, "w") as fh:
+            json.dump(data, fh, indent=2, sort_keys=True, default=_json_default)
+            fh.write("\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
