@@ -378,3 +378,19 @@ def test_empty_fur_passes_through():
     ctx = GroomContext(GRID)
     for name in ["Length", "Cut", "Width", "Clump", "Curl", "Frizz", "Collide"]:
         assert run(name, fur, ctx, {}).points.shape == (0, 8, 3)
+
+
+def test_clump_without_any_centre_leaves_fur_alone():
+    fur = fur_on(GRID, 300.0)
+    out = run("Clump", fur, GroomContext(GRID, seed=1), {"density": 1e-6})
+    np.testing.assert_array_equal(out.points, fur.points)
+    assert (out.extra["clump"] == -1).all()
+
+
+def test_thread_count_does_not_change_results():
+    fur = fur_on(SPHERE, 3000.0)
+    for name in ["Clump", "Curl", "Frizz", "Length", "Width", "Cut"]:
+        a = run(name, fur, GroomContext(SPHERE, seed=3, threads=1), {})
+        b = run(name, fur, GroomContext(SPHERE, seed=3, threads=2), {})
+        np.testing.assert_array_equal(a.points, b.points, err_msg=name)
+        np.testing.assert_array_equal(a.widths, b.widths, err_msg=name)
