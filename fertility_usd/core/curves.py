@@ -141,11 +141,15 @@ def resample(curves: CurveSet, n_points: int) -> np.ndarray:
 
 def dense_arc(points: np.ndarray) -> np.ndarray:
     """``(H, C)`` cumulative arc length along each row of ``points (H, C, 3)`` (0 at the root)."""
-    seg = np.diff(points, axis=1)
+    seg = points[:, 1:] - points[:, :-1]
+    seg *= seg
     s = np.empty(points.shape[:2], np.float64)
     s[:, 0] = 0.0
-    np.sqrt(np.einsum("hci,hci->hc", seg, seg), out=s[:, 1:])
-    np.cumsum(s[:, 1:], axis=1, out=s[:, 1:])
+    rest = s[:, 1:]
+    np.add(seg[..., 0], seg[..., 1], out=rest)
+    rest += seg[..., 2]
+    np.sqrt(rest, out=rest)
+    np.cumsum(rest, axis=1, out=rest)
     return s
 
 

@@ -42,6 +42,7 @@ def frizz(fur, ctx, amount=0.1, fraction=1.0, frequency=3.0):
     if freq.ndim == 0:  # one basis for every hair: the noise is a small matrix product
         x = (2.0 * np.pi * float(freq)) * _MULT[:, None] * t[None, :]          # (K, C)
         basis = np.concatenate([np.sin(x), np.cos(x)]) * env[None, :]          # (2K, C)
+
     def work(a, b):
         o = out[a:b]
         p = fur.points[a:b]
@@ -51,7 +52,7 @@ def frizz(fur, ctx, amount=0.1, fraction=1.0, frequency=3.0):
         if rows.size == 0:
             return
         ids = fur.ids[a:b][rows]
-        # 3 axes x K phases from two 64-bit hashes: 16-bit fields, 2 pi / 65536 resolution
+        # 3 axes x K phases: one 64-bit hash per axis, K 16-bit fields each, 2 pi / 65536 resolution
         h = np.stack([hash_u64(key, ids, 2), hash_u64(key, ids, 3), hash_u64(key, ids, 4)], axis=1)
         shifts = (np.arange(K, dtype=np.uint64) * np.uint64(16))
         fields = (h[:, :, None] >> shifts[None, None, :]) & np.uint64(0xFFFF)   # (n, 3, K)
@@ -61,7 +62,7 @@ def frizz(fur, ctx, amount=0.1, fraction=1.0, frequency=3.0):
         scale = (amt[a:b][rows] * s[:, -1])[:, None, None]
         if freq.ndim == 0:
             coef = np.concatenate([np.cos(phi), np.sin(phi)], axis=2) * np.concatenate([_AMP, _AMP])
-            d = coef @ basis                                                   # (n, 3, C)
+            d = (coef.reshape(-1, 2 * K) @ basis).reshape(coef.shape[0], 3, C)  # one GEMM
         else:
             f = freq[a:b][rows]
             x = (2.0 * np.pi) * f[:, None, None] * _MULT[None, :, None] * t[None, None, :]  # (n,K,C)
