@@ -22,7 +22,7 @@ from scipy.spatial import Delaunay, cKDTree
 sys.path.insert(0, os.path.dirname(__file__))
 from common import cube_sphere, fibonacci_sphere  # noqa: E402
 
-from fertility_usd.core import graph  # noqa: E402
+from fertility_usd.core import graph, sampling  # noqa: E402
 from fertility_usd.core.skin import triangulate  # noqa: E402
 from fertility_usd.core.style_mesh import build_style_mesh  # noqa: E402
 from fertility_usd.core.weights import interpolation_weights  # noqa: E402
@@ -95,13 +95,14 @@ def main():
 
     # weights
     style = styles["style mesh, straightened borders (default)"]
-    area = skin.triangle_areas()
-    qt = rng.choice(skin.n_triangles, args.queries, p=area / area.sum())
-    qb = rng.dirichlet([1, 1, 1], args.queries)
+    # fur roots as the groom scatters them (ordered by id, so neighbours in memory are
+    # neighbours on the skin, as in a real run)
+    roots_s = sampling.sample_roots(skin, args.queries / skin.triangle_areas().sum(), seed=1)
+    qt, qb = roots_s.tri, roots_s.bary
     t_w, (gi, gw) = best_of(lambda: interpolation_weights(style, skin, qt, qb), args.repeat)
     t_w1, _ = best_of(lambda: interpolation_weights(style, skin, qt, qb, threads=1), 1)
     print()
-    print(f"weights for {args.queries} query points: {t_w:.3f} s ({os.cpu_count()} threads), "
+    print(f"weights for {qt.size} fur roots: {t_w:.3f} s ({os.cpu_count()} threads), "
           f"{t_w1:.3f} s (1 thread); min weight {gw.min():.2e}, max |sum-1| {np.abs(gw.sum(1) - 1).max():.1e}")
 
 

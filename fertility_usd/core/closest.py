@@ -189,14 +189,18 @@ class TrianglePrims:
     def closest(self, p: np.ndarray, prim: np.ndarray):
         """Barycentrics ``(N, 3)`` and squared distances ``(N,)`` for pairs ``(p[i], prim[i])``.
 
+        ``prim`` may also be ``(N, K)``: K candidates per point, giving ``(N, K, 3)`` and ``(N, K)``.
+
         Works on columns (structure of arrays): row-wise dot products over ``(N, 3)`` blocks
         cost ~10x more per element in numpy than three multiply-adds over contiguous columns.
         """
         t = np.take(self.columns, prim, axis=1)
         ax, ay, az, e1x, e1y, e1z, e2x, e2y, e2z, e11, e12, e22, e33, i11, i12, i22, flat = t
-        rx = p[:, 0] - ax
-        ry = p[:, 1] - ay
-        rz = p[:, 2] - az
+        if prim.ndim == 2:  # (N, K) candidates per point: broadcast the point, no copies
+            p = p[:, None, :]
+        rx = p[..., 0] - ax
+        ry = p[..., 1] - ay
+        rz = p[..., 2] - az
         d1 = rx * e1x + ry * e1y + rz * e1z
         d2 = rx * e2x + ry * e2y + rz * e2z
         rr = rx * rx + ry * ry + rz * rz
@@ -228,9 +232,9 @@ class TrianglePrims:
             np.copyto(best, dist, where=m)
             np.copyto(v, 1.0 - s, where=m)
             np.copyto(w, s, where=m)
-        bary = np.empty((p.shape[0], 3))
-        bary[:, 1] = v
-        bary[:, 2] = w
-        bary[:, 0] = 1.0 - v - w
+        bary = np.empty(v.shape + (3,))
+        bary[..., 1] = v
+        bary[..., 2] = w
+        bary[..., 0] = 1.0 - v - w
         np.clip(bary, 0.0, 1.0, out=bary)
         return bary, np.maximum(best, 0.0)

@@ -1,11 +1,12 @@
 """Interpolation weights: any point on the skin -> three guides and three weights.
 
-A query point takes the closest point on the style mesh, but only among the style triangles and
-edges *around its own cells* (the cells of its skin triangle's corners, and of roots inserted in
-that triangle). Those are the guides that are near over the surface, so a hair on one finger
-cannot reach a style triangle of the next finger even when it is closer through the air. Using
-every corner's cell (not just the nearest one) means the two sides of a cell border search the
-same triangles, which keeps the weights continuous across the border.
+A query point takes the closest point on the style mesh, but only among style triangles and
+edges *around its own cells*. Those are the guides that are near over the surface, so a hair on
+one finger cannot reach a style triangle of the next finger even when it is closer through the
+air. In practice: every skin point first finds its closest prim in its own cell's ring (once
+per style mesh), and a hair tests the closest prims of its triangle's three corners; triangles
+holding inserted guide roots, or touching an island border, search the union of the rings of
+all their cells instead.
 
 Style edges that belong to no triangle are searched as degenerate triangles ``(a, b, b)``, and a
 guide alone on its island as ``(a, a, a)``: two weights, or one.
@@ -50,33 +51,82 @@ def _query_cells(style: StyleMesh, tri: np.ndarray, points: np.ndarray, legacy_t
     return cells
 
 
-def _weights_chunk(style: StyleMesh, points: np.ndarray, cells: np.ndarray, prim_table: TrianglePrims):
+def _best_prims(style: StyleMesh, points: np.ndarray, cells: np.ndarray, prim_table: TrianglePrims):
+    """Closest prim among the rings of ``cells (Q, W)``: ``(prim (Q,) or -1, bary (Q, 3))``."""
     q_count = points.shape[0]
     qi, col = np.nonzero(cells >= 0)
     lab = cells[qi, col]
     start = style.ring_ptr[lab]
     count = style.ring_ptr[lab + 1] - start
     total = int(count.sum())
-    gi = np.full((q_count, 3), -1, np.int64)
-    gw = np.zeros((q_count, 3))
+    best_prim = np.full(q_count, -1, np.int64)
+    best_bary = np.zeros((q_count, 3))
     if total == 0:
-        return gi, gw
+        return best_prim, best_bary
     pair_q = np.repeat(qi, count)
     offset = np.arange(total) - np.repeat(np.cumsum(count) - count, count)
     pair_prim = style.ring_prims[np.repeat(start, count) + offset]
     bary, d2 = prim_table.closest(np.take(points, pair_q, axis=0), pair_prim)
-    corner = np.take(style.prims, pair_prim, axis=0)
     # pairs are grouped by query (nonzero is row-major): best pair per query, first on ties
-    has = np.zeros(q_count, bool)
-    has[pair_q] = True
     group_start = np.flatnonzero(np.concatenate(([True], pair_q[1:] != pair_q[:-1])))
     best_d2 = np.minimum.reduceat(d2, group_start)
     is_best = d2 <= np.repeat(best_d2, np.diff(np.append(group_start, total)))
     idx = np.flatnonzero(is_best)
     first = idx[np.concatenate(([True], pair_q[idx][1:] != pair_q[idx][:-1]))]
     rows = pair_q[first]
-    gi[rows] = corner[first]
-    gw[rows] = bary[first]
+    best_prim[rows] = pair_prim[first]
+    best_bary[rows] = bary[first]
+    return best_prim, best_bary
+
+
+def _vertex_prims(style: StyleMesh, skin: Skin, prim_table: TrianglePrims, chunk: int) -> np.ndarray:
+    """``(V,)`` the closest prim of every skin point among its own cell's ring (-1: no cell).
+
+    Computed once per style mesh (cached on it): a hair then only tests the closest prims of
+    its triangle's three corners, ~3 tests instead of ~10. Two hairs on either side of a skin
+    edge share the two corners of that edge, which keeps the weights continuous there.
+    """
+    cached = style.__dict__.get("_vertex_prim")
+    if cached is None:
+        cached = np.full(skin.n_points, -1, np.int64)
+        cells = style.vertex_cell[:, None]
+        for s in range(0, skin.n_points, chunk):
+            cached[s:s + chunk], _ = _best_prims(style, skin.points[s:s + chunk], cells[s:s + chunk], prim_table)
+        style.__dict__["_vertex_prim"] = cached
+    return cached
+
+
+def _weights_chunk(style: StyleMesh, skin: Skin, tri: np.ndarray, points: np.ndarray, prim_table: TrianglePrims,
+                   vertex_prim, has_extra, legacy_tree):
+    q_count = points.shape[0]
+    prim = np.full(q_count, -1, np.int64)
+    bary = np.zeros((q_count, 3))
+    if vertex_prim is None:
+        slow = np.arange(q_count)
+    else:
+        cand = vertex_prim[skin.triangles[tri]]                       # (Q, 3)
+        slow_mask = has_extra[tri] | ((cand < 0).any(axis=1) & (cand >= 0).any(axis=1))
+        fast = np.flatnonzero(~slow_mask & (cand[:, 0] >= 0))
+        slow = np.flatnonzero(slow_mask)
+        if fast.size:
+            c = cand[fast]
+            b3, d2 = prim_table.closest(points[fast], c)
+            pick = np.argmin(d2, axis=1)
+            chosen = b3[np.arange(fast.size), pick]
+            # only a projection strictly inside a triangle is surely the answer the full search
+            # would give; a point that lands on a prim's border takes the full search
+            inside = chosen.min(axis=1) > 1e-9
+            prim[fast[inside]] = c[np.arange(fast.size), pick][inside]
+            bary[fast[inside]] = chosen[inside]
+            slow = np.concatenate([slow, fast[~inside]])
+    if slow.size:
+        cells = _query_cells(style, tri[slow], points[slow], legacy_tree)
+        prim[slow], bary[slow] = _best_prims(style, points[slow], cells, prim_table)
+    gi = np.full((q_count, 3), -1, np.int64)
+    gw = np.zeros((q_count, 3))
+    ok = prim >= 0
+    gi[ok] = style.prims[prim[ok]]
+    gw[ok] = bary[ok]
     return gi, gw
 
 
@@ -87,9 +137,14 @@ def _merge_repeated(gi: np.ndarray, gw: np.ndarray):
             same = gi[:, k] == gi[:, j]
             gw[same, j] += gw[same, k]
             gw[same, k] = 0.0
-    # order slots by weight, heaviest first: readers that use one guide take the best one
-    order = np.argsort(-gw, axis=1, kind="stable")
-    return np.take_along_axis(gi, order, 1), np.take_along_axis(gw, order, 1)
+    # heaviest guide first (readers that use one guide take the best one): a 3-element
+    # sorting network, cheaper than argsort on (Q, 3)
+    for i, j in ((0, 1), (1, 2), (0, 1)):
+        swap = gw[:, j] > gw[:, i]
+        if swap.any():
+            gw[swap, i], gw[swap, j] = gw[swap, j], gw[swap, i].copy()
+            gi[swap, i], gi[swap, j] = gi[swap, j], gi[swap, i].copy()
+    return gi, gw
 
 
 def _prim_table(style: StyleMesh, roots: np.ndarray) -> TrianglePrims:
@@ -134,12 +189,16 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
     roots = np.where(np.isfinite(style.roots), style.roots, 0.0)
     prim_table = _prim_table(style, roots)
     legacy_tree = (ids, cKDTree(roots[ids])) if style.method == "legacy" else None
+    vertex_prim = has_extra = None
+    if style.method != "legacy":
+        vertex_prim = _vertex_prims(style, skin, prim_table, chunk)
+        has_extra = np.zeros(skin.n_triangles, bool)
+        has_extra[style.extra_tri] = True
 
     def work(s):
         t, b = tri[s:s + chunk], bary[s:s + chunk]
         pts = skin.evaluate(t, b)
-        cells = _query_cells(style, t, pts, legacy_tree)
-        ci, cw = _weights_chunk(style, pts, cells, prim_table)
+        ci, cw = _weights_chunk(style, skin, t, pts, prim_table, vertex_prim, has_extra, legacy_tree)
         gi[s:s + chunk], gw[s:s + chunk] = _merge_repeated(ci, cw)
 
     n_threads = threads or min(4, os.cpu_count() or 1)
