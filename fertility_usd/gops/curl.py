@@ -58,12 +58,12 @@ def transport_frames(P, root_normal):
         T[:, c, r] = root_normal[r].T
     t0 = T[:, 0]
     near_x = np.abs(t0[0]) > 0.9
-    cur = np.zeros((3, n))
+    cur = np.zeros((3, n), P.dtype)
     cur[0] = ~near_x
     cur[1] = near_x
     N = np.empty_like(P)
     cur = cur - np.einsum("kn,kn->n", cur, t0) * t0
-    tmp = np.empty((3, n))
+    tmp = np.empty((3, n), P.dtype)
     for i in range(C):  # along the hair (C steps), every hair at once: project, no normalising
         ti = T[:, i]
         np.multiply(ti, np.einsum("kn,kn->n", cur, ti), out=tmp)
@@ -92,16 +92,19 @@ def curl(fur, ctx, radius=0.05, frequency=2.0, random_phase=1.0):
     out = output_points(fur, ctx)
     phase = ((2.0 * np.pi) * np.asarray(random_phase, np.float64)
              * ctx.random("Curl", fur.ids)).astype(np.float32)
-    two_pi_f = 2.0 * np.pi * np.broadcast_to(np.asarray(frequency, np.float64), (H,))
-    rad = np.broadcast_to(np.asarray(radius, np.float64), (H,))
+    two_pi_f = (2.0 * np.pi * np.broadcast_to(np.asarray(frequency, np.float64), (H,))).astype(np.float32)
+    rad = np.broadcast_to(np.asarray(radius, np.float64), (H,)).astype(np.float32)
     def work(a, b):
+        # float32 inside, relative to the root: offsets are ~radius, so float32's 6e-8 relative
+        # error is far below anything visible, and every pass moves half the bytes
         p = fur.points[a:b]
-        P = np.ascontiguousarray(p.transpose(2, 1, 0))            # (3, C, n)
-        T, N = transport_frames(P, fur.root_normal[a:b])
-        # normalised arc length u (C, n)
+        rel = p - p[:, :1]
+        P = np.empty((3, C, b - a), np.float32)                    # component-major
+        P[...] = rel.transpose(2, 1, 0)
+        T, N = transport_frames(P, fur.root_normal[a:b].astype(np.float32))
         seg = P[:, 1:] - P[:, :-1]
         seg *= seg
-        u = np.empty((C, b - a))
+        u = np.empty((C, b - a), np.float32)                       # normalised arc length
         u[0] = 0.0
         np.add(seg[0], seg[1], out=u[1:])
         u[1:] += seg[2]
@@ -109,24 +112,22 @@ def curl(fur, ctx, radius=0.05, frequency=2.0, random_phase=1.0):
         np.cumsum(u[1:], axis=0, out=u[1:])
         L = u[-1].copy()
         u *= np.divide(1.0, L, out=np.zeros_like(L), where=L > 0)
-        # angle in float32: ~1e-6 rad error is far below anything visible, and trig is 10x faster
-        th = (u * two_pi_f[a:b]).astype(np.float32)
+        th = u * two_pi_f[a:b]
         th += phase[a:b]
-        c = np.cos(th).astype(np.float64)
-        s = np.sin(th, out=th).astype(np.float64)
-        r = np.clip(u * (1.0 / RAMP), 0.0, 1.0, out=u)
+        c = np.cos(th)
+        s = np.sin(th, out=th)
+        r = np.clip(u * np.float32(1.0 / RAMP), 0.0, 1.0, out=u)
         r *= r * (3.0 - 2.0 * r)
         r *= rad[a:b]
         c *= r              # r cos(th)
         s *= r              # r sin(th)
-        # offset = rc N + rs (T x N), written over seg's memory pattern into P
+        # offset = rc N + rs (T x N), into P's memory (no longer needed)
         for k, (k1, k2) in enumerate(((1, 2), (2, 0), (0, 1))):
-            bk = T[k1] * N[k2]
+            bk = np.multiply(T[k1], N[k2], out=P[k])
             bk -= T[k2] * N[k1]
             bk *= s
             bk += c * N[k]
-            P[k] += bk
-        out[a:b] = P.transpose(2, 1, 0)
+        np.add(p, P.transpose(2, 1, 0), out=out[a:b])
 
     for_chunks(H, work, getattr(ctx, "threads", None))
     return replace(fur, points=out)
