@@ -339,9 +339,11 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
 
     t = clock()
     metadata = read.stage_metadata(st)
-    provenance = {"parameters": {"skin": skin, "guides": list(guides) if guides else None, "density": density,
-                                 "seed": seed, "cvs": cvs, "time": time, "curveType": curve_type,
-                                 "islands": islands, "method": method},
+    # normalised types, so a call from Python and one from the command line give the same bytes
+    provenance = {"parameters": {"skin": skin, "guides": list(guides) if guides else None,
+                                 "density": overrides["density"], "seed": overrides["seed"],
+                                 "cvs": overrides["points_per_curve"], "time": None if time is None else float(time),
+                                 "curveType": curve_type, "islands": islands, "method": method},
                   "grooms": [r.name for r in requests]}
     validator = _output_validator() if validate else None
     written = write.write_groom_layers(output, input_path, metadata, contents, provenance, input_stage=st,

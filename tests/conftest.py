@@ -6,6 +6,11 @@ from pathlib import Path
 
 import pytest
 
+try:  # register the schema plugin before any test module imports pxr.Usd (registering late fails)
+    import fertility_usd  # noqa: F401
+except ImportError:  # pragma: no cover
+    pass
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 

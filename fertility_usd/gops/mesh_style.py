@@ -26,8 +26,30 @@ class GuideShapes:
     normals: np.ndarray   # (G, 3) unit skin normal at each guide's snapped root (zeros if unused)
 
 
+#: the least angle between a hair's first segment and the skin (sine of ~3 degrees)
+MIN_ELEVATION = 0.05
+
+
+def _lift_first_segment(offsets: np.ndarray, normals) -> None:
+    """Make every hair leave the skin: raise the whole hair (not just one point, so its shape is
+    kept) until its first segment rises at least ``MIN_ELEVATION`` above each given normal's
+    tangent plane. A guide lying almost flat on the skin would otherwise send neighbouring
+    hairs, turned into slightly different frames, a little way into it.
+    """
+    for n in normals:
+        for _ in range(2):
+            d = offsets[:, 1] - offsets[:, 0]
+            length = np.linalg.norm(d, axis=1)
+            short = MIN_ELEVATION * length - np.einsum("ij,ij->i", d, n)
+            rows = np.flatnonzero(short > 0)
+            if rows.size == 0:
+                break
+            offsets[rows, 1:] += (1.05 * short[rows])[:, None, None] * n[rows, None, :]
+
+
 @register("MeshStyle", params=[], doc="Shape every hair by blending its three guides (weights from the style "
-                                      "mesh), each guide turned from its root frame into the hair's root frame.")
+                                      "mesh), each guide turned from its root frame into the hair's root frame; every hair leaves the skin at "
+                                      "3 degrees or more.")
 def mesh_style(fur, ctx):
     guides = getattr(ctx, "guides", None)
     if guides is None:
@@ -50,6 +72,7 @@ def mesh_style(fur, ctx):
             turned = np.matmul(guides.offsets[g], R.transpose(0, 2, 1))
             turned *= w[rows, None, None]
             acc[rows] += turned
+        _lift_first_segment(acc, (ctx.skin.face_normals()[fur.root_tri[a:b]], n_h))
         acc += fur.root_position[a:b, None, :]
         out[a:b] = acc
     widths = fur.widths
