@@ -140,10 +140,50 @@ def _uv_name(src):
     return None
 
 
-def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_samples=0):
-    """Evaluate one groom on an open stage; returns ``(GroomLayerContent, report dict, timings)``."""
+@dataclass(eq=False)
+class Binding:
+    """Everything a groom computes once, at the pose it was read at (the rest pose).
+
+    Later frames reuse it: roots stay on the same triangles with the same barycentrics and the
+    same guides and weights; only positions, normals and guide shapes change.
+    """
+
+    request: GroomRequest
+    src: object                 # usd.read.SkinSource
+    guide_src: object           # usd.read.GuideSource
+    skin: object                # core.skin.Skin at rest
+    style: object               # core.style_mesh.StyleMesh
+    roots: sampling.Roots       # fur roots (bald islands already removed)
+    guide_indices: np.ndarray   # (H, 3)
+    guide_weights: np.ndarray   # (H, 3)
+    guide_counts: np.ndarray    # (G,) points per guide as read
+    points_per_curve: int
+    dropped: list
+    bald: int
+    primvars: dict              # skin primvars at triangle corners, name -> (T, 3)
+    notes: list
+    timings: dict
+
+
+def _guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
+    """Guide offsets resampled to the fur's point count, and the skin normal at each root."""
+    style = binding.style
+    counts = binding.guide_counts
+    n_guides = counts.size
+    C = binding.points_per_curve
+    shapes = np.zeros((n_guides, C, 3))
+    ok_rows = np.flatnonzero(style.used)
+    point_used = np.repeat(style.used, counts)
+    safe = np.where(np.isfinite(guide_points), guide_points, 0.0)
+    shapes[ok_rows] = curves_mod.resample(curves_mod.CurveSet(safe[point_used], counts[ok_rows]), C)
+    normals = np.zeros((n_guides, 3))
+    normals[ok_rows] = skin.smooth_normals_at(style.root_tri[ok_rows], style.root_bary[ok_rows])
+    return GuideShapes(offsets=shapes - shapes[:, :1, :], normals=normals)
+
+
+def bind_groom(stage, req: GroomRequest, *, time=None, log=None) -> Binding:
+    """Read one groom and bind it: style mesh, roots, weights (the expensive, once-only part)."""
     from fertility_usd.usd import read
-    from fertility_usd.usd.write import GroomLayerContent
 
     log = log or (lambda m: None)
     timings = {}
@@ -174,8 +214,7 @@ def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_s
                 if d.index not in curve_bad]
     dropped.sort(key=lambda d: d["index"])
     for d in dropped:
-        where = gsrc.prim_paths[int(gsrc.prim_of_curve[d["index"]])]
-        d["prim"] = where
+        d["prim"] = gsrc.prim_paths[int(gsrc.prim_of_curve[d["index"]])]
         d["curve"] = int(gsrc.curve_in_prim[d["index"]])
     timings["style_mesh"] = clock() - t
     if not style.used.any():
@@ -199,26 +238,6 @@ def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_s
         gi, gw = gi[keep], gw[keep]
     timings["weights"] = clock() - t
 
-    t = clock()
-    used_counts = guide_curves.counts[style.used]
-    C = int(req.points_per_curve) or int(np.max(used_counts))
-    C = max(C, 2)
-    safe = curves_mod.CurveSet(np.where(np.isfinite(guide_curves.points), guide_curves.points, 0.0),
-                               guide_curves.counts)
-    shapes = np.zeros((n_guides, C, 3))
-    ok_rows = np.flatnonzero(style.used)
-    point_used = np.repeat(style.used, safe.counts)
-    shapes[ok_rows] = curves_mod.resample(curves_mod.CurveSet(safe.points[point_used], safe.counts[ok_rows]), C)
-    guide_normals = np.zeros((n_guides, 3))
-    guide_normals[ok_rows] = skin.smooth_normals_at(style.root_tri[ok_rows], style.root_bary[ok_rows])
-    guides = GuideShapes(offsets=shapes - shapes[:, :1, :], normals=guide_normals)
-
-    pos = skin.evaluate(roots_s.tri, roots_s.bary)
-    nrm = skin.smooth_normals_at(roots_s.tri, roots_s.bary)
-    width = DEFAULT_WIDTH_OF_SPACING * float(np.nanmedian(style.spacing))
-    H = roots_s.count
-    fur = Fur(ids=roots_s.ids, root_tri=roots_s.tri, root_bary=roots_s.bary, root_position=pos, root_normal=nrm,
-              points=np.empty((H, C, 3)), widths=np.full((H, 1), width), guide_indices=gi, guide_weights=gw)
     primvars = {}
     for name, pv in src.primvars.items():
         try:
@@ -226,14 +245,47 @@ def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_s
                 primvars[name] = _skin_primvar_corners(skin, src, name, 1)
         except InputError:
             continue
-    ctx = GroomContext(skin=skin, seed=req.seed, primvars=primvars, style=style, in_place=True)
+    C = int(req.points_per_curve) or int(np.max(guide_curves.counts[style.used]))
+    return Binding(request=req, src=src, guide_src=gsrc, skin=skin, style=style, roots=roots_s, guide_indices=gi,
+                   guide_weights=gw, guide_counts=guide_curves.counts, points_per_curve=max(C, 2), dropped=dropped,
+                   bald=bald, primvars=primvars, notes=notes, timings=timings)
+
+
+def grow_fur(binding: Binding, *, skin=None, guide_points=None) -> Fur:
+    """Run the groom's GOP chain on the bound roots.
+
+    ``skin`` (a ``core.skin.Skin`` with the same topology, e.g. a deformed pose) and
+    ``guide_points`` (``(P, 3)`` world, same counts, e.g. simulated guides) default to the
+    binding's own. Roots keep their triangles, barycentrics, guides and weights.
+    """
+    req = binding.request
+    skin = binding.skin if skin is None else skin
+    guide_points = binding.guide_src.points if guide_points is None else guide_points
+    guides = _guide_shapes(binding, skin, guide_points)
+    r = binding.roots
+    pos = skin.evaluate(r.tri, r.bary)
+    nrm = skin.smooth_normals_at(r.tri, r.bary)
+    width = DEFAULT_WIDTH_OF_SPACING * float(np.nanmedian(binding.style.spacing))
+    H = r.count
+    C = binding.points_per_curve
+    fur = Fur(ids=r.ids, root_tri=r.tri, root_bary=r.bary, root_position=pos, root_normal=nrm,
+              points=np.empty((H, C, 3)), widths=np.full((H, 1), width), guide_indices=binding.guide_indices,
+              guide_weights=binding.guide_weights)
+    ctx = GroomContext(skin=skin, seed=req.seed, primvars=binding.primvars, style=binding.style, in_place=True)
     ctx.guides = guides
     for name, params in req.gops:
         fur = registry.run(name, fur, ctx, params)
     if fur.widths.shape[1] != fur.points.shape[1]:
         fur = replace(fur, widths=np.repeat(fur.widths[:, :1], fur.points.shape[1], axis=1))
-    timings["gops"] = clock() - t
+    return fur
 
+
+def layer_content(binding: Binding, fur: Fur, *, log=None):
+    """The arrays ``usd.write`` puts on the layer for this groom."""
+    from fertility_usd.usd.write import GroomLayerContent
+
+    log = log or (lambda m: None)
+    src, skin, style, req = binding.src, binding.skin, binding.style, binding.request
     uv_name = _uv_name(src)
     st = None
     if uv_name is not None:
@@ -241,7 +293,8 @@ def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_s
             st = interpolate_corners(_skin_primvar_corners(skin, src, uv_name, 2), fur.root_tri, fur.root_bary)
         except InputError as exc:
             log(f"UVs not carried to the fur: {exc}")
-    content = GroomLayerContent(
+    n_guides = binding.guide_counts.size
+    return GroomLayerContent(
         name=req.name, skin_path=src.prim_path, points=fur.points, widths=fur.widths,
         guide_indices=fur.guide_indices, guide_weights=fur.guide_weights,
         surface_face=skin.tri_face[fur.root_tri], surface_triangle=skin.tri_fan[fur.root_tri],
@@ -250,11 +303,16 @@ def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_s
         skin_cell=style.vertex_cell, curve_type=req.curve_type, st=st, skin_local_to_world=src.local_to_world,
         parent_to_world=src.parent_to_world, guide_count=n_guides)
 
+
+def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:
+    """The per-groom part of the report (see the README for its fields)."""
+    req, skin, style, src = binding.request, binding.skin, binding.style, binding.src
     summary = style.summary()
     report = {
-        "name": req.name, "source": req.source, "guide_prims": list(gsrc.prim_paths),
-        "time": src.time, "notes": notes,
-        "guides": {"count": n_guides, "used": int(style.used.sum()), "dropped": dropped},
+        "name": req.name, "source": req.source, "guide_prims": list(binding.guide_src.prim_paths),
+        "time": src.time, "notes": binding.notes,
+        "guides": {"count": int(binding.guide_counts.size), "used": int(style.used.sum()),
+                   "dropped": binding.dropped},
         "style_mesh": {"method": summary["method"], "triangles": summary["triangles"], "edges": summary["edges"],
                        "loose_edges": summary["loose_edges"], "components": summary["components"],
                        "guides_without_triangles": summary["guides_without_triangles"],
@@ -264,14 +322,23 @@ def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_s
                  "triangles": skin.n_triangles, "skipped_faces": int(skin.skipped_faces.size),
                  "degenerate_triangles": int((skin.triangle_areas() <= 0).sum())},
         "fur": {"count": fur.count, "points_per_curve": int(fur.points.shape[1]), "curve_type": req.curve_type,
-                "bald_on_islands_without_guides": bald, "density": req.density, "seed": req.seed,
+                "bald_on_islands_without_guides": binding.bald, "density": req.density, "seed": req.seed,
                 "gops": [name for name, _ in req.gops]},
     }
     if crosstalk_samples:
         ct = cross_talk(skin, style, fur.root_tri, fur.root_bary, fur.guide_indices, fur.guide_weights,
                         max_samples=crosstalk_samples, seed=req.seed)
         report["style_mesh"]["cross_talk"] = ct.as_dict()
-    return content, report, timings
+    return report
+
+
+def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_samples=0):
+    """Bind and grow one groom; returns ``(GroomLayerContent, report dict, timings)``."""
+    binding = bind_groom(stage, req, time=time, log=log)
+    t = _time.perf_counter()
+    fur = grow_fur(binding)
+    timings = dict(binding.timings, gops=_time.perf_counter() - t)
+    return layer_content(binding, fur, log=log), groom_report(binding, fur, crosstalk_samples=crosstalk_samples), timings
 
 
 def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
