@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import sys
 import time as _time
 from dataclasses import dataclass, field, replace
@@ -34,6 +35,7 @@ from fertility_usd.gops import registry
 from fertility_usd.gops.context import GroomContext
 from fertility_usd.gops.fur import Fur
 from fertility_usd.gops.mesh_style import GuideShapes
+from fertility_usd.progress import Logger, step_timings
 
 #: width of hairs when the groom has no Width operator, as a fraction of the guide spacing
 DEFAULT_WIDTH_OF_SPACING = 0.02
@@ -57,19 +59,13 @@ class GroomRequest:
     source: str = "flags"                         # "schema" (a FertilityGroom prim) or "flags"
 
 
-class _Log:
-    def __init__(self, stream, quiet):
-        self.stream = stream
-        self.quiet = quiet
-
-    def __call__(self, msg):
-        if not self.quiet and self.stream is not None:
-            print(f"fertility-usd: {msg}", file=self.stream, flush=True)
-
-
 def _check_choice(name, value, valid):
     if value not in valid:
         raise UsageError(f"{name} must be one of {', '.join(valid)}; got {value!r}")
+
+
+def _snake(name: str) -> str:
+    return re.sub(r"(?<!^)(?=[A-Z])", "_", name).lower()
 
 
 def _requests(stage, skin, guides, overrides) -> list[GroomRequest]:
@@ -79,7 +75,8 @@ def _requests(stage, skin, guides, overrides) -> list[GroomRequest]:
     reqs = []
     if specs:
         for s in specs:
-            gops = [(g.gop_name, dict(g.params)) for g in s.gops if g.active]
+            # the schema spells parameters in camelCase (USD style), operators in snake_case
+            gops = [(g.gop_name, {_snake(k): v for k, v in g.params.items()}) for g in s.gops if g.active]
             method = "geodesic"
             for name, params in gops:
                 if name == "MeshStyle":
@@ -186,7 +183,7 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None) -> Binding:
     from fertility_usd.usd import read
 
     log = log or (lambda m: None)
-    timings = {}
+    timings = step_timings(log)  # a Logger hears of each finished step
     clock = _time.perf_counter
     t = clock()
     src = read.read_skin(stage, req.skin, time)
@@ -343,7 +340,7 @@ def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_s
 
 def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
           curve_type=None, islands=None, method=None, report=None, log_stream=sys.stderr, quiet=False,
-          crosstalk_samples=0, validate=True) -> dict:
+          crosstalk_samples=0, validate=True, log=None) -> dict:
     """Groom ``input`` (a path or an open ``Usd.Stage``) and write the fur layer ``output``.
 
     Parameters
@@ -357,6 +354,8 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
         "geodesic"/"legacy").
     time : the time code to read (default: the stage's default time).
     report : optional path of a JSON report.
+    log : a ``progress.Logger`` (default: one on ``log_stream``, quiet when ``quiet``): log lines
+        and step progress (a bar on a terminal, timestamped lines otherwise, or JSON lines).
 
     Returns
     -------
@@ -369,7 +368,7 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     """
     from fertility_usd.usd import read, stage as stage_mod, write
 
-    log = _Log(log_stream, quiet)
+    log = log if log is not None else Logger(log_stream, quiet=quiet)
     clock = _time.perf_counter
     t0 = clock()
     input_path = None if not isinstance(input, (str, os.PathLike)) else os.fspath(input)
@@ -393,12 +392,14 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     for r in requests:
         _validate_request(r)
     t_open = clock() - t
+    log.begin(5 * len(requests) + 1, "groom")
 
     contents, reports = [], []
     totals = {"read": t_open, "style_mesh": 0.0, "roots": 0.0, "weights": 0.0, "gops": 0.0}
     for r in requests:
         log(f"groom {r.name!r}: skin {r.skin}, guides {', '.join(r.guides)}")
         content, rep, tm = evaluate_groom(st, r, time=time, log=log, crosstalk_samples=crosstalk_samples)
+        log.step_done("gops", tm["gops"])
         for k, v in tm.items():
             totals[k] += v
         contents.append(content)
@@ -417,6 +418,8 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
                                        **({"validate": validator} if validator else {}))
     totals["write"] = clock() - t
     totals["total"] = clock() - t0
+    log.step_done("write", totals["write"])
+    log.end()
 
     result = _combine(reports, totals, input_path, written)
     for line in _summary_lines(result):

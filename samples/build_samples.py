@@ -21,6 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pxr import Gf, Sdf, Usd, UsdGeom, Vt  # noqa: E402
 
+import fertility_usd  # noqa: E402,F401  (registers the groom schema before the stage is used)
 from fertility_usd import shapes  # noqa: E402
 
 #: name -> settings of each asset
@@ -107,17 +108,82 @@ def build_asset(name: str, out_dir: Path) -> Path:
     return path
 
 
+#: groom descriptions in the project's schema, each a small layer over an asset built above:
+#: name -> (asset it sublayers, [(groom prim, output name, settings, [(GOP type, params)])])
+GROOMED = {
+    "creature_groomed": ("creature_head", [
+        ("Body", "BodyFur", {"density": 1500.0, "seed": 1, "densityPrimvar": "density"}, [
+            ("FertilityMeshStyleGop", {}),
+            ("FertilityClumpGop", {"density": 60.0, "amount": 0.45, "profile": 1.5}),
+            ("FertilityCurlGop", {"radius": 0.008, "frequency": 2.0}),
+            ("FertilityFrizzGop", {"amount": 0.04, "fraction": 0.25}),
+            ("FertilityWidthGop", {"root": 0.004, "tip": 0.0005}),
+        ]),
+        ("Undercoat", "UndercoatFur", {"density": 3000.0, "seed": 2, "densityPrimvar": "density",
+                                       "pointsPerCurve": 4, "curveType": "linear"}, [
+            ("FertilityMeshStyleGop", {}),
+            ("FertilityLengthGop", {"scale": 0.35, "random": 0.2}),
+            ("FertilityWidthGop", {"root": 0.002, "tip": 0.0008}),
+        ]),
+    ]),
+}
+
+
+def build_groomed(name: str, out_dir: Path) -> Path:
+    """Write ``out_dir/<name>.usda``: the asset sublayered, plus FertilityGroom prims under /Grooms.
+
+    The groom lives in its own layer so it travels with the character without touching the
+    model file; ``fertility-usd groom <name>.usda -o fur.usdc`` needs no other flag.
+    """
+    asset, grooms = GROOMED[name]
+    cfg = ASSETS[asset]
+    path = out_dir / f"{name}.usda"
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    layer.documentation = (f"Grooms for {asset}.usda in the fertility-usd schema. "
+                           "Built by samples/build_samples.py.")
+    stage = Usd.Stage.Open(layer)
+    UsdGeom.SetStageUpAxis(stage, cfg["up"])
+    UsdGeom.SetStageMetersPerUnit(stage, cfg["meters_per_unit"])
+    stage.SetDefaultPrim(stage.OverridePrim(cfg["root"]))
+    root = cfg["root"]
+    stage.DefinePrim("/Grooms", "Scope")
+    for prim_name, output, settings, gops in grooms:
+        groom = stage.DefinePrim(f"/Grooms/{prim_name}", "FertilityGroom")
+        groom.CreateRelationship("fertility:skin").SetTargets([Sdf.Path(f"{root}/Skin")])
+        groom.CreateRelationship("fertility:guides").SetTargets([Sdf.Path(f"{root}/Guides")])
+        groom.CreateAttribute("fertility:outputName", Sdf.ValueTypeNames.String).Set(output)
+        for key, value in settings.items():
+            type_name = {float: Sdf.ValueTypeNames.Float, int: Sdf.ValueTypeNames.Int}.get(type(value))
+            if key in ("curveType",):
+                type_name = Sdf.ValueTypeNames.Token
+            elif key in ("densityPrimvar",):
+                type_name = Sdf.ValueTypeNames.String
+            groom.CreateAttribute(f"fertility:{key}", type_name).Set(value)
+        for type_name, params in gops:  # evaluated in child order
+            gop = stage.DefinePrim(f"/Grooms/{prim_name}/{type_name[len('Fertility'):-len('Gop')]}", type_name)
+            for key, value in params.items():
+                gop.CreateAttribute(f"fertility:{key}", Sdf.ValueTypeNames.Float).Set(value)
+    # the sublayer last, with no stage open: an anonymous layer cannot resolve a relative path
+    del stage
+    layer.subLayerPaths = [f"./{asset}.usda"]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    layer.Export(str(tmp))
+    tmp.replace(path)
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent,
                     help="output folder (default: samples/)")
-    ap.add_argument("names", nargs="*", help=f"assets to build, of {sorted(ASSETS)} (default: all)")
+    ap.add_argument("names", nargs="*", help=f"assets to build, of {sorted(ASSETS) + sorted(GROOMED)} (default: all)")
     args = ap.parse_args(argv)
-    unknown = sorted(set(args.names) - set(ASSETS))
+    unknown = sorted(set(args.names) - set(ASSETS) - set(GROOMED))
     if unknown:
         ap.error(f"unknown assets: {unknown}")
-    for name in args.names or list(ASSETS):
-        path = build_asset(name, args.out)
+    for name in args.names or list(ASSETS) + list(GROOMED):
+        path = build_groomed(name, args.out) if name in GROOMED else build_asset(name, args.out)
         print(f"{path} ({path.stat().st_size / 1e6:.2f} MB)")
     return 0
 

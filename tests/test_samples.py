@@ -144,3 +144,12 @@ def _distance_to_mesh(q, points, counts, indices, k=24):
             inside &= np.einsum("ij,ij->i", np.cross(v - u, p - u), n) >= -1e-6
         best = np.where(inside, np.minimum(best, np.abs(d)), best)
     return best
+
+
+def test_groomed_sample_rebuilds_byte_identical(samples_dir, rebuilt):
+    committed = (samples_dir / "creature_groomed.usda").read_bytes()
+    assert (rebuilt / "creature_groomed.usda").read_bytes() == committed, (
+        "samples/creature_groomed.usda is out of date: run `python samples/build_samples.py` and commit")
+    stage = Usd.Stage.Open(str(samples_dir / "creature_groomed.usda"))
+    grooms = [p for p in stage.Traverse() if p.GetTypeName() == "FertilityGroom"]
+    assert [g.GetName() for g in grooms] == ["Body", "Undercoat"]
