@@ -18,6 +18,20 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"fertility-usd: error: {message} (see: {self.prog} --help)\n")
 
 
+def _log_options(p, quiet=False):
+    if quiet:
+        p.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors on stderr")
+    p.add_argument("-v", "--verbose", action="store_true", help="also debug lines (every step with its time)")
+    p.add_argument("--log-format", choices=("text", "json"), default="text",
+                   help="text (a progress bar on a terminal, timestamped lines otherwise) or json (one object a line)")
+
+
+def _logger(a):
+    from fertility_usd.progress import Logger
+
+    return Logger(sys.stderr, quiet=a.quiet, verbose=a.verbose, fmt=a.log_format)
+
+
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="fertility-usd", description="USD-native fur: robust Mesh Style GOP, fur layers for USD.")
     p.add_argument("--version", action="version", version=f"fertility-usd {__version__}")
@@ -42,6 +56,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="check N sample hairs for cross-talk and report the share (default 0: off)")
     g.add_argument("--no-validate", action="store_true", help="skip validating the written layer")
     g.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
+    _log_options(g)
 
     v = sub.add_parser("validate", help="run the project's and USD's validators on a layer")
     v.add_argument("layer")
@@ -56,7 +71,7 @@ def _cmd_groom(a):
 
     groom(a.input, a.output, skin=a.skin, guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs,
           time=a.time, curve_type=a.curve_type, islands=a.islands, method=a.method, report=a.report,
-          quiet=a.quiet, crosstalk_samples=a.crosstalk, validate=not a.no_validate)
+          quiet=a.quiet, crosstalk_samples=a.crosstalk, validate=not a.no_validate, log=_logger(a))
     return 0
 
 
