@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fertility_usd.core import sampling
+from fertility_usd.core import geodesic, sampling
+from fertility_usd.core import graph as graph_mod
 from fertility_usd.errors import FertilityError, UsageError
 
 
@@ -77,24 +78,15 @@ class GroomContext:
         neighbouring triangles (``core.graph``), which keep edge paths close to surface distance.
         """
         if self.graph is None:
-            try:
-                from fertility_usd.core import graph as g
-            except ImportError:
-                self.graph = _fallback_edge_graph(self.skin)
-            else:
-                sk = self.skin
-                edges = np.concatenate([g.unique_edges(sk.triangles, sk.n_points),
-                                        g.opposite_vertex_edges(sk.triangles, sk.n_points)])
-                self.graph = g.edge_graph(sk.points, edges)
+            sk = self.skin
+            edges = np.concatenate([graph_mod.unique_edges(sk.triangles, sk.n_points),
+                                    graph_mod.opposite_vertex_edges(sk.triangles, sk.n_points)])
+            self.graph = graph_mod.edge_graph(sk.points, edges)
         return self.graph
 
     def colour_vertices(self, seed_vertices: np.ndarray):
         """Geodesic Voronoi colouring: ``(label (V,) int64 into seeds or -1, dist (V,))``."""
-        try:
-            from fertility_usd.core.geodesic import colour_vertices
-        except ImportError:
-            colour_vertices = _fallback_colour_vertices
-        return colour_vertices(self.edge_graph(), np.asarray(seed_vertices, np.int64))
+        return geodesic.colour_vertices(self.edge_graph(), np.asarray(seed_vertices, np.int64))
 
     # ------------------------------------------------------------------ rays
     def ray_scene(self):
@@ -112,38 +104,6 @@ class GroomContext:
                                            np.ascontiguousarray(self.skin.triangles, np.int32))
             self._cache["ray_scene"] = scene
         return self._cache["ray_scene"]
-
-
-def _fallback_edge_graph(skin):
-    """Symmetric CSR of triangle-edge lengths (used where ``core.graph`` is absent)."""
-    from scipy.sparse import csr_matrix
-
-    tri = skin.triangles
-    V = skin.n_points
-    a = np.concatenate([tri[:, 0], tri[:, 1], tri[:, 2]])
-    b = np.concatenate([tri[:, 1], tri[:, 2], tri[:, 0]])
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
-    keys = np.unique(lo * V + hi)
-    lo, hi = keys // V, keys % V
-    w = np.linalg.norm(skin.points[lo] - skin.points[hi], axis=1)
-    w = np.maximum(w, 1e-300)  # zero-length edges would vanish from the sparse matrix
-    return csr_matrix((np.concatenate([w, w]), (np.concatenate([lo, hi]), np.concatenate([hi, lo]))),
-                      shape=(V, V))
-
-
-def _fallback_colour_vertices(graph, seeds):
-    from scipy.sparse.csgraph import dijkstra
-
-    seeds = np.asarray(seeds, np.int64)
-    V = graph.shape[0]
-    if seeds.size == 0:
-        return np.full(V, -1, np.int64), np.full(V, np.inf)
-    dist, _, sources = dijkstra(graph, directed=False, indices=seeds, min_only=True,
-                                return_predecessors=True)
-    lookup = np.full(V, -1, np.int64)
-    lookup[seeds[::-1]] = np.arange(seeds.size)[::-1]
-    label = np.where(sources >= 0, lookup[np.maximum(sources, 0)], -1)
-    return label.astype(np.int64), dist
 
 
 def straight_fur(skin, roots, length=1.0, n_points: int = 16, width: float = 0.01):
