@@ -173,17 +173,106 @@ def build_groomed(name: str, out_dir: Path) -> Path:
     return path
 
 
+#: the animated sample: name -> (asset it sublayers, first frame, frame count)
+ANIMATED = {
+    "hand_closing": ("hand", 1001, 24),
+}
+
+#: how far each finger curls at the last frame (degrees), and where it leaves the palm (along its axis)
+_CURL = {"index": (100.0, 0.12), "middle": (100.0, 0.12), "ring": (100.0, 0.12), "pinky": (100.0, 0.12),
+         "thumb": (45.0, 0.15)}
+
+
+def _bend_fingers(mesh, amount: float) -> np.ndarray:
+    """The hand's points with every finger bent towards the palm side (-z) by ``amount`` of its curl.
+
+    A bend deformer per finger: beyond the point where the finger leaves the palm, the finger's
+    axis rolls onto a circle of constant curvature (lengths along the axis are kept), so the
+    finger curls like a closing hand; the palm and the buried finger roots do not move.
+    """
+    out = mesh.points.copy()
+    down = np.array([0.0, 0.0, -1.0])
+    for name, base, tip, _radius in shapes._FINGERS:
+        theta_max, s0 = _CURL[name]
+        theta = np.radians(theta_max) * amount
+        if theta <= 0.0:
+            continue
+        rows = np.flatnonzero(mesh.vertex_part == mesh.part_index(name))
+        base, tip = np.asarray(base, float), np.asarray(tip, float)
+        d = (tip - base) / np.linalg.norm(tip - base)
+        h_dir = down - d * (down @ d)
+        h_dir /= np.linalg.norm(h_dir)
+        side = np.cross(d, h_dir)
+        rel = mesh.points[rows] - base
+        s, h, w = rel @ d, rel @ h_dir, rel @ side
+        length = float(np.linalg.norm(tip - base)) - s0
+        k = theta / length                      # curvature: the whole finger beyond s0 turns by theta
+        u = np.clip(s - s0, 0.0, None)
+        phi = np.minimum(k * u, theta)
+        rho = 1.0 / k - h
+        beyond = s - s0 - np.minimum(u, length)  # past the tip (the tip cap): carried straight on
+        s_new = s0 + rho * np.sin(phi) + beyond * np.cos(phi)
+        h_new = 1.0 / k - rho * np.cos(phi) + beyond * np.sin(phi)
+        moved = s > s0
+        s = np.where(moved, s_new, s)
+        h = np.where(moved, h_new, h)
+        out[rows] = base + s[:, None] * d + h[:, None] * h_dir + w[:, None] * side
+    return out
+
+
+def build_animated(name: str, out_dir: Path) -> Path:
+    """Write ``out_dir/<name>.usda``: the asset sublayered, its skin points time-sampled.
+
+    ``hand_closing``: the hand's fingers curl towards the palm over 24 frames (1001-1024, eased),
+    the guides stay at the rest pose (frame 1001, the open hand, which is also the default value).
+    """
+    asset, first, count = ANIMATED[name]
+    cfg = ASSETS[asset]
+    mesh = cfg["build"]()
+    path = out_dir / f"{name}.usda"
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    layer.documentation = (f"{asset}.usda animated: the fingers close over {count} frames "
+                           f"({first}-{first + count - 1}). Built by samples/build_samples.py.")
+    stage = Usd.Stage.Open(layer)
+    UsdGeom.SetStageUpAxis(stage, cfg["up"])
+    UsdGeom.SetStageMetersPerUnit(stage, cfg["meters_per_unit"])
+    stage.SetStartTimeCode(first)
+    stage.SetEndTimeCode(first + count - 1)
+    stage.SetTimeCodesPerSecond(24.0)
+    stage.SetFramesPerSecond(24.0)
+    stage.SetDefaultPrim(stage.OverridePrim(cfg["root"]))
+    skin = UsdGeom.Mesh(stage.OverridePrim(f"{cfg['root']}/Skin"))
+    points = skin.CreatePointsAttr()
+    extent = skin.CreateExtentAttr()
+    for i in range(count):
+        x = i / (count - 1)
+        pts = Vt.Vec3fArray.FromNumpy(_f32(_bend_fingers(mesh, x * x * (3.0 - 2.0 * x))))
+        points.Set(pts, first + i)
+        extent.Set(UsdGeom.PointBased.ComputeExtent(pts), first + i)
+    del stage
+    layer.subLayerPaths = [f"./{asset}.usda"]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    layer.Export(str(tmp))
+    tmp.replace(path)
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent,
                     help="output folder (default: samples/)")
-    ap.add_argument("names", nargs="*", help=f"assets to build, of {sorted(ASSETS) + sorted(GROOMED)} (default: all)")
+    every = sorted(ASSETS) + sorted(GROOMED) + sorted(ANIMATED)
+    ap.add_argument("names", nargs="*", help=f"assets to build, of {every} (default: all)")
     args = ap.parse_args(argv)
-    unknown = sorted(set(args.names) - set(ASSETS) - set(GROOMED))
+    unknown = sorted(set(args.names) - set(ASSETS) - set(GROOMED) - set(ANIMATED))
     if unknown:
         ap.error(f"unknown assets: {unknown}")
-    for name in args.names or list(ASSETS) + list(GROOMED):
-        path = build_groomed(name, args.out) if name in GROOMED else build_asset(name, args.out)
+    for name in args.names or list(ASSETS) + list(GROOMED) + list(ANIMATED):
+        if name in ANIMATED:
+            path = build_animated(name, args.out)
+        else:
+            path = build_groomed(name, args.out) if name in GROOMED else build_asset(name, args.out)
         print(f"{path} ({path.stat().st_size / 1e6:.2f} MB)")
     return 0
 
