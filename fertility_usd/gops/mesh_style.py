@@ -14,7 +14,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from fertility_usd.core.frames import minimal_rotations
 from fertility_usd.errors import FertilityError
 from fertility_usd.gops.context import chunks, output_points
 from fertility_usd.gops.registry import register
@@ -28,6 +27,28 @@ class GuideShapes:
 
 #: the least angle between a hair's first segment and the skin (sine of ~3 degrees)
 MIN_ELEVATION = 0.05
+
+
+def _turn_and_add(acc, rows, d, n_from, n_to, w):
+    """``acc[:, rows] += w * R(n_from -> n_to) d`` without building matrices (Rodrigues).
+
+    ``R v = c v + s x v + s (s . v) / (1 + c)`` with ``s = n_from x n_to``, ``c = n_from . n_to``
+    (the minimal rotation of ``core.frames``); opposite normals get no turn.
+    """
+    s = np.cross(n_from, n_to)
+    c = np.einsum("ij,ij->i", n_from, n_to)
+    ok = c > -1.0 + 1e-9
+    f = np.where(ok, 1.0 / np.where(ok, 1.0 + c, 1.0), 0.0)
+    c = np.where(ok, c, 1.0)
+    s = np.where(ok[:, None], s, 0.0)
+    sx, sy, sz = (s[:, i, None] for i in range(3))
+    dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
+    cw = (c * w)[:, None]
+    sdw = (sx * dx + sy * dy + sz * dz) * (f * w)[:, None]
+    wc = w[:, None]
+    acc[0, rows] += cw * dx + wc * (sy * dz - sz * dy) + sx * sdw
+    acc[1, rows] += cw * dy + wc * (sz * dx - sx * dz) + sy * sdw
+    acc[2, rows] += cw * dz + wc * (sx * dy - sy * dx) + sz * sdw
 
 
 def _lift_first_segment(offsets: np.ndarray, normals) -> None:
@@ -59,22 +80,20 @@ def mesh_style(fur, ctx):
     out = output_points(fur, ctx) if fur.points.shape[1:] == (C, 3) else np.empty((H, C, 3))
     gi = fur.guide_indices
     gw = fur.guide_weights
+    face_normals = ctx.skin.face_normals()
     for a, b in chunks(H):
         n_h = fur.root_normal[a:b]
-        acc = np.zeros((b - a, C, 3))
+        acc = np.zeros((3, b - a, C))  # x, y, z planes: contiguous columns are ~3x faster here
         for k in range(3):
             w = gw[a:b, k]
             rows = np.flatnonzero(w > 0)
             if rows.size == 0:
                 continue
             g = gi[a:b, k][rows]
-            R = minimal_rotations(guides.normals[g], n_h[rows])
-            turned = np.matmul(guides.offsets[g], R.transpose(0, 2, 1))
-            turned *= w[rows, None, None]
-            acc[rows] += turned
-        _lift_first_segment(acc, (ctx.skin.face_normals()[fur.root_tri[a:b]], n_h))
-        acc += fur.root_position[a:b, None, :]
-        out[a:b] = acc
+            _turn_and_add(acc, rows, guides.offsets[g], guides.normals[g], n_h[rows], w[rows])
+        offsets = np.moveaxis(acc, 0, -1)
+        _lift_first_segment(offsets, (face_normals[fur.root_tri[a:b]], n_h))
+        out[a:b] = offsets + fur.root_position[a:b, None, :]
     widths = fur.widths
     if widths.shape[1] != C:  # the chain starts from roots only: keep each hair's root width
         widths = np.repeat(widths[:, :1], C, axis=1)
