@@ -267,7 +267,8 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     timings["straighten"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    cell = np.where(label >= 0, guide_of_seed[np.maximum(label, 0)], -1)
+    cell = (np.where(label >= 0, guide_of_seed[np.maximum(label, 0)], -1) if guide_of_seed.size
+            else np.full(label.shape, -1, np.int64))  # no usable root at all (the caller reports it)
     islands = _islands_without_guides(csr, label, ref)
     tc = cell[ref.triangles]
     three = (tc[:, 0] != tc[:, 1]) & (tc[:, 1] != tc[:, 2]) & (tc[:, 0] != tc[:, 2]) & (tc >= 0).all(axis=1)
