@@ -63,6 +63,27 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--no-builtin", action="store_true", help="only the project's validators")
 
     sub.add_parser("gops", help="list the fur operators with their parameters")
+
+    i = sub.add_parser("inspect", help="what an asset or a fur layer holds, and the problems worth a look")
+    i.add_argument("path", help="USD asset, fur layer or entry layer")
+    i.add_argument("--json", action="store_true", help="print JSON (shape: docs/inspect.md)")
+    i.add_argument("--hairs", type=int, default=20000, help="hairs to evaluate per groom on an asset (default 20000)")
+    i.add_argument("--crosstalk", type=int, default=1000, metavar="N", help="hairs to check for cross-talk (default 1000)")
+
+    pv = sub.add_parser("preview", help="a headless picture of a groom (ray cast)")
+    pv.add_argument("input", help="USD asset (or an entry layer)")
+    pv.add_argument("fur_layer", nargs="?", help="fur layer we wrote (default: groom the asset in memory)")
+    pv.add_argument("-o", "--output", required=True, help="picture to write (.png)")
+    pv.add_argument("--view", default="front", help="front, side, top, back, or a direction x,y,z (object to camera)")
+    pv.add_argument("--size", type=int, nargs=2, default=(800, 600), metavar=("W", "H"), help="pixels (default 800 600)")
+    pv.add_argument("--compare-legacy", action="store_true",
+                    help="legacy point-cloud style mesh and the geodesic one side by side, with the cross-talk share")
+    pv.add_argument("--hairs", type=int, default=30000, help="hairs when grooming in memory (default 30000)")
+    pv.add_argument("--density", type=float, help="fur density when grooming in memory (overrides --hairs)")
+    pv.add_argument("--crosstalk", type=int, default=0, metavar="N",
+                    help="check N hairs for cross-talk and draw offenders red (--compare-legacy: default all)")
+    pv.add_argument("--groom", help="name of the groom to show (default: the first)")
+    pv.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     return p
 
 
@@ -97,13 +118,61 @@ def _cmd_gops(a):
     return 0
 
 
+def _cmd_inspect(a):
+    import json
+
+    from fertility_usd import inspection
+
+    try:
+        result = inspection.inspect_path(a.path, hairs=a.hairs, crosstalk_samples=a.crosstalk)
+    except FertilityError as exc:
+        if a.json:
+            print(json.dumps(inspection.error_result(a.path, exc), indent=2, sort_keys=True))
+        raise
+    if a.json:
+        print(json.dumps(result, indent=2, sort_keys=True, default=_json_default))
+    else:
+        print("\n".join(inspection.text_lines(result)))
+    return 0
+
+
+def _json_default(o):
+    import numpy as np
+
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def _cmd_preview(a):
+    from fertility_usd import preview
+
+    r = preview.preview_file(a.input, a.output, fur_layer=a.fur_layer, view=a.view, size=tuple(a.size),
+                             compare=a.compare_legacy, hairs=a.hairs, density=a.density,
+                             crosstalk_samples=a.crosstalk, groom=a.groom)
+    if not a.quiet:
+        if "compare" in r:
+            for m, n in r["compare"].items():
+                print(f"{m}: cross-talk {n['crosstalk_share']:.3f} ({n['crosstalk_offenders']}/{n['crosstalk_checked']} "
+                      f"hairs), style mesh {n['triangles']} triangles, {n['edges']} edges")
+        else:
+            print(f"{r['hairs']} hairs, skin on {100 * r['skin_share']:.1f}% of the picture, "
+                  f"fur on {r['fur_pixels']} pixels" + (f", cross-talk {r['crosstalk']['crosstalk_share']:.3f}"
+                                                         if "crosstalk" in r else ""))
+        print(f"wrote {r['output']} in {r['seconds']:.2f}s")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help(sys.stderr)
         return 2
-    handler = {"groom": _cmd_groom, "validate": _cmd_validate, "gops": _cmd_gops}[args.command]
+    handler = {"groom": _cmd_groom, "validate": _cmd_validate, "gops": _cmd_gops, "inspect": _cmd_inspect,
+               "preview": _cmd_preview}[args.command]
     try:
         return handler(args)
     except FertilityError as exc:
