@@ -20,8 +20,10 @@ def minimal_rotations(a: np.ndarray, b: np.ndarray, *, eps: float = 1e-9) -> np.
     """
     a = np.asarray(a, np.float64)
     b = np.asarray(b, np.float64)
-    s = np.cross(a, b)
-    c = np.einsum("ij,ij->i", a, b)
+    ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
+    bx, by, bz = b[:, 0], b[:, 1], b[:, 2]
+    s = np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=1)  # np.cross is slow
+    c = ax * bx + ay * by + az * bz
     k = np.zeros_like(c)
     ok = c > -1.0 + eps
     k[ok] = 1.0 / (1.0 + c[ok])

@@ -50,28 +50,55 @@ def opposite_vertex_edges(triangles: np.ndarray, n_points: int) -> np.ndarray:
     return pairs[pairs[:, 0] != pairs[:, 1]]
 
 
+def _dedupe_pairs(edges: np.ndarray, n: int) -> np.ndarray:
+    """``(E, 2)`` undirected pairs ``(lo, hi)``, sorted, repeats and self-loops removed."""
+    e = np.asarray(edges, dtype=np.int64)
+    key = np.minimum(e[:, 0], e[:, 1]) * n + np.maximum(e[:, 0], e[:, 1])
+    key = np.sort(key[e[:, 0] != e[:, 1]])
+    if key.size:
+        key = key[np.concatenate(([True], key[1:] != key[:-1]))]
+    lo = key // n
+    return np.stack([lo, key - lo * n], axis=1)
+
+
 def edge_graph(points: np.ndarray, edges: np.ndarray) -> csr_matrix:
     """Symmetric ``(V, V)`` CSR matrix with the Euclidean length of every edge.
 
     ``edges`` is ``(E, 2)``; repeated edges are kept once. Zero-length edges (duplicate points)
     get a tiny positive length, because csgraph reads an explicit 0 as "no edge" in places.
+    Lengths are computed once per undirected edge; the two directions are ordered by one sort of
+    packed keys ``(row * V + col) << b | edge`` (no argsort, no gather of 3D points per
+    direction), which keeps the build near the cost of two integer sorts.
     """
     n = points.shape[0]
-    e = np.asarray(edges, dtype=np.int64)
-    key = np.concatenate([e[:, 0] * n + e[:, 1], e[:, 1] * n + e[:, 0]])
-    key = np.sort(key)
-    if key.size:
-        key = key[np.concatenate(([True], key[1:] != key[:-1]))]
-    rows = key // n
-    cols = key - rows * n
-    diff = np.take(points, rows, axis=0)
-    diff -= np.take(points, cols, axis=0)
+    und = _dedupe_pairs(edges, n)
+    lo, hi = und[:, 0], und[:, 1]
+    diff = np.take(points, lo, axis=0)
+    diff -= np.take(points, hi, axis=0)
     length = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+    del diff
     tiny = max(float(length.max(initial=0.0)) * 1e-12, 1e-300)
     np.maximum(length, tiny, out=length)
+    m = und.shape[0]
+    bits = max(1, int(m).bit_length())
+    if (int(n) * int(n)).bit_length() + bits > 63:  # too big to pack: fall back to argsort
+        rows = np.concatenate([lo, hi])
+        cols = np.concatenate([hi, lo])
+        order = np.lexsort((cols, rows))
+        rows, cols = rows[order], cols[order]
+        data = np.concatenate([length, length])[order]
+    else:
+        eid = np.arange(m, dtype=np.int64)
+        key = np.concatenate([((lo * n + hi) << bits) | eid, ((hi * n + lo) << bits) | eid])
+        key.sort()
+        edge = key & ((1 << bits) - 1)
+        pair = key >> bits
+        rows = pair // n
+        cols = pair - rows * n
+        data = length[edge]
     indptr = np.searchsorted(rows, np.arange(n + 1, dtype=np.int64))
-    index_dtype = np.int32 if key.size < 2**31 and n < 2**31 else np.int64
-    return csr_matrix((length, cols.astype(index_dtype), indptr.astype(index_dtype)), shape=(n, n))
+    index_dtype = np.int32 if 2 * m < 2**31 and n < 2**31 else np.int64
+    return csr_matrix((data, cols.astype(index_dtype), indptr.astype(index_dtype)), shape=(n, n))
 
 
 def components(graph: csr_matrix) -> tuple[int, np.ndarray]:

@@ -14,6 +14,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from fertility_usd.core.frames import minimal_rotations
 from fertility_usd.errors import FertilityError
 from fertility_usd.gops.context import chunks, output_points
 from fertility_usd.gops.registry import register
@@ -27,28 +28,6 @@ class GuideShapes:
 
 #: the least angle between a hair's first segment and the skin (sine of ~3 degrees)
 MIN_ELEVATION = 0.05
-
-
-def _turn_and_add(acc, rows, d, n_from, n_to, w):
-    """``acc[:, rows] += w * R(n_from -> n_to) d`` without building matrices (Rodrigues).
-
-    ``R v = c v + s x v + s (s . v) / (1 + c)`` with ``s = n_from x n_to``, ``c = n_from . n_to``
-    (the minimal rotation of ``core.frames``); opposite normals get no turn.
-    """
-    s = np.cross(n_from, n_to)
-    c = np.einsum("ij,ij->i", n_from, n_to)
-    ok = c > -1.0 + 1e-9
-    f = np.where(ok, 1.0 / np.where(ok, 1.0 + c, 1.0), 0.0)
-    c = np.where(ok, c, 1.0)
-    s = np.where(ok[:, None], s, 0.0)
-    sx, sy, sz = (s[:, i, None] for i in range(3))
-    dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
-    cw = (c * w)[:, None]
-    sdw = (sx * dx + sy * dy + sz * dz) * (f * w)[:, None]
-    wc = w[:, None]
-    acc[0, rows] += cw * dx + wc * (sy * dz - sz * dy) + sx * sdw
-    acc[1, rows] += cw * dy + wc * (sz * dx - sx * dz) + sy * sdw
-    acc[2, rows] += cw * dz + wc * (sx * dy - sy * dx) + sz * sdw
 
 
 def _lift_first_segment(offsets: np.ndarray, normals) -> None:
@@ -81,16 +60,21 @@ def mesh_style(fur, ctx):
     gi = fur.guide_indices
     gw = fur.guide_weights
     face_normals = ctx.skin.face_normals()
+    # guide offsets as three contiguous (G, C) planes: gathers and arithmetic per coordinate
+    planes = np.ascontiguousarray(np.moveaxis(guides.offsets, -1, 0))
     for a, b in chunks(H):
         n_h = fur.root_normal[a:b]
-        acc = np.zeros((3, b - a, C))  # x, y, z planes: contiguous columns are ~3x faster here
+        acc = np.zeros((3, b - a, C))
         for k in range(3):
             w = gw[a:b, k]
-            rows = np.flatnonzero(w > 0)
-            if rows.size == 0:
+            if not (w > 0).any():
                 continue
-            g = gi[a:b, k][rows]
-            _turn_and_add(acc, rows, guides.offsets[g], guides.normals[g], n_h[rows], w[rows])
+            g = gi[a:b, k]
+            # weight folded into the rotation: 9 products per hair instead of 3 per point
+            M = minimal_rotations(guides.normals[g], n_h) * w[:, None, None]
+            d = np.take(planes, g, axis=1)
+            for i in range(3):
+                acc[i] += M[:, i, 0, None] * d[0] + M[:, i, 1, None] * d[1] + M[:, i, 2, None] * d[2]
         offsets = np.moveaxis(acc, 0, -1)
         _lift_first_segment(offsets, (face_normals[fur.root_tri[a:b]], n_h))
         out[a:b] = offsets + fur.root_position[a:b, None, :]
