@@ -121,9 +121,11 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
         return out_tri, out_bary, np.sqrt(out_d2)
     # point -> incident triangles, as CSR
     corners = triangles.ravel()
-    order = np.argsort(corners, kind="stable")
-    incident = order // 3
-    ptr = np.searchsorted(corners[order], np.arange(points.shape[0] + 1))
+    # point -> triangle CSR by one sort of packed (point, corner slot) keys (argsort is slow)
+    bits = max(1, int(corners.size).bit_length())
+    key = np.sort((corners << bits) | np.arange(corners.size, dtype=np.int64))
+    incident = (key & ((1 << bits) - 1)) // 3
+    ptr = np.searchsorted(key >> bits, np.arange(points.shape[0] + 1))
     used_points = np.flatnonzero(np.diff(ptr) > 0)
     tree = cKDTree(points[used_points], balanced_tree=False, compact_nodes=False)
     k = int(min(near_points, used_points.size))

@@ -22,6 +22,15 @@ import numpy as np
 from fertility_usd.errors import InputError
 
 
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of ``(N, 3)`` arrays (np.cross is several times slower on big N)."""
+    out = np.empty_like(u)
+    out[:, 0] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
+    out[:, 1] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
+    out[:, 2] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+    return out
+
+
 @dataclass(eq=False)
 class Skin:
     """A triangulated skin. Build it with :func:`triangulate`, not by hand."""
@@ -54,19 +63,25 @@ class Skin:
         return (np.take(self.points, tri[:, 0], axis=0), np.take(self.points, tri[:, 1], axis=0),
                 np.take(self.points, tri[:, 2], axis=0))
 
+    def _area_vectors(self) -> np.ndarray:
+        """``(T, 3)`` cross products of two triangle edges (length = twice the area). Cached."""
+        if "area_vectors" not in self._cache:
+            a, b, c = self.triangle_corners()
+            self._cache["area_vectors"] = _cross(b - a, c - a)
+        return self._cache["area_vectors"]
+
     def triangle_areas(self) -> np.ndarray:
         """``(T,)`` triangle areas (zero for degenerate triangles)."""
         if "areas" not in self._cache:
-            a, b, c = self.triangle_corners()
-            self._cache["areas"] = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+            n = self._area_vectors()
+            self._cache["areas"] = 0.5 * np.sqrt(np.einsum("ij,ij->i", n, n))
         return self._cache["areas"]
 
     def face_normals(self) -> np.ndarray:
         """``(T, 3)`` unit triangle normals; zero rows for degenerate triangles."""
         if "face_normals" not in self._cache:
-            a, b, c = self.triangle_corners()
-            n = np.cross(b - a, c - a)
-            length = np.linalg.norm(n, axis=1, keepdims=True)
+            n = self._area_vectors()
+            length = (2.0 * self.triangle_areas())[:, None]
             self._cache["face_normals"] = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
         return self._cache["face_normals"]
 
@@ -77,11 +92,10 @@ class Skin:
         neighbouring hairs on a curved patch never jump in direction.
         """
         if "vertex_normals" not in self._cache:
-            a, b, c = self.triangle_corners()
-            weighted = np.cross(b - a, c - a)  # length = 2 * area
-            n = np.zeros_like(self.points)
-            for k in range(3):
-                np.add.at(n, self.triangles[:, k], weighted)
+            weighted = self._area_vectors()  # length = 2 * area
+            corners = self.triangles.ravel()
+            n = np.stack([np.bincount(corners, weights=np.repeat(weighted[:, i], 3), minlength=self.n_points)
+                          for i in range(3)], axis=1)
             length = np.linalg.norm(n, axis=1, keepdims=True)
             self._cache["vertex_normals"] = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
         return self._cache["vertex_normals"]
