@@ -57,6 +57,12 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--no-validate", action="store_true", help="skip validating the written layer")
     g.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
     _log_options(g)
+    _shot_options(g)
+
+    asm = sub.add_parser("assemble", help="write the value-clip stitch layer over a folder of per-frame layers")
+    asm.add_argument("folder", help="the --per-frame-layers folder")
+    asm.add_argument("-o", "--output", required=True, help="stitch layer to write (.usda or .usdc)")
+    asm.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
 
     v = sub.add_parser("validate", help="run the project's and USD's validators on a layer")
     v.add_argument("layer")
@@ -87,8 +93,48 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _shot_options(g):
+    s = g.add_argument_group("shots and the farm (docs/farm.md)")
+    s.add_argument("--frames", metavar="FIRST-LAST[:STEP]",
+                   help="animate: bind at rest, write these frames (time samples, or --per-frame-layers)")
+    s.add_argument("--rest-time", type=float, metavar="T",
+                   help="time of the rest pose to bind at (default: the stage's startTimeCode, else the first frame)")
+    s.add_argument("--per-frame-layers", metavar="DIR",
+                   help="one layer per frame in DIR plus a value-clip stitch layer at -o (a .usda)")
+    s.add_argument("--chunk", metavar="I/N",
+                   help="run slice I (from 0) of N of the frames; N alone takes I from JOB_COMPLETION_INDEX etc.")
+    s.add_argument("--dask", metavar="ADDRESS", help="distribute the frames over this dask.distributed scheduler")
+    s.add_argument("--workers", type=int, metavar="N", help="distribute the frames over a local dask cluster of N processes")
+
+
+def _cmd_shot(a):
+    from fertility_usd import farm
+
+    if a.time is not None:
+        from fertility_usd.errors import UsageError
+        raise UsageError("--time reads one pose; with --frames use --rest-time for the binding")
+    farm.run_shot(a.input, a.output, frames=a.frames, rest_time=a.rest_time, per_frame_layers=a.per_frame_layers,
+                  chunk=a.chunk, dask_address=a.dask, workers=a.workers, quiet=a.quiet, skin=a.skin,
+                  guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs, curve_type=a.curve_type,
+                  islands=a.islands, method=a.method)
+    return 0
+
+
+def _cmd_assemble(a):
+    from fertility_usd import farm
+
+    farm.assemble(a.folder, a.output, quiet=a.quiet)
+    return 0
+
+
 def _cmd_groom(a):
     from fertility_usd.pipeline import groom
+
+    if a.frames is not None:
+        return _cmd_shot(a)
+    if any(v is not None for v in (a.rest_time, a.per_frame_layers, a.chunk, a.dask, a.workers)):
+        from fertility_usd.errors import UsageError
+        raise UsageError("--rest-time, --per-frame-layers, --chunk, --dask and --workers need --frames")
 
     groom(a.input, a.output, skin=a.skin, guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs,
           time=a.time, curve_type=a.curve_type, islands=a.islands, method=a.method, report=a.report,
@@ -172,7 +218,7 @@ def main(argv=None) -> int:
         parser.print_help(sys.stderr)
         return 2
     handler = {"groom": _cmd_groom, "validate": _cmd_validate, "gops": _cmd_gops, "inspect": _cmd_inspect,
-               "preview": _cmd_preview}[args.command]
+               "preview": _cmd_preview, "assemble": _cmd_assemble}[args.command]
     try:
         return handler(args)
     except FertilityError as exc:

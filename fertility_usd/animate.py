@@ -1,0 +1,233 @@
+"""Fur on an animated skin: bind once at rest, then evaluate any frame from the stored binding.
+
+The binding (stored in the fur layer, see ``usd.clips``) is, per hair: its root triangle
+(``surfaceFace`` + ``surfaceTriangle``) and barycentrics (``surfaceBary``), its guides and
+weights, its rest shape (the rest points) and its **rest root frame**: three orthonormal rows
+``(tangent, bitangent, normal)`` where the normal is the smooth skin normal at the root and the
+tangent is the root triangle's first edge ``c1 - c0`` made orthogonal to it.
+
+A frame, for every hair (numpy only, no style mesh, no GOPs):
+
+- the root is the same barycentric point of the same triangle of the deformed skin;
+- the frame is built the same way on the deformed skin, and the hair's rest offsets, expressed
+  in the rest frame, are put back in the deformed frame. That rotation takes the rest normal onto
+  the deformed one *and* follows the surface's twist about it (the edge tangent turns with the
+  skin), so a hair keeps its angle to the skin, and every segment keeps its rest length.
+
+Time-sampled guides (a simulation) are re-blended every frame with the stored weights: each
+guide's offsets at the frame are carried from its root's deformed frame back to its rest frame,
+the groom's GOP chain runs on the rest pose with those guides (``pipeline.grow_fur``), and the
+result is carried to the deformed skin as above (:class:`GuideFrames`).
+
+Array shapes: ``H`` hairs, ``C`` points per hair, ``V`` skin points, ``T`` triangles.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from fertility_usd.errors import InputError
+
+#: hairs per block in the frame loop (cache-sized temporaries)
+BLOCK = 1 << 15
+
+
+def _threads() -> int:
+    n = os.environ.get("FERTILITY_THREADS")
+    return max(1, int(n)) if n else max(1, os.cpu_count() or 1)
+
+
+def vertex_normals(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """``(V, 3)`` area-weighted unit vertex normals (``bincount``: fast on a million triangles)."""
+    a = points[triangles[:, 0]]
+    e1 = points[triangles[:, 1]] - a
+    e2 = points[triangles[:, 2]] - a
+    w = np.cross(e1, e2)
+    V = points.shape[0]
+    idx = triangles.reshape(-1)
+    n = np.empty((V, 3))
+    for k in range(3):
+        n[:, k] = np.bincount(idx, weights=np.repeat(w[:, k], 3), minlength=V)
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+
+
+def root_frames(points, triangles, normals, tri, bary):
+    """Roots ``(H, 3)`` and root frames ``(H, 3, 3)`` (rows: tangent, bitangent, normal).
+
+    ``normals``: ``(V, 3)`` vertex normals of ``points`` (:func:`vertex_normals`).
+    """
+    corners = triangles[tri]
+    c0 = points[corners[:, 0]]
+    c1 = points[corners[:, 1]]
+    c2 = points[corners[:, 2]]
+    root = bary[:, 0:1] * c0 + bary[:, 1:2] * c1 + bary[:, 2:3] * c2
+    n = (bary[:, 0:1] * normals[corners[:, 0]] + bary[:, 1:2] * normals[corners[:, 1]]
+         + bary[:, 2:3] * normals[corners[:, 2]])
+    face = np.cross(c1 - c0, c2 - c0)
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    bad = length[:, 0] < 1e-12
+    if bad.any():
+        n[bad] = face[bad]
+        length[bad] = np.linalg.norm(face[bad], axis=1, keepdims=True)
+    n /= np.where(length > 0, length, 1.0)
+    t = c1 - c0
+    t -= np.einsum("ij,ij->i", t, n)[:, None] * n
+    tl = np.linalg.norm(t, axis=1, keepdims=True)
+    weak = tl[:, 0] < 1e-9 * (np.linalg.norm(c1 - c0, axis=1) + 1e-300)
+    if weak.any():  # first edge along the normal: use the second
+        t2 = c2[weak] - c0[weak]
+        t2 -= np.einsum("ij,ij->i", t2, n[weak])[:, None] * n[weak]
+        t[weak] = t2
+        tl[weak] = np.linalg.norm(t2, axis=1, keepdims=True)
+    t /= np.where(tl > 0, tl, 1.0)
+    F = np.empty((tri.shape[0], 3, 3))
+    F[:, 0] = t
+    F[:, 1] = np.cross(n, t)
+    F[:, 2] = n
+    return root, F
+
+
+def face_uv_to_bary(uv: np.ndarray, left_handed: bool) -> np.ndarray:
+    """``surfaceBary`` ``(u, v)`` back to barycentrics over the core's triangle (see ``core.skin``)."""
+    uv = np.asarray(uv, np.float64)
+    u, v = (uv[:, 1], uv[:, 0]) if left_handed else (uv[:, 0], uv[:, 1])
+    return np.stack([1.0 - u - v, u, v], axis=1)
+
+
+def triangles_of(skin, face: np.ndarray, fan: np.ndarray) -> np.ndarray:
+    """``(H,)`` triangle index of ``(polygon, fan triangle)`` pairs on the triangulated ``skin``."""
+    first = np.full(skin.n_faces, -1, np.int64)
+    order = np.arange(skin.n_triangles)
+    first[skin.tri_face[::-1]] = order[::-1]
+    face = np.asarray(face, np.int64)
+    if face.size and (face.min() < 0 or face.max() >= skin.n_faces):
+        raise InputError(f"{skin.name}: the binding names face {int(face.max())}, the skin has {skin.n_faces}")
+    tri = first[face] + np.asarray(fan, np.int64)
+    ok = (first[face] >= 0) & (tri < skin.n_triangles)
+    ok[ok] &= (skin.tri_face[tri[ok]] == face[ok]) & (skin.tri_fan[tri[ok]] == fan[ok])
+    if not ok.all():
+        i = int(np.flatnonzero(~ok)[0])
+        raise InputError(f"{skin.name}: the binding does not fit this skin's topology (hair {i}: face "
+                         f"{int(face[i])}, fan triangle {int(fan[i])}); was it bound to another mesh?")
+    return tri
+
+
+@dataclass(eq=False)
+class FrameEvaluator:
+    """One groom, ready to evaluate frames: topology, root locations, rest shapes in rest frames."""
+
+    triangles: np.ndarray   # (T, 3)
+    tri: np.ndarray         # (H,)
+    bary: np.ndarray        # (H, 3)
+    local: np.ndarray       # (H, C, 3) float32: rest offsets in the rest root frame
+    threads: int = 0
+
+    @classmethod
+    def from_rest(cls, skin, tri, bary, rest_points_world, rest_frames, *, threads=0):
+        """``rest_points_world (H, C, 3)``, ``rest_frames (H, 3, 3)``: the hairs at rest."""
+        d = rest_points_world - rest_points_world[:, :1, :]
+        local = np.matmul(d, np.transpose(rest_frames, (0, 2, 1))).astype(np.float32)
+        return cls(triangles=skin.triangles, tri=np.asarray(tri, np.int64), bary=np.asarray(bary, np.float64),
+                   local=local, threads=threads)
+
+    @property
+    def count(self) -> int:
+        return int(self.tri.shape[0])
+
+    def evaluate(self, points_world, parent_to_world=None, *, local=None) -> np.ndarray:
+        """``(H, C, 3)`` float32 hair points in the parent's space (world if no matrix) on the
+        skin posed at ``points_world (V, 3)``. ``local`` overrides the stored rest shapes."""
+        local = self.local if local is None else local
+        points_world = np.asarray(points_world, np.float64)
+        normals = vertex_normals(points_world, self.triangles)
+        if parent_to_world is None:
+            inv = np.eye(4)
+        else:
+            inv = np.linalg.inv(np.asarray(parent_to_world, np.float64))
+        rot = inv[:3, :3]
+        move = inv[3, :3]
+        H, C = local.shape[:2]
+        out = np.empty((H, C, 3), np.float32)
+
+        def block(a, b):
+            root, F = root_frames(points_world, self.triangles, normals, self.tri[a:b], self.bary[a:b])
+            Fp = np.matmul(F, rot).astype(np.float32)        # frame rows in parent space
+            rp = (root @ rot + move)
+            lo = local[a:b]
+            acc = lo[:, :, 0:1] * Fp[:, None, 0, :]
+            acc += lo[:, :, 1:2] * Fp[:, None, 1, :]
+            acc += lo[:, :, 2:3] * Fp[:, None, 2, :]
+            # the root in float64, then the offsets: the root lies on the skin to float32 rounding
+            out[a:b] = acc + rp[:, None, :].astype(np.float32)
+            out[a:b, 0] = rp
+
+        spans = [(a, min(a + BLOCK, H)) for a in range(0, H, BLOCK)]
+        threads = self.threads or _threads()
+        if threads > 1 and len(spans) > 1:
+            with ThreadPoolExecutor(threads) as pool:
+                list(pool.map(lambda s: block(*s), spans))
+        else:
+            for s in spans:
+                block(*s)
+        return out
+
+    def frames_at(self, points_world):
+        """``(roots (H, 3), frames (H, 3, 3))`` world, on the skin posed at ``points_world``."""
+        points_world = np.asarray(points_world, np.float64)
+        return root_frames(points_world, self.triangles, vertex_normals(points_world, self.triangles),
+                           self.tri, self.bary)
+
+
+@dataclass(eq=False)
+class GuideFrames:
+    """Guide roots on the skin, to carry time-sampled guides back into the rest pose."""
+
+    triangles: np.ndarray
+    tri: np.ndarray          # (G,) root triangle of each used guide
+    bary: np.ndarray         # (G, 3)
+    rows: np.ndarray         # (G,) guide numbers
+    rest_frames: np.ndarray  # (G, 3, 3)
+    rest_roots: np.ndarray   # (G, 3)
+
+    @classmethod
+    def from_style(cls, rest_skin, style):
+        rows = np.flatnonzero(style.used)
+        tri = np.asarray(style.root_tri, np.int64)[rows]
+        bary = np.asarray(style.root_bary, np.float64)[rows]
+        pts = rest_skin.points
+        root, F = root_frames(pts, rest_skin.triangles, vertex_normals(pts, rest_skin.triangles), tri, bary)
+        return cls(rest_skin.triangles, tri, bary, rows, F, root)
+
+    def to_rest(self, guide_points, counts, skin_points):
+        """``(P, 3)`` guide points at a frame, carried from each guide root's frame on the posed skin
+        (``skin_points``) to its rest frame: the guides as the rest pose would see them."""
+        guide_points = np.asarray(guide_points, np.float64)
+        counts = np.asarray(counts, np.int64)
+        _, F = root_frames(skin_points, self.triangles, vertex_normals(skin_points, self.triangles),
+                           self.tri, self.bary)
+        R = np.matmul(np.transpose(F, (0, 2, 1)), self.rest_frames)  # deformed world -> rest world
+        out = guide_points.copy()
+        offsets = np.cumsum(counts) - counts
+        per_point = np.full(guide_points.shape[0], -1, np.int64)
+        slot = np.full(counts.size, -1, np.int64)
+        slot[self.rows] = np.arange(self.rows.size)
+        guide_of_point = np.repeat(np.arange(counts.size), counts)
+        per_point[:] = slot[guide_of_point]
+        ok = per_point >= 0
+        first = guide_points[offsets[guide_of_point[ok]]]
+        d = guide_points[ok] - first
+        out[ok] = np.einsum("pj,pjk->pk", d, R[per_point[ok]]) + self.rest_roots[per_point[ok]]
+        return out
+
+
+def segment_normal_angles(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """``(H,)`` degrees between each hair's first segment and the normal at its root."""
+    d = np.asarray(points[:, 1], np.float64) - np.asarray(points[:, 0], np.float64)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    c = np.clip(np.einsum("ij,ij->i", d, normals), -1.0, 1.0)
+    return np.degrees(np.arccos(c))

@@ -1,0 +1,466 @@
+"""Shots on a farm: frame ranges, per-frame layers, chunks, the assemble step, dask.
+
+    fertility-usd groom shot.usda -o fur.usdc --frames 1001-1024                 # time samples
+    fertility-usd groom shot.usda -o cache.usda --frames 1001-1100 --per-frame-layers cache/
+    fertility-usd groom shot.usda -o cache.usda --frames 1001-1100 --per-frame-layers cache/ --chunk 3/10
+    fertility-usd assemble cache/ -o cache.usda
+    fertility-usd groom shot.usda -o cache.usda --frames 1001-1100 --per-frame-layers cache/ --workers 4
+
+The groom is bound once at the rest time (``--rest-time``; default: the stage's
+``startTimeCode``, else the first frame) and stored (``DIR/bind.usdc``, see ``usd.clips``);
+every frame is then evaluated from the stored binding (``animate.FrameEvaluator``). A chunk that
+finds no binding in ``DIR`` computes it (every chunk computes the same bytes, and files are
+replaced atomically under unique temporary names, so concurrent chunks are safe). A chunk or a
+dask task writes its frames only; the stitch layer is written by ``assemble`` (or by the serial
+run, or by a chunk that finds every frame present when it ends).
+
+Chunks: ``--chunk I/N`` runs the I-th (0-based) of N contiguous slices of the frame list;
+``--chunk N`` takes I from the scheduler's environment (:data:`INDEX_VARIABLES`). A retried chunk
+rewrites the same bytes.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import socket
+import sys
+import time as _time
+import uuid
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fertility_usd.errors import InputError, OutputError, UsageError
+
+#: environment variables holding a job array index (0-based), first found wins
+INDEX_VARIABLES = ("FERTILITY_CHUNK_INDEX", "JOB_COMPLETION_INDEX", "AWS_BATCH_JOB_ARRAY_INDEX",
+                   "CLOUD_RUN_TASK_INDEX", "SLURM_ARRAY_TASK_ID")
+
+_PART = re.compile(r"^\s*(-?\d+)(?:\s*-\s*(-?\d+)(?:\s*[:x]\s*(\d+))?)?\s*$")
+
+
+def parse_frames(spec) -> list[int]:
+    """``"1001-1100"``, ``"1001-1100:2"`` (step), ``"1001"``, or comma-separated parts: sorted frames."""
+    if isinstance(spec, (list, tuple)):
+        frames = [int(f) for f in spec]
+    else:
+        frames = []
+        for part in str(spec).split(","):
+            m = _PART.match(part)
+            if not m:
+                raise UsageError(f"--frames: cannot read {part.strip()!r}; use FIRST-LAST[:STEP], e.g. 1001-1100:2")
+            a = int(m.group(1))
+            b = int(m.group(2)) if m.group(2) is not None else a
+            step = int(m.group(3)) if m.group(3) else 1
+            if step < 1 or b < a:
+                raise UsageError(f"--frames: {part.strip()!r} is empty (last < first or step < 1)")
+            frames.extend(range(a, b + 1, step))
+    frames = sorted(set(frames))
+    if not frames:
+        raise UsageError("--frames: no frame")
+    return frames
+
+
+def parse_chunk(spec, environ=None) -> tuple[int, int]:
+    """``"I/N"`` -> ``(I, N)``; ``"N"`` -> the index from the scheduler's environment."""
+    environ = os.environ if environ is None else environ
+    s = str(spec).strip()
+    if "/" in s:
+        i_s, n_s = s.split("/", 1)
+    else:
+        n_s = s
+        i_s = next((environ[v] for v in INDEX_VARIABLES if environ.get(v, "").strip()), None)
+        if i_s is None:
+            raise UsageError(f"--chunk {s}: no chunk index given and none of {', '.join(INDEX_VARIABLES)} is set "
+                             f"(use --chunk I/{s})")
+    try:
+        i, n = int(i_s), int(n_s)
+    except ValueError:
+        raise UsageError(f"--chunk: {spec!r} is not I/N (e.g. 2/10) or N") from None
+    if n < 1 or not 0 <= i < n:
+        raise UsageError(f"--chunk: index {i} is not in 0..{n - 1} (chunks are numbered from 0)")
+    return i, n
+
+
+def chunk_frames(frames: list[int], index: int, count: int) -> list[int]:
+    """The ``index``-th of ``count`` contiguous, nearly equal slices of ``frames``."""
+    n = len(frames)
+    return frames[(index * n) // count:((index + 1) * n) // count]
+
+
+@dataclass(frozen=True)
+class ShotJob:
+    """Everything a process needs to evaluate frames of a shot (picklable, for dask workers)."""
+
+    input: str                      # absolute path of the shot
+    frames: tuple                   # every frame of the shot (ints)
+    folder: str | None = None       # per-frame layers (absolute), or None: time samples in the output
+    output: str | None = None       # absolute path of the fur layer / the stitch layer
+    rest_time: float | None = None
+    groom: dict = field(default_factory=dict)   # groom() overrides: skin, guides, density, seed, ...
+    quiet: bool = False
+
+    @property
+    def bind_path(self) -> str:
+        from fertility_usd.usd.clips import BIND_NAME
+        return os.path.join(self.folder, BIND_NAME) if self.folder else self.output
+
+    def key(self) -> dict:
+        """The settings a stored binding must have been made with (JSON-friendly)."""
+        g = {k: (list(v) if isinstance(v, tuple) else v) for k, v in sorted(self.groom.items()) if v is not None}
+        return {"frames": [int(f) for f in self.frames],
+                "restTime": None if self.rest_time is None else float(self.rest_time),
+                "settings": repr(sorted(g.items()))}
+
+
+def _log(job, msg):
+    if not job.quiet:
+        print(f"fertility-usd: {msg}", file=sys.stderr, flush=True)
+
+
+def _token() -> str:
+    return f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+
+
+# --------------------------------------------------------------------------------------------
+# the binding
+
+
+def _rest_time(stage, rest_time, frames):
+    if rest_time is not None:
+        return float(rest_time)
+    if stage.HasAuthoredMetadata("startTimeCode"):
+        return float(stage.GetStartTimeCode())
+    return float(frames[0])
+
+
+def _write_binding(job: ShotJob, target: str) -> None:
+    """Groom at rest into a private file beside ``target``, add the rest frames, move it in place."""
+    from fertility_usd import pipeline
+    from fertility_usd.core.skin import triangulate
+    from fertility_usd.usd import clips, read
+
+    folder = os.path.dirname(target)
+    tmp = os.path.join(folder, f".bind-{_token()}.usdc")
+    groom_kw = {k: v for k, v in job.groom.items() if v is not None}
+    try:
+        report = pipeline.groom(job.input, tmp, time=job.rest_time, quiet=True, **groom_kw)
+        for rep in report["grooms"]:
+            _log(job, f"bound {rep['name']}: {rep['fur']['count']} hairs x {rep['fur']['points_per_curve']} points "
+                      f"on {rep['skin']['path']} at rest (time {job.rest_time:g})")
+        info, stored = clips.read_binding(tmp)
+        from fertility_usd.usd.stage import open_stage
+        from fertility_usd import animate
+        stage, _ = open_stage(job.input)
+        frames, p2w_rest = {}, {}
+        for g in stored:
+            src = read.read_skin(stage, g.skin_path, job.rest_time)
+            skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
+                               left_handed=src.world_left_handed, name=src.prim_path)
+            # rest frames from the stored (float32) locations: the same inputs every frame uses
+            tri = animate.triangles_of(skin, g.surface_face, g.surface_triangle)
+            bary = animate.face_uv_to_bary(g.surface_bary, skin.left_handed)
+            _, F = animate.root_frames(skin.points, skin.triangles,
+                                       animate.vertex_normals(skin.points, skin.triangles), tri, bary)
+            frames[g.fur_path] = (F[:, 2], F[:, 0])
+            p2w_rest[g.fur_path] = [float(x) for x in np.asarray(src.parent_to_world).reshape(-1)]
+        shot = dict(job.key(), parentToWorldAtRest=p2w_rest)
+        clips.add_binding(tmp, target, frames, shot)
+    finally:
+        for p in (tmp, tmp[:-len(".usdc")] + ".entry.usda"):
+            if os.path.exists(p) and os.path.abspath(p) != os.path.abspath(target):
+                os.unlink(p)
+
+
+def ensure_binding(job: ShotJob) -> str:
+    """``DIR/bind.usdc``, computed if missing; refuses one made with other settings."""
+    from fertility_usd.usd import clips
+
+    path = job.bind_path
+    if os.path.exists(path):
+        info, _ = clips.read_binding(path)
+        shot = info.get("shot") or {}
+        want = job.key()
+        have = {k: shot.get(k) for k in want}
+        have["frames"] = [int(f) for f in (have["frames"] or [])]
+        if have != want:
+            diff = [k for k in want if have.get(k) != want[k]]
+            raise OutputError(f"{path} was bound for other settings ({', '.join(diff)} differ); "
+                              f"use a new --per-frame-layers folder or delete it")
+        _log(job, f"reusing the binding {path}")
+        return path
+    _log(job, f"binding the groom at rest (time {job.rest_time:g}) into {path}")
+    _write_binding(job, path)
+    return path
+
+
+# --------------------------------------------------------------------------------------------
+# evaluating frames
+
+
+@dataclass(eq=False)
+class _Groom:
+    fur_path: str
+    skin_path: str
+    evaluator: object
+    widths: object
+    rest_frames: np.ndarray            # (H, 3, 3) stored rest frames
+    binding: object = None             # pipeline.Binding when the guides are time-sampled
+    guide_frames: object = None
+    guide_paths: tuple = ()
+
+
+@dataclass(eq=False)
+class LoadedShot:
+    job: ShotJob
+    stage: object
+    grooms: list
+    metadata: dict
+
+    def evaluate(self, frame: float) -> list:
+        """``[(fur_path, points (H*C, 3) float32 parent space, widths)]`` at ``frame``."""
+        from fertility_usd import animate, pipeline
+        from fertility_usd.usd import clips, read
+
+        out = []
+        for g in self.grooms:
+            pts, p2w = clips.skin_pose(self.stage, g.skin_path, frame)
+            local = None
+            if g.binding is not None:
+                gsrc = read.read_guides(self.stage, list(g.guide_paths), frame)
+                rest_guides = g.guide_frames.to_rest(gsrc.points, gsrc.counts, pts)
+                fur = pipeline.grow_fur(g.binding, guide_points=rest_guides)
+                d = fur.points - fur.points[:, :1, :]
+                local = np.matmul(d, np.transpose(g.rest_frames, (0, 2, 1))).astype(np.float32)
+            hairs = g.evaluator.evaluate(pts, p2w, local=local)
+            out.append((g.fur_path, hairs.reshape(-1, 3), g.widths))
+        return out
+
+
+def load_shot(job: ShotJob) -> LoadedShot:
+    """Open the shot and the stored binding; prepare every groom for per-frame evaluation."""
+    from fertility_usd import animate, pipeline
+    from fertility_usd.core.skin import triangulate
+    from fertility_usd.usd import clips, read
+    from fertility_usd.usd.stage import open_stage
+
+    info, stored = clips.read_binding(job.bind_path)
+    shot = info.get("shot") or {}
+    stage, _ = open_stage(job.input)
+    requests = None
+    grooms = []
+    for g in stored:
+        if g.rest_normal is None:
+            raise InputError(f"{job.bind_path}: {g.fur_path} has no rest frames (not a shot binding)")
+        src = read.read_skin(stage, g.skin_path, job.rest_time)
+        skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
+                           left_handed=src.world_left_handed, name=src.prim_path)
+        tri = animate.triangles_of(skin, g.surface_face, g.surface_triangle)
+        bary = animate.face_uv_to_bary(g.surface_bary, skin.left_handed)
+        n = g.rest_normal.astype(np.float64)
+        t = g.rest_tangent.astype(np.float64)
+        F = np.stack([t, np.cross(n, t), n], axis=1)
+        p2w = np.asarray(shot.get("parentToWorldAtRest", {}).get(g.fur_path, np.eye(4).reshape(-1)),
+                         np.float64).reshape(4, 4)
+        rest = g.points.astype(np.float64).reshape(-1, 3) @ p2w[:3, :3] + p2w[3, :3]
+        ev = animate.FrameEvaluator.from_rest(skin, tri, bary, rest.reshape(g.points.shape), F)
+        item = _Groom(g.fur_path, g.skin_path, ev, g.widths, F)
+        # time-sampled guides: the full binding, to re-blend them every frame
+        if requests is None:
+            requests = pipeline._requests(stage, job.groom.get("skin"), job.groom.get("guides"),
+                                          _overrides(job.groom))
+        req = next((r for r in requests
+                    if f"{r.skin.rsplit('/', 1)[0] or ''}/{r.name}".replace("//", "/") == g.fur_path), None)
+        if req is not None and clips.points_time_sampled(stage, req.guides):
+            binding = pipeline.bind_groom(stage, req, time=job.rest_time)
+            if not np.array_equal(binding.roots.ids.astype(np.int32), g.ids):
+                raise InputError(f"{g.fur_path}: re-binding at rest gave other hairs than {job.bind_path}")
+            item.binding = binding
+            item.guide_frames = animate.GuideFrames.from_style(binding.skin, binding.style)
+            item.guide_paths = tuple(req.guides)
+        grooms.append(item)
+    md = clips.layer_metadata(job.bind_path)
+    return LoadedShot(job=job, stage=stage, grooms=grooms, metadata=md)
+
+
+def _overrides(g: dict) -> dict:
+    return {"density": None if g.get("density") is None else float(g["density"]),
+            "seed": None if g.get("seed") is None else int(g["seed"]),
+            "points_per_curve": None if g.get("cvs") is None else int(g["cvs"]),
+            "curve_type": g.get("curve_type"), "islands": g.get("islands"), "method": g.get("method")}
+
+
+_LOADED: dict = {}
+
+
+def _loaded(job: ShotJob) -> LoadedShot:
+    """One loaded shot per process and binding file (dask workers evaluate many frames)."""
+    st = os.stat(job.bind_path)
+    key = (job, st.st_mtime_ns, st.st_size)
+    if key not in _LOADED:
+        _LOADED.clear()
+        _LOADED[key] = load_shot(job)
+    return _LOADED[key]
+
+
+def write_frame(job: ShotJob, frame: int, shot: LoadedShot | None = None) -> str:
+    """Evaluate ``frame`` and write ``DIR/frame.<frame>.usdc``; returns its path."""
+    from fertility_usd.usd import clips
+
+    shot = shot or _loaded(job)
+    path = os.path.join(job.folder, clips.frame_name(frame))
+    clips.write_frame_layer(path, frame, shot.evaluate(float(frame)), shot.metadata)
+    return path
+
+
+def frame_task(job: ShotJob, frame: int) -> str:
+    """The dask task: one frame (the shot is loaded once per worker process)."""
+    return write_frame(job, frame)
+
+
+# --------------------------------------------------------------------------------------------
+# assemble
+
+
+def missing_frames(folder, frames, fur_paths) -> list[tuple[int, str]]:
+    from fertility_usd.usd import clips
+    out = []
+    for f in frames:
+        why = clips.check_frame_layer(os.path.join(folder, clips.frame_name(f)), f, fur_paths)
+        if why:
+            out.append((int(f), why))
+    return out
+
+
+def assemble(folder, output, *, quiet=False) -> dict:
+    """Write the stitch layer ``output`` over the per-frame layers in ``folder``.
+
+    Raises ``OutputError`` (exit 2) naming every missing or unusable frame.
+    """
+    from fertility_usd.usd import clips, write
+
+    folder = os.path.abspath(os.fspath(folder))
+    bind = os.path.join(folder, clips.BIND_NAME)
+    if not os.path.isfile(bind):
+        raise InputError(f"{folder}: no {clips.BIND_NAME} here (run the groom with --per-frame-layers {folder} first)")
+    out, _ = write.check_output_path(output)
+    info, stored = clips.read_binding(bind)
+    frames = [int(f) for f in (info.get("shot") or {}).get("frames") or []]
+    if not frames:
+        raise InputError(f"{bind}: records no frame list (not a shot binding)")
+    fur_paths = [g.fur_path for g in stored]
+    missing = missing_frames(folder, frames, fur_paths)
+    if missing:
+        listed = ", ".join(f"{f} ({why})" if why != "missing" else str(f) for f, why in missing[:20])
+        more = f" and {len(missing) - 20} more" if len(missing) > 20 else ""
+        raise OutputError(f"{folder}: {len(missing)} of {len(frames)} frame(s) not written yet: {listed}{more}")
+    input_asset = None
+    if info.get("input"):
+        input_abs = os.path.normpath(os.path.join(folder, str(info["input"])))
+        input_asset = clips.relative_asset(input_abs, os.path.dirname(out))
+    paths = [os.path.join(folder, clips.frame_name(f)) for f in frames]
+    clips.write_clip_cache(out, bind, frames, paths, fur_paths, input_asset)
+    if not quiet:
+        print(f"fertility-usd: assembled {len(frames)} frames ({frames[0]}-{frames[-1]}) into {out}",
+              file=sys.stderr, flush=True)
+    return {"output": out, "frames": frames, "bind": bind}
+
+
+# --------------------------------------------------------------------------------------------
+# the shot
+
+
+def run_shot(input, output, *, frames, rest_time=None, per_frame_layers=None, chunk=None, dask_address=None,
+             workers=None, quiet=False, retries=2, **groom) -> dict:
+    """Bind once at rest, then write ``frames`` (see the module docstring). Returns a summary."""
+    from fertility_usd.usd import clips, write
+    from fertility_usd.usd.stage import open_stage
+
+    t0 = _time.perf_counter()
+    if not isinstance(input, (str, os.PathLike)):
+        raise UsageError("a shot needs its input as a file path")
+    input = os.path.abspath(os.fspath(input))
+    frame_list = parse_frames(frames)
+    distributed = dask_address is not None or workers is not None
+    if per_frame_layers is None and (chunk is not None or distributed):
+        raise UsageError("--chunk, --dask and --workers need --per-frame-layers DIR (a folder every worker can reach)")
+    if chunk is not None and distributed:
+        raise UsageError("use either --chunk (a farm job array) or --dask/--workers, not both")
+    if workers is not None and int(workers) < 1:
+        raise UsageError(f"--workers must be >= 1; got {workers}")
+    out, _ = write.check_output_path(output, input)
+    stage, _ = open_stage(input)
+    rest = _rest_time(stage, rest_time, frame_list)
+    del stage
+    folder = None
+    if per_frame_layers is not None:
+        folder = os.path.abspath(os.fspath(per_frame_layers))
+        if not os.path.isdir(folder):
+            parent = os.path.dirname(folder)
+            if not os.path.isdir(parent):
+                raise OutputError(f"--per-frame-layers: {parent} does not exist")
+            os.makedirs(folder, exist_ok=True)
+    job = ShotJob(input=input, frames=tuple(frame_list), folder=folder, output=out, rest_time=rest,
+                  groom=dict(groom), quiet=quiet)
+
+    if folder is None:  # time samples on the fur layer itself
+        _log(job, f"binding at rest (time {rest:g}), then {len(frame_list)} frame(s) as time samples in {out}")
+        _write_binding(job, out)
+        shot = load_shot(job)
+        samples: dict = {}
+        for f in frame_list:
+            for fur_path, pts, _ in shot.evaluate(float(f)):
+                samples.setdefault(fur_path, []).append((f, pts))
+        clips.add_time_samples(out, samples, (frame_list[0], frame_list[-1]))
+        clips.write_entry(write.entry_path_for(out), out, input)  # the fur over the input
+        return {"output": out, "frames": frame_list, "seconds": _time.perf_counter() - t0}
+
+    ensure_binding(job)
+    todo = frame_list
+    if chunk is not None:
+        i, n = parse_chunk(chunk)
+        todo = chunk_frames(frame_list, i, n)
+        _log(job, f"chunk {i}/{n}: {len(todo)} frame(s)" + (f" {todo[0]}-{todo[-1]}" if todo else ""))
+    if distributed:
+        written = _run_dask(job, todo, dask_address, workers, retries)
+    else:
+        shot = load_shot(job) if todo else None
+        written = []
+        for f in todo:
+            written.append(write_frame(job, f, shot))
+            _log(job, f"frame {f}: {written[-1]}")
+    result = {"output": None, "frames": todo, "written": written, "bind": job.bind_path}
+    if chunk is None or not missing_frames(folder, frame_list, [g for g in _fur_paths(job)]):
+        result["output"] = assemble(folder, out, quiet=quiet)["output"]
+    result["seconds"] = _time.perf_counter() - t0
+    return result
+
+
+def _fur_paths(job):
+    from fertility_usd.usd import clips
+    _, stored = clips.read_binding(job.bind_path)
+    return [g.fur_path for g in stored]
+
+
+def _run_dask(job: ShotJob, frames, address, workers, retries) -> list[str]:
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        raise UsageError("--dask/--workers need the dask extra: pip install 'fertility-usd[dask]'") from None
+    cluster = None
+    if address is None:
+        cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        client = Client(cluster)
+    else:
+        client = Client(address)
+    try:
+        _log(job, f"dask: {len(frames)} frame(s) on {address or f'a local cluster of {workers} worker(s)'}")
+        futures = client.map(frame_task, [job] * len(frames), frames, retries=int(retries), pure=False,
+                             key=[f"fertility-frame-{f}-{uuid.uuid4().hex[:6]}" for f in frames])
+        return list(client.gather(futures))
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
