@@ -29,6 +29,7 @@ from fertility_usd.core import sampling
 from fertility_usd.core.crosstalk import cross_talk
 from fertility_usd.core.skin import corner_values, interpolate_corners, triangle_bary_to_face_uv, triangulate
 from fertility_usd.core.style_mesh import build_style_mesh
+from fertility_usd.core.topology import topology_counts, topology_note
 from fertility_usd.core.weights import interpolation_weights
 from fertility_usd.errors import InputError, UsageError
 from fertility_usd.gops import registry
@@ -193,6 +194,8 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None) -> Binding:
         log(n)
     skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
                        left_handed=src.world_left_handed, name=src.prim_path)
+    if topology_note(skin):  # degenerate / duplicate / non-manifold / inconsistent winding: proceed, say so
+        log(topology_note(skin))
     guide_curves = curves_mod.CurveSet(gsrc.points, gsrc.counts)
     usable, curve_reasons = curves_mod.validate_guides(guide_curves)
     timings["read"] = clock() - t
@@ -317,7 +320,7 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:
                        "islands_without_guides": summary["islands_without_guides"]},
         "skin": {"path": src.prim_path, "points": skin.n_points, "faces": skin.n_faces,
                  "triangles": skin.n_triangles, "skipped_faces": int(skin.skipped_faces.size),
-                 "degenerate_triangles": int((skin.triangle_areas() <= 0).sum())},
+                 **topology_counts(skin)},
         "fur": {"count": fur.count, "points_per_curve": int(fur.points.shape[1]), "curve_type": req.curve_type,
                 "bald_on_islands_without_guides": binding.bald, "density": req.density, "seed": req.seed,
                 "gops": [name for name, _ in req.gops]},
@@ -376,6 +379,8 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
         raise UsageError(f"--cvs must be >= 2 points per curve; got {cvs}")
     if density is not None and not (np.isfinite(float(density)) and float(density) > 0):
         raise UsageError(f"--density must be > 0 hairs per unit area; got {density}")
+    if report and not os.path.isdir(os.path.dirname(os.path.abspath(os.fspath(report)))):  # before any work
+        raise UsageError(f"--report: folder {os.path.dirname(os.path.abspath(os.fspath(report)))} does not exist")
     if input_path is not None:
         write.check_output_path(output, input_path)
     t = clock()
