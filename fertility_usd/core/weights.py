@@ -79,7 +79,18 @@ def _best_prims(style: StyleMesh, points: np.ndarray, cells: np.ndarray, prim_ta
     return best_prim, best_bary
 
 
-def _vertex_prims(style: StyleMesh, skin: Skin, prim_table: TrianglePrims, chunk: int) -> np.ndarray:
+def _parallel(work, starts, threads: int):
+    """Run ``work(start)`` for every start; numpy releases the GIL, so threads share the cores."""
+    starts = list(starts)
+    if threads > 1 and len(starts) > 1:
+        with ThreadPoolExecutor(threads) as pool:
+            list(pool.map(work, starts))
+    else:
+        for s in starts:
+            work(s)
+
+
+def _vertex_prims(style: StyleMesh, skin: Skin, prim_table: TrianglePrims, chunk: int, threads: int) -> np.ndarray:
     """``(V,)`` the closest prim of every skin point among its own cell's ring (-1: no cell).
 
     Computed once per style mesh (cached on it): a hair then only tests the closest prims of
@@ -90,8 +101,11 @@ def _vertex_prims(style: StyleMesh, skin: Skin, prim_table: TrianglePrims, chunk
     if cached is None:
         cached = np.full(skin.n_points, -1, np.int64)
         cells = style.vertex_cell[:, None]
-        for s in range(0, skin.n_points, chunk):
+
+        def work(s):
             cached[s:s + chunk], _ = _best_prims(style, skin.points[s:s + chunk], cells[s:s + chunk], prim_table)
+
+        _parallel(work, range(0, skin.n_points, chunk), threads)
         style.__dict__["_vertex_prim"] = cached
     return cached
 
@@ -189,9 +203,10 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
     roots = np.where(np.isfinite(style.roots), style.roots, 0.0)
     prim_table = _prim_table(style, roots)
     legacy_tree = (ids, cKDTree(roots[ids])) if style.method == "legacy" else None
+    n_threads = threads or min(4, os.cpu_count() or 1)
     vertex_prim = has_extra = None
     if style.method != "legacy":
-        vertex_prim = _vertex_prims(style, skin, prim_table, chunk)
+        vertex_prim = _vertex_prims(style, skin, prim_table, chunk, n_threads)
         has_extra = np.zeros(skin.n_triangles, bool)
         has_extra[style.extra_tri] = True
 
@@ -201,14 +216,7 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
         ci, cw = _weights_chunk(style, skin, t, pts, prim_table, vertex_prim, has_extra, legacy_tree)
         gi[s:s + chunk], gw[s:s + chunk] = _merge_repeated(ci, cw)
 
-    n_threads = threads or min(4, os.cpu_count() or 1)
-    starts = range(0, q_count, chunk)
-    if n_threads > 1 and q_count > chunk:
-        with ThreadPoolExecutor(n_threads) as pool:
-            list(pool.map(work, starts))
-    else:
-        for s in starts:
-            work(s)
+    _parallel(work, range(0, q_count, chunk), n_threads)
     missing = gi[:, 0] < 0
     if islands == "nearest" and missing.any():
         _, near = cKDTree(roots[ids]).query(skin.evaluate(tri[missing], bary[missing]))
