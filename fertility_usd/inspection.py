@@ -225,9 +225,9 @@ def _groom_problems(rep, problems):
         _problem(problems, "error", name, f"cross-talk: {100 * ct['share']:.1f}% of {ct['checked']} hairs take a "
                  f"guide far away over the skin (method {s['method']}; the geodesic style mesh avoids this)")
     sk = rep["skin"]
-    if sk["skipped_faces"]:
+    if sk.get("skipped_faces"):
         _problem(problems, "warning", sk["path"], f"{sk['skipped_faces']} faces skipped (holes or < 3 corners)")
-    if sk["degenerate_triangles"]:
+    if sk.get("degenerate_triangles"):
         _problem(problems, "warning", sk["path"], f"{sk['degenerate_triangles']} degenerate (zero area) triangles")
     if f["count"] == 0:
         _problem(problems, "error", name, "the groom grows no hair")

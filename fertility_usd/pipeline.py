@@ -301,7 +301,7 @@ def layer_content(binding: Binding, fur: Fur, *, log=None):
         surface_bary=triangle_bary_to_face_uv(skin, fur.root_tri, fur.root_bary), ids=fur.ids,
         style_points=style.roots, style_triangles=style.triangles, style_guide_index=np.arange(n_guides),
         skin_cell=style.vertex_cell, curve_type=req.curve_type, st=st, skin_local_to_world=src.local_to_world,
-        parent_to_world=src.parent_to_world, guide_count=n_guides)
+        parent_to_world=src.parent_to_world, guide_count=n_guides, guide_paths=tuple(binding.guide_src.prim_paths))
 
 
 def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:

@@ -19,7 +19,8 @@ over the input asset (it does not sublayer the input itself). For each groom, wi
     - ``float[] widths``: the *attribute* (never a widths primvar), ``interpolation = "vertex"``
       (one per point), or ``"constant"`` (one value) when all widths are equal.
       Nothing is ever ``varying``.
-    - ``float3[] extent`` (``UsdGeom.Curves.ComputeExtent``), ``uniform token purpose = "render"``.
+    - ``float3[] extent`` (``UsdGeom.Curves.ComputeExtent``), ``uniform token purpose = "render"``,
+      ``rel proxyPrim = <P>/<name>Proxy``.
     - ``customData = {"fertility": {"guideCount": G}}`` (key path ``fertility:guideCount``)
       when the guide count is given: the GuideIndices validator checks every index against it.
     - per-hair primvars, one element per curve, all ``interpolation = "uniform"``:
@@ -32,6 +33,13 @@ over the input asset (it does not sublayer the input itself). For each groom, wi
       ``int[] primvars:fertility:id`` (stable hair id), and ``texCoord2f[] primvars:st`` (the
       skin UV at the root) when given.
 
+``def BasisCurves "<P>/<name>Proxy"`` -- the proxy fur, so usdview opens a heavy groom quickly
+    Every ``PROXY_STRIDE``-th hair (rows 0, 10, 20, ...; at least one hair) with the same
+    ``type``/``basis``/``wrap``, ``points``, ``curveVertexCounts``, ``widths``, ``extent`` and the
+    same per-hair primvars except ``primvars:fertility:id`` (so the one prim per groom carrying
+    hair ids is the render fur); ``uniform token purpose = "proxy"``,
+    ``customData = {"fertility": {"guideCount": G, "proxyStride": 10}}``.
+
 ``def Mesh "<P>/<name>StyleMesh"`` -- the style mesh (one vertex per usable guide)
     ``uniform token purpose = "guide"`` (hidden by default in usdview), ``uniform token
     subdivisionScheme = "none"``, ``point3f[] points`` = guide roots (space of P), triangles
@@ -39,6 +47,10 @@ over the input asset (it does not sublayer the input itself). For each groom, wi
     guide number of each point), ``color3f[] primvars:displayColor`` (vertex: a distinct
     colour per guide, from the guide number alone), ``float3[] extent``; ``orientation =
     "leftHanded"`` only when P's transform mirrors.
+
+``over "<guide prim path>"`` -- on each guide prim of the input (``guide_paths``)
+    ``uniform token purpose = "guide"``: usdview shows the guides with the style mesh, when
+    the guide purpose is switched on.
 
 ``over "<skin path>"`` -- on the input's skin
     ``int[] primvars:fertility:cell`` (vertex): the guide whose cell each skin point is in
@@ -88,6 +100,8 @@ __all__ = ["GroomLayerContent", "check_output_path", "entry_path_for", "write_gr
            "guide_colors"]
 
 SUFFIXES = (".usdc", ".usda")
+#: the proxy fur holds every PROXY_STRIDE-th hair
+PROXY_STRIDE = 10
 _INT32 = np.iinfo(np.int32)
 
 
@@ -121,10 +135,15 @@ class GroomLayerContent:
     skin_local_to_world: np.ndarray | None = None  # (4, 4) for the record; not needed to write
     parent_to_world: np.ndarray | None = None     # (4, 4) see above
     guide_count: int | None = None  # number of guides (global numbering); written for validators
+    guide_paths: tuple = ()         # guide prims of the input: given ``guide`` purpose on the layer
 
     @property
     def fur_path(self) -> str:
         return str(Sdf.Path(self.skin_path).GetParentPath().AppendChild(self.name))
+
+    @property
+    def proxy_path(self) -> str:
+        return str(Sdf.Path(self.skin_path).GetParentPath().AppendChild(self.name + "Proxy"))
 
     @property
     def style_path(self) -> str:
@@ -388,6 +407,7 @@ def _prepare(g: GroomLayerContent, arrays: dict, parent_to_world: np.ndarray, ce
         vt_widths = Vt.FloatArray.FromNumpy(np.ascontiguousarray(full, dtype=np.float32).reshape(-1))
         widths_interp = UsdGeom.Tokens.vertex
     extent = UsdGeom.Curves.ComputeExtent(vt_points, vt_widths) if h else None
+    proxy = _proxy_values(arrays, local, h, c, widths_interp)
 
     keep = arrays["keep"]
     sp, tris, sgi = arrays["sp"], arrays["tris"], arrays["sgi"]
@@ -417,8 +437,37 @@ def _prepare(g: GroomLayerContent, arrays: dict, parent_to_world: np.ndarray, ce
         cell=_ints(arrays["cell"]), cell_name=cell_name,
         hairs=int(h), points_per_curve=int(c), style_points_count=int(len(sp)),
         guide_count=None if g.guide_count is None else int(g.guide_count),
+        proxy_path=g.proxy_path, proxy=proxy,
+        guide_paths=sorted({str(Sdf.Path(p)) for p in (g.guide_paths or ())}),
     )
     return out
+
+
+def _proxy_values(arrays: dict, local: np.ndarray, h: int, c: int, widths_interp) -> dict:
+    """The proxy fur's Vt values: every PROXY_STRIDE-th hair (at least one when there are hairs)."""
+    rows = np.arange(0, h, PROXY_STRIDE)
+    p = len(rows)
+    pts = local.reshape(h, c, 3)[rows] if h else local.reshape(0, 3)
+    vt_points = _vec3f(pts)
+    w = arrays["widths"]
+    if widths_interp == UsdGeom.Tokens.constant:
+        vt_widths = Vt.FloatArray([float(w.flat[0])])
+    else:
+        full = w if w.ndim == 2 else np.repeat(w[:, None], c, axis=1)
+        vt_widths = Vt.FloatArray.FromNumpy(np.ascontiguousarray(full[rows], dtype=np.float32).reshape(-1))
+
+    def sub(key, width=None):
+        a = np.ascontiguousarray(arrays[key][rows])
+        return a if width is None else a.reshape(-1, width)
+
+    return dict(
+        points=vt_points, widths=vt_widths, counts=_ints(np.full(p, c)),
+        extent=UsdGeom.Curves.ComputeExtent(vt_points, vt_widths) if p else None,
+        gi=Vt.Vec3iArray.FromNumpy(sub("gi").astype(np.int32).reshape(-1, 3)),
+        gw=_vec3f(sub("gw")), sf=_ints(sub("sf")), stri=_ints(sub("stri")),
+        sb=Vt.Vec2fArray.FromNumpy(sub("sb").astype(np.float32).reshape(-1, 2)),
+        uv=None if arrays["uv"] is None else Vt.Vec2fArray.FromNumpy(sub("uv").astype(np.float32).reshape(-1, 2)),
+        hairs=int(p))
 
 
 def _author_groom(layer, v: dict):
@@ -447,6 +496,10 @@ def _author_groom(layer, v: dict):
     _attr(fur, "widths", T.FloatArray, v["widths"], interpolation=v["widths_interp"])
     _attr(fur, "wrap", T.Token, UsdGeom.Tokens.pinned if cubic else UsdGeom.Tokens.nonperiodic, uniform=True)
 
+    fur_rel = Sdf.RelationshipSpec(fur, "proxyPrim", custom=False, variability=Sdf.VariabilityUniform)
+    fur_rel.targetPathList.explicitItems = [Sdf.Path(v["proxy_path"])]
+    _author_proxy(layer, v)
+
     style = Sdf.CreatePrimInLayer(layer, v["style_path"])
     style.specifier = Sdf.SpecifierDef
     style.typeName = "Mesh"
@@ -464,6 +517,41 @@ def _author_groom(layer, v: dict):
 
     skin = Sdf.CreatePrimInLayer(layer, v["skin_path"])  # over (CreatePrimInLayer's specifier)
     _attr(skin, v["cell_name"], T.IntArray, v["cell"], interpolation=UsdGeom.Tokens.vertex)
+    for path in v["guide_paths"]:
+        guide = Sdf.CreatePrimInLayer(layer, path)  # over: guides show with the guide purpose
+        if "purpose" not in guide.attributes:
+            _attr(guide, "purpose", T.Token, UsdGeom.Tokens.guide, uniform=True)
+
+
+def _author_proxy(layer, v: dict):
+    """``<name>Proxy``: a decimated copy of the fur in ``proxy`` purpose (see the contract)."""
+    T = Sdf.ValueTypeNames
+    p = v["proxy"]
+    proxy = Sdf.CreatePrimInLayer(layer, v["proxy_path"])
+    proxy.specifier = Sdf.SpecifierDef
+    proxy.typeName = "BasisCurves"
+    data = {"proxyStride": PROXY_STRIDE}
+    if v["guide_count"] is not None:
+        data["guideCount"] = int(v["guide_count"])
+    proxy.customData = {"fertility": data}
+    cubic = v["curve_type"] == "cubic"
+    uni = UsdGeom.Tokens.uniform
+    _attr(proxy, "basis", T.Token, UsdGeom.Tokens.bspline, uniform=True)
+    _attr(proxy, "curveVertexCounts", T.IntArray, p["counts"])
+    if p["extent"] is not None:
+        _attr(proxy, "extent", T.Float3Array, p["extent"])
+    _attr(proxy, "points", T.Point3fArray, p["points"])
+    _attr(proxy, "primvars:fertility:guideIndices", T.Int3Array, p["gi"], interpolation=uni)
+    _attr(proxy, "primvars:fertility:guideWeights", T.Float3Array, p["gw"], interpolation=uni)
+    _attr(proxy, "primvars:fertility:surfaceBary", T.Float2Array, p["sb"], interpolation=uni)
+    _attr(proxy, "primvars:fertility:surfaceFace", T.IntArray, p["sf"], interpolation=uni)
+    _attr(proxy, "primvars:fertility:surfaceTriangle", T.IntArray, p["stri"], interpolation=uni)
+    if p["uv"] is not None:
+        _attr(proxy, "primvars:st", T.TexCoord2fArray, p["uv"], interpolation=uni)
+    _attr(proxy, "purpose", T.Token, UsdGeom.Tokens.proxy, uniform=True)
+    _attr(proxy, "type", T.Token, UsdGeom.Tokens.cubic if cubic else UsdGeom.Tokens.linear, uniform=True)
+    _attr(proxy, "widths", T.FloatArray, p["widths"], interpolation=v["widths_interp"])
+    _attr(proxy, "wrap", T.Token, UsdGeom.Tokens.pinned if cubic else UsdGeom.Tokens.nonperiodic, uniform=True)
 
 
 def _set_stage_metadata(layer, md: dict):
@@ -578,7 +666,7 @@ def write_groom_layers(output_path, input_path, metadata, grooms, provenance=Non
         skins[str(g.skin_path)] = skins.get(str(g.skin_path), 0) + 1
     checked = [_check(g) for g in grooms]
     for g in grooms:
-        for p in (g.fur_path, g.style_path):
+        for p in (g.fur_path, g.proxy_path, g.style_path):
             if p in paths_seen or p in skins:
                 raise OutputError(f"groom {g.name!r}: prim path {p} is used twice in this output")
             paths_seen[p] = g.name
@@ -639,7 +727,7 @@ def write_groom_layers(output_path, input_path, metadata, grooms, provenance=Non
         entry_layer.subLayerPaths = ["./" + os.path.basename(fur_target), info["input"]]
 
     t3 = clock()
-    jobs = [(fur_layer, fur_target, [v["fur_path"] for v in prepared])]
+    jobs = [(fur_layer, fur_target, [v[k] for v in prepared for k in ("fur_path", "proxy_path")])]
     if entry_layer is not None:
         jobs.append((entry_layer, entry_target, []))
     temps = []
