@@ -211,7 +211,33 @@ def _cmd_preview(a):
     return 0
 
 
+def _keep_freed_memory() -> None:
+    """Let glibc keep and reuse freed memory instead of returning it to the OS at once.
+
+    A groom allocates and frees arrays of tens of MB in turn; by default each comes from a fresh
+    mmap and page-faults on first touch, which on virtual machines costs as much as the
+    arithmetic. For a one-shot batch process holding on to its peak heap is the better trade.
+    Linux/glibc only; anywhere else this does nothing. Set FERTILITY_MALLOC_TUNING=0 to skip.
+    """
+    import os
+    import sys as _sys
+
+    if not _sys.platform.startswith("linux") or os.environ.get("FERTILITY_MALLOC_TUNING", "1") == "0":
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD = -1, -2, -3
+        libc.mallopt(M_MMAP_THRESHOLD, 1 << 30)
+        libc.mallopt(M_TRIM_THRESHOLD, 1 << 31)
+        libc.mallopt(M_TOP_PAD, 1 << 28)
+    except (OSError, AttributeError):  # not glibc (e.g. musl): keep the defaults
+        pass
+
+
 def main(argv=None) -> int:
+    _keep_freed_memory()
     parser = _parser()
     args = parser.parse_args(argv)
     if args.command is None:

@@ -37,10 +37,17 @@ def topology_counts(skin: Skin) -> dict:
     forward = np.add.reduceat(key & 1, start) if start.size else np.zeros(0, np.int64)
     dup = 0
     if skin.n_points > 1:
-        p = skin.points
-        order = np.lexsort((p[:, 2], p[:, 1], p[:, 0]))
-        q = p[order]
-        dup = int((q[1:] == q[:-1]).all(axis=1).sum())
+        # hash the exact coordinate bits, sort the hashes, confirm equal neighbours exactly
+        # (a lexsort over three float columns costs ~10x more)
+        p = np.ascontiguousarray(skin.points) + 0.0  # -0.0 and 0.0 are the same point
+        bits = p.view(np.uint64)
+        h = (bits[:, 0] * np.uint64(0x9E3779B97F4A7C15)) ^ (bits[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F)) \
+            ^ (bits[:, 2] * np.uint64(0x165667B19E3779F9))
+        order = np.argsort(h, kind="stable")
+        hs = h[order]
+        same = np.flatnonzero(hs[1:] == hs[:-1])
+        if same.size:
+            dup = int((p[order[same]] == p[order[same + 1]]).all(axis=1).sum())
     out = {"degenerate_triangles": int((skin.triangle_areas() <= 0).sum()),
            "duplicate_points": int(dup),
            "non_manifold_edges": int((cnt > 2).sum()),
