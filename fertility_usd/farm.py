@@ -297,7 +297,7 @@ _LOADED: dict = {}
 def _loaded(job: ShotJob) -> LoadedShot:
     """One loaded shot per process and binding file (dask workers evaluate many frames)."""
     st = os.stat(job.bind_path)
-    key = (job, st.st_mtime_ns, st.st_size)
+    key = (repr(job), st.st_mtime_ns, st.st_size)
     if key not in _LOADED:
         _LOADED.clear()
         _LOADED[key] = load_shot(job)

@@ -1,0 +1,170 @@
+"""Frame ranges, chunks, assemble and dask: the same bytes and points however the frames are run."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+import fertility_usd  # noqa: F401
+from fertility_usd import farm
+from fertility_usd.cli import main
+from fertility_usd.errors import UsageError
+
+pxr = pytest.importorskip("pxr")
+from pxr import Usd, UsdGeom  # noqa: E402
+
+FRAMES = "1001-1012"
+DENSITY = 1200.0
+
+
+def test_parse_frames():
+    assert farm.parse_frames("1001-1005") == [1001, 1002, 1003, 1004, 1005]
+    assert farm.parse_frames("1001-1010:3") == [1001, 1004, 1007, 1010]
+    assert farm.parse_frames("5,1-2") == [1, 2, 5]
+    assert farm.parse_frames("7") == [7]
+    for bad in ("", "a-b", "10-1", "1-5:0"):
+        with pytest.raises(UsageError):
+            farm.parse_frames(bad)
+
+
+def test_parse_chunk_and_slices():
+    assert farm.parse_chunk("2/5", {}) == (2, 5)
+    assert farm.parse_chunk("3", {"JOB_COMPLETION_INDEX": "1"}) == (1, 3)
+    assert farm.parse_chunk("3", {"AWS_BATCH_JOB_ARRAY_INDEX": "2"}) == (2, 3)
+    for bad, env in (("3", {}), ("3/3", {}), ("x/2", {}), ("0/0", {})):
+        with pytest.raises(UsageError):
+            farm.parse_chunk(bad, env)
+    frames = list(range(1001, 1011))
+    parts = [farm.chunk_frames(frames, i, 3) for i in range(3)]
+    assert sum(parts, []) == frames and all(parts)
+    assert farm.chunk_frames([1], 1, 3) == [] or farm.chunk_frames([1], 2, 3) == [1]
+
+
+def _points(cache, frame, fur="/Hand/Fur"):
+    stage = Usd.Stage.Open(str(cache))
+    return np.asarray(UsdGeom.BasisCurves(stage.GetPrimAtPath(fur)).GetPointsAttr().Get(frame))
+
+
+@pytest.fixture(scope="module")
+def serial(samples_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("serial")
+    farm.run_shot(str(samples_dir / "hand_closing.usda"), str(out / "cache.usda"), frames=FRAMES,
+                  per_frame_layers=str(out / "frames"), density=DENSITY, quiet=True)
+    return out
+
+
+def _frame_bytes(folder):
+    return {name: (folder / name).read_bytes() for name in sorted(os.listdir(folder)) if name.startswith("frame.")}
+
+
+def test_three_chunks_and_assemble_match_the_serial_run(samples_dir, serial, tmp_path, monkeypatch):
+    src = str(samples_dir / "hand_closing.usda")
+    folder = tmp_path / "frames"
+    cache = tmp_path / "cache.usda"
+    for i in (2, 0):  # out of order, and one from the scheduler's environment below
+        assert main(["groom", src, "-o", str(cache), "--frames", FRAMES, "--density", str(DENSITY),
+                     "--per-frame-layers", str(folder), "--chunk", f"{i}/3", "-q"]) == 0
+    # not every frame yet: assemble names the missing ones, exit 2
+    assert not cache.exists()
+    assert main(["assemble", str(folder), "-o", str(cache), "-q"]) == 2
+    monkeypatch.setenv("JOB_COMPLETION_INDEX", "1")
+    assert main(["groom", src, "-o", str(cache), "--frames", FRAMES, "--density", str(DENSITY),
+                 "--per-frame-layers", str(folder), "--chunk", "3", "-q"]) == 0
+    assert main(["assemble", str(folder), "-o", str(cache), "-q"]) == 0
+    # frame by frame the same points as the serial run, bitwise; the frame layers are the same bytes
+    for f in farm.parse_frames(FRAMES):
+        assert np.array_equal(_points(cache, f), _points(serial / "cache.usda", f)), f
+    assert _frame_bytes(folder) == _frame_bytes(serial / "frames")
+    assert (folder / "bind.usdc").read_bytes() == (serial / "frames" / "bind.usdc").read_bytes()
+    # a retried chunk writes the same bytes
+    before = _frame_bytes(folder)
+    monkeypatch.setenv("JOB_COMPLETION_INDEX", "0")
+    assert main(["groom", src, "-o", str(cache), "--frames", FRAMES, "--density", str(DENSITY),
+                 "--per-frame-layers", str(folder), "--chunk", "3", "-q"]) == 0
+    assert _frame_bytes(folder) == before
+    assert not [n for n in os.listdir(folder) if n.startswith(".")]  # no temporary left behind
+
+
+def test_assemble_names_the_missing_frame(serial, tmp_path, capsys):
+    import shutil
+    folder = tmp_path / "frames"
+    shutil.copytree(serial / "frames", folder)
+    (folder / "frame.1007.usdc").unlink()
+    assert main(["assemble", str(folder), "-o", str(tmp_path / "cache.usda")]) == 2
+    err = capsys.readouterr().err
+    assert "1007" in err and "1006" not in err and err.count("\n") == 1
+    assert not (tmp_path / "cache.usda").exists()
+
+
+def test_value_clip_cache_opens_with_plain_usd(serial):
+    cache = serial / "cache.usda"
+    stage = Usd.Stage.Open(str(cache))
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (1001.0, 1012.0)
+    prim = stage.GetPrimAtPath("/Hand/Fur")
+    assert Usd.ClipsAPI(prim).GetClipAssetPaths()
+    attr = UsdGeom.BasisCurves(prim).GetPointsAttr()
+    from pxr import Sdf
+    previous = None
+    for f in farm.parse_frames(FRAMES):
+        layer = Sdf.Layer.OpenAsAnonymous(str(serial / "frames" / f"frame.{f}.usdc"))
+        want = np.asarray(layer.QueryTimeSample("/Hand/Fur.points", float(f)))
+        got = np.asarray(attr.Get(f))
+        assert np.array_equal(got, want), f
+        if previous is not None:
+            assert not np.array_equal(got, previous)
+        previous = got
+        ext = np.asarray(UsdGeom.BasisCurves(prim).GetExtentAttr().Get(f))
+        assert (ext[0] <= got.min(axis=0)).all() and (ext[1] >= got.max(axis=0)).all()
+    # lazily: a fresh process opening the cache and reading one frame does not open every clip
+    import subprocess
+    import sys
+    code = ("import sys; from pxr import Usd, UsdGeom; s = Usd.Stage.Open(sys.argv[1]); "
+            "UsdGeom.BasisCurves(s.GetPrimAtPath('/Hand/Fur')).GetPointsAttr().Get(1005); "
+            "print(sum('frame.' in l.identifier for l in s.GetUsedLayers()))")
+    opened = int(subprocess.run([sys.executable, "-c", code, str(cache)], capture_output=True, text=True,
+                                check=True).stdout.split()[-1])
+    assert opened < 12
+
+
+def test_time_samples_mode_gives_the_same_points(samples_dir, serial, tmp_path):
+    out = tmp_path / "fur.usdc"
+    assert main(["groom", str(samples_dir / "hand_closing.usda"), "-o", str(out), "--frames", FRAMES,
+                 "--density", str(DENSITY), "-q"]) == 0
+    entry = tmp_path / "fur.entry.usda"
+    assert entry.exists()
+    for f in (1001, 1006, 1012):
+        assert np.array_equal(_points(entry, f), _points(serial / "cache.usda", f))
+
+
+def test_a_folder_bound_for_other_settings_is_refused(samples_dir, serial, tmp_path, capsys):
+    import shutil
+    folder = tmp_path / "frames"
+    shutil.copytree(serial / "frames", folder)
+    rc = main(["groom", str(samples_dir / "hand_closing.usda"), "-o", str(tmp_path / "c.usda"), "--frames", FRAMES,
+               "--density", "999", "--per-frame-layers", str(folder), "--chunk", "0/3"])
+    assert rc == 2 and "other settings" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv", [
+    ["--frames", "1001-1003", "--chunk", "0/2"],           # chunks need per-frame layers
+    ["--chunk", "0/2"],                                     # farm flags need --frames
+    ["--frames", "1001-1003", "--per-frame-layers", "F", "--chunk", "5/2"],
+    ["--frames", "3-1"],
+])
+def test_usage_errors(samples_dir, tmp_path, argv, capsys):
+    argv = [a.replace("F", str(tmp_path / "f")) if a == "F" else a for a in argv]
+    rc = main(["groom", str(samples_dir / "hand_closing.usda"), "-o", str(tmp_path / "c.usda"), "-q", *argv])
+    assert rc == 2
+    assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_dask_local_cluster_matches_the_serial_run(samples_dir, serial, tmp_path):
+    pytest.importorskip("dask.distributed")
+    cache = tmp_path / "cache.usda"
+    farm.run_shot(str(samples_dir / "hand_closing.usda"), str(cache), frames=FRAMES,
+                  per_frame_layers=str(tmp_path / "frames"), density=DENSITY, quiet=True, workers=2)
+    for f in farm.parse_frames(FRAMES):
+        assert np.array_equal(_points(cache, f), _points(serial / "cache.usda", f)), f
+    assert _frame_bytes(tmp_path / "frames") == _frame_bytes(serial / "frames")
