@@ -437,7 +437,8 @@ def read_skin(stage, path, time=None) -> SkinSource:
                         parent_to_world=p2w, time_sampled=bool(time_sampled), primvars=primvars,
                         time=_time_value(tc), time_note=note)
     uv = source.uv_name
-    topology_ok = face_counts.size > 0 and (face_counts >= 0).all() and int(face_counts.sum()) == face_indices.size
+    topology_ok = ((face_counts >= 3).any() and (face_counts >= 0).all()
+                   and int(face_counts.sum()) == face_indices.size)
     if uv is not None and source.primvars[uv].problem and topology_ok:  # else the topology error comes first
         raise InputError(f"{name}: primvars:{uv} {source.primvars[uv].problem}")
     return source

@@ -314,6 +314,9 @@ def read_groom(prim) -> GroomSpec:
             spec.gops.append(GopSpec(type_name=type_name, gop_name=GOP_TYPES[type_name],
                                      prim_path=str(child.GetPath()), params=_gop_params(child),
                                      active=child.IsActive()))
+        elif type_name.startswith("Fertility") and type_name.endswith("Gop"):  # a typo, not a note
+            raise InputError(f"{child.GetPath()}: unknown operator type {type_name!r}; valid: "
+                             f"{', '.join(sorted(GOP_TYPES))}")
         else:
             spec.ignored_children.append(str(child.GetPath()))
     return spec
