@@ -46,6 +46,8 @@ __all__ = ["Scene", "Camera", "Picture", "scene_from_asset", "scene_from_layer",
 VIEWS = ("front", "side", "top", "back")
 #: hairs groomed in memory when no fur layer is given (spread over the skin area)
 PREVIEW_HAIRS = 30000
+#: line samples the fur may take before hairs are thinned (level of detail, see _fur_layers)
+FUR_SAMPLE_BUDGET = 16_000_000
 
 SKIN_TINT = 0.55          # share of the cell colour in the skin colour (rest: light grey)
 BACKGROUND = (0.16, 0.17, 0.19)
@@ -312,9 +314,10 @@ class Picture:
     rgb: np.ndarray          # (H, W, 3) uint8
     hit: np.ndarray          # (H, W) bool: the skin is seen there
     cell: np.ndarray         # (H, W) int guide cell seen (-2 background, -1 no guide)
-    fur: np.ndarray          # (H, W) int32 fur samples that passed the depth test
+    fur: np.ndarray          # (H, W) float32 fur samples that passed the depth test (weighted)
     depth: np.ndarray        # (H, W) float32 distance to the skin (inf: background)
     timings: dict = field(default_factory=dict)
+    fur_stride: int = 1      # level of detail: every fur_stride-th hair was drawn (weight fur_stride)
 
 
 def _raycast(scene: Scene, cam: Camera):
@@ -330,79 +333,109 @@ def _raycast(scene: Scene, cam: Camera):
     return res, d
 
 
-def _segments_raster(a, b, ta, tb, cam: Camera, zbuf, bias, max_len=4096):
+def _segments_raster(a, b, ta, tb, cam: Camera, zbuf, bias, max_len=4096, proj=None):
     """Samples of segments ``a -> b`` (``(S, 3)``) that pass the depth test.
 
-    Returns ``(pixel index, segment row, t along the hair)`` of the visible samples.
+    ``proj``: the already projected ``(ax, ay, ad, bx, by, bd)``. Returns ``(pixel index,
+    segment row, t along the hair)`` of the visible samples.
     """
     W, H = cam.width, cam.height
-    ax, ay, ad = cam.project(a)
-    bx, by, bd = cam.project(b)
+    if proj is None:
+        ax, ay, ad = cam.project(a)
+        bx, by, bd = cam.project(b)
+    else:
+        ax, ay, ad, bx, by, bd = proj
     ok = np.isfinite(ax) & np.isfinite(bx) & np.isfinite(ay) & np.isfinite(by)
     ok &= ~(((ax < 0) & (bx < 0)) | ((ay < 0) & (by < 0)) | ((ax >= W) & (bx >= W)) | ((ay >= H) & (by >= H)))
     rows = np.flatnonzero(ok)
     if rows.size == 0:
         return np.zeros(0, np.int64), rows, np.zeros(0, np.float32)
     ax, ay, ad, bx, by, bd = ax[rows], ay[rows], ad[rows], bx[rows], by[rows], bd[rows]
-    n = np.ceil(np.maximum(np.abs(bx - ax), np.abs(by - ay))).astype(np.int64)
-    n = np.clip(n, 1, max_len)
-    seg = np.repeat(np.arange(rows.size), n)
-    k = np.arange(seg.size, dtype=np.float32) - np.repeat((np.cumsum(n) - n).astype(np.float32), n)
-    t = (k + 0.5) / n[seg].astype(np.float32)
-    x = ax[seg] + t * (bx - ax)[seg]
-    y = ay[seg] + t * (by - ay)[seg]
-    dist = ad[seg] + t * (bd - ad)[seg]
-    xi = x.astype(np.int64)
-    yi = y.astype(np.int64)
-    inside = (x >= 0) & (y >= 0) & (xi < W) & (yi < H)
-    pix = yi * W + xi
+    dx, dy, dd = bx - ax, by - ay, bd - ad
+    n = np.ceil(np.maximum(np.abs(dx), np.abs(dy))).astype(np.int64)
+    np.clip(n, 1, max_len, out=n)
+    first = np.cumsum(n) - n
+    t = np.arange(int(n.sum()), dtype=np.float32)
+    t -= np.repeat(first.astype(np.float32), n)
+    t += 0.5
+    t /= np.repeat(n.astype(np.float32), n)
+    x = np.repeat(ax, n) + t * np.repeat(dx, n)
+    y = np.repeat(ay, n) + t * np.repeat(dy, n)
+    inside = (x >= 0) & (y >= 0) & (x < W) & (y < H)
+    xi = x.astype(np.int32)
+    yi = y.astype(np.int32)
+    pix = yi * np.int32(W) + xi
     pix[~inside] = 0
+    dist = np.repeat(ad, n) + t * np.repeat(dd, n)
     vis = inside & (dist <= zbuf[pix] + bias)
-    along = ta[rows][seg] + t * (tb - ta)[rows][seg]
-    return pix[vis], rows[seg[vis]], along[vis]
+    seg = np.repeat(np.arange(rows.size, dtype=np.int32), n)[vis]
+    tv = t[vis]
+    along = ta[rows][seg] + tv * (tb - ta)[rows][seg]
+    return pix[vis], rows[seg], along
 
 
-def _fur_layers(scene: Scene, cam: Camera, zbuf, bias, colors, threads=2, chunk_hairs=None):
-    """Per-pixel sample count and colour sums of the fur (normal hairs, and flagged ones)."""
+def _fur_layers(scene: Scene, cam: Camera, zbuf, bias, colors, threads=2, chunk_hairs=None,
+                max_samples=FUR_SAMPLE_BUDGET):
+    """Per-pixel sample count and colour sums of the fur (normal hairs, and flagged ones).
+
+    Level of detail: when drawing every hair would take more than ``max_samples`` line samples
+    (a pixel then holds dozens of hairs and its colour no longer changes), every k-th hair is
+    drawn with weight k (hairs flagged for cross-talk are always drawn).
+    """
     pts = np.asarray(scene.fur_points)
     Hh, C = pts.shape[:2]
     npx = cam.width * cam.height
     if Hh == 0 or C < 2:
-        return np.zeros(npx, np.int64), np.zeros((npx, 3)), np.zeros(npx, np.int64)
+        return np.zeros(npx), np.zeros((npx, 3)), np.zeros(npx), 1
     flag = scene.fur_flag if scene.fur_flag is not None else np.zeros(Hh, bool)
     hair_rgb = colors[np.clip(scene.fur_guide, 0, None)].astype(np.float32)
     hair_rgb[np.asarray(scene.fur_guide) < 0] = 0.6
-    chunk = chunk_hairs or max(1, 400000 // (C - 1))
-    ta = np.repeat((np.arange(C - 1, dtype=np.float32) / (C - 1))[None, :], 1, 0)
-    tb = np.repeat((np.arange(1, C, dtype=np.float32) / (C - 1))[None, :], 1, 0)
+    tip_rgb = np.minimum(hair_rgb * 1.15 + 0.08, 1.0)
+    stride = 1
+    if max_samples and Hh > 1000:
+        probe = np.arange(0, Hh, max(1, Hh // 2000))
+        px, py, _ = cam.project(np.asarray(pts[probe], np.float32).reshape(-1, 3))
+        px, py = px.reshape(probe.size, C), py.reshape(probe.size, C)
+        per_hair = np.nansum(np.maximum(np.abs(np.diff(px, axis=1)), np.abs(np.diff(py, axis=1))) + 1, axis=1)
+        expected = float(np.nanmean(per_hair)) * Hh
+        stride = max(1, int(np.ceil(expected / max_samples)))
+    keep = np.flatnonzero((np.arange(Hh) % stride == 0) | flag) if stride > 1 else np.arange(Hh)
+    weight = np.where(flag[keep], 1.0, float(stride)).astype(np.float32)
+    chunk = chunk_hairs or max(1, 300000 // (C - 1))
+    ta = (np.arange(C - 1, dtype=np.float32) / (C - 1))
+    tb = (np.arange(1, C, dtype=np.float32) / (C - 1))
 
     def work(start):
-        stop = min(Hh, start + chunk)
-        p = np.asarray(pts[start:stop], np.float32)
-        h = stop - start
-        a = p[:, :-1].reshape(-1, 3)
-        b = p[:, 1:].reshape(-1, 3)
-        pix, row, along = _segments_raster(a, b, np.broadcast_to(ta, (h, C - 1)).reshape(-1),
-                                           np.broadcast_to(tb, (h, C - 1)).reshape(-1), cam, zbuf, bias)
-        hair = start + row // (C - 1)
+        sel = keep[start:start + chunk]
+        h = sel.size
+        p = np.asarray(pts[sel], np.float32)
+        px, py, pd = cam.project(p.reshape(-1, 3))
+        px, py, pd = px.reshape(h, C), py.reshape(h, C), pd.reshape(h, C)
+        proj = tuple(np.ascontiguousarray(v).reshape(-1) for v in
+                     (px[:, :-1], py[:, :-1], pd[:, :-1], px[:, 1:], py[:, 1:], pd[:, 1:]))
+        pix, row, along = _segments_raster(None, None, np.tile(ta, h), np.tile(tb, h), cam, zbuf, bias, proj=proj)
+        local = row // (C - 1)
+        hair = sel[local]
         f = flag[hair]
         w = (0.25 + 0.75 * along)[:, None]
-        rgb = ROOT_RGB[None, :] * (1 - w) + np.minimum(hair_rgb[hair] * 1.15 + 0.08, 1.0) * w
-        cnt = np.bincount(pix[~f], minlength=npx)
-        sums = np.stack([np.bincount(pix[~f], weights=rgb[~f, c], minlength=npx) for c in range(3)], axis=1)
-        red = np.bincount(pix[f], minlength=npx)
+        rgb = ROOT_RGB[None, :] * (1 - w) + tip_rgb[hair] * w
+        wt = weight[start + local]
+        nf = ~f
+        pn, wn = pix[nf], wt[nf]
+        cnt = np.bincount(pn, weights=wn, minlength=npx)
+        sums = np.stack([np.bincount(pn, weights=rgb[nf, c] * wn, minlength=npx) for c in range(3)], axis=1)
+        red = np.bincount(pix[f], minlength=npx).astype(np.float64)
         return cnt, sums, red
 
-    starts = list(range(0, Hh, chunk))
-    cnt = np.zeros(npx, np.int64)
+    cnt = np.zeros(npx)
     sums = np.zeros((npx, 3))
-    red = np.zeros(npx, np.int64)
+    red = np.zeros(npx)
     with ThreadPoolExecutor(max_workers=max(1, threads)) as ex:
-        for c_, s_, r_ in ex.map(work, starts):
+        for c_, s_, r_ in ex.map(work, range(0, keep.size, chunk)):
             cnt += c_
             sums += s_
             red += r_
-    return cnt, sums, red
+    return cnt, sums, red, stride
 
 
 def _lines(p0, p1, cam, zbuf, bias):
@@ -424,7 +457,8 @@ def _thicken(pix, W, H):
     return np.concatenate(out)
 
 
-def render(scene: Scene, cam: Camera, *, style_edges=True, guides=True, fur=True, threads=2) -> Picture:
+def render(scene: Scene, cam: Camera, *, style_edges=True, guides=True, fur=True, threads=2,
+           fur_samples=FUR_SAMPLE_BUDGET) -> Picture:
     """Ray cast the skin and draw the style mesh, fur and guides over it (see the module docstring)."""
     import time as _time
 
@@ -481,9 +515,11 @@ def render(scene: Scene, cam: Camera, *, style_edges=True, guides=True, fur=True
     timings["style_edges"] = clock() - t
 
     t = clock()
-    fur_cnt = np.zeros(npx, np.int64)
+    fur_cnt = np.zeros(npx)
+    stride = 1
     if fur:
-        fur_cnt, sums, red = _fur_layers(scene, cam, zbuf, bias, colors, threads=threads)
+        fur_cnt, sums, red, stride = _fur_layers(scene, cam, zbuf, bias, colors, threads=threads,
+                                                                 max_samples=fur_samples)
         has = fur_cnt > 0
         mean = sums[has] / fur_cnt[has, None]
         alpha = (1 - np.exp(-0.6 * fur_cnt[has]))[:, None]
@@ -513,8 +549,8 @@ def render(scene: Scene, cam: Camera, *, style_edges=True, guides=True, fur=True
     timings["guides"] = clock() - t
 
     img = (np.clip(rgb, 0, 1) * 255 + 0.5).astype(np.uint8).reshape(H, W, 3)
-    return Picture(rgb=img, hit=hit.reshape(H, W), cell=cell_img.reshape(H, W), fur=fur_cnt.reshape(H, W),
-                   depth=zbuf.reshape(H, W), timings=timings)
+    return Picture(rgb=img, hit=hit.reshape(H, W), cell=cell_img.reshape(H, W), fur=fur_cnt.reshape(H, W).astype(np.float32),
+                   depth=zbuf.reshape(H, W), timings=timings, fur_stride=stride)
 
 
 # --------------------------------------------------------------------------------------------
