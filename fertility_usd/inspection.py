@@ -35,7 +35,10 @@ WEIGHT_TOLERANCE = 1e-4
 def _layer_info(path):
     from pxr import Sdf
 
-    layer = Sdf.Layer.FindOrOpen(os.fspath(path))
+    try:
+        layer = Sdf.Layer.FindOrOpen(os.fspath(path))
+    except Exception as exc:  # noqa: BLE001 - Tf errors
+        raise InputError(f"{path}: cannot open the layer ({str(exc).strip().splitlines()[-1]})") from None
     if layer is None:
         raise InputError(f"{path}: cannot open the layer")
     return layer, dict(layer.customLayerData.get("fertility", {}) or {})
@@ -298,8 +301,10 @@ def inspect_path(path, *, hairs=INSPECT_HAIRS, crosstalk_samples=CROSSTALK_SAMPL
     path = os.fspath(path)
     if not os.path.exists(path):
         raise InputError(f"{path}: no such file")
+    stage = stage_mod.open_stage(path)[0]   # a broken file: InputError with USD's reason
     layer, info = _layer_info(path)
-    stage = compose(path) if info else stage_mod.open_stage(path)[0]
+    if info and "furLayer" not in info:
+        stage = compose(path)
     furs = fur_prims(stage)
     kind = "asset" if not furs and not info else "entry_layer" if "furLayer" in info else "fur_layer" \
         if info else "asset"
