@@ -1,6 +1,8 @@
 # fertility-usd command line in a container.
 #   docker build -t fertility-usd .
 #   docker run --rm -v "$PWD:/data" fertility-usd <command> ...   (files in the current folder)
+#   docker run --rm --cpus 4 -e JOB_COMPLETION_INDEX=2 -v /shots:/data fertility-usd groom shot.usda \
+#       -o cache.usda --frames 1001-1100 --per-frame-layers cache --chunk 10      (one chunk: docs/farm.md)
 FROM python:3.11-slim
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
@@ -15,7 +17,9 @@ RUN pip install --no-cache-dir /src \
     && mkdir -p /data \
     && chown fur:fur /data
 
+COPY docker/entrypoint.sh /usr/local/bin/fertility-usd-entrypoint
 USER fur
 WORKDIR /data
-ENTRYPOINT ["fertility-usd"]
+# sizes PXR_WORK_THREAD_LIMIT / FERTILITY_THREADS to the CPUs given (docs/farm.md), then runs fertility-usd
+ENTRYPOINT ["fertility-usd-entrypoint"]
 CMD ["--help"]

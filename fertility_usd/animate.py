@@ -56,38 +56,50 @@ def vertex_normals(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
 
 
+def _cross(a, b):
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
+def _dot(a, b):
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
+
+
 def root_frames(points, triangles, normals, tri, bary):
     """Roots ``(H, 3)`` and root frames ``(H, 3, 3)`` (rows: tangent, bitangent, normal).
 
     ``normals``: ``(V, 3)`` vertex normals of ``points`` (:func:`vertex_normals`).
     """
     corners = triangles[tri]
-    c0 = points[corners[:, 0]]
-    c1 = points[corners[:, 1]]
-    c2 = points[corners[:, 2]]
-    root = bary[:, 0:1] * c0 + bary[:, 1:2] * c1 + bary[:, 2:3] * c2
-    n = (bary[:, 0:1] * normals[corners[:, 0]] + bary[:, 1:2] * normals[corners[:, 1]]
-         + bary[:, 2:3] * normals[corners[:, 2]])
-    face = np.cross(c1 - c0, c2 - c0)
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    bad = length[:, 0] < 1e-12
+    i0, i1, i2 = corners[:, 0], corners[:, 1], corners[:, 2]
+    c0 = points[i0]
+    e1 = points[i1] - c0
+    e2 = points[i2] - c0
+    b1 = bary[:, 1:2]
+    b2 = bary[:, 2:3]
+    root = c0 + b1 * e1 + b2 * e2
+    n = bary[:, 0:1] * normals[i0] + b1 * normals[i1] + b2 * normals[i2]
+    length = np.sqrt(_dot(n, n))
+    bad = length < 1e-12
     if bad.any():
-        n[bad] = face[bad]
-        length[bad] = np.linalg.norm(face[bad], axis=1, keepdims=True)
-    n /= np.where(length > 0, length, 1.0)
-    t = c1 - c0
-    t -= np.einsum("ij,ij->i", t, n)[:, None] * n
-    tl = np.linalg.norm(t, axis=1, keepdims=True)
-    weak = tl[:, 0] < 1e-9 * (np.linalg.norm(c1 - c0, axis=1) + 1e-300)
+        face = _cross(e1[bad], e2[bad])
+        n[bad] = face
+        length[bad] = np.sqrt(_dot(face, face))
+    n /= np.where(length > 0, length, 1.0)[:, None]
+    t = e1 - _dot(e1, n)[:, None] * n
+    tl = np.sqrt(_dot(t, t))
+    weak = tl < 1e-9 * (np.sqrt(_dot(e1, e1)) + 1e-300)
     if weak.any():  # first edge along the normal: use the second
-        t2 = c2[weak] - c0[weak]
-        t2 -= np.einsum("ij,ij->i", t2, n[weak])[:, None] * n[weak]
+        t2 = e2[weak] - _dot(e2[weak], n[weak])[:, None] * n[weak]
         t[weak] = t2
-        tl[weak] = np.linalg.norm(t2, axis=1, keepdims=True)
-    t /= np.where(tl > 0, tl, 1.0)
+        tl[weak] = np.sqrt(_dot(t2, t2))
+    t /= np.where(tl > 0, tl, 1.0)[:, None]
     F = np.empty((tri.shape[0], 3, 3))
     F[:, 0] = t
-    F[:, 1] = np.cross(n, t)
+    F[:, 1] = _cross(n, t)
     F[:, 2] = n
     return root, F
 
@@ -158,13 +170,10 @@ class FrameEvaluator:
             root, F = root_frames(points_world, self.triangles, normals, self.tri[a:b], self.bary[a:b])
             Fp = np.matmul(F, rot).astype(np.float32)        # frame rows in parent space
             rp = (root @ rot + move)
-            lo = local[a:b]
-            acc = lo[:, :, 0:1] * Fp[:, None, 0, :]
-            acc += lo[:, :, 1:2] * Fp[:, None, 1, :]
-            acc += lo[:, :, 2:3] * Fp[:, None, 2, :]
-            # the root in float64, then the offsets: the root lies on the skin to float32 rounding
-            out[a:b] = acc + rp[:, None, :].astype(np.float32)
-            out[a:b, 0] = rp
+            o = out[a:b]
+            np.matmul(local[a:b], Fp, out=o)
+            o += rp[:, None, :].astype(np.float32)
+            o[:, 0] = rp  # the root itself to float32 rounding
 
         spans = [(a, min(a + BLOCK, H)) for a in range(0, H, BLOCK)]
         threads = self.threads or _threads()
