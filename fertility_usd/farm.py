@@ -206,6 +206,9 @@ class _Groom:
     evaluator: object
     widths: object
     rest_frames: np.ndarray            # (H, 3, 3) stored rest frames
+    proxy_path: str | None = None
+    proxy_stride: int = 0
+    proxy_widths: object = None
     binding: object = None             # pipeline.Binding when the guides are time-sampled
     guide_frames: object = None
     guide_paths: tuple = ()
@@ -235,6 +238,8 @@ class LoadedShot:
                 local = np.matmul(d, np.transpose(g.rest_frames, (0, 2, 1))).astype(np.float32)
             hairs = g.evaluator.evaluate(pts, p2w, local=local)
             out.append((g.fur_path, hairs.reshape(-1, 3), g.widths))
+            if g.proxy_path:  # the proxy holds every stride-th hair of the fur
+                out.append((g.proxy_path, hairs[::g.proxy_stride].reshape(-1, 3), g.proxy_widths))
         return out
 
 
@@ -265,7 +270,8 @@ def load_shot(job: ShotJob) -> LoadedShot:
                          np.float64).reshape(4, 4)
         rest = g.points.astype(np.float64).reshape(-1, 3) @ p2w[:3, :3] + p2w[3, :3]
         ev = animate.FrameEvaluator.from_rest(skin, tri, bary, rest.reshape(g.points.shape), F)
-        item = _Groom(g.fur_path, g.skin_path, ev, g.widths, F)
+        item = _Groom(g.fur_path, g.skin_path, ev, g.widths, F, proxy_path=g.proxy_path,
+                      proxy_stride=g.proxy_stride, proxy_widths=g.proxy_widths)
         # time-sampled guides: the full binding, to re-blend them every frame
         if requests is None:
             requests = pipeline._requests(stage, job.groom.get("skin"), job.groom.get("guides"),
@@ -349,7 +355,7 @@ def assemble(folder, output, *, quiet=False) -> dict:
     frames = [int(f) for f in (info.get("shot") or {}).get("frames") or []]
     if not frames:
         raise InputError(f"{bind}: records no frame list (not a shot binding)")
-    fur_paths = [g.fur_path for g in stored]
+    fur_paths = [p for g in stored for p in g.clip_paths]
     missing = missing_frames(folder, frames, fur_paths)
     if missing:
         listed = ", ".join(f"{f} ({why})" if why != "missing" else str(f) for f, why in missing[:20])
@@ -440,7 +446,7 @@ def run_shot(input, output, *, frames, rest_time=None, per_frame_layers=None, ch
 def _fur_paths(job):
     from fertility_usd.usd import clips
     _, stored = clips.read_binding(job.bind_path)
-    return [g.fur_path for g in stored]
+    return [p for g in stored for p in g.clip_paths]
 
 
 def _run_dask(job: ShotJob, frames, address, workers, retries) -> list[str]:

@@ -72,6 +72,17 @@ def test_roots_follow_the_deformed_skin_and_hairs_keep_their_angle(closing):
     assert moved > 0.2 * size  # the fingers did close
 
 
+def test_proxy_fur_follows_too(closing):
+    stage = Usd.Stage.Open(str(closing / "cache.usda"))
+    if not stage.GetPrimAtPath("/Hand/FurProxy"):
+        pytest.skip("no proxy fur written")
+    stride = stage.GetPrimAtPath("/Hand/FurProxy").GetCustomDataByKey("fertility:proxyStride")
+    for t in (1001, 1012, 1024):
+        fur = _fur_world(stage, t)
+        proxy = _fur_world(stage, t, "/Hand/FurProxy")
+        np.testing.assert_array_equal(proxy, fur[::stride])
+
+
 def test_rest_frame_gives_the_rest_groom(closing):
     bind = Usd.Stage.Open(str(closing / "frames" / "bind.usdc"))
     rest_pts = np.asarray(UsdGeom.BasisCurves(bind.GetPrimAtPath("/Hand/Fur")).GetPointsAttr().Get())

@@ -134,6 +134,14 @@ class StoredGroom:
     ids: np.ndarray             # (H,) int32
     rest_normal: np.ndarray | None   # (H, 3) float32 world, or None before the frames are added
     rest_tangent: np.ndarray | None  # (H, 3) float32 world
+    proxy_path: str | None = None    # the proxy fur (every proxy_stride-th hair), animated alike
+    proxy_stride: int = 0
+    proxy_widths: object = None
+
+    @property
+    def clip_paths(self) -> list[str]:
+        """The prims whose points and extent change every frame."""
+        return [self.fur_path] + ([self.proxy_path] if self.proxy_path else [])
 
 
 def _default(prim_spec, name):
@@ -189,6 +197,12 @@ def read_binding(path) -> tuple[dict, list[StoredGroom]]:
             ids=get("primvars:fertility:id", np.int32, (h,)),
             rest_normal=get("primvars:fertility:restNormal", np.float32, (h, 3)),
             rest_tangent=get("primvars:fertility:restTangent", np.float32, (h, 3))))
+        proxy = layer.GetPrimAtPath(fur_path + "Proxy")
+        stride = int(((proxy.customData or {}).get("fertility") or {}).get("proxyStride", 0)) if proxy else 0
+        if stride > 0:
+            out[-1].proxy_path = fur_path + "Proxy"
+            out[-1].proxy_stride = stride
+            out[-1].proxy_widths = _default(proxy, "widths")
     return info, out
 
 
