@@ -55,7 +55,7 @@ def main():
     seeds = np.unique(seeds)
 
     def bare():
-        csr = graph.edge_graph(P, graph.unique_edges(T, len(P)))
+        csr = graph.edge_graph(P, graph.unique_edges(T, len(P)), assume_unique=True)
         return dijkstra(csr, directed=False, indices=seeds, min_only=True, return_predecessors=True)
 
     t_bare, _ = best_of(bare, args.repeat)

@@ -61,17 +61,18 @@ def _dedupe_pairs(edges: np.ndarray, n: int) -> np.ndarray:
     return np.stack([lo, key - lo * n], axis=1)
 
 
-def edge_graph(points: np.ndarray, edges: np.ndarray) -> csr_matrix:
+def edge_graph(points: np.ndarray, edges: np.ndarray, *, assume_unique: bool = False) -> csr_matrix:
     """Symmetric ``(V, V)`` CSR matrix with the Euclidean length of every edge.
 
-    ``edges`` is ``(E, 2)``; repeated edges are kept once. Zero-length edges (duplicate points)
+    ``edges`` is ``(E, 2)``; repeated edges are kept once (``assume_unique``: the caller passes
+    :func:`unique_edges` output, sorted ``(lo, hi)`` pairs without repeats). Zero-length edges (duplicate points)
     get a tiny positive length, because csgraph reads an explicit 0 as "no edge" in places.
     Lengths are computed once per undirected edge; the two directions are ordered by one sort of
     packed keys ``(row * V + col) << b | edge`` (no argsort, no gather of 3D points per
     direction), which keeps the build near the cost of two integer sorts.
     """
     n = points.shape[0]
-    und = _dedupe_pairs(edges, n)
+    und = np.asarray(edges, np.int64) if assume_unique else _dedupe_pairs(edges, n)
     lo, hi = und[:, 0], und[:, 1]
     diff = np.take(points, lo, axis=0)
     diff -= np.take(points, hi, axis=0)

@@ -252,7 +252,7 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     search_edges = edges
     if opposite_edges:
         search_edges = np.concatenate([edges, graph.opposite_vertex_edges(ref.triangles, n_ref)])
-    csr = graph.edge_graph(ref.points, search_edges)
+    csr = graph.edge_graph(ref.points, search_edges, assume_unique=not opposite_edges)
     timings["graph"] = time.perf_counter() - t
 
     t = time.perf_counter()
