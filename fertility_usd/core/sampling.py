@@ -141,6 +141,13 @@ def triangle_counts(skin, density: float, seed: int, density_map=None) -> np.nda
         expected = expected * _triangle_map(skin, density_map)
     key = key_of("fertility.sample_roots", int(seed))
     u = hash_uniform(key, np.arange(T, dtype=np.uint64), stream=0)
+    too_many = ~(expected < INT32_MAX)  # NaN / inf / astronomically large areas too: no int64 wrap-around
+    if too_many.any():
+        t = int(np.flatnonzero(too_many)[0])
+        area = float(skin.triangle_areas()[t])
+        raise InputError(f"{skin.name}: face {int(skin.tri_face[t])} would get {float(expected[t]):.3g} hairs "
+                         f"(area {area:.3g} at density {density:g} hairs per unit area; at most {INT32_MAX} per "
+                         f"triangle); check the skin's points and scale, or lower the density")
     return np.floor(expected + u).astype(np.int64)
 
 
