@@ -33,10 +33,34 @@ _ASSET_ERRORS = {
 }
 
 
+#: longest parser message quoted in our one error line (USD's text parser quotes the rest of the
+#: file after a type error: hundreds of megabytes for a large array)
+MAX_MESSAGE = 300
+
+
 def _tf_message(exc: Exception) -> str:
-    """The first quoted message of a ``Tf.ErrorException`` (the C++ noise left out)."""
-    found = _QUOTED.findall(str(exc))
-    return found[0] if found else str(exc).strip().splitlines()[-1].strip()
+    """The first message of a ``Tf.ErrorException`` (the C++ noise left out), shortened.
+
+    Parser errors read ``<rule> at '<text>' in <prim.property>``; the quoted text can be the
+    whole rest of the file, so it is cut to a few words and the property kept.
+    """
+    text = str(exc)
+    start = text.find(" : '")
+    if start < 0:
+        lines = text[:2000].strip().splitlines()
+        return " ".join((lines[-1] if lines else "").split())[:MAX_MESSAGE]
+    start += 4
+    end = text.find("\n\tError in", start)
+    chunk = text[start:end if end >= 0 else len(text)].rstrip().rstrip("'").rstrip()
+    where = re.search(r" in <([^<>]*)>$", chunk[-1000:])
+    rule, sep, rest = chunk.partition(" at '")
+    msg = " ".join(rule[:MAX_MESSAGE].split())
+    if sep:
+        snippet = " ".join(rest[:60].split())
+        msg += f" at '{snippet}{' ...' if len(rest) > 60 else ''}'"
+    if where and (len(chunk) > len(rule) + 1000 or not msg.endswith(where.group(0))):
+        msg += f" in <{where.group(1)}>"
+    return msg
 
 
 def open_stage(path_or_stage, *, load_all: bool = True):
