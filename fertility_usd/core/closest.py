@@ -95,7 +95,7 @@ def closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndar
 
 
 def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: np.ndarray, *,
-                           near_points: int = 8, chunk: int = 16384):
+                           near_points: int = 6, chunk: int = 2048):
     """Closest point on a triangle mesh for every query point.
 
     Candidates are the triangles around the ``near_points`` mesh points nearest to the query,
@@ -121,28 +121,42 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
         return out_tri, out_bary, np.sqrt(out_d2)
     # point -> incident triangles, as CSR
     corners = triangles.ravel()
-    # point -> triangle CSR by one sort of packed (point, corner slot) keys (argsort is slow)
-    bits = max(1, int(corners.size).bit_length())
-    key = np.sort((corners << bits) | np.arange(corners.size, dtype=np.int64))
-    incident = (key & ((1 << bits) - 1)) // 3
-    ptr = np.searchsorted(key >> bits, np.arange(points.shape[0] + 1))
-    used_points = np.flatnonzero(np.diff(ptr) > 0)
+    used = np.zeros(points.shape[0], bool)
+    used[triangles.ravel()] = True
+    used_points = np.flatnonzero(used)
     tree = cKDTree(points[used_points], balanced_tree=False, compact_nodes=False)
     k = int(min(near_points, used_points.size))
-    for s in range(0, nq, chunk):
-        q = queries[s:s + chunk]
-        m = q.shape[0]
-        _, near = tree.query(q, k=k)
-        near = used_points[near.reshape(m, k)].ravel()
-        starts = ptr[near]
-        counts = ptr[near + 1] - starts
-        owner = np.repeat(np.repeat(np.arange(m), k), counts)
-        cand = incident[np.repeat(starts - np.cumsum(counts) + counts, counts) + np.arange(int(counts.sum()))]
+    _, near = tree.query(queries, k=k)
+    near = used_points[near.reshape(nq, k)]
+    # triangles around the near points, without a point -> triangle table for the whole mesh:
+    # mark the near points, keep the triangles with a marked corner, then pair each with the
+    # queries whose near points it touches
+    mark = np.zeros(points.shape[0], bool)
+    mark[near.ravel()] = True
+    cand_tri = np.flatnonzero(mark[triangles].any(axis=1))
+    by_point = np.argsort(near.ravel(), kind="stable")
+    near_sorted = near.ravel()[by_point]
+    query_of = by_point // k
+    corner_pts = triangles[cand_tri].ravel()
+    lo = np.searchsorted(near_sorted, corner_pts, side="left")
+    hi = np.searchsorted(near_sorted, corner_pts, side="right")
+    count = hi - lo
+    total = int(count.sum())
+    owner_all = query_of[np.repeat(lo - np.cumsum(count) + count, count) + np.arange(total)]
+    tri_all = np.repeat(np.repeat(cand_tri, 3), count)
+    pair = np.unique(owner_all * triangles.shape[0] + tri_all)  # sorted by query, then triangle
+    owner_all, tri_all = pair // triangles.shape[0], pair % triangles.shape[0]
+    bounds = np.searchsorted(owner_all, np.arange(0, nq + chunk, chunk))
+    for ci in range(bounds.size - 1):
+        sl = slice(bounds[ci], bounds[ci + 1])
+        owner, cand = owner_all[sl], tri_all[sl]
+        if owner.size == 0:
+            continue
         a, b, c = points[triangles[cand, 0]], points[triangles[cand, 1]], points[triangles[cand, 2]]
-        bary, d2 = closest_on_triangles(q[owner], a, b, c)
+        bary, d2 = closest_on_triangles(queries[owner], a, b, c)
         best = np.lexsort((cand, d2, owner))
         first = best[np.concatenate(([True], owner[best][1:] != owner[best][:-1]))]
-        rows = owner[first] + s
+        rows = owner[first]
         out_tri[rows] = cand[first]
         out_bary[rows] = bary[first]
         out_d2[rows] = d2[first]
