@@ -48,7 +48,8 @@ def colour_vertices(graph: csr_matrix, seed_vertices: np.ndarray):
 
 
 def straighten_borders(graph: csr_matrix, points: np.ndarray, seed_points: np.ndarray, label: np.ndarray,
-                       dist: np.ndarray, *, max_stretch: float = 1.5, max_rounds: int = 12):
+                       dist: np.ndarray, *, edges: np.ndarray | None = None, max_stretch: float = 1.5,
+                       max_rounds: int = 12):
     """Move border vertices to the neighbouring cell whose seed is truly nearest.
 
     Parameters
@@ -57,6 +58,8 @@ def straighten_borders(graph: csr_matrix, points: np.ndarray, seed_points: np.nd
     points : (V, 3) vertex positions
     seed_points : (S, 3) seed positions
     label, dist : the output of :func:`colour_vertices`
+    edges : (E, 2) the graph's undirected edges, optional: the first round then reads each edge
+        once instead of both directions of the CSR
     max_stretch : float
         A straight-line distance counts as the distance over the surface only when the graph
         path through that cell is at most this many times longer (edge paths overestimate by at
@@ -70,34 +73,44 @@ def straighten_borders(graph: csr_matrix, points: np.ndarray, seed_points: np.nd
     label = label.copy()
     dist = dist.copy()
     indptr = graph.indptr.astype(np.int64)
-    cols_all = graph.indices.astype(np.int64)
-    weight_all = graph.data
     n = label.shape[0]
 
     def estimate(vertex, cell, path):
-        straight = np.linalg.norm(points[vertex] - seed_points[cell], axis=1)
+        d = points[vertex] - seed_points[cell]
+        straight = np.sqrt(np.einsum("ij,ij->i", d, d))
         return np.where(path <= max_stretch * straight, straight, path)
 
     reached = label >= 0
     own = np.full(n, np.inf)
     own[reached] = estimate(np.flatnonzero(reached), label[reached], dist[reached])
-    # round 1 looks at every edge; later rounds only at edges leaving vertices that changed
-    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
-    e = np.arange(rows.size)
+
+    # round 1: every edge between two cells, both ways (u offers its cell to v)
+    if edges is None:
+        rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
+        cross = label[rows] != label[graph.indices]
+        u, v, w = rows[cross], graph.indices[cross].astype(np.int64), graph.data[cross]
+    else:
+        a, b = edges[:, 0], edges[:, 1]
+        la, lb = label[a], label[b]
+        cross = la != lb
+        a, b = a[cross], b[cross]
+        d = points[a] - points[b]
+        length = np.sqrt(np.einsum("ij,ij->i", d, d))
+        u, v, w = np.concatenate([a, b]), np.concatenate([b, a]), np.concatenate([length, length])
     changed_total = 0
     for _ in range(max_rounds):
-        u, v = rows[e], cols_all[e]
-        lu, lv = label[u], label[v]
-        keep = (lu != lv) & (lu >= 0) & (lv >= 0)
-        e, u, v, cand = e[keep], u[keep], v[keep], lu[keep]
-        if e.size == 0:
+        cand = label[u]
+        keep = (cand != label[v]) & (cand >= 0) & (label[v] >= 0)
+        u, v, w, cand = u[keep], v[keep], w[keep], cand[keep]
+        if u.size == 0:
             break
-        path = dist[u] + weight_all[e]
+        path = dist[u] + w
         est = estimate(v, cand, path)
         better = est < own[v] * (1.0 - 1e-9)
         if not better.any():
             break
-        u, v, cand, path, est = u[better], v[better], cand[better], path[better], est[better]
+        v, cand, path, est = v[better], cand[better], path[better], est[better]
+        # the best offer per vertex (ties: the first, so the result does not depend on threads)
         order = np.lexsort((est, v))
         first = order[np.concatenate(([True], v[order][1:] != v[order][:-1]))]
         v_new = v[first]
@@ -105,8 +118,11 @@ def straighten_borders(graph: csr_matrix, points: np.ndarray, seed_points: np.nd
         own[v_new] = est[first]
         dist[v_new] = path[first]
         changed_total += int(v_new.size)
-        # edges leaving the changed vertices (their neighbours may now prefer the new cell)
+        # next round: the edges leaving the changed vertices (their neighbours may now prefer them)
         start = indptr[v_new]
         count = indptr[v_new + 1] - start
         e = np.repeat(start - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
+        u = np.repeat(v_new, count)
+        v = graph.indices[e].astype(np.int64)
+        w = graph.data[e]
     return label, changed_total

@@ -263,7 +263,7 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     t = time.perf_counter()
     changed = 0
     if straighten and seeds.size:
-        label, changed = geodesic.straighten_borders(csr, ref.points, ref.points[seeds], label, dist)
+        label, changed = geodesic.straighten_borders(csr, ref.points, ref.points[seeds], label, dist, edges=edges)
     timings["straighten"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -293,7 +293,10 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     n_comp = int(np.unique(guide_island[used]).size) + len(islands)
 
     # cells seen by each ORIGINAL skin triangle: its corners, plus roots inserted inside it
-    tri_cells = cell[skin.triangles]
+    # the refined array starts with the original triangles; only split parents changed corner 2
+    tri_cells = tc[: skin.n_triangles].copy()
+    split = np.flatnonzero((ref.triangles[: skin.n_triangles] != skin.triangles).any(axis=1))
+    tri_cells[split] = cell[skin.triangles[split]]
     extra_rows = np.flatnonzero(used & (ref.root_vertex >= ref.n_original_points))
     order = np.argsort(root_tri[extra_rows], kind="stable")
     extra_tri = root_tri[extra_rows][order]
