@@ -76,9 +76,12 @@ strongest) and the same stage metadata (the root layer's metadata is the stage's
 written when the input has no file (an in-memory stage).
 
 Safety: each layer is exported to a temporary file beside its target
-(``.<name>.tmp-<pid><ext>``), reopened with ``Sdf.Layer.FindOrOpen`` to check it loads, fsynced
-and moved into place with ``os.replace`` (the entry layer last). An existing file is never
-saved over in place; temporary files are removed on any error. :func:`check_output_path`
+(``.<name>.tmp-<host>-<pid><ext>``), reopened with ``Sdf.Layer.FindOrOpen`` to check it loads,
+fsynced and moved into place with ``os.replace`` (the entry layer last). An existing file is never
+saved over in place; temporary files are removed on any error. A run killed outright (SIGKILL,
+power loss) can leave its temporary files behind, never a broken target: the next run writing the
+same target removes them (:func:`remove_stale_temps`: same host and a dead pid, or older than an
+hour on another host). :func:`check_output_path`
 refuses a missing or read-only folder, an unknown extension, and an output equal to the input
 (or to any layer the input stage uses); the CLI calls it before doing any work.
 """
@@ -87,6 +90,8 @@ from __future__ import annotations
 
 import json
 import os
+import re
+import socket
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -216,10 +221,69 @@ def _can_create_in(folder: str) -> bool:
     return True
 
 
+def _host() -> str:
+    return re.sub(r"[^A-Za-z0-9_.]", "_", socket.gethostname()) or "host"
+
+
 def _temp_path(target: str) -> str:
     folder, base = os.path.split(target)
     stem, ext = os.path.splitext(base)
-    return os.path.join(folder, f".{stem}.tmp-{os.getpid()}{ext}")
+    return os.path.join(folder, f".{stem}.tmp-{_host()}-{os.getpid()}{ext}")
+
+
+#: a temporary file of another host is stale after this many seconds (its pid cannot be checked)
+STALE_SECONDS = 3600
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, OSError):
+        return True
+    return True
+
+
+def remove_stale_temps(target) -> list[str]:
+    """Remove the temporary files a killed run left beside ``target``; return their paths.
+
+    Only names of :func:`_temp_path`'s pattern for this very target (and the ``.XXXXXX`` file USD
+    writes while exporting to it) are touched: written on this
+    host by a process that no longer exists, or on another host more than :data:`STALE_SECONDS`
+    ago. A live writer's file (a parallel run) is left alone.
+    """
+    target = os.path.abspath(os.fspath(target))
+    folder, base = os.path.split(target)
+    stem, ext = os.path.splitext(base)
+    # ours, and USD's own temporary file beside it (TfSafeOutputFile: the extension replaced by
+    # six random characters)
+    pattern = re.compile(rf"^\.{re.escape(stem)}\.tmp-(?P<host>[A-Za-z0-9_.]+?)-(?P<pid>\d+)"
+                         rf"(?:{re.escape(ext)}|\.[A-Za-z0-9]{{6}})$")
+    removed = []
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return removed
+    host, now = _host(), time.time()
+    for name in names:
+        m = pattern.match(name)
+        if not m:
+            continue
+        path = os.path.join(folder, name)
+        try:
+            if m.group("host") == host:
+                stale = not _pid_alive(int(m.group("pid")))
+            else:
+                stale = now - os.path.getmtime(path) > STALE_SECONDS
+            if stale:
+                os.unlink(path)
+                removed.append(path)
+        except OSError:
+            continue
+    return removed
 
 
 def _relative_asset(target: str, anchor_dir: str) -> str:
@@ -731,6 +795,8 @@ def write_groom_layers(output_path, input_path, metadata, grooms, provenance=Non
     if entry_layer is not None:
         jobs.append((entry_layer, entry_target, []))
     temps = []
+    for _, target, _ in jobs:
+        remove_stale_temps(target)  # left by a run killed outright
     try:
         for layer, target, must_have in jobs:
             tmp = _temp_path(target)
