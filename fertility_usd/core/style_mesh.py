@@ -295,7 +295,7 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     # cells seen by each ORIGINAL skin triangle: its corners, plus roots inserted inside it
     # the refined array starts with the original triangles; only split parents changed corner 2
     tri_cells = tc[: skin.n_triangles].copy()
-    split = np.flatnonzero((ref.triangles[: skin.n_triangles] != skin.triangles).any(axis=1))
+    split = np.unique(root_tri[used & (ref.root_vertex >= ref.n_original_points)])
     tri_cells[split] = cell[skin.triangles[split]]
     extra_rows = np.flatnonzero(used & (ref.root_vertex >= ref.n_original_points))
     order = np.argsort(root_tri[extra_rows], kind="stable")
