@@ -22,6 +22,11 @@ import numpy as np
 from fertility_usd.errors import InputError
 
 
+#: rows per block in whole-skin loops: ~1.5 MB temporaries, reused from cache instead of fresh
+#: pages (a fresh page costs more than the arithmetic on it)
+_BLOCK = 1 << 16
+
+
 def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Row-wise cross product of ``(N, 3)`` arrays (np.cross is several times slower on big N)."""
     out = np.empty_like(u)
@@ -66,8 +71,13 @@ class Skin:
     def _area_vectors(self) -> np.ndarray:
         """``(T, 3)`` cross products of two triangle edges (length = twice the area). Cached."""
         if "area_vectors" not in self._cache:
-            a, b, c = self.triangle_corners()
-            self._cache["area_vectors"] = _cross(b - a, c - a)
+            out = np.empty((self.n_triangles, 3))
+            for s in range(0, self.n_triangles, _BLOCK):  # blocks: temporaries stay in cache
+                tri = self.triangles[s:s + _BLOCK]
+                a = np.take(self.points, tri[:, 0], axis=0)
+                out[s:s + _BLOCK] = _cross(np.take(self.points, tri[:, 1], axis=0) - a,
+                                           np.take(self.points, tri[:, 2], axis=0) - a)
+            self._cache["area_vectors"] = out
         return self._cache["area_vectors"]
 
     def triangle_areas(self) -> np.ndarray:
@@ -103,10 +113,14 @@ class Skin:
     def evaluate(self, tri: np.ndarray, bary: np.ndarray, values: np.ndarray | None = None) -> np.ndarray:
         """Interpolate per-point ``values`` (default: positions) at ``(tri (Q,), bary (Q,3))``."""
         values = self.points if values is None else values
-        corners = self.triangles[tri]
-        out = bary[:, 0:1] * values[corners[:, 0]]
-        out += bary[:, 1:2] * values[corners[:, 1]]
-        out += bary[:, 2:3] * values[corners[:, 2]]
+        out = np.empty((tri.shape[0],) + values.shape[1:], np.result_type(values, bary))
+        for s in range(0, tri.shape[0], _BLOCK):  # blocks: temporaries stay in cache
+            corners = self.triangles[tri[s:s + _BLOCK]]
+            b = bary[s:s + _BLOCK]
+            o = b[:, 0:1] * np.take(values, corners[:, 0], axis=0)
+            o += b[:, 1:2] * np.take(values, corners[:, 1], axis=0)
+            o += b[:, 2:3] * np.take(values, corners[:, 2], axis=0)
+            out[s:s + _BLOCK] = o
         return out
 
     def smooth_normals_at(self, tri: np.ndarray, bary: np.ndarray) -> np.ndarray:
