@@ -70,6 +70,9 @@ def _parser() -> argparse.ArgumentParser:
 
     sub.add_parser("gops", help="list the fur operators with their parameters")
 
+    from fertility_usd import batch  # one process per asset, with a timeout
+    batch.add_parser(sub)
+
     i = sub.add_parser("inspect", help="what an asset or a fur layer holds, and the problems worth a look")
     i.add_argument("path", help="USD asset, fur layer or entry layer")
     i.add_argument("--json", action="store_true", help="print JSON (shape: docs/inspect.md)")
@@ -236,6 +239,12 @@ def _keep_freed_memory() -> None:
         pass
 
 
+def _cmd_batch(a):
+    from fertility_usd import batch
+
+    return batch.cmd_batch(a)
+
+
 def main(argv=None) -> int:
     _keep_freed_memory()
     parser = _parser()
@@ -244,7 +253,7 @@ def main(argv=None) -> int:
         parser.print_help(sys.stderr)
         return 2
     handler = {"groom": _cmd_groom, "validate": _cmd_validate, "gops": _cmd_gops, "inspect": _cmd_inspect,
-               "preview": _cmd_preview, "assemble": _cmd_assemble}[args.command]
+               "preview": _cmd_preview, "assemble": _cmd_assemble, "batch": _cmd_batch}[args.command]
     try:
         return handler(args)
     except FertilityError as exc:
