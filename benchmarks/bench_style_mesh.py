@@ -22,6 +22,7 @@ from scipy.spatial import Delaunay, cKDTree
 sys.path.insert(0, os.path.dirname(__file__))
 from common import cube_sphere, fibonacci_sphere  # noqa: E402
 
+from fertility_usd.cli import tune_memory  # noqa: E402
 from fertility_usd.core import graph, sampling  # noqa: E402
 from fertility_usd.core.skin import triangulate  # noqa: E402
 from fertility_usd.core.style_mesh import build_style_mesh  # noqa: E402
@@ -38,6 +39,7 @@ def best_of(fn, repeat):
 
 
 def main():
+    tune_memory()  # as the command line does (see fertility_usd.cli.tune_memory)
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=289)
     ap.add_argument("--guides", type=int, default=5000)

@@ -214,19 +214,30 @@ def _cmd_preview(a):
     return 0
 
 
-def _keep_freed_memory() -> None:
-    """Let glibc keep and reuse freed memory instead of returning it to the OS at once.
+def tune_memory() -> None:
+    """Make first touches of memory cheap: the largest single cost of a big groom on a VM.
 
-    A groom allocates and frees arrays of tens of MB in turn; by default each comes from a fresh
-    mmap and page-faults on first touch, which on virtual machines costs as much as the
-    arithmetic. For a one-shot batch process holding on to its peak heap is the better trade.
-    Linux/glibc only; anywhere else this does nothing. Set FERTILITY_MALLOC_TUNING=0 to skip.
+    1. numpy asks the kernel for transparent huge pages on big arrays; with the common
+       ``defrag = madvise`` setting every such fault may stall on memory compaction (measured
+       here: 144 MB first filled in 0.46 s with it, 0.08 s without). Turned off.
+    2. glibc returns big freed blocks to the OS at once, so the next array of that size faults
+       its pages in again; for a one-shot batch process keeping the freed heap is the better
+       trade.
+    Linux only; elsewhere nothing changes. ``FERTILITY_MEMORY_TUNING=0`` skips both. Called by
+    the command line; a pipeline script calling :func:`fertility_usd.pipeline.groom` may call it
+    too (it changes process-wide settings, so the library never does it by itself).
     """
     import os
     import sys as _sys
 
-    if not _sys.platform.startswith("linux") or os.environ.get("FERTILITY_MALLOC_TUNING", "1") == "0":
+    if not _sys.platform.startswith("linux") or os.environ.get("FERTILITY_MEMORY_TUNING", "1") == "0":
         return
+    try:
+        import numpy as np
+
+        np._core.multiarray._set_madvise_hugepage(False)
+    except (ImportError, AttributeError):  # another numpy layout: NUMPY_MADVISE_HUGEPAGE=0 does the same
+        pass
     try:
         import ctypes
 
@@ -246,7 +257,7 @@ def _cmd_batch(a):
 
 
 def main(argv=None) -> int:
-    _keep_freed_memory()
+    tune_memory()
     parser = _parser()
     args = parser.parse_args(argv)
     if args.command is None:
