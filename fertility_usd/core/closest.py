@@ -95,14 +95,15 @@ def closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndar
 
 
 def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: np.ndarray, *,
-                           near_points: int = 6, chunk: int = 2048):
+                           near_points: int = 8, chunk: int = 2048, on_surface: float = 1e-7):
     """Closest point on a triangle mesh for every query point.
 
-    Candidates are the triangles around the ``near_points`` mesh points nearest to the query,
-    then an exact test picks the closest of them. That is exact whenever the closest triangle
-    touches one of those points, which holds for queries near a reasonably even surface (guide
-    roots, fur roots); a query far off a mesh of very long, thin triangles may get a
-    near-closest triangle. One k-d tree over the points is all the set-up it needs.
+    First pass: the triangles around the ``near_points`` mesh points nearest to the query, and
+    an exact test picks the closest of them (one k-d tree over the points is all the set-up).
+    A query that did not land on the surface (farther than ``on_surface`` times the mesh size)
+    gets a second pass that adds the triangles with the nearest centroids: long, thin
+    triangles (pole fans, slivers) can hold the closest point while none of their corners is
+    among the nearest points. Exact whenever the closest triangle is among the candidates.
 
     Returns
     -------
@@ -119,8 +120,6 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
     out_d2 = np.full(nq, np.inf)
     if nq == 0:
         return out_tri, out_bary, np.sqrt(out_d2)
-    # point -> incident triangles, as CSR
-    corners = triangles.ravel()
     used = np.zeros(points.shape[0], bool)
     used[triangles.ravel()] = True
     used_points = np.flatnonzero(used)
@@ -160,7 +159,33 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
         out_tri[rows] = cand[first]
         out_bary[rows] = bary[first]
         out_d2[rows] = d2[first]
+    size = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0))) if points.size else 0.0
+    off = np.flatnonzero(out_d2 > (on_surface * size) ** 2)
+    if off.size:
+        _second_pass(points, triangles, queries, off, out_tri, out_bary, out_d2, chunk)
     return out_tri, out_bary, np.sqrt(out_d2)
+
+
+def _second_pass(points, triangles, queries, rows, out_tri, out_bary, out_d2, chunk, k=16):
+    """Refine ``rows`` with the triangles of the ``k`` nearest centroids (kept only if closer)."""
+    centroids = (points[triangles[:, 0]] + points[triangles[:, 1]] + points[triangles[:, 2]]) / 3.0
+    tree = cKDTree(centroids, balanced_tree=False, compact_nodes=False)
+    k = int(min(k, triangles.shape[0]))
+    for s in range(0, rows.size, chunk):
+        r = rows[s:s + chunk]
+        _, near = tree.query(queries[r], k=k)
+        cand = near.reshape(r.size, k).ravel()
+        owner = np.repeat(np.arange(r.size), k)
+        bary, d2 = closest_on_triangles(queries[r][owner], points[triangles[cand, 0]], points[triangles[cand, 1]],
+                                        points[triangles[cand, 2]])
+        d2 = d2.reshape(r.size, k)
+        pick = np.argmin(d2, axis=1)
+        best = d2[np.arange(r.size), pick]
+        better = best < out_d2[r]
+        rr = r[better]
+        out_tri[rr] = near.reshape(r.size, k)[better, pick[better]]
+        out_bary[rr] = bary.reshape(r.size, k, 3)[better, pick[better]]
+        out_d2[rr] = best[better]
 
 
 def _unit_clip(x):
