@@ -757,9 +757,9 @@ def test_million_hairs_peak_rss(work, samples_dir):
     code = ("import resource, sys\nfrom fertility_usd.pipeline import groom\n"
             f"r = groom({asset!r}, {str(work / 'fur.usdc')!r}, density=float(sys.argv[1]), quiet=True)\n"
             "print(r['fur']['count'], resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n")
-    proc = subprocess.run([sys.executable, "-c", code, "60000"], capture_output=True, text=True, timeout=600)
+    proc = subprocess.run([sys.executable, "-c", code, "75000"], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     hairs, rss_kb = map(int, proc.stdout.split())
     print(f"\n{hairs} hairs: peak RSS {rss_kb / 1024:.0f} MiB")
-    assert hairs > 500_000
+    assert hairs > 900_000  # measured: 984702 hairs, 673 MiB peak RSS
     assert rss_kb < 6 * 1024 * 1024
