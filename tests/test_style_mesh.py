@@ -227,3 +227,23 @@ def test_property_random_meshes(n_points, n_guides, seed, dup):
     assert (gw >= 0).all()
     np.testing.assert_allclose(gw.sum(axis=1), 1.0, atol=1e-9)
     assert style.used[gi[gw > 0]].all()
+
+
+@pytest.mark.parametrize("asset,legacy_at_least", [("hand", 0.2), ("creature_head", 0.01)])
+def test_sample_assets_no_cross_talk_new_clearly_some_old(asset, legacy_at_least):
+    """The samples with thin parts (fingers ~0.03 apart, thin ears, an eye island), same guides."""
+    from fertility_usd import shapes
+
+    mesh = getattr(shapes, asset)()
+    guides = shapes.sample_guides(mesh, 0.1, seed=3)
+    skin = triangulate(mesh.points, mesh.face_counts, mesh.face_indices, name=asset)
+    tri, bary = random_points_on(skin, 3000, seed=5)
+    shares = {}
+    for method in ("geodesic", "legacy"):
+        style = build_style_mesh(skin, guides.roots, method=method)
+        assert not style.dropped
+        gi, gw = interpolation_weights(style, skin, tri, bary)
+        shares[method] = cross_talk(skin, style, tri, bary, gi, gw, max_samples=1500).share
+    assert shares["geodesic"] == 0.0, shares
+    # on the head only the ears (a small share of the skin) are thin: fewer hairs to cross
+    assert shares["legacy"] > legacy_at_least, shares
