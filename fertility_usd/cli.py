@@ -186,13 +186,9 @@ def _cmd_inspect(a):
 
 
 def _json_default(o):
-    import numpy as np
+    from fertility_usd.pipeline import _json_default as convert
 
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)
+    return convert(o)
 
 
 def _cmd_preview(a):

@@ -46,6 +46,15 @@ def _f32(a: np.ndarray) -> np.ndarray:
     return np.round(np.asarray(a, np.float64), 6).astype(np.float32)
 
 
+def _export(layer, path: Path) -> Path:
+    """Write ``layer`` to ``path`` through a temporary file, so a crash never leaves half a sample."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    layer.Export(str(tmp))
+    tmp.replace(path)
+    return path
+
+
 def build_asset(name: str, out_dir: Path) -> Path:
     """Write ``out_dir/<name>.usda`` and return its path."""
     cfg = ASSETS[name]
@@ -101,11 +110,7 @@ def build_asset(name: str, out_dir: Path) -> Path:
     gpart.Set(Vt.IntArray.FromNumpy(guides.part.astype(np.int32)))
     gpart.GetAttr().SetCustomDataByKey("partNames", part_names)
 
-    out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    layer.Export(str(tmp))
-    tmp.replace(path)
-    return path
+    return _export(layer, path)
 
 
 #: groom descriptions in the project's schema, each a small layer over an asset built above:
@@ -166,11 +171,7 @@ def build_groomed(name: str, out_dir: Path) -> Path:
     # the sublayer last, with no stage open: an anonymous layer cannot resolve a relative path
     del stage
     layer.subLayerPaths = [f"./{asset}.usda"]
-    out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    layer.Export(str(tmp))
-    tmp.replace(path)
-    return path
+    return _export(layer, path)
 
 
 #: the animated sample: name -> (asset it sublayers, first frame, frame count)
@@ -251,11 +252,7 @@ def build_animated(name: str, out_dir: Path) -> Path:
         extent.Set(UsdGeom.PointBased.ComputeExtent(pts), first + i)
     del stage
     layer.subLayerPaths = [f"./{asset}.usda"]
-    out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    layer.Export(str(tmp))
-    tmp.replace(path)
-    return path
+    return _export(layer, path)
 
 
 def main(argv: list[str] | None = None) -> int:
