@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fertility_usd.core.skin import _cross, vertex_normals  # noqa: F401 (vertex_normals: re-exported)
 from fertility_usd.errors import InputError
 
 #: hairs per block in the frame loop (cache-sized temporaries)
@@ -39,29 +40,6 @@ BLOCK = 1 << 15
 def _threads() -> int:
     n = os.environ.get("FERTILITY_THREADS")
     return max(1, int(n)) if n else max(1, os.cpu_count() or 1)
-
-
-def vertex_normals(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """``(V, 3)`` area-weighted unit vertex normals (``bincount``: fast on a million triangles)."""
-    a = points[triangles[:, 0]]
-    e1 = points[triangles[:, 1]] - a
-    e2 = points[triangles[:, 2]] - a
-    w = np.cross(e1, e2)
-    V = points.shape[0]
-    idx = triangles.reshape(-1)
-    n = np.empty((V, 3))
-    for k in range(3):
-        n[:, k] = np.bincount(idx, weights=np.repeat(w[:, k], 3), minlength=V)
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
-
-
-def _cross(a, b):
-    out = np.empty_like(a)
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return out
 
 
 def _dot(a, b):

@@ -36,6 +36,31 @@ def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return out
 
 
+def area_vectors(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """``(T, 3)`` cross product of two edges of every triangle (length: twice its area)."""
+    out = np.empty((triangles.shape[0], 3))
+    for s in range(0, triangles.shape[0], _BLOCK):  # blocks: temporaries stay in cache
+        tri = triangles[s:s + _BLOCK]
+        a = np.take(points, tri[:, 0], axis=0)
+        out[s:s + _BLOCK] = _cross(np.take(points, tri[:, 1], axis=0) - a, np.take(points, tri[:, 2], axis=0) - a)
+    return out
+
+
+def vertex_normals(points: np.ndarray, triangles: np.ndarray, weighted: np.ndarray | None = None) -> np.ndarray:
+    """``(V, 3)`` area-weighted unit vertex normals of ``points`` (zero rows for lone points).
+
+    ``weighted``: the triangles' :func:`area_vectors`, when the caller has them. A function of
+    the points alone, so an animated skin gets its normals per frame without a new ``Skin``.
+    """
+    if weighted is None:
+        weighted = area_vectors(points, triangles)
+    corners = triangles.ravel()
+    n = np.stack([np.bincount(corners, weights=np.repeat(weighted[:, i], 3), minlength=points.shape[0])
+                  for i in range(3)], axis=1)
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+
+
 @dataclass(eq=False)
 class Skin:
     """A triangulated skin. Build it with :func:`triangulate`, not by hand."""
@@ -71,13 +96,7 @@ class Skin:
     def _area_vectors(self) -> np.ndarray:
         """``(T, 3)`` cross products of two triangle edges (length = twice the area). Cached."""
         if "area_vectors" not in self._cache:
-            out = np.empty((self.n_triangles, 3))
-            for s in range(0, self.n_triangles, _BLOCK):  # blocks: temporaries stay in cache
-                tri = self.triangles[s:s + _BLOCK]
-                a = np.take(self.points, tri[:, 0], axis=0)
-                out[s:s + _BLOCK] = _cross(np.take(self.points, tri[:, 1], axis=0) - a,
-                                           np.take(self.points, tri[:, 2], axis=0) - a)
-            self._cache["area_vectors"] = out
+            self._cache["area_vectors"] = area_vectors(self.points, self.triangles)
         return self._cache["area_vectors"]
 
     def triangle_areas(self) -> np.ndarray:
@@ -102,12 +121,7 @@ class Skin:
         neighbouring hairs on a curved patch never jump in direction.
         """
         if "vertex_normals" not in self._cache:
-            weighted = self._area_vectors()  # length = 2 * area
-            corners = self.triangles.ravel()
-            n = np.stack([np.bincount(corners, weights=np.repeat(weighted[:, i], 3), minlength=self.n_points)
-                          for i in range(3)], axis=1)
-            length = np.linalg.norm(n, axis=1, keepdims=True)
-            self._cache["vertex_normals"] = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+            self._cache["vertex_normals"] = vertex_normals(self.points, self.triangles, self._area_vectors())
         return self._cache["vertex_normals"]
 
     def evaluate(self, tri: np.ndarray, bary: np.ndarray, values: np.ndarray | None = None) -> np.ndarray:
