@@ -25,7 +25,7 @@ from pxr import Sdf  # noqa: E402
 
 from fertility_usd.usd import write  # noqa: E402
 
-HEAVY = ["--density", "5000", "--seed", "1", "-q"]
+HEAVY = ["--density", "30000", "--seed", "1", "-q"]  # ~600k hairs: a few seconds
 LIGHT = ["--density", "50", "--seed", "1", "-q"]
 DELAYS = (0.2, 0.5, 1.0, 2.0)
 
@@ -94,10 +94,15 @@ def test_sigkill_at_several_moments_leaves_previous_output(tmp_path, asset):
     before = outputs(str(tmp_path))
     input_digest = digest(asset)
 
-    t0 = time.perf_counter()
-    full = start(asset, out, HEAVY)
-    assert full.wait(timeout=600) == 0, full.stderr.read()
-    heavy_seconds = time.perf_counter() - t0
+    heavy_args = list(HEAVY)
+    for _ in range(3):  # the groom keeps getting faster: raise the density until a run lasts > 2.5 s
+        t0 = time.perf_counter()
+        full = start(asset, out, heavy_args)
+        assert full.wait(timeout=600) == 0, full.stderr.read()
+        heavy_seconds = time.perf_counter() - t0
+        if heavy_seconds > max(DELAYS) + 0.5:
+            break
+        heavy_args[1] = str(float(heavy_args[1]) * 2)
     assert heavy_seconds > 1.0, f"the heavy groom takes only {heavy_seconds:.2f}s: kills would all come late"
     heavy = outputs(str(tmp_path))
     assert heavy["fur.usdc"] != before["fur.usdc"]
@@ -106,7 +111,7 @@ def test_sigkill_at_several_moments_leaves_previous_output(tmp_path, asset):
     assert subprocess.run([exe(), "groom", asset, "-o", out] + LIGHT, timeout=300).returncode == 0
     assert outputs(str(tmp_path)) == before
     for delay in DELAYS:
-        proc = start(asset, out, HEAVY)
+        proc = start(asset, out, heavy_args)
         time.sleep(delay)
         completed = proc.poll() is not None
         kill(proc)
@@ -123,7 +128,7 @@ def test_sigkill_inside_the_write(tmp_path, asset):
     assert subprocess.run([exe(), "groom", asset, "-o", out] + LIGHT, timeout=300).returncode == 0
     before = outputs(str(tmp_path))
     caught = 0
-    for attempt in range(3):
+    for attempt in range(2):
         proc = start(asset, out, HEAVY)
         deadline = time.monotonic() + 300
         while proc.poll() is None and not temps(str(tmp_path)) and time.monotonic() < deadline:

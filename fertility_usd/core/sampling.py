@@ -146,8 +146,8 @@ def triangle_counts(skin, density: float, seed: int, density_map=None) -> np.nda
         t = int(np.flatnonzero(too_many)[0])
         area = float(skin.triangle_areas()[t])
         raise InputError(f"{skin.name}: face {int(skin.tri_face[t])} would get {float(expected[t]):.3g} hairs "
-                         f"(area {area:.3g} at density {density:g} hairs per unit area; hair ids are int32: at most {INT32_MAX} per "
-                         f"triangle); check the skin's points and scale, or lower the density")
+                         f"(area {area:.3g} at density {density:g} hairs per unit area; hair ids are int32: "
+                         f"at most {INT32_MAX} per triangle); check the skin's points and scale, or lower the density")
     return np.floor(expected + u).astype(np.int64)
 
 

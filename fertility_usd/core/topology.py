@@ -59,7 +59,9 @@ def topology_counts(skin: Skin) -> dict:
 def topology_note(skin: Skin) -> str | None:
     """One line for the log when :func:`topology_counts` (or skipped faces) finds anything."""
     c = topology_counts(skin)
-    parts = [f"{skin.skipped_faces.size} face(s) skipped (holes or fewer than 3 corners)"] if skin.skipped_faces.size else []
+    parts = []
+    if skin.skipped_faces.size:
+        parts.append(f"{skin.skipped_faces.size} face(s) skipped (holes or fewer than 3 corners)")
     labels = {"degenerate_triangles": "degenerate (zero-area) triangle(s)", "duplicate_points": "duplicate point(s)",
               "non_manifold_edges": "non-manifold edge(s)",
               "inconsistent_winding_edges": "edge(s) between faces of inconsistent winding"}
