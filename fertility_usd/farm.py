@@ -145,7 +145,7 @@ def _write_binding(job: ShotJob, target: str) -> None:
     tmp = os.path.join(folder, f".bind-{_token()}.usdc")
     groom_kw = {k: v for k, v in job.groom.items() if v is not None}
     try:
-        report = pipeline.groom(job.input, tmp, time=job.rest_time, quiet=True, **groom_kw)
+        report = pipeline.groom(job.input, tmp, time=job.rest_time, quiet=True, rest_primvar=True, **groom_kw)
         for rep in report["grooms"]:
             _log(job, f"bound {rep['name']}: {rep['fur']['count']} hairs x {rep['fur']['points_per_curve']} points "
                       f"on {rep['skin']['path']} at rest (time {job.rest_time:g})")
@@ -155,7 +155,7 @@ def _write_binding(job: ShotJob, target: str) -> None:
         stage, _ = open_stage(job.input)
         frames, p2w_rest = {}, {}
         for g in stored:
-            src = read.read_skin(stage, g.skin_path, job.rest_time)
+            src = read.read_skin(stage, g.skin_path, job.rest_time, rest_primvar=True)
             skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
                                left_handed=src.world_left_handed, name=src.prim_path)
             # rest frames from the stored (float32) locations: the same inputs every frame uses
@@ -258,7 +258,7 @@ def load_shot(job: ShotJob) -> LoadedShot:
     for g in stored:
         if g.rest_normal is None:
             raise InputError(f"{job.bind_path}: {g.fur_path} has no rest frames (not a shot binding)")
-        src = read.read_skin(stage, g.skin_path, job.rest_time)
+        src = read.read_skin(stage, g.skin_path, job.rest_time, rest_primvar=True)
         skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
                            left_handed=src.world_left_handed, name=src.prim_path)
         tri = animate.triangles_of(skin, g.surface_face, g.surface_triangle)
@@ -279,7 +279,7 @@ def load_shot(job: ShotJob) -> LoadedShot:
         req = next((r for r in requests
                     if f"{r.skin.rsplit('/', 1)[0] or ''}/{r.name}".replace("//", "/") == g.fur_path), None)
         if req is not None and clips.points_time_sampled(stage, req.guides):
-            binding = pipeline.bind_groom(stage, req, time=job.rest_time)
+            binding = pipeline.bind_groom(stage, req, time=job.rest_time, rest_primvar=True)
             if not np.array_equal(binding.roots.ids.astype(np.int32), g.ids):
                 raise InputError(f"{g.fur_path}: re-binding at rest gave other hairs than {job.bind_path}")
             item.binding = binding

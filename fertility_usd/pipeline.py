@@ -179,15 +179,18 @@ def _guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
     return GuideShapes(offsets=shapes - shapes[:, :1, :], normals=normals)
 
 
-def bind_groom(stage, req: GroomRequest, *, time=None, log=None) -> Binding:
-    """Read one groom and bind it: style mesh, roots, weights (the expensive, once-only part)."""
+def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False) -> Binding:
+    """Read one groom and bind it: style mesh, roots, weights (the expensive, once-only part).
+
+    ``rest_primvar``: bind on the skin's ``primvars:rest`` / ``primvars:pref`` when it has one.
+    """
     from fertility_usd.usd import read
 
     log = log or (lambda m: None)
     timings = step_timings(log)  # a Logger hears of each finished step
     clock = _time.perf_counter
     t = clock()
-    src = read.read_skin(stage, req.skin, time)
+    src = read.read_skin(stage, req.skin, time, rest_primvar=rest_primvar)
     gsrc = read.read_guides(stage, req.guides, time)
     notes = [n for n in (src.time_note, gsrc.time_note) if n]
     for n in notes:
@@ -332,9 +335,9 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:
     return report
 
 
-def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_samples=0):
+def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_samples=0, rest_primvar=False):
     """Bind and grow one groom; returns ``(GroomLayerContent, report dict, timings)``."""
-    binding = bind_groom(stage, req, time=time, log=log)
+    binding = bind_groom(stage, req, time=time, log=log, rest_primvar=rest_primvar)
     t = _time.perf_counter()
     fur = grow_fur(binding)
     timings = dict(binding.timings, gops=_time.perf_counter() - t)
@@ -343,8 +346,11 @@ def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_s
 
 def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
           curve_type=None, islands=None, method=None, report=None, log_stream=sys.stderr, quiet=False,
-          crosstalk_samples=0, validate=True, log=None) -> dict:
+          crosstalk_samples=0, validate=True, log=None, rest_primvar=False) -> dict:
     """Groom ``input`` (a path or an open ``Usd.Stage``) and write the fur layer ``output``.
+
+    ``rest_primvar``: bind on the skin's ``primvars:rest`` / ``primvars:pref`` when present
+    (the shot path does: the binding is made at rest, frames are evaluated from it).
 
     Parameters
     ----------
@@ -403,7 +409,8 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     totals = {"read": t_open, "style_mesh": 0.0, "roots": 0.0, "weights": 0.0, "gops": 0.0}
     for r in requests:
         log(f"groom {r.name!r}: skin {r.skin}, guides {', '.join(r.guides)}")
-        content, rep, tm = evaluate_groom(st, r, time=time, log=log, crosstalk_samples=crosstalk_samples)
+        content, rep, tm = evaluate_groom(st, r, time=time, log=log, crosstalk_samples=crosstalk_samples,
+                                          rest_primvar=rest_primvar)
         log.step_done("gops", tm["gops"])
         for k, v in tm.items():
             totals[k] += v

@@ -192,3 +192,33 @@ def test_frames_from_a_rotated_rigid_sheet_keep_lengths():
     out = ev.evaluate(bent).astype(np.float64)
     np.testing.assert_allclose(np.linalg.norm(np.diff(out, axis=1), axis=2),
                                np.linalg.norm(np.diff(hairs, axis=1), axis=2), rtol=1e-5)
+
+
+def test_rest_primvar_binds_at_rest_whatever_the_rest_time(samples_dir, tmp_path):
+    """A skin with primvars:pref is bound on it: binding at a bent frame gives the same fur as
+    binding at the unbent one (where pref is the pose)."""
+    import shutil
+
+    for name in ("hand.usda", "hand_closing.usda"):
+        shutil.copy(samples_dir / name, tmp_path / name)
+    shot = tmp_path / "hand_closing.usda"
+    layer = Sdf.Layer.FindOrOpen(str(shot))
+    stage = Usd.Stage.Open(layer)
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Hand/Skin"))
+    rest = mesh.GetPointsAttr().Get(1001)
+    pv = UsdGeom.PrimvarsAPI(mesh.GetPrim()).CreatePrimvar("pref", Sdf.ValueTypeNames.Point3fArray,
+                                                           UsdGeom.Tokens.vertex)
+    pv.Set(rest)
+    stage.GetRootLayer().Save()
+    del stage
+    frames = "1001-1004"
+    farm.run_shot(str(shot), str(tmp_path / "a.usda"), frames=frames, rest_time=1001,
+                  per_frame_layers=str(tmp_path / "a"), density=300.0, quiet=True)
+    farm.run_shot(str(shot), str(tmp_path / "b.usda"), frames=frames, rest_time=1020,
+                  per_frame_layers=str(tmp_path / "b"), density=300.0, quiet=True)
+    sa = Usd.Stage.Open(str(tmp_path / "a.usda"))
+    sb = Usd.Stage.Open(str(tmp_path / "b.usda"))
+    for t in (1001, 1004):
+        a, b = _fur_world(sa, t), _fur_world(sb, t)
+        assert a.shape == b.shape
+        np.testing.assert_allclose(a, b, atol=1e-4)

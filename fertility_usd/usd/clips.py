@@ -343,7 +343,6 @@ def write_clip_cache(target, bind_path, frames: list, frame_paths: list, fur_pat
     subs = [relative_asset(bind_path, out_dir)]
     if input_asset:
         subs.append(input_asset)
-    layer.subLayerPaths = subs
     layer.pseudoRoot.SetInfo("upAxis", md["upAxis"])
     layer.pseudoRoot.SetInfo("metersPerUnit", md["metersPerUnit"])
     if md["defaultPrim"]:
@@ -356,17 +355,17 @@ def write_clip_cache(target, bind_path, frames: list, frame_paths: list, fur_pat
     assets = Sdf.AssetPathArray([relative_asset(p, out_dir) for p in frame_paths])
     active = Vt.Vec2dArray([(float(f), float(i)) for i, f in enumerate(frames)])
     times = Vt.Vec2dArray([(float(f), float(f)) for f in frames])
-    stage = Usd.Stage.Open(layer, Usd.Stage.LoadNone)  # the clips API on prim specs of this layer
-    stage.SetEditTarget(Usd.EditTarget(layer))
+    # the clips metadata authored on Sdf prim specs (what UsdClipsAPI writes), so no stage is
+    # composed over this anonymous layer: one would try, and warn, to open every clip
+    manifest_asset = Sdf.AssetPath(relative_asset(manifest_path, out_dir))
     for p in sorted(fur_paths):
-        prim = stage.OverridePrim(p)
-        clips = Usd.ClipsAPI(prim)
-        clips.SetClipAssetPaths(assets)
-        clips.SetClipPrimPath(p)
-        clips.SetClipActive(active)
-        clips.SetClipTimes(times)
-        clips.SetClipManifestAssetPath(Sdf.AssetPath(relative_asset(manifest_path, out_dir)))
-    del stage
+        spec = Sdf.CreatePrimInLayer(layer, Sdf.Path(p))
+        spec.specifier = Sdf.SpecifierOver
+        spec.SetInfo("clips", {"default": {"assetPaths": assets, "primPath": p, "active": active,
+                                           "times": times, "manifestAssetPath": manifest_asset}})
+    # sublayers only now, with no stage open: an anonymous layer cannot resolve relative paths,
+    # and a stage over it would warn about every clip and sublayer
+    layer.subLayerPaths = subs
     export_atomically(layer, target)
 
 

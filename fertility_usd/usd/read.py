@@ -375,8 +375,12 @@ def parent_to_world(stage, path, time=None) -> np.ndarray:
 # skin
 
 
-def read_skin(stage, path, time=None) -> SkinSource:
+def read_skin(stage, path, time=None, *, rest_primvar=False) -> SkinSource:
     """Read the Mesh at ``path``: world points, topology, orientation, float primvars.
+
+    ``rest_primvar``: when the mesh carries ``primvars:rest`` or ``primvars:pref`` (skin-local
+    rest positions, one per point), read those as the points (a binding made at rest);
+    ``time_note`` says so.
 
     Raises
     ------
@@ -402,6 +406,13 @@ def read_skin(stage, path, time=None) -> SkinSource:
     parent = prim.GetParent()
     p2w = np.eye(4) if parent.IsPseudoRoot() else _matrix(cache.GetLocalToWorldTransform(parent))
     points = _to_world(local, l2w)
+    if rest_primvar:
+        from fertility_usd.usd.clips import rest_primvar_points  # local: clips imports this module's peers
+
+        found = rest_primvar_points(stage, name, None if tc.IsDefault() else _time_value(tc))
+        if found is not None:
+            points, which = found
+            note = f"{name}: bound at the rest positions of primvars:{which}" + (f" ({note})" if note else "")
 
     face_counts = _int_array(mesh.GetFaceVertexCountsAttr().Get(tc))
     face_indices = _int_array(mesh.GetFaceVertexIndicesAttr().Get(tc))
