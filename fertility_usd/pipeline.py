@@ -179,38 +179,47 @@ def _guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
     return GuideShapes(offsets=shapes - shapes[:, :1, :], normals=normals)
 
 
-def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False) -> Binding:
+def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None) -> Binding:
     """Read one groom and bind it: style mesh, roots, weights (the expensive, once-only part).
 
     ``rest_primvar``: bind on the skin's ``primvars:rest`` / ``primvars:pref`` when it has one.
+    ``shared``: a dict kept across the grooms of one run; grooms on the same skin and guides
+    (body fur and undercoat, say) then read them and build the style mesh once.
     """
     from fertility_usd.usd import read
 
     log = log or (lambda m: None)
     timings = step_timings(log)  # a Logger hears of each finished step
     clock = _time.perf_counter
+    key = (req.skin, tuple(req.guides), req.method, time, rest_primvar)
     t = clock()
-    src = read.read_skin(stage, req.skin, time, rest_primvar=rest_primvar)
-    gsrc = read.read_guides(stage, req.guides, time)
-    notes = [n for n in (src.time_note, gsrc.time_note) if n]
-    for n in notes:
-        log(n)
-    skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
-                       left_handed=src.world_left_handed, name=src.prim_path)
-    if topology_note(skin):  # degenerate / duplicate / non-manifold / inconsistent winding: proceed, say so
-        log(topology_note(skin))
-    guide_curves = curves_mod.CurveSet(gsrc.points, gsrc.counts)
-    usable, curve_reasons = curves_mod.validate_guides(guide_curves)
-    timings["read"] = clock() - t
+    if shared is not None and key in shared:
+        src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes = shared[key]
+        timings["read"] = clock() - t
+        timings["style_mesh"] = 0.0
+    else:
+        src = read.read_skin(stage, req.skin, time, rest_primvar=rest_primvar)
+        gsrc = read.read_guides(stage, req.guides, time)
+        notes = [n for n in (src.time_note, gsrc.time_note) if n]
+        for n in notes:
+            log(n)
+        skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
+                           left_handed=src.world_left_handed, name=src.prim_path)
+        if topology_note(skin):  # degenerate / duplicate / non-manifold / inconsistent winding: proceed, say so
+            log(topology_note(skin))
+        guide_curves = curves_mod.CurveSet(gsrc.points, gsrc.counts)
+        usable, curve_reasons = curves_mod.validate_guides(guide_curves)
+        timings["read"] = clock() - t
 
-    t = clock()
+        t = clock()
+        roots = np.full((guide_curves.n_curves, 3), np.nan)
+        has_points = guide_curves.counts > 0
+        roots[has_points] = guide_curves.points[guide_curves.offsets[has_points]]
+        roots[~usable] = np.nan
+        style = build_style_mesh(skin, roots, method=req.method)
+        if shared is not None:
+            shared[key] = (src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes)
     n_guides = guide_curves.n_curves
-    offsets = guide_curves.offsets
-    roots = np.full((n_guides, 3), np.nan)
-    has_points = guide_curves.counts > 0
-    roots[has_points] = guide_curves.points[offsets[has_points]]
-    roots[~usable] = np.nan
-    style = build_style_mesh(skin, roots, method=req.method)
     dropped = [{"index": i, "reason": reason} for i, reason in curve_reasons]
     curve_bad = {i for i, _ in curve_reasons}
     dropped += [{"index": d.index, "reason": f"{d.reason}: {d.detail}"} for d in style.dropped
@@ -219,7 +228,8 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     for d in dropped:
         d["prim"] = gsrc.prim_paths[int(gsrc.prim_of_curve[d["index"]])]
         d["curve"] = int(gsrc.curve_in_prim[d["index"]])
-    timings["style_mesh"] = clock() - t
+    if "style_mesh" not in timings:
+        timings["style_mesh"] = clock() - t
     if not style.used.any():
         first = dropped[0] if dropped else {"index": "-", "reason": "no guides"}
         raise InputError(f"groom {req.name!r}: no usable guide among {n_guides} on {', '.join(req.guides)} "
@@ -335,9 +345,10 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:
     return report
 
 
-def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_samples=0, rest_primvar=False):
+def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_samples=0, rest_primvar=False,
+                   shared=None):
     """Bind and grow one groom; returns ``(GroomLayerContent, report dict, timings)``."""
-    binding = bind_groom(stage, req, time=time, log=log, rest_primvar=rest_primvar)
+    binding = bind_groom(stage, req, time=time, log=log, rest_primvar=rest_primvar, shared=shared)
     t = _time.perf_counter()
     fur = grow_fur(binding)
     timings = dict(binding.timings, gops=_time.perf_counter() - t)
@@ -406,11 +417,12 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     log.begin(5 * len(requests) + 1, "groom")
 
     contents, reports = [], []
+    shared = {}  # grooms on one skin and guides share the read and the style mesh
     totals = {"read": t_open, "style_mesh": 0.0, "roots": 0.0, "weights": 0.0, "gops": 0.0}
     for r in requests:
         log(f"groom {r.name!r}: skin {r.skin}, guides {', '.join(r.guides)}")
         content, rep, tm = evaluate_groom(st, r, time=time, log=log, crosstalk_samples=crosstalk_samples,
-                                          rest_primvar=rest_primvar)
+                                          rest_primvar=rest_primvar, shared=shared)
         log.step_done("gops", tm["gops"])
         for k, v in tm.items():
             totals[k] += v
