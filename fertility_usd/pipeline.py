@@ -83,7 +83,11 @@ def _requests(stage, skin, guides, overrides) -> list[GroomRequest]:
                 if name == "MeshStyle":
                     method = params.pop("method", "geodesic") or "geodesic"
                     params.pop("tolerance", None)
-            reqs.append(GroomRequest(name=s.output_name or s.name, skin=skin or s.skin,
+            name = s.output_name or s.name
+            parent = (skin or s.skin).rsplit("/", 1)[0]
+            if name == s.name and f"{parent}/{name}" == s.path:  # the groom sits beside its skin
+                name = f"{s.name}Fur"
+            reqs.append(GroomRequest(name=name, skin=skin or s.skin,
                                      guides=list(guides) if guides else list(s.guides), density=s.density,
                                      seed=s.seed, points_per_curve=s.points_per_curve, curve_type=s.curve_type,
                                      density_primvar=s.density_primvar, islands=s.islands_without_guides,

@@ -159,3 +159,19 @@ def test_unknown_gop_parameter_is_a_usage_error(groomed_asset, tmp_path):
     assert proc.returncode == 2
     assert "wiggle" in proc.stderr and "radius" in proc.stderr
     assert not (tmp_path / "x.usdc").exists()
+
+
+def test_groom_beside_its_skin_writes_name_fur(tmp_path, samples_dir):
+    asset = tmp_path / "hand.usda"
+    shutil.copy(os.path.join(samples_dir, "hand.usda"), asset)
+    layer = Sdf.Layer.FindOrOpen(str(asset))
+    stage = Usd.Stage.Open(layer)
+    g = stage.DefinePrim("/Hand/Coat", "FertilityGroom")
+    g.CreateRelationship("fertility:skin").SetTargets([Sdf.Path("/Hand/Skin")])
+    g.CreateRelationship("fertility:guides").SetTargets([Sdf.Path("/Hand/Guides")])
+    g.CreateAttribute("fertility:density", Sdf.ValueTypeNames.Float).Set(200.0)
+    layer.Save()
+    del stage
+    rep = groom(asset, tmp_path / "fur.usdc", quiet=True)
+    assert [r["name"] for r in rep["grooms"]] == ["CoatFur"]
+    assert sorted(fur_arrays(tmp_path / "fur.usdc")) == ["CoatFur"]
