@@ -29,6 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import cube_sphere  # noqa: E402
 
 from fertility_usd import animate  # noqa: E402
+from fertility_usd.cli import tune_memory  # noqa: E402
 from fertility_usd.core.skin import Skin  # noqa: E402
 
 
@@ -45,6 +46,7 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=5)
     ap.add_argument("--no-write", action="store_true", help="skip writing the per-frame layers")
     a = ap.parse_args(argv)
+    tune_memory()  # as the command line does (see fertility_usd.cli.tune_memory)
 
     rng = np.random.default_rng(0)
     P, T = cube_sphere(a.n)

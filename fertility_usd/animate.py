@@ -30,11 +30,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fertility_usd.core.skin import _cross, vertex_normals  # noqa: F401 (vertex_normals: re-exported)
+from fertility_usd.core.skin import _columns, vertex_normal_columns, vertex_normals  # noqa: F401 (re-exported)
 from fertility_usd.errors import InputError
 
-#: hairs per block in the frame loop (cache-sized temporaries)
-BLOCK = 1 << 15
+#: hairs per block in the frame loop: ~30 column temporaries of BLOCK float64 and the block's
+#: output stay in a core's cache
+BLOCK = 1 << 13
 
 
 def _threads() -> int:
@@ -42,8 +43,50 @@ def _threads() -> int:
     return max(1, int(n)) if n else max(1, os.cpu_count() or 1)
 
 
-def _dot(a, b):
-    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
+def _frame_columns(X, N, i0, i1, i2, b0, b1, b2):
+    """Roots and frame rows of some hairs, all as ``(n,)`` columns: ``(root, t, bt, n)``, each a
+    list of three. ``X``/``N``: point / vertex-normal columns; ``i*``: the root triangles'
+    corners; ``b*``: barycentrics. Column arithmetic: the same operations in the same order for
+    every hair, whatever the block it comes in."""
+    c0 = [x.take(i0) for x in X]
+    e1 = [x.take(i1) - c for x, c in zip(X, c0)]
+    e2 = [x.take(i2) - c for x, c in zip(X, c0)]
+    root = [c + b1 * u + b2 * v for c, u, v in zip(c0, e1, e2)]
+    n = [b0 * m.take(i0) + b1 * m.take(i1) + b2 * m.take(i2) for m in N]
+    length = np.sqrt(_dot3(n, n))
+    bad = length < 1e-12
+    if bad.any():
+        face = _cross3([u[bad] for u in e1], [v[bad] for v in e2])
+        for k in range(3):
+            n[k][bad] = face[k]
+        length[bad] = np.sqrt(_dot3(face, face))
+    length[length <= 0] = 1.0
+    for c in n:
+        c /= length
+    d = _dot3(e1, n)
+    t = [u - d * m for u, m in zip(e1, n)]
+    tl = np.sqrt(_dot3(t, t))
+    weak = tl < 1e-9 * (np.sqrt(_dot3(e1, e1)) + 1e-300)
+    if weak.any():  # first edge along the normal: use the second
+        nw = [m[weak] for m in n]
+        ew = [v[weak] for v in e2]
+        dw = _dot3(ew, nw)
+        t2 = [v - dw * m for v, m in zip(ew, nw)]
+        for k in range(3):
+            t[k][weak] = t2[k]
+        tl[weak] = np.sqrt(_dot3(t2, t2))
+    tl[tl <= 0] = 1.0
+    for c in t:
+        c /= tl
+    return root, t, _cross3(n, t), n
+
+
+def _dot3(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross3(u, v):
+    return [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
 
 
 def root_frames(points, triangles, normals, tri, bary):
@@ -51,35 +94,17 @@ def root_frames(points, triangles, normals, tri, bary):
 
     ``normals``: ``(V, 3)`` vertex normals of ``points`` (:func:`vertex_normals`).
     """
+    X = _columns(np.asarray(points, np.float64))
+    N = _columns(np.asarray(normals, np.float64))
     corners = triangles[tri]
-    i0, i1, i2 = corners[:, 0], corners[:, 1], corners[:, 2]
-    c0 = points[i0]
-    e1 = points[i1] - c0
-    e2 = points[i2] - c0
-    b1 = bary[:, 1:2]
-    b2 = bary[:, 2:3]
-    root = c0 + b1 * e1 + b2 * e2
-    n = bary[:, 0:1] * normals[i0] + b1 * normals[i1] + b2 * normals[i2]
-    length = np.sqrt(_dot(n, n))
-    bad = length < 1e-12
-    if bad.any():
-        face = _cross(e1[bad], e2[bad])
-        n[bad] = face
-        length[bad] = np.sqrt(_dot(face, face))
-    n /= np.where(length > 0, length, 1.0)[:, None]
-    t = e1 - _dot(e1, n)[:, None] * n
-    tl = np.sqrt(_dot(t, t))
-    weak = tl < 1e-9 * (np.sqrt(_dot(e1, e1)) + 1e-300)
-    if weak.any():  # first edge along the normal: use the second
-        t2 = e2[weak] - _dot(e2[weak], n[weak])[:, None] * n[weak]
-        t[weak] = t2
-        tl[weak] = np.sqrt(_dot(t2, t2))
-    t /= np.where(tl > 0, tl, 1.0)[:, None]
+    bary = np.asarray(bary, np.float64)
+    root, t, bt, n = _frame_columns(X, N, corners[:, 0], corners[:, 1], corners[:, 2],
+                                    bary[:, 0], bary[:, 1], bary[:, 2])
     F = np.empty((tri.shape[0], 3, 3))
-    F[:, 0] = t
-    F[:, 1] = _cross(n, t)
-    F[:, 2] = n
-    return root, F
+    for r, row in enumerate((t, bt, n)):
+        for k in range(3):
+            F[:, r, k] = row[k]
+    return np.stack(root, axis=1), F
 
 
 def face_uv_to_bary(uv: np.ndarray, left_handed: bool) -> np.ndarray:
@@ -129,38 +154,63 @@ class FrameEvaluator:
     def count(self) -> int:
         return int(self.tri.shape[0])
 
+    def _binding_columns(self):
+        """Root corners ``(3, H)``, barycentrics ``(3, H)`` and the skin's triangle corners
+        ``(3, T)`` as contiguous rows (made once, cached)."""
+        cols = self.__dict__.get("_cols")
+        if cols is None or cols[0].shape[1] != self.tri.shape[0] or cols[2].shape[1] != self.triangles.shape[0]:
+            cols = (np.ascontiguousarray(self.triangles[self.tri].T), np.ascontiguousarray(self.bary.T),
+                    np.ascontiguousarray(self.triangles.T))
+            self.__dict__["_cols"] = cols
+        return cols
+
     def evaluate(self, points_world, parent_to_world=None, *, local=None) -> np.ndarray:
         """``(H, C, 3)`` float32 hair points in the parent's space (world if no matrix) on the
         skin posed at ``points_world (V, 3)``. ``local`` overrides the stored rest shapes."""
         local = self.local if local is None else local
-        points_world = np.asarray(points_world, np.float64)
-        normals = vertex_normals(points_world, self.triangles)
+        X = _columns(np.asarray(points_world, np.float64))
         if parent_to_world is None:
             inv = np.eye(4)
         else:
             inv = np.linalg.inv(np.asarray(parent_to_world, np.float64))
         rot = inv[:3, :3]
         move = inv[3, :3]
+        identity = bool((rot == np.eye(3)).all())  # x * 1 + y * 0 + z * 0 == x: skip the products
         H, C = local.shape[:2]
         out = np.empty((H, C, 3), np.float32)
-
-        def block(a, b):
-            root, F = root_frames(points_world, self.triangles, normals, self.tri[a:b], self.bary[a:b])
-            Fp = np.matmul(F, rot).astype(np.float32)        # frame rows in parent space
-            rp = (root @ rot + move)
-            o = out[a:b]
-            np.matmul(local[a:b], Fp, out=o)
-            o += rp[:, None, :].astype(np.float32)
-            o[:, 0] = rp  # the root itself to float32 rounding
-
+        corners, bary, tri_corners = self._binding_columns()
         spans = [(a, min(a + BLOCK, H)) for a in range(0, H, BLOCK)]
         threads = self.threads or _threads()
-        if threads > 1 and len(spans) > 1:
-            with ThreadPoolExecutor(threads) as pool:
+        pool = ThreadPoolExecutor(threads) if threads > 1 and len(spans) > 1 else None
+        try:
+            N = vertex_normal_columns(X, self.triangles, pool=pool, corners=tri_corners)
+
+            def to_parent(v, j):  # column j of (rows v) @ rot
+                return v[j] if identity else v[0] * rot[0, j] + v[1] * rot[1, j] + v[2] * rot[2, j]
+
+            def block(a, b):
+                root, t, bt, n = _frame_columns(X, N, corners[0, a:b], corners[1, a:b], corners[2, a:b],
+                                                bary[0, a:b], bary[1, a:b], bary[2, a:b])
+                Fp = np.empty((b - a, 3, 3), np.float32)   # frame rows in parent space
+                rp = np.empty((b - a, 3), np.float32)
+                for r, row in enumerate((t, bt, n)):
+                    for j in range(3):
+                        Fp[:, r, j] = to_parent(row, j)
+                for j in range(3):
+                    rp[:, j] = to_parent(root, j) + move[j]
+                o = out[a:b]
+                np.matmul(local[a:b], Fp, out=o)
+                o.reshape(b - a, C * 3)[...] += np.tile(rp, (1, C))
+                o[:, 0] = rp  # the root itself to float32 rounding
+
+            if pool is not None:
                 list(pool.map(lambda s: block(*s), spans))
-        else:
-            for s in spans:
-                block(*s)
+            else:
+                for s in spans:
+                    block(*s)
+        finally:
+            if pool is not None:
+                pool.shutdown()
         return out
 
     def frames_at(self, points_world):

@@ -36,14 +36,68 @@ def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return out
 
 
+def _columns(a: np.ndarray) -> list[np.ndarray]:
+    """The three columns of an ``(N, 3)`` array as contiguous ``(N,)`` arrays."""
+    return [np.ascontiguousarray(a[:, k]) for k in range(3)]
+
+
+def _area_block(X, corners, w, s, e):
+    """Rows ``s:e`` of the three area-vector columns ``w``, from point columns ``X`` and the
+    triangles' corner columns ``corners (3, T)``."""
+    i0, i1, i2 = corners[0, s:e], corners[1, s:e], corners[2, s:e]
+    a = [x.take(i0) for x in X]
+    u = [x.take(i1) - ak for x, ak in zip(X, a)]
+    v = [x.take(i2) - ak for x, ak in zip(X, a)]
+    tmp = a[0]  # scratch
+    for k in range(3):
+        k1, k2 = (k + 1) % 3, (k + 2) % 3
+        o = w[k][s:e]
+        np.multiply(u[k1], v[k2], out=o)
+        np.multiply(u[k2], v[k1], out=tmp)
+        o -= tmp
+
+
+def area_vector_columns(X, triangles: np.ndarray, pool=None, corners=None) -> list[np.ndarray]:
+    """:func:`area_vectors` as three ``(T,)`` columns, from point columns ``X`` (three ``(V,)``).
+
+    Column arithmetic in blocks (the same operations, in the same order, as :func:`_cross` on
+    rows: bitwise the same result); ``pool`` (an executor) spreads the blocks over threads;
+    ``corners``: ``triangles.T`` made contiguous, when the caller keeps it (gathers are faster).
+    """
+    nt = triangles.shape[0]
+    if corners is None:
+        corners = np.ascontiguousarray(triangles.T)
+    w = [np.empty(nt) for _ in range(3)]
+    spans = [(s, min(s + _BLOCK, nt)) for s in range(0, nt, _BLOCK)]
+    if pool is not None and len(spans) > 1:
+        list(pool.map(lambda se: _area_block(X, corners, w, *se), spans))
+    else:
+        for se in spans:
+            _area_block(X, corners, w, *se)
+    return w
+
+
 def area_vectors(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """``(T, 3)`` cross product of two edges of every triangle (length: twice its area)."""
-    out = np.empty((triangles.shape[0], 3))
-    for s in range(0, triangles.shape[0], _BLOCK):  # blocks: temporaries stay in cache
-        tri = triangles[s:s + _BLOCK]
-        a = np.take(points, tri[:, 0], axis=0)
-        out[s:s + _BLOCK] = _cross(np.take(points, tri[:, 1], axis=0) - a, np.take(points, tri[:, 2], axis=0) - a)
-    return out
+    return np.stack(area_vector_columns(_columns(np.asarray(points, np.float64)), triangles), axis=1)
+
+
+def vertex_normal_columns(X, triangles: np.ndarray, weighted=None, pool=None, corners=None) -> list[np.ndarray]:
+    """:func:`vertex_normals` as three ``(V,)`` columns, from point columns ``X`` (bitwise the same).
+
+    The per-point sums are one ``np.bincount`` per axis over the corners in triangle order (it
+    holds the GIL: serial); ``pool``/``corners`` as for :func:`area_vector_columns`."""
+    if weighted is None:
+        weighted = area_vector_columns(X, triangles, pool, corners)
+    corners = triangles.ravel()
+    nv = X[0].shape[0]
+    n = [np.bincount(corners, weights=np.repeat(w, 3), minlength=nv) for w in weighted]
+    length = n[0] * n[0]
+    length += n[1] * n[1]
+    length += n[2] * n[2]
+    np.sqrt(length, out=length)
+    ok = length > 0
+    return [np.divide(c, length, out=np.zeros_like(c), where=ok) for c in n]
 
 
 def vertex_normals(points: np.ndarray, triangles: np.ndarray, weighted: np.ndarray | None = None) -> np.ndarray:
@@ -52,13 +106,9 @@ def vertex_normals(points: np.ndarray, triangles: np.ndarray, weighted: np.ndarr
     ``weighted``: the triangles' :func:`area_vectors`, when the caller has them. A function of
     the points alone, so an animated skin gets its normals per frame without a new ``Skin``.
     """
-    if weighted is None:
-        weighted = area_vectors(points, triangles)
-    corners = triangles.ravel()
-    n = np.stack([np.bincount(corners, weights=np.repeat(weighted[:, i], 3), minlength=points.shape[0])
-                  for i in range(3)], axis=1)
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+    X = _columns(np.asarray(points, np.float64))
+    w = None if weighted is None else _columns(np.asarray(weighted, np.float64))
+    return np.stack(vertex_normal_columns(X, triangles, w), axis=1)
 
 
 @dataclass(eq=False)
