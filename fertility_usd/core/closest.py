@@ -100,10 +100,11 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
 
     First pass: the triangles around the ``near_points`` mesh points nearest to the query, and
     an exact test picks the closest of them (one k-d tree over the points is all the set-up).
-    A query that did not land on the surface (farther than ``on_surface`` times the mesh size)
-    gets a second pass that adds the triangles with the nearest centroids: long, thin
-    triangles (pole fans, slivers) can hold the closest point while none of their corners is
-    among the nearest points. Exact whenever the closest triangle is among the candidates.
+    A query whose result is not clearly on the surface under it (farther than ``on_surface``
+    times the mesh size and than 5% of its distance to the nearest mesh point) gets a second
+    pass that adds the triangles with the nearest centroids: long, thin triangles (pole fans,
+    slivers) can hold the closest point while none of their corners is among the nearest
+    points. Exact whenever the closest triangle is among the candidates.
 
     Returns
     -------
@@ -125,7 +126,8 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
     used_points = np.flatnonzero(used)
     tree = cKDTree(points[used_points], balanced_tree=False, compact_nodes=False)
     k = int(min(near_points, used_points.size))
-    _, near = tree.query(queries, k=k)
+    near_dist, near = tree.query(queries, k=k)
+    nearest_point = near_dist.reshape(nq, k)[:, 0]
     near = used_points[near.reshape(nq, k)]
     # triangles around the near points, without a point -> triangle table for the whole mesh:
     # mark the near points, keep the triangles with a marked corner, then pair each with the
@@ -159,8 +161,11 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
         out_tri[rows] = cand[first]
         out_bary[rows] = bary[first]
         out_d2[rows] = d2[first]
+    # a result much closer than the nearest mesh point lies on a triangle under the query: any
+    # other triangle would have to pass through that small ball with all its corners far away
     size = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0))) if points.size else 0.0
-    off = np.flatnonzero(out_d2 > (on_surface * size) ** 2)
+    trusted = np.maximum((on_surface * size) ** 2, (0.05 * nearest_point) ** 2)
+    off = np.flatnonzero(out_d2 > trusted)
     if off.size:
         _second_pass(points, triangles, queries, off, out_tri, out_bary, out_d2, chunk)
     return out_tri, out_bary, np.sqrt(out_d2)
