@@ -16,7 +16,7 @@ import numpy as np
 
 from fertility_usd.core.frames import minimal_rotations
 from fertility_usd.errors import FertilityError
-from fertility_usd.gops.context import chunks, output_points
+from fertility_usd.gops.context import for_chunks, output_points
 from fertility_usd.gops.registry import register
 
 
@@ -62,7 +62,8 @@ def mesh_style(fur, ctx):
     face_normals = ctx.skin.face_normals()
     # guide offsets as three contiguous (G, C) planes: gathers and arithmetic per coordinate
     planes = np.ascontiguousarray(np.moveaxis(guides.offsets, -1, 0))
-    for a, b in chunks(H):
+
+    def block(a, b):
         n_h = fur.root_normal[a:b]
         acc = np.zeros((3, b - a, C))
         for k in range(3):
@@ -78,6 +79,8 @@ def mesh_style(fur, ctx):
         offsets = np.moveaxis(acc, 0, -1)
         _lift_first_segment(offsets, (face_normals[fur.root_tri[a:b]], n_h))
         out[a:b] = offsets + fur.root_position[a:b, None, :]
+
+    for_chunks(H, block, size=16384)
     widths = fur.widths
     if widths.shape[1] != C:  # the chain starts from roots only: keep each hair's root width
         widths = np.repeat(widths[:, :1], C, axis=1)
