@@ -101,11 +101,18 @@ def main():
     # neighbours on the skin, as in a real run)
     roots_s = sampling.sample_roots(skin, args.queries / skin.triangle_areas().sum(), seed=1)
     qt, qb = roots_s.tri, roots_s.bary
-    t_w, (gi, gw) = best_of(lambda: interpolation_weights(style, skin, qt, qb), args.repeat)
-    t_w1, _ = best_of(lambda: interpolation_weights(style, skin, qt, qb, threads=1), 1)
+    def cold(**kw):
+        # the per-point prims are cached on the style mesh by the first call: time it cold, as
+        # a groom runs it (once per style mesh)
+        style.__dict__.pop("_vertex_prim", None)
+        style.__dict__.pop("_prim_table", None)
+        return interpolation_weights(style, skin, qt, qb, **kw)
+
+    t_w, (gi, gw) = best_of(cold, args.repeat)
+    t_w1, _ = best_of(lambda: cold(threads=1), 1)
     print()
     print(f"weights for {qt.size} fur roots: {t_w:.3f} s ({os.cpu_count()} threads), "
-          f"{t_w1:.3f} s (1 thread); min weight {gw.min():.2e}, max |sum-1| {np.abs(gw.sum(1) - 1).max():.1e}")
+          f"{t_w1:.3f} s (1 thread), including the per-point prims it caches; min weight {gw.min():.2e}, max |sum-1| {np.abs(gw.sum(1) - 1).max():.1e}")
 
 
 if __name__ == "__main__":

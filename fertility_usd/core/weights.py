@@ -101,9 +101,28 @@ def _vertex_prims(style: StyleMesh, skin: Skin, prim_table: TrianglePrims, chunk
     if cached is None:
         cached = np.full(skin.n_points, -1, np.int64)
         cells = style.vertex_cell[:, None]
+        # rings as a fixed-width (G, W) table (padded by repeating a ring's first prim, which
+        # cannot change a minimum): one (n, W) block per chunk instead of ragged pair lists
+        ring_size = np.diff(style.ring_ptr)
+        # most rings fit in the 90th percentile width; the few larger ones take the ragged path
+        width = int(max(1, np.percentile(ring_size[ring_size > 0], 90))) if (ring_size > 0).any() else 1
+        j = np.minimum(np.arange(width)[None, :], np.maximum(ring_size[:, None] - 1, 0))
+        fixed = style.ring_prims[np.minimum(style.ring_ptr[:-1, None] + j, max(style.ring_prims.size - 1, 0))] \
+            if style.ring_prims.size else np.zeros((ring_size.size, width), np.int64)
 
         def work(s):
-            cached[s:s + chunk], _ = _best_prims(style, skin.points[s:s + chunk], cells[s:s + chunk], prim_table)
+            cell = style.vertex_cell[s:s + chunk]
+            pts = skin.points[s:s + chunk]
+            safe = np.maximum(cell, 0)
+            easy = (cell >= 0) & (ring_size[safe] > 0) & (ring_size[safe] <= width)
+            rows = np.flatnonzero(easy)
+            if rows.size:
+                cand = fixed[cell[rows]]
+                _, d2 = prim_table.closest(pts[rows], cand)
+                cached[s + rows] = cand[np.arange(rows.size), np.argmin(d2, axis=1)]
+            hard = np.flatnonzero(~easy & (cell >= 0))
+            if hard.size:
+                cached[s + hard], _ = _best_prims(style, pts[hard], cells[s:s + chunk][hard], prim_table)
 
         _parallel(work, range(0, skin.n_points, chunk), threads)
         style.__dict__["_vertex_prim"] = cached
@@ -124,9 +143,16 @@ def _weights_chunk(style: StyleMesh, skin: Skin, tri: np.ndarray, points: np.nda
         slow = np.flatnonzero(slow_mask)
         if fast.size:
             c = cand[fast]
-            b3, d2 = prim_table.closest(points[fast], c)
-            pick = np.argmin(d2, axis=1)
-            chosen = b3[np.arange(fast.size), pick]
+            # most hairs see one prim at all three corners: one test instead of three
+            one = (c[:, 0] == c[:, 1]) & (c[:, 1] == c[:, 2])
+            pick = np.zeros(fast.size, np.int64)
+            chosen = np.empty((fast.size, 3))
+            if one.any():
+                chosen[one], _ = prim_table.closest(points[fast[one]], c[one, 0])
+            if (~one).any():
+                b3, d2 = prim_table.closest(points[fast[~one]], c[~one])
+                pick[~one] = np.argmin(d2, axis=1)
+                chosen[~one] = b3[np.arange(int((~one).sum())), pick[~one]]
             # only a projection strictly inside a triangle is surely the answer the full search
             # would give; a point that lands on a prim's border takes the full search
             inside = chosen.min(axis=1) > 1e-9
@@ -171,7 +197,7 @@ def _prim_table(style: StyleMesh, roots: np.ndarray) -> TrianglePrims:
 
 
 def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: str = "bald",
-                          chunk: int = 8192, threads: int | None = None):
+                          chunk: int = 65536, threads: int | None = None):
     """Three guides and weights for points on the skin.
 
     Parameters
@@ -182,7 +208,7 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
     bary : (Q, 3) float, barycentrics in that triangle
     islands : "bald" (points on islands without guides get index -1, weight 0) or "nearest"
         (they take the nearest used guide in a straight line, weight 1).
-    chunk : int, queries per block: small blocks keep temporaries in cache (big ones page-fault)
+    chunk : int, queries per block (temporaries ~1 KB per query; measured best at 64k on 2 cores)
     threads : int, worker threads (numpy releases the GIL; default: CPU count, at most 4)
 
     Returns
