@@ -288,7 +288,10 @@ def grow_fur(binding: Binding, *, skin=None, guide_points=None) -> Fur:
     fur = Fur(ids=r.ids, root_tri=r.tri, root_bary=r.bary, root_position=pos, root_normal=nrm,
               points=np.empty((H, C, 3)), widths=np.full((H, 1), width), guide_indices=binding.guide_indices,
               guide_weights=binding.guide_weights)
-    ctx = GroomContext(skin=skin, seed=req.seed, primvars=binding.primvars, style=binding.style, in_place=True)
+    # the style mesh's graph serves geodesic GOPs too (same topology at every pose: edge
+    # lengths at rest, which is what hair membership should follow)
+    ctx = GroomContext(skin=skin, seed=req.seed, primvars=binding.primvars, style=binding.style,
+                       graph=binding.style.skin_graph, in_place=True)
     ctx.guides = guides
     for name, params in req.gops:
         fur = registry.run(name, fur, ctx, params)

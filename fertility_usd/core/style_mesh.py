@@ -63,6 +63,9 @@ class StyleMesh:
     extra_tri: np.ndarray = field(repr=False, default=None)      # (R,) sorted skin triangles holding roots
     extra_cell: np.ndarray = field(repr=False, default=None)     # (R,) guide inserted there
     spacing: np.ndarray = field(repr=False, default=None)        # (G,) local guide spacing (3rd neighbour)
+    #: the refined skin's edge graph (CSR, original points first): other geodesic work on this
+    #: skin (clump membership) reuses it instead of building its own
+    skin_graph: object = field(repr=False, default=None)
     timings: dict = field(default_factory=dict)
     stats: dict = field(default_factory=dict)
 
@@ -319,7 +322,7 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
                      dropped=dropped, triangles=style_tris, edges=style_edges, loose_edges=loose, lone_guides=lone,
                      vertex_cell=cell[: ref.n_original_points], n_components=n_comp, islands_without_guides=islands,
                      prims=prims, ring_ptr=ptr, ring_prims=ring, tri_cells=tri_cells, extra_tri=extra_tri,
-                     extra_cell=extra_cell, spacing=spacing, timings=timings, stats=stats)
+                     extra_cell=extra_cell, spacing=spacing, skin_graph=csr, timings=timings, stats=stats)
 
 
 def _build_legacy(skin, snapped, root_tri, root_bary, used, dropped, timings, edge_factor):
