@@ -18,6 +18,8 @@ import tempfile
 import numpy as np
 import pytest
 
+from installed import exe  # tests/ is on sys.path under pytest
+
 pxr = pytest.importorskip("pxr")
 from pxr import Sdf, Usd, UsdGeom, Vt  # noqa: E402
 
@@ -30,11 +32,6 @@ LOW = ["--density", "50"]
 # helpers
 
 
-def exe():
-    path = shutil.which("fertility-usd")
-    if path is None:
-        pytest.fail("the fertility-usd command is not installed")
-    return path
 
 
 def run(args, *, prefix=(), timeout=300):

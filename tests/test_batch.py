@@ -10,17 +10,14 @@ import sys
 
 import pytest
 
+from installed import exe  # tests/ is on sys.path under pytest
+
 pytest.importorskip("pxr")
 from pxr import Sdf  # noqa: E402
 
 from fertility_usd import batch  # noqa: E402
 
 
-def exe():
-    path = shutil.which("fertility-usd")
-    if path is None:
-        pytest.fail("the fertility-usd command is not installed")
-    return path
 
 
 def run(args, timeout=600):

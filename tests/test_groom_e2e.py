@@ -12,6 +12,8 @@ import sys
 import numpy as np
 import pytest
 
+from installed import exe  # tests/ is on sys.path under pytest
+
 pxr = pytest.importorskip("pxr")
 from pxr import Sdf, Usd, UsdGeom  # noqa: E402
 
@@ -19,10 +21,7 @@ SAMPLES = ["creature_head.usda", "hand.usda"]
 
 
 def fertility_cmd():
-    exe = shutil.which("fertility-usd")
-    if exe is None:
-        pytest.fail("the fertility-usd command is not installed (pip install . puts it on PATH)")
-    return [exe]
+    return [exe()]
 
 
 def run(args, **kw):

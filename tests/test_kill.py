@@ -20,6 +20,8 @@ import time
 
 import pytest
 
+from installed import exe  # tests/ is on sys.path under pytest
+
 pytest.importorskip("pxr")
 from pxr import Sdf  # noqa: E402
 
@@ -30,11 +32,6 @@ LIGHT = ["--density", "50", "--seed", "1", "-q"]
 DELAYS = (0.2, 0.5, 1.0, 2.0)
 
 
-def exe():
-    path = shutil.which("fertility-usd")
-    if path is None:
-        pytest.fail("the fertility-usd command is not installed")
-    return path
 
 
 def digest(path):

@@ -12,16 +12,13 @@ import subprocess
 
 import pytest
 
+from installed import exe  # tests/ is on sys.path under pytest
+
 pytest.importorskip("pxr")
 
 from test_validators import DEFECTS, good_stage  # noqa: E402  (tests/ is on sys.path under pytest)
 
 
-def exe():
-    path = shutil.which("fertility-usd")
-    if path is None:
-        pytest.fail("the fertility-usd command is not installed")
-    return path
 
 
 def run_all(arg_lists, timeout=300):

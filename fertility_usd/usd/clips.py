@@ -343,12 +343,7 @@ def write_clip_cache(target, bind_path, frames: list, frame_paths: list, fur_pat
     subs = [relative_asset(bind_path, out_dir)]
     if input_asset:
         subs.append(input_asset)
-    layer.pseudoRoot.SetInfo("upAxis", md["upAxis"])
-    layer.pseudoRoot.SetInfo("metersPerUnit", md["metersPerUnit"])
-    if md["defaultPrim"]:
-        layer.defaultPrim = md["defaultPrim"]
-    layer.timeCodesPerSecond = md["timeCodesPerSecond"]
-    layer.framesPerSecond = md["framesPerSecond"]
+    _stage_metadata(layer, md)
     layer.startTimeCode = float(min(frames))
     layer.endTimeCode = float(max(frames))
     layer.customLayerData = {"fertility": _plain_dict({"bindLayer": subs[0], "frames": [int(f) for f in frames]})}
@@ -369,18 +364,23 @@ def write_clip_cache(target, bind_path, frames: list, frame_paths: list, fur_pat
     export_atomically(layer, target)
 
 
-def write_entry(target, fur_path, input_path) -> None:
-    """``target``: ``subLayers = [fur layer, input]`` with the fur layer's stage metadata."""
-    md = layer_metadata(fur_path)
-    src = open_layer(fur_path)
-    folder = os.path.dirname(os.path.abspath(target))
-    layer = Sdf.Layer.CreateAnonymous("entry.usda")
+def _stage_metadata(layer, md) -> None:
+    """Author the stage metadata a composed stage takes from its root layer."""
     layer.pseudoRoot.SetInfo("upAxis", md["upAxis"])
     layer.pseudoRoot.SetInfo("metersPerUnit", md["metersPerUnit"])
     if md["defaultPrim"]:
         layer.defaultPrim = md["defaultPrim"]
     layer.timeCodesPerSecond = md["timeCodesPerSecond"]
     layer.framesPerSecond = md["framesPerSecond"]
+
+
+def write_entry(target, fur_path, input_path) -> None:
+    """``target``: ``subLayers = [fur layer, input]`` with the fur layer's stage metadata."""
+    md = layer_metadata(fur_path)
+    src = open_layer(fur_path)
+    folder = os.path.dirname(os.path.abspath(target))
+    layer = Sdf.Layer.CreateAnonymous("entry.usda")
+    _stage_metadata(layer, md)
     if src.HasStartTimeCode():
         layer.startTimeCode = src.startTimeCode
         layer.endTimeCode = src.endTimeCode
