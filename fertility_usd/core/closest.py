@@ -101,7 +101,7 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
     First pass: the triangles around the ``near_points`` mesh points nearest to the query, and
     an exact test picks the closest of them (one k-d tree over the points is all the set-up).
     A query whose result is not clearly on the surface under it (farther than ``on_surface``
-    times the mesh size and than 5% of its distance to the nearest mesh point) gets a second
+    times the mesh size and than 2% of its distance to the nearest mesh point) gets a second
     pass that adds the triangles with the nearest centroids: long, thin triangles (pole fans,
     slivers) can hold the closest point while none of their corners is among the nearest
     points. Exact whenever the closest triangle is among the candidates.
@@ -163,8 +163,8 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
         out_d2[rows] = d2[first]
     # a result much closer than the nearest mesh point lies on a triangle under the query: any
     # other triangle would have to pass through that small ball with all its corners far away
-    size = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0))) if points.size else 0.0
-    trusted = np.maximum((on_surface * size) ** 2, (0.05 * nearest_point) ** 2)
+    size = float(np.linalg.norm(tree.maxes - tree.mins))  # the tree knows the bounding box
+    trusted = np.maximum((on_surface * size) ** 2, (0.02 * nearest_point) ** 2)
     off = np.flatnonzero(out_d2 > trusted)
     if off.size:
         _second_pass(points, triangles, queries, off, out_tri, out_bary, out_d2, chunk)
