@@ -199,9 +199,10 @@ class Skin:
 
     def bounding_size(self) -> float:
         """Length of the bounding box diagonal: the scale that tolerances are relative to."""
-        if self.n_points == 0:
-            return 0.0
-        return float(np.linalg.norm(self.points.max(axis=0) - self.points.min(axis=0)))
+        if "size" not in self._cache:
+            self._cache["size"] = 0.0 if self.n_points == 0 else \
+                float(np.linalg.norm(self.points.max(axis=0) - self.points.min(axis=0)))
+        return self._cache["size"]
 
 
 def triangulate(points, face_counts, face_indices, hole_indices=None, *, left_handed=False,
