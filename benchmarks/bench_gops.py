@@ -25,29 +25,14 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from fertility_usd.core.sampling import sample_roots  # noqa: E402
+from fertility_usd import shapes  # noqa: E402
 from fertility_usd.core.skin import triangulate  # noqa: E402
 from fertility_usd.gops import GroomContext, run, straight_fur  # noqa: E402
 
 
 def uv_sphere(n_tris: int, r: float = 1.0):
     nv = max(4, int(round(np.sqrt(n_tris / 4.0))))
-    nu = 2 * nv
-    th = np.linspace(0, np.pi, nv + 1)[1:-1]
-    ph = np.linspace(0, 2 * np.pi, nu, endpoint=False)
-    T, P = np.meshgrid(th, ph, indexing="ij")
-    pts = np.c_[np.sin(T).ravel() * np.cos(P).ravel(), np.sin(T).ravel() * np.sin(P).ravel(),
-                np.cos(T).ravel()] * r
-    pts = np.vstack([pts, [0, 0, r], [0, 0, -r]])
-    N = len(pts)
-    i, j = np.meshgrid(np.arange(nv - 2), np.arange(nu), indexing="ij")
-    i, j = i.ravel(), j.ravel()
-    quads = np.stack([i * nu + j, (i + 1) * nu + j, (i + 1) * nu + (j + 1) % nu, i * nu + (j + 1) % nu], 1)
-    jj = np.arange(nu)
-    base = (nv - 2) * nu
-    top = np.stack([np.full(nu, N - 2), jj, (jj + 1) % nu], 1)
-    bot = np.stack([np.full(nu, N - 1), base + (jj + 1) % nu, base + jj], 1)
-    counts = np.concatenate([np.full(len(quads), 4), np.full(2 * nu, 3)])
-    return triangulate(pts, counts, np.concatenate([quads.ravel(), top.ravel(), bot.ravel()]))
+    return triangulate(*shapes.uv_sphere(2 * nv, nv, r))
 
 
 def peak_rss_mib() -> float:

@@ -747,3 +747,29 @@ def sample_guides(mesh: Mesh, spacing: float, n_points: int = 6, length: float =
     part = mesh.face_part[faces]
     curves = grow_guides(roots, normals, n_points, length, mesh.part_lean[part], seed + 1, **grow)
     return Guides(roots=roots, normals=normals, faces=faces, part=part, curves=curves)
+
+
+def uv_sphere(n_around: int = 48, n_rings: int = 24, radius: float = 1.0):
+    """A latitude-longitude sphere: quads, and triangle fans at the poles (thin pole triangles).
+
+    Returns ``points (V, 3)``, ``face_counts (F,)``, ``face_indices (N,)``, wound outward.
+    """
+    nu, nv, r = int(n_around), int(n_rings), float(radius)
+    th = np.linspace(0, np.pi, nv + 1)[1:-1]
+    ph = np.linspace(0, 2 * np.pi, nu, endpoint=False)
+    T, P = np.meshgrid(th, ph, indexing="ij")
+    pts = np.c_[np.sin(T).ravel() * np.cos(P).ravel(), np.sin(T).ravel() * np.sin(P).ravel(),
+                np.cos(T).ravel()] * r
+    pts = np.vstack([pts, [0, 0, r], [0, 0, -r]])
+    n = len(pts)
+    i, j = np.meshgrid(np.arange(nv - 2), np.arange(nu), indexing="ij")
+    i, j = i.ravel(), j.ravel()
+    a, b = i * nu + j, i * nu + (j + 1) % nu
+    c, d = (i + 1) * nu + (j + 1) % nu, (i + 1) * nu + j
+    quads = np.stack([a, d, c, b], 1)
+    jj = np.arange(nu)
+    base = (nv - 2) * nu
+    top = np.stack([np.full(nu, n - 2), jj, (jj + 1) % nu], 1)
+    bot = np.stack([np.full(nu, n - 1), base + (jj + 1) % nu, base + jj], 1)
+    counts = np.concatenate([np.full(len(quads), 4), np.full(2 * nu, 3)])
+    return pts, counts, np.concatenate([quads.ravel(), top.ravel(), bot.ravel()])

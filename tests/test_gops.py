@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 import fertility_usd.gops as gops
+from fertility_usd import shapes
 from fertility_usd.core.curves import dense_arc
 from fertility_usd.core.sampling import Roots, sample_roots
 from fertility_usd.core.skin import triangulate
@@ -31,25 +32,7 @@ def grid_skin(n=20):
 
 
 def uv_sphere(nu=48, nv=24, r=1.0):
-    th = np.linspace(0, np.pi, nv + 1)[1:-1]
-    ph = np.linspace(0, 2 * np.pi, nu, endpoint=False)
-    T, P = np.meshgrid(th, ph, indexing="ij")
-    pts = np.c_[np.sin(T).ravel() * np.cos(P).ravel(), np.sin(T).ravel() * np.sin(P).ravel(),
-                np.cos(T).ravel()] * r
-    pts = np.vstack([pts, [0, 0, r], [0, 0, -r]])
-    N = len(pts)
-    i, j = np.meshgrid(np.arange(nv - 2), np.arange(nu), indexing="ij")
-    i, j = i.ravel(), j.ravel()
-    a, b = i * nu + j, i * nu + (j + 1) % nu
-    c, d = (i + 1) * nu + (j + 1) % nu, (i + 1) * nu + j
-    quads = np.stack([a, d, c, b], 1)
-    jj = np.arange(nu)
-    base = (nv - 2) * nu
-    top = np.stack([np.full(nu, N - 2), jj, (jj + 1) % nu], 1)
-    bot = np.stack([np.full(nu, N - 1), base + (jj + 1) % nu, base + jj], 1)
-    counts = np.concatenate([np.full(len(quads), 4), np.full(2 * nu, 3)])
-    idx = np.concatenate([quads.ravel(), top.ravel(), bot.ravel()])
-    return triangulate(pts, counts, idx)
+    return triangulate(*shapes.uv_sphere(nu, nv, r))
 
 
 GRID = grid_skin()
