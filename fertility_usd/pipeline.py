@@ -19,6 +19,7 @@ import os
 import re
 import sys
 import time as _time
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -133,6 +134,32 @@ def _skin_primvar_corners(skin, src, name, components):
     return corner_values(skin, values, pv.interpolation, pv.indices)
 
 
+class _CornerPrimvars(Mapping):
+    """The skin's scalar primvars at triangle corners, ``(T, 3)`` each, converted on first use.
+
+    GOPs and density maps name only a few of a skin's primvars; converting every one up front
+    cost a (T, 3) array per primvar per groom.
+    """
+
+    def __init__(self, skin, src):
+        self._skin, self._src, self._done = skin, src, {}
+        self._names = sorted(name for name, pv in src.primvars.items()
+                             if np.ndim(pv.values) == 1 or (np.ndim(pv.values) == 2 and np.shape(pv.values)[1] == 1))
+
+    def __getitem__(self, name):
+        if name not in self._done:
+            if name not in self._names:
+                raise KeyError(name)
+            self._done[name] = _skin_primvar_corners(self._skin, self._src, name, 1)
+        return self._done[name]
+
+    def __iter__(self):
+        return iter(self._names)
+
+    def __len__(self):
+        return len(self._names)
+
+
 def _uv_name(src):
     if "st" in src.primvars:
         return "st"
@@ -209,8 +236,9 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
             log(n)
         skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
                            left_handed=src.world_left_handed, name=src.prim_path)
-        if topology_note(skin):  # degenerate / duplicate / non-manifold / inconsistent winding: proceed, say so
-            log(topology_note(skin))
+        note = topology_note(skin)  # degenerate / duplicate / non-manifold / inconsistent winding
+        if note:  # proceed, and say so
+            log(note)
         guide_curves = curves_mod.CurveSet(gsrc.points, gsrc.counts)
         usable, curve_reasons = curves_mod.validate_guides(guide_curves)
         timings["read"] = clock() - t
@@ -240,9 +268,11 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
                          f"(guide {first['index']}: {first['reason']})")
 
     t = clock()
+    primvars = _CornerPrimvars(skin, src)
     density_map = None
     if req.density_primvar:
-        density_map = _skin_primvar_corners(skin, src, req.density_primvar, 1)
+        name = req.density_primvar  # a missing or non-scalar one gets its InputError from the reader
+        density_map = primvars[name] if name in primvars else _skin_primvar_corners(skin, src, name, 1)
     roots_s = sampling.sample_roots(skin, req.density, req.seed, density_map)
     timings["roots"] = clock() - t
 
@@ -255,13 +285,6 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         gi, gw = gi[keep], gw[keep]
     timings["weights"] = clock() - t
 
-    primvars = {}
-    for name, pv in src.primvars.items():
-        try:
-            if np.ndim(pv.values) == 1 or (np.ndim(pv.values) == 2 and np.shape(pv.values)[1] == 1):
-                primvars[name] = _skin_primvar_corners(skin, src, name, 1)
-        except InputError:
-            continue
     C = int(req.points_per_curve) or int(np.max(guide_curves.counts[style.used]))
     return Binding(request=req, src=src, guide_src=gsrc, skin=skin, style=style, roots=roots_s, guide_indices=gi,
                    guide_weights=gw, guide_counts=guide_curves.counts, points_per_curve=max(C, 2), dropped=dropped,
@@ -346,7 +369,9 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:
                 "gops": [name for name, _ in req.gops]},
     }
     if crosstalk_samples:
+        # the style mesh's graph: original points first, so the skin's corner indices hold
         ct = cross_talk(skin, style, fur.root_tri, fur.root_bary, fur.guide_indices, fur.guide_weights,
+                        csr=style.skin_graph,
                         max_samples=crosstalk_samples, seed=req.seed)
         report["style_mesh"]["cross_talk"] = ct.as_dict()
     return report
