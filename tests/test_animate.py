@@ -53,8 +53,18 @@ def test_roots_follow_the_deformed_skin_and_hairs_keep_their_angle(closing):
     stage = Usd.Stage.Open(str(closing / "cache.usda"))  # plain USD: the value-clip cache
     rest_skin = _skin_world(stage, 1001)
     rest = _fur_world(stage, 1001)
-    r_tri, r_bary, _ = closest_points_on_mesh(rest_skin.points, rest_skin.triangles, rest[:, 0])
-    rest_angle = animate.segment_normal_angles(rest, rest_skin.smooth_normals_at(r_tri, r_bary))
+    # the angle is measured against the skin at each hair's own bound root (the binding the
+    # layer stores), not at the nearest surface: where two parts of the hand touch, the
+    # nearest surface to a root can be the other part
+    prim = stage.GetPrimAtPath("/Hand/Fur")
+    face = np.asarray(prim.GetAttribute("primvars:fertility:surfaceFace").Get(1001), np.int64)
+    fan = np.asarray(prim.GetAttribute("primvars:fertility:surfaceTriangle").Get(1001), np.int64)
+    uv = np.asarray(prim.GetAttribute("primvars:fertility:surfaceBary").Get(1001), np.float64)
+    by_face_fan = {(int(f), int(j)): i for i, (f, j) in enumerate(zip(rest_skin.tri_face, rest_skin.tri_fan))}
+    b_tri = np.array([by_face_fan[(int(f), int(j))] for f, j in zip(face, fan)])
+    b_bary = np.c_[1.0 - uv.sum(axis=1), uv]
+    np.testing.assert_allclose(rest_skin.evaluate(b_tri, b_bary), rest[:, 0], atol=1e-5 * rest_skin.bounding_size())
+    rest_angle = animate.segment_normal_angles(rest, rest_skin.smooth_normals_at(b_tri, b_bary))
     rest_len = np.linalg.norm(np.diff(rest, axis=1), axis=2)
     size = rest_skin.bounding_size()
     moved = 0.0
@@ -62,9 +72,10 @@ def test_roots_follow_the_deformed_skin_and_hairs_keep_their_angle(closing):
         skin = _skin_world(stage, t)
         fur = _fur_world(stage, t)
         assert fur.shape == rest.shape
-        tri, bary, dist = closest_points_on_mesh(skin.points, skin.triangles, fur[:, 0])
+        _, _, dist = closest_points_on_mesh(skin.points, skin.triangles, fur[:, 0])
         assert dist.max() < 1e-4 * size, f"frame {t}: a root is {dist.max():.2e} off the skin"
-        angle = animate.segment_normal_angles(fur, skin.smooth_normals_at(tri, bary))
+        np.testing.assert_allclose(skin.evaluate(b_tri, b_bary), fur[:, 0], atol=1e-4 * size)
+        angle = animate.segment_normal_angles(fur, skin.smooth_normals_at(b_tri, b_bary))
         assert np.abs(angle - rest_angle).max() < 1.0, f"frame {t}: {np.abs(angle - rest_angle).max():.3f} deg"
         lengths = np.linalg.norm(np.diff(fur, axis=1), axis=2)
         np.testing.assert_allclose(lengths, rest_len, rtol=1e-4, atol=1e-6 * size)

@@ -98,13 +98,29 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
                            near_points: int = 8, chunk: int = 2048, on_surface: float = 1e-7):
     """Closest point on a triangle mesh for every query point.
 
-    First pass: the triangles around the ``near_points`` mesh points nearest to the query, and
-    an exact test picks the closest of them (one k-d tree over the points is all the set-up).
-    A query whose result is not clearly on the surface under it (farther than ``on_surface``
-    times the mesh size and than 2% of its distance to the nearest mesh point) gets a second
-    pass that adds the triangles with the nearest centroids: long, thin triangles (pole fans,
-    slivers) can hold the closest point while none of their corners is among the nearest
-    points. Exact whenever the closest triangle is among the candidates.
+    Three passes, each only for the queries the previous one could not vouch for:
+
+    1. the triangles around the mesh point nearest to the query (its fan). Trusted when the
+       answer is on the surface (within ``on_surface`` times the mesh size), or right above
+       the inside of a fan triangle: closer than 2% of the distance to the nearest mesh point
+       and than 0.1% of that triangle's longest edge (another triangle would have to pass
+       through that small ball with all its corners far away; where surfaces touch or
+       cross, the nearest point may belong to the other one, which the second test catches).
+       Guide roots are drawn on the skin, so this settles nearly all of them;
+    2. the triangles around the ``near_points`` nearest mesh points, trusted on the same
+       distance test without the "inside" condition;
+    3. exact: every triangle that could come closer than the best so far (long, thin triangles,
+       pole fans and slivers, can hold the closest point while none of their corners is among
+       the nearest points); see :func:`_exact_pass`.
+
+    One k-d tree over the points is all the set-up for passes 1 and 2; pass 3 builds its own
+    and runs only for queries off the surface that the distance tests could not settle.
+
+    Parameters
+    ----------
+    points : (V, 3) float
+    triangles : (T, 3) int
+    queries : (Q, 3) float
 
     Returns
     -------
@@ -121,20 +137,53 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
     out_d2 = np.full(nq, np.inf)
     if nq == 0:
         return out_tri, out_bary, np.sqrt(out_d2)
-    used = np.zeros(points.shape[0], bool)
-    used[triangles.ravel()] = True
-    used_points = np.flatnonzero(used)
-    tree = cKDTree(points[used_points], balanced_tree=False, compact_nodes=False)
-    k = int(min(near_points, used_points.size))
-    near_dist, near = tree.query(queries, k=k)
-    nearest_point = near_dist.reshape(nq, k)[:, 0]
-    near = used_points[near.reshape(nq, k)]
-    # triangles around the near points, without a point -> triangle table for the whole mesh:
-    # mark the near points, keep the triangles with a marked corner, then pair each with the
-    # queries whose near points it touches
+    if triangles.shape[0] == 0:
+        raise ValueError("closest point on a mesh without triangles")
+    # a tree over all points, stray ones (in no triangle) included: finding them would cost a
+    # pass over the mesh, and a query whose nearest point is stray just falls to a later pass
+    # (a closer stray point only makes the distance test stricter). Large leaves: the tree
+    # serves a few thousand queries, so building it is what costs.
+    tree = cKDTree(points, leafsize=64, balanced_tree=False, compact_nodes=False)
+    size = float(np.linalg.norm(tree.maxes - tree.mins))  # the tree knows the bounding box
+    on_surface2 = (on_surface * size) ** 2
+
+    nearest_dist, nearest = tree.query(queries, k=1)
+    rows = np.arange(nq)
+    _fan_pass(points, triangles, queries, rows, nearest.reshape(nq, 1), out_tri, out_bary, out_d2, chunk)
+    inside = (out_bary > 1e-9).all(axis=1)
+    corner = points[triangles[out_tri]]
+    longest2 = np.max(((corner - np.roll(corner, 1, axis=1)) ** 2).sum(axis=2), axis=1)
+    trusted = (out_d2 <= on_surface2) | (inside & (out_d2 <= (0.02 * nearest_dist) ** 2)
+                                         & (out_d2 <= 1e-6 * longest2))
+    rows = np.flatnonzero(~trusted)
+
+    k = int(min(near_points, points.shape[0]))
+    if rows.size and k > 1:
+        near_dist, near = tree.query(queries[rows], k=k)
+        near = near.reshape(rows.size, k)
+        _fan_pass(points, triangles, queries, rows, near, out_tri, out_bary, out_d2, chunk)
+        d2 = out_d2[rows]
+        rows = rows[(d2 > on_surface2) & (d2 > (0.02 * near_dist.reshape(rows.size, k)[:, 0]) ** 2)]
+    if rows.size:
+        _exact_pass(points, triangles, queries, rows, out_tri, out_bary, out_d2, chunk)
+    return out_tri, out_bary, np.sqrt(out_d2)
+
+
+def _fan_pass(points, triangles, queries, rows, near, out_tri, out_bary, out_d2, chunk):
+    """Closest point of ``queries[rows]`` among the triangles touching their ``near (R, k)`` points.
+
+    Overwrites the outputs of ``rows`` (each query's candidates include whatever an earlier,
+    narrower pass looked at). No point -> triangle table for the whole mesh: mark the near
+    points, keep the triangles with a marked corner, then pair each with the queries whose near
+    points it touches.
+    """
+    k = near.shape[1]
     mark = np.zeros(points.shape[0], bool)
     mark[near.ravel()] = True
-    cand_tri = np.flatnonzero(mark[triangles].any(axis=1))
+    hit = mark[triangles[:, 0]]
+    hit |= mark[triangles[:, 1]]
+    hit |= mark[triangles[:, 2]]
+    cand_tri = np.flatnonzero(hit)
     by_point = np.argsort(near.ravel(), kind="stable")
     near_sorted = near.ravel()[by_point]
     query_of = by_point // k
@@ -145,52 +194,82 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
     total = int(count.sum())
     owner_all = query_of[np.repeat(lo - np.cumsum(count) + count, count) + np.arange(total)]
     tri_all = np.repeat(np.repeat(cand_tri, 3), count)
-    pair = np.unique(owner_all * triangles.shape[0] + tri_all)  # sorted by query, then triangle
-    owner_all, tri_all = pair // triangles.shape[0], pair % triangles.shape[0]
-    bounds = np.searchsorted(owner_all, np.arange(0, nq + chunk, chunk))
+    n_tri = triangles.shape[0]
+    pair = owner_all * n_tri + tri_all
+    if k > 1:  # a triangle touching two near points of one query is tested once
+        pair = np.unique(pair)
+    else:
+        pair.sort()
+    owner_all, tri_all = pair // n_tri, pair % n_tri
+    bounds = np.searchsorted(owner_all, np.arange(0, rows.size + chunk, chunk))
     for ci in range(bounds.size - 1):
         sl = slice(bounds[ci], bounds[ci + 1])
         owner, cand = owner_all[sl], tri_all[sl]
         if owner.size == 0:
             continue
         a, b, c = points[triangles[cand, 0]], points[triangles[cand, 1]], points[triangles[cand, 2]]
-        bary, d2 = closest_on_triangles(queries[owner], a, b, c)
+        bary, d2 = closest_on_triangles(queries[rows[owner]], a, b, c)
         best = np.lexsort((cand, d2, owner))
         first = best[np.concatenate(([True], owner[best][1:] != owner[best][:-1]))]
-        rows = owner[first]
-        out_tri[rows] = cand[first]
-        out_bary[rows] = bary[first]
-        out_d2[rows] = d2[first]
-    # a result much closer than the nearest mesh point lies on a triangle under the query: any
-    # other triangle would have to pass through that small ball with all its corners far away
-    size = float(np.linalg.norm(tree.maxes - tree.mins))  # the tree knows the bounding box
-    trusted = np.maximum((on_surface * size) ** 2, (0.02 * nearest_point) ** 2)
-    off = np.flatnonzero(out_d2 > trusted)
-    if off.size:
-        _second_pass(points, triangles, queries, off, out_tri, out_bary, out_d2, chunk)
-    return out_tri, out_bary, np.sqrt(out_d2)
+        r = rows[owner[first]]
+        out_tri[r] = cand[first]
+        out_bary[r] = bary[first]
+        out_d2[r] = d2[first]
 
 
-def _second_pass(points, triangles, queries, rows, out_tri, out_bary, out_d2, chunk, k=16):
-    """Refine ``rows`` with the triangles of the ``k`` nearest centroids (kept only if closer)."""
-    centroids = (points[triangles[:, 0]] + points[triangles[:, 1]] + points[triangles[:, 2]]) / 3.0
-    tree = cKDTree(centroids, balanced_tree=False, compact_nodes=False)
-    k = int(min(k, triangles.shape[0]))
+def _keep_closer(rows, cand, queries, points, triangles, out_tri, out_bary, out_d2):
+    """Test pairs ``(queries[rows[i]], triangles[cand[i]])``; keep per row what beats its best so far."""
+    if rows.size == 0:
+        return
+    bary, d2 = closest_on_triangles(queries[rows], points[triangles[cand, 0]], points[triangles[cand, 1]],
+                                    points[triangles[cand, 2]])
+    order = np.lexsort((cand, d2, rows))
+    first = order[np.concatenate(([True], rows[order][1:] != rows[order][:-1]))]
+    better = first[d2[first] < out_d2[rows[first]]]
+    r = rows[better]
+    out_tri[r] = cand[better]
+    out_bary[r] = bary[better]
+    out_d2[r] = d2[better]
+
+
+def _exact_pass(points, triangles, queries, rows, out_tri, out_bary, out_d2, chunk, big_factor=8.0):
+    """Exact closest point for ``rows``: every triangle that could beat the best found so far.
+
+    Each point of a triangle lies within its *reach* (largest centroid-to-corner distance) of
+    its centroid, so a triangle closer than ``d`` has its centroid within ``d + reach``: a ball
+    query over the centroids with the largest reach finds them all. Triangles far larger than
+    the rest (reach above ``big_factor`` times the median) would blow that radius up for every
+    query, so they are left out of the tree and tested against every row instead.
+    """
+    a, b, c = points[triangles[:, 0]], points[triangles[:, 1]], points[triangles[:, 2]]
+    centroid = (a + b + c) / 3.0
+    reach = np.sqrt(np.max(np.stack([((x - centroid) ** 2).sum(axis=1) for x in (a, b, c)]), axis=0))
+    del a, b, c
+    big = reach > big_factor * np.median(reach)
+    big_ids = np.flatnonzero(big)
+    small_ids = np.flatnonzero(~big)
     for s in range(0, rows.size, chunk):
         r = rows[s:s + chunk]
-        _, near = tree.query(queries[r], k=k)
-        cand = near.reshape(r.size, k).ravel()
-        owner = np.repeat(np.arange(r.size), k)
-        bary, d2 = closest_on_triangles(queries[r][owner], points[triangles[cand, 0]], points[triangles[cand, 1]],
-                                        points[triangles[cand, 2]])
-        d2 = d2.reshape(r.size, k)
-        pick = np.argmin(d2, axis=1)
-        best = d2[np.arange(r.size), pick]
-        better = best < out_d2[r]
-        rr = r[better]
-        out_tri[rr] = near.reshape(r.size, k)[better, pick[better]]
-        out_bary[rr] = bary.reshape(r.size, k, 3)[better, pick[better]]
-        out_d2[rr] = best[better]
+        if big_ids.size:
+            _keep_closer(np.repeat(r, big_ids.size), np.tile(big_ids, r.size), queries, points, triangles,
+                         out_tri, out_bary, out_d2)
+    if small_ids.size == 0:
+        return
+    tree = cKDTree(centroid[small_ids], balanced_tree=False, compact_nodes=False)
+    unbounded = rows[~np.isfinite(out_d2[rows])]
+    if unbounded.size:  # a first bound: the triangle with the nearest centroid
+        _, near = tree.query(queries[unbounded], k=1)
+        _keep_closer(unbounded, small_ids[np.asarray(near).reshape(-1)], queries, points, triangles,
+                     out_tri, out_bary, out_d2)
+    radius = np.sqrt(out_d2[rows]) + reach[small_ids].max() * (1 + 1e-12)
+    for s in range(0, rows.size, chunk):
+        r = rows[s:s + chunk]
+        found = tree.query_ball_point(queries[r], radius[s:s + chunk])
+        count = np.fromiter((len(f) for f in found), np.int64, r.size)
+        if count.sum() == 0:
+            continue
+        cand = small_ids[np.concatenate([np.asarray(f, np.int64) for f in found])]
+        _keep_closer(np.repeat(r, count), cand, queries, points, triangles, out_tri, out_bary, out_d2)
 
 
 def _unit_clip(x):
