@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from fertility_usd.core.arrays import sorted_unique
+
 
 def _dot(x, y):
     return np.einsum("ij,ij->i", x, y)
@@ -197,7 +199,7 @@ def _fan_pass(points, triangles, queries, rows, near, out_tri, out_bary, out_d2,
     n_tri = triangles.shape[0]
     pair = owner_all * n_tri + tri_all
     if k > 1:  # a triangle touching two near points of one query is tested once
-        pair = np.unique(pair)
+        pair = sorted_unique(pair)
     else:
         pair.sort()
     owner_all, tri_all = pair // n_tri, pair % n_tri

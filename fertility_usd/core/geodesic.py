@@ -21,6 +21,8 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from fertility_usd.core.arrays import sorted_unique
+
 
 def colour_vertices(graph: csr_matrix, seed_vertices: np.ndarray):
     """Nearest seed over the graph for every vertex.
@@ -47,8 +49,13 @@ def colour_vertices(graph: csr_matrix, seed_vertices: np.ndarray):
     return label, dist
 
 
+def crossing_edges(edges: np.ndarray, label: np.ndarray) -> np.ndarray:
+    """``(K,)`` ids of the ``(E, 2)`` edges whose two ends have different labels (cell borders)."""
+    return np.flatnonzero(label[edges[:, 0]] != label[edges[:, 1]])
+
+
 def straighten_borders(graph: csr_matrix, points: np.ndarray, seed_points: np.ndarray, label: np.ndarray,
-                       dist: np.ndarray, *, edges: np.ndarray | None = None, max_stretch: float = 1.5,
+                       dist: np.ndarray, *, border: np.ndarray | None = None, max_stretch: float = 1.5,
                        max_rounds: int = 12):
     """Move border vertices to the neighbouring cell whose seed is truly nearest.
 
@@ -58,8 +65,9 @@ def straighten_borders(graph: csr_matrix, points: np.ndarray, seed_points: np.nd
     points : (V, 3) vertex positions
     seed_points : (S, 3) seed positions
     label, dist : the output of :func:`colour_vertices`
-    edges : (E, 2) the graph's undirected edges, optional: the first round then reads each edge
-        once instead of both directions of the CSR
+    border : (K, 2) int, optional
+        The graph edges whose ends have different labels (see :func:`crossing_edges`); found
+        from the CSR when not given. Only border vertices are ever looked at.
     max_stretch : float
         A straight-line distance counts as the distance over the surface only when the graph
         path through that cell is at most this many times longer (edge paths overestimate by at
@@ -68,48 +76,80 @@ def straighten_borders(graph: csr_matrix, points: np.ndarray, seed_points: np.nd
     Returns
     -------
     label : (V,) int64, refined labels
-    changed : int, how many vertices changed cell
+    moved : (M,) int64, the vertices that changed cell, sorted (a vertex moved twice is listed once)
     """
     label = label.copy()
     dist = dist.copy()
     indptr = graph.indptr.astype(np.int64)
     n = label.shape[0]
+    keep_margin = 1.0 - 1e-9
 
-    def estimate(vertex, cell, path):
-        d = points[vertex] - seed_points[cell]
-        straight = np.sqrt(np.einsum("ij,ij->i", d, d))
+    # coordinates as columns: gathering and combining 1-D columns is ~3x faster in numpy than
+    # row gathers of (N, 3) blocks and a row-wise dot product
+    px, py, pz = np.ascontiguousarray(np.asarray(points, np.float64).T)
+    sx, sy, sz = np.ascontiguousarray(np.asarray(seed_points, np.float64).T)
+
+    def estimate_at(p, cell, path):
+        x, y, z = p
+        dx = x - sx[cell]
+        dy = y - sy[cell]
+        dz = z - sz[cell]
+        dx *= dx
+        dy *= dy
+        dz *= dz
+        dx += dy
+        dx += dz
+        straight = np.sqrt(dx, out=dx)
         return np.where(path <= max_stretch * straight, straight, path)
 
-    reached = label >= 0
-    own = np.full(n, np.inf)
-    own[reached] = estimate(np.flatnonzero(reached), label[reached], dist[reached])
+    def at(v):
+        return px[v], py[v], pz[v]
+
+    # each vertex's own estimate, filled in the first time the vertex is offered a cell (only
+    # border vertices ever are, a small share of the skin)
+    own = np.full(n, np.nan)
+
+    def own_estimate(v):
+        fresh = v[np.isnan(own[v])]
+        if fresh.size:
+            mark = np.zeros(n, bool)  # dedupe by marking: cheaper than sorting or hashing
+            mark[fresh] = True
+            fresh = np.flatnonzero(mark)
+            reached = fresh[label[fresh] >= 0]
+            own[fresh] = np.inf
+            own[reached] = estimate_at(at(reached), label[reached], dist[reached])
+        return own[v]
 
     # round 1: every edge between two cells, both ways (u offers its cell to v)
-    if edges is None:
+    if border is None:
         rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
         cross = label[rows] != label[graph.indices]
-        u, v, w = rows[cross], graph.indices[cross].astype(np.int64), graph.data[cross]
-    else:
-        a, b = edges[:, 0], edges[:, 1]
-        la, lb = label[a], label[b]
-        cross = la != lb
-        a, b = a[cross], b[cross]
-        d = points[a] - points[b]
-        length = np.sqrt(np.einsum("ij,ij->i", d, d))
-        u, v, w = np.concatenate([a, b]), np.concatenate([b, a]), np.concatenate([length, length])
-    changed_total = 0
+        border = np.stack([rows[cross], graph.indices[cross].astype(np.int64)], axis=1)
+        border = border[border[:, 0] < border[:, 1]]
+    a, b = border[:, 0], border[:, 1]
+    la, lb = label[a], label[b]
+    live = (la != lb) & (np.minimum(la, lb) >= 0)
+    a, b, la, lb = a[live], b[live], la[live], lb[live]
+    pa, pb = at(a), at(b)
+    w = np.sqrt((pa[0] - pb[0]) ** 2 + (pa[1] - pb[1]) ** 2 + (pa[2] - pb[2]) ** 2)
+    da, db = dist[a], dist[b]
+    # one pass over the border's ends: each end's own estimate (a vertex on several border
+    # edges gets the same value each time) and the offer from the other end
+    own[a] = estimate_at(pa, la, da)
+    own[b] = estimate_at(pb, lb, db)
+    path_b, path_a = da + w, db + w
+    est_b, est_a = estimate_at(pb, la, path_b), estimate_at(pa, lb, path_a)
+    to_b = est_b < own[b] * keep_margin
+    to_a = est_a < own[a] * keep_margin
+    del pa, pb
+    v = np.concatenate([b[to_b], a[to_a]])
+    cand = np.concatenate([la[to_b], lb[to_a]])
+    path = np.concatenate([path_b[to_b], path_a[to_a]])
+    est = np.concatenate([est_b[to_b], est_a[to_a]])
+    moved = []
     for _ in range(max_rounds):
-        cand = label[u]
-        keep = (cand != label[v]) & (cand >= 0) & (label[v] >= 0)
-        u, v, w, cand = u[keep], v[keep], w[keep], cand[keep]
-        if u.size == 0:
+        if v.size == 0:
             break
-        path = dist[u] + w
-        est = estimate(v, cand, path)
-        better = est < own[v] * (1.0 - 1e-9)
-        if not better.any():
-            break
-        v, cand, path, est = v[better], cand[better], path[better], est[better]
         # the best offer per vertex (ties: the first, so the result does not depend on threads)
         order = np.lexsort((est, v))
         first = order[np.concatenate(([True], v[order][1:] != v[order][:-1]))]
@@ -117,7 +157,7 @@ def straighten_borders(graph: csr_matrix, points: np.ndarray, seed_points: np.nd
         label[v_new] = cand[first]
         own[v_new] = est[first]
         dist[v_new] = path[first]
-        changed_total += int(v_new.size)
+        moved.append(v_new)
         # next round: the edges leaving the changed vertices (their neighbours may now prefer them)
         start = indptr[v_new]
         count = indptr[v_new + 1] - start
@@ -125,4 +165,12 @@ def straighten_borders(graph: csr_matrix, points: np.ndarray, seed_points: np.nd
         u = np.repeat(v_new, count)
         v = graph.indices[e].astype(np.int64)
         w = graph.data[e]
-    return label, changed_total
+        cand = label[u]
+        keep = (cand != label[v]) & (cand >= 0) & (label[v] >= 0)
+        u, v, w, cand = u[keep], v[keep], w[keep], cand[keep]
+        path = dist[u] + w
+        est = estimate_at(at(v), cand, path)
+        better = est < own_estimate(v) * keep_margin
+        v, cand, path, est = v[better], cand[better], path[better], est[better]
+    moved = sorted_unique(np.concatenate(moved)) if moved else np.zeros(0, np.int64)
+    return label, moved

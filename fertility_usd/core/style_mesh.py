@@ -25,6 +25,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import Delaunay, cKDTree
 
 from fertility_usd.core import closest, geodesic, graph, refine
+from fertility_usd.core.arrays import first_of_each, sorted_unique
 from fertility_usd.core.skin import Skin
 
 
@@ -97,7 +98,7 @@ def _canonical_triangles(tri: np.ndarray) -> np.ndarray:
     s = np.sort(tri, axis=1)
     m = int(tri.max()) + 1
     key = (s[:, 0] * m + s[:, 1]) * m + s[:, 2]
-    _, first = np.unique(key, return_index=True)
+    _, first = first_of_each(key)
     out = tri[np.sort(first)]
     # rotate so the smallest id comes first (cyclic order, hence winding, kept)
     shift = np.argmin(out, axis=1)
@@ -108,9 +109,9 @@ def _canonical_triangles(tri: np.ndarray) -> np.ndarray:
 def _unique_pairs(pairs: np.ndarray, m: int) -> np.ndarray:
     if pairs.shape[0] == 0:
         return pairs.reshape(0, 2)
-    lo = pairs.min(axis=1)
-    hi = pairs.max(axis=1)
-    key = np.unique(lo * m + hi)
+    lo = np.minimum(pairs[:, 0], pairs[:, 1])
+    hi = np.maximum(pairs[:, 0], pairs[:, 1])
+    key = sorted_unique(lo * m + hi)
     return np.stack([key // m, key % m], axis=1)
 
 
@@ -121,7 +122,7 @@ def _search_tables(n_guides, triangles, loose_edges, lone):
     owner = prims.ravel()
     pid = np.repeat(np.arange(prims.shape[0]), 3)
     # an edge prim (a, b, b) lists b twice; keep one entry per (guide, prim)
-    key = np.unique(owner * max(prims.shape[0], 1) + pid)
+    key = sorted_unique(owner * max(prims.shape[0], 1) + pid)
     owner = key // max(prims.shape[0], 1)
     pid = key % max(prims.shape[0], 1)
     ptr = np.searchsorted(owner, np.arange(n_guides + 1))
@@ -264,9 +265,11 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     label, dist = geodesic.colour_vertices(csr, seeds)
     timings["colour"] = time.perf_counter() - t
     t = time.perf_counter()
-    changed = 0
+    border = geodesic.crossing_edges(edges, label)
+    moved = np.zeros(0, np.int64)
     if straighten and seeds.size:
-        label, changed = geodesic.straighten_borders(csr, ref.points, ref.points[seeds], label, dist, edges=edges)
+        label, moved = geodesic.straighten_borders(csr, ref.points, ref.points[seeds], label, dist,
+                                                   border=edges[border])
     timings["straighten"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -274,11 +277,22 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
             else np.full(label.shape, -1, np.int64))  # no usable root at all (the caller reports it)
     islands = _islands_without_guides(csr, label, ref)
     tc = cell[ref.triangles]
-    three = (tc[:, 0] != tc[:, 1]) & (tc[:, 1] != tc[:, 2]) & (tc[:, 0] != tc[:, 2]) & (tc >= 0).all(axis=1)
+    c0, c1, c2 = tc[:, 0], tc[:, 1], tc[:, 2]
+    mixed = np.flatnonzero((c0 != c1) & (c1 != c2))  # the few triangles on a border, then the full test
+    three = mixed[(c0[mixed] != c2[mixed]) & (tc[mixed] >= 0).all(axis=1)]
     style_tris = _canonical_triangles(tc[three])
-    ec = cell[edges]
-    border = (ec[:, 0] != ec[:, 1]) & (ec >= 0).all(axis=1)
-    style_edges = _unique_pairs(ec[border], max(g, 1))
+    # edges between cells after straightening: the borders before it (some closed since) and
+    # every edge at a vertex that moved; no other edge can have changed
+    border_pairs = edges[border]
+    if moved.size:
+        indptr = csr.indptr.astype(np.int64)
+        start = indptr[moved]
+        count = indptr[moved + 1] - start
+        nbr = csr.indices[np.repeat(start - np.cumsum(count) + count, count) + np.arange(int(count.sum()))]
+        border_pairs = np.concatenate([border_pairs, np.stack([np.repeat(moved, count), nbr.astype(np.int64)], 1)])
+    ca, cb = cell[border_pairs[:, 0]], cell[border_pairs[:, 1]]
+    keep = (ca != cb) & (np.minimum(ca, cb) >= 0)
+    style_edges = _unique_pairs(np.stack([ca[keep], cb[keep]], axis=1), max(g, 1))
     tri_edges = _unique_pairs(np.concatenate([style_tris[:, [0, 1]], style_tris[:, [1, 2]],
                                               style_tris[:, [2, 0]]]), max(g, 1))
     m = max(g, 1)
@@ -298,7 +312,7 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     # cells seen by each ORIGINAL skin triangle: its corners, plus roots inserted inside it
     # the refined array starts with the original triangles; only split parents changed corner 2
     tri_cells = tc[: skin.n_triangles].copy()
-    split = np.unique(root_tri[used & (ref.root_vertex >= ref.n_original_points)])
+    split = sorted_unique(root_tri[used & (ref.root_vertex >= ref.n_original_points)])
     tri_cells[split] = cell[skin.triangles[split]]
     extra_rows = np.flatnonzero(used & (ref.root_vertex >= ref.n_original_points))
     order = np.argsort(root_tri[extra_rows], kind="stable")
@@ -312,10 +326,9 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     stats = {
         "refined_points": int(n_ref),
         "inserted_roots": int(extra_rows.size),
-        "border_vertices_moved": int(changed),
+        "border_vertices_moved": int(moved.size),
         "guides_without_triangles": int((used & ~in_tri).sum()),
         "guides_alone_on_island": [int(x) for x in lone],
-        "degenerate_triangles": int((skin.triangle_areas() <= 0).sum()),
         "skipped_faces": int(skin.skipped_faces.size),
     }
     return StyleMesh(method="geodesic", roots=snapped, root_tri=root_tri, root_bary=root_bary, used=used,
