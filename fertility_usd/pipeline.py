@@ -291,13 +291,16 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
                    bald=bald, primvars=primvars, notes=notes, timings=timings)
 
 
-def grow_fur(binding: Binding, *, skin=None, guide_points=None) -> Fur:
+def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list | None = None) -> Fur:
     """Run the groom's GOP chain on the bound roots.
 
     ``skin`` (a ``core.skin.Skin`` with the same topology, e.g. a deformed pose) and
     ``guide_points`` (``(P, 3)`` world, same counts, e.g. simulated guides) default to the
     binding's own. Roots keep their triangles, barycentrics, guides and weights.
+    ``op_timings``: a list that receives ``(stage, seconds)`` for the set-up and each operator.
     """
+    clock = _time.perf_counter
+    t = clock()
     req = binding.request
     skin = binding.skin if skin is None else skin
     guide_points = binding.guide_src.points if guide_points is None else guide_points
@@ -309,17 +312,23 @@ def grow_fur(binding: Binding, *, skin=None, guide_points=None) -> Fur:
     H = r.count
     C = binding.points_per_curve
     fur = Fur(ids=r.ids, root_tri=r.tri, root_bary=r.bary, root_position=pos, root_normal=nrm,
-              points=np.empty((H, C, 3)), widths=np.full((H, 1), width), guide_indices=binding.guide_indices,
+              points=np.empty((H, C, 3), np.float32), widths=np.full((H, 1), width, np.float32),
+              guide_indices=binding.guide_indices,
               guide_weights=binding.guide_weights)
     # the style mesh's graph serves geodesic GOPs too (same topology at every pose: edge
     # lengths at rest, which is what hair membership should follow)
     ctx = GroomContext(skin=skin, seed=req.seed, primvars=binding.primvars, style=binding.style,
                        graph=binding.style.skin_graph, in_place=True)
     ctx.guides = guides
+    if op_timings is not None:
+        op_timings.append(("set-up", clock() - t))
     for name, params in req.gops:
+        t = clock()
         fur = registry.run(name, fur, ctx, params)
+        if op_timings is not None:
+            op_timings.append((name, clock() - t))
     if fur.widths.shape[1] != fur.points.shape[1]:
-        fur = replace(fur, widths=np.repeat(fur.widths[:, :1], fur.points.shape[1], axis=1))
+        fur = replace(fur, widths=np.repeat(fur.widths[:, :1].astype(np.float32), fur.points.shape[1], axis=1))
     return fur
 
 

@@ -88,7 +88,7 @@ def test_primvar_replaces_the_scalar_per_hair():
     fur = fur_on(GRID, 1000.0, length=1.0)
     ctx = GroomContext(GRID, primvars={"len": GRID.points[:, 0] + 0.5})
     out = run("Length", fur, ctx, {"scale": "primvar:len"})
-    np.testing.assert_allclose(lengths(out), fur.root_position[:, 0] + 0.5, rtol=1e-9)
+    np.testing.assert_allclose(lengths(out), fur.root_position[:, 0] + 0.5, rtol=1e-6)
     # per-corner primvar
     fv = np.full((GRID.n_triangles, 3), 2.0)
     out = run("Length", fur, GroomContext(GRID, primvars={"fv": fv}), {"scale": {"primvar": "fv"}})
@@ -115,7 +115,7 @@ def test_array_parameter_equals_scalar():
         a = run(name, fur, ctx, params)
         b = run(name, fur, ctx, {k: np.full(H, v) for k, v in params.items()})
         np.testing.assert_allclose(a.points, b.points, atol=1e-12, err_msg=name)
-        np.testing.assert_allclose(a.widths, b.widths, atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(a.widths, b.widths, atol=1e-7, err_msg=name)
 
 
 def test_in_place_matches_pure():
@@ -150,12 +150,13 @@ def test_random_values_follow_hair_ids_not_positions(name, params):
 def test_length_scales_about_the_root(scale, random, seed):
     fur = fur_on(GRID, 300.0, length=0.3)
     out = run("Length", fur, GroomContext(GRID, seed=seed), {"scale": scale, "random": random})
-    np.testing.assert_allclose(out.points[:, 0], fur.points[:, 0], atol=1e-12)
+    np.testing.assert_allclose(out.points[:, 0], fur.points[:, 0], atol=1e-6)
     f = lengths(out) / 0.3
-    assert (f >= scale * (1 - random) - 1e-9).all() and (f <= scale * (1 + random) + 1e-9).all()
+    tol = 1e-5 * (1 + scale)  # float32 points
+    assert (f >= scale * (1 - random) - tol).all() and (f <= scale * (1 + random) + tol).all()
     # shape kept: segment vectors are parallel to the original ones
     seg_a, seg_b = np.diff(fur.points, axis=1), np.diff(out.points, axis=1)
-    np.testing.assert_allclose(np.cross(seg_a, seg_b), 0.0, atol=1e-9)
+    np.testing.assert_allclose(np.cross(seg_a, seg_b), 0.0, atol=1e-6 * (1 + scale))
 
 
 @settings(max_examples=20, deadline=None)
@@ -164,9 +165,9 @@ def test_cut_trims_the_tip(amount):
     straight = fur_on(GRID, 200.0, length=0.5, C=32)
     out = run("Cut", straight, GroomContext(GRID), {"amount": amount})
     assert out.points.shape == straight.points.shape
-    np.testing.assert_allclose(lengths(out), (1 - amount) * 0.5, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(lengths(out), (1 - amount) * 0.5, rtol=1e-6, atol=1e-6)
     seg = np.linalg.norm(np.diff(out.points, axis=1), axis=2)      # evenly resampled
-    np.testing.assert_allclose(seg, (1 - amount) * 0.5 / 31, atol=1e-12)
+    np.testing.assert_allclose(seg, (1 - amount) * 0.5 / 31, atol=1e-6)
     # a curled hair: resampling a polyline cuts its corners a little (< 0.5% here)
     fur = run("Curl", straight, GroomContext(GRID), {"radius": 0.02})
     out = run("Cut", fur, GroomContext(GRID), {"amount": amount})
@@ -178,11 +179,11 @@ def test_width_root_to_tip():
     fur = fur_on(GRID, 300.0, C=11)
     out = run("Width", fur, GroomContext(GRID), {"root": 0.02, "tip": 0.004})
     np.testing.assert_allclose(out.widths[:, 0], 0.02)
-    np.testing.assert_allclose(out.widths[:, -1], 0.004)
+    np.testing.assert_allclose(out.widths[:, -1], 0.004, rtol=1e-6)
     np.testing.assert_allclose(out.widths[:, 5], 0.012)          # linear: half way
     assert (np.diff(out.widths, axis=1) < 0).all()
     sq = run("Width", fur, GroomContext(GRID), {"root": 1.0, "tip": 0.0, "profile": 2.0})
-    np.testing.assert_allclose(sq.widths[0], 1 - np.linspace(0, 1, 11) ** 2, atol=1e-12)
+    np.testing.assert_allclose(sq.widths[0], 1 - np.linspace(0, 1, 11) ** 2, atol=1e-6)
 
 
 # ---------------------------------------------------------------------- Clump
@@ -209,7 +210,7 @@ def test_clumped_tips_converge_by_the_amount(amount, profile, seed):
     c_tip = np.array([fur.points[centre[c], -1] for c in cid])
     before = np.linalg.norm(fur.points[:, -1] - c_tip, axis=1)
     after = np.linalg.norm(out.points[:, -1] - c_tip, axis=1)
-    np.testing.assert_allclose(after, (1 - amount) * before, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(after, (1 - amount) * before, rtol=1e-5, atol=1e-6)
 
 
 def test_clumps_follow_the_surface_not_space():
@@ -249,7 +250,7 @@ def test_curl_radius_and_turns_measured(radius, frequency):
     np.testing.assert_allclose(off[..., 2], 0.0, atol=1e-12)
     u = np.linspace(0, 1, C)
     r = np.linalg.norm(off, axis=2)
-    np.testing.assert_allclose(r[:, u >= 0.1], radius, rtol=1e-6)   # float32 angles
+    np.testing.assert_allclose(r[:, u >= 0.1], radius, rtol=1e-6, atol=1e-6)   # float32 angles
     assert (r[:, u < 0.1] < radius).all()
     ang = np.unwrap(np.arctan2(off[:, u >= 0.1, 1], off[:, u >= 0.1, 0]), axis=1)
     turns = np.abs(ang[:, -1] - ang[:, 0]) / (2 * np.pi)
@@ -260,7 +261,7 @@ def test_curl_phase_zero_winds_in_step():
     fur = fur_on(GRID, 300.0, length=1.0, C=32)
     out = run("Curl", fur, GroomContext(GRID), {"random_phase": 0.0})
     off = out.points - fur.points
-    np.testing.assert_allclose(off, np.broadcast_to(off[:1], off.shape), atol=1e-12)
+    np.testing.assert_allclose(off, np.broadcast_to(off[:1], off.shape), atol=1e-6)
 
 
 def test_curl_on_a_bent_path_keeps_radius():
@@ -270,7 +271,7 @@ def test_curl_on_a_bent_path_keeps_radius():
     out = run("Curl", fur, GroomContext(SPHERE), {"radius": 0.01, "frequency": 3.0})
     d = np.linalg.norm(out.points - fur.points, axis=2)
     s = dense_arc(fur.points)
-    np.testing.assert_allclose(d[s / s[:, -1:] >= 0.1], 0.01, rtol=1e-6)
+    np.testing.assert_allclose(d[s / s[:, -1:] >= 0.1], 0.01, rtol=1e-6, atol=1e-6)
 
 
 # ---------------------------------------------------------------------- Frizz
@@ -299,7 +300,7 @@ def test_frizz_per_hair_frequency_matches_scalar_path():
     ctx = GroomContext(GRID, seed=1)
     a = run("Frizz", fur, ctx, {"frequency": 2.5})
     b = run("Frizz", fur, ctx, {"frequency": np.full(fur.count, 2.5)})
-    np.testing.assert_allclose(a.points, b.points, atol=1e-12)
+    np.testing.assert_allclose(a.points, b.points, atol=1e-6)
 
 
 # ---------------------------------------------------------------------- Collide
@@ -323,14 +324,16 @@ def test_collide_leaves_no_point_inside_a_sphere():
     inside_before = _inside_convex(SPHERE, fur.points[:, 1:].reshape(-1, 3))
     assert inside_before.mean() > 0.3
     out = run("Collide", fur, GroomContext(SPHERE), {"offset": 1e-3})
-    assert not _inside_convex(SPHERE, out.points.reshape(-1, 3)).any()
+    # points are float32 (as the layer stores them): roots on the skin round to within ~1e-7
+    assert not _inside_convex(SPHERE, out.points.reshape(-1, 3), margin=1e-6).any()
     pushed = out.points[:, 1:].reshape(-1, 3)[inside_before]
     assert not _inside_convex(SPHERE, pushed, margin=-0.5e-3).any()   # at about `offset` out
     # every point before a hair's first inside point stays where it was
     ins = np.c_[np.zeros((fur.count, 1), bool), inside_before.reshape(fur.count, C - 1)]
     first_in = np.where(ins.any(axis=1), np.argmax(ins, axis=1), C)
     before = np.arange(C)[None, :] < first_in[:, None]
-    np.testing.assert_array_equal(out.points[before], fur.points[before])
+    # (fur.points here are float64 made by the test; the output is float32)
+    np.testing.assert_array_equal(out.points[before], fur.points[before].astype(np.float32))
 
 
 def test_collide_keeps_outside_hairs():

@@ -140,10 +140,10 @@ def resample(curves: CurveSet, n_points: int) -> np.ndarray:
 
 
 def dense_arc(points: np.ndarray) -> np.ndarray:
-    """``(H, C)`` cumulative arc length along each row of ``points (H, C, 3)`` (0 at the root)."""
+    """``(H, C)`` cumulative arc length along each row of ``points (H, C, 3)`` (0 at the root), in the points' float type."""
     seg = points[:, 1:] - points[:, :-1]
     seg *= seg
-    s = np.empty(points.shape[:2], np.float64)
+    s = np.empty(points.shape[:2], np.result_type(points.dtype, np.float32))  # float32 stays float32
     s[:, 0] = 0.0
     rest = s[:, 1:]
     np.add(seg[..., 0], seg[..., 1], out=rest)

@@ -84,16 +84,16 @@ def clump(fur, ctx, density=50.0, amount=0.5, profile=1.0):
         return replace(fur, points=out, extra=extra)
     centre_pts = fur.points[centre_hair].copy()          # (K, C, 3), read before any write
     out = output_points(fur, ctx)
-    t = np.linspace(0.0, 1.0, C)[None, :]
-    amount = np.asarray(amount, np.float64)
-    amount_h = np.where(clump_id >= 0, amount, 0.0) if amount.ndim else None
+    t = np.linspace(0.0, 1.0, C, dtype=np.float32)[None, :]
+    amount = np.asarray(amount, np.float32)
+    amount_h = np.where(clump_id >= 0, amount, np.float32(0.0)) if amount.ndim else None
 
     def work(a, b):
         p = fur.points[a:b]
         o = out[a:b]
         cid = clump_id[a:b]
         amt = amount_h[a:b, None] if amount_h is not None else amount
-        w = np.power(t, rows_of(profile, a, b)) * amt                      # (n or 1, C)
+        w = np.power(t, rows_of(profile, a, b, np.float32)) * amt          # (n or 1, C)
         if amount_h is None and (cid < 0).any():
             w = w * (cid >= 0)[:, None]
         delta = centre_pts[np.maximum(cid, 0)]                            # (n, C, 3)

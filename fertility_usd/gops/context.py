@@ -118,9 +118,9 @@ def straight_fur(skin, roots, length=1.0, n_points: int = 16, width: float = 0.0
     nrm = skin.smooth_normals_at(roots.tri, roots.bary)
     t = np.linspace(0.0, 1.0, int(n_points))
     L = np.asarray(length, np.float64).reshape(-1, 1, 1) if np.ndim(length) else float(length)
-    points = pos[:, None, :] + (nrm[:, None, :] * t[None, :, None]) * L
+    points = (pos[:, None, :] + (nrm[:, None, :] * t[None, :, None]) * L).astype(np.float32)
     return Fur(ids=roots.ids, root_tri=roots.tri, root_bary=roots.bary, root_position=pos,
-               root_normal=nrm, points=points, widths=np.full((H, int(n_points)), float(width)),
+               root_normal=nrm, points=points, widths=np.full((H, int(n_points)), float(width), np.float32),
                guide_indices=np.full((H, 3), -1, np.int64), guide_weights=np.zeros((H, 3)))
 
 
@@ -161,12 +161,16 @@ def chunks(n: int, size: int = CHUNK):
         yield a, min(n, a + size)
 
 
-def rows_of(value, a: int, b: int):
-    """Slice a per-hair parameter (scalar stays scalar) and shape it to broadcast over (n, C)."""
-    v = np.asarray(value, np.float64)
+def rows_of(value, a: int, b: int, dtype=np.float64):
+    """Slice a per-hair parameter (scalar stays scalar) and shape it to broadcast over (n, C).
+
+    Pass ``dtype=np.float32`` when it multiplies float32 fur: a float64 array, even a 0-d
+    one, would lift the whole expression to float64.
+    """
+    v = np.asarray(value, dtype)
     return v[a:b, None] if v.ndim == 1 else v
 
 
 def output_points(fur, ctx) -> np.ndarray:
     """Where an operator writes its points: the fur's own array when ``ctx.in_place``."""
-    return fur.points if getattr(ctx, "in_place", False) else np.empty_like(fur.points)
+    return fur.points if getattr(ctx, "in_place", False) else np.empty(fur.points.shape, np.float32)

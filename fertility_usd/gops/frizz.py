@@ -39,9 +39,10 @@ def frizz(fur, ctx, amount=0.1, fraction=1.0, frequency=3.0):
     t = np.linspace(0.0, 1.0, C)
     env = t * t
     K = _MULT.size
+    d_dtype = np.float32
     if freq.ndim == 0:  # one basis for every hair: the noise is a small matrix product
         x = (2.0 * np.pi * float(freq)) * _MULT[:, None] * t[None, :]          # (K, C)
-        basis = np.concatenate([np.sin(x), np.cos(x)]) * env[None, :]          # (2K, C)
+        basis = (np.concatenate([np.sin(x), np.cos(x)]) * env[None, :]).astype(np.float32)  # (2K, C)
 
     def work(a, b):
         o = out[a:b]
@@ -59,10 +60,10 @@ def frizz(fur, ctx, amount=0.1, fraction=1.0, frequency=3.0):
         phi = fields.astype(np.float64) * (2.0 * np.pi / 65536.0)
         pr = p[rows]
         s = dense_arc(pr)
-        scale = (amt[a:b][rows] * s[:, -1])[:, None, None]
+        scale = (amt[a:b][rows] * s[:, -1]).astype(d_dtype)[:, None, None]
         if freq.ndim == 0:
-            coef = np.concatenate([np.cos(phi), np.sin(phi)], axis=2) * np.concatenate([_AMP, _AMP])
-            d = (coef.reshape(-1, 2 * K) @ basis).reshape(coef.shape[0], 3, C)  # one GEMM
+            coef = (np.concatenate([np.cos(phi), np.sin(phi)], axis=2) * np.concatenate([_AMP, _AMP])).astype(np.float32)
+            d = (coef.reshape(-1, 2 * K) @ basis).reshape(coef.shape[0], 3, C)  # one GEMM (float32)
         else:
             f = freq[a:b][rows]
             x = (2.0 * np.pi) * f[:, None, None] * _MULT[None, :, None] * t[None, None, :]  # (n,K,C)

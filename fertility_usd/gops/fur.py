@@ -2,6 +2,11 @@
 
 All hairs of one groom have the same number of points ``C``, so the curves are one dense
 ``(H, C, 3)`` block: operators are whole-array expressions, and chunking is a slice of rows.
+
+Points and widths are float32, the precision the layer stores: half the memory and half the
+bytes every operator moves. Per-hair root data stays float64. Operators compute in float32 on
+offsets from the root where they can; absolute points carry float32's ~6e-8 relative
+quantisation, the same the written layer has.
 """
 
 from __future__ import annotations
@@ -18,8 +23,8 @@ class Fur:
     root_bary: np.ndarray      # (H, 3) float64
     root_position: np.ndarray  # (H, 3) float64, world space, on the skin
     root_normal: np.ndarray    # (H, 3) float64, unit, smooth (interpolated vertex normals)
-    points: np.ndarray         # (H, C, 3) float64, points[:, 0] == root_position
-    widths: np.ndarray         # (H, C) float64
+    points: np.ndarray         # (H, C, 3) float32 (as the layer stores them), points[:, 0] ~ root_position
+    widths: np.ndarray         # (H, C) float32
     guide_indices: np.ndarray  # (H, 3) int64
     guide_weights: np.ndarray  # (H, 3) float64, rows sum to 1
     extra: dict = field(default_factory=dict)  # per-hair arrays GOPs add (e.g. "clump" (H,))

@@ -25,6 +25,7 @@ def length(fur, ctx, scale=1.0, random=0.0):
     r = np.asarray(random, np.float64)
     if np.any(r > 0):
         f = f * (1.0 + r * (2.0 * ctx.random("Length", fur.ids) - 1.0))
+    f = f.astype(fur.points.dtype)  # a float64 factor would lift every chunk to float64
     out = output_points(fur, ctx)
     def work(a, b):  # p' = f p + (1 - f) root: two passes
         p = fur.points[a:b]

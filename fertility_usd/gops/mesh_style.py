@@ -56,32 +56,31 @@ def mesh_style(fur, ctx):
         raise FertilityError("MeshStyle needs the groom's guide shapes on the context (ctx.guides)")
     H = fur.count
     C = guides.offsets.shape[1]
-    out = output_points(fur, ctx) if fur.points.shape[1:] == (C, 3) else np.empty((H, C, 3))
+    out = output_points(fur, ctx) if fur.points.shape[1:] == (C, 3) else np.empty((H, C, 3), np.float32)
     gi = fur.guide_indices
     gw = fur.guide_weights
     face_normals = ctx.skin.face_normals()
-    # guide offsets as three contiguous (G, C) planes: gathers and arithmetic per coordinate
-    planes = np.ascontiguousarray(np.moveaxis(guides.offsets, -1, 0))
+    # float32 like the layer: offsets are hair-sized, so float32's 6e-8 relative error is far
+    # below anything visible, and every pass moves half the bytes
+    offsets_g = np.ascontiguousarray(guides.offsets, np.float32)          # (G, C, 3)
 
     def block(a, b):
         n_h = fur.root_normal[a:b]
-        acc = np.zeros((3, b - a, C))
+        acc = np.zeros((b - a, C, 3), np.float32)
         for k in range(3):
             w = gw[a:b, k]
             if not (w > 0).any():
                 continue
-            g = gi[a:b, k]
-            # weight folded into the rotation: 9 products per hair instead of 3 per point
-            M = minimal_rotations(guides.normals[g], n_h) * w[:, None, None]
-            d = np.take(planes, g, axis=1)
-            for i in range(3):
-                acc[i] += M[:, i, 0, None] * d[0] + M[:, i, 1, None] * d[1] + M[:, i, 2, None] * d[2]
-        offsets = np.moveaxis(acc, 0, -1)
-        _lift_first_segment(offsets, (face_normals[fur.root_tri[a:b]], n_h))
-        out[a:b] = offsets + fur.root_position[a:b, None, :]
+            # weight folded into the rotation; one batched (C, 3) @ (3, 3) product per hair
+            M = minimal_rotations(guides.normals[gi[a:b, k]], n_h) * w[:, None, None]
+            d = np.take(offsets_g, gi[a:b, k], axis=0)                    # (n, C, 3)
+            acc += np.matmul(d, M.transpose(0, 2, 1).astype(np.float32))
+        _lift_first_segment(acc, (face_normals[fur.root_tri[a:b]], n_h))
+        acc += fur.root_position[a:b, None, :].astype(np.float32)
+        out[a:b] = acc
 
     for_chunks(H, block, size=16384)
     widths = fur.widths
     if widths.shape[1] != C:  # the chain starts from roots only: keep each hair's root width
-        widths = np.repeat(widths[:, :1], C, axis=1)
+        widths = np.repeat(widths[:, :1].astype(np.float32), C, axis=1)
     return replace(fur, points=out, widths=widths)

@@ -22,17 +22,18 @@ from fertility_usd.gops.registry import Param, register
 ], doc=__doc__)
 def width(fur, ctx, root=0.01, tip=0.001, profile=1.0):
     H, C = fur.count, fur.points_per_curve
-    out = fur.widths if getattr(ctx, "in_place", False) and fur.widths.shape == (H, C) else np.empty((H, C))
-    fallback = np.linspace(0.0, 1.0, C)
+    in_place = getattr(ctx, "in_place", False) and fur.widths.shape == (H, C) and fur.widths.dtype == np.float32
+    out = fur.widths if in_place else np.empty((H, C), np.float32)
+    fallback = np.linspace(0.0, 1.0, C, dtype=np.float32)
     def work(a, b):
         s = dense_arc(fur.points[a:b])
         L = s[:, -1:]
         t = np.divide(s, L, out=np.broadcast_to(fallback, s.shape).copy(), where=L > 0)
-        p = rows_of(profile, a, b)
+        p = rows_of(profile, a, b, np.float32)
         if np.ndim(p) or p != 1.0:
             np.power(t, p, out=t)
-        r0 = rows_of(root, a, b)
-        t *= rows_of(tip, a, b) - r0
+        r0 = rows_of(root, a, b, np.float32)
+        t *= rows_of(tip, a, b, np.float32) - r0
         t += r0
         out[a:b] = t
 
