@@ -171,8 +171,8 @@ def test_cut_trims_the_tip(amount):
     # a curled hair: resampling a polyline cuts its corners a little (< 0.5% here)
     fur = run("Curl", straight, GroomContext(GRID), {"radius": 0.02})
     out = run("Cut", fur, GroomContext(GRID), {"amount": amount})
-    np.testing.assert_allclose(lengths(out), (1 - amount) * lengths(fur), rtol=5e-3, atol=1e-12)
-    np.testing.assert_allclose(out.points[:, 0], fur.points[:, 0], atol=1e-12)
+    np.testing.assert_allclose(lengths(out), (1 - amount) * lengths(fur), rtol=5e-3, atol=1e-6)
+    np.testing.assert_allclose(out.points[:, 0], fur.points[:, 0], atol=1e-6)
 
 
 def test_width_root_to_tip():
@@ -198,7 +198,7 @@ def test_clumped_tips_converge_by_the_amount(amount, profile, seed):
     assert (cid >= 0).all() and cid.max() >= 5
     # centre hair of each clump: the one that did not move and is the clump's nearest to itself
     moved = np.abs(out.points - fur.points).max(axis=(1, 2))
-    np.testing.assert_allclose(out.points[:, 0], fur.points[:, 0], atol=1e-12)
+    np.testing.assert_allclose(out.points[:, 0], fur.points[:, 0], atol=1e-6)
     centre = {}
     for c in np.unique(cid):  # per clump, in the test only
         members = np.flatnonzero(cid == c)

@@ -11,32 +11,48 @@ from __future__ import annotations
 import numpy as np
 
 
-def minimal_rotations(a: np.ndarray, b: np.ndarray, *, eps: float = 1e-9) -> np.ndarray:
+def minimal_rotations(a: np.ndarray, b: np.ndarray, *, scale: np.ndarray | None = None,
+                      out: np.ndarray | None = None, eps: float = 1e-9) -> np.ndarray:
     """``(N, 3, 3)`` rotation matrices taking unit vectors ``a[i]`` onto ``b[i]``.
 
     ``R = c I + [s]x + s s^T / (1 + c)`` with ``s = a x b``, ``c = a . b`` (Rodrigues without
     trigonometry). Opposite vectors (``c ~ -1``) have no unique minimal rotation: they get the
     identity, and callers never meet them between neighbouring guides and hairs.
+
+    Parameters
+    ----------
+    a, b : (N, 3) float, unit vectors
+    scale : (N,) float, optional
+        Multiplies each matrix (a blending weight folded in for free).
+    out : (N, 3, 3) float array or strided view, optional
+        Written in place (any float type) and returned.
     """
     a = np.asarray(a, np.float64)
     b = np.asarray(b, np.float64)
     ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
     bx, by, bz = b[:, 0], b[:, 1], b[:, 2]
-    s = np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=1)  # np.cross is slow
+    sx = ay * bz - az * by  # np.cross is slow
+    sy = az * bx - ax * bz
+    sz = ax * by - ay * bx
     c = ax * bx + ay * by + az * bz
-    k = np.zeros_like(c)
     ok = c > -1.0 + eps
-    k[ok] = 1.0 / (1.0 + c[ok])
-    R = np.empty((a.shape[0], 3, 3))
-    sx, sy, sz = s[:, 0], s[:, 1], s[:, 2]
-    R[:, 0, 0] = c + k * sx * sx
-    R[:, 0, 1] = -sz + k * sx * sy
-    R[:, 0, 2] = sy + k * sx * sz
-    R[:, 1, 0] = sz + k * sy * sx
-    R[:, 1, 1] = c + k * sy * sy
-    R[:, 1, 2] = -sx + k * sy * sz
-    R[:, 2, 0] = -sy + k * sz * sx
-    R[:, 2, 1] = sx + k * sz * sy
-    R[:, 2, 2] = c + k * sz * sz
-    R[~ok] = np.eye(3)
+    k = np.divide(1.0, 1.0 + c, out=np.zeros_like(c), where=ok)
+    c = np.where(ok, c, 1.0)  # opposite: the identity
+    # w R = (w c) I + [w s]x + k (w s) s^T: the weight scales c and one factor of s
+    if scale is None:
+        wx, wy, wz, wc = sx, sy, sz, c
+    else:
+        w = np.asarray(scale, np.float64)
+        wx, wy, wz, wc = sx * w, sy * w, sz * w, c * w
+    kx, ky, kz = k * wx, k * wy, k * wz
+    R = np.empty((a.shape[0], 3, 3)) if out is None else out
+    R[:, 0, 0] = kx * sx + wc
+    R[:, 0, 1] = kx * sy - wz
+    R[:, 0, 2] = kx * sz + wy
+    R[:, 1, 0] = ky * sx + wz
+    R[:, 1, 1] = ky * sy + wc
+    R[:, 1, 2] = ky * sz - wx
+    R[:, 2, 0] = kz * sx - wy
+    R[:, 2, 1] = kz * sy + wx
+    R[:, 2, 2] = kz * sz + wc
     return R

@@ -35,16 +35,19 @@ def _lift_first_segment(offsets: np.ndarray, normals) -> None:
     kept) until its first segment rises at least ``MIN_ELEVATION`` above each given normal's
     tangent plane. A guide lying almost flat on the skin would otherwise send neighbouring
     hairs, turned into slightly different frames, a little way into it.
+
+    ``offsets`` is coordinate-major ``(n, 3, C)`` (offsets from the root), changed in place;
+    ``normals`` a sequence of ``(n, 3)`` unit normals.
     """
     for n in normals:
         for _ in range(2):
-            d = offsets[:, 1] - offsets[:, 0]
-            length = np.linalg.norm(d, axis=1)
+            d = offsets[:, :, 1] - offsets[:, :, 0]
+            length = np.sqrt(np.einsum("ij,ij->i", d, d))
             short = MIN_ELEVATION * length - np.einsum("ij,ij->i", d, n)
             rows = np.flatnonzero(short > 0)
             if rows.size == 0:
                 break
-            offsets[rows, 1:] += (1.05 * short[rows])[:, None, None] * n[rows, None, :]
+            offsets[rows, :, 1:] += ((1.05 * short[rows])[:, None] * n[rows])[:, :, None].astype(offsets.dtype)
 
 
 @register("MeshStyle", params=[], doc="Shape every hair by blending its three guides (weights from the style "
@@ -61,23 +64,23 @@ def mesh_style(fur, ctx):
     gw = fur.guide_weights
     face_normals = ctx.skin.face_normals()
     # float32 like the layer: offsets are hair-sized, so float32's 6e-8 relative error is far
-    # below anything visible, and every pass moves half the bytes
-    offsets_g = np.ascontiguousarray(guides.offsets, np.float32)          # (G, C, 3)
+    # below anything visible, and every pass moves half the bytes. Coordinate-major guide
+    # offsets (G, 3, C): gathering a hair's three guides gives a (9, C) block in place.
+    offsets_g = np.ascontiguousarray(np.swapaxes(guides.offsets, 1, 2), np.float32)
 
     def block(a, b):
+        n = b - a
         n_h = fur.root_normal[a:b]
-        acc = np.zeros((b - a, C, 3), np.float32)
+        g = gi[a:b]
+        # [hair, out coordinate, guide, in coordinate]: each guide's weighted rotation
+        M = np.empty((n, 3, 3, 3), np.float32)
         for k in range(3):
-            w = gw[a:b, k]
-            if not (w > 0).any():
-                continue
-            # weight folded into the rotation; one batched (C, 3) @ (3, 3) product per hair
-            M = minimal_rotations(guides.normals[gi[a:b, k]], n_h) * w[:, None, None]
-            d = np.take(offsets_g, gi[a:b, k], axis=0)                    # (n, C, 3)
-            acc += np.matmul(d, M.transpose(0, 2, 1).astype(np.float32))
+            minimal_rotations(guides.normals[g[:, k]], n_h, scale=gw[a:b, k], out=M[:, :, k, :])
+        # all three guides in one batched (3, 9) @ (9, C) product per hair (an unused slot
+        # has weight 0, so whichever guide it names adds nothing)
+        acc = np.matmul(M.reshape(n, 3, 9), np.take(offsets_g, g, axis=0).reshape(n, 9, C))
         _lift_first_segment(acc, (face_normals[fur.root_tri[a:b]], n_h))
-        acc += fur.root_position[a:b, None, :].astype(np.float32)
-        out[a:b] = acc
+        np.add(acc.transpose(0, 2, 1), fur.root_position[a:b, None, :].astype(np.float32), out=out[a:b])
 
     for_chunks(H, block, size=16384)
     widths = fur.widths
