@@ -98,9 +98,10 @@ def curl(fur, ctx, radius=0.05, frequency=2.0, random_phase=1.0):
         # float32 inside, relative to the root: offsets are ~radius, so float32's 6e-8 relative
         # error is far below anything visible, and every pass moves half the bytes
         p = fur.points[a:b]
-        rel = p - p[:, :1]
         P = np.empty((3, C, b - a), np.float32)                    # component-major
-        P[...] = rel.transpose(2, 1, 0)
+        for k in range(3):  # relative to the root, one coordinate at a time (no (n, 1, 3) broadcast)
+            pk = p[:, :, k]
+            np.subtract(pk.T, pk[:, 0], out=P[k])
         T, N = transport_frames(P, fur.root_normal[a:b].astype(np.float32))
         seg = P[:, 1:] - P[:, :-1]
         seg *= seg
@@ -109,7 +110,8 @@ def curl(fur, ctx, radius=0.05, frequency=2.0, random_phase=1.0):
         np.add(seg[0], seg[1], out=u[1:])
         u[1:] += seg[2]
         np.sqrt(u[1:], out=u[1:])
-        np.cumsum(u[1:], axis=0, out=u[1:])
+        for i in range(2, C):  # a running sum over C rows: ~10x faster than np.cumsum(axis=0) here
+            u[i] += u[i - 1]
         L = u[-1].copy()
         u *= np.divide(1.0, L, out=np.zeros_like(L), where=L > 0)
         th = u * two_pi_f[a:b]

@@ -22,6 +22,7 @@ from fertility_usd.gops.registry import Param, register
 
 _MULT = np.array([1.0, 1.93, 3.71])
 _AMP = np.array([1.0, 0.5, 0.25]) / 1.75
+_AMP2 = np.concatenate([_AMP, _AMP]).astype(np.float32)
 
 
 @register("Frizz", params=[
@@ -57,12 +58,15 @@ def frizz(fur, ctx, amount=0.1, fraction=1.0, frequency=3.0):
         h = np.stack([hash_u64(key, ids, 2), hash_u64(key, ids, 3), hash_u64(key, ids, 4)], axis=1)
         shifts = (np.arange(K, dtype=np.uint64) * np.uint64(16))
         fields = (h[:, :, None] >> shifts[None, None, :]) & np.uint64(0xFFFF)   # (n, 3, K)
-        phi = fields.astype(np.float64) * (2.0 * np.pi / 65536.0)
+        phi = fields.astype(np.float32) * np.float32(2.0 * np.pi / 65536.0)
         pr = p[rows]
         s = dense_arc(pr)
         scale = (amt[a:b][rows] * s[:, -1]).astype(d_dtype)[:, None, None]
         if freq.ndim == 0:
-            coef = (np.concatenate([np.cos(phi), np.sin(phi)], axis=2) * np.concatenate([_AMP, _AMP])).astype(np.float32)
+            coef = np.empty(phi.shape[:2] + (2 * K,), np.float32)
+            np.cos(phi, out=coef[..., :K])
+            np.sin(phi, out=coef[..., K:])
+            coef *= _AMP2
             d = (coef.reshape(-1, 2 * K) @ basis).reshape(coef.shape[0], 3, C)  # one GEMM (float32)
         else:
             f = freq[a:b][rows]

@@ -27,12 +27,15 @@ def length(fur, ctx, scale=1.0, random=0.0):
         f = f * (1.0 + r * (2.0 * ctx.random("Length", fur.ids) - 1.0))
     f = f.astype(fur.points.dtype)  # a float64 factor would lift every chunk to float64
     out = output_points(fur, ctx)
-    def work(a, b):  # p' = f p + (1 - f) root: two passes
+    def work(a, b):  # p' = f p + (1 - f) root
         p = fur.points[a:b]
-        fa = f[a:b, None, None]
-        shift = p[:, :1] * (1.0 - fa)
-        o = np.multiply(p, fa, out=out[a:b])
-        o += shift
+        fa = f[a:b, None]
+        shift = p[:, 0] * (1.0 - fa)                       # (n, 3), read before p is overwritten
+        o = np.multiply(p, fa[:, :, None], out=out[a:b])
+        # one coordinate at a time: broadcasting (n, 1, 3) over (n, C, 3) runs numpy's inner
+        # loop over 3 elements, several times slower than these strided (n, C) adds
+        for k in range(3):
+            o[:, :, k] += shift[:, k, None]
 
     for_chunks(H, work, getattr(ctx, "threads", None))
     return replace(fur, points=out)
