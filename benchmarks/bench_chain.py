@@ -8,13 +8,17 @@ the library (``pipeline.bind_groom`` then ``pipeline.grow_fur``), as the command
 
 Time "beyond the style mesh" is what the chain needs once a style mesh exists: scattering the
 roots, their interpolation weights, and every operator. The style mesh is built first (timed on
-its own) and shared, as grooms on one skin share it.
+its own) and shared, as grooms on one skin share it; what the weights cache on it is dropped, so
+they run cold, as in a single groom.
 
 Memory: the process's peak resident size is reset (``/proc/self/clear_refs``) after the style
 mesh is built; the chain's peak is the new high-water mark minus the resident size at that
 moment. It is compared with twice the output (the arrays the layer stores: float32 points and
 widths and the per-curve primvars) plus the inputs (skin points and indices, guide points).
-Each repeat runs in a fresh process, so heap kept from one run does not flatter the next.
+Each repeat runs in a fresh process, so heap kept from one run does not flatter the next. The
+resident size counts heap the allocator keeps after frees (the command line keeps it on purpose,
+see ``cli.tune_memory``), so one more run measures the bytes really in use with ``tracemalloc``
+(numpy reports its buffers to it): the chain's peak above what was held before it.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ import os
 import subprocess
 import sys
 import time
+import tracemalloc
 
 import numpy as np
 
@@ -88,6 +93,8 @@ def one_run(args):
     from fertility_usd.pipeline import GroomRequest, bind_groom, grow_fur
 
     tune_memory()  # as the command line does
+    if args.memory:
+        tracemalloc.start()  # numpy reports its buffers to tracemalloc: bytes really in use
     stage, area, input_bytes = build_stage(args.n, args.guides, args.points)
     req = GroomRequest(name="Fur", skin="/Sphere/Skin", guides=["/Sphere/Guides"], density=args.hairs / area,
                        seed=1, points_per_curve=args.points, curve_type="linear", gops=CHAIN)
@@ -95,22 +102,32 @@ def one_run(args):
     t = time.perf_counter()
     first = bind_groom(stage, req, shared=shared)
     t_style = first.timings["style_mesh"]
+    # the weights cache per-point prims on the style mesh; a single groom computes them cold
+    first.style.__dict__.pop("_vertex_prim", None)
+    first.style.__dict__.pop("_prim_table", None)
     del first
     base_kib = _status_kib("VmRSS")
     peak_ok = _reset_peak()
+    if args.memory:
+        tracemalloc.reset_peak()
+        traced_before = tracemalloc.get_traced_memory()[0]
     t0 = time.perf_counter()
     binding = bind_groom(stage, req, shared=shared)  # style mesh shared: roots + weights only
     ops = []
     fur = grow_fur(binding, op_timings=ops)
     total = time.perf_counter() - t0
     peak_kib = _status_kib("VmHWM")
+    traced = {}
+    if args.memory:
+        traced = {"traced_before_mib": traced_before / 2**20,
+                  "traced_peak_mib": tracemalloc.get_traced_memory()[1] / 2**20}
     H, C = fur.points.shape[:2]
     output_bytes = H * C * 3 * 4 + H * C * 4 + H * (4 + 12 + 12 + 4 + 4 + 8)
     return {"hairs": int(H), "points": int(C), "style_mesh": t_style, "roots": binding.timings["roots"],
             "weights": binding.timings["weights"], "ops": ops, "total": total,
             "base_mib": base_kib / 1024, "peak_mib": peak_kib / 1024, "peak_measured": peak_ok,
             "output_mib": output_bytes / 2**20, "input_mib": input_bytes / 2**20,
-            "fur_dtype": str(fur.points.dtype), "finite": bool(np.isfinite(fur.points).all())}
+            "fur_dtype": str(fur.points.dtype), "finite": bool(np.isfinite(fur.points).all()), **traced}
 
 
 def main():
@@ -121,6 +138,7 @@ def main():
     ap.add_argument("--points", type=int, default=16)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--memory", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
         print(json.dumps(one_run(args)))
@@ -131,6 +149,9 @@ def main():
                "--hairs", str(args.hairs), "--points", str(args.points)]
         out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
         runs.append(json.loads(out.strip().splitlines()[-1]))
+    cmd = [sys.executable, __file__, "--one", "--memory", "--n", str(args.n), "--guides", str(args.guides),
+           "--hairs", str(args.hairs), "--points", str(args.points)]
+    mem = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.strip().splitlines()[-1])
     r0 = runs[0]
     print(f"{r0['hairs']} hairs x {r0['points']} points, {args.guides} guides, skin n={args.n} "
           f"(~{12 * args.n * args.n} triangles); fur points {r0['fur_dtype']}; {os.cpu_count()} cores")
@@ -148,6 +169,12 @@ def main():
         print(f"run {i + 1}: resident before the chain {r['base_mib']:.0f} MiB, peak {r['peak_mib']:.0f} MiB "
               f"(+{grew:.0f} MiB); output {r['output_mib']:.0f} MiB, inputs {r['input_mib']:.0f} MiB, "
               f"2 x output + inputs = {allowed:.0f} MiB" + ("" if r["peak_measured"] else " (peak not resettable)"))
+    allowed = 2 * mem["output_mib"] + mem["input_mib"]
+    grew = mem["traced_peak_mib"] - mem["traced_before_mib"]
+    print(f"bytes in use (tracemalloc, a separate run): {mem['traced_before_mib']:.0f} MiB before the chain "
+          f"(skin, guides, style mesh, stage), peak {mem['traced_peak_mib']:.0f} MiB, so the chain's peak is "
+          f"+{grew:.0f} MiB = {grew / mem['output_mib']:.2f} x the output ({mem['output_mib']:.0f} MiB); "
+          f"2 x output + inputs = {allowed:.0f} MiB")
 
 
 if __name__ == "__main__":

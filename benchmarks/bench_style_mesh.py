@@ -58,7 +58,9 @@ def main():
 
     def bare():
         csr = graph.edge_graph(P, graph.unique_edges(T, len(P)), assume_unique=True)
-        return dijkstra(csr, directed=False, indices=seeds, min_only=True, return_predecessors=True)
+        # directed=True: the CSR stores both directions, and scipy then skips the transpose
+        # scan of an undirected search (the fastest call we know; the style mesh makes the same)
+        return dijkstra(csr, directed=True, indices=seeds, min_only=True, return_predecessors=True)
 
     t_bare, _ = best_of(bare, args.repeat)
     rows = [("bare minimum (CSR graph + 1 Dijkstra)", t_bare, None)]

@@ -29,7 +29,8 @@ def colour_vertices(graph: csr_matrix, seed_vertices: np.ndarray):
 
     Parameters
     ----------
-    graph : (V, V) csr_matrix of edge lengths
+    graph : (V, V) csr_matrix of edge lengths, symmetric (both directions stored, as
+        :func:`core.graph.edge_graph` builds it)
     seed_vertices : (S,) int, distinct vertex ids
 
     Returns
@@ -41,7 +42,9 @@ def colour_vertices(graph: csr_matrix, seed_vertices: np.ndarray):
     n = graph.shape[0]
     if seeds.size == 0:
         return np.full(n, -1, np.int64), np.full(n, np.inf)
-    dist, _, sources = dijkstra(graph, directed=False, indices=seeds, min_only=True,
+    # directed=True on a graph that stores both directions: the same paths, and scipy skips
+    # scanning the transpose it would otherwise build for an undirected search (~30% faster)
+    dist, _, sources = dijkstra(graph, directed=True, indices=seeds, min_only=True,
                                 return_predecessors=True)
     lookup = np.full(n, -1, np.int64)
     lookup[seeds] = np.arange(seeds.size)
