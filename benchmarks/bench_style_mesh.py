@@ -44,7 +44,7 @@ def main():
     ap.add_argument("--n", type=int, default=289)
     ap.add_argument("--guides", type=int, default=5000)
     ap.add_argument("--queries", type=int, default=1_000_000)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
 
     P, T = cube_sphere(args.n)
@@ -62,15 +62,27 @@ def main():
         # scan of an undirected search (the fastest call we know; the style mesh makes the same)
         return dijkstra(csr, directed=True, indices=seeds, min_only=True, return_predecessors=True)
 
-    t_bare, _ = best_of(bare, args.repeat)
-    rows = [("bare minimum (CSR graph + 1 Dijkstra)", t_bare, None)]
+    # bare and each variant alternate within every repeat, so a slow spell of the machine hits
+    # them alike; each row is the best of its repeats
+    variants = [("style mesh, plain edges", dict(straighten=False)),
+                ("style mesh, straightened borders (default)", dict()),
+                ("style mesh, opposite-vertex edges", dict(straighten=False, opposite_edges=True))]
+    best = {"bare": np.inf}
     styles = {}
-    for label, kw in [("style mesh, plain edges", dict(straighten=False)),
-                      ("style mesh, straightened borders (default)", dict()),
-                      ("style mesh, opposite-vertex edges", dict(straighten=False, opposite_edges=True))]:
-        t, style = best_of(lambda: build_style_mesh(skin, roots, **kw), args.repeat)
-        styles[label] = style
-        rows.append((label, t, style.timings))
+    for _ in range(args.repeat):
+        t = time.perf_counter()
+        bare()
+        best["bare"] = min(best["bare"], time.perf_counter() - t)
+        for label, kw in variants:
+            t = time.perf_counter()
+            style = build_style_mesh(skin, roots, **kw)
+            dt = time.perf_counter() - t
+            if dt < best.get(label, np.inf):
+                best[label] = dt
+                styles[label] = style
+    t_bare = best["bare"]
+    rows = [("bare minimum (CSR graph + 1 Dijkstra)", t_bare, None)]
+    rows += [(label, best[label], styles[label].timings) for label, _ in variants]
     print()
     print(f"{'build':46s} {'seconds':>8s} {'x bare':>7s}   stages")
     for label, t, stages in rows:
