@@ -1,8 +1,9 @@
 """The skin's edge graph: a symmetric CSR matrix of edge lengths, and its islands.
 
-Built by sorting packed ``int64`` keys (``row * V + col``) instead of ``np.unique(axis=0)`` or a
+Built by sorting packed ``int64`` keys (``row << b | col``) instead of ``np.unique(axis=0)`` or a
 COO->CSR conversion: the packed sort is ~50x faster on millions of edges, and it removes
-duplicate edges instead of *summing* their lengths the way a COO->CSR conversion would.
+duplicate edges instead of *summing* their lengths the way a COO->CSR conversion would. Keys
+are packed and unpacked with shifts and masks: integer division costs several times more.
 """
 
 from __future__ import annotations
@@ -12,15 +13,44 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
 
+def _bits(n: int) -> int:
+    """Bits that hold every id below ``n``."""
+    return max(1, int(n - 1).bit_length())
+
+
+def _edge_lengths(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """``(E,)`` Euclidean length of every edge ``(lo[i], hi[i])``.
+
+    From coordinate columns: 1-D gathers and sums beat ``(E, 3)`` row gathers and einsum.
+    """
+    length = np.zeros(lo.shape[0])
+    for column in np.asarray(points, np.float64).T:
+        d = column[lo] - column[hi]
+        d *= d
+        length += d
+    return np.sqrt(length, out=length)
+
+
 def unique_edges(triangles: np.ndarray, n_points: int) -> np.ndarray:
     """``(E, 2)`` int64 undirected edges ``(lo, hi)`` of ``(T, 3)`` triangles, sorted, no repeats."""
     tri = np.asarray(triangles, dtype=np.int64)
-    a = tri.ravel()
-    b = tri[:, [1, 2, 0]].ravel()
-    key = np.minimum(a, b) * n_points + np.maximum(a, b)
-    key = np.sort(key)
+    nxt = np.empty_like(tri)  # each corner's successor: the other end of its edge
+    nxt[:, :2] = tri[:, 1:]
+    nxt[:, 2] = tri[:, 0]
+    a, b = tri.ravel(), nxt.ravel()
+    lo = np.minimum(a, b)
+    hi = np.maximum(a, b, out=b)
+    sh = _bits(n_points)
+    if 2 * sh <= 63:  # (lo << sh) | hi: shifts and masks unpack it, no integer division
+        key = np.left_shift(lo, sh, out=lo)
+        key |= hi
+    else:
+        key = lo * n_points + hi
+    key.sort()
     if key.size:
         key = key[np.concatenate(([True], key[1:] != key[:-1]))]
+    if 2 * sh <= 63:
+        return np.stack([key >> sh, key & ((1 << sh) - 1)], axis=1)
     lo = key // n_points
     return np.stack([lo, key - lo * n_points], axis=1)
 
@@ -68,38 +98,86 @@ def edge_graph(points: np.ndarray, edges: np.ndarray, *, assume_unique: bool = F
     :func:`unique_edges` output, sorted ``(lo, hi)`` pairs without repeats). Zero-length edges (duplicate points)
     get a tiny positive length, because csgraph reads an explicit 0 as "no edge" in places.
     Lengths are computed once per undirected edge; the two directions are ordered by one sort of
-    packed keys ``(row * V + col) << b | edge`` (no argsort, no gather of 3D points per
+    packed keys ``row << (b + c) | col << b | edge`` (no argsort, no gather of 3D points per
     direction), which keeps the build near the cost of two integer sorts.
     """
     n = points.shape[0]
     und = np.asarray(edges, np.int64) if assume_unique else _dedupe_pairs(edges, n)
     lo, hi = und[:, 0], und[:, 1]
-    diff = np.take(points, lo, axis=0)
-    diff -= np.take(points, hi, axis=0)
-    length = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-    del diff
+    length = _edge_lengths(points, lo, hi)
     tiny = max(float(length.max(initial=0.0)) * 1e-12, 1e-300)
     np.maximum(length, tiny, out=length)
     m = und.shape[0]
-    bits = max(1, int(m).bit_length())
-    if (int(n) * int(n)).bit_length() + bits > 63:  # too big to pack: fall back to argsort
+    eb = max(1, int(m).bit_length())
+    cb = _bits(n)
+    if 2 * cb + eb > 63:  # too big to pack: fall back to argsort
         rows = np.concatenate([lo, hi])
         cols = np.concatenate([hi, lo])
         order = np.lexsort((cols, rows))
         rows, cols = rows[order], cols[order]
         data = np.concatenate([length, length])[order]
     else:
+        # (row, col, edge id) packed by shifts, one sort orders both directions of every edge
         eid = np.arange(m, dtype=np.int64)
-        key = np.concatenate([((lo * n + hi) << bits) | eid, ((hi * n + lo) << bits) | eid])
+        key = np.empty(2 * m, np.int64)
+        np.bitwise_or((lo << (cb + eb)) | (hi << eb), eid, out=key[:m])
+        np.bitwise_or((hi << (cb + eb)) | (lo << eb), eid, out=key[m:])
         key.sort()
-        edge = key & ((1 << bits) - 1)
-        pair = key >> bits
-        rows = pair // n
-        cols = pair - rows * n
-        data = length[edge]
-    indptr = np.searchsorted(rows, np.arange(n + 1, dtype=np.int64))
+        data = length[key & ((1 << eb) - 1)]
+        cols = (key >> eb) & ((1 << cb) - 1)
+        rows = key >> (cb + eb)
+    indptr = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
     index_dtype = np.int32 if 2 * m < 2**31 and n < 2**31 else np.int64
     return csr_matrix((data, cols.astype(index_dtype), indptr.astype(index_dtype)), shape=(n, n))
+
+
+def add_vertex_edges(edges: np.ndarray, graph: csr_matrix, points: np.ndarray, new_edges: np.ndarray):
+    """The edge list and graph of a mesh after new vertices were added, without rebuilding.
+
+    Parameters
+    ----------
+    edges : (E, 2) int64, :func:`unique_edges` of the mesh before (sorted ``(lo, hi)``)
+    graph : (V, V) csr_matrix, :func:`edge_graph` of those edges
+    points : (V + R, 3) float, the points after: the old ones first, then the new
+    new_edges : (K, 2) int, edges that touch at least one new vertex (id >= V); repeats allowed
+
+    Returns
+    -------
+    edges : (E + K', 2) int64, sorted like :func:`unique_edges` of the new mesh
+    graph : (V + R, V + R) csr_matrix, equal to :func:`edge_graph` of those edges
+
+    A new edge's high end is a new vertex, greater than every old id, so it sorts after the old
+    edges of its low end, and in the CSR it goes at the end of its rows: both are insertions,
+    not sorts, which is what makes this cheaper than building the refined graph anew.
+    """
+    n_old = graph.shape[0]
+    n = points.shape[0]
+    ne = np.asarray(new_edges, np.int64).reshape(-1, 2)
+    ne = _dedupe_pairs(ne, n) if ne.size else ne
+    if ne.size and int(ne[:, 1].min()) < n_old:
+        raise ValueError("add_vertex_edges: every new edge must touch a new vertex")
+    pos = np.searchsorted(edges[:, 0], ne[:, 0], side="right")
+    edges = np.insert(edges, pos, ne, axis=0)
+    lo, hi = ne[:, 0], ne[:, 1]
+    length = _edge_lengths(points, lo, hi)
+    # the floor edge_graph gives zero-length edges (the longest edge is an old one: a new edge
+    # lies inside an old triangle)
+    tiny = max(float(max(graph.data.max(initial=0.0), length.max(initial=0.0))) * 1e-12, 1e-300)
+    np.maximum(length, tiny, out=length)
+    rows = np.concatenate([lo, hi])
+    cols = np.concatenate([hi, lo])
+    order = np.argsort(rows * n + cols, kind="stable")
+    rows, cols, w = rows[order], cols[order], np.concatenate([length, length])[order]
+    nnz = graph.indptr[-1]
+    indptr_old = np.concatenate([graph.indptr.astype(np.int64), np.full(n - n_old, nnz, np.int64)])
+    # an old row's new neighbours are new vertices (larger ids): appended at its end keeps it sorted
+    at = indptr_old[rows + 1]
+    index_dtype = np.int32 if nnz + rows.size < 2**31 and n < 2**31 else np.int64
+    indices = np.insert(graph.indices.astype(index_dtype, copy=False), at, cols.astype(index_dtype))
+    data = np.insert(graph.data, at, w)
+    indptr = indptr_old + np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])
+    return edges, csr_matrix((data, indices, indptr.astype(index_dtype)), shape=(n, n))
 
 
 def components(graph: csr_matrix) -> tuple[int, np.ndarray]:

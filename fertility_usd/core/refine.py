@@ -29,6 +29,9 @@ class RefinedSkin:
     tri_origin: np.ndarray    # (T',) triangle of the original skin each refined triangle lies in
     root_vertex: np.ndarray   # (G,) vertex owned by each guide (-1 for guides not inserted)
     n_original_points: int
+    #: (K, 2) the edges the insertion added, ``(corner, new vertex)``: every original edge stays
+    #: (a split is always 1 -> 3), so the refined edge set is the original one plus these
+    new_edges: np.ndarray = None
 
 
 def _bary_in_child(q, corners):
@@ -99,6 +102,7 @@ def insert_roots(points: np.ndarray, triangles: np.ndarray, root_tri: np.ndarray
     cur_tri = root_tri[live].astype(np.int64)
     next_tri = n_tri
     next_point = 0
+    added = []
     pending = np.arange(live.size)
     while pending.size:
         # one root per triangle this round: the first pending one (stable order by guide index)
@@ -119,6 +123,7 @@ def insert_roots(points: np.ndarray, triangles: np.ndarray, root_tri: np.ndarray
         root_vertex[live[chosen]] = vid
         next_point += k
         a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
+        added.append(np.stack([np.concatenate([a, b, c]), np.tile(vid, 3)], axis=1))
         child1 = next_tri + np.arange(k)
         child2 = next_tri + k + np.arange(k)
         next_tri += 2 * k
@@ -150,5 +155,6 @@ def insert_roots(points: np.ndarray, triangles: np.ndarray, root_tri: np.ndarray
             cur_tri[rest] = kid_ids[np.arange(rest.size), best]
             bary[rest] = new_bary
         pending = rest
+    new_edges = np.concatenate(added) if added else np.zeros((0, 2), np.int64)
     return RefinedSkin(points=all_points[:n0 + next_point], triangles=triangles_all[:next_tri], tri_origin=tri_origin[:next_tri],
-                       root_vertex=root_vertex, n_original_points=n0)
+                       root_vertex=root_vertex, n_original_points=n0, new_edges=new_edges)

@@ -17,6 +17,7 @@ proximity. It exists for comparison only.
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -214,6 +215,12 @@ def _guide_spacing(roots, used, skin, k=3):
     return spacing
 
 
+def _skin_edge_graph(skin: Skin):
+    """``(edges (E, 2), csr (V, V))`` of the skin as given (see :mod:`core.graph`)."""
+    edges = graph.unique_edges(skin.triangles, skin.n_points)
+    return edges, graph.edge_graph(skin.points, edges, assume_unique=True)
+
+
 def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_tolerance: float = 2.0,
                      duplicate_tolerance: float = 1e-7, straighten: bool = True,
                      opposite_edges: bool = False, legacy_edge_factor: float = 2.0) -> StyleMesh:
@@ -240,24 +247,32 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     t0 = time.perf_counter()
     roots = np.asarray(roots, np.float64).reshape(-1, 3)
     g = roots.shape[0]
-    snapped, root_tri, root_bary, dropped = _prepare_roots(skin, roots, far_tolerance, duplicate_tolerance)
-    used = root_tri >= 0
-    timings["snap"] = time.perf_counter() - t0
-    if method == "legacy":
-        return _build_legacy(skin, snapped, root_tri, root_bary, used, dropped, timings, legacy_edge_factor)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        # the skin's own edge graph does not depend on the roots: build it on the second core
+        # while this one snaps them, then add the inserted roots' edges (no original edge is
+        # ever removed by an insertion)
+        skin_graph = None
+        if method == "geodesic" and not opposite_edges:
+            skin_graph = pool.submit(_skin_edge_graph, skin)
+        snapped, root_tri, root_bary, dropped = _prepare_roots(skin, roots, far_tolerance, duplicate_tolerance)
+        used = root_tri >= 0
+        timings["snap"] = time.perf_counter() - t0
+        if method == "legacy":
+            return _build_legacy(skin, snapped, root_tri, root_bary, used, dropped, timings, legacy_edge_factor)
 
-    t = time.perf_counter()
-    ref = refine.insert_roots(skin.points, skin.triangles, root_tri, root_bary)
-    timings["insert_roots"] = time.perf_counter() - t
+        t = time.perf_counter()
+        ref = refine.insert_roots(skin.points, skin.triangles, root_tri, root_bary)
+        timings["insert_roots"] = time.perf_counter() - t
 
-    t = time.perf_counter()
-    n_ref = ref.points.shape[0]
-    edges = graph.unique_edges(ref.triangles, n_ref)
-    search_edges = edges
-    if opposite_edges:
-        search_edges = np.concatenate([edges, graph.opposite_vertex_edges(ref.triangles, n_ref)])
-    csr = graph.edge_graph(ref.points, search_edges, assume_unique=not opposite_edges)
-    timings["graph"] = time.perf_counter() - t
+        t = time.perf_counter()
+        n_ref = ref.points.shape[0]
+        if skin_graph is not None:
+            edges, csr = graph.add_vertex_edges(*skin_graph.result(), ref.points, ref.new_edges)
+        else:
+            edges = graph.unique_edges(ref.triangles, n_ref)
+            search_edges = np.concatenate([edges, graph.opposite_vertex_edges(ref.triangles, n_ref)])
+            csr = graph.edge_graph(ref.points, search_edges)
+        timings["graph"] = time.perf_counter() - t  # with the thread: the wait for it, plus the insertions
 
     t = time.perf_counter()
     seeds = ref.root_vertex[used]
