@@ -1,0 +1,48 @@
+"""The skin's edge graph: hand-checked edges and lengths, and the insertion shortcut against a rebuild."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fertility_usd.core import graph, refine
+
+
+def test_two_triangles_by_hand():
+    pts = np.array([[0, 0, 0], [3, 0, 0], [0, 4, 0], [3, 4, 0]], float)
+    tri = np.array([[0, 1, 2], [1, 3, 2]])
+    e = graph.unique_edges(tri, 4)
+    np.testing.assert_array_equal(e, [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3]])
+    g = graph.edge_graph(pts, e, assume_unique=True)
+    assert (g != g.T).nnz == 0
+    assert g[1, 2] == 5.0 and g[0, 1] == 3.0 and g[2, 3] == 3.0 and g[0, 3] == 0.0
+    np.testing.assert_array_equal(g.indptr, [0, 2, 5, 8, 10])
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 9), roots=st.integers(1, 40),
+       clustered=st.booleans(), on_edges=st.booleans())
+def test_adding_inserted_roots_equals_a_rebuild(seed, n, roots, clustered, on_edges):
+    rng = np.random.default_rng(seed)
+    u, v = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n), indexing="ij")
+    pts = np.stack([u, v, np.sin(3 * u) * v], -1).reshape(-1, 3)
+    i = np.arange(n - 1)
+    a = (i[:, None] * n + i[None, :]).ravel()
+    tri = np.concatenate([np.stack([a, a + n, a + 1], 1), np.stack([a + 1, a + n, a + n + 1], 1)])
+    # several roots in one triangle (more insertion rounds), and roots on edges
+    root_tri = np.full(roots, rng.integers(0, len(tri))) if clustered else rng.integers(0, len(tri), roots)
+    bary = rng.dirichlet(np.ones(3), roots)
+    if on_edges:
+        bary[::2, 2] = 0.0
+        bary[::2] /= bary[::2].sum(axis=1, keepdims=True)
+    ref = refine.insert_roots(pts, tri, root_tri, bary)
+    e0 = graph.unique_edges(tri, len(pts))
+    g0 = graph.edge_graph(pts, e0, assume_unique=True)
+    e1, g1 = graph.add_vertex_edges(e0, g0, ref.points, ref.new_edges)
+    e2 = graph.unique_edges(ref.triangles, len(ref.points))
+    g2 = graph.edge_graph(ref.points, e2, assume_unique=True)
+    np.testing.assert_array_equal(e1, e2)
+    np.testing.assert_array_equal(g1.indptr, g2.indptr)
+    np.testing.assert_array_equal(g1.indices, g2.indices)
+    np.testing.assert_array_equal(g1.data, g2.data)
