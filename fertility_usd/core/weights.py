@@ -171,20 +171,24 @@ def _weights_chunk(style: StyleMesh, skin: Skin, tri: np.ndarray, points: np.nda
 
 
 def _merge_repeated(gi: np.ndarray, gw: np.ndarray):
-    """An edge ``(a, b, b)`` or point ``(a, a, a)`` gives its weight to the first slot of a guide."""
+    """An edge ``(a, b, b)`` or point ``(a, a, a)`` gives its weight to the first slot of a guide.
+
+    Then the heaviest guide goes first (readers that use one guide take the best one), by a
+    3-element sorting network on columns: ``np.where`` over whole columns, no boolean-mask
+    fancy indexing (which costs ~5x more here).
+    """
+    i = [gi[:, k].copy() for k in range(3)]
+    w = [gw[:, k].copy() for k in range(3)]
     for k in (1, 2):
         for j in range(k):
-            same = gi[:, k] == gi[:, j]
-            gw[same, j] += gw[same, k]
-            gw[same, k] = 0.0
-    # heaviest guide first (readers that use one guide take the best one): a 3-element
-    # sorting network, cheaper than argsort on (Q, 3)
-    for i, j in ((0, 1), (1, 2), (0, 1)):
-        swap = gw[:, j] > gw[:, i]
-        if swap.any():
-            gw[swap, i], gw[swap, j] = gw[swap, j], gw[swap, i].copy()
-            gi[swap, i], gi[swap, j] = gi[swap, j], gi[swap, i].copy()
-    return gi, gw
+            same = i[k] == i[j]
+            w[j] = np.where(same, w[j] + w[k], w[j])
+            w[k] = np.where(same, 0.0, w[k])
+    for a, b in ((0, 1), (1, 2), (0, 1)):
+        swap = w[b] > w[a]
+        w[a], w[b] = np.where(swap, w[b], w[a]), np.where(swap, w[a], w[b])
+        i[a], i[b] = np.where(swap, i[b], i[a]), np.where(swap, i[a], i[b])
+    return np.stack(i, axis=1), np.stack(w, axis=1)
 
 
 def _prim_table(style: StyleMesh, roots: np.ndarray) -> TrianglePrims:

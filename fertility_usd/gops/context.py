@@ -138,14 +138,28 @@ def default_threads() -> int:
     return max(1, min(8, os.cpu_count() or 1))
 
 
+#: chunk sizes from which a chunk loop is worth spreading over threads by default
+PARALLEL_CHUNK = 1 << 14
+
+
 def for_chunks(n: int, fn, threads: int | None = None, size: int = CHUNK) -> None:
     """Call ``fn(start, stop)`` over row ranges covering ``n`` rows, on a few threads.
 
-    numpy releases the GIL inside its loops, so disjoint chunks run in parallel; ``fn`` must
+    numpy releases the GIL inside its loops, so disjoint chunks can run in parallel; ``fn`` must
     only write rows ``start:stop`` of shared outputs. Results do not depend on the thread count.
+
+    ``threads=None`` picks: the core count for chunks of at least ``PARALLEL_CHUNK`` rows, one
+    thread below. Measured on 2 cores (``benchmarks/bench_chain.py``): loops of many small
+    numpy operations (Curl, Frizz, Width on 4096-hair chunks) run up to 2x *slower* on two
+    threads, which hand the GIL back and forth between every operation; only blocks of a few
+    large operations (MeshStyle's batched products) gain. ``FERTILITY_THREADS`` or an explicit
+    ``threads`` overrides.
     """
     ranges = list(chunks(n, size))
-    threads = default_threads() if threads is None else int(threads)
+    if threads is None:
+        env = os.environ.get("FERTILITY_THREADS", "")
+        threads = default_threads() if (env or size >= PARALLEL_CHUNK) else 1
+    threads = int(threads)
     if threads <= 1 or len(ranges) < 2:
         for a, b in ranges:
             fn(a, b)
