@@ -21,14 +21,16 @@ def minimal_rotations(a: np.ndarray, b: np.ndarray, *, scale: np.ndarray | None 
 
     Parameters
     ----------
-    a, b : (N, 3) float, unit vectors
+    a, b : (N, 3) float, unit vectors (both float32: computed in float32; else float64)
     scale : (N,) float, optional
         Multiplies each matrix (a blending weight folded in for free).
     out : (N, 3, 3) float array or strided view, optional
         Written in place (any float type) and returned.
     """
-    a = np.asarray(a, np.float64)
-    b = np.asarray(b, np.float64)
+    # float32 in, float32 arithmetic (MeshStyle's hot path); anything else in float64
+    dtype = np.float32 if np.asarray(a).dtype == np.float32 and np.asarray(b).dtype == np.float32 else np.float64
+    a = np.asarray(a, dtype)
+    b = np.asarray(b, dtype)
     ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
     bx, by, bz = b[:, 0], b[:, 1], b[:, 2]
     sx = ay * bz - az * by  # np.cross is slow
@@ -37,15 +39,15 @@ def minimal_rotations(a: np.ndarray, b: np.ndarray, *, scale: np.ndarray | None 
     c = ax * bx + ay * by + az * bz
     ok = c > -1.0 + eps
     k = np.divide(1.0, 1.0 + c, out=np.zeros_like(c), where=ok)
-    c = np.where(ok, c, 1.0)  # opposite: the identity
+    c = np.where(ok, c, dtype(1.0))  # opposite: the identity
     # w R = (w c) I + [w s]x + k (w s) s^T: the weight scales c and one factor of s
     if scale is None:
         wx, wy, wz, wc = sx, sy, sz, c
     else:
-        w = np.asarray(scale, np.float64)
+        w = np.asarray(scale, dtype)
         wx, wy, wz, wc = sx * w, sy * w, sz * w, c * w
     kx, ky, kz = k * wx, k * wy, k * wz
-    R = np.empty((a.shape[0], 3, 3)) if out is None else out
+    R = np.empty((a.shape[0], 3, 3), dtype) if out is None else out
     R[:, 0, 0] = kx * sx + wc
     R[:, 0, 1] = kx * sy - wz
     R[:, 0, 2] = kx * sz + wy

@@ -67,15 +67,18 @@ def mesh_style(fur, ctx):
     # below anything visible, and every pass moves half the bytes. Coordinate-major guide
     # offsets (G, 3, C): gathering a hair's three guides gives a (9, C) block in place.
     offsets_g = np.ascontiguousarray(np.swapaxes(guides.offsets, 1, 2), np.float32)
+    normals_g = guides.normals.astype(np.float32)
 
     def block(a, b):
         n = b - a
         n_h = fur.root_normal[a:b]
+        n_h32 = n_h.astype(np.float32)
         g = gi[a:b]
+        w = gw[a:b].astype(np.float32)
         # [hair, out coordinate, guide, in coordinate]: each guide's weighted rotation
         M = np.empty((n, 3, 3, 3), np.float32)
         for k in range(3):
-            minimal_rotations(guides.normals[g[:, k]], n_h, scale=gw[a:b, k], out=M[:, :, k, :])
+            minimal_rotations(normals_g[g[:, k]], n_h32, scale=w[:, k], out=M[:, :, k, :])
         # all three guides in one batched (3, 9) @ (9, C) product per hair (an unused slot
         # has weight 0, so whichever guide it names adds nothing)
         acc = np.matmul(M.reshape(n, 3, 9), np.take(offsets_g, g, axis=0).reshape(n, 9, C))
