@@ -99,15 +99,29 @@ def edge_graph(points: np.ndarray, edges: np.ndarray, *, assume_unique: bool = F
     get a tiny positive length, because csgraph reads an explicit 0 as "no edge" in places.
     Lengths are computed once per undirected edge; the two directions are ordered by one sort of
     packed keys ``row << (b + c) | col << b | edge`` (no argsort, no gather of 3D points per
-    direction), which keeps the build near the cost of two integer sorts.
+    direction), which keeps the build near the cost of two integer sorts. The two halves,
+    :func:`csr_layout` (integers only) and :func:`edge_lengths`, can run on different threads.
     """
     n = points.shape[0]
     und = np.asarray(edges, np.int64) if assume_unique else _dedupe_pairs(edges, n)
-    lo, hi = und[:, 0], und[:, 1]
-    length = _edge_lengths(points, lo, hi)
+    return graph_from_layout(csr_layout(und, n), edge_lengths(points, und))
+
+
+def edge_lengths(points: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """``(E,)`` length of every ``(E, 2)`` edge, zero floored to a tiny positive value (see :func:`edge_graph`)."""
+    length = _edge_lengths(points, edges[:, 0], edges[:, 1])
     tiny = max(float(length.max(initial=0.0)) * 1e-12, 1e-300)
-    np.maximum(length, tiny, out=length)
-    m = und.shape[0]
+    return np.maximum(length, tiny, out=length)
+
+
+def csr_layout(edges: np.ndarray, n: int):
+    """Where every edge goes in the symmetric CSR matrix, from the ``(E, 2)`` unique edges alone.
+
+    Returns ``(indptr (n+1,), cols (2E,), entry_edge (2E,))``: entry ``i`` of the matrix is
+    edge ``entry_edge[i]``, in column ``cols[i]``.
+    """
+    lo, hi = edges[:, 0], edges[:, 1]
+    m = edges.shape[0]
     eb = max(1, int(m).bit_length())
     cb = _bits(n)
     if 2 * cb + eb > 63:  # too big to pack: fall back to argsort
@@ -115,7 +129,7 @@ def edge_graph(points: np.ndarray, edges: np.ndarray, *, assume_unique: bool = F
         cols = np.concatenate([hi, lo])
         order = np.lexsort((cols, rows))
         rows, cols = rows[order], cols[order]
-        data = np.concatenate([length, length])[order]
+        entry_edge = np.concatenate([np.arange(m), np.arange(m)])[order]
     else:
         # (row, col, edge id) packed by shifts, one sort orders both directions of every edge
         eid = np.arange(m, dtype=np.int64)
@@ -123,13 +137,20 @@ def edge_graph(points: np.ndarray, edges: np.ndarray, *, assume_unique: bool = F
         np.bitwise_or((lo << (cb + eb)) | (hi << eb), eid, out=key[:m])
         np.bitwise_or((hi << (cb + eb)) | (lo << eb), eid, out=key[m:])
         key.sort()
-        data = length[key & ((1 << eb) - 1)]
+        entry_edge = key & ((1 << eb) - 1)
         cols = (key >> eb) & ((1 << cb) - 1)
         rows = key >> (cb + eb)
     indptr = np.zeros(n + 1, np.int64)
     np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
     index_dtype = np.int32 if 2 * m < 2**31 and n < 2**31 else np.int64
-    return csr_matrix((data, cols.astype(index_dtype), indptr.astype(index_dtype)), shape=(n, n))
+    return indptr.astype(index_dtype), cols.astype(index_dtype), entry_edge
+
+
+def graph_from_layout(layout, length: np.ndarray) -> csr_matrix:
+    """The CSR matrix of :func:`csr_layout` with the edges' ``(E,)`` lengths filled in."""
+    indptr, cols, entry_edge = layout
+    n = indptr.shape[0] - 1
+    return csr_matrix((length[entry_edge], cols, indptr), shape=(n, n))
 
 
 def add_vertex_edges(edges: np.ndarray, graph: csr_matrix, points: np.ndarray, new_edges: np.ndarray):

@@ -17,7 +17,7 @@ proximity. It exists for comparison only.
 from __future__ import annotations
 
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -215,10 +215,16 @@ def _guide_spacing(roots, used, skin, k=3):
     return spacing
 
 
-def _skin_edge_graph(skin: Skin):
-    """``(edges (E, 2), csr (V, V))`` of the skin as given (see :mod:`core.graph`)."""
-    edges = graph.unique_edges(skin.triangles, skin.n_points)
-    return edges, graph.edge_graph(skin.points, edges, assume_unique=True)
+def _skin_graph_layout(skin: Skin, edges_out: Future):
+    """The skin's unique edges (handed over through ``edges_out`` as soon as they exist), then
+    the CSR layout of its edge graph (:func:`core.graph.csr_layout`)."""
+    try:
+        edges = graph.unique_edges(skin.triangles, skin.n_points)
+    except BaseException as exc:  # the waiting thread must hear of it, not wait forever
+        edges_out.set_exception(exc)
+        raise
+    edges_out.set_result(edges)
+    return graph.csr_layout(edges, skin.n_points)
 
 
 def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_tolerance: float = 2.0,
@@ -251,9 +257,10 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
         # the skin's own edge graph does not depend on the roots: build it on the second core
         # while this one snaps them, then add the inserted roots' edges (no original edge is
         # ever removed by an insertion)
-        skin_graph = None
+        layout = skin_edges = None
         if method == "geodesic" and not opposite_edges:
-            skin_graph = pool.submit(_skin_edge_graph, skin)
+            skin_edges = Future()
+            layout = pool.submit(_skin_graph_layout, skin, skin_edges)
         snapped, root_tri, root_bary, dropped = _prepare_roots(skin, roots, far_tolerance, duplicate_tolerance)
         used = root_tri >= 0
         timings["snap"] = time.perf_counter() - t0
@@ -266,8 +273,11 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
 
         t = time.perf_counter()
         n_ref = ref.points.shape[0]
-        if skin_graph is not None:
-            edges, csr = graph.add_vertex_edges(*skin_graph.result(), ref.points, ref.new_edges)
+        if layout is not None:
+            # the edge lengths here while the other thread sorts the CSR layout
+            edges0 = skin_edges.result()
+            csr0 = graph.graph_from_layout(layout.result(), graph.edge_lengths(skin.points, edges0))
+            edges, csr = graph.add_vertex_edges(edges0, csr0, ref.points, ref.new_edges)
         else:
             edges = graph.unique_edges(ref.triangles, n_ref)
             search_edges = np.concatenate([edges, graph.opposite_vertex_edges(ref.triangles, n_ref)])
