@@ -153,7 +153,8 @@ def graph_from_layout(layout, length: np.ndarray) -> csr_matrix:
     return csr_matrix((length[entry_edge], cols, indptr), shape=(n, n))
 
 
-def add_vertex_edges(edges: np.ndarray, graph: csr_matrix, points: np.ndarray, new_edges: np.ndarray):
+def add_vertex_edges(edges: np.ndarray, graph: csr_matrix, points: np.ndarray, new_edges: np.ndarray, *,
+                     merged: bool = True):
     """The edge list and graph of a mesh after new vertices were added, without rebuilding.
 
     Parameters
@@ -163,10 +164,15 @@ def add_vertex_edges(edges: np.ndarray, graph: csr_matrix, points: np.ndarray, n
     points : (V + R, 3) float, the points after: the old ones first, then the new
     new_edges : (K, 2) int, edges that touch at least one new vertex (id >= V); repeats allowed
 
+    merged : bool
+        False: return only the new edges (deduplicated, sorted) instead of the merged list, for
+        callers that can work on the two lists apart (it saves copying every old edge).
+
     Returns
     -------
-    edges : (E + K', 2) int64, sorted like :func:`unique_edges` of the new mesh
-    graph : (V + R, V + R) csr_matrix, equal to :func:`edge_graph` of those edges
+    edges : (E + K', 2) int64, sorted like :func:`unique_edges` of the new mesh (``merged``), or
+        the ``(K', 2)`` new edges alone
+    graph : (V + R, V + R) csr_matrix, equal to :func:`edge_graph` of all the edges
 
     A new edge's high end is a new vertex, greater than every old id, so it sorts after the old
     edges of its low end, and in the CSR it goes at the end of its rows: both are insertions,
@@ -178,8 +184,11 @@ def add_vertex_edges(edges: np.ndarray, graph: csr_matrix, points: np.ndarray, n
     ne = _dedupe_pairs(ne, n) if ne.size else ne
     if ne.size and int(ne[:, 1].min()) < n_old:
         raise ValueError("add_vertex_edges: every new edge must touch a new vertex")
-    pos = np.searchsorted(edges[:, 0], ne[:, 0], side="right")
-    edges = np.insert(edges, pos, ne, axis=0)
+    if merged:
+        pos = np.searchsorted(edges[:, 0], ne[:, 0], side="right")
+        edges = np.insert(edges, pos, ne, axis=0)
+    else:
+        edges = ne
     lo, hi = ne[:, 0], ne[:, 1]
     length = _edge_lengths(points, lo, hi)
     # the floor edge_graph gives zero-length edges (the longest edge is an old one: a new edge

@@ -276,12 +276,15 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
         if layout is not None:
             # the edge lengths here while the other thread sorts the CSR layout
             edges0 = skin_edges.result()
-            csr0 = graph.graph_from_layout(layout.result(), graph.edge_lengths(skin.points, edges0))
-            edges, csr = graph.add_vertex_edges(edges0, csr0, ref.points, ref.new_edges)
+            lengths0 = graph.edge_lengths(skin.points, edges0)
+            csr0 = graph.graph_from_layout(layout.result(), lengths0)
+            new_edges, csr = graph.add_vertex_edges(edges0, csr0, ref.points, ref.new_edges, merged=False)
+            edge_lists = (edges0, new_edges)  # the refined skin's edges, in two lists (no merge copy)
         else:
             edges = graph.unique_edges(ref.triangles, n_ref)
             search_edges = np.concatenate([edges, graph.opposite_vertex_edges(ref.triangles, n_ref)])
             csr = graph.edge_graph(ref.points, search_edges)
+            edge_lists = (edges,)
         timings["graph"] = time.perf_counter() - t  # with the thread: the wait for it, plus the insertions
 
     t = time.perf_counter()
@@ -290,11 +293,11 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     label, dist = geodesic.colour_vertices(csr, seeds)
     timings["colour"] = time.perf_counter() - t
     t = time.perf_counter()
-    border = geodesic.crossing_edges(edges, label)
+    border_edges = np.concatenate([e[geodesic.crossing_edges(e, label)] for e in edge_lists])
     moved = np.zeros(0, np.int64)
     if straighten and seeds.size:
         label, moved = geodesic.straighten_borders(csr, ref.points, ref.points[seeds], label, dist,
-                                                   border=edges[border])
+                                                   border=border_edges)
     timings["straighten"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -308,7 +311,7 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     style_tris = _canonical_triangles(tc[three])
     # edges between cells after straightening: the borders before it (some closed since) and
     # every edge at a vertex that moved; no other edge can have changed
-    border_pairs = edges[border]
+    border_pairs = border_edges
     if moved.size:
         indptr = csr.indptr.astype(np.int64)
         start = indptr[moved]
