@@ -192,6 +192,7 @@ class Binding:
     primvars: dict              # skin primvars at triangle corners, name -> (T, 3)
     notes: list
     timings: dict
+    root_points: np.ndarray = None  # (H, 3) the roots on the rest skin (the weights evaluate them)
 
 
 def _guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
@@ -277,17 +278,19 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     timings["roots"] = clock() - t
 
     t = clock()
-    gi, gw = interpolation_weights(style, skin, roots_s.tri, roots_s.bary, islands=req.islands)
+    root_points = np.empty((roots_s.count, 3))
+    gi, gw = interpolation_weights(style, skin, roots_s.tri, roots_s.bary, islands=req.islands,
+                                   points_out=root_points)
     keep = gi[:, 0] >= 0
     bald = int((~keep).sum())
     if bald:
         roots_s = sampling.Roots(roots_s.ids[keep], roots_s.tri[keep], roots_s.bary[keep])
-        gi, gw = gi[keep], gw[keep]
+        gi, gw, root_points = gi[keep], gw[keep], root_points[keep]
     timings["weights"] = clock() - t
 
     C = int(req.points_per_curve) or int(np.max(guide_curves.counts[style.used]))
     return Binding(request=req, src=src, guide_src=gsrc, skin=skin, style=style, roots=roots_s, guide_indices=gi,
-                   guide_weights=gw, guide_counts=guide_curves.counts, points_per_curve=max(C, 2), dropped=dropped,
+                   guide_weights=gw, root_points=root_points, guide_counts=guide_curves.counts, points_per_curve=max(C, 2), dropped=dropped,
                    bald=bald, primvars=primvars, notes=notes, timings=timings)
 
 
@@ -306,7 +309,8 @@ def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list
     guide_points = binding.guide_src.points if guide_points is None else guide_points
     guides = _guide_shapes(binding, skin, guide_points)
     r = binding.roots
-    pos = skin.evaluate(r.tri, r.bary)
+    same_pose = skin is binding.skin and binding.root_points is not None
+    pos = binding.root_points if same_pose else skin.evaluate(r.tri, r.bary)
     nrm = skin.smooth_normals_at(r.tri, r.bary)
     width = DEFAULT_WIDTH_OF_SPACING * float(np.nanmedian(binding.style.spacing))
     H = r.count

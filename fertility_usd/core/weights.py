@@ -201,7 +201,7 @@ def _prim_table(style: StyleMesh, roots: np.ndarray) -> TrianglePrims:
 
 
 def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: str = "bald",
-                          chunk: int = 65536, threads: int | None = None):
+                          chunk: int = 65536, threads: int | None = None, points_out: np.ndarray | None = None):
     """Three guides and weights for points on the skin.
 
     Parameters
@@ -214,6 +214,9 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
         (they take the nearest used guide in a straight line, weight 1).
     chunk : int, queries per block (temporaries ~1 KB per query; measured best at 64k on 2 cores)
     threads : int, worker threads (numpy releases the GIL; default: CPU count, at most 4)
+    points_out : (Q, 3) float64 array, optional
+        Receives the query points on the skin, which the search evaluates anyway (a caller
+        that needs the roots' positions gets them for free).
 
     Returns
     -------
@@ -229,6 +232,8 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
     gw = np.zeros((q_count, 3))
     ids = np.flatnonzero(style.used)
     if q_count == 0 or ids.size == 0:
+        if points_out is not None and q_count:
+            points_out[...] = skin.evaluate(tri, bary)
         return gi, gw
     roots = np.where(np.isfinite(style.roots), style.roots, 0.0)
     prim_table = _prim_table(style, roots)
@@ -243,6 +248,8 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
     def work(s):
         t, b = tri[s:s + chunk], bary[s:s + chunk]
         pts = skin.evaluate(t, b)
+        if points_out is not None:
+            points_out[s:s + chunk] = pts
         ci, cw = _weights_chunk(style, skin, t, pts, prim_table, vertex_prim, has_extra, legacy_tree)
         gi[s:s + chunk], gw[s:s + chunk] = _merge_repeated(ci, cw)
 
