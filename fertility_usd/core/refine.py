@@ -47,10 +47,10 @@ def _bary_in_child(q, corners):
     e2 = corners[:, 2, 1:] - c0
     r = x - c0
     det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):  # degenerate children: set to -inf below
         beta = (r[:, 0] * e2[:, 1] - r[:, 1] * e2[:, 0]) / det
         gamma = (e1[:, 0] * r[:, 1] - e1[:, 1] * r[:, 0]) / det
-    alpha = 1.0 - beta - gamma
+        alpha = 1.0 - beta - gamma
     out = np.stack([alpha, beta, gamma], axis=1)
     out[np.abs(det) < 1e-14] = -np.inf
     return out
