@@ -106,7 +106,8 @@ class SkinSource:
     @property
     def mirrored(self) -> bool:
         """The local-to-world matrix flips handedness (negative determinant)."""
-        return bool(np.linalg.det(self.local_to_world[:3, :3]) < 0)
+        m = self.local_to_world[:3, :3]
+        return bool(np.isfinite(m).all() and np.linalg.det(m) < 0)  # a broken matrix is reported elsewhere
 
     @property
     def world_left_handed(self) -> bool:
