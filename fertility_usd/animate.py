@@ -24,13 +24,13 @@ Array shapes: ``H`` hairs, ``C`` points per hair, ``V`` skin points, ``T`` trian
 
 from __future__ import annotations
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
 from fertility_usd.core.skin import _columns, vertex_normal_columns, vertex_normals  # noqa: F401 (re-exported)
+from fertility_usd.core.threads import worker_count
 from fertility_usd.errors import InputError
 
 #: hairs per block in the frame loop: ~30 column temporaries of BLOCK float64 and the block's
@@ -39,8 +39,7 @@ BLOCK = 1 << 13
 
 
 def _threads() -> int:
-    n = os.environ.get("FERTILITY_THREADS")
-    return max(1, int(n)) if n else max(1, os.cpu_count() or 1)
+    return worker_count()
 
 
 def _frame_columns(X, N, i0, i1, i2, b0, b1, b2):

@@ -223,7 +223,7 @@ class LoadedShot:
 
     def evaluate(self, frame: float) -> list:
         """``[(fur_path, points (H*C, 3) float32 parent space, widths)]`` at ``frame``."""
-        from fertility_usd import animate, pipeline
+        from fertility_usd import pipeline
         from fertility_usd.usd import clips, read
 
         out = []

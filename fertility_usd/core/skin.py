@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fertility_usd.core.threads import run_blocks
 from fertility_usd.errors import InputError
 
 
@@ -178,13 +179,16 @@ class Skin:
         """Interpolate per-point ``values`` (default: positions) at ``(tri (Q,), bary (Q,3))``."""
         values = self.points if values is None else values
         out = np.empty((tri.shape[0],) + values.shape[1:], np.result_type(values, bary))
-        for s in range(0, tri.shape[0], _BLOCK):  # blocks: temporaries stay in cache
+
+        def block(s):  # blocks: temporaries stay in cache; large gathers, so threads gain
             corners = self.triangles[tri[s:s + _BLOCK]]
             b = bary[s:s + _BLOCK]
             o = b[:, 0:1] * np.take(values, corners[:, 0], axis=0)
             o += b[:, 1:2] * np.take(values, corners[:, 1], axis=0)
             o += b[:, 2:3] * np.take(values, corners[:, 2], axis=0)
             out[s:s + _BLOCK] = o
+
+        run_blocks(block, range(0, tri.shape[0], _BLOCK))
         return out
 
     def smooth_normals_at(self, tri: np.ndarray, bary: np.ndarray) -> np.ndarray:

@@ -15,7 +15,6 @@ guide alone on its island as ``(a, a, a)``: two weights, or one.
 from __future__ import annotations
 
 import os
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -23,6 +22,7 @@ from scipy.spatial import cKDTree
 from fertility_usd.core.closest import TrianglePrims
 from fertility_usd.core.skin import Skin
 from fertility_usd.core.style_mesh import StyleMesh
+from fertility_usd.core.threads import run_blocks
 
 
 def _query_cells(style: StyleMesh, tri: np.ndarray, points: np.ndarray, legacy_tree):
@@ -79,17 +79,6 @@ def _best_prims(style: StyleMesh, points: np.ndarray, cells: np.ndarray, prim_ta
     return best_prim, best_bary
 
 
-def _parallel(work, starts, threads: int):
-    """Run ``work(start)`` for every start; numpy releases the GIL, so threads share the cores."""
-    starts = list(starts)
-    if threads > 1 and len(starts) > 1:
-        with ThreadPoolExecutor(threads) as pool:
-            list(pool.map(work, starts))
-    else:
-        for s in starts:
-            work(s)
-
-
 def _vertex_prims(style: StyleMesh, skin: Skin, prim_table: TrianglePrims, chunk: int, threads: int) -> np.ndarray:
     """``(V,)`` the closest prim of every skin point among its own cell's ring (-1: no cell).
 
@@ -124,7 +113,7 @@ def _vertex_prims(style: StyleMesh, skin: Skin, prim_table: TrianglePrims, chunk
             if hard.size:
                 cached[s + hard], _ = _best_prims(style, pts[hard], cells[s:s + chunk][hard], prim_table)
 
-        _parallel(work, range(0, skin.n_points, chunk), threads)
+        run_blocks(work, range(0, skin.n_points, chunk), threads)
         style.__dict__["_vertex_prim"] = cached
     return cached
 
@@ -253,7 +242,7 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
         ci, cw = _weights_chunk(style, skin, t, pts, prim_table, vertex_prim, has_extra, legacy_tree)
         gi[s:s + chunk], gw[s:s + chunk] = _merge_repeated(ci, cw)
 
-    _parallel(work, range(0, q_count, chunk), n_threads)
+    run_blocks(work, range(0, q_count, chunk), n_threads)
     missing = gi[:, 0] < 0
     if islands == "nearest" and missing.any():
         _, near = cKDTree(roots[ids]).query(skin.evaluate(tri[missing], bary[missing]))

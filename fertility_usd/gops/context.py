@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fertility_usd.core import geodesic, sampling
+from fertility_usd.core.threads import worker_count
 from fertility_usd.core import graph as graph_mod
 from fertility_usd.errors import FertilityError, UsageError
 
@@ -132,10 +133,7 @@ CHUNK = 1 << 12
 
 def default_threads() -> int:
     """Worker threads for chunk loops: ``FERTILITY_THREADS`` or the core count (at most 8)."""
-    env = os.environ.get("FERTILITY_THREADS", "")
-    if env.isdigit() and int(env) > 0:
-        return int(env)
-    return max(1, min(8, os.cpu_count() or 1))
+    return worker_count()
 
 
 #: chunk sizes from which a chunk loop is worth spreading over threads by default

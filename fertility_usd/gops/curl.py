@@ -21,8 +21,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from fertility_usd.core.curves import dense_arc
-from fertility_usd.gops.context import for_chunks, output_points, rows_of
+from fertility_usd.gops.context import for_chunks, output_points
 from fertility_usd.gops.registry import Param, register
 
 RAMP = 0.1

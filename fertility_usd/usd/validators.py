@@ -42,7 +42,6 @@ of an animated attribute.
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path

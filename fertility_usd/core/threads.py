@@ -1,0 +1,36 @@
+"""Worker threads: how many, and running independent blocks of an array job on them.
+
+numpy releases the GIL inside its loops, so blocks of a job run side by side on the cores when
+each block is a few large operations (gathers and products over ~64k rows). Loops of many
+small operations gain nothing, or lose: the threads then hand the GIL back and forth between
+every operation (measured in ``benchmarks/bench_chain.py``; see ``gops.context.for_chunks``).
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+
+def worker_count() -> int:
+    """``FERTILITY_THREADS`` if set, else the core count (at most 8)."""
+    env = os.environ.get("FERTILITY_THREADS", "")
+    if env.isdigit() and int(env) > 0:
+        return int(env)
+    return max(1, min(8, os.cpu_count() or 1))
+
+
+def run_blocks(work, starts, threads: int | None = None) -> None:
+    """Call ``work(start)`` for every start, on ``threads`` workers (default :func:`worker_count`).
+
+    ``work`` must write only its own block of any shared output; results then do not depend on
+    the thread count.
+    """
+    starts = list(starts)
+    threads = worker_count() if threads is None else int(threads)
+    if threads > 1 and len(starts) > 1:
+        with ThreadPoolExecutor(min(threads, len(starts))) as pool:
+            list(pool.map(work, starts))
+    else:
+        for s in starts:
+            work(s)
