@@ -24,6 +24,7 @@ from dataclasses import replace
 import numpy as np
 
 from fertility_usd.core.sampling import sample_roots
+from fertility_usd.core.threads import run_blocks
 from fertility_usd.gops.context import for_chunks, output_points, rows_of
 from fertility_usd.gops.registry import Param, PrimvarRef, register
 
@@ -43,12 +44,20 @@ def clump_membership(fur, ctx, density):
     seeds, first = np.unique(cvert, return_index=True)   # one centre per vertex
     cpos = skin.evaluate(centres.tri[first], centres.bary[first])
     label, _ = ctx.colour_vertices(seeds)
-    hvert = skin.triangles[fur.root_tri, np.argmax(fur.root_bary, axis=1)]
-    hc = label[hvert]
+    hc = np.empty(H, np.int64)   # each hair's clump: the label of its root triangle's dominant corner
+    d2 = np.empty(H)             # and its squared distance to that clump's centre
+
+    def block(s, size=1 << 16):  # large gathers: the blocks share the cores
+        sl = slice(s, s + size)
+        hv = skin.triangles[fur.root_tri[sl], np.argmax(fur.root_bary[sl], axis=1)]
+        h = label[hv]
+        d = fur.root_position[sl] - cpos[np.maximum(h, 0)]
+        dd = np.einsum("ij,ij->i", d, d)
+        dd[h < 0] = np.inf
+        hc[sl], d2[sl] = h, dd
+
+    run_blocks(block, range(0, H, 1 << 16))
     member = hc >= 0
-    d = fur.root_position - cpos[np.maximum(hc, 0)]
-    d2 = np.einsum("ij,ij->i", d, d)
-    d2[~member] = np.inf
     # nearest member per clump (scatter-min, no sort), ties broken by the lower hair id
     best = np.full(seeds.size, np.inf)
     np.minimum.at(best, hc[member], d2[member])
