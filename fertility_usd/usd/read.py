@@ -233,8 +233,9 @@ def _choose_time(stage, time, animated: bool, attrs, what: str):
 
 def _to_world(points: np.ndarray, m: np.ndarray) -> np.ndarray:
     """``(P, 3)`` points times the USD row-vector matrix ``m`` (4, 4)."""
-    out = points @ m[:3, :3]
-    out += m[3, :3]
+    with np.errstate(invalid="ignore", over="ignore"):  # a broken matrix gives NaN points: reported as such
+        out = points @ m[:3, :3]
+        out += m[3, :3]
     return out
 
 
