@@ -12,12 +12,15 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 
 
+def requested_workers() -> int | None:
+    """The worker count ``FERTILITY_THREADS`` asks for, or None when it is unset or not a count."""
+    env = os.environ.get("FERTILITY_THREADS", "")
+    return int(env) if env.isdigit() and int(env) > 0 else None
+
+
 def worker_count() -> int:
     """``FERTILITY_THREADS`` if set, else the core count (at most 8)."""
-    env = os.environ.get("FERTILITY_THREADS", "")
-    if env.isdigit() and int(env) > 0:
-        return int(env)
-    return max(1, min(8, os.cpu_count() or 1))
+    return requested_workers() or max(1, min(8, os.cpu_count() or 1))
 
 
 def run_blocks(work, starts, threads: int | None = None) -> None:

@@ -14,15 +14,13 @@ guide alone on its island as ``(a, a, a)``: two weights, or one.
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 from scipy.spatial import cKDTree
 
 from fertility_usd.core.closest import TrianglePrims
 from fertility_usd.core.skin import Skin
 from fertility_usd.core.style_mesh import StyleMesh
-from fertility_usd.core.threads import run_blocks
+from fertility_usd.core.threads import run_blocks, worker_count
 
 
 def _query_cells(style: StyleMesh, tri: np.ndarray, points: np.ndarray, legacy_tree):
@@ -202,7 +200,7 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
     islands : "bald" (points on islands without guides get index -1, weight 0) or "nearest"
         (they take the nearest used guide in a straight line, weight 1).
     chunk : int, queries per block (temporaries ~1 KB per query; measured best at 64k on 2 cores)
-    threads : int, worker threads (numpy releases the GIL; default: CPU count, at most 4)
+    threads : int, worker threads (numpy releases the GIL; default: :func:`core.threads.worker_count`)
     points_out : (Q, 3) float64 array, optional
         Receives the query points on the skin, which the search evaluates anyway (a caller
         that needs the roots' positions gets them for free).
@@ -227,7 +225,7 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
     roots = np.where(np.isfinite(style.roots), style.roots, 0.0)
     prim_table = _prim_table(style, roots)
     legacy_tree = (ids, cKDTree(roots[ids])) if style.method == "legacy" else None
-    n_threads = threads or min(4, os.cpu_count() or 1)
+    n_threads = threads or worker_count()
     vertex_prim = has_extra = None
     if style.method != "legacy":
         vertex_prim = _vertex_prims(style, skin, prim_table, chunk, n_threads)

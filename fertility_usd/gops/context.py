@@ -8,14 +8,13 @@ random values.
 
 from __future__ import annotations
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from fertility_usd.core import geodesic, sampling
-from fertility_usd.core.threads import worker_count
+from fertility_usd.core.threads import requested_workers, worker_count
 from fertility_usd.core import graph as graph_mod
 from fertility_usd.errors import FertilityError, UsageError
 
@@ -155,8 +154,7 @@ def for_chunks(n: int, fn, threads: int | None = None, size: int = CHUNK) -> Non
     """
     ranges = list(chunks(n, size))
     if threads is None:
-        env = os.environ.get("FERTILITY_THREADS", "")
-        threads = default_threads() if (env or size >= PARALLEL_CHUNK) else 1
+        threads = default_threads() if (requested_workers() or size >= PARALLEL_CHUNK) else 1
     threads = int(threads)
     if threads <= 1 or len(ranges) < 2:
         for a, b in ranges:
