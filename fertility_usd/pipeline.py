@@ -326,11 +326,7 @@ def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list
     ctx.guides = guides
     if op_timings is not None:
         op_timings.append(("set-up", clock() - t))
-    for name, params in req.gops:
-        t = clock()
-        fur = registry.run(name, fur, ctx, params)
-        if op_timings is not None:
-            op_timings.append((name, clock() - t))
+    fur = registry.run_chain(fur, ctx, req.gops, timings=op_timings)
     if fur.widths.shape[1] != fur.points.shape[1]:
         fur = replace(fur, widths=np.repeat(fur.widths[:, :1].astype(np.float32), fur.points.shape[1], axis=1))
     return fur

@@ -380,3 +380,45 @@ def test_thread_count_does_not_change_results():
         b = run(name, fur, GroomContext(SPHERE, seed=3, threads=2), {})
         np.testing.assert_array_equal(a.points, b.points, err_msg=name)
         np.testing.assert_array_equal(a.widths, b.widths, err_msg=name)
+
+
+# ---------------------------------------------------------------------- chains
+
+CHAIN = [("Clump", {"density": 10.0, "amount": 0.5}), ("Curl", {"radius": 0.01, "frequency": 2.0}),
+         ("Frizz", {"amount": 0.1, "fraction": 0.5}), ("Length", {"scale": 1.2, "random": 0.3}),
+         ("Width", {"root": 0.02, "tip": 0.002}), ("Cut", {"amount": 0.1}), ("Curl", {"radius": 0.003})]
+
+
+@pytest.mark.parametrize("in_place", [False, True])
+def test_chain_equals_operator_after_operator(in_place):
+    # run_chain groups Curl + Frizz + Length + Width over shared blocks; the fur must be the one
+    # the operators give one at a time (float32 rounding of the root-relative copy aside)
+    fur = fur_on(SPHERE, 3000.0)
+    step = fur
+    for name, params in CHAIN:
+        step = run(name, step, GroomContext(SPHERE, seed=7), params)
+    timings = []
+    chained = gops.run_chain(fur, GroomContext(SPHERE, seed=7, in_place=in_place), CHAIN, timings=timings)
+    np.testing.assert_allclose(chained.points, step.points, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(chained.widths, step.widths, rtol=0, atol=5e-8)
+    np.testing.assert_array_equal(chained.extra["clump"], step.extra["clump"])
+    names = [n for n, _ in timings]
+    assert names == ["Clump", "Curl", "Frizz", "Length", "Width", gops.registry.BLOCKS_STAGE, "Cut", "Curl",
+                     gops.registry.BLOCKS_STAGE]
+    assert all(t >= 0 for _, t in timings)
+
+
+def test_chain_reports_an_unknown_operator_and_leaves_the_input_alone():
+    fur = fur_on(GRID, 300.0)
+    before = fur.points.copy()
+    with pytest.raises(UsageError, match="unknown operator 'Curly'"):
+        gops.run_chain(fur, GroomContext(GRID), [("Curl", {}), ("Curly", {})])
+    np.testing.assert_array_equal(fur.points, before)
+
+
+def test_width_alone_does_not_rewrite_points():
+    fur = fur_on(GRID, 300.0)
+    out = run("Width", fur, GroomContext(GRID, in_place=True), {"root": 0.03, "tip": 0.01})
+    assert out.points is fur.points
+    np.testing.assert_allclose(out.widths[:, 0], 0.03, rtol=1e-6)
+    np.testing.assert_allclose(out.widths[:, -1], 0.01, rtol=1e-6)

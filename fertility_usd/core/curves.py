@@ -154,6 +154,26 @@ def dense_arc(points: np.ndarray) -> np.ndarray:
     return s
 
 
+def dense_arc_cm(points: np.ndarray) -> np.ndarray:
+    """``(C, n)`` cumulative arc length along component-major curves ``points (3, C, n)``.
+
+    The layout per-hair operators work in (``gops.hair_block``): every step is a contiguous
+    ``(n,)`` row operation.
+    """
+    _, C, n = points.shape
+    seg = points[:, 1:] - points[:, :-1]
+    seg *= seg
+    s = np.empty((C, n), np.result_type(points.dtype, np.float32))
+    s[0] = 0.0
+    rest = s[1:]
+    np.add(seg[0], seg[1], out=rest)
+    rest += seg[2]
+    np.sqrt(rest, out=rest)
+    for i in range(2, C):  # a running sum over C rows: ~10x faster than np.cumsum(axis=0) here
+        s[i] += s[i - 1]
+    return s
+
+
 def locate_dense(points: np.ndarray, u, arc: np.ndarray | None = None):
     """Where normalised arc parameters ``u (H, K)`` (or ``(K,)``) fall along ``points (H, C, 3)``.
 

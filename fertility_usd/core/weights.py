@@ -77,7 +77,13 @@ def _best_prims(style: StyleMesh, points: np.ndarray, cells: np.ndarray, prim_ta
     return best_prim, best_bary
 
 
-def _vertex_prims(style: StyleMesh, skin: Skin, prim_table: TrianglePrims, chunk: int, threads: int) -> np.ndarray:
+#: skin points per block of the per-point search: ~16k points x ~6 ring prims keeps a block near
+#: the ~100k pairs ``TrianglePrims.closest`` runs best at (64k-point blocks measured 1.3-1.8x slower)
+VERTEX_CHUNK = 1 << 14
+
+
+def _vertex_prims(style: StyleMesh, skin: Skin, prim_table: TrianglePrims, threads: int,
+                  chunk: int = VERTEX_CHUNK) -> np.ndarray:
     """``(V,)`` the closest prim of every skin point among its own cell's ring (-1: no cell).
 
     Computed once per style mesh (cached on it): a hair then only tests the closest prims of
@@ -175,6 +181,15 @@ def _merge_repeated(gi: np.ndarray, gw: np.ndarray):
         swap = w[b] > w[a]
         w[a], w[b] = np.where(swap, w[b], w[a]), np.where(swap, w[a], w[b])
         i[a], i[b] = np.where(swap, i[b], i[a]), np.where(swap, i[a], i[b])
+    # exact normalisation (clipping in the closest-point test can leave ~1e-16 drift), on
+    # columns: a row sum over (n, 3) runs numpy's slow 3-wide reduction
+    for k in range(3):
+        np.maximum(w[k], 0.0, out=w[k])
+    total = w[0] + w[1]
+    total += w[2]
+    ok = total > 0
+    for k in range(3):
+        np.divide(w[k], total, out=w[k], where=ok)
     return np.stack(i, axis=1), np.stack(w, axis=1)
 
 
@@ -228,7 +243,7 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
     n_threads = threads or worker_count()
     vertex_prim = has_extra = None
     if style.method != "legacy":
-        vertex_prim = _vertex_prims(style, skin, prim_table, chunk, n_threads)
+        vertex_prim = _vertex_prims(style, skin, prim_table, n_threads)
         has_extra = np.zeros(skin.n_triangles, bool)
         has_extra[style.extra_tri] = True
 
@@ -241,13 +256,10 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
         gi[s:s + chunk], gw[s:s + chunk] = _merge_repeated(ci, cw)
 
     run_blocks(work, range(0, q_count, chunk), n_threads)
-    missing = gi[:, 0] < 0
-    if islands == "nearest" and missing.any():
-        _, near = cKDTree(roots[ids]).query(skin.evaluate(tri[missing], bary[missing]))
-        gi[missing] = ids[near][:, None]
-        gw[missing] = [1.0, 0.0, 0.0]
-    # exact normalisation (clipping in the closest-point test can leave ~1e-16 drift)
-    np.maximum(gw, 0.0, out=gw)
-    s = gw.sum(axis=1, keepdims=True)
-    np.divide(gw, s, out=gw, where=s > 0)
+    if islands == "nearest":
+        missing = gi[:, 0] < 0
+        if missing.any():
+            _, near = cKDTree(roots[ids]).query(skin.evaluate(tri[missing], bary[missing]))
+            gi[missing] = ids[near][:, None]
+            gw[missing] = [1.0, 0.0, 0.0]
     return gi, gw

@@ -17,12 +17,11 @@ so it does not twist along the hair.
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
-from fertility_usd.gops.context import for_chunks, output_points
-from fertility_usd.gops.registry import Param, register
+from fertility_usd.core.curves import dense_arc_cm
+from fertility_usd.gops.hair_block import HairPass
+from fertility_usd.gops.registry import Param, register_hair_pass
 
 RAMP = 0.1
 
@@ -81,36 +80,25 @@ def transport_frames(P, root_normal):
     return T, N
 
 
-@register("Curl", params=[
+@register_hair_pass("Curl", params=[
     Param("radius", 0.05, (0.0, 1e6), "helix radius (scene units)"),
     Param("frequency", 2.0, (0.0, 1e4), "full turns from root to tip (per hair)"),
     Param("random_phase", 1.0, (0.0, 1.0), "share of a random per-hair phase offset (0: in step)"),
 ], doc=__doc__)
 def curl(fur, ctx, radius=0.05, frequency=2.0, random_phase=1.0):
-    H, C = fur.count, fur.points_per_curve
-    out = output_points(fur, ctx)
+    H = fur.count
     phase = ((2.0 * np.pi) * np.asarray(random_phase, np.float64)
              * ctx.random("Curl", fur.ids)).astype(np.float32)
     two_pi_f = (2.0 * np.pi * np.broadcast_to(np.asarray(frequency, np.float64), (H,))).astype(np.float32)
     rad = np.broadcast_to(np.asarray(radius, np.float64), (H,)).astype(np.float32)
-    def work(a, b):
-        # float32 inside, relative to the root: offsets are ~radius, so float32's 6e-8 relative
-        # error is far below anything visible, and every pass moves half the bytes
-        p = fur.points[a:b]
-        P = np.empty((3, C, b - a), np.float32)                    # component-major
-        for k in range(3):  # relative to the root, one coordinate at a time (no (n, 1, 3) broadcast)
-            pk = p[:, :, k]
-            np.subtract(pk.T, pk[:, 0], out=P[k])
+
+    def run(block):
+        # float32, relative to the root: offsets are ~radius, so float32's 6e-8 relative error
+        # is far below anything visible
+        a, b = block.start, block.stop
+        P = block.points
         T, N = transport_frames(P, fur.root_normal[a:b].astype(np.float32))
-        seg = P[:, 1:] - P[:, :-1]
-        seg *= seg
-        u = np.empty((C, b - a), np.float32)                       # normalised arc length
-        u[0] = 0.0
-        np.add(seg[0], seg[1], out=u[1:])
-        u[1:] += seg[2]
-        np.sqrt(u[1:], out=u[1:])
-        for i in range(2, C):  # a running sum over C rows: ~10x faster than np.cumsum(axis=0) here
-            u[i] += u[i - 1]
+        u = dense_arc_cm(P)                                        # (C, n), then normalised
         L = u[-1].copy()
         u *= np.divide(1.0, L, out=np.zeros_like(L), where=L > 0)
         th = u * two_pi_f[a:b]
@@ -122,13 +110,13 @@ def curl(fur, ctx, radius=0.05, frequency=2.0, random_phase=1.0):
         r *= rad[a:b]
         c *= r              # r cos(th)
         s *= r              # r sin(th)
-        # offset = rc N + rs (T x N), into P's memory (no longer needed)
+        # offset = rc N + rs (T x N), one coordinate at a time
+        offset = np.empty_like(c)
         for k, (k1, k2) in enumerate(((1, 2), (2, 0), (0, 1))):
-            bk = np.multiply(T[k1], N[k2], out=P[k])
-            bk -= T[k2] * N[k1]
-            bk *= s
-            bk += c * N[k]
-        np.add(p, P.transpose(2, 1, 0), out=out[a:b])
+            np.multiply(T[k1], N[k2], out=offset)
+            offset -= T[k2] * N[k1]
+            offset *= s
+            offset += c * N[k]
+            P[k] += offset
 
-    for_chunks(H, work, getattr(ctx, "threads", None))
-    return replace(fur, points=out)
+    return HairPass(run)

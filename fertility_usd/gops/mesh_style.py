@@ -83,7 +83,10 @@ def mesh_style(fur, ctx):
         # has weight 0, so whichever guide it names adds nothing)
         acc = np.matmul(M.reshape(n, 3, 9), np.take(offsets_g, g, axis=0).reshape(n, 9, C))
         _lift_first_segment(acc, (face_normals[fur.root_tri[a:b]], n_h))
-        np.add(acc.transpose(0, 2, 1), fur.root_position[a:b, None, :].astype(np.float32), out=out[a:b])
+        root = fur.root_position[a:b].astype(np.float32)
+        o = out[a:b]
+        for k in range(3):  # per coordinate: (n, C) rows, not numpy's slow 3-wide transposed loop
+            np.add(acc[:, k, :], root[:, k, None], out=o[:, :, k])
 
     for_chunks(H, block, size=16384)
     widths = fur.widths

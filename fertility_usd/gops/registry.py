@@ -2,8 +2,13 @@
 
 An operator is a pure function ``fn(fur, ctx, **params) -> Fur`` registered with::
 
-    @register("Curl", params=[Param("radius", 0.05, (0.0, 1e6), "helix radius")], doc="...")
-    def curl(fur, ctx, radius=0.05): ...
+    @register("Cut", params=[Param("amount", 0.0, (0.0, 1.0), "fraction trimmed")], doc="...")
+    def cut(fur, ctx, amount=0.0): ...
+
+An operator that changes each hair from that hair alone registers a *pass* instead
+(:func:`register_hair_pass`, see ``gops.hair_block``): ``fn(fur, ctx, **params) -> HairPass``.
+``run`` applies either kind to a whole fur; ``run_chain`` applies a list of operators and lets
+consecutive passes share one conversion of every block of hairs.
 
 Driving a parameter per hair
     Every numeric parameter may be given as ``{"primvar": "name"}`` or the string ``"primvar:name"``. The context looks
@@ -18,6 +23,7 @@ Driving a parameter per hair
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -51,10 +57,14 @@ class PrimvarRef:
 
 @dataclass(frozen=True)
 class GopSpec:
+    """``fn(fur, ctx, **params) -> Fur`` applies the operator; ``hair_pass``, for per-hair
+    operators, is the function giving their :class:`~fertility_usd.gops.hair_block.HairPass`."""
+
     name: str
     fn: Callable
     params: tuple = field(default_factory=tuple)
     doc: str = ""
+    hair_pass: Callable | None = None
 
     def param(self, name: str) -> Param:
         for p in self.params:
@@ -74,6 +84,24 @@ def register(name: str, params=(), doc: str = ""):
         _REGISTRY[name] = spec
         fn.gop = spec
         return fn
+
+    return deco
+
+
+def register_hair_pass(name: str, params=(), doc: str = ""):
+    """Decorator registering ``fn(fur, ctx, **params) -> HairPass`` as per-hair operator ``name``."""
+
+    def deco(make_pass):
+        from fertility_usd.gops.hair_block import run_passes
+
+        def apply(fur, ctx, **kw):
+            return run_passes(fur, ctx, [make_pass(fur, ctx, **kw)])
+
+        spec = GopSpec(name=name, fn=apply, params=tuple(params), doc=doc or (make_pass.__doc__ or "").strip(),
+                       hair_pass=make_pass)
+        _REGISTRY[name] = spec
+        make_pass.gop = spec
+        return make_pass
 
     return deco
 
@@ -154,17 +182,64 @@ def bind_params(name: str, given: dict | None = None) -> dict:
     return out
 
 
-def run(name: str, fur, ctx, params: dict | None = None):
-    """Bind ``params``, resolve primvar references through ``ctx`` and apply operator ``name``."""
-    spec = get(name)
-    bound = bind_params(name, params)
+def _resolve(spec: GopSpec, fur, ctx, params: dict | None) -> dict:
+    bound = bind_params(spec.name, params)
     resolved = {}
     for p in spec.params:
         v = bound[p.name]
         if isinstance(v, PrimvarRef):
             if p.per_hair:
-                v = check_value(name, p, ctx.hair_values(fur, v.name), where=f"primvar {v.name!r}")
+                v = check_value(spec.name, p, ctx.hair_values(fur, v.name), where=f"primvar {v.name!r}")
             else:  # a skin-wide map (e.g. a density map); the operator receives the raw primvar
                 v = PrimvarRef(v.name)
         resolved[p.name] = v
-    return spec.fn(fur, ctx, **resolved)
+    return resolved
+
+
+def run(name: str, fur, ctx, params: dict | None = None):
+    """Bind ``params``, resolve primvar references through ``ctx`` and apply operator ``name``."""
+    spec = get(name)
+    return spec.fn(fur, ctx, **_resolve(spec, fur, ctx, params))
+
+
+#: the ``run_chain`` timing entry for converting blocks of hairs in and out of per-hair passes
+BLOCKS_STAGE = "per-hair blocks"
+
+
+def run_chain(fur, ctx, steps, timings: list | None = None):
+    """Apply ``steps``, a sequence of ``(name, params)``, in order; the same fur as calling
+    :func:`run` for each step, faster.
+
+    Consecutive per-hair operators run as one group over blocks of hairs (``gops.hair_block``).
+    ``timings``: a list that receives ``(name, seconds)`` per step, plus one
+    ``(BLOCKS_STAGE, seconds)`` per group for converting its blocks.
+    """
+    from fertility_usd.gops.hair_block import run_passes
+
+    clock = time.perf_counter
+    group = []  # [(name, HairPass, seconds to make it)]
+
+    def flush(fur):
+        if not group:
+            return fur
+        spent = [] if timings is not None else None
+        fur = run_passes(fur, ctx, [hp for _, hp, _ in group], seconds=spent)
+        if timings is not None:
+            timings.extend((name, made + ran) for (name, _, made), ran in zip(group, spent))
+            timings.append((BLOCKS_STAGE, spent[-1]))
+        group.clear()
+        return fur
+
+    for name, params in steps:
+        spec = get(name)
+        if spec.hair_pass is None:
+            fur = flush(fur)
+        t = clock()
+        resolved = _resolve(spec, fur, ctx, params)
+        if spec.hair_pass is not None:
+            group.append((name, spec.hair_pass(fur, ctx, **resolved), clock() - t))
+            continue
+        fur = spec.fn(fur, ctx, **resolved)
+        if timings is not None:
+            timings.append((name, clock() - t))
+    return flush(fur)

@@ -10,12 +10,12 @@ from dataclasses import replace
 
 import numpy as np
 
-from fertility_usd.core.curves import dense_arc
-from fertility_usd.gops.context import for_chunks, rows_of
-from fertility_usd.gops.registry import Param, register
+from fertility_usd.core.curves import dense_arc_cm
+from fertility_usd.gops.hair_block import HairPass, block_values
+from fertility_usd.gops.registry import Param, register_hair_pass
 
 
-@register("Width", params=[
+@register_hair_pass("Width", params=[
     Param("root", 0.01, (0.0, 1e6), "width at the root"),
     Param("tip", 0.001, (0.0, 1e6), "width at the tip"),
     Param("profile", 1.0, (0.01, 100.0), "exponent of the root-to-tip ramp (1: linear)"),
@@ -24,18 +24,18 @@ def width(fur, ctx, root=0.01, tip=0.001, profile=1.0):
     H, C = fur.count, fur.points_per_curve
     in_place = getattr(ctx, "in_place", False) and fur.widths.shape == (H, C) and fur.widths.dtype == np.float32
     out = fur.widths if in_place else np.empty((H, C), np.float32)
-    fallback = np.linspace(0.0, 1.0, C, dtype=np.float32)
-    def work(a, b):
-        s = dense_arc(fur.points[a:b])
-        L = s[:, -1:]
-        t = np.divide(s, L, out=np.broadcast_to(fallback, s.shape).copy(), where=L > 0)
-        p = rows_of(profile, a, b, np.float32)
+    fallback = np.linspace(0.0, 1.0, C, dtype=np.float32)[:, None]
+
+    def run(block):
+        s = dense_arc_cm(block.points)                     # (C, n)
+        L = s[-1]
+        t = np.divide(s, L, out=np.repeat(fallback, block.size, axis=1), where=L > 0)
+        p = block_values(profile, block)
         if np.ndim(p) or p != 1.0:
             np.power(t, p, out=t)
-        r0 = rows_of(root, a, b, np.float32)
-        t *= rows_of(tip, a, b, np.float32) - r0
+        r0 = block_values(root, block)
+        t *= block_values(tip, block) - r0
         t += r0
-        out[a:b] = t
+        out[block.start:block.stop] = t.T
 
-    for_chunks(H, work, getattr(ctx, "threads", None))
-    return replace(fur, widths=out)
+    return HairPass(run, finish=lambda f: replace(f, widths=out), moves_points=False)
