@@ -122,6 +122,15 @@ def _vertex_prims(style: StyleMesh, skin: Skin, prim_table: TrianglePrims, threa
     return cached
 
 
+def _inside(bary: np.ndarray) -> np.ndarray:
+    """Rows of ``bary (n, 3)`` strictly inside their triangle (column-wise: no 3-wide reduction).
+
+    Only a projection strictly inside a triangle is surely the answer the full search would
+    give; a point that lands on a prim's border takes the full search.
+    """
+    return np.minimum(np.minimum(bary[:, 0], bary[:, 1]), bary[:, 2]) > 1e-9
+
+
 def _weights_chunk(style: StyleMesh, skin: Skin, tri: np.ndarray, points: np.ndarray, prim_table: TrianglePrims,
                    vertex_prim, has_extra, legacy_tree):
     q_count = points.shape[0]
@@ -130,37 +139,43 @@ def _weights_chunk(style: StyleMesh, skin: Skin, tri: np.ndarray, points: np.nda
     if vertex_prim is None:
         slow = np.arange(q_count)
     else:
-        cand = vertex_prim[skin.triangles[tri]]                       # (Q, 3)
-        slow_mask = has_extra[tri] | ((cand < 0).any(axis=1) & (cand >= 0).any(axis=1))
-        fast = np.flatnonzero(~slow_mask & (cand[:, 0] >= 0))
-        slow = np.flatnonzero(slow_mask)
-        if fast.size:
-            c = cand[fast]
-            # most hairs see one prim at all three corners: one test instead of three
-            one = (c[:, 0] == c[:, 1]) & (c[:, 1] == c[:, 2])
-            pick = np.zeros(fast.size, np.int64)
-            chosen = np.empty((fast.size, 3))
-            if one.any():
-                chosen[one], _ = prim_table.closest(points[fast[one]], c[one, 0])
-            if (~one).any():
-                b3, d2 = prim_table.closest(points[fast[~one]], c[~one])
-                pick[~one] = np.argmin(d2, axis=1)
-                chosen[~one] = b3[np.arange(int((~one).sum())), pick[~one]]
-            # only a projection strictly inside a triangle is surely the answer the full search
-            # would give; a point that lands on a prim's border takes the full search
-            inside = chosen.min(axis=1) > 1e-9
-            prim[fast[inside]] = c[np.arange(fast.size), pick][inside]
-            bary[fast[inside]] = chosen[inside]
-            slow = np.concatenate([slow, fast[~inside]])
+        corners = skin.triangles[tri]
+        c0, c1, c2 = (vertex_prim[corners[:, k]] for k in range(3))   # each corner's closest prim
+        some_none = (c0 < 0) | (c1 < 0) | (c2 < 0)
+        all_none = (c0 < 0) & (c1 < 0) & (c2 < 0)   # an island without guides: no prim, bald
+        slow_mask = has_extra[tri] | (some_none & ~all_none)
+        fast_mask = ~slow_mask & ~some_none
+        # most hairs see one prim at all three corners: one test instead of three
+        one_mask = fast_mask & (c0 == c1) & (c1 == c2)
+        one = np.flatnonzero(one_mask)
+        three = np.flatnonzero(fast_mask & ~one_mask)
+        retry = [np.flatnonzero(slow_mask)]
+        if one.size:
+            b1, _ = prim_table.closest(points[one], c0[one])
+            ok = _inside(b1)
+            prim[one[ok]] = c0[one[ok]]
+            bary[one[ok]] = b1[ok]
+            retry.append(one[~ok])
+        if three.size:
+            c3 = np.stack([c0[three], c1[three], c2[three]], axis=1)
+            b3, d2 = prim_table.closest(points[three], c3)
+            pick = np.argmin(d2, axis=1)
+            rows = np.arange(three.size)
+            b_pick = b3[rows, pick]
+            ok = _inside(b_pick)
+            prim[three[ok]] = c3[rows, pick][ok]
+            bary[three[ok]] = b_pick[ok]
+            retry.append(three[~ok])
+        slow = np.concatenate(retry)
     if slow.size:
         cells = _query_cells(style, tri[slow], points[slow], legacy_tree)
         prim[slow], bary[slow] = _best_prims(style, points[slow], cells, prim_table)
-    gi = np.full((q_count, 3), -1, np.int64)
-    gw = np.zeros((q_count, 3))
-    ok = prim >= 0
-    gi[ok] = style.prims[prim[ok]]
-    gw[ok] = bary[ok]
-    return gi, gw
+    # rows without a prim have zero barycentrics already; their guides become -1
+    gi = np.take(style.prims, np.maximum(prim, 0), axis=0)
+    none = prim < 0
+    if none.any():
+        gi[none] = -1
+    return gi, bary
 
 
 def _merge_repeated(gi: np.ndarray, gw: np.ndarray):
