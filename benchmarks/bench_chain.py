@@ -157,11 +157,11 @@ def main():
           f"(~{12 * args.n * args.n} triangles); fur points {r0['fur_dtype']}; {os.cpu_count()} cores")
     print(f"style mesh (not counted below): " + " / ".join(f"{r['style_mesh']:.3f}" for r in runs) + " s")
     names = ["roots", "weights"] + [name for name, _ in r0["ops"]]
-    print(f"\n{'stage':<12}" + "".join(f"{'run ' + str(i + 1):>9}" for i in range(len(runs))))
+    print(f"\n{'stage':<16}" + "".join(f"{'run ' + str(i + 1):>9}" for i in range(len(runs))))
     for name in names:
         vals = [r[name] if name in ("roots", "weights") else dict(r["ops"])[name] for r in runs]
-        print(f"{name:<12}" + "".join(f"{v:9.3f}" for v in vals))
-    print(f"{'total':<12}" + "".join(f"{r['total']:9.3f}" for r in runs) + "   (goal <= 3 s)")
+        print(f"{name:<16}" + "".join(f"{v:9.3f}" for v in vals))
+    print(f"{'total':<16}" + "".join(f"{r['total']:9.3f}" for r in runs) + "   (goal <= 3 s)")
     print()
     for i, r in enumerate(runs):
         allowed = 2 * r["output_mib"] + r["input_mib"]
@@ -175,6 +175,10 @@ def main():
           f"(skin, guides, style mesh, stage), peak {mem['traced_peak_mib']:.0f} MiB, so the chain's peak is "
           f"+{grew:.0f} MiB = {grew / mem['output_mib']:.2f} x the output ({mem['output_mib']:.0f} MiB); "
           f"2 x output + inputs = {allowed:.0f} MiB")
+    held = mem["traced_before_mib"]
+    print(f"  counting everything the chain reads as its input (all {held:.0f} MiB held before it): peak "
+          f"{mem['traced_peak_mib']:.0f} MiB in use against 2 x output + that = "
+          f"{2 * mem['output_mib'] + held:.0f} MiB")
 
 
 if __name__ == "__main__":
