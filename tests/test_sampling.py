@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from fertility_usd.core.sampling import (INT32_MAX, hash_uniform, key_of, sample_roots,
+from fertility_usd.core.sampling import (INT32_MAX, hash_u64, hash_uniform, key_of, sample_roots,
                                          triangle_counts)
 from fertility_usd.core.skin import triangulate
 from fertility_usd.errors import InputError, UsageError
@@ -192,3 +192,11 @@ def test_hash_is_stable_and_uniform():
     assert 0.0 <= u.min() and u.max() < 1.0
     assert abs(u.mean() - 0.5) < 0.005
     np.testing.assert_array_equal(hash_uniform(k, np.arange(10, 20)), u[10:20])
+
+
+def test_hash_streams_at_once_equal_one_stream_at_a_time():
+    ids = np.arange(0, 50_008, 7, dtype=np.int64).reshape(2, -1)
+    together = hash_u64(99, ids, (0, 5, 2**40))
+    assert together.shape == (3,) + ids.shape
+    for row, stream in zip(together, (0, 5, 2**40)):
+        np.testing.assert_array_equal(row, hash_u64(99, ids, stream))

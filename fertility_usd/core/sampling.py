@@ -91,10 +91,17 @@ def key_of(*parts) -> int:
     return int(h)
 
 
-def hash_u64(key: int, values, stream: int = 0) -> np.ndarray:
-    """uint64 hashes of integer ``values`` (any shape) under ``key`` and ``stream``."""
-    k = splitmix64(np.uint64(int(key) & 0xFFFFFFFFFFFFFFFF) ^ splitmix64(np.uint64(stream)))
+def hash_u64(key: int, values, stream=0) -> np.ndarray:
+    """uint64 hashes of integer ``values`` (any shape) under ``key`` and ``stream``.
+
+    ``stream`` may be a sequence of S streams: the result is then ``(S,) + values.shape``, row
+    ``i`` equal to ``hash_u64(key, values, stream[i])`` (one pass over larger arrays).
+    """
+    streams = np.asarray(stream, dtype=np.uint64)
     v = np.asarray(values).astype(np.uint64, copy=False)
+    k = splitmix64(np.uint64(int(key) & 0xFFFFFFFFFFFFFFFF) ^ splitmix64(streams))
+    if streams.ndim:
+        k = k.reshape(k.shape + (1,) * v.ndim)
     return splitmix64(splitmix64(v ^ k) + k)
 
 

@@ -49,7 +49,7 @@ def frizz(fur, ctx, amount=0.1, fraction=1.0, frequency=3.0):
             return
         ids = fur.ids[a:b][rows]
         # 3 axes x K phases: one 64-bit hash per axis, K 16-bit fields each, 2 pi / 65536 resolution
-        h = np.stack([hash_u64(key, ids, 2), hash_u64(key, ids, 3), hash_u64(key, ids, 4)])  # (3, r)
+        h = hash_u64(key, ids, (2, 3, 4))                                                     # (3, r)
         phi = ((h[:, None, :] >> shifts) & np.uint64(0xFFFF)).astype(np.float32)            # (3, K, r)
         phi *= np.float32(2.0 * np.pi / 65536.0)
         P = block.points

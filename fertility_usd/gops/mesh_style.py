@@ -39,15 +39,18 @@ def _lift_first_segment(offsets: np.ndarray, normals) -> None:
     ``offsets`` is coordinate-major ``(n, 3, C)`` (offsets from the root), changed in place;
     ``normals`` a sequence of ``(n, 3)`` unit normals.
     """
+    d = length = None
     for n in normals:
         for _ in range(2):
-            d = offsets[:, :, 1] - offsets[:, :, 0]
-            length = np.sqrt(np.einsum("ij,ij->i", d, d))
+            if d is None:  # the first segments, again only after a lift changed them
+                d = offsets[:, :, 1] - offsets[:, :, 0]
+                length = np.sqrt(np.einsum("ij,ij->i", d, d))
             short = MIN_ELEVATION * length - np.einsum("ij,ij->i", d, n)
             rows = np.flatnonzero(short > 0)
             if rows.size == 0:
                 break
             offsets[rows, :, 1:] += ((1.05 * short[rows])[:, None] * n[rows])[:, :, None].astype(offsets.dtype)
+            d = None
 
 
 @register("MeshStyle", params=[], doc="Shape every hair by blending its three guides (weights from the style "
