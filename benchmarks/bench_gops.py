@@ -9,7 +9,9 @@ the context afterwards); the graph build is also timed on its own below the tabl
 
     python3 benchmarks/bench_gops.py [--hairs 1000000] [--points 16] [--tris 500000]
 
-Prints seconds per operator and the process's peak RSS (``resource.getrusage``).
+The chain runs through ``gops.run_chain``, as the pipeline runs it (Curl, Frizz, Length and Width
+share one conversion of every block of hairs, reported on its own line). Prints seconds per
+operator and the process's peak RSS (``resource.getrusage``).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from fertility_usd.core.sampling import sample_roots  # noqa: E402
 from fertility_usd import shapes  # noqa: E402
 from fertility_usd.core.skin import triangulate  # noqa: E402
-from fertility_usd.gops import GroomContext, run, straight_fur  # noqa: E402
+from fertility_usd.gops import GroomContext, run_chain, straight_fur  # noqa: E402
 
 
 def uv_sphere(n_tris: int, r: float = 1.0):
@@ -55,6 +57,8 @@ def main(argv=None):
     ap.add_argument("--tris", type=int, default=500_000)
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args(argv)
+    from fertility_usd.cli import tune_memory
+    tune_memory()  # as the command line does (first touches of fresh memory are slow here)
 
     t0 = time.perf_counter()
     skin = uv_sphere(args.tris)
@@ -71,15 +75,15 @@ def main(argv=None):
     print(f"skin: UV sphere, {skin.n_triangles} triangles, {skin.n_points} points ({t_skin:.2f} s)")
     print(f"fur:  {fur.count} hairs x {fur.points_per_curve} points; sample_roots {t_roots:.3f} s, "
           f"straight fur {t_fur:.3f} s")
-    print(f"{'operator':<10} {'seconds':>8}  params")
-    total = 0.0
-    for name, params in CHAIN:
-        t0 = time.perf_counter()
-        fur = run(name, fur, ctx, params)
-        dt = time.perf_counter() - t0
-        total += dt
-        print(f"{name:<10} {dt:8.3f}  {params}")
-    print(f"{'chain':<10} {total:8.3f}")
+    print(f"{'operator':<16} {'seconds':>8}  params")
+    timings = []
+    t0 = time.perf_counter()
+    fur = run_chain(fur, ctx, CHAIN, timings=timings)  # as the pipeline runs it
+    total = time.perf_counter() - t0
+    params_of = dict(CHAIN)
+    for name, dt in timings:
+        print(f"{name:<16} {dt:8.3f}  {params_of.get(name, '(converting blocks of hairs)')}")
+    print(f"{'chain':<16} {total:8.3f}")
     assert np.isfinite(fur.points).all()
     print(f"clumps: {int(fur.extra['clump'].max()) + 1}")
     ctx.graph = None
