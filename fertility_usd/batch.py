@@ -212,12 +212,15 @@ def add_parser(sub):
     b.add_argument("--out-dir", required=True, help="folder for the fur layers (<stem>.usdc + entry layers)")
     b.add_argument("--timeout", type=float, metavar="S", help="seconds per asset before its process is killed")
     b.add_argument("--jobs", type=int, default=1, metavar="N", help="assets groomed at once (default 1)")
-    for attr, flag in PASS_THROUGH:
-        b.add_argument(flag, dest=attr, help="passed to every groom")
-    b.add_argument("--guides", nargs="+", metavar="PRIM", help="passed to every groom")
+    from fertility_usd.cli import add_override_options
+
+    add_override_options(b, suffix="; passed to every groom")  # the groom's types and choices
     return b
 
 
 def cmd_batch(a) -> int:
+    from fertility_usd.pipeline import check_overrides
+
+    check_overrides(density=a.density, cvs=a.cvs)  # once, before any asset is started
     results = run_batch(a.assets, a.out_dir, timeout=a.timeout, jobs=a.jobs, groom_args=groom_args_from(a))
     return 0 if all(r.status == "ok" for r in results) else 2

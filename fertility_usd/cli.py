@@ -32,6 +32,21 @@ def _logger(a):
     return Logger(sys.stderr, quiet=a.quiet, verbose=a.verbose, fmt=a.log_format)
 
 
+def add_override_options(p, suffix: str = ""):
+    """The flags that override a groom's own values (``groom``, and ``batch`` for every asset)."""
+    p.add_argument("--skin", help="UsdGeomMesh prim path of the skin" + suffix)
+    p.add_argument("--guides", nargs="+", metavar="PRIM", help="UsdGeomBasisCurves prim path(s) of the guides" + suffix)
+    p.add_argument("--density", type=float, help="fur roots per unit of skin area (stage units)" + suffix)
+    p.add_argument("--seed", type=int, help="random seed" + suffix)
+    p.add_argument("--cvs", type=int, help="points per output curve (default: the guides' count)" + suffix)
+    p.add_argument("--time", type=float, help="time code to read (default: the stage's default time)" + suffix)
+    p.add_argument("--curve-type", choices=("cubic", "linear"), help="output curve type (default cubic)" + suffix)
+    p.add_argument("--islands", choices=("bald", "nearest"),
+                   help="skin islands without guides: no fur (bald, default) or take the nearest guide" + suffix)
+    p.add_argument("--method", choices=("geodesic", "legacy"),
+                   help="style mesh: geodesic (default) or the legacy point-cloud one, for comparison" + suffix)
+
+
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="fertility-usd", description="USD-native fur: robust Mesh Style GOP, fur layers for USD.")
     p.add_argument("--version", action="version", version=f"fertility-usd {__version__}")
@@ -40,17 +55,7 @@ def _parser() -> argparse.ArgumentParser:
     g = sub.add_parser("groom", help="grow fur on a USD asset and write it on a new layer")
     g.add_argument("input", help="USD asset (.usda, .usdc, .usd, .usdz)")
     g.add_argument("-o", "--output", required=True, help="fur layer to write (.usdc or .usda)")
-    g.add_argument("--skin", help="UsdGeomMesh prim path of the skin")
-    g.add_argument("--guides", nargs="+", metavar="PRIM", help="UsdGeomBasisCurves prim path(s) of the guides")
-    g.add_argument("--density", type=float, help="fur roots per unit of skin area (stage units)")
-    g.add_argument("--seed", type=int, help="random seed")
-    g.add_argument("--cvs", type=int, help="points per output curve (default: the guides' count)")
-    g.add_argument("--time", type=float, help="time code to read (default: the stage's default time)")
-    g.add_argument("--curve-type", choices=("cubic", "linear"), help="output curve type (default cubic)")
-    g.add_argument("--islands", choices=("bald", "nearest"),
-                   help="skin islands without guides: no fur (bald, default) or take the nearest guide")
-    g.add_argument("--method", choices=("geodesic", "legacy"),
-                   help="style mesh: geodesic (default) or the legacy point-cloud one, for comparison")
+    add_override_options(g)
     g.add_argument("--report", metavar="REPORT.json", help="write a JSON report")
     g.add_argument("--crosstalk", type=int, default=0, metavar="N",
                    help="check N sample hairs for cross-talk and report the share (default 0: off)")

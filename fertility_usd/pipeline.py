@@ -61,6 +61,14 @@ class GroomRequest:
     source: str = "flags"                         # "schema" (a FertilityGroom prim) or "flags"
 
 
+def check_overrides(*, density=None, cvs=None) -> None:
+    """Check the override values that need no asset (``--density``, ``--cvs``); UsageError."""
+    if cvs is not None and int(cvs) < 2:
+        raise UsageError(f"--cvs must be >= 2 points per curve; got {cvs}")
+    if density is not None and not (np.isfinite(float(density)) and float(density) > 0):
+        raise UsageError(f"--density must be > 0 hairs per unit area; got {density}")
+
+
 def _check_choice(name, value, valid):
     if value not in valid:
         raise UsageError(f"{name} must be one of {', '.join(valid)}; got {value!r}")
@@ -433,10 +441,7 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     clock = _time.perf_counter
     t0 = clock()
     input_path = None if not isinstance(input, (str, os.PathLike)) else os.fspath(input)
-    if cvs is not None and int(cvs) < 2:
-        raise UsageError(f"--cvs must be >= 2 points per curve; got {cvs}")
-    if density is not None and not (np.isfinite(float(density)) and float(density) > 0):
-        raise UsageError(f"--density must be > 0 hairs per unit area; got {density}")
+    check_overrides(density=density, cvs=cvs)
     if report and not os.path.isdir(os.path.dirname(os.path.abspath(os.fspath(report)))):  # before any work
         raise UsageError(f"--report: folder {os.path.dirname(os.path.abspath(os.fspath(report)))} does not exist")
     if input_path is not None:

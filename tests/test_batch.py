@@ -119,6 +119,11 @@ def test_crashing_child_does_not_take_down_the_batch(assets):
     (["--out-dir", "{out}", "--jobs", "0"], "--jobs"),
     (["--out-dir", "{out}", "--timeout", "0"], "--timeout"),
     (["--out-dir", "{out}", "--timeout", "soon"], "--timeout"),
+    # groom flags are checked once, up front, with the groom's own rules: no asset is started
+    (["--out-dir", "{out}", "--density", "-5"], "--density must be > 0"),
+    (["--out-dir", "{out}", "--cvs", "1"], "--cvs must be >= 2"),
+    (["--out-dir", "{out}", "--cvs", "many"], "--cvs"),
+    (["--out-dir", "{out}", "--curve-type", "bezier"], "--curve-type"),
 ])
 def test_batch_usage_errors(assets, tmp_path, args, fragment):
     folder, out = assets
