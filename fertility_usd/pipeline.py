@@ -555,11 +555,14 @@ def _summary_lines(result):
 
 
 def _write_json_atomically(path, data):
+    from fertility_usd.usd.write import remove_stale_temps, temp_path
+
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise UsageError(f"--report: folder {folder} does not exist")
-    tmp = f"{path}.tmp-{os.getpid()}"
+    remove_stale_temps(path)  # left by a run killed outright while writing this report
+    tmp = temp_path(path)
     try:
         with open(tmp, "w") as fh:
             json.dump(data, fh, indent=2, sort_keys=True, default=_json_default)

@@ -174,7 +174,23 @@ def test_stale_temps_of_dead_processes_only_are_removed(tmp_path):
 
 
 def test_temp_names_carry_host_and_pid(tmp_path):
-    tmp = write._temp_path(str(tmp_path / "fur.usdc"))
+    tmp = write.temp_path(str(tmp_path / "fur.usdc"))
     name = os.path.basename(tmp)
     assert name.startswith(".fur.tmp-") and name.endswith(f"-{os.getpid()}.usdc")
     assert write._host() in name and socket.gethostname()  # host part sanitised
+
+
+def test_a_killed_runs_report_temp_is_removed_by_the_next_report(tmp_path, samples_dir):
+    # the JSON report is written like the layers: to a host+pid temp, then moved into place
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    stale = tmp_path / f".report.tmp-{write._host()}-{dead.pid}.json"
+    stale.write_text('{"half": ')
+    out = tmp_path / "fur.usdc"
+    proc = subprocess.run([exe(), "groom", os.path.join(samples_dir, "hand.usda"), "-o", str(out),
+                           "--report", str(tmp_path / "report.json")] + LIGHT,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert not stale.exists()
+    assert sorted(n for n in os.listdir(tmp_path) if n.startswith(".")) == []
+    assert (tmp_path / "report.json").read_text().startswith("{")

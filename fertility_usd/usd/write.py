@@ -225,7 +225,9 @@ def _host() -> str:
     return re.sub(r"[^A-Za-z0-9_.]", "_", socket.gethostname()) or "host"
 
 
-def _temp_path(target: str) -> str:
+def temp_path(target: str) -> str:
+    """Where a file for ``target`` is written before it is moved into place (this host and pid:
+    :func:`remove_stale_temps` can tell a killed writer's leftovers from a live one's)."""
     folder, base = os.path.split(target)
     stem, ext = os.path.splitext(base)
     return os.path.join(folder, f".{stem}.tmp-{_host()}-{os.getpid()}{ext}")
@@ -250,7 +252,7 @@ def _pid_alive(pid: int) -> bool:
 def remove_stale_temps(target) -> list[str]:
     """Remove the temporary files a killed run left beside ``target``; return their paths.
 
-    Only names of :func:`_temp_path`'s pattern for this very target (and the ``.XXXXXX`` file USD
+    Only names of :func:`temp_path`'s pattern for this very target (and the ``.XXXXXX`` file USD
     writes while exporting to it) are touched: written on this
     host by a process that no longer exists, or on another host more than :data:`STALE_SECONDS`
     ago. A live writer's file (a parallel run) is left alone.
@@ -799,7 +801,7 @@ def write_groom_layers(output_path, input_path, metadata, grooms, provenance=Non
         remove_stale_temps(target)  # left by a run killed outright
     try:
         for layer, target, must_have in jobs:
-            tmp = _temp_path(target)
+            tmp = temp_path(target)
             temps.append(tmp)
             _export_checked(layer, tmp, target, must_have)
             if validate is not None and layer is fur_layer:
