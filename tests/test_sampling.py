@@ -200,3 +200,25 @@ def test_hash_streams_at_once_equal_one_stream_at_a_time():
     assert together.shape == (3,) + ids.shape
     for row, stream in zip(together, (0, 5, 2**40)):
         np.testing.assert_array_equal(row, hash_u64(99, ids, stream))
+
+
+@settings(max_examples=30, deadline=None)
+@given(per_triangle=st.floats(0.02, 0.98), seed=st.integers(0, 2**40))
+def test_totals_on_even_triangles_land_within_a_few_hairs(per_triangle, seed):
+    # every triangle of GRID has the same area: the golden-ratio offsets make the roundings cancel
+    # (independent offsets would spread the total by sqrt(T p (1 - p)), up to ~14 hairs here)
+    T = GRID.n_triangles
+    density = per_triangle * T / GRID.triangle_areas().sum()
+    assert abs(triangle_counts(GRID, density, seed).sum() - per_triangle * T) <= 4.0
+
+
+def test_totals_spread_less_than_independent_rounding():
+    # uneven triangles (an icosphere's vary by ~1.5x): the spread over seeds stays well below what
+    # independent per-triangle offsets give, sqrt(sum p (1 - p))
+    area = SPHERE.triangle_areas()
+    density = 0.3 * SPHERE.n_triangles / area.sum()
+    p = density * area - np.floor(density * area)
+    independent = np.sqrt((p * (1 - p)).sum())
+    totals = np.array([triangle_counts(SPHERE, density, seed).sum() for seed in range(200)])
+    assert abs(totals.mean() - density * area.sum()) < 0.5 * independent
+    assert totals.std() < 0.6 * independent, (totals.std(), independent)

@@ -2,14 +2,23 @@
 
 :func:`sample_roots` scatters roots over a triangulated skin (``core.skin.Skin``). Every random
 value is a hash of ``(seed, triangle)`` (splitmix64 over uint64 arithmetic), never a draw from
-a global stream, so what happens on one triangle does not depend on any other triangle.
+a global stream, so what happens on one triangle does not depend on any other triangle's shape,
+density or map.
 
 Counts
     Triangle ``t`` expects ``e_t = density * area_t * map_t`` roots and gets
-    ``n_t = floor(e_t + u_t)`` with ``u_t`` uniform in ``[0, 1)`` hashed from ``(seed, t)``.
-    ``E[n_t] = e_t`` exactly, so the total is within a fraction of a percent of
-    ``density * area`` on any mesh with more than a few hundred triangles (the spread is at
-    most ``sqrt(T) / 2`` hairs), and ``n_t`` never decreases when the density grows.
+    ``n_t = floor(e_t + u_t)``, so ``E[n_t] = e_t`` and ``n_t`` never decreases when the density
+    grows. The offsets ``u_t`` in ``[0, 1)`` are the golden-ratio sequence
+    ``frac(s + k / phi)``, ``k = 0 .. T-1``, dealt to the triangles in the order of a hash of
+    ``(seed, t)`` (``s`` hashed from the seed too). Each triangle's offset is as random as a
+    hash, with no pattern over the mesh, but together the offsets are evenly spread, so the
+    roundings cancel: the total lands within a few hairs of ``density * area`` on meshes of
+    even triangles, where independent offsets would spread it by ``sqrt(sum p_t (1 - p_t))``
+    (``p_t`` the fractional parts: up to ``sqrt(T) / 2`` hairs); on uneven ones the spread is
+    about half that (0.3 hairs per triangle over 100 seeds: 2707 hairs on a 4608-triangle UV
+    sphere spread by 0.8% instead of 1.4%, 5760 on a 19200-triangle cube sphere by 0.56%
+    instead of 1.04%; ``tests/test_sampling.py``). At 3 hairs per triangle the total was within
+    0.25% for every one of those seeds.
 
 Positions
     Sample ``j`` of triangle ``t`` is point ``j`` of the R2 (plastic-number Kronecker) sequence,
@@ -137,6 +146,24 @@ def _triangle_map(skin, density_map) -> np.ndarray:
     return tm
 
 
+#: 1 / golden ratio: the Kronecker sequence with the most even spread of its first terms
+_INV_PHI = 0.6180339887498949
+
+
+def _triangle_offsets(key: int, T: int) -> np.ndarray:
+    """``(T,)`` rounding offsets: the golden-ratio sequence dealt to the triangles in hashed order."""
+    h = hash_u64(key, np.arange(T, dtype=np.uint64), stream=0)
+    order = np.argsort(h)
+    if T > 1 and (h[order[1:]] == h[order[:-1]]).any():  # a 64-bit collision: break it by index
+        order = np.lexsort((np.arange(T), h))
+    rank = np.empty(T, np.float64)
+    rank[order] = np.arange(T, dtype=np.float64)
+    shift = float(hash_uniform(key, np.zeros(1, np.uint64), stream=3)[0])
+    u = rank * _INV_PHI
+    u += shift
+    return np.subtract(u, np.floor(u), out=u)
+
+
 def triangle_counts(skin, density: float, seed: int, density_map=None) -> np.ndarray:
     """``(T,)`` int64 hair counts ``floor(density * area_t * map_t + u_t)`` (see module doc)."""
     density = float(density)
@@ -147,7 +174,7 @@ def triangle_counts(skin, density: float, seed: int, density_map=None) -> np.nda
     if density_map is not None:
         expected = expected * _triangle_map(skin, density_map)
     key = key_of("fertility.sample_roots", int(seed))
-    u = hash_uniform(key, np.arange(T, dtype=np.uint64), stream=0)
+    u = _triangle_offsets(key, T)
     too_many = ~(expected < INT32_MAX)  # NaN / inf / astronomically large areas too: no int64 wrap-around
     if too_many.any():
         t = int(np.flatnonzero(too_many)[0])
