@@ -154,7 +154,8 @@ def _triangle_offsets(key: int, T: int) -> np.ndarray:
     """``(T,)`` rounding offsets: the golden-ratio sequence dealt to the triangles in hashed order."""
     h = hash_u64(key, np.arange(T, dtype=np.uint64), stream=0)
     order = np.argsort(h)
-    if T > 1 and (h[order[1:]] == h[order[:-1]]).any():  # a 64-bit collision: break it by index
+    sorted_h = h[order]
+    if T > 1 and (sorted_h[1:] == sorted_h[:-1]).any():  # a 64-bit collision: break it by index
         order = np.lexsort((np.arange(T), h))
     rank = np.empty(T, np.float64)
     rank[order] = np.arange(T, dtype=np.float64)
