@@ -152,13 +152,16 @@ _INV_PHI = 0.6180339887498949
 
 def _triangle_offsets(key: int, T: int) -> np.ndarray:
     """``(T,)`` rounding offsets: the golden-ratio sequence dealt to the triangles in hashed order."""
-    h = hash_u64(key, np.arange(T, dtype=np.uint64), stream=0)
-    order = np.argsort(h)
-    sorted_h = h[order]
-    if T > 1 and (sorted_h[1:] == sorted_h[:-1]).any():  # a 64-bit collision: break it by index
-        order = np.lexsort((np.arange(T), h))
+    index = np.arange(T, dtype=np.uint64)
+    # high 32 bits hashed, low 32 bits the triangle (T < 2**31: ids are int32): unique keys, so
+    # one plain sort gives the hashed order, ties broken by index, the same on every platform
+    keys = hash_u64(key, index, stream=0)
+    keys &= np.uint64(0xFFFFFFFF00000000)
+    keys |= index
+    keys.sort()
+    keys &= np.uint64(0xFFFFFFFF)
     rank = np.empty(T, np.float64)
-    rank[order] = np.arange(T, dtype=np.float64)
+    rank[keys.astype(np.int64)] = np.arange(T, dtype=np.float64)
     shift = float(hash_uniform(key, np.zeros(1, np.uint64), stream=3)[0])
     u = rank * _INV_PHI
     u += shift
