@@ -15,10 +15,10 @@ Counts
     roundings cancel: the total lands within a few hairs of ``density * area`` on meshes of
     even triangles, where independent offsets would spread it by ``sqrt(sum p_t (1 - p_t))``
     (``p_t`` the fractional parts: up to ``sqrt(T) / 2`` hairs); on uneven ones the spread is
-    about half that (0.3 hairs per triangle over 100 seeds: 2707 hairs on a 4608-triangle UV
+    about half that (0.3 hairs per triangle over 100 seeds: 2707 hairs on a 9024-triangle UV
     sphere spread by 0.8% instead of 1.4%, 5760 on a 19200-triangle cube sphere by 0.56%
-    instead of 1.04%; ``tests/test_sampling.py``). At 3 hairs per triangle the total was within
-    0.25% for every one of those seeds.
+    instead of 1.04%; ``benchmarks/count_spread.py``, tested in ``tests/test_sampling.py``). At
+    3 hairs per triangle the total was within 0.25% for every one of those seeds.
 
 Positions
     Sample ``j`` of triangle ``t`` is point ``j`` of the R2 (plastic-number Kronecker) sequence,
