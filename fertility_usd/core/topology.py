@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fertility_usd.core.sampling import splitmix64
 from fertility_usd.core.skin import Skin
 
 
@@ -25,25 +26,39 @@ def topology_counts(skin: Skin) -> dict:
     # sort-based counting (np.unique with axis=0 or return_inverse costs seconds on 1M faces)
     tri = skin.triangles
     n = max(skin.n_points, 1)
-    a = tri.reshape(-1)
-    b = tri[:, [1, 2, 0]].reshape(-1)
-    real = a != b
-    a, b = a[real], b[real]
-    # one key per half-edge, its direction in the lowest bit
-    key = np.sort(((np.minimum(a, b) * n + np.maximum(a, b)) << 1) | (a < b))
+    # one key per half-edge (corner k to corner k+1), its direction in the lowest bit
+    keys = []
+    for k in range(3):
+        a, b = tri[:, k], tri[:, (k + 1) % 3]
+        lo = np.minimum(a, b)
+        lo *= n
+        lo += np.maximum(a, b)
+        lo <<= 1
+        lo |= a < b
+        real = a != b
+        keys.append(lo if real.all() else lo[real])
+    key = np.concatenate(keys)
+    key.sort()
     edge = key >> 1
-    start = np.flatnonzero(np.concatenate(([True], edge[1:] != edge[:-1])))
-    cnt = np.diff(np.append(start, edge.size))
-    forward = np.add.reduceat(key & 1, start) if start.size else np.zeros(0, np.int64)
+    new_edge = np.empty(edge.size, bool)
+    new_edge[:1] = True
+    np.not_equal(edge[1:], edge[:-1], out=new_edge[1:])
+    start = np.flatnonzero(new_edge)
+    cnt = np.diff(start, append=edge.size)
+    # an edge of two half-edges is consistently wound when exactly one runs forward
+    pair = start[cnt == 2]
+    inconsistent = int(((key[pair] & 1) == (key[pair + 1] & 1)).sum())
     dup = 0
     if skin.n_points > 1:
         # hash the exact coordinate bits, sort the hashes, confirm equal neighbours exactly
         # (a lexsort over three float columns costs ~10x more)
         p = np.ascontiguousarray(skin.points) + 0.0  # -0.0 and 0.0 are the same point
         bits = p.view(np.uint64)
-        h = (bits[:, 0] * np.uint64(0x9E3779B97F4A7C15)) ^ (bits[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F)) \
-            ^ (bits[:, 2] * np.uint64(0x165667B19E3779F9))
-        order = np.argsort(h, kind="stable")
+        # a full mix of each coordinate's bits: round coordinates (grids at integer positions)
+        # would collide under a plain multiply, and colliding different points in one run of
+        # equal hashes could hide a duplicate, depending on their order
+        h = splitmix64(splitmix64(splitmix64(bits[:, 0]) ^ bits[:, 1]) ^ bits[:, 2])
+        order = np.argsort(h)  # equal points end up adjacent in any order: the count doesn't depend on it
         hs = h[order]
         same = np.flatnonzero(hs[1:] == hs[:-1])
         if same.size:
@@ -51,7 +66,7 @@ def topology_counts(skin: Skin) -> dict:
     out = {"degenerate_triangles": int((skin.triangle_areas() <= 0).sum()),
            "duplicate_points": int(dup),
            "non_manifold_edges": int((cnt > 2).sum()),
-           "inconsistent_winding_edges": int(((cnt == 2) & (forward != 1)).sum())}
+           "inconsistent_winding_edges": inconsistent}
     skin._cache["topology"] = out
     return dict(out)
 
