@@ -430,19 +430,18 @@ def _attr(prim_spec, name, type_name, value, *, uniform=False, interpolation=Non
 
 def _to_parent(points: np.ndarray, parent_to_world: np.ndarray) -> np.ndarray:
     """``(P, 3)`` float32: world points in the parent's space, in chunks (no big temporaries)."""
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    points = np.asarray(points).reshape(-1, 3)
     inv = np.linalg.inv(parent_to_world)
+    if np.array_equal(inv, np.eye(4)):  # the common case: float32 points as they are, no copy
+        return np.ascontiguousarray(points, dtype=np.float32)
     out = np.empty(points.shape, np.float32)
-    if np.array_equal(inv, np.eye(4)):
-        out[...] = points
-        return out
     rot, move = inv[:3, :3].copy(), inv[3, :3].copy()
     chunk = 1 << 16
     buf = np.empty((min(chunk, points.shape[0]), 3))
     for start in range(0, points.shape[0], chunk):  # chunks of 65536 points, not a per-curve loop
         stop = min(start + chunk, points.shape[0])
         b = buf[: stop - start]
-        np.matmul(points[start:stop], rot, out=b)
+        np.matmul(points[start:stop].astype(np.float64), rot, out=b)
         b += move
         out[start:stop] = b
     return out
