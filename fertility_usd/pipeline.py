@@ -20,6 +20,7 @@ import re
 import sys
 import time as _time
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -245,9 +246,6 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
             log(n)
         skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
                            left_handed=src.world_left_handed, name=src.prim_path)
-        note = topology_note(skin)  # degenerate / duplicate / non-manifold / inconsistent winding
-        if note:  # proceed, and say so
-            log(note)
         guide_curves = curves_mod.CurveSet(gsrc.points, gsrc.counts)
         usable, curve_reasons = curves_mod.validate_guides(guide_curves)
         timings["read"] = clock() - t
@@ -257,7 +255,16 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         has_points = guide_curves.counts > 0
         roots[has_points] = guide_curves.points[guide_curves.offsets[has_points]]
         roots[~usable] = np.nan
-        style = build_style_mesh(skin, roots, method=req.method)
+        # degenerate / duplicate / non-manifold / inconsistent-winding counts (sorts, which
+        # release the GIL) beside the style mesh, whose Dijkstra holds it: ~0.1 s on 1M triangles
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            counting = pool.submit(topology_note, skin)
+            try:
+                style = build_style_mesh(skin, roots, method=req.method)
+            finally:
+                note = counting.result()
+        if note:  # proceed, and say so
+            log(note)
         if shared is not None:
             shared[key] = (src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes)
     n_guides = guide_curves.n_curves
