@@ -17,6 +17,7 @@ grouped with its neighbours (``registry.run_chain``); the results are the same e
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass, replace
 from typing import Callable
@@ -69,7 +70,8 @@ def run_passes(fur, ctx, passes, seconds: list | None = None):
     """Apply ``passes`` (a sequence of :class:`HairPass`) in order, block by block.
 
     ``seconds``: a list that receives the time spent in each pass's ``run`` (summed over the
-    blocks, in order of ``passes``) followed by the time spent converting blocks in and out.
+    blocks, in order of ``passes``; thread time when blocks run on several threads) followed by
+    the time spent converting blocks in and out.
     """
     H, C = fur.count, fur.points_per_curve
     moves = any(p.moves_points for p in passes)
@@ -77,8 +79,10 @@ def run_passes(fur, ctx, passes, seconds: list | None = None):
     timed = seconds is not None
     clock = time.perf_counter
     spent = [0.0] * (len(passes) + 1)
+    spent_lock = threading.Lock()
 
     def work(a, b):
+        mine = [0.0] * len(spent)
         t = clock() if timed else 0.0
         p = fur.points[a:b]
         root = p[:, 0].copy()
@@ -89,19 +93,22 @@ def run_passes(fur, ctx, passes, seconds: list | None = None):
         for i, hair_pass in enumerate(passes):
             if timed:
                 now = clock()
-                spent[-1] += now - t
+                mine[-1] += now - t
                 t = now
             hair_pass.run(block)
             if timed:
                 now = clock()
-                spent[i] += now - t
+                mine[i] += now - t
                 t = now
         if moves:
             o = out[a:b]
             for k in range(3):
                 np.add(P[k].T, root[:, k, None], out=o[:, :, k])
         if timed:
-            spent[-1] += clock() - t
+            mine[-1] += clock() - t
+            with spent_lock:  # blocks may run on several threads
+                for i, x in enumerate(mine):
+                    spent[i] += x
 
     if H:
         for_chunks(H, work, getattr(ctx, "threads", None))
