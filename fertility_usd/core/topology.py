@@ -26,25 +26,32 @@ def topology_counts(skin: Skin) -> dict:
     # sort-based counting (np.unique with axis=0 or return_inverse costs seconds on 1M faces)
     tri = skin.triangles
     n = max(skin.n_points, 1)
-    # one key per half-edge (corner k to corner k+1), its direction in the lowest bit
-    keys = []
+    # one key per half-edge (corner k to corner k+1), its direction in the lowest bit, written
+    # in place column by column (this runs beside the style mesh: few big temporaries)
+    T = tri.shape[0]
+    key = np.empty(3 * T, np.int64)
+    real = np.ones(3 * T, bool)
     for k in range(3):
         a, b = tri[:, k], tri[:, (k + 1) % 3]
-        lo = np.minimum(a, b)
-        lo *= n
-        lo += np.maximum(a, b)
-        lo <<= 1
-        lo |= a < b
-        real = a != b
-        keys.append(lo if real.all() else lo[real])
-    key = np.concatenate(keys)
+        seg = key[k * T:(k + 1) * T]
+        np.minimum(a, b, out=seg)
+        seg *= n
+        seg += np.maximum(a, b)
+        seg <<= 1
+        seg |= a < b
+        np.not_equal(a, b, out=real[k * T:(k + 1) * T])
+    if not real.all():
+        key = key[real]
+    del real
     key.sort()
-    edge = key >> 1
-    new_edge = np.empty(edge.size, bool)
+    # sorted keys of one edge differ in the direction bit at most: xor <= 1
+    new_edge = np.empty(key.size, bool)
     new_edge[:1] = True
-    np.not_equal(edge[1:], edge[:-1], out=new_edge[1:])
+    step = np.bitwise_xor(key[1:], key[:-1])
+    np.greater(step, 1, out=new_edge[1:])
+    del step
     start = np.flatnonzero(new_edge)
-    cnt = np.diff(start, append=edge.size)
+    cnt = np.diff(start, append=key.size)
     # an edge of two half-edges is consistently wound when exactly one runs forward
     pair = start[cnt == 2]
     inconsistent = int(((key[pair] & 1) == (key[pair + 1] & 1)).sum())
