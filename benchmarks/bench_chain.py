@@ -99,7 +99,6 @@ def one_run(args):
     req = GroomRequest(name="Fur", skin="/Sphere/Skin", guides=["/Sphere/Guides"], density=args.hairs / area,
                        seed=1, points_per_curve=args.points, curve_type="linear", gops=CHAIN)
     shared = {}
-    t = time.perf_counter()
     first = bind_groom(stage, req, shared=shared)
     t_style = first.timings["style_mesh"]
     # the weights cache per-point prims on the style mesh; a single groom computes them cold
@@ -155,7 +154,7 @@ def main():
     r0 = runs[0]
     print(f"{r0['hairs']} hairs x {r0['points']} points, {args.guides} guides, skin n={args.n} "
           f"(~{12 * args.n * args.n} triangles); fur points {r0['fur_dtype']}; {os.cpu_count()} cores")
-    print(f"style mesh (not counted below): " + " / ".join(f"{r['style_mesh']:.3f}" for r in runs) + " s")
+    print("style mesh (not counted below): " + " / ".join(f"{r['style_mesh']:.3f}" for r in runs) + " s")
     names = ["roots", "weights"] + [name for name, _ in r0["ops"]]
     print(f"\n{'stage':<16}" + "".join(f"{'run ' + str(i + 1):>9}" for i in range(len(runs))))
     for name in names:

@@ -29,7 +29,7 @@ from common import cube_sphere, fibonacci_sphere  # noqa: E402
 
 def build_asset(path, n, guides, cvs):
     import fertility_usd  # noqa: F401
-    from pxr import Sdf, Usd, UsdGeom, Vt
+    from pxr import Usd, UsdGeom, Vt
 
     P, T = cube_sphere(n)
     roots = fibonacci_sphere(guides) * 1.0

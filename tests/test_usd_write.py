@@ -383,10 +383,8 @@ def test_guide_count_written_and_fertility_validators_pass(setup):
 
 
 @pytest.mark.slow
-def test_one_million_curves_write_fast(tmp_path):
-    """1M hairs x 6 points as .usdc: well under 2 s (best of three, the machine may be busy)."""
-    import time
-
+def test_one_million_curves_write_and_read_back(tmp_path):
+    """1M hairs x 6 points as .usdc through a transformed parent (its speed: benchmarks/bench_groom.py)."""
     hairs, cpc, n_guides = 1_000_000, 6, 5000
     rng = np.random.default_rng(0)
     roots = rng.random((hairs, 3))
@@ -402,13 +400,16 @@ def test_one_million_curves_write_fast(tmp_path):
         parent_to_world=np.array([[0, 2.0, 0, 0], [-2, 0, 0, 0], [0, 0, 2, 0], [1, 2, 3, 1]]))
     input_path = tmp_path / "in.usda"
     input_path.write_text("#usda 1.0\n")
-    best = float("inf")
-    for _ in range(3):
-        timings = {}
-        write.write_groom_layers(tmp_path / "fur.usdc", input_path, {"up_axis": "Z"}, [g], {}, timings=timings)
-        best = min(best, timings["total"])
-    print(f"1M curves x {cpc} points -> .usdc: best {best:.2f} s ({timings})")
-    assert best < 2.0
+    write.write_groom_layers(tmp_path / "fur.usdc", input_path, {"up_axis": "Z"}, [g], {})
+    layer = Sdf.Layer.FindOrOpen(str(tmp_path / "fur.usdc"))
+    fur = layer.GetPrimAtPath(g.fur_path)
+    assert fur is not None
+    counts = np.asarray(fur.attributes["curveVertexCounts"].default)
+    local = np.asarray(fur.attributes["points"].default)
+    assert counts.shape == (hairs,) and (counts == cpc).all() and local.shape == (hairs * cpc, 3)
+    # world = local x parent_to_world: the parent's space undone on the way in
+    world = np.c_[local.astype(np.float64), np.ones(len(local))] @ g.parent_to_world
+    np.testing.assert_allclose(world[:, :3], points.reshape(-1, 3), atol=1e-5)
 
 
 def test_skin_cell_size_checked_against_input(setup):
