@@ -209,7 +209,8 @@ BLOCKS_STAGE = "per-hair blocks"
 def run_chain(fur, ctx, steps, timings: list | None = None):
     """Apply ``steps``, a sequence of ``(name, params)``, in order: the fur :func:`run` gives
     step by step (to float32 rounding: a run of passes converts its blocks once, not per
-    operator), faster. A step that fails leaves the points of the run before it unwritten.
+    operator), faster. An unknown operator or a bad parameter met inside a run of passes is
+    reported before that run touches any point.
 
     Consecutive per-hair operators run as one group over blocks of hairs (``gops.hair_block``).
     ``timings``: a list that receives ``(name, seconds)`` per step, plus one
