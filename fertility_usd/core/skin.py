@@ -188,15 +188,19 @@ class Skin:
         out = np.empty((tri.shape[0],) + values.shape[1:], np.result_type(values, bary))
 
         def block(s):  # blocks: temporaries stay in cache; large gathers, so threads gain
-            corners = self.triangles[tri[s:s + _BLOCK]]
-            b = bary[s:s + _BLOCK]
-            o = b[:, 0:1] * np.take(values, corners[:, 0], axis=0)
-            o += b[:, 1:2] * np.take(values, corners[:, 1], axis=0)
-            o += b[:, 2:3] * np.take(values, corners[:, 2], axis=0)
-            out[s:s + _BLOCK] = o
+            out[s:s + _BLOCK] = self._interpolate_block(values, tri, bary, slice(s, s + _BLOCK))
 
         run_blocks(block, range(0, tri.shape[0], _BLOCK))
         return out
+
+    def _interpolate_block(self, values, tri, bary, rows: slice) -> np.ndarray:
+        """``values`` interpolated at the queries ``rows`` of ``(tri, bary)`` (a new array)."""
+        corners = self.triangles[tri[rows]]
+        b = bary[rows]
+        o = b[:, 0:1] * np.take(values, corners[:, 0], axis=0)
+        o += b[:, 1:2] * np.take(values, corners[:, 1], axis=0)
+        o += b[:, 2:3] * np.take(values, corners[:, 2], axis=0)
+        return o
 
     def smooth_normals_at(self, tri: np.ndarray, bary: np.ndarray) -> np.ndarray:
         """``(Q, 3)`` unit normals interpolated from vertex normals (face normal as fallback)."""
@@ -206,11 +210,7 @@ class Skin:
 
         def block(s):  # interpolate and normalise block by block, on the worker threads
             sl = slice(s, s + _BLOCK)
-            corners = self.triangles[tri[sl]]
-            b = bary[sl]
-            n = b[:, 0:1] * np.take(normals, corners[:, 0], axis=0)
-            n += b[:, 1:2] * np.take(normals, corners[:, 1], axis=0)
-            n += b[:, 2:3] * np.take(normals, corners[:, 2], axis=0)
+            n = self._interpolate_block(normals, tri, bary, sl)
             length = n[:, 0] * n[:, 0]
             length += n[:, 1] * n[:, 1]
             length += n[:, 2] * n[:, 2]
