@@ -39,10 +39,6 @@ from fertility_usd.errors import UsageError
 
 USD_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
 
-#: groom flags a batch passes through to every child: (attribute, flag)
-PASS_THROUGH = (("skin", "--skin"), ("density", "--density"), ("seed", "--seed"), ("cvs", "--cvs"),
-                ("time", "--time"), ("curve_type", "--curve-type"), ("islands", "--islands"),
-                ("method", "--method"))
 
 
 @dataclass
@@ -193,15 +189,15 @@ def run_batch(list_or_dir, out_dir, *, timeout=None, jobs=1, groom_args=(), stre
 
 
 def groom_args_from(namespace) -> list[str]:
-    """The pass-through groom flags of a parsed ``batch`` command line."""
+    """The pass-through groom flags of a parsed ``batch`` command line (those ``add_parser`` added
+    with ``cli.add_override_options``: the groom's own list, so none can be missed)."""
     out = []
-    for attr, flag in PASS_THROUGH:
-        value = getattr(namespace, attr, None)
-        if value is not None:
-            out += [flag, str(value)]
-    guides = getattr(namespace, "guides", None)
-    if guides:
-        out += ["--guides", *guides]
+    for action in namespace.pass_through:
+        value = getattr(namespace, action.dest, None)
+        if value is None:
+            continue
+        values = value if isinstance(value, list) else [value]
+        out += [action.option_strings[0], *(str(v) for v in values)]
     return out
 
 
@@ -214,7 +210,8 @@ def add_parser(sub):
     b.add_argument("--jobs", type=int, default=1, metavar="N", help="assets groomed at once (default 1)")
     from fertility_usd.cli import add_override_options
 
-    add_override_options(b, suffix="; passed to every groom")  # the groom's types and choices
+    actions = add_override_options(b, suffix="; passed to every groom")  # the groom's types and choices
+    b.set_defaults(pass_through=actions)
     return b
 
 

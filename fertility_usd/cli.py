@@ -32,8 +32,12 @@ def _logger(a):
     return Logger(sys.stderr, quiet=a.quiet, verbose=a.verbose, fmt=a.log_format)
 
 
-def add_override_options(p, suffix: str = ""):
-    """The flags that override a groom's own values (``groom``, and ``batch`` for every asset)."""
+def add_override_options(p, suffix: str = "") -> list:
+    """The flags that override a groom's own values (``groom``, and ``batch`` for every asset).
+
+    Returns the argparse actions added, so ``batch`` passes on exactly these flags.
+    """
+    before = len(p._actions)
     p.add_argument("--skin", help="UsdGeomMesh prim path of the skin" + suffix)
     p.add_argument("--guides", nargs="+", metavar="PRIM", help="UsdGeomBasisCurves prim path(s) of the guides" + suffix)
     p.add_argument("--density", type=float, help="fur roots per unit of skin area (stage units)" + suffix)
@@ -45,6 +49,7 @@ def add_override_options(p, suffix: str = ""):
                    help="skin islands without guides: no fur (bald, default) or take the nearest guide" + suffix)
     p.add_argument("--method", choices=("geodesic", "legacy"),
                    help="style mesh: geodesic (default) or the legacy point-cloud one, for comparison" + suffix)
+    return p._actions[before:]
 
 
 def _parser() -> argparse.ArgumentParser:
