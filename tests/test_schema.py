@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 import sys
+import sysconfig
 import textwrap
 from pathlib import Path
 
@@ -280,8 +281,16 @@ def test_schema_registers_from_a_non_editable_install(tmp_path):
         ".git", "build", "dist", "*.egg-info", "__pycache__", ".pytest_cache", ".hypothesis",
         "*.usdc", "out", ".venv", "venv"))
     venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True)
+    # Not --system-site-packages: that shows the *base* interpreter's packages, not this test
+    # environment's (usd-core is then missing wherever the base Python lacks it). The new venv
+    # sees this environment's site-packages through a .pth line instead: appended after its own,
+    # and without running this environment's .pth files, so an editable install stays hidden.
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
     py = venv / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
+    venv_site = subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                               capture_output=True, text=True, check=True).stdout.strip()
+    ours = dict.fromkeys(sysconfig.get_paths()[k] for k in ("purelib", "platlib"))
+    (Path(venv_site) / "_test_environment.pth").write_text("".join(f"{p}\n" for p in ours))
     # Build with the setuptools already installed when it can make wheels (no network needed);
     # otherwise let pip set up its usual isolated build environment.
     isolation = ["--no-build-isolation"] if _can_build_wheels_offline() else []
