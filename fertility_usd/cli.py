@@ -65,6 +65,9 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--crosstalk", type=int, default=0, metavar="N",
                    help="check N sample hairs for cross-talk and report the share (default 0: off)")
     g.add_argument("--no-validate", action="store_true", help="skip validating the written layer")
+    g.add_argument("--skel-bind", action="store_true",
+                   help="skin bound to a skeleton (UsdSkel): write the fur once at the bind pose, bound to the "
+                        "skeleton, for the renderer to skin (instead of --frames); docs/skel.md")
     g.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
     _log_options(g)
     _shot_options(g)
@@ -108,8 +111,9 @@ def _parser() -> argparse.ArgumentParser:
 
 def _shot_options(g):
     s = g.add_argument_group("shots and the farm (docs/farm.md)")
-    s.add_argument("--frames", metavar="FIRST-LAST[:STEP]",
-                   help="animate: bind at rest, write these frames (time samples, or --per-frame-layers)")
+    s.add_argument("--frames", metavar="FIRST-LAST[:STEP]", nargs="?", const="",
+                   help="animate: bind at rest, write these frames (time samples, or --per-frame-layers); "
+                        "alone: the stage's startTimeCode-endTimeCode, else the skeleton animation's range")
     s.add_argument("--rest-time", type=float, metavar="T",
                    help="time of the rest pose to bind at (default: the stage's startTimeCode, else the first frame)")
     s.add_argument("--per-frame-layers", metavar="DIR",
@@ -144,6 +148,10 @@ def _cmd_groom(a):
     from fertility_usd.pipeline import groom
 
     if a.frames is not None:
+        if a.skel_bind:
+            from fertility_usd.errors import UsageError
+            raise UsageError("--skel-bind writes one layer for the whole shot (the renderer skins it); "
+                             "use either --skel-bind (one bound layer) or --frames (a per-frame cache)")
         return _cmd_shot(a)
     if any(v is not None for v in (a.rest_time, a.per_frame_layers, a.chunk, a.dask, a.workers)):
         from fertility_usd.errors import UsageError
@@ -151,7 +159,8 @@ def _cmd_groom(a):
 
     groom(a.input, a.output, skin=a.skin, guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs,
           time=a.time, curve_type=a.curve_type, islands=a.islands, method=a.method, report=a.report,
-          quiet=a.quiet, crosstalk_samples=a.crosstalk, validate=not a.no_validate, log=_logger(a))
+          quiet=a.quiet, crosstalk_samples=a.crosstalk, validate=not a.no_validate, log=_logger(a),
+          skel_bind=a.skel_bind)
     return 0
 
 

@@ -83,6 +83,32 @@ def parse_chunk(spec, environ=None) -> tuple[int, int]:
     return i, n
 
 
+def default_frames(input, skin=None, guides=None) -> list[int]:
+    """The frames of ``--frames`` given alone: the stage's ``startTimeCode``-``endTimeCode`` when
+    authored, else the range of the skeleton animation posing the groomed skins."""
+    from fertility_usd import pipeline
+    from fertility_usd.usd import skel
+    from fertility_usd.usd.stage import open_stage
+
+    stage, _ = open_stage(input)
+    if stage.HasAuthoredMetadata("startTimeCode") and stage.HasAuthoredMetadata("endTimeCode"):
+        a, b = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+        what = "the stage's startTimeCode-endTimeCode"
+    else:
+        requests = pipeline._requests(stage, skin, guides, _overrides({}))
+        span = skel.animation_range(stage, sorted({r.skin for r in requests}))
+        if span is None:
+            raise UsageError(f"--frames: {input} authors no startTimeCode/endTimeCode and its skins have no "
+                             f"skeleton animation; give the frames (FIRST-LAST)")
+        a, b = span
+        what = "the skeleton animation's range"
+    first, last = int(np.ceil(a - 1e-9)), int(np.floor(b + 1e-9))
+    if last < first:
+        raise UsageError(f"--frames: {what} ({a:g}-{b:g}) holds no whole frame")
+    print(f"fertility-usd: --frames: {first}-{last} ({what})", file=sys.stderr, flush=True)
+    return list(range(first, last + 1))
+
+
 def chunk_frames(frames: list[int], index: int, count: int) -> list[int]:
     """The ``index``-th of ``count`` contiguous, nearly equal slices of ``frames``."""
     n = len(frames)
@@ -100,6 +126,9 @@ class ShotJob:
     rest_time: float | None = None
     groom: dict = field(default_factory=dict)   # groom() overrides: skin, guides, density, seed, ...
     quiet: bool = False
+    #: skins (and guides) bound to a skeleton are bound at their bind pose, unskinned (no
+    #: --rest-time given); else skinned at the rest time
+    bind_pose: bool = True
 
     @property
     def bind_path(self) -> str:
@@ -111,6 +140,7 @@ class ShotJob:
         g = {k: (list(v) if isinstance(v, tuple) else v) for k, v in sorted(self.groom.items()) if v is not None}
         return {"frames": [int(f) for f in self.frames],
                 "restTime": None if self.rest_time is None else float(self.rest_time),
+                "bindPose": bool(self.bind_pose),
                 "settings": repr(sorted(g.items()))}
 
 
@@ -145,7 +175,8 @@ def _write_binding(job: ShotJob, target: str) -> None:
     tmp = os.path.join(folder, f".bind-{_token()}.usdc")
     groom_kw = {k: v for k, v in job.groom.items() if v is not None}
     try:
-        report = pipeline.groom(job.input, tmp, time=job.rest_time, quiet=True, rest_primvar=True, **groom_kw)
+        report = pipeline.groom(job.input, tmp, time=job.rest_time, quiet=True, rest_primvar=True,
+                                bind_pose=job.bind_pose, **groom_kw)
         for rep in report["grooms"]:
             _log(job, f"bound {rep['name']}: {rep['fur']['count']} hairs x {rep['fur']['points_per_curve']} points "
                       f"on {rep['skin']['path']} at rest (time {job.rest_time:g})")
@@ -155,7 +186,7 @@ def _write_binding(job: ShotJob, target: str) -> None:
         stage, _ = open_stage(job.input)
         frames, p2w_rest = {}, {}
         for g in stored:
-            src = read.read_skin(stage, g.skin_path, job.rest_time, rest_primvar=True)
+            src = read.read_skin(stage, g.skin_path, job.rest_time, rest_primvar=True, bind_pose=job.bind_pose)
             skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
                                left_handed=src.world_left_handed, name=src.prim_path)
             # rest frames from the stored (float32) locations: the same inputs every frame uses
@@ -220,6 +251,7 @@ class LoadedShot:
     stage: object
     grooms: list
     metadata: dict
+    posers: dict = field(default_factory=dict)   # skin path -> clips.SkinPoser (UsdSkel cache built once)
 
     def evaluate(self, frame: float) -> list:
         """``[(fur_path, points (H*C, 3) float32 parent space, widths)]`` at ``frame``."""
@@ -228,7 +260,10 @@ class LoadedShot:
 
         out = []
         for g in self.grooms:
-            pts, p2w = clips.skin_pose(self.stage, g.skin_path, frame)
+            poser = self.posers.get(g.skin_path)
+            if poser is None:
+                poser = self.posers[g.skin_path] = clips.SkinPoser(self.stage, g.skin_path)
+            pts, p2w = poser(frame)
             local = None
             if g.binding is not None:
                 gsrc = read.read_guides(self.stage, list(g.guide_paths), frame)
@@ -258,7 +293,7 @@ def load_shot(job: ShotJob) -> LoadedShot:
     for g in stored:
         if g.rest_normal is None:
             raise InputError(f"{job.bind_path}: {g.fur_path} has no rest frames (not a shot binding)")
-        src = read.read_skin(stage, g.skin_path, job.rest_time, rest_primvar=True)
+        src = read.read_skin(stage, g.skin_path, job.rest_time, rest_primvar=True, bind_pose=job.bind_pose)
         skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
                            left_handed=src.world_left_handed, name=src.prim_path)
         tri = animate.triangles_of(skin, g.surface_face, g.surface_triangle)
@@ -279,7 +314,8 @@ def load_shot(job: ShotJob) -> LoadedShot:
         req = next((r for r in requests
                     if f"{r.skin.rsplit('/', 1)[0] or ''}/{r.name}".replace("//", "/") == g.fur_path), None)
         if req is not None and clips.points_time_sampled(stage, req.guides):
-            binding = pipeline.bind_groom(stage, req, time=job.rest_time, rest_primvar=True)
+            binding = pipeline.bind_groom(stage, req, time=job.rest_time, rest_primvar=True,
+                                          bind_pose=job.bind_pose)
             if not np.array_equal(binding.roots.ids.astype(np.int32), g.ids):
                 raise InputError(f"{g.fur_path}: re-binding at rest gave other hairs than {job.bind_path}")
             item.binding = binding
@@ -387,7 +423,10 @@ def run_shot(input, output, *, frames, rest_time=None, per_frame_layers=None, ch
     if not isinstance(input, (str, os.PathLike)):
         raise UsageError("a shot needs its input as a file path")
     input = os.path.abspath(os.fspath(input))
-    frame_list = parse_frames(frames)
+    if frames is None or str(frames).strip() == "":
+        frame_list = default_frames(input, groom.get("skin"), groom.get("guides"))
+    else:
+        frame_list = parse_frames(frames)
     distributed = dask_address is not None or workers is not None
     if per_frame_layers is None and (chunk is not None or distributed):
         raise UsageError("--chunk, --dask and --workers need --per-frame-layers DIR (a folder every worker can reach)")
@@ -408,7 +447,7 @@ def run_shot(input, output, *, frames, rest_time=None, per_frame_layers=None, ch
                 raise OutputError(f"--per-frame-layers: {parent} does not exist")
             os.makedirs(folder, exist_ok=True)
     job = ShotJob(input=input, frames=tuple(frame_list), folder=folder, output=out, rest_time=rest,
-                  groom=dict(groom), quiet=quiet)
+                  groom=dict(groom), quiet=quiet, bind_pose=rest_time is None)
 
     if folder is None:  # time samples on the fur layer itself
         _log(job, f"binding at rest (time {rest:g}), then {len(frame_list)} frame(s) as time samples in {out}")

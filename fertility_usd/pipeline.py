@@ -220,10 +220,13 @@ def _guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
     return GuideShapes(offsets=shapes - shapes[:, :1, :], normals=normals)
 
 
-def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None) -> Binding:
+def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None,
+               bind_pose=None) -> Binding:
     """Read one groom and bind it: style mesh, roots, weights (the expensive, once-only part).
 
     ``rest_primvar``: bind on the skin's ``primvars:rest`` / ``primvars:pref`` when it has one.
+    ``bind_pose`` (default: ``rest_primvar``): a skin and guides bound to a skeleton are read at
+    their bind pose (unskinned) rather than skinned at ``time``.
     ``shared``: a dict kept across the grooms of one run; grooms on the same skin and guides
     (body fur and undercoat, say) then read them and build the style mesh once.
     """
@@ -232,15 +235,16 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     log = log or (lambda m: None)
     timings = step_timings(log)  # a Logger hears of each finished step
     clock = _time.perf_counter
-    key = (req.skin, tuple(req.guides), req.method, time, rest_primvar)
+    bind_pose = rest_primvar if bind_pose is None else bool(bind_pose)
+    key = (req.skin, tuple(req.guides), req.method, time, rest_primvar, bind_pose)
     t = clock()
     if shared is not None and key in shared:
         src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes = shared[key]
         timings["read"] = clock() - t
         timings["style_mesh"] = 0.0
     else:
-        src = read.read_skin(stage, req.skin, time, rest_primvar=rest_primvar)
-        gsrc = read.read_guides(stage, req.guides, time)
+        src = read.read_skin(stage, req.skin, time, rest_primvar=rest_primvar, bind_pose=bind_pose)
+        gsrc = read.read_guides(stage, req.guides, time, bind_pose=bind_pose)
         notes = [n for n in (src.time_note, gsrc.time_note) if n]
         for n in notes:
             log(n)
@@ -402,9 +406,10 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:
 
 
 def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_samples=0, rest_primvar=False,
-                   shared=None):
+                   shared=None, bind_pose=None):
     """Bind and grow one groom; returns ``(GroomLayerContent, report dict, timings)``."""
-    binding = bind_groom(stage, req, time=time, log=log, rest_primvar=rest_primvar, shared=shared)
+    binding = bind_groom(stage, req, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
+                         bind_pose=bind_pose)
     t = _time.perf_counter()
     fur = grow_fur(binding)
     timings = dict(binding.timings, gops=_time.perf_counter() - t)
@@ -413,11 +418,16 @@ def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_s
 
 def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
           curve_type=None, islands=None, method=None, report=None, log_stream=sys.stderr, quiet=False,
-          crosstalk_samples=0, validate=True, log=None, rest_primvar=False) -> dict:
+          crosstalk_samples=0, validate=True, log=None, rest_primvar=False, bind_pose=None,
+          skel_bind=False) -> dict:
     """Groom ``input`` (a path or an open ``Usd.Stage``) and write the fur layer ``output``.
 
     ``rest_primvar``: bind on the skin's ``primvars:rest`` / ``primvars:pref`` when present
     (the shot path does: the binding is made at rest, frames are evaluated from it).
+    ``bind_pose`` (default: ``rest_primvar``): a skin bound to a skeleton is groomed at its bind
+    pose (unskinned) rather than skinned at ``time``.
+    ``skel_bind``: groom at the bind pose and bind every fur prim to the skin's skeleton, for the
+    renderer to skin (``fertility_usd.skelbind``); needs a skinned skin.
 
     Parameters
     ----------
@@ -475,7 +485,8 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     for r in requests:
         log(f"groom {r.name!r}: skin {r.skin}, guides {', '.join(r.guides)}")
         content, rep, tm = evaluate_groom(st, r, time=time, log=log, crosstalk_samples=crosstalk_samples,
-                                          rest_primvar=rest_primvar, shared=shared)
+                                          rest_primvar=rest_primvar, shared=shared,
+                                          bind_pose=True if skel_bind else bind_pose)
         log.step_done("gops", tm["gops"])
         for k, v in tm.items():
             totals[k] += v
@@ -491,8 +502,12 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
                                  "curveType": curve_type, "islands": islands, "method": method},
                   "grooms": [r.name for r in requests]}
     validator = _output_validator() if validate else None
-    written = write.write_groom_layers(output, input_path, metadata, contents, provenance, input_stage=st,
-                                       **({"validate": validator} if validator else {}))
+    if skel_bind:
+        provenance["parameters"]["skelBind"] = True
+        written = _write_skel_bound(output, input_path, metadata, contents, provenance, st, time, validator, log)
+    else:
+        written = write.write_groom_layers(output, input_path, metadata, contents, provenance, input_stage=st,
+                                           **({"validate": validator} if validator else {}))
     totals["write"] = clock() - t
     totals["total"] = clock() - t0
     log.step_done("write", totals["write"])
@@ -504,6 +519,33 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     if report:
         _write_json_atomically(report, result)
     return result
+
+
+def _write_skel_bound(output, input_path, metadata, contents, provenance, st, time, validator, log):
+    """The groom layer written to a private file beside ``output``, then copied to ``output`` bound to
+    the skeleton (``skelbind``), then the entry layer: an error leaves the previous output."""
+    import uuid
+
+    from fertility_usd import skelbind
+    from fertility_usd.usd import clips, write
+
+    fur_target, entry_target = write.check_output_path(output, input_path, stage=st)
+    stem, ext = os.path.splitext(fur_target)
+    tmp = f"{os.path.dirname(stem)}/.{os.path.basename(stem)}.unbound-{os.getpid()}-{uuid.uuid4().hex[:8]}{ext}"
+    try:
+        write.write_groom_layers(tmp, input_path, metadata, contents, provenance, input_stage=st,
+                                 **({"validate": validator} if validator else {}))
+        bound = skelbind.write_bound_layer(st, tmp, fur_target, time=time)
+        for fur_path, skeleton in bound.items():
+            log(f"{fur_path}: bound to the skeleton {skeleton} (the renderer skins it)")
+    finally:
+        for p in (tmp, write.entry_path_for(tmp)):
+            if os.path.exists(p):
+                os.unlink(p)
+    if input_path is None:
+        return [fur_target]
+    clips.write_entry(entry_target, fur_target, input_path)
+    return [fur_target, entry_target]
 
 
 def _output_validator():

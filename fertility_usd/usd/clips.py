@@ -58,25 +58,44 @@ def frame_name(frame: int) -> str:
 # reading the animated input
 
 
-def skin_pose(stage, skin_path: str, time: float | None):
-    """``(points (V, 3) float64 world, parent_to_world (4, 4))`` of the Mesh at ``time``.
+class SkinPoser:
+    """The Mesh at ``skin_path`` posed at any time: ``poser(time) -> (points (V, 3) float64 world,
+    parent_to_world (4, 4))``. A mesh bound to a skeleton is skinned (``usd.skel``; its UsdSkel
+    cache is built once, here), any other takes its authored points.
 
     The light per-frame read (points and transforms only; the topology comes from the rest read).
     """
-    prim = stage.GetPrimAtPath(str(skin_path))
-    if not prim or not prim.IsA(UsdGeom.Mesh):
-        raise InputError(f"{skin_path}: no Mesh at this path in the input")
-    tc = Usd.TimeCode.Default() if time is None else Usd.TimeCode(float(time))
-    raw = UsdGeom.Mesh(prim).GetPointsAttr().Get(tc)
-    if raw is None:
-        raise InputError(f"{skin_path}: the mesh has no points at time {time}")
-    local = np.asarray(raw, dtype=np.float64).reshape(-1, 3)
-    cache = UsdGeom.XformCache(tc)
-    l2w = np.array(cache.GetLocalToWorldTransform(prim), dtype=np.float64).reshape(4, 4)
-    parent = prim.GetParent()
-    p2w = np.eye(4) if parent.IsPseudoRoot() else np.array(
-        cache.GetLocalToWorldTransform(parent), dtype=np.float64).reshape(4, 4)
-    return local @ l2w[:3, :3] + l2w[3, :3], p2w
+
+    def __init__(self, stage, skin_path: str):
+        from fertility_usd.usd import skel
+
+        self.prim = stage.GetPrimAtPath(str(skin_path))
+        if not self.prim or not self.prim.IsA(UsdGeom.Mesh):
+            raise InputError(f"{skin_path}: no Mesh at this path in the input")
+        self.path = str(skin_path)
+        self.skinned = skel.skinned_prim(stage, self.path, "skin")
+
+    def __call__(self, time: float | None):
+        tc = Usd.TimeCode.Default() if time is None else Usd.TimeCode(float(time))
+        cache = UsdGeom.XformCache(tc)
+        if self.skinned is not None:
+            local = self.skinned.points_local(tc, xform_cache=cache)
+        else:
+            raw = UsdGeom.Mesh(self.prim).GetPointsAttr().Get(tc)
+            if raw is None:
+                raise InputError(f"{self.path}: the mesh has no points at time {time}")
+            local = np.asarray(raw, dtype=np.float64).reshape(-1, 3)
+        l2w = np.array(cache.GetLocalToWorldTransform(self.prim), dtype=np.float64).reshape(4, 4)
+        parent = self.prim.GetParent()
+        p2w = np.eye(4) if parent.IsPseudoRoot() else np.array(
+            cache.GetLocalToWorldTransform(parent), dtype=np.float64).reshape(4, 4)
+        return local @ l2w[:3, :3] + l2w[3, :3], p2w
+
+
+def skin_pose(stage, skin_path: str, time: float | None):
+    """``(points (V, 3) float64 world, parent_to_world (4, 4))`` of the Mesh at ``time`` (skinned when
+    bound to a skeleton); :class:`SkinPoser` when posing many times."""
+    return SkinPoser(stage, skin_path)(time)
 
 
 def rest_primvar_points(stage, skin_path: str, time: float | None):

@@ -25,6 +25,7 @@ import numpy as np
 from pxr import Sdf, Usd, UsdGeom
 
 from fertility_usd.errors import InputError
+from fertility_usd.usd import skel
 
 __all__ = [
     "Candidates", "PrimvarData", "SkinSource", "GuideSource", "StageMetadata",
@@ -198,8 +199,8 @@ def _xform_time_varying(prim) -> bool:
     return False
 
 
-def _first_sample(attrs) -> float | None:
-    firsts = []
+def _first_sample(attrs, extra=()) -> float | None:
+    firsts = [min(extra)] if len(extra) else []
     for a in attrs:
         samples = a.GetTimeSamples()
         if samples:
@@ -218,14 +219,16 @@ def _xform_attrs(prim):
     return out
 
 
-def _choose_time(stage, time, animated: bool, attrs, what: str):
-    """``(Usd.TimeCode, note)``: the time to read at, and a note when it was chosen for the user."""
+def _choose_time(stage, time, animated: bool, attrs, what: str, extra_samples=()):
+    """``(Usd.TimeCode, note)``: the time to read at, and a note when it was chosen for the user.
+
+    ``extra_samples``: time samples that are not on ``attrs`` (a skeleton's animation)."""
     if time is not None or not animated:
         return _time_code(time), None
     if stage.HasAuthoredMetadata("startTimeCode"):
         t = float(stage.GetStartTimeCode())
         return Usd.TimeCode(t), f"{what} is animated and no time was given: read at startTimeCode {t:g}"
-    t = _first_sample(attrs)
+    t = _first_sample(attrs, extra_samples)
     if t is None:
         return Usd.TimeCode.Default(), None
     return Usd.TimeCode(t), f"{what} is animated and no time was given: read at its first time sample {t:g}"
@@ -377,12 +380,17 @@ def parent_to_world(stage, path, time=None) -> np.ndarray:
 # skin
 
 
-def read_skin(stage, path, time=None, *, rest_primvar=False) -> SkinSource:
+def read_skin(stage, path, time=None, *, rest_primvar=False, bind_pose=None) -> SkinSource:
     """Read the Mesh at ``path``: world points, topology, orientation, float primvars.
+
+    A mesh bound to a skeleton (UsdSkel) is read *skinned* at ``time`` (``usd/skel.py``: blend
+    shapes, then the skinning, into the mesh's space), and its skeleton's animation counts as
+    animation when no time is given.
 
     ``rest_primvar``: when the mesh carries ``primvars:rest`` or ``primvars:pref`` (skin-local
     rest positions, one per point), read those as the points (a binding made at rest);
-    ``time_note`` says so.
+    ``time_note`` says so. ``bind_pose`` (default: ``rest_primvar``): a skinned mesh without a
+    rest primvar is read at its bind pose (its own points, unskinned) instead of skinned.
 
     Raises
     ------
@@ -394,16 +402,24 @@ def read_skin(stage, path, time=None, *, rest_primvar=False) -> SkinSource:
     name = str(prim.GetPath())
     mesh = UsdGeom.Mesh(prim)
     points_attr = mesh.GetPointsAttr()
-    time_sampled = points_attr.GetNumTimeSamples() > 0 or points_attr.ValueMightBeTimeVarying()
+    skinned = skel.skinned_prim(stage, name, "skin")
+    bind_pose = rest_primvar if bind_pose is None else bind_pose
+    posed = skinned is not None and not bind_pose
+    time_sampled = (points_attr.GetNumTimeSamples() > 0 or points_attr.ValueMightBeTimeVarying()
+                    or (posed and skinned.animated))
     animated = time_sampled or _xform_time_varying(prim)
-    tc, note = _choose_time(stage, time, animated, [points_attr] + _xform_attrs(prim), name)
+    tc, note = _choose_time(stage, time, animated, [points_attr] + _xform_attrs(prim), name,
+                            skinned.time_samples() if posed else ())
 
     raw = points_attr.Get(tc)
     if raw is None:
         raise InputError(f"{name}: the mesh has no points value"
                          + (f" at time {_time_value(tc):g}" if not tc.IsDefault() else " at the default time"))
-    local = np.asarray(raw, dtype=np.float64).reshape(-1, 3)
     cache = UsdGeom.XformCache(tc)
+    if posed:
+        local = skinned.points_local(tc, xform_cache=cache)
+    else:
+        local = np.asarray(raw, dtype=np.float64).reshape(-1, 3)
     l2w = _matrix(cache.GetLocalToWorldTransform(prim))
     parent = prim.GetParent()
     p2w = np.eye(4) if parent.IsPseudoRoot() else _matrix(cache.GetLocalToWorldTransform(parent))
@@ -415,6 +431,9 @@ def read_skin(stage, path, time=None, *, rest_primvar=False) -> SkinSource:
         if found is not None:
             points, which = found
             note = f"{name}: bound at the rest positions of primvars:{which}" + (f" ({note})" if note else "")
+    if skinned is not None and bind_pose and not (rest_primvar and found is not None):
+        note = (f"{name}: bound at the bind pose of the skeleton {skinned.skeleton_path} (its own points, "
+                f"unskinned)" + (f"; {note}" if note else ""))
 
     face_counts = _int_array(mesh.GetFaceVertexCountsAttr().Get(tc))
     face_indices = _int_array(mesh.GetFaceVertexIndicesAttr().Get(tc))
@@ -479,8 +498,11 @@ def _primvar_problem(values, indices, interp, sizes) -> str | None:
 # guides
 
 
-def read_guides(stage, paths, time=None) -> GuideSource:
+def read_guides(stage, paths, time=None, *, bind_pose=False) -> GuideSource:
     """Read the guide curves of every BasisCurves prim in ``paths`` (numbered in that order).
+
+    Guide prims bound to a skeleton are read skinned at ``time`` (they deform with it), or at
+    their bind pose (their own points) with ``bind_pose``.
 
     Raises
     ------
@@ -504,19 +526,25 @@ def read_guides(stage, paths, time=None) -> GuideSource:
         prims.append(prim)
 
     attrs = [UsdGeom.BasisCurves(p).GetPointsAttr() for p in prims]
+    skinned = [None if bind_pose else skel.skinned_prim(stage, p.GetPath(), "guide prim") for p in prims]
     time_sampled = any(a.GetNumTimeSamples() > 0 or a.ValueMightBeTimeVarying() for a in attrs)
-    animated = time_sampled or any(_xform_time_varying(p) for p in prims)
+    skel_samples = [t for sp in skinned if sp is not None for t in sp.time_samples()]
+    animated = time_sampled or any(_xform_time_varying(p) for p in prims) or any(
+        sp is not None and sp.animated for sp in skinned)
     xattrs = [x for p in prims for x in _xform_attrs(p)]
     what = paths[0] if len(paths) == 1 else f"{len(paths)} guide prims"
-    tc, note = _choose_time(stage, time, animated, attrs + xattrs, what)
+    tc, note = _choose_time(stage, time, animated, attrs + xattrs, what, skel_samples)
     cache = UsdGeom.XformCache(tc)
 
     all_points, all_counts, matrices, types, bases, wraps = [], [], [], [], [], []
-    for prim, points_attr in zip(prims, attrs):
+    for prim, points_attr, sp in zip(prims, attrs, skinned):
         name = str(prim.GetPath())
         curves = UsdGeom.BasisCurves(prim)
         raw = points_attr.Get(tc)
-        local = np.zeros((0, 3)) if raw is None else np.asarray(raw, dtype=np.float64).reshape(-1, 3)
+        if sp is not None and raw is not None and len(raw):
+            local = sp.points_local(tc, xform_cache=cache)
+        else:
+            local = np.zeros((0, 3)) if raw is None else np.asarray(raw, dtype=np.float64).reshape(-1, 3)
         counts = _int_array(curves.GetCurveVertexCountsAttr().Get(tc))
         if (counts < 0).any():
             c = int(np.flatnonzero(counts < 0)[0])
