@@ -12,8 +12,9 @@ module computes the same pose with usd-core's own UsdSkel API, in the order UsdS
 3. into the prim's own space: ``skel_local_to_world @ inverse(prim_local_to_world)`` (what
    ``UsdSkel.BakeSkinning`` does), so the readers go on applying the prim's transform.
 
-Weights that do not sum to one are normalised by UsdSkel itself (``ComputeVaryingJointInfluences``);
-that is UsdSkel's rule, not an error. Everything UsdSkel would silently skin wrong or leave at
+Weights are used as authored, as UsdSkel does (measured: ``UsdSkel.BakeSkinning`` and the
+skinning query do not normalise them; weights summing to 2 scale the skinned points about the
+skeleton's origin), so the fur follows the skin USD draws. Everything UsdSkel would silently skin wrong or leave at
 rest is an :class:`~fertility_usd.errors.InputError` naming the prim and the rule: joint
 influences with no skeleton (or no ``SkelRoot`` above), a ``skel:skeleton`` or
 ``skel:animationSource`` that targets nothing usable, animation joints the skeleton lacks,
@@ -258,8 +259,8 @@ class SkinnedPrim:
         return pts
 
     def influences(self, time=None) -> tuple[np.ndarray, np.ndarray]:
-        """``(indices (V, k) int64, weights (V, k) float64)``: per point, normalised as UsdSkel does,
-        in the prim's joint order (``skel:joints`` when authored, else the skeleton's)."""
+        """``(indices (V, k) int64, weights (V, k) float64)``: per point, as UsdSkel reads them
+        (constant influences expanded), in the prim's joint order (``skel:joints`` when authored, else the skeleton's)."""
         n = self.rest_points_local(time).shape[0]
         res = self._skinning.ComputeVaryingJointInfluences(n, _tc(time))
         if not res or res[0] is None:
@@ -336,7 +337,9 @@ def root_influences(vertex_indices, vertex_weights, corners, bary):
     -------
     indices : (H, m) int32, weights : (H, m) float32
         ``w_j = sum_c bary_c * w_{c, j}`` over the corners' influences, merged per joint, heaviest
-        first, zero-padded to the most joints any root has (``m <= 3 k``); rows sum to 1.
+        first, zero-padded to the most joints any root has (``m <= 3 k``). Not renormalised: a
+        row sums to the interpolated sums of the corners' weights (1 for normalised skins), as
+        UsdSkel skins the points between them.
     """
     vi = np.asarray(vertex_indices, np.int64)
     vw = np.asarray(vertex_weights, np.float64)
@@ -371,9 +374,7 @@ def root_influences(vertex_indices, vertex_weights, corners, bary):
     out_w = np.zeros((H, m), np.float64)
     out_i[row, slot] = jnt
     out_w[row, slot] = merged_w
-    total = out_w.sum(axis=1, keepdims=True)
-    total[total <= 0] = 1.0
-    return out_i, (out_w / total).astype(np.float32)
+    return out_i, out_w.astype(np.float32)
 
 
 def curves_geom_bind(skin: SkinnedPrim, curves_to_world, skin_local_to_world) -> np.ndarray:
