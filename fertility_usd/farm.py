@@ -7,7 +7,8 @@
     fertility-usd groom shot.usda -o cache.usda --frames 1001-1100 --per-frame-layers cache/ --workers 4
 
 The groom is bound once at the rest time (``--rest-time``; default: the stage's
-``startTimeCode``, else the first frame) and stored (``DIR/bind.usdc``, see ``usd.clips``);
+``startTimeCode``, else the first frame; a skin bound to a skeleton is bound at its bind pose
+unless ``--rest-time`` is given, and skinned every frame by UsdSkel) and stored (``DIR/bind.usdc``, see ``usd.clips``);
 every frame is then evaluated from the stored binding (``animate.FrameEvaluator``). A chunk that
 finds no binding in ``DIR`` computes it (every chunk computes the same bytes, and files are
 replaced atomically under unique temporary names, so concurrent chunks are safe). A chunk or a

@@ -6,8 +6,8 @@ that is missing or of the wrong type, arrays that contradict each other (curve c
 not add up to the points), instance proxies (opinions written over them would be ignored).
 
 Time: every reader takes ``time`` (``None``, a number or a ``Usd.TimeCode``). With ``None`` the
-default time is used, unless the data is animated (points time-sampled, or a transform in the
-ancestry time-varying): then the stage's ``startTimeCode`` is used when authored, else the first
+default time is used, unless the data is animated (points time-sampled, a transform in the
+ancestry time-varying, or a skeleton animation posing it): then the stage's ``startTimeCode`` is used when authored, else the first
 time sample. The time actually used is returned (``SkinSource.time``, ``GuideSource.time``) with
 a one-line ``time_note`` the caller should print.
 
