@@ -183,6 +183,32 @@ def test_time_note_bind_pose_and_guides(tmp_path):
     assert np.allclose(g.points, authored + (0.5, -1.0, 0.25)) and g.time_note is None
 
 
+def test_inherited_bindings(tmp_path):
+    """A prop under the SkelRoot that only inherits skel:skeleton is not skinned (UsdSkel draws it
+    as authored); constant influences inherited from a parent skin it rigidly, like BakeSkinning."""
+    def edit(stage):
+        UsdSkel.BindingAPI.Apply(stage.GetPrimAtPath("/Root")).CreateSkeletonRel().SetTargets(["/Root/Skel"])
+        prop = UsdGeom.Mesh.Define(stage, "/Root/Prop")
+        prop.CreatePointsAttr([(0, 0, 1), (1, 0, 1), (0, 1, 1)])
+        prop.CreateFaceVertexCountsAttr([3])
+        prop.CreateFaceVertexIndicesAttr([0, 1, 2])
+        rigid = UsdGeom.Xform.Define(stage, "/Root/Rigid")
+        api = UsdSkel.BindingAPI.Apply(rigid.GetPrim())
+        api.CreateJointIndicesPrimvar(True, 1).Set(Vt.IntArray([1]))
+        api.CreateJointWeightsPrimvar(True, 1).Set(Vt.FloatArray([1.0]))
+        tri = UsdGeom.Mesh.Define(stage, "/Root/Rigid/Tri")
+        tri.CreatePointsAttr([(2, 0, 0), (3, 0, 0), (2, 1, 0)])
+        tri.CreateFaceVertexCountsAttr([3])
+        tri.CreateFaceVertexIndicesAttr([0, 1, 2])
+    path = sheet_stage(tmp_path / "s.usda", edit=edit)
+    stage = Usd.Stage.Open(path)
+    assert skel.skinned_prim(stage, "/Root/Prop") is None
+    assert np.allclose(read.read_skin(stage, "/Root/Prop", 5).points[0], (0.5, -1.0, 1.25))
+    ref = _baked_world(path, "/Root/Rigid/Tri", [5])[5]
+    got = read.read_skin(Usd.Stage.Open(path), "/Root/Rigid/Tri", 5).points
+    assert np.abs(got - ref).max() < 2e-6 and np.abs(got - (np.array([(2, 0, 0)]) + (0.5, -1, 0.25))).max() > 0.1
+
+
 def test_root_influences_by_hand():
     # corner 0: joint 0 only; corner 1: joints 1, 2 half each; corner 2: joint 2 only
     vi = np.array([[0, 0], [1, 2], [2, 0]])

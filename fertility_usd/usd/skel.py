@@ -37,9 +37,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 from fertility_usd.errors import InputError
 
 __all__ = ["SkinnedPrim", "skinned_prim", "is_skinned", "root_influences", "curves_geom_bind", "bind_curve_prim",
-           "animation_range", "SKEL_PRIMVARS"]
-
-SKEL_PRIMVARS = ("primvars:skel:jointIndices", "primvars:skel:jointWeights")
+           "animation_range"]
 
 
 def _matrix(gf) -> np.ndarray:
@@ -54,18 +52,28 @@ def _tc(time) -> Usd.TimeCode:
     return Usd.TimeCode(float(time))
 
 
-def _has_value(prim, name) -> bool:
-    a = prim.GetAttribute(name)
-    return bool(a) and a.HasAuthoredValue()
+def _influence_primvars(prim):
+    """``(jointIndices, jointWeights)`` primvars of the prim, inherited from ancestors as UsdSkel
+    allows (constant influences on a parent); a missing one is ``None``."""
+    api = UsdGeom.PrimvarsAPI(prim)
+    out = []
+    for name in ("skel:jointIndices", "skel:jointWeights"):
+        pv = api.FindPrimvarWithInheritance(name)
+        out.append(pv if pv and pv.HasValue() else None)
+    return tuple(out)
 
 
 def is_skinned(prim) -> bool:
-    """The prim carries joint influences or a ``skel:skeleton`` binding (its own or inherited)."""
+    """The prim has joint influences (its own or inherited) or its own ``skel:skeleton`` binding.
+
+    A prim that only inherits a ``skel:skeleton`` from an ancestor and has no influences is not
+    skinned (UsdSkel draws it as authored: a rigid prop under the character's SkelRoot)."""
     if not prim or not prim.IsA(UsdGeom.PointBased):
         return False
-    if any(_has_value(prim, n) for n in SKEL_PRIMVARS):
+    if any(pv is not None for pv in _influence_primvars(prim)):
         return True
-    return _skeleton_rel(prim)[0] is not None
+    rel = prim.GetRelationship("skel:skeleton")
+    return bool(rel) and rel.HasAuthoredTargets()
 
 
 def _skeleton_rel(prim):
@@ -88,7 +96,7 @@ def _check(prim, kind: str):
     """``(UsdSkel.Root, UsdSkel.Skeleton, UsdSkel.Animation | None)`` or an InputError."""
     name = str(prim.GetPath())
     target, holder = _skeleton_rel(prim)
-    has_influences = any(_has_value(prim, n) for n in SKEL_PRIMVARS)
+    has_influences = any(pv is not None for pv in _influence_primvars(prim))
     if target is None:
         raise InputError(f"{name}: the {kind} has joint influences (primvars:skel:jointIndices/jointWeights) but "
                          f"no skel:skeleton binding on it or an ancestor, so UsdSkel cannot pose it")
@@ -137,10 +145,9 @@ def _check(prim, kind: str):
 def _check_influences(prim, n_points: int, n_joints: int, kind: str, time) -> None:
     """Joint indices in range and weights of the right count (UsdSkel would skip the prim)."""
     name = str(prim.GetPath())
-    api = UsdSkel.BindingAPI(prim)
-    ip, wp = api.GetJointIndicesPrimvar(), api.GetJointWeightsPrimvar()
-    if not ip or not ip.HasValue() or not wp or not wp.HasValue():
-        missing = "jointIndices" if not ip or not ip.HasValue() else "jointWeights"
+    ip, wp = _influence_primvars(prim)
+    if ip is None or wp is None:
+        missing = "jointIndices" if ip is None else "jointWeights"
         raise InputError(f"{name}: the {kind} is bound to a skeleton but primvars:skel:{missing} has no value")
     idx = np.asarray(ip.Get(time) or [], np.int64)
     w = np.asarray(wp.Get(time) or [], np.float64)
