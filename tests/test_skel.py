@@ -381,6 +381,8 @@ def test_sample_skel_bind(samples_dir, baked, tmp_path):
         assert not spec.attributes["points"].GetInfo("timeSamples")  # one layer, at rest
     stage = Usd.Stage.Open(str(tmp_path / "fur.entry.usda"))
     assert UsdSkel.Root.Find(stage.GetPrimAtPath(FUR))  # under the SkelRoot: UsdSkel skins it
+    v = run(["validate", tmp_path / "fur.entry.usda"])  # ours and USD's validators (UsdSkel's among them)
+    assert v.returncode == 0 and "0 error(s)" in v.stdout + v.stderr, v.stdout + v.stderr
     fur_baked = R.baked_stage(tmp_path / "fur.entry.usda", 1, 24)
     rows = R.measure(fur_baked, baked, SKIN, FUR, range(1, 25))
     worst = max(d for _, d, _, _ in rows)

@@ -251,6 +251,8 @@ def check_primvar_interpolation(prim, time_range=None):
     rule = "PrimvarInterpolation"
     out = []
     for pv in UsdGeom.PrimvarsAPI(prim).GetAuthoredPrimvars():
+        if not pv.GetTypeName().isArray:
+            continue  # one value (UsdSkel's matrix4d skel:geomBindTransform): constant by its type
         if not pv.HasAuthoredInterpolation():
             out.append(_err(rule, prim, f"primvar {pv.GetPrimvarName()} has no authored "
                                         "interpolation (the fallback 'constant' is rarely meant)"))
@@ -264,7 +266,8 @@ def check_primvar_size(prim, time_range=None):
     out = []
     items = []
     for pv in UsdGeom.PrimvarsAPI(prim).GetAuthoredPrimvars():
-        items.append((f"primvar {pv.GetPrimvarName()}", pv.GetInterpolation(), pv))
+        if pv.GetTypeName().isArray:  # a single value (skel:geomBindTransform) has no length to check
+            items.append((f"primvar {pv.GetPrimvarName()}", pv.GetInterpolation(), pv))
     for name, attr, interp in (("widths", curves.GetWidthsAttr(), curves.GetWidthsInterpolation()),
                                ("normals", curves.GetNormalsAttr(),
                                 curves.GetNormalsInterpolation())):
