@@ -2,7 +2,8 @@
 
 Instead of a per-frame cache, every fur prim of a groom layer (every prim carrying
 ``primvars:fertility:surfaceFace``: the fur, its proxy, and parts where a groom has several)
-gets the skin's skeleton binding (``usd.skel.bind_curve_prim``): each hair takes the joint
+and the style mesh (each vertex with the influences of its guide root's spot on the skin)
+get the skin's skeleton binding (``usd.skel.bind_curve_prim``): each hair takes the joint
 influences of its root, interpolated over the root's triangle from the corners' influences,
 the same for every point of the hair, so UsdSkel moves each hair with (a blend of) the joints
 that move its root. The fur prims live under the skin's parent, so under the ``SkelRoot``.
@@ -30,6 +31,7 @@ def write_bound_layer(stage, source_layer, target, *, time=None) -> dict:
     from pxr import Sdf
 
     from fertility_usd import animate
+    from fertility_usd.core.closest import closest_points_on_mesh
     from fertility_usd.core.skin import triangulate
     from fertility_usd.usd import clips, read, skel
 
@@ -38,11 +40,12 @@ def write_bound_layer(stage, source_layer, target, *, time=None) -> dict:
     skins = {str(v["skinPath"]) for v in grooms.values()}
     prims = []
     layer.Traverse(layer.pseudoRoot.path, lambda p: prims.append(p) if p.IsPrimPath() else None)
-    fur_specs = [layer.GetPrimAtPath(p) for p in sorted(prims, key=str)]
-    fur_specs = [s for s in fur_specs if s and "primvars:fertility:surfaceFace" in s.attributes]
+    specs = [layer.GetPrimAtPath(p) for p in sorted(prims, key=str)]
+    fur_specs = [s for s in specs if s and "primvars:fertility:surfaceFace" in s.attributes]
+    style_specs = [s for s in specs if s and read.STYLE_MARKER in s.attributes and "points" in s.attributes]
 
     def skin_of(path: str) -> str:
-        owners = [f for f in grooms if path == f or path.startswith(f)]
+        owners = [f for f in grooms if path == f or path.startswith(f)]  # <groom>, <groom>Proxy, <groom>StyleMesh
         if owners:
             return str(grooms[max(owners, key=len)]["skinPath"])
         if len(skins) == 1:
@@ -52,9 +55,8 @@ def write_bound_layer(stage, source_layer, target, *, time=None) -> dict:
     prepared = {}
     bound = {}
     jobs = []
-    for spec in fur_specs:
-        path = str(spec.path)
-        skin_path = skin_of(path)
+
+    def prepare(skin_path):
         if skin_path not in prepared:
             sp = skel.skinned_prim(stage, skin_path, "skin")
             if sp is None:
@@ -65,8 +67,12 @@ def write_bound_layer(stage, source_layer, target, *, time=None) -> dict:
                                    left_handed=src.world_left_handed, name=src.prim_path)
             vi, vw = sp.influences(time)
             geom = skel.curves_geom_bind(sp, src.parent_to_world, src.local_to_world)
-            prepared[skin_path] = (sp, tri_skin, vi, vw, geom)
-        sp, tri_skin, vi, vw, geom = prepared[skin_path]
+            prepared[skin_path] = (sp, tri_skin, vi, vw, geom, src.parent_to_world)
+        return prepared[skin_path]
+
+    for spec in fur_specs:
+        path = str(spec.path)
+        sp, tri_skin, vi, vw, geom, _ = prepare(skin_of(path))
 
         def get(name, dtype):
             return np.asarray(spec.attributes[name].default, dtype)
@@ -84,6 +90,15 @@ def write_bound_layer(stage, source_layer, target, *, time=None) -> dict:
         bound[path] = sp.skeleton_path
     if not jobs:
         raise InputError(f"{source_layer}: no fur prim to bind")
+    for spec in style_specs:  # the style mesh (guide purpose): its points at the guide roots, on the skin
+        path = str(spec.path)
+        sp, tri_skin, vi, vw, geom, p2w = prepare(skin_of(path))
+        local = np.asarray(spec.attributes["points"].default, np.float64).reshape(-1, 3)
+        world = local @ p2w[:3, :3] + p2w[3, :3]
+        tri, bary, _ = closest_points_on_mesh(tri_skin.points, tri_skin.triangles, world)
+        ri, rw = skel.root_influences(vi, vw, tri_skin.triangles[tri], bary)
+        jobs.append((spec, sp, ri, rw, 1, geom))
+        bound[path] = sp.skeleton_path
     with Sdf.ChangeBlock():
         for spec, sp, ri, rw, c, geom in jobs:
             skel.bind_curve_prim(spec, sp, ri, rw, c, geom)

@@ -358,6 +358,18 @@ def test_sample_chunks_assemble_and_dask_equal_serial(shot, samples_dir, tmp_pat
     assert _frame_bytes(tmp_path / "dask") == serial
 
 
+def test_sample_rest_time_binds_on_the_skinned_pose(samples_dir, baked, tmp_path):
+    """``--rest-time T``: the groom is bound on the skin skinned at T (not the bind pose)."""
+    r = run(["groom", samples_dir / SAMPLE, "-o", tmp_path / "fur.usdc", "--frames", "10-14", "--rest-time", "12"]
+            + DENSITY)
+    assert r.returncode == 0, r.stderr[-2000:]
+    stage = Usd.Stage.Open(str(tmp_path / "fur.entry.usda"))
+    _check_acceptance(R.measure(stage, baked, SKIN, FUR, range(10, 15), rest_time=12))
+    rest = R.world_points(stage, FUR, Usd.TimeCode.Default())
+    at12 = R.world_points(stage, FUR, 12)
+    assert np.abs(rest - at12).max() < 1e-5  # the rest pose is frame 12's
+
+
 def test_sample_without_frames_reports_the_time(samples_dir, tmp_path):
     r = run(["groom", samples_dir / SAMPLE, "-o", tmp_path / "f.usdc"] + DENSITY)
     assert r.returncode == 0, r.stderr[-2000:]
@@ -368,15 +380,15 @@ def test_sample_skel_bind(samples_dir, baked, tmp_path):
     r = run(["groom", samples_dir / SAMPLE, "-o", tmp_path / "fur.usdc", "--skel-bind"] + DENSITY)
     assert r.returncode == 0, r.stderr[-2000:]
     layer = Sdf.Layer.FindOrOpen(str(tmp_path / "fur.usdc"))
-    for path in (FUR, FUR + "Proxy"):
+    for path in (FUR, FUR + "Proxy", FUR + "StyleMesh"):
         spec = layer.GetPrimAtPath(path)
         assert "SkelBindingAPI" in spec.GetInfo("apiSchemas").prependedItems
         assert list(spec.relationships["skel:skeleton"].targetPathList.explicitItems) == \
             [Sdf.Path("/root/Armature/Armature")]
         idx = spec.attributes["primvars:skel:jointIndices"]
         m = idx.GetInfo("elementSize")
-        c = spec.attributes["curveVertexCounts"].default
-        assert len(idx.default) == m * sum(c) == len(spec.attributes["primvars:skel:jointWeights"].default)
+        n = len(spec.attributes["points"].default)
+        assert len(idx.default) == m * n == len(spec.attributes["primvars:skel:jointWeights"].default)
         assert "primvars:skel:geomBindTransform" in spec.attributes
         assert not spec.attributes["points"].GetInfo("timeSamples")  # one layer, at rest
     stage = Usd.Stage.Open(str(tmp_path / "fur.entry.usda"))

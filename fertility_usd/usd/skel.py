@@ -393,8 +393,8 @@ def curves_geom_bind(skin: SkinnedPrim, curves_to_world, skin_local_to_world) ->
 
 
 def bind_curve_prim(spec, skin: SkinnedPrim, indices, weights, points_per_curve: int, geom_bind) -> None:
-    """Author the skin's skeleton binding on the BasisCurves prim spec ``spec`` (``Sdf``; call
-    inside an ``Sdf.ChangeBlock``).
+    """Author the skin's skeleton binding on the curves (or points) prim spec ``spec`` (``Sdf``;
+    call inside an ``Sdf.ChangeBlock``; ``points_per_curve = 1`` binds point by point).
 
     Curve ``h`` takes the influences ``(indices[h], weights[h])`` (``(H, m)``) for every one of
     its ``points_per_curve`` points: ``primvars:skel:jointIndices`` / ``jointWeights`` (vertex,
