@@ -209,6 +209,18 @@ def test_inherited_bindings(tmp_path):
     assert np.abs(got - ref).max() < 2e-6 and np.abs(got - (np.array([(2, 0, 0)]) + (0.5, -1, 0.25))).max() > 0.1
 
 
+def test_frames_alone_take_the_animation_range(tmp_path):
+    def edit(stage):
+        stage.GetRootLayer().ClearStartTimeCode()
+        stage.GetRootLayer().ClearEndTimeCode()
+    path = sheet_stage(tmp_path / "s.usda", edit=edit)
+    r = run(["groom", path, "-o", tmp_path / "fur.usdc", "--frames", "--density", "50"])
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "--frames: 1-5 (the skeleton animation's range)" in r.stderr
+    layer = Sdf.Layer.FindOrOpen(str(tmp_path / "fur.usdc"))
+    assert layer.ListTimeSamplesForPath("/Root/Body/Fur.points") == [1.0, 2.0, 3.0, 4.0, 5.0]
+
+
 def test_root_influences_by_hand():
     # corner 0: joint 0 only; corner 1: joints 1, 2 half each; corner 2: joint 2 only
     vi = np.array([[0, 0], [1, 2], [2, 0]])
