@@ -93,7 +93,7 @@ def _skeleton_rel(prim):
 
 
 def _check(prim, kind: str):
-    """``(UsdSkel.Root, UsdSkel.Skeleton, UsdSkel.Animation | None)`` or an InputError."""
+    """``(UsdSkel.Root, UsdSkel.Skeleton, UsdSkel.Animation | None, joint names)`` or an InputError."""
     name = str(prim.GetPath())
     target, holder = _skeleton_rel(prim)
     has_influences = any(pv is not None for pv in _influence_primvars(prim))
