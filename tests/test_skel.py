@@ -412,6 +412,14 @@ def test_sample_skel_bind(samples_dir, baked, tmp_path):
     worst = max(d for _, d, _, _ in rows)
     assert worst < 0.005, worst            # the documented bound: under 0.5% of the size
     assert worst > 1e-6                    # (it is skinned rigidly per hair, not per frame)
+    from fertility_usd.core.closest import closest_points_on_mesh
+    size = rows[0][3]
+    for f in (12, 24):  # the style mesh stays on the skin too
+        sm = R.world_points(fur_baked, FUR + "StyleMesh", f)
+        skin = R.skin_at(fur_baked, SKIN, f)
+        tri, bary, _ = closest_points_on_mesh(skin.points, skin.triangles, sm)
+        on = np.einsum("hk,hkj->hj", bary, skin.points[skin.triangles[tri]])
+        assert np.linalg.norm(on - sm, axis=1).max() < 0.005 * size
 
 
 def test_sample_rebuilds_with_blender(tmp_path, samples_dir):
