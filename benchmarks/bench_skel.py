@@ -14,7 +14,8 @@ bending the chain; an in-memory stage, so nothing is read from disk per frame. P
   unskinned, time-sampled skin costs), side by side for the ratio;
 - ``hairs``: ``animate.FrameEvaluator.evaluate`` of the bound hairs on the posed skin.
 
-The machine may be shared: read the ratios and medians, not single figures.
+Each figure is the best of ``--repeat`` runs; the machine may be shared: read the ratios and
+medians, not single figures.
 """
 
 from __future__ import annotations
@@ -89,6 +90,7 @@ def main(argv=None) -> int:
     ap.add_argument("--hairs", type=int, default=1_000_000)
     ap.add_argument("--cvs", type=int, default=16)
     ap.add_argument("--frames", type=int, default=5)
+    ap.add_argument("--repeat", type=int, default=3, help="best of this many runs per frame and step")
     a = ap.parse_args(argv)
     tune_memory()
 
@@ -124,20 +126,23 @@ def main(argv=None) -> int:
     print(f"{'frame':>5} {'pose s':>8} {'authored s':>10} {'ratio':>6} {'hairs s':>8} {'frame s':>8}")
     rows = []
     for f in frames:
-        t0 = time.perf_counter()
-        pts, p2w = poser(f)
-        t1 = time.perf_counter()
-        tc = Usd.TimeCode(f)
-        raw = np.asarray(mesh.GetPointsAttr().Get(tc), np.float64)
-        m = np.array(UsdGeom.XformCache(tc).GetLocalToWorldTransform(mesh.GetPrim())).reshape(4, 4)
-        _ = raw @ m[:3, :3] + m[3, :3]
-        t2 = time.perf_counter()
-        out = ev.evaluate(pts, p2w)
-        t3 = time.perf_counter()
-        del out
-        rows.append((t1 - t0, t2 - t1, t3 - t2))
-        print(f"{f:>5} {t1 - t0:>8.3f} {t2 - t1:>10.3f} {(t1 - t0) / max(t2 - t1, 1e-9):>6.1f} "
-              f"{t3 - t2:>8.3f} {t1 - t0 + t3 - t2:>8.3f}")
+        best = [np.inf] * 3
+        for _ in range(a.repeat):  # the steps alternate, so a busy moment hits both sides alike
+            t0 = time.perf_counter()
+            pts, p2w = poser(f)
+            t1 = time.perf_counter()
+            tc = Usd.TimeCode(f)
+            raw = np.asarray(mesh.GetPointsAttr().Get(tc), np.float64)
+            m = np.array(UsdGeom.XformCache(tc).GetLocalToWorldTransform(mesh.GetPrim())).reshape(4, 4)
+            _ = raw @ m[:3, :3] + m[3, :3]
+            t2 = time.perf_counter()
+            out = ev.evaluate(pts, p2w)
+            t3 = time.perf_counter()
+            del out
+            best = [min(b, x) for b, x in zip(best, (t1 - t0, t2 - t1, t3 - t2))]
+        rows.append(tuple(best))
+        print(f"{f:>5} {best[0]:>8.3f} {best[1]:>10.3f} {best[0] / max(best[1], 1e-9):>6.1f} "
+              f"{best[2]:>8.3f} {best[0] + best[2]:>8.3f}")
     r = np.array(rows)
     pose, auth, hair = np.median(r, axis=0)
     print(f"median: pose {pose:.3f} s (target < 0.1 s), {pose / max(auth, 1e-9):.1f}x reading authored points; "
