@@ -379,6 +379,13 @@ def text_lines(r: dict) -> list[str]:
     for g in r["grooms"]:
         gd, s, f = g["guides"], g["style_mesh"], g["fur"]
         lines.append(f"  groom {g['name']} ({g['source']}): skin {g['skin']['path']}, guides {', '.join(g['guide_prims'])}")
+        sk = g["skin"].get("skel")
+        if sk:
+            span = sk["time_samples"]
+            lines.append(f"    skin bound to the skeleton {sk['skeleton']}"
+                         + (f", animation {sk['animation']}" if sk["animation"] else ", no animation (rest pose)")
+                         + (f" ({span[0]:g}-{span[1]:g})" if span else "")
+                         + ("; read skinned" if sk["posed"] else "; read at its bind pose"))
         lines.append(f"    guides: {gd['used']}/{gd['count']} used, {len(gd['dropped'])} dropped"
                      + "".join(f"; {d['index']}: {d['reason']}" for d in gd["dropped"][:3])
                      + (" ..." if len(gd["dropped"]) > 3 else ""))

@@ -391,7 +391,7 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:
                        "islands_without_guides": summary["islands_without_guides"]},
         "skin": {"path": src.prim_path, "points": skin.n_points, "faces": skin.n_faces,
                  "triangles": skin.n_triangles, "skipped_faces": int(skin.skipped_faces.size),
-                 **topology_counts(skin)},
+                 **topology_counts(skin), "skel": src.skel},
         "fur": {"count": fur.count, "points_per_curve": int(fur.points.shape[1]), "curve_type": req.curve_type,
                 "bald_on_islands_without_guides": binding.bald, "density": req.density, "seed": req.seed,
                 "gops": [name for name, _ in req.gops]},

@@ -103,6 +103,9 @@ class SkinSource:
     primvars: dict[str, PrimvarData]   # name without "primvars:" -> data
     time: float | None = None     # the time code read (None: default time)
     time_note: str | None = None  # set when the data is animated and no time was given
+    #: bound to a skeleton (UsdSkel): ``{"skeleton", "animation", "posed", "time_samples"}``
+    #: (``posed``: read skinned; else at its bind pose), ``None`` when not
+    skel: dict | None = None
 
     @property
     def mirrored(self) -> bool:
@@ -468,6 +471,10 @@ def read_skin(stage, path, time=None, *, rest_primvar=False, bind_pose=None) -> 
                         hole_indices=hole_indices, left_handed=bool(left_handed), local_to_world=l2w,
                         parent_to_world=p2w, time_sampled=bool(time_sampled), primvars=primvars,
                         time=_time_value(tc), time_note=note)
+    if skinned is not None:
+        samples = skinned.time_samples()
+        source.skel = {"skeleton": skinned.skeleton_path, "animation": skinned.animation_path, "posed": bool(posed),
+                       "time_samples": [samples[0], samples[-1]] if samples else []}
     uv = source.uv_name
     topology_ok = ((face_counts >= 3).any() and (face_counts >= 0).all()
                    and int(face_counts.sum()) == face_indices.size)
