@@ -45,6 +45,10 @@ def add_override_options(p, suffix: str = "") -> list:
     p.add_argument("--cvs", type=int, help="points per output curve (default: the guides' count)" + suffix)
     p.add_argument("--time", type=float, help="time code to read (default: the stage's default time)" + suffix)
     p.add_argument("--curve-type", choices=("cubic", "linear"), help="output curve type (default cubic)" + suffix)
+    p.add_argument("--curve-form", choices=("explicit", "pinned"),
+                   help="how cubic curves are written: explicit (default: root and tip repeated, drawn on the skin "
+                        "by every renderer; 4 more points per hair) or pinned (wrap = pinned; fewer points, only "
+                        "for renderers that honour it, docs/renderers.md)" + suffix)
     p.add_argument("--islands", choices=("bald", "nearest"),
                    help="skin islands without guides: no fur (bald, default) or take the nearest guide" + suffix)
     p.add_argument("--method", choices=("geodesic", "legacy"),
@@ -129,7 +133,7 @@ def _cmd_shot(a):
     farm.run_shot(a.input, a.output, frames=a.frames, rest_time=a.rest_time, per_frame_layers=a.per_frame_layers,
                   chunk=a.chunk, dask_address=a.dask, workers=a.workers, quiet=a.quiet, skin=a.skin,
                   guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs, curve_type=a.curve_type,
-                  islands=a.islands, method=a.method)
+                  curve_form=a.curve_form, islands=a.islands, method=a.method)
     return 0
 
 
@@ -150,7 +154,7 @@ def _cmd_groom(a):
         raise UsageError("--rest-time, --per-frame-layers, --chunk, --dask and --workers need --frames")
 
     groom(a.input, a.output, skin=a.skin, guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs,
-          time=a.time, curve_type=a.curve_type, islands=a.islands, method=a.method, report=a.report,
+          time=a.time, curve_type=a.curve_type, curve_form=a.curve_form, islands=a.islands, method=a.method, report=a.report,
           quiet=a.quiet, crosstalk_samples=a.crosstalk, validate=not a.no_validate, log=_logger(a))
     return 0
 

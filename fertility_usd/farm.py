@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fertility_usd.core.curves import pin_ends
 from fertility_usd.errors import InputError, OutputError, UsageError
 
 #: environment variables holding a job array index (0-based), first found wins
@@ -209,6 +210,7 @@ class _Groom:
     proxy_path: str | None = None
     proxy_stride: int = 0
     proxy_widths: object = None
+    phantoms: int = 0                  # phantom points per hair end in the layer's curve form
     binding: object = None             # pipeline.Binding when the guides are time-sampled
     guide_frames: object = None
     guide_paths: tuple = ()
@@ -237,6 +239,8 @@ class LoadedShot:
                 d = fur.points - fur.points[:, :1, :]
                 local = np.matmul(d, np.transpose(g.rest_frames, (0, 2, 1))).astype(np.float32)
             hairs = g.evaluator.evaluate(pts, p2w, local=local)
+            if g.phantoms:  # the frame's points in the binding's curve form
+                hairs = pin_ends(hairs, g.phantoms)
             out.append((g.fur_path, hairs.reshape(-1, 3), g.widths))
             if g.proxy_path:  # the proxy holds every stride-th hair of the fur
                 out.append((g.proxy_path, hairs[::g.proxy_stride].reshape(-1, 3), g.proxy_widths))
@@ -271,7 +275,7 @@ def load_shot(job: ShotJob) -> LoadedShot:
         rest = g.points.astype(np.float64).reshape(-1, 3) @ p2w[:3, :3] + p2w[3, :3]
         ev = animate.FrameEvaluator.from_rest(skin, tri, bary, rest.reshape(g.points.shape), F)
         item = _Groom(g.fur_path, g.skin_path, ev, g.widths, F, proxy_path=g.proxy_path,
-                      proxy_stride=g.proxy_stride, proxy_widths=g.proxy_widths)
+                      proxy_stride=g.proxy_stride, proxy_widths=g.proxy_widths, phantoms=g.phantoms)
         # time-sampled guides: the full binding, to re-blend them every frame
         if requests is None:
             requests = pipeline._requests(stage, job.groom.get("skin"), job.groom.get("guides"),
@@ -294,7 +298,8 @@ def _overrides(g: dict) -> dict:
     return {"density": None if g.get("density") is None else float(g["density"]),
             "seed": None if g.get("seed") is None else int(g["seed"]),
             "points_per_curve": None if g.get("cvs") is None else int(g["cvs"]),
-            "curve_type": g.get("curve_type"), "islands": g.get("islands"), "method": g.get("method")}
+            "curve_type": g.get("curve_type"), "curve_form": g.get("curve_form"), "islands": g.get("islands"),
+            "method": g.get("method")}
 
 
 _LOADED: dict = {}

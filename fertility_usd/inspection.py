@@ -95,18 +95,18 @@ def _get(prim, name, default=None):
 
 
 def read_fur(prim) -> dict:
-    """The arrays of one fur prim (world points ``(H, C, 3)``) and where it belongs."""
+    """The arrays of one fur prim (world hair points ``(H, C, 3)``, whatever the curve form) and
+    where it belongs."""
     from pxr import UsdGeom
 
-    counts = _get(prim, "curveVertexCounts", np.zeros(0, np.int64)).astype(np.int64)
-    pts = _get(prim, "points", np.zeros((0, 3), np.float32)).astype(np.float64).reshape(-1, 3)
+    from fertility_usd.usd.fur_curves import read_fur_curves
+
+    curves = read_fur_curves(prim)
+    counts, uniform = curves.counts, curves.uniform
     m = _world(prim)
-    pts = pts @ m[:3, :3] + m[3, :3]
-    H = counts.size
-    C = int(counts[0]) if H else 0
-    uniform = H > 0 and bool((counts == C).all()) and counts.sum() == len(pts)
-    points = pts.reshape(H, C, 3) if uniform else np.zeros((0, 2, 3))
-    widths = _get(prim, "widths", np.zeros(0, np.float32)).astype(np.float64)
+    points = curves.points.astype(np.float64)
+    points = points @ m[:3, :3] + m[3, :3] if uniform else np.zeros((0, 2, 3))
+    widths = curves.widths.astype(np.float64)
     gi = _get(prim, "primvars:fertility:guideIndices", np.zeros((0, 3), np.int64)).reshape(-1, 3)
     gw = _get(prim, "primvars:fertility:guideWeights", np.zeros((0, 3), np.float32)).reshape(-1, 3)
     ids = _get(prim, "primvars:fertility:id", np.zeros(0, np.int64))
@@ -126,7 +126,7 @@ def read_fur(prim) -> dict:
     return {"path": str(prim.GetPath()), "counts": counts, "uniform": uniform, "points": points,
             "widths": widths, "guide_indices": gi, "guide_weights": gw, "ids": ids,
             "purpose": str(UsdGeom.Imageable(prim).GetPurposeAttr().Get()),
-            "curve_type": str(_get(prim, "type", "")), "proxy": proxy, "skin_path": skin,
+            "curve_type": str(_get(prim, "type", "")), "curve_form": curves.form, "proxy": proxy, "skin_path": skin,
             "style_path": str(parent.AppendChild(prim.GetName() + "StyleMesh")), "guide_count": guide_count}
 
 
@@ -322,8 +322,13 @@ def inspect_path(path, *, hairs=INSPECT_HAIRS, crosstalk_samples=CROSSTALK_SAMPL
         for rep in result["grooms"]:
             _groom_problems(rep, problems)
     for prim in furs:
-        d = read_fur(prim)
+        try:
+            d = read_fur(prim)
+        except InputError as exc:  # a recorded curve form its data contradicts
+            _problem(problems, "error", str(prim.GetPath()), str(exc))
+            continue
         fs = {"path": d["path"], "skin": d["skin_path"], "purpose": d["purpose"], "curve_type": d["curve_type"],
+              "curve_form": d["curve_form"],
               "uniform_counts": bool(d["uniform"]), "proxy": None, "style_mesh": None, "skin_cell": None}
         fs.update(fur_statistics(d["points"], d["widths"], d["guide_indices"], d["guide_weights"],
                                  d["guide_count"], d["ids"]))
@@ -393,7 +398,8 @@ def text_lines(r: dict) -> list[str]:
                      f"[{_fmt(f['length']['min'])}..{_fmt(f['length']['max'])}], width {_fmt(f['width']['median'])}")
     for fs in r["fur"]:
         w = fs["weights"]
-        lines.append(f"  fur {fs['path']} ({fs['purpose']}, {fs['curve_type']}): {fs['hairs']} hairs x "
+        form = f", {fs['curve_form']}" if fs["curve_type"] == "cubic" else ""
+        lines.append(f"  fur {fs['path']} ({fs['purpose']}, {fs['curve_type']}{form}): {fs['hairs']} hairs x "
                      f"{fs['points_per_curve']} points on {fs['skin'] or '?'}"
                      + (f"; proxy {fs['proxy']['path']} {fs['proxy']['hairs']} hairs" if fs["proxy"] else ""))
         lines.append(f"    length median {_fmt(fs['length']['median'])} [{_fmt(fs['length']['min'])}.."

@@ -55,6 +55,7 @@ class GroomRequest:
     seed: int = 0
     points_per_curve: int = 0
     curve_type: str = "cubic"
+    curve_form: str = "explicit"
     density_primvar: str = ""
     islands: str = "bald"
     method: str = "geodesic"
@@ -100,7 +101,7 @@ def _requests(stage, skin, guides, overrides) -> list[GroomRequest]:
             reqs.append(GroomRequest(name=name, skin=skin or s.skin,
                                      guides=list(guides) if guides else list(s.guides), density=s.density,
                                      seed=s.seed, points_per_curve=s.points_per_curve, curve_type=s.curve_type,
-                                     density_primvar=s.density_primvar, islands=s.islands_without_guides,
+                                     curve_form=s.curve_form, density_primvar=s.density_primvar, islands=s.islands_without_guides,
                                      method=method, gops=gops, source="schema"))
     else:
         skin_path, guide_paths = read.resolve_sources(stage, skin, guides)
@@ -122,6 +123,7 @@ def _validate_request(r: GroomRequest):
         raise UsageError(f"groom {r.name!r}: points per curve must be >= 2 (or 0: the guides' count); "
                          f"got {r.points_per_curve}")
     _check_choice("curve type", r.curve_type, ("cubic", "linear"))
+    _check_choice("curve form", r.curve_form, ("explicit", "pinned"))
     _check_choice("islands without guides", r.islands, ("bald", "nearest"))
     _check_choice("style mesh method", r.method, ("geodesic", "legacy"))
     for name, params in r.gops:
@@ -367,7 +369,7 @@ def layer_content(binding: Binding, fur: Fur, *, log=None):
         surface_face=skin.tri_face[fur.root_tri], surface_triangle=skin.tri_fan[fur.root_tri],
         surface_bary=triangle_bary_to_face_uv(skin, fur.root_tri, fur.root_bary), ids=fur.ids,
         style_points=style.roots, style_triangles=style.triangles, style_guide_index=np.arange(n_guides),
-        skin_cell=style.vertex_cell, curve_type=req.curve_type, st=st, skin_local_to_world=src.local_to_world,
+        skin_cell=style.vertex_cell, curve_type=req.curve_type, curve_form=req.curve_form, st=st, skin_local_to_world=src.local_to_world,
         parent_to_world=src.parent_to_world, guide_count=n_guides, guide_paths=tuple(binding.guide_src.prim_paths))
 
 
@@ -389,6 +391,7 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:
                  "triangles": skin.n_triangles, "skipped_faces": int(skin.skipped_faces.size),
                  **topology_counts(skin)},
         "fur": {"count": fur.count, "points_per_curve": int(fur.points.shape[1]), "curve_type": req.curve_type,
+                "curve_form": req.curve_form if req.curve_type == "cubic" else None,
                 "bald_on_islands_without_guides": binding.bald, "density": req.density, "seed": req.seed,
                 "gops": [name for name, _ in req.gops]},
     }
@@ -412,7 +415,7 @@ def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_s
 
 
 def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
-          curve_type=None, islands=None, method=None, report=None, log_stream=sys.stderr, quiet=False,
+          curve_type=None, curve_form=None, islands=None, method=None, report=None, log_stream=sys.stderr, quiet=False,
           crosstalk_samples=0, validate=True, log=None, rest_primvar=False) -> dict:
     """Groom ``input`` (a path or an open ``Usd.Stage``) and write the fur layer ``output``.
 
@@ -425,9 +428,10 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     output : str | os.PathLike, a ``.usdc`` or ``.usda`` path; an ``<stem>.entry.usda`` beside it
         sublayers the fur over the input.
     skin, guides : prim paths (a Mesh; one or more BasisCurves), overriding the grooms' own.
-    density, seed, cvs, curve_type, islands, method : override every groom's values
-        (hairs per unit area; random seed; points per curve; "cubic"/"linear"; "bald"/"nearest";
-        "geodesic"/"legacy").
+    density, seed, cvs, curve_type, curve_form, islands, method : override every groom's values
+        (hairs per unit area; random seed; points per curve; "cubic"/"linear"; how cubic curves
+        are written, "explicit" (phantom end points, the default) or "pinned" (``wrap = pinned``),
+        see ``usd.fur_curves``; "bald"/"nearest"; "geodesic"/"legacy").
     time : the time code to read (default: the stage's default time).
     report : optional path of a JSON report.
     log : a ``progress.Logger`` (default: one on ``log_stream``, quiet when ``quiet``): log lines
@@ -460,7 +464,7 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
         write.check_output_path(output, input_path, stage=st)
     overrides = {"density": None if density is None else float(density), "seed": None if seed is None else int(seed),
                  "points_per_curve": None if cvs is None else int(cvs), "curve_type": curve_type,
-                 "islands": islands, "method": method}
+                 "curve_form": curve_form, "islands": islands, "method": method}
     for note in read.find_candidates(st).notes():
         log(note)
     requests = _requests(st, skin, guides, overrides)
@@ -488,7 +492,8 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     provenance = {"parameters": {"skin": skin, "guides": list(guides) if guides else None,
                                  "density": overrides["density"], "seed": overrides["seed"],
                                  "cvs": overrides["points_per_curve"], "time": None if time is None else float(time),
-                                 "curveType": curve_type, "islands": islands, "method": method},
+                                 "curveType": curve_type, "curveForm": curve_form, "islands": islands,
+                                 "method": method},
                   "grooms": [r.name for r in requests]}
     validator = _output_validator() if validate else None
     written = write.write_groom_layers(output, input_path, metadata, contents, provenance, input_stage=st,

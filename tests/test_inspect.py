@@ -10,7 +10,7 @@ import pytest
 
 TOP_KEYS = {"tool", "version", "path", "kind", "up_axis", "candidates", "grooms", "fur", "problems", "ok", "error"}
 GROOM_KEYS = {"name", "source", "guide_prims", "guides", "style_mesh", "skin", "fur"}
-FUR_KEYS = {"path", "skin", "purpose", "curve_type", "uniform_counts", "proxy", "style_mesh", "skin_cell", "hairs",
+FUR_KEYS = {"path", "skin", "purpose", "curve_type", "curve_form", "uniform_counts", "proxy", "style_mesh", "skin_cell", "hairs",
             "points_per_curve", "length", "width", "zero_length_hairs", "weights", "indices", "ids"}
 
 

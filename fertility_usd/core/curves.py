@@ -5,6 +5,13 @@ A curve set is flat: ``points (P, 3)`` float64 and ``counts (N,)`` int64 with
 Fur, where every hair has the same point count ``C``, is a dense ``(H, C, 3)`` block instead;
 :func:`resample_dense` and :func:`sample_dense_at` work on that.
 
+Pinned ends written out (:func:`pin_ends`, :func:`unpin_ends`, :func:`has_pinned_ends`): a
+cubic ``bspline`` whose first and last points are each repeated :data:`BSPLINE_PHANTOMS` more
+times starts exactly at its first point and ends exactly at its last as a plain ``nonperiodic``
+curve, in any reader, which is what ``wrap = pinned`` asks of the readers that honour it (USD's
+``HdsiPinnedCurveExpandingSceneIndex`` makes the same phantom points: two per end for a bspline,
+one for a catmullRom).
+
 Every function here is whole-array numpy (``searchsorted`` over one cumulative arc-length array
 with per-curve offsets), chunked over rows where the temporaries would otherwise be large.
 """
@@ -237,3 +244,59 @@ def resample_dense(points: np.ndarray, n: int) -> np.ndarray:
     if points.ndim != 3 or points.shape[2] != 3 or points.shape[1] < 2:
         raise InputError(f"points must be (H, C >= 2, 3), found shape {points.shape}")
     return sample_dense_at(points, np.linspace(0.0, 1.0, n)[None, :])
+
+
+#: phantom points per end that make a nonperiodic cubic bspline start and end at its end points:
+#: the uniform cubic B-spline over ``(P0, P0, P0, P1)`` evaluates to ``P0`` at its start
+BSPLINE_PHANTOMS = 2
+
+
+def pin_ends(values: np.ndarray, repeat: int = BSPLINE_PHANTOMS) -> np.ndarray:
+    """``(H, C, ...)`` -> ``(H, C + 2 * repeat, ...)``: every row's first value ``repeat`` more
+    times before it and its last value ``repeat`` more times after it.
+
+    Works on any per-point array of a dense curve set (points ``(H, C, 3)``, widths ``(H, C)``),
+    so every vertex array of a curve gets the same phantom values. Same dtype; ``repeat = 0``
+    returns ``values`` itself.
+    """
+    values = np.asarray(values)
+    repeat = int(repeat)
+    if repeat < 0:
+        raise InputError(f"repeat must be >= 0, got {repeat}")
+    if repeat == 0:
+        return values
+    if values.ndim < 2 or values.shape[1] < 1:
+        raise InputError(f"values must be (H, C >= 1, ...), found shape {values.shape}")
+    H, C = values.shape[:2]
+    out = np.empty((H, C + 2 * repeat) + values.shape[2:], values.dtype)
+    out[:, repeat:repeat + C] = values
+    out[:, :repeat] = values[:, :1]
+    out[:, repeat + C:] = values[:, -1:]
+    return out
+
+
+def unpin_ends(values: np.ndarray, repeat: int = BSPLINE_PHANTOMS) -> np.ndarray:
+    """The inverse of :func:`pin_ends`: ``(H, K, ...)`` -> ``(H, K - 2 * repeat, ...)`` (a view),
+    the phantom values dropped. ``K - 2 * repeat`` must be at least 1."""
+    values = np.asarray(values)
+    repeat = int(repeat)
+    if repeat == 0:
+        return values
+    if values.ndim < 2 or values.shape[1] < 2 * repeat + 1:
+        raise InputError(f"values must be (H, K >= {2 * repeat + 1}, ...) to drop {repeat} phantom "
+                         f"value(s) per end, found shape {values.shape}")
+    return values[:, repeat:values.shape[1] - repeat]
+
+
+def has_pinned_ends(values: np.ndarray, repeat: int = BSPLINE_PHANTOMS) -> np.ndarray:
+    """``(H,)`` bool: rows of ``values (H, K, ...)`` whose first ``repeat + 1`` values are equal
+    and whose last ``repeat + 1`` are (exactly: phantom values are copies)."""
+    values = np.asarray(values)
+    H = values.shape[0] if values.ndim else 0
+    repeat = int(repeat)
+    if values.ndim < 2 or values.shape[1] < 2 * repeat + 1:
+        return np.zeros(H, bool)
+    flat = values.reshape(H, values.shape[1], -1)
+    head = (flat[:, :repeat] == flat[:, repeat:repeat + 1]).all(axis=(1, 2))
+    tail = (flat[:, -repeat:] == flat[:, -repeat - 1:-repeat]).all(axis=(1, 2)) if repeat else head
+    return head & tail

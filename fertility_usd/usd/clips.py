@@ -18,7 +18,9 @@ The per-frame cache layout (one folder, ``DIR``)
     settings (a folder made for other settings is refused).
 ``DIR/frame.<NNNN>.usdc``
     One per frame: ``over`` every fur prim with ``points`` and ``extent`` as a single time sample
-    at the frame, and ``startTimeCode`` = ``endTimeCode`` = the frame.
+    at the frame, and ``startTimeCode`` = ``endTimeCode`` = the frame. The points are in the
+    binding's curve form (``usd.fur_curves``: explicit cubic fur keeps its phantom end points), so
+    they fit the binding's ``curveVertexCounts`` and widths.
 ``DIR/manifest.usda``
     The value-clip manifest: the clipped attributes (``points``, ``extent``) declared on every fur
     prim, no values, so USD never opens the clips to find out what they hold.
@@ -44,6 +46,7 @@ import numpy as np
 from pxr import Sdf, Usd, UsdGeom, Vt
 
 from fertility_usd.errors import InputError, OutputError
+from fertility_usd.usd.fur_curves import read_fur_curves
 
 BIND_NAME = "bind.usdc"
 MANIFEST_NAME = "manifest.usda"
@@ -126,8 +129,8 @@ class StoredGroom:
 
     fur_path: str
     skin_path: str
-    points: np.ndarray          # (H, C, 3) float32, parent space, the rest pose
-    widths: object              # Vt.FloatArray as stored (for extents)
+    points: np.ndarray          # (H, C, 3) float32, parent space, the rest pose (hair points)
+    widths: object              # Vt.FloatArray as stored (for extents of points in the layer's form)
     surface_face: np.ndarray    # (H,) int32
     surface_triangle: np.ndarray  # (H,) int32
     surface_bary: np.ndarray    # (H, 2) float32
@@ -137,6 +140,7 @@ class StoredGroom:
     proxy_path: str | None = None    # the proxy fur (every proxy_stride-th hair), animated alike
     proxy_stride: int = 0
     proxy_widths: object = None
+    phantoms: int = 0                # phantom points per hair end in the layer (usd.fur_curves)
 
     @property
     def clip_paths(self) -> list[str]:
@@ -178,11 +182,11 @@ def read_binding(path) -> tuple[dict, list[StoredGroom]]:
         spec = layer.GetPrimAtPath(fur_path)
         if spec is None:
             raise InputError(f"{path}: lists {fur_path} but has no prim there")
-        pts = _default(spec, "points")
-        counts = np.asarray(_default(spec, "curveVertexCounts"), np.int64)
-        h = counts.size
-        c = int(counts[0]) if h else 0
-        arr = np.asarray(pts, dtype=np.float32).reshape(h, c, 3)
+        curves = read_fur_curves(spec)  # the hair points, whatever the curve form
+        h = curves.hairs
+        if h and not curves.uniform:
+            raise InputError(f"{path}: {fur_path} does not hold one point count per hair")
+        arr = curves.points
 
         def get(name, dtype, shape):
             v = _default(spec, name)
@@ -196,7 +200,8 @@ def read_binding(path) -> tuple[dict, list[StoredGroom]]:
             surface_bary=get("primvars:fertility:surfaceBary", np.float32, (h, 2)),
             ids=get("primvars:fertility:id", np.int32, (h,)),
             rest_normal=get("primvars:fertility:restNormal", np.float32, (h, 3)),
-            rest_tangent=get("primvars:fertility:restTangent", np.float32, (h, 3))))
+            rest_tangent=get("primvars:fertility:restTangent", np.float32, (h, 3)),
+            phantoms=curves.phantoms))
         proxy = layer.GetPrimAtPath(fur_path + "Proxy")
         stride = int(((proxy.customData or {}).get("fertility") or {}).get("proxyStride", 0)) if proxy else 0
         if stride > 0:

@@ -187,6 +187,7 @@ class GroomSpec:
     seed: int = 0
     points_per_curve: int = 0       # 0: take the guides' count
     curve_type: str = "cubic"       # "cubic" | "linear"
+    curve_form: str = "explicit"    # cubic curves: "explicit" | "pinned" (usd.fur_curves)
     output_name: str = ""           # never empty after reading: defaults to the groom's name
     density_primvar: str = ""       # "" = none
     islands_without_guides: str = "bald"  # "bald" | "nearest"
@@ -290,6 +291,7 @@ def read_groom(prim) -> GroomSpec:
         density=float(get("density", 1000.0)), seed=int(get("seed", 0)),
         points_per_curve=int(get("pointsPerCurve", 0)),
         curve_type=str(get("curveType", "cubic")),
+        curve_form=str(get("curveForm", "explicit")),
         output_name=str(get("outputName", "")) or prim.GetName(),
         density_primvar=str(get("densityPrimvar", "")),
         islands_without_guides=str(get("islandsWithoutGuides", "bald")),
@@ -297,6 +299,9 @@ def read_groom(prim) -> GroomSpec:
     if spec.curve_type not in ("cubic", "linear"):
         raise InputError(f"{path}: fertility:curveType is {spec.curve_type!r}; "
                          "allowed: cubic, linear")
+    if spec.curve_form not in ("explicit", "pinned"):
+        raise InputError(f"{path}: fertility:curveForm is {spec.curve_form!r}; "
+                         "allowed: explicit, pinned")
     if spec.islands_without_guides not in ("bald", "nearest"):
         raise InputError(f"{path}: fertility:islandsWithoutGuides is "
                          f"{spec.islands_without_guides!r}; allowed: bald, nearest")

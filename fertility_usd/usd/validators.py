@@ -20,6 +20,10 @@ GuideWeights          ``primvars:fertility:guideWeights``: uniform float3 rows >
                       (within 1e-4)
 GuideIndices          ``primvars:fertility:guideIndices``: uniform int3 in [0, guide count)
 UniqueIds             ``primvars:fertility:id``: no value twice
+CurveForm             on curves recording ``customData fertility:curveForm`` (our fur): the data
+                      holds that form (``explicit``: nonperiodic bspline, every hair's first and
+                      last points and vertex widths repeated twice more; ``pinned``: wrap pinned),
+                      read with ``usd.fur_curves.read_fur_curves`` as every consumer reads it
 StyleMesh             on Mesh prims carrying ``primvars:fertility:guideIndex`` (our style mesh):
                       ``subdivisionScheme`` none and ``purpose`` guide
 ===================== =============================================================================
@@ -51,6 +55,7 @@ import numpy as np
 from pxr import Sdf, Usd, UsdGeom, UsdValidation
 
 from fertility_usd.errors import InputError, ValidationError
+from fertility_usd.usd.fur_curves import FORM_KEY, read_fur_curves
 from fertility_usd.usd.schema import VALIDATOR_PLUGIN_NAME, register_plugins_if_available
 
 KEYWORD = "fertility"
@@ -466,6 +471,17 @@ def check_unique_ids(prim, time_range=None):
     return out
 
 
+def check_curve_form(prim, time_range=None):
+    rule = "CurveForm"
+    if prim.GetCustomDataByKey(FORM_KEY) is None:
+        return []  # not fur of ours, or linear fur: the points are the hair points
+    try:
+        read_fur_curves(prim, _TIME)
+    except InputError as exc:
+        return [_err(rule, prim, str(exc).split(": ", 1)[-1])]
+    return []
+
+
 def check_style_mesh(prim, time_range=None):
     rule = "StyleMesh"
     pv = UsdGeom.PrimvarsAPI(prim).GetPrimvar("fertility:guideIndex")
@@ -515,6 +531,8 @@ RULES: tuple[Rule, ...] = (
     Rule("GuideIndices", check_guide_indices, _CURVES,
          "primvars:fertility:guideIndices lie in [0, guide count)."),
     Rule("UniqueIds", check_unique_ids, _CURVES, "primvars:fertility:id holds no duplicate."),
+    Rule("CurveForm", check_curve_form, _CURVES,
+         "Fur recording customData fertility:curveForm holds that form (explicit: phantom end points)."),
     Rule("StyleMesh", check_style_mesh, ("UsdGeomMesh",),
          "A fertility style mesh has subdivisionScheme none and purpose guide."),
 )

@@ -11,18 +11,25 @@ over the input asset (it does not sublayer the input itself). For each groom, wi
 
 ``def BasisCurves "<P>/<name>"`` -- the fur
     - ``uniform token type`` = ``cubic`` | ``linear``; ``uniform token basis`` = ``bspline``;
-      ``uniform token wrap`` = ``pinned`` for cubic (the curve starts exactly at the root on
-      the skin and ends at the tip), ``nonperiodic`` for linear. All three always authored.
+      ``uniform token wrap``: all three always authored. Cubic fur comes in one of two forms
+      (``usd.fur_curves``), recorded as ``customData fertility:curveForm``; in both the curve
+      starts exactly at the root on the skin and ends at the tip:
+      ``explicit`` (default): ``wrap = nonperiodic``, each hair's root and tip repeated twice
+      more, so ``C`` hair points are ``C + 4`` points (and vertex widths) in the layer, drawn
+      right by every reader; ``pinned``: ``wrap = pinned``, ``C`` points, drawn right only by
+      readers that honour ``pinned`` (docs/renderers.md). Linear fur: ``wrap = nonperiodic``,
+      ``C`` points, no form recorded.
     - ``point3f[] points``: in the space of ``P`` (world points times the inverse of P's
       local-to-world), so the transforms above the skin apply to the fur as to the skin.
-    - ``int[] curveVertexCounts``: the same count ``C`` for every hair.
+    - ``int[] curveVertexCounts``: the same count for every hair (``C``, or ``C + 4`` explicit).
     - ``float[] widths``: the *attribute* (never a widths primvar), ``interpolation = "vertex"``
       (one per point), or ``"constant"`` (one value) when all widths are equal.
       Nothing is ever ``varying``.
     - ``float3[] extent`` (``UsdGeom.Curves.ComputeExtent``), ``uniform token purpose = "render"``,
       ``rel proxyPrim = <P>/<name>Proxy``.
-    - ``customData = {"fertility": {"guideCount": G}}`` (key path ``fertility:guideCount``)
-      when the guide count is given: the GuideIndices validator checks every index against it.
+    - ``customData = {"fertility": {"guideCount": G, "curveForm": form}}`` (key paths
+      ``fertility:guideCount``, when the guide count is given: the GuideIndices validator checks
+      every index against it; ``fertility:curveForm`` on cubic fur).
     - per-hair primvars, one element per curve, all ``interpolation = "uniform"``:
       ``int3[] primvars:fertility:guideIndices`` (global guide numbers: guide prims in the order
       given, then curve order), ``float3[] primvars:fertility:guideWeights`` (rows sum to 1),
@@ -38,7 +45,7 @@ over the input asset (it does not sublayer the input itself). For each groom, wi
     ``type``/``basis``/``wrap``, ``points``, ``curveVertexCounts``, ``widths``, ``extent`` and the
     same per-hair primvars except ``primvars:fertility:id`` (so the one prim per groom carrying
     hair ids is the render fur); ``uniform token purpose = "proxy"``,
-    ``customData = {"fertility": {"guideCount": G, "proxyStride": 10}}``.
+    ``customData = {"fertility": {"guideCount": G, "proxyStride": 10}}`` (and ``curveForm``).
 
 ``def Mesh "<P>/<name>StyleMesh"`` -- the style mesh (one vertex per usable guide)
     ``uniform token purpose = "guide"`` (hidden by default in usdview), ``uniform token
@@ -66,7 +73,8 @@ from the input (an input without ``defaultPrim`` gets the top prim above the fir
 the entry layer can be referenced without a prim path). ``customLayerData["fertility"]``
 holds the provenance: ``toolVersion``, ``input`` (the input path relative to the layer),
 ``parameters`` and whatever else the caller passes (scalars as is, lists as JSON text), plus
-``grooms`` (per fur prim: skin path, hair count, points per curve, curve type, style points).
+``grooms`` (per fur prim: skin path, hair count, points per hair ``C``, curve type, the curve
+form of cubic fur, style points).
 No timestamps, sorted keys, prims authored in path order: the same input and parameters give
 the same bytes.
 
@@ -99,7 +107,9 @@ from dataclasses import dataclass
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, Vt
 
+from fertility_usd.core.curves import pin_ends
 from fertility_usd.errors import OutputError
+from fertility_usd.usd.fur_curves import CURVE_FORMS, DEFAULT_CURVE_FORM, phantoms_for, topology_tokens
 
 __all__ = ["GroomLayerContent", "check_output_path", "entry_path_for", "write_groom_layers",
            "guide_colors"]
@@ -135,6 +145,7 @@ class GroomLayerContent:
     style_guide_index: np.ndarray   # (G,) global guide number of each style point
     skin_cell: np.ndarray           # (V,) int cell (guide) per skin point, -1 = none
     curve_type: str = "cubic"       # "cubic" | "linear"
+    curve_form: str = DEFAULT_CURVE_FORM  # cubic fur: "explicit" (phantom end points) | "pinned"
     st: np.ndarray | None = None    # (H, 2) skin UV at the roots
     style_cell_colors: np.ndarray | None = None   # (G, 3) float in [0, 1]
     skin_local_to_world: np.ndarray | None = None  # (4, 4) for the record; not needed to write
@@ -342,6 +353,8 @@ def _check(g: GroomLayerContent):
         _fail(name, f"skin_path {g.skin_path!r} is not an absolute prim path")
     if g.curve_type not in ("cubic", "linear"):
         _fail(name, f"curve_type must be 'cubic' or 'linear', found {g.curve_type!r}")
+    if g.curve_form not in CURVE_FORMS:
+        _fail(name, f"curve_form must be one of {', '.join(CURVE_FORMS)}, found {g.curve_form!r}")
     pts = np.asarray(g.points)
     if pts.ndim != 3 or pts.shape[2] != 3:
         _fail(name, f"points must have shape (H, C, 3), found {pts.shape}")
@@ -460,10 +473,19 @@ def _prepare(g: GroomLayerContent, arrays: dict, parent_to_world: np.ndarray, ce
     m = np.asarray(parent_to_world, dtype=np.float64)
     if not np.isfinite(m).all() or abs(np.linalg.det(m[:3, :3])) < 1e-300:
         _fail(g.name, "the skin's parent transform is singular; the fur cannot be put in its space")
-    h, c = arrays["points"].shape[:2]
+    h, hair_c = arrays["points"].shape[:2]
     local = _to_parent(arrays["points"].reshape(-1, 3), m)
-    vt_points = _vec3f(local)
+    # the one place the layer's curve form is made: every vertex array from here on (points,
+    # widths, the proxy's) is in the layer's form, C + 2 * phantoms points per hair
+    phantoms = phantoms_for(g.curve_type, g.curve_form)
     w = arrays["widths"]
+    if phantoms:
+        local = pin_ends(local.reshape(h, hair_c, 3), phantoms).reshape(-1, 3)
+        if w.ndim == 2:
+            w = pin_ends(w, phantoms)
+        arrays = dict(arrays, widths=w)
+    c = hair_c + 2 * phantoms
+    vt_points = _vec3f(local)
     if w.size and (w == w.flat[0]).all():
         vt_widths = Vt.FloatArray([float(w.flat[0])])
         widths_interp = UsdGeom.Tokens.constant
@@ -486,7 +508,8 @@ def _prepare(g: GroomLayerContent, arrays: dict, parent_to_world: np.ndarray, ce
     style_extent = UsdGeom.PointBased.ComputeExtent(vt_style_points) if len(sp) else None
     out = dict(
         fur_path=g.fur_path, style_path=g.style_path, skin_path=str(Sdf.Path(g.skin_path)),
-        curve_type=g.curve_type, points=vt_points, widths=vt_widths, widths_interp=widths_interp,
+        curve_type=g.curve_type, curve_form=g.curve_form if g.curve_type == "cubic" else None,
+        points=vt_points, widths=vt_widths, widths_interp=widths_interp,
         extent=extent, counts=_ints(np.full(h, c)),
         gi=Vt.Vec3iArray.FromNumpy(np.ascontiguousarray(arrays["gi"], dtype=np.int32).reshape(-1, 3)),
         gw=_vec3f(arrays["gw"]),
@@ -500,7 +523,7 @@ def _prepare(g: GroomLayerContent, arrays: dict, parent_to_world: np.ndarray, ce
         style_gi=_ints(sgi), style_colors=_vec3f(colors),
         style_left_handed=bool(np.linalg.det(m[:3, :3]) < 0),
         cell=_ints(arrays["cell"]), cell_name=cell_name,
-        hairs=int(h), points_per_curve=int(c), style_points_count=int(len(sp)),
+        hairs=int(h), points_per_curve=int(hair_c), style_points_count=int(len(sp)),
         guide_count=None if g.guide_count is None else int(g.guide_count),
         proxy_path=g.proxy_path, proxy=proxy,
         guide_paths=sorted({str(Sdf.Path(p)) for p in (g.guide_paths or ())}),
@@ -540,10 +563,15 @@ def _author_groom(layer, v: dict):
     fur = Sdf.CreatePrimInLayer(layer, v["fur_path"])
     fur.specifier = Sdf.SpecifierDef
     fur.typeName = "BasisCurves"
+    data = {}
     if v["guide_count"] is not None:
-        fur.customData = {"fertility": {"guideCount": int(v["guide_count"])}}  # key path fertility:guideCount
-    cubic = v["curve_type"] == "cubic"
-    _attr(fur, "basis", T.Token, UsdGeom.Tokens.bspline, uniform=True)
+        data["guideCount"] = int(v["guide_count"])  # key path fertility:guideCount
+    if v["curve_form"] is not None:
+        data["curveForm"] = v["curve_form"]         # key path fertility:curveForm
+    if data:
+        fur.customData = {"fertility": data}
+    type_, basis, wrap = topology_tokens(v["curve_type"], v["curve_form"])
+    _attr(fur, "basis", T.Token, basis, uniform=True)
     _attr(fur, "curveVertexCounts", T.IntArray, v["counts"])
     if v["extent"] is not None:
         _attr(fur, "extent", T.Float3Array, v["extent"])
@@ -557,9 +585,9 @@ def _author_groom(layer, v: dict):
     if v["uv"] is not None:
         _attr(fur, "primvars:st", T.TexCoord2fArray, v["uv"], interpolation=UsdGeom.Tokens.uniform)
     _attr(fur, "purpose", T.Token, UsdGeom.Tokens.render, uniform=True)
-    _attr(fur, "type", T.Token, UsdGeom.Tokens.cubic if cubic else UsdGeom.Tokens.linear, uniform=True)
+    _attr(fur, "type", T.Token, type_, uniform=True)
     _attr(fur, "widths", T.FloatArray, v["widths"], interpolation=v["widths_interp"])
-    _attr(fur, "wrap", T.Token, UsdGeom.Tokens.pinned if cubic else UsdGeom.Tokens.nonperiodic, uniform=True)
+    _attr(fur, "wrap", T.Token, wrap, uniform=True)
 
     fur_rel = Sdf.RelationshipSpec(fur, "proxyPrim", custom=False, variability=Sdf.VariabilityUniform)
     fur_rel.targetPathList.explicitItems = [Sdf.Path(v["proxy_path"])]
@@ -598,10 +626,12 @@ def _author_proxy(layer, v: dict):
     data = {"proxyStride": PROXY_STRIDE}
     if v["guide_count"] is not None:
         data["guideCount"] = int(v["guide_count"])
+    if v["curve_form"] is not None:
+        data["curveForm"] = v["curve_form"]
     proxy.customData = {"fertility": data}
-    cubic = v["curve_type"] == "cubic"
+    type_, basis, wrap = topology_tokens(v["curve_type"], v["curve_form"])
     uni = UsdGeom.Tokens.uniform
-    _attr(proxy, "basis", T.Token, UsdGeom.Tokens.bspline, uniform=True)
+    _attr(proxy, "basis", T.Token, basis, uniform=True)
     _attr(proxy, "curveVertexCounts", T.IntArray, p["counts"])
     if p["extent"] is not None:
         _attr(proxy, "extent", T.Float3Array, p["extent"])
@@ -614,9 +644,9 @@ def _author_proxy(layer, v: dict):
     if p["uv"] is not None:
         _attr(proxy, "primvars:st", T.TexCoord2fArray, p["uv"], interpolation=uni)
     _attr(proxy, "purpose", T.Token, UsdGeom.Tokens.proxy, uniform=True)
-    _attr(proxy, "type", T.Token, UsdGeom.Tokens.cubic if cubic else UsdGeom.Tokens.linear, uniform=True)
+    _attr(proxy, "type", T.Token, type_, uniform=True)
     _attr(proxy, "widths", T.FloatArray, p["widths"], interpolation=v["widths_interp"])
-    _attr(proxy, "wrap", T.Token, UsdGeom.Tokens.pinned if cubic else UsdGeom.Tokens.nonperiodic, uniform=True)
+    _attr(proxy, "wrap", T.Token, wrap, uniform=True)
 
 
 def _set_stage_metadata(layer, md: dict):
@@ -774,6 +804,7 @@ def write_groom_layers(output_path, input_path, metadata, grooms, provenance=Non
     info["grooms"] = {v["fur_path"]: {"skinPath": v["skin_path"], "hairs": v["hairs"],
                                       "pointsPerCurve": v["points_per_curve"],
                                       "curveType": v["curve_type"],
+                                      **({"curveForm": v["curve_form"]} if v["curve_form"] else {}),
                                       "styleMeshPoints": v["style_points_count"]} for v in prepared}
 
     fur_layer = Sdf.Layer.CreateAnonymous("fur" + os.path.splitext(fur_target)[1])
