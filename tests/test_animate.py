@@ -13,6 +13,8 @@ from fertility_usd.core.skin import triangulate
 pxr = pytest.importorskip("pxr")
 from pxr import Gf, Sdf, Usd, UsdGeom, Vt  # noqa: E402
 
+from fertility_usd.usd.fur_curves import read_fur_curves  # noqa: E402
+
 FRAMES = list(range(1001, 1025))
 DENSITY = 1500.0
 
@@ -24,11 +26,9 @@ def _world(stage, path, t):
 
 def _fur_world(stage, t, fur="/Hand/Fur"):
     prim = stage.GetPrimAtPath(fur)
-    curves = UsdGeom.BasisCurves(prim)
-    pts = np.asarray(curves.GetPointsAttr().Get(t), np.float64)
-    c = int(curves.GetCurveVertexCountsAttr().Get()[0])
+    hairs = read_fur_curves(prim, Usd.TimeCode(t)).points.astype(np.float64)   # hair points, any curve form
     m = np.array(UsdGeom.XformCache(Usd.TimeCode(t)).GetLocalToWorldTransform(prim))
-    return (pts @ m[:3, :3] + m[3, :3]).reshape(-1, c, 3)
+    return hairs @ m[:3, :3] + m[3, :3]
 
 
 def _skin_world(stage, t, path="/Hand/Skin"):

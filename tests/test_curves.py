@@ -5,8 +5,9 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 
-from fertility_usd.core.curves import (CurveSet, arc_lengths, dense_arc, resample, resample_dense,
-                                       sample_dense_at, validate_guides)
+from fertility_usd.core.curves import (BSPLINE_PHANTOMS, CurveSet, arc_lengths, dense_arc, has_pinned_ends,
+                                       pin_ends, resample, resample_dense, sample_dense_at, unpin_ends,
+                                       validate_guides)
 from fertility_usd.errors import InputError
 
 
@@ -89,3 +90,49 @@ def test_sample_dense_at_and_arc():
     np.testing.assert_allclose(dense_arc(p), [[0, 1, 2]])
     np.testing.assert_allclose(sample_dense_at(p, np.array([[0.0, 0.25, 0.75, 1.0]])),
                                [[[0, 0, 0], [.5, 0, 0], [1, .5, 0], [1, 1, 0]]])
+
+
+def _bspline_start_end(control):
+    """Start and end of the uniform cubic B-spline over ``control (K, 3)`` (what a reader that
+    ignores ``pinned`` draws): ``(P0 + 4 P1 + P2) / 6`` and ``(P[-3] + 4 P[-2] + P[-1]) / 6``."""
+    return (control[0] + 4 * control[1] + control[2]) / 6, (control[-3] + 4 * control[-2] + control[-1]) / 6
+
+
+def test_pin_ends_by_hand():
+    pts = np.arange(2 * 3 * 3, dtype=np.float32).reshape(2, 3, 3)
+    out = pin_ends(pts)
+    assert BSPLINE_PHANTOMS == 2 and out.shape == (2, 7, 3) and out.dtype == np.float32
+    np.testing.assert_array_equal(out[0, :, 0], [0, 0, 0, 3, 6, 6, 6])
+    np.testing.assert_array_equal(out[1, :, 2], [11, 11, 11, 14, 17, 17, 17])
+    w = np.array([[0.4, 0.2, 0.1]])
+    np.testing.assert_array_equal(pin_ends(w), [[0.4, 0.4, 0.4, 0.2, 0.1, 0.1, 0.1]])
+    np.testing.assert_array_equal(pin_ends(w, 1), [[0.4, 0.4, 0.2, 0.1, 0.1]])
+    assert pin_ends(w, 0) is w
+    np.testing.assert_array_equal(unpin_ends(out), pts)
+    np.testing.assert_array_equal(has_pinned_ends(out), [True, True])
+    np.testing.assert_array_equal(has_pinned_ends(pts), [False, False])
+    bad = out.copy()
+    bad[1, -2, 0] += 1
+    np.testing.assert_array_equal(has_pinned_ends(bad), [True, False])
+    with pytest.raises(InputError, match="K >= 5"):
+        unpin_ends(np.zeros((3, 4, 3)))
+    # the point of it: the plain bspline over the pinned control points starts at the root, ends at the tip
+    start, end = _bspline_start_end(out[0].astype(np.float64))
+    np.testing.assert_array_equal(start, pts[0, 0])
+    np.testing.assert_array_equal(end, pts[0, -1])
+    start, _ = _bspline_start_end(pts[0].astype(np.float64))
+    assert np.linalg.norm(start - pts[0, 0]) > 1  # without the phantom points: off the root
+
+
+@settings(max_examples=50, deadline=None)
+@given(arrays(np.float32, st.tuples(st.integers(0, 6), st.integers(1, 7), st.just(3)),
+              elements=st.floats(-1e3, 1e3, width=32)),
+       st.integers(0, 3))
+def test_pin_ends_round_trip(pts, repeat):
+    out = pin_ends(pts, repeat)
+    assert out.shape == (pts.shape[0], pts.shape[1] + 2 * repeat, 3)
+    np.testing.assert_array_equal(unpin_ends(out, repeat), pts)
+    assert has_pinned_ends(out, repeat).all()
+    if repeat:
+        np.testing.assert_array_equal(out[:, :repeat + 1], np.repeat(pts[:, :1], repeat + 1, axis=1))
+        np.testing.assert_array_equal(out[:, -repeat - 1:], np.repeat(pts[:, -1:], repeat + 1, axis=1))

@@ -168,3 +168,34 @@ def test_dask_local_cluster_matches_the_serial_run(samples_dir, serial, tmp_path
     for f in farm.parse_frames(FRAMES):
         assert np.array_equal(_points(cache, f), _points(serial / "cache.usda", f)), f
     assert _frame_bytes(tmp_path / "frames") == _frame_bytes(serial / "frames")
+
+
+@pytest.mark.parametrize("per_frame", [True, False], ids=["per_frame_layers", "time_samples"])
+def test_frames_keep_the_rest_layers_curve_form(samples_dir, tmp_path, per_frame):
+    """Per-frame layers (and time samples) are written in the binding's curve form: each frame's
+    points fit the rest layer's counts, and both forms give the same hair points every frame."""
+    from fertility_usd.usd import validators
+    from fertility_usd.usd.fur_curves import read_fur_curves
+
+    frames = [1001, 1004]
+    hairs = {}
+    for form in ("explicit", "pinned"):
+        out = tmp_path / form
+        out.mkdir()
+        kw = {"per_frame_layers": str(out / "frames")} if per_frame else {}
+        farm.run_shot(str(samples_dir / "hand_closing.usda"), str(out / ("cache.usda" if per_frame else "fur.usdc")),
+                      frames="1001-1004:3", density=400.0, quiet=True, curve_form=form, **kw)
+        stage = Usd.Stage.Open(str(out / ("cache.usda" if per_frame else "fur.entry.usda")))
+        for path in ("/Hand/Fur", "/Hand/FurProxy"):
+            prim = stage.GetPrimAtPath(path)
+            counts = np.asarray(UsdGeom.BasisCurves(prim).GetCurveVertexCountsAttr().Get())
+            for f in frames:
+                raw = UsdGeom.BasisCurves(prim).GetPointsAttr().Get(f)
+                assert len(raw) == counts.sum(), (form, path, f)
+                curves = read_fur_curves(prim, Usd.TimeCode(f))
+                assert curves.form == form and curves.recorded == form
+                hairs[form, path, f] = curves.points
+        assert validators.errors_in(validators.validate_stage(stage)) == []
+    for key in [k for k in hairs if k[0] == "explicit"]:
+        assert np.array_equal(hairs[key], hairs[("pinned",) + key[1:]]), key
+    assert not np.array_equal(hairs["explicit", "/Hand/Fur", 1001], hairs["explicit", "/Hand/Fur", 1004])

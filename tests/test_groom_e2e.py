@@ -17,6 +17,8 @@ from installed import exe  # tests/ is on sys.path under pytest
 pxr = pytest.importorskip("pxr")
 from pxr import Sdf, Usd, UsdGeom  # noqa: E402
 
+from fertility_usd.usd.fur_curves import read_fur_curves  # noqa: E402
+
 SAMPLES = ["creature_head.usda", "hand.usda"]
 
 
@@ -83,11 +85,15 @@ def test_layer_contract(groomed):
     curves = UsdGeom.BasisCurves(furs[0])
     for attr in ("type", "basis", "wrap"):
         assert furs[0].GetAttribute(attr).HasAuthoredValue(), attr
-    assert curves.GetTypeAttr().Get() == "cubic" and curves.GetWrapAttr().Get() == "pinned"
+    # the default curve form: a nonperiodic bspline with each hair's root and tip twice more
+    assert curves.GetTypeAttr().Get() == "cubic" and curves.GetWrapAttr().Get() == "nonperiodic"
+    assert furs[0].GetCustomDataByKey("fertility:curveForm") == "explicit"
     counts = np.asarray(curves.GetCurveVertexCountsAttr().Get())
     H = counts.size
     pts = np.asarray(curves.GetPointsAttr().Get())
     assert counts.sum() == len(pts) and (counts == counts[0]).all()
+    hairs = read_fur_curves(furs[0])
+    assert hairs.form == "explicit" and hairs.points.shape == (H, counts[0] - 4, 3)
     assert curves.GetWidthsAttr().HasAuthoredValue()
     assert curves.GetWidthsInterpolation() in ("vertex", "constant")
     assert not furs[0].HasAttribute("primvars:widths")
@@ -133,9 +139,7 @@ def test_roots_on_skin_and_hairs_grow_out(groomed):
     fur = fur_prims(composed)[0]
     curves = UsdGeom.BasisCurves(fur)
     m = np.asarray(curves.ComputeLocalToWorldTransform(Usd.TimeCode.Default()), np.float64)
-    counts = np.asarray(curves.GetCurveVertexCountsAttr().Get())
-    pts = np.asarray(curves.GetPointsAttr().Get(), np.float64) @ m[:3, :3] + m[3, :3]
-    pts = pts.reshape(counts.size, counts[0], 3)
+    pts = read_fur_curves(fur).points.astype(np.float64) @ m[:3, :3] + m[3, :3]
     api = UsdGeom.PrimvarsAPI(fur)
     face = np.asarray(api.GetPrimvar("fertility:surfaceFace").Get())
     fan = np.asarray(api.GetPrimvar("fertility:surfaceTriangle").Get())

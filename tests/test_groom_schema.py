@@ -15,6 +15,7 @@ pxr = pytest.importorskip("pxr")
 from pxr import Sdf, Usd, UsdGeom, Vt  # noqa: E402
 
 from fertility_usd.pipeline import groom  # noqa: E402
+from fertility_usd.usd.fur_curves import read_fur_curves  # noqa: E402
 
 
 def fur_arrays(path):
@@ -30,15 +31,15 @@ def fur_arrays(path):
             continue
         c = UsdGeom.BasisCurves(prim)
         m = np.asarray(c.ComputeLocalToWorldTransform(Usd.TimeCode.Default()), np.float64)
-        counts = np.asarray(c.GetCurveVertexCountsAttr().Get())
-        pts = np.asarray(c.GetPointsAttr().Get(), np.float64) @ m[:3, :3] + m[3, :3]
+        hairs = read_fur_curves(prim)   # hair points and widths, whatever the curve form
+        pts = hairs.points.astype(np.float64) @ m[:3, :3] + m[3, :3]
         api = UsdGeom.PrimvarsAPI(prim)
         out[prim.GetName()] = {
             "ids": np.asarray(api.GetPrimvar("fertility:id").Get()),
-            "points": pts.reshape(counts.size, counts[0], 3),
+            "points": pts,
             "gi": np.asarray(api.GetPrimvar("fertility:guideIndices").Get()),
             "gw": np.asarray(api.GetPrimvar("fertility:guideWeights").Get()),
-            "widths": np.asarray(c.GetWidthsAttr().Get()),
+            "widths": hairs.widths,
             "type": c.GetTypeAttr().Get(),
         }
     return out

@@ -6,10 +6,11 @@ import os
 
 import numpy as np
 import pytest
-from pxr import Gf, Sdf, Usd, UsdGeom, UsdValidation
+from pxr import Gf, Sdf, Usd, UsdGeom, UsdValidation, Vt
 
 from fertility_usd.errors import OutputError
 from fertility_usd.usd import read, write
+from fertility_usd.usd.fur_curves import read_fur_curves
 from fertility_usd.usd.stage import open_stage
 
 H, C = 5, 4
@@ -45,7 +46,7 @@ def _build_input(folder, mirrored=False):
     return path
 
 
-def _groom(skin, *, widths=None, curve_type="cubic", name="Fur"):
+def _groom(skin, *, widths=None, curve_type="cubic", name="Fur", curve_form="explicit"):
     rng = np.random.default_rng(7)
     roots = skin.points[[0, 1, 2, 4, 5]]
     up = np.array([0.0, 0.0, 1.0])
@@ -57,6 +58,7 @@ def _groom(skin, *, widths=None, curve_type="cubic", name="Fur"):
     weights /= weights.sum(axis=1, keepdims=True)
     return write.GroomLayerContent(
         name=name, skin_path=skin.prim_path, points=points, widths=widths, curve_type=curve_type,
+        curve_form=curve_form,
         guide_indices=rng.integers(0, 3, (H, 3)), guide_weights=weights,
         surface_face=np.array([0, 0, 0, 1, 1]), surface_triangle=np.array([0, 0, 1, 0, 1]),
         surface_bary=rng.random((H, 2)) * 0.5, ids=np.array([3, 8, 13, 21, 34]), st=rng.random((H, 2)),
@@ -80,8 +82,12 @@ def _write(tmp_path, stage, input_path, grooms, name="creature_fur.usdc", **kw):
 
 
 def _world(prim, time=Usd.TimeCode.Default()):
+    """World points of a mesh, or world *hair* points of fur (whatever its curve form)."""
     m = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(time))
-    p = np.asarray(UsdGeom.PointBased(prim).GetPointsAttr().Get(), dtype=np.float64)
+    if prim.IsA(UsdGeom.BasisCurves):
+        p = read_fur_curves(prim, time).points.reshape(-1, 3).astype(np.float64)
+    else:
+        p = np.asarray(UsdGeom.PointBased(prim).GetPointsAttr().Get(), dtype=np.float64)
     return p @ m[:3, :3] + m[3, :3]
 
 
@@ -99,12 +105,22 @@ def test_written_attributes_types_interpolations_counts(setup):
     assert fur.specifier == Sdf.SpecifierDef and fur.typeName == "BasisCurves"
     assert layer.GetPrimAtPath("/Creature").specifier == Sdf.SpecifierOver
     a = fur.attributes
-    for key, value in (("type", "cubic"), ("basis", "bspline"), ("wrap", "pinned"), ("purpose", "render")):
+    # the default curve form: explicit, each hair's root and tip twice more (C + 4 points)
+    for key, value in (("type", "cubic"), ("basis", "bspline"), ("wrap", "nonperiodic"), ("purpose", "render")):
         assert a[key].default == value and a[key].variability == Sdf.VariabilityUniform
-    assert a["points"].typeName == Sdf.ValueTypeNames.Point3fArray and len(a["points"].default) == H * C
-    assert list(a["curveVertexCounts"].default) == [C] * H
+    assert fur.customData["fertility"]["curveForm"] == "explicit"
+    assert a["points"].typeName == Sdf.ValueTypeNames.Point3fArray and len(a["points"].default) == H * (C + 4)
+    assert list(a["curveVertexCounts"].default) == [C + 4] * H
     assert a["widths"].typeName == Sdf.ValueTypeNames.FloatArray
-    assert a["widths"].GetInfo("interpolation") == "vertex" and len(a["widths"].default) == H * C
+    assert a["widths"].GetInfo("interpolation") == "vertex" and len(a["widths"].default) == H * (C + 4)
+    pts = np.asarray(a["points"].default).reshape(H, C + 4, 3)
+    w = np.asarray(a["widths"].default).reshape(H, C + 4)
+    for k in (0, 1):   # the phantom points and widths are copies of the root's and the tip's
+        np.testing.assert_array_equal(pts[:, k], pts[:, 2])
+        np.testing.assert_array_equal(pts[:, -1 - k], pts[:, -3])
+        np.testing.assert_array_equal(w[:, k], w[:, 2])
+        np.testing.assert_array_equal(w[:, -1 - k], w[:, -3])
+    np.testing.assert_allclose(w[:, 2:-2], g.widths, rtol=1e-6)
     assert len(a["extent"].default) == 2
     expected = {
         "primvars:fertility:guideIndices": Sdf.ValueTypeNames.Int3Array,
@@ -236,7 +252,8 @@ def test_widths_constant_and_per_hair_and_linear(setup):
     layer2 = Sdf.Layer.FindOrOpen(fur_path)
     w = layer2.GetPrimAtPath("/Creature/Fur").attributes["widths"]
     assert w.GetInfo("interpolation") == "vertex"
-    np.testing.assert_allclose(np.asarray(w.default).reshape(H, C), np.linspace(0.01, 0.05, H)[:, None].repeat(C, 1), rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(w.default).reshape(H, C + 4), np.linspace(0.01, 0.05, H)[:, None].repeat(C + 4, 1),
+                               rtol=1e-6)
 
 
 def test_two_grooms_on_one_skin_and_dropped_style_points(setup):
@@ -405,8 +422,10 @@ def test_one_million_curves_write_and_read_back(tmp_path):
     fur = layer.GetPrimAtPath(g.fur_path)
     assert fur is not None
     counts = np.asarray(fur.attributes["curveVertexCounts"].default)
-    local = np.asarray(fur.attributes["points"].default)
-    assert counts.shape == (hairs,) and (counts == cpc).all() and local.shape == (hairs * cpc, 3)
+    assert counts.shape == (hairs,) and (counts == cpc + 4).all()   # explicit: 2 phantom points per end
+    curves = read_fur_curves(fur)
+    assert curves.form == "explicit" and curves.points.shape == (hairs, cpc, 3)
+    local = curves.points.reshape(-1, 3)
     # world = local x parent_to_world: the parent's space undone on the way in
     world = np.c_[local.astype(np.float64), np.ones(len(local))] @ g.parent_to_world
     np.testing.assert_allclose(world[:, :3], points.reshape(-1, 3), atol=1e-5)
@@ -422,3 +441,64 @@ def test_skin_cell_size_checked_against_input(setup):
     g.skin_path = "/Creature/Guides"
     with pytest.raises(OutputError, match=r"skin_path /Creature/Guides is a BasisCurves prim in the input, not a Mesh"):
         _write(tmp_path, stage, input_path, [g], name="x.usdc")
+
+
+@pytest.mark.parametrize("curve_type,curve_form,wrap,per_hair", [
+    ("cubic", "explicit", "nonperiodic", C + 4), ("cubic", "pinned", "pinned", C),
+    ("linear", "explicit", "nonperiodic", C), ("linear", "pinned", "nonperiodic", C)])
+def test_curve_forms_read_back_the_same_hairs(setup, curve_type, curve_form, wrap, per_hair):
+    """Every form (and the proxy, and the layer opened alone or composed) gives back our hair
+    points and widths through the one reader; the form is recorded on cubic fur only."""
+    tmp_path, stage, input_path, skin = setup
+    g = _groom(skin, curve_type=curve_type, curve_form=curve_form)
+    fur_path, entry_path = _write(tmp_path, stage, input_path, [g], name=f"{curve_type}_{curve_form}.usdc")
+    layer = Sdf.Layer.FindOrOpen(fur_path)
+    spec = layer.GetPrimAtPath("/Creature/Fur")
+    assert spec.attributes["wrap"].default == wrap
+    assert list(spec.attributes["curveVertexCounts"].default) == [per_hair] * H
+    recorded = (spec.customData.get("fertility") or {}).get("curveForm")
+    assert recorded == (curve_form if curve_type == "cubic" else None)
+    assert layer.customLayerData["fertility"]["grooms"]["/Creature/Fur"]["pointsPerCurve"] == C
+    entry = Usd.Stage.Open(entry_path)
+    for fur in (spec, entry.GetPrimAtPath("/Creature/Fur")):
+        curves = read_fur_curves(fur)
+        assert curves.form == (curve_form if curve_type == "cubic" else "linear")
+        assert curves.points.shape == (H, C, 3) and curves.widths.shape == (H, C)
+        np.testing.assert_allclose(curves.widths, g.widths, rtol=1e-6)
+    np.testing.assert_allclose(_world(entry.GetPrimAtPath("/Creature/Fur")), g.points.reshape(-1, 3), atol=1e-5)
+    proxy = read_fur_curves(entry.GetPrimAtPath("/Creature/FurProxy"))
+    np.testing.assert_array_equal(proxy.points, read_fur_curves(spec).points[::write.PROXY_STRIDE])
+    from fertility_usd.usd import validators
+    assert validators.errors_in(validators.validate_stage(entry)) == []
+
+
+def test_curve_form_detected_without_the_record_and_contradictions_refused(setup):
+    from fertility_usd.errors import InputError
+    from fertility_usd.usd import validators
+
+    tmp_path, stage, input_path, skin = setup
+    g = _groom(skin)
+    fur_path, entry_path = _write(tmp_path, stage, input_path, [g])
+    layer = Sdf.Layer.FindOrOpen(fur_path)
+    spec = layer.GetPrimAtPath("/Creature/Fur")
+    expected = read_fur_curves(spec).points
+    spec.customData = {"fertility": {"guideCount": 3}}        # a layer without the record
+    found = read_fur_curves(spec)
+    assert found.form == "explicit" and found.recorded is None
+    np.testing.assert_array_equal(found.points, expected)
+    spec.customData = {"fertility": {"curveForm": "pinned"}}   # recorded, but wrap says otherwise
+    with pytest.raises(InputError, match=r"^/Creature/Fur: records fertility:curveForm = 'pinned' but wrap is 'nonperiodic'$"):
+        read_fur_curves(spec)
+    spec.customData = {"fertility": {"curveForm": "explicit"}}
+    pts = np.array(spec.attributes["points"].default).reshape(H, C + 4, 3)
+    pts[3, 1] += 0.01                                          # curve 3 lost a phantom root
+    spec.attributes["points"].default = Vt.Vec3fArray.FromNumpy(pts.reshape(-1, 3))
+    with pytest.raises(InputError, match=r"curve 3 of 5 does not repeat its first and last points 2 more times"):
+        read_fur_curves(spec)
+    layer.Save()
+    issues = validators.errors_in(validators.validate_stage(Usd.Stage.Open(entry_path)))
+    assert [(i.rule, i.prim) for i in issues] == [("CurveForm", "/Creature/Fur")]
+    assert "curve 3 of 5" in issues[0].message
+    spec.customData = {"fertility": {"curveForm": "bogus"}}
+    with pytest.raises(InputError, match=r"fertility:curveForm is 'bogus'; expected one of explicit, pinned"):
+        read_fur_curves(spec)
