@@ -68,7 +68,8 @@ class FurCurves:
     phantoms: int               # phantom points per hair end in the layer
     counts: np.ndarray          # (H,) int64 curveVertexCounts as stored
     uniform: bool               # one count for every hair, adding up to the points
-    points: np.ndarray          # (H, C, 3) float32 hair points in the prim's space; (0, 2, 3) if not uniform
+    points: np.ndarray          # (H, C, 3) float32 hair points in the prim's space (a view of the
+                                #   stored array, maybe read-only); (0, 2, 3) if not uniform
     widths: np.ndarray          # float32 hair widths: (H, C) vertex, (1,) constant, (H,) uniform, (0,) none
     widths_interpolation: str   # "vertex" | "constant" | "uniform" | "" (none) | as authored
 
@@ -166,11 +167,11 @@ def read_fur_curves(prim, time=None) -> FurCurves:
     n = BSPLINE_PHANTOMS if form == "explicit" else 0
 
     if uniform:
-        points = np.ascontiguousarray(unpin_ends(layer_pts, n))
+        points = unpin_ends(layer_pts, n)   # a view: no copy of a large groom
     else:
         points = np.zeros((0, 2, 3), np.float32)
     if vertex_w:
-        widths = np.ascontiguousarray(unpin_ends(w_flat.reshape(H, K), n))
+        widths = unpin_ends(w_flat.reshape(H, K), n)
     else:
         widths = w_flat
     return FurCurves(path=path, curve_type=curve_type, form=form, recorded=recorded, phantoms=n,
