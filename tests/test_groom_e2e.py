@@ -197,6 +197,28 @@ def test_same_seed_same_bytes(tmp_path, samples_dir):
     assert sha(tmp_path / "one.usdc") == sha(tmp_path / "two.usdc")
 
 
+def test_curve_form_flag_same_hairs_same_bytes(tmp_path, samples_dir):
+    """--curve-form pinned and the explicit default hold the same hairs; each form gives the
+    same bytes run after run; a bad form is a usage error."""
+    asset = os.path.join(samples_dir, "hand.usda")
+    for name, extra in (("e1.usdc", []), ("e2.usdc", ["--curve-form", "explicit"]),
+                        ("p1.usdc", ["--curve-form", "pinned"]), ("p2.usdc", ["--curve-form", "pinned"])):
+        proc = run(["groom", asset, "-o", str(tmp_path / name), "--density", "300", "-q", *extra])
+        assert proc.returncode == 0, proc.stderr
+    assert sha(tmp_path / "p1.usdc") == sha(tmp_path / "p2.usdc")
+    stages = [Usd.Stage.Open(str(tmp_path / f"{n}.entry.usda")) for n in ("e1", "p1")]
+    explicit, pinned = (st.GetPrimAtPath("/Hand/Fur") for st in stages)
+    assert explicit.GetAttribute("wrap").Get() == "nonperiodic" and pinned.GetAttribute("wrap").Get() == "pinned"
+    a, b = read_fur_curves(explicit), read_fur_curves(pinned)
+    assert (a.form, b.form) == ("explicit", "pinned")
+    np.testing.assert_array_equal(a.points, b.points)
+    assert len(explicit.GetAttribute("points").Get()) == len(pinned.GetAttribute("points").Get()) + 4 * b.hairs
+    params = Sdf.Layer.FindOrOpen(str(tmp_path / "p1.usdc")).customLayerData["fertility"]
+    assert params["parameters"]["curveForm"] == "pinned" and params["grooms"]["/Hand/Fur"]["curveForm"] == "pinned"
+    proc = run(["groom", asset, "-o", str(tmp_path / "x.usdc"), "--curve-form", "bezier"])
+    assert proc.returncode == 2 and "--curve-form" in proc.stderr and not os.path.exists(tmp_path / "x.usdc")
+
+
 def test_usage_errors_exit_2_one_line(tmp_path, samples_dir):
     asset = os.path.join(samples_dir, "hand.usda")
     for args, fragment in [(["groom", asset, "-o", str(tmp_path / "x.usdc"), "--density", "0"], "density"),

@@ -25,7 +25,7 @@ SCHEMAS = REPO / "schemas"
 
 GROOM_DEFAULTS = {
     "fertility:density": 1000.0, "fertility:seed": 0, "fertility:pointsPerCurve": 0,
-    "fertility:curveType": "cubic", "fertility:outputName": "", "fertility:densityPrimvar": "",
+    "fertility:curveType": "cubic", "fertility:curveForm": "explicit", "fertility:outputName": "", "fertility:densityPrimvar": "",
     "fertility:islandsWithoutGuides": "bald",
 }
 GOP_DEFAULTS = {
@@ -91,6 +91,7 @@ def test_fallbacks_readable_from_a_defined_prim():
     assert groom.GetRelationship("fertility:guides")
     curve_type = groom.GetAttribute("fertility:curveType")
     assert list(curve_type.GetMetadata("allowedTokens")) == ["cubic", "linear"]
+    assert list(groom.GetAttribute("fertility:curveForm").GetMetadata("allowedTokens")) == ["explicit", "pinned"]
     for type_name, params in GOP_DEFAULTS.items():
         gop = stage.DefinePrim(f"/Groom/{type_name}", type_name)
         assert gop.IsA(Usd.SchemaRegistry.GetTypeFromName("FertilityGop"))
@@ -225,6 +226,8 @@ def test_read_groom_generic_primvar_override_without_declaration():
         ["/Char/Skin"]), "not a BasisCurves"),
     (lambda s: s.GetPrimAtPath("/Char/Fur").GetAttribute("fertility:curveType").Set("bezier"),
      "fertility:curveType"),
+    (lambda s: s.GetPrimAtPath("/Char/Fur").GetAttribute("fertility:curveForm").Set("periodic"),
+     "fertility:curveForm is 'periodic'; allowed: explicit, pinned"),
     (lambda s: s.GetPrimAtPath("/Char/Fur").GetAttribute("fertility:pointsPerCurve").Set(1),
      "pointsPerCurve"),
 ])
