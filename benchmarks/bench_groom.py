@@ -1,6 +1,7 @@
 """The whole ``fertility-usd groom`` process on a large asset: wall time, peak memory, stage timings.
 
-Run: ``python benchmarks/bench_groom.py [--n 289] [--guides 5000] [--hairs 1000000] [--cvs 6]``
+Run: ``python benchmarks/bench_groom.py [--n 289] [--guides 5000] [--hairs 1000000] [--cvs 6]
+[--curve-form explicit pinned]`` (forms alternated within each repeat)
 
 Builds (once, cached in ``--work``) a ``.usdc`` asset: a ~1M-triangle closed skin (n=289) and
 5000 guides of 6 points, then runs the installed command as a separate process, the way a
@@ -15,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import shutil
 import subprocess
 import sys
@@ -67,6 +67,8 @@ def main():
     ap.add_argument("--cvs", type=int, default=6)
     ap.add_argument("--work", default="/tmp/fertility-bench")
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--curve-form", nargs="+", default=["explicit"], choices=("explicit", "pinned"),
+                    help="the forms to run, alternated within each repeat (side by side on a shared machine)")
     args = ap.parse_args()
     os.makedirs(args.work, exist_ok=True)
     asset = os.path.join(args.work, f"sphere_{args.n}_{args.guides}_{args.cvs}.usdc")
@@ -80,30 +82,33 @@ def main():
         sys.exit("fertility-usd is not installed (pip install .)")
     density = args.hairs / area
     rows = []
-    for k in range(args.repeat):
-        out = os.path.join(args.work, f"fur_{k}.usdc")
-        report = os.path.join(args.work, f"report_{k}.json")
-        before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    for k, form in [(k, f) for k in range(args.repeat) for f in args.curve_form]:
+        out = os.path.join(args.work, f"fur_{k}_{form}.usdc")
+        report = os.path.join(args.work, f"report_{k}_{form}.json")
         t = time.perf_counter()
-        proc = subprocess.run([exe, "groom", asset, "-o", out, "--density", f"{density:.6f}", "--report", report,
-                               "-q"], capture_output=True, text=True)
+        log = os.path.join(args.work, f"stderr_{k}_{form}.txt")
+        with open(log, "w") as err:
+            proc = subprocess.Popen([exe, "groom", asset, "-o", out, "--density", f"{density:.6f}", "--report",
+                                     report, "--curve-form", form, "-q"], stdout=err, stderr=err)
+            _, status, usage = os.wait4(proc.pid, 0)   # this run's own peak, not the largest child so far
         wall = time.perf_counter() - t
-        peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-        if proc.returncode != 0:
-            sys.exit(proc.stderr)
+        peak = usage.ru_maxrss
+        if os.waitstatus_to_exitcode(status) != 0:
+            sys.exit(open(log).read())
         rep = json.load(open(report))
-        rows.append((wall, max(peak, before) / 1024.0, rep))
+        rows.append((form, wall, peak / 1024.0, os.path.getsize(out), rep))
     print(f"\nasset: {args.n}: {12 * args.n ** 2} triangles, {args.guides} guides x {args.cvs} points; "
           f"target {args.hairs} hairs")
-    print(f"{'run':>4s} {'hairs':>9s} {'wall s':>7s} {'peak MiB':>9s}   stage timings inside the process (s)")
-    for k, (wall, peak, rep) in enumerate(rows):
+    print(f"{'run':>4s} {'form':>8s} {'hairs':>9s} {'wall s':>7s} {'peak MiB':>9s} {'file MiB':>9s}   "
+          f"stage timings inside the process (s)")
+    for k, (form, wall, peak, size, rep) in enumerate(rows):
         tm = rep["timings"]
         stages = "  ".join(f"{key}={tm[key]:.2f}" for key in ("read", "style_mesh", "roots", "weights", "gops",
                                                               "write", "total"))
-        print(f"{k:4d} {rep['fur']['count']:9d} {wall:7.2f} {peak:9.0f}   {stages}")
+        print(f"{k:4d} {form:>8s} {rep['fur']['count']:9d} {wall:7.2f} {peak:9.0f} {size / 2**20:9.0f}   {stages}")
     print("\nfor scale: a whole Blender 4.5 process (USD import + Interpolate Curves) ~6 s, 1.5 GiB; "
           "target: half its time")
-    print("note: peak MiB is the largest child process so far (ru_maxrss of children)")
+    print("note: peak MiB is each run's own ru_maxrss; the machine may be shared: compare forms within one run")
 
 
 if __name__ == "__main__":

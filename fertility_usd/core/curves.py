@@ -265,7 +265,7 @@ def pin_ends(values: np.ndarray, repeat: int = BSPLINE_PHANTOMS) -> np.ndarray:
         raise InputError(f"repeat must be >= 0, got {repeat}")
     if repeat == 0:
         return values
-    if values.ndim < 2 or values.shape[1] < 1:
+    if values.ndim < 2 or (values.shape[0] and values.shape[1] < 1):
         raise InputError(f"values must be (H, C >= 1, ...), found shape {values.shape}")
     H, C = values.shape[:2]
     out = np.empty((H, C + 2 * repeat) + values.shape[2:], values.dtype)

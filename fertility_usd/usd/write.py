@@ -478,20 +478,19 @@ def _prepare(g: GroomLayerContent, arrays: dict, parent_to_world: np.ndarray, ce
     # the one place the layer's curve form is made: every vertex array from here on (points,
     # widths, the proxy's) is in the layer's form, C + 2 * phantoms points per hair
     phantoms = phantoms_for(g.curve_type, g.curve_form)
-    w = arrays["widths"]
     if phantoms:
         local = pin_ends(local.reshape(h, hair_c, 3), phantoms).reshape(-1, 3)
-        if w.ndim == 2:
-            w = pin_ends(w, phantoms)
-        arrays = dict(arrays, widths=w)
     c = hair_c + 2 * phantoms
     vt_points = _vec3f(local)
+    w = arrays["widths"]
     if w.size and (w == w.flat[0]).all():
         vt_widths = Vt.FloatArray([float(w.flat[0])])
         widths_interp = UsdGeom.Tokens.constant
     else:
-        full = w if w.ndim == 2 else np.repeat(w[:, None], c, axis=1)
-        vt_widths = Vt.FloatArray.FromNumpy(np.ascontiguousarray(full, dtype=np.float32).reshape(-1))
+        full = w if w.ndim == 2 else np.repeat(w[:, None], hair_c, axis=1)
+        full = pin_ends(np.ascontiguousarray(full, dtype=np.float32), phantoms)  # (H, c) as written
+        arrays = dict(arrays, widths=full)
+        vt_widths = Vt.FloatArray.FromNumpy(full.reshape(-1))
         widths_interp = UsdGeom.Tokens.vertex
     extent = UsdGeom.Curves.ComputeExtent(vt_points, vt_widths) if h else None
     proxy = _proxy_values(arrays, local, h, c, widths_interp)
