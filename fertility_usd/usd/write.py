@@ -482,6 +482,7 @@ def _prepare(g: GroomLayerContent, arrays: dict, parent_to_world: np.ndarray, ce
         local = pin_ends(local.reshape(h, hair_c, 3), phantoms).reshape(-1, 3)
     c = hair_c + 2 * phantoms
     vt_points = _vec3f(local)
+    local = np.asarray(vt_points)  # a view of the Vt copy: the expanded numpy copy is freed here
     w = arrays["widths"]
     if w.size and (w == w.flat[0]).all():
         vt_widths = Vt.FloatArray([float(w.flat[0])])
