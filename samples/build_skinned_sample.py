@@ -19,7 +19,8 @@ Two files:
     (interpolated from its triangle's corners), so the guides bend with the tail wherever USD
     skins them.
 
-``bpy`` is not a runtime dependency: only this script needs it (``pip install bpy==4.5.*``).
+``bpy`` is not a runtime dependency: only this script needs it (the ``interop`` extra:
+``pip install '.[interop]'``, bpy 4.5 on CPython 3.11).
 """
 
 from __future__ import annotations

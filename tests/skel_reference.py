@@ -10,6 +10,7 @@ from pxr import Gf, Usd, UsdGeom, UsdSkel
 
 from fertility_usd import animate
 from fertility_usd.core.skin import triangulate, vertex_normals
+from fertility_usd.usd.fur_curves import read_fur_curves
 
 
 def baked_stage(path, first, last):
@@ -37,15 +38,23 @@ def skin_at(stage, path, t):
                        np.asarray(mesh.GetFaceVertexIndicesAttr().Get()))
 
 
+def fur_world(stage, fur_path, t):
+    """``(H, C, 3)`` hair points in world space at ``t`` (either curve form; phantom points dropped)."""
+    prim = stage.GetPrimAtPath(str(fur_path))
+    tc = Usd.TimeCode(t) if not isinstance(t, Usd.TimeCode) else t
+    pts = np.asarray(read_fur_curves(prim, tc).points, np.float64)
+    m = np.array(UsdGeom.XformCache(tc).GetLocalToWorldTransform(prim)).reshape(4, 4)
+    return pts @ m[:3, :3] + m[3, :3]
+
+
 def fur_binding(stage, fur_path, skin):
-    """``(tri (H,), bary (H, 3), points per hair)`` of the fur prim as stored."""
+    """``(tri (H,), bary (H, 3))`` of the fur prim as stored."""
     prim = stage.GetPrimAtPath(str(fur_path))
     face = np.asarray(prim.GetAttribute("primvars:fertility:surfaceFace").Get(), np.int64)
     fan = np.asarray(prim.GetAttribute("primvars:fertility:surfaceTriangle").Get(), np.int64)
     uv = np.asarray(prim.GetAttribute("primvars:fertility:surfaceBary").Get(), np.float64)
-    c = int(prim.GetAttribute("curveVertexCounts").Get()[0])
     tri = animate.triangles_of(skin, face, fan)
-    return tri, animate.face_uv_to_bary(uv, skin.left_handed), c
+    return tri, animate.face_uv_to_bary(uv, skin.left_handed)
 
 
 def measure(fur_stage, baked, skin_path, fur_path, frames, rest_time=None):
@@ -75,14 +84,13 @@ def measure(fur_stage, baked, skin_path, fur_path, frames, rest_time=None):
     else:
         rest_skin = skin_at(baked, skin_path, rest_time)
     size = float(np.linalg.norm(rest_skin.points.max(0) - rest_skin.points.min(0)))
-    tri, bary, c = fur_binding(fur_stage, fur_path, rest_skin)
-    rest_fur_time = Usd.TimeCode.Default()
-    rest_fur = world_points(fur_stage, fur_path, rest_fur_time).reshape(-1, c, 3)
+    tri, bary = fur_binding(fur_stage, fur_path, rest_skin)
+    rest_fur = fur_world(fur_stage, fur_path, Usd.TimeCode.Default())
     rest_angle = animate.segment_normal_angles(rest_fur, _normals_at(rest_skin, tri, bary))
     rows = []
     for f in frames:
         skin = skin_at(baked, skin_path, f)
-        fur = world_points(fur_stage, fur_path, f).reshape(-1, c, 3)
+        fur = fur_world(fur_stage, fur_path, f)
         corners = skin.triangles[tri]
         spot = np.einsum("hk,hkj->hj", bary, skin.points[corners])
         d = np.linalg.norm(fur[:, 0] - spot, axis=1)

@@ -377,8 +377,8 @@ def test_sample_rest_time_binds_on_the_skinned_pose(samples_dir, baked, tmp_path
     assert r.returncode == 0, r.stderr[-2000:]
     stage = Usd.Stage.Open(str(tmp_path / "fur.entry.usda"))
     _check_acceptance(R.measure(stage, baked, SKIN, FUR, range(10, 15), rest_time=12))
-    rest = R.world_points(stage, FUR, Usd.TimeCode.Default())
-    at12 = R.world_points(stage, FUR, 12)
+    rest = R.fur_world(stage, FUR, Usd.TimeCode.Default())
+    at12 = R.fur_world(stage, FUR, 12)
     assert np.abs(rest - at12).max() < 1e-5  # the rest pose is frame 12's
 
 
@@ -431,8 +431,8 @@ def test_sample_rebuilds_with_blender(tmp_path, samples_dir):
         found = False
     if not found:
         if os.environ.get("CI", "").lower() == "true":
-            pytest.fail("bpy is missing: CI installs the blender extra (pip install '.[blender]')")
-        pytest.skip("bpy is not installed (pip install '.[blender]')")
+            pytest.fail("bpy is missing: CI installs the interop extra (pip install '.[interop]')")
+        pytest.skip("bpy is not installed (pip install '.[interop]')")
     r = subprocess.run([sys.executable, str(samples_dir / "build_skinned_sample.py"), "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
