@@ -422,8 +422,7 @@ def test_sample_skel_bind(samples_dir, baked, tmp_path):
         assert np.linalg.norm(on - sm, axis=1).max() < 0.005 * size
 
 
-def test_sample_rebuilds_with_blender(tmp_path, samples_dir):
-    """The committed sample is what samples/build_skinned_sample.py makes (Blender 4.5's exporter)."""
+def _bpy_or_skip():
     try:
         import importlib.util
         found = importlib.util.find_spec("bpy") is not None
@@ -433,6 +432,32 @@ def test_sample_rebuilds_with_blender(tmp_path, samples_dir):
         if os.environ.get("CI", "").lower() == "true":
             pytest.fail("bpy is missing: CI installs the interop extra (pip install '.[interop]')")
         pytest.skip("bpy is not installed (pip install '.[interop]')")
+
+
+def test_blender_importer_leaves_bound_fur_at_rest(samples_dir, tmp_path):
+    """What docs/skel.md says Blender 4.5 shows of --skel-bind fur: the skin is skinned (an
+    Armature modifier), the curves are not (they stay at the bind pose)."""
+    _bpy_or_skip()
+    r = run(["groom", samples_dir / SAMPLE, "-o", tmp_path / "fur.usdc", "--skel-bind", "-q"] + DENSITY)
+    assert r.returncode == 0, r.stderr[-2000:]
+    import json
+    b = subprocess.run([sys.executable, os.path.join(os.path.dirname(__file__), "blender_skinned.py"),
+                        str(tmp_path / "fur.entry.usda"), "1", "24"], capture_output=True, text=True, timeout=600)
+    assert b.returncode == 0, b.stderr[-3000:]
+    frames = {d["frame"]: d["objects"] for d in map(json.loads, [ln for ln in b.stdout.splitlines()
+                                                                 if ln.startswith("{")])}
+    fur = [k for k, v in frames[1].items() if v["type"] == "CURVES"]
+    skin = [k for k, v in frames[1].items() if v["type"] == "MESH"]
+    assert fur and skin
+    assert "ARMATURE" in frames[1][skin[0]]["modifiers"] and not frames[1][fur[0]]["modifiers"]
+    moved = np.subtract(frames[24][skin[0]]["first"], frames[1][skin[0]]["first"])
+    still = np.subtract(frames[24][fur[0]]["first"], frames[1][fur[0]]["first"])
+    assert np.linalg.norm(moved) > 1.0 and np.linalg.norm(still) < 1e-6
+
+
+def test_sample_rebuilds_with_blender(tmp_path, samples_dir):
+    """The committed sample is what samples/build_skinned_sample.py makes (Blender 4.5's exporter)."""
+    _bpy_or_skip()
     r = subprocess.run([sys.executable, str(samples_dir / "build_skinned_sample.py"), "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
