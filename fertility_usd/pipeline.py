@@ -527,30 +527,19 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
 
 
 def _write_skel_bound(output, input_path, metadata, contents, provenance, st, time, validator, log):
-    """The groom layer written to a private file beside ``output``, then copied to ``output`` bound to
-    the skeleton (``skelbind``), then the entry layer: an error leaves the previous output."""
-    import uuid
-
+    """The groom layers, then every fur prim bound to the skin's skeleton in place (``skelbind``;
+    each layer replaced atomically). Skins that are not skinned are refused before anything is
+    written; the part layers are named after the output, so the groom is written where it stays."""
     from fertility_usd import skelbind
-    from fertility_usd.usd import clips, write
+    from fertility_usd.usd import write
 
-    fur_target, entry_target = write.check_output_path(output, input_path, stage=st)
-    stem, ext = os.path.splitext(fur_target)
-    tmp = f"{os.path.dirname(stem)}/.{os.path.basename(stem)}.unbound-{os.getpid()}-{uuid.uuid4().hex[:8]}{ext}"
-    try:
-        write.write_groom_layers(tmp, input_path, metadata, contents, provenance, input_stage=st,
-                                 **({"validate": validator} if validator else {}))
-        bound = skelbind.write_bound_layer(st, tmp, fur_target, time=time)
-        for fur_path, skeleton in bound.items():
-            log(f"{fur_path}: bound to the skeleton {skeleton} (the renderer skins it)")
-    finally:
-        for p in (tmp, write.entry_path_for(tmp)):
-            if os.path.exists(p):
-                os.unlink(p)
-    if input_path is None:
-        return [fur_target]
-    clips.write_entry(entry_target, fur_target, input_path)
-    return [fur_target, entry_target]
+    skelbind.check_skins(st, [c.skin_path for c in contents])
+    written = write.write_groom_layers(output, input_path, metadata, contents, provenance, input_stage=st,
+                                       **({"validate": validator} if validator else {}))
+    bound = skelbind.bind_groom_layers(st, written[0], time=time)
+    for path, skeleton in bound.items():
+        log(f"{path}: bound to the skeleton {skeleton} (the renderer skins it)")
+    return written
 
 
 def _output_validator():

@@ -422,6 +422,42 @@ def test_sample_skel_bind(samples_dir, baked, tmp_path):
         assert np.linalg.norm(on - sm, axis=1).max() < 0.005 * size
 
 
+def test_skel_bind_follows_part_payloads(samples_dir, baked, tmp_path):
+    """A groom written in parts (``<P>/<groom>`` an Xform whose ``PartNNNN`` children load part
+    layers as payloads): the part prims get the influences in their own layers, and ``skel:skeleton``
+    on the prim holding the payload (a relationship inside a payload cannot reach the skeleton)."""
+    from fertility_usd import skelbind
+
+    r = run(["groom", samples_dir / SAMPLE, "-o", tmp_path / "fur.usdc", "--time", "1", "-q"] + DENSITY)
+    assert r.returncode == 0, r.stderr[-2000:]
+    # rewrite the fur prim as one part, the layout of a groom written in parts
+    main = Sdf.Layer.OpenAsAnonymous(str(tmp_path / "fur.usdc"))
+    (tmp_path / "fur.parts").mkdir()
+    part = Sdf.Layer.CreateAnonymous("part.usdc")
+    assert Sdf.CopySpec(main, FUR, part, "/Part0000")
+    part.defaultPrim = "Part0000"
+    part.Export(str(tmp_path / "fur.parts" / "Fur.part0000.usdc"))
+    parent = main.GetPrimAtPath(FUR).nameParent
+    del parent.nameChildren["Fur"]
+    xf = Sdf.PrimSpec(parent, "Fur", Sdf.SpecifierDef, "Xform")
+    holder = Sdf.PrimSpec(xf, "Part0000", Sdf.SpecifierDef, "BasisCurves")
+    holder.payloadList.prependedItems = [Sdf.Payload("./fur.parts/Fur.part0000.usdc")]
+    main.Export(str(tmp_path / "fur.usdc"))
+
+    bound = skelbind.bind_groom_layers(Usd.Stage.Open(str(samples_dir / SAMPLE)), str(tmp_path / "fur.usdc"))
+    assert FUR + "/Part0000" in bound and FUR + "Proxy" in bound
+    part = Sdf.Layer.OpenAsAnonymous(str(tmp_path / "fur.parts" / "Fur.part0000.usdc"))
+    pspec = part.GetPrimAtPath("/Part0000")
+    assert "primvars:skel:jointIndices" in pspec.attributes and "skel:skeleton" not in pspec.relationships
+    main = Sdf.Layer.OpenAsAnonymous(str(tmp_path / "fur.usdc"))
+    assert list(main.GetPrimAtPath(FUR + "/Part0000").relationships["skel:skeleton"]
+                .targetPathList.explicitItems) == [Sdf.Path("/root/Armature/Armature")]
+    fur_baked = R.baked_stage(tmp_path / "fur.entry.usda", 1, 24)
+    rows = R.measure(fur_baked, baked, SKIN, FUR + "/Part0000", range(1, 25))
+    worst = max(d for _, d, _, _ in rows)
+    assert 1e-6 < worst < 0.005, worst
+
+
 def _bpy_or_skip():
     try:
         import importlib.util

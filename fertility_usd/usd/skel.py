@@ -392,7 +392,19 @@ def curves_geom_bind(skin: SkinnedPrim, curves_to_world, skin_local_to_world) ->
     return np.asarray(curves_to_world, np.float64) @ np.linalg.inv(np.asarray(skin_local_to_world)) @ g_skin
 
 
-def bind_curve_prim(spec, skin: SkinnedPrim, indices, weights, points_per_curve: int, geom_bind) -> None:
+def author_skeleton_rel(spec, skin: SkinnedPrim) -> None:
+    """``SkelBindingAPI`` and ``rel skel:skeleton`` to the skin's skeleton on the prim spec ``spec``."""
+    listop = spec.GetInfo("apiSchemas") if spec.HasInfo("apiSchemas") else Sdf.TokenListOp()
+    items = list(listop.prependedItems)
+    if "SkelBindingAPI" not in items:
+        listop.prependedItems = items + ["SkelBindingAPI"]
+        spec.SetInfo("apiSchemas", listop)
+    rel = spec.relationships.get("skel:skeleton") or Sdf.RelationshipSpec(spec, "skel:skeleton", custom=False)
+    rel.targetPathList.explicitItems = [Sdf.Path(skin.skeleton_path)]
+
+
+def bind_curve_prim(spec, skin: SkinnedPrim, indices, weights, points_per_curve: int, geom_bind, *,
+                    skeleton_rel: bool = True) -> None:
     """Author the skin's skeleton binding on the curves (or points) prim spec ``spec`` (``Sdf``;
     call inside an ``Sdf.ChangeBlock``; ``points_per_curve = 1`` binds point by point).
 
@@ -400,7 +412,8 @@ def bind_curve_prim(spec, skin: SkinnedPrim, indices, weights, points_per_curve:
     its ``points_per_curve`` points: ``primvars:skel:jointIndices`` / ``jointWeights`` (vertex,
     ``elementSize = m``), ``rel skel:skeleton`` to the skin's skeleton, ``skel:joints`` and
     ``skel:skinningMethod`` as the skin has them, ``primvars:skel:geomBindTransform`` (see
-    :func:`curves_geom_bind`) and the ``SkelBindingAPI`` schema.
+    :func:`curves_geom_bind`) and the ``SkelBindingAPI`` schema. ``skeleton_rel=False``: no
+    ``skel:skeleton`` here (a prim inside a payload: the prim holding the payload gets it).
     """
     T = Sdf.ValueTypeNames
     api = UsdSkel.BindingAPI(skin.prim)
@@ -410,13 +423,13 @@ def bind_curve_prim(spec, skin: SkinnedPrim, indices, weights, points_per_curve:
     indices = np.asarray(indices)
     weights = np.asarray(weights)
     m = int(indices.shape[1])
-    listop = spec.GetInfo("apiSchemas") if spec.HasInfo("apiSchemas") else Sdf.TokenListOp()
-    items = list(listop.prependedItems)
-    if "SkelBindingAPI" not in items:
-        listop.prependedItems = items + ["SkelBindingAPI"]
-        spec.SetInfo("apiSchemas", listop)
-    rel = spec.relationships.get("skel:skeleton") or Sdf.RelationshipSpec(spec, "skel:skeleton", custom=False)
-    rel.targetPathList.explicitItems = [Sdf.Path(skin.skeleton_path)]
+    if skeleton_rel:
+        author_skeleton_rel(spec, skin)
+    else:
+        listop = spec.GetInfo("apiSchemas") if spec.HasInfo("apiSchemas") else Sdf.TokenListOp()
+        if "SkelBindingAPI" not in list(listop.prependedItems):
+            listop.prependedItems = list(listop.prependedItems) + ["SkelBindingAPI"]
+            spec.SetInfo("apiSchemas", listop)
     c = int(points_per_curve)
     idx = np.repeat(indices, c, axis=0).reshape(-1).astype(np.int32)
     w = np.repeat(weights, c, axis=0).reshape(-1).astype(np.float32)
