@@ -202,22 +202,61 @@ class Binding:
     notes: list
     timings: dict
     root_points: np.ndarray = None  # (H, 3) the roots on the rest skin (the weights evaluate them)
+    guide_forms: list = None        # [core.curves.CurveForm] of the guide prims (None: all linear)
+    guide_form_of_curve: np.ndarray = None  # (G,) index into guide_forms
 
 
 def _guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
-    """Guide offsets resampled to the fur's point count, and the skin normal at each root."""
+    """Guide offsets resampled to the fur's point count, and the skin normal at each root.
+
+    Each guide is the curve its prim's type / basis / wrap define (``core.curves``), resampled by
+    arc length: the same evaluation at bind time and for every frame of time-sampled guides.
+    """
     style = binding.style
     counts = binding.guide_counts
     n_guides = counts.size
     C = binding.points_per_curve
     shapes = np.zeros((n_guides, C, 3))
     ok_rows = np.flatnonzero(style.used)
-    point_used = np.repeat(style.used, counts)
     safe = np.where(np.isfinite(guide_points), guide_points, 0.0)
-    shapes[ok_rows] = curves_mod.resample(curves_mod.CurveSet(safe[point_used], counts[ok_rows]), C)
+    forms = binding.guide_forms
+    if forms is None or not any(f.cubic for f in forms):
+        point_used = np.repeat(style.used, counts)  # linear guides: the same call, the same bytes
+        shapes[ok_rows] = curves_mod.resample(curves_mod.CurveSet(safe[point_used], counts[ok_rows]), C)
+    else:
+        shapes[ok_rows] = curves_mod.resample_forms(curves_mod.CurveSet(safe, counts), forms,
+                                                    binding.guide_form_of_curve, C, rows=ok_rows)
     normals = np.zeros((n_guides, 3))
     normals[ok_rows] = skin.smooth_normals_at(style.root_tri[ok_rows], style.root_bary[ok_rows])
     return GuideShapes(offsets=shapes - shapes[:, :1, :], normals=normals)
+
+
+def _usable_guides(curves, forms, form_of_curve):
+    """``(usable (G,), reasons)``: ``core.curves.validate_guides`` plus USD's vertex-count rules
+    for cubic guides (a bezier guide of 5 points is no curve); one reason per guide."""
+    usable, reasons = curves_mod.validate_guides(curves)
+    flagged = {i for i, _ in reasons}
+    for f, form in enumerate(forms):
+        if not form.cubic:
+            continue
+        rows = np.flatnonzero(form_of_curve == f)
+        ok, why = curves_mod.cubic_count_problems(curves.counts[rows], form)
+        usable[rows[~ok]] = False
+        reasons += [(int(rows[i]), r) for i, r in why if int(rows[i]) not in flagged]
+    reasons.sort(key=lambda r: r[0])
+    return usable, reasons
+
+
+def _guide_starts(curves, forms, form_of_curve) -> np.ndarray:
+    """``(G, 3)`` where each guide's curve starts: its root (NaN for a guide without points)."""
+    roots = np.full((curves.n_curves, 3), np.nan)
+    has_points = curves.counts > 0
+    roots[has_points] = curves.points[curves.offsets[has_points]]
+    for f, form in enumerate(forms):
+        rows = np.flatnonzero(form_of_curve == f)
+        if form.cubic and rows.size:
+            roots[rows] = curves_mod.start_points(curves_mod.subset(curves, rows), form)
+    return roots
 
 
 def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None) -> Binding:
@@ -235,7 +274,7 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     key = (req.skin, tuple(req.guides), req.method, time, rest_primvar)
     t = clock()
     if shared is not None and key in shared:
-        src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes = shared[key]
+        src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes, forms, form_of_curve = shared[key]
         timings["read"] = clock() - t
         timings["style_mesh"] = 0.0
     else:
@@ -247,13 +286,12 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
                            left_handed=src.world_left_handed, name=src.prim_path)
         guide_curves = curves_mod.CurveSet(gsrc.points, gsrc.counts)
-        usable, curve_reasons = curves_mod.validate_guides(guide_curves)
+        forms, form_of_curve = gsrc.curve_forms()
+        usable, curve_reasons = _usable_guides(guide_curves, forms, form_of_curve)
         timings["read"] = clock() - t
 
         t = clock()
-        roots = np.full((guide_curves.n_curves, 3), np.nan)
-        has_points = guide_curves.counts > 0
-        roots[has_points] = guide_curves.points[guide_curves.offsets[has_points]]
+        roots = _guide_starts(guide_curves, forms, form_of_curve)
         roots[~usable] = np.nan
         # degenerate / duplicate / non-manifold / inconsistent-winding counts (sorts, which
         # release the GIL) beside the style mesh, whose Dijkstra holds it: ~0.1 s on 1M triangles
@@ -266,7 +304,7 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         if note:  # proceed, and say so
             log(note)
         if shared is not None:
-            shared[key] = (src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes)
+            shared[key] = (src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes, forms, form_of_curve)
     n_guides = guide_curves.n_curves
     dropped = [{"index": i, "reason": reason} for i, reason in curve_reasons]
     curve_bad = {i for i, _ in curve_reasons}
@@ -306,7 +344,8 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     C = int(req.points_per_curve) or int(np.max(guide_curves.counts[style.used]))
     return Binding(request=req, src=src, guide_src=gsrc, skin=skin, style=style, roots=roots_s, guide_indices=gi,
                    guide_weights=gw, root_points=root_points, guide_counts=guide_curves.counts, points_per_curve=max(C, 2), dropped=dropped,
-                   bald=bald, primvars=primvars, notes=notes, timings=timings)
+                   bald=bald, primvars=primvars, notes=notes, timings=timings,
+                   guide_forms=forms, guide_form_of_curve=form_of_curve)
 
 
 def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list | None = None) -> Fur:

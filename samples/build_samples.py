@@ -99,7 +99,7 @@ def build_asset(name: str, out_dir: Path) -> Path:
     vwidths = Vt.FloatArray.FromNumpy(_f32(widths))
     curves.CreateTypeAttr(UsdGeom.Tokens.cubic)
     curves.CreateBasisAttr(UsdGeom.Tokens.bspline)
-    curves.CreateWrapAttr(UsdGeom.Tokens.nonperiodic)
+    curves.CreateWrapAttr(UsdGeom.Tokens.pinned)  # the curve starts at its root on the skin
     curves.CreatePointsAttr(cpts)
     curves.CreateCurveVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(g, c, np.int32)))
     curves.CreateWidthsAttr(vwidths)

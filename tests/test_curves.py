@@ -89,3 +89,132 @@ def test_sample_dense_at_and_arc():
     np.testing.assert_allclose(dense_arc(p), [[0, 1, 2]])
     np.testing.assert_allclose(sample_dense_at(p, np.array([[0.0, 0.25, 0.75, 1.0]])),
                                [[[0, 0, 0], [.5, 0, 0], [1, .5, 0], [1, 1, 0]]])
+
+
+# --------------------------------------------------------------------------------------------
+# cubic guides evaluated as UsdGeomBasisCurves defines them (points computed by hand)
+
+from fertility_usd.core.curves import (CurveForm, basis_weights, cubic_count_problems,  # noqa: E402
+                                       cubic_polyline, resample_cubic, resample_form, segment_counts,
+                                       start_points)
+
+A, B, C = np.array([0.0, 0, 0]), np.array([1.0, 2, 0]), np.array([3.0, 2, 1])
+
+
+def test_basis_weights_by_hand():
+    np.testing.assert_allclose(basis_weights("bezier", 0.5), np.array([1, 3, 3, 1]) / 8)
+    np.testing.assert_allclose(basis_weights("bezier", [0.0, 1.0]), [[1, 0, 0, 0], [0, 0, 0, 1]])
+    np.testing.assert_allclose(basis_weights("bspline", [0.0, 1.0]), np.array([[1, 4, 1, 0], [0, 1, 4, 1]]) / 6,
+                               atol=1e-15)
+    np.testing.assert_allclose(basis_weights("catmullRom", [0.0, 0.5, 1.0]),
+                               [[0, 1, 0, 0], np.array([-1, 9, 9, -1]) / 16, [0, 0, 1, 0]], atol=1e-15)
+
+
+def _poly(points, counts, form, k=1, phantoms="reflect"):
+    line, u = cubic_polyline(CurveSet(np.asarray(points, float), counts), form, per_segment=k, phantoms=phantoms)
+    return line.points, u
+
+
+def test_bezier_nonperiodic_two_segments_vstep_3():
+    P = np.arange(21, dtype=float).reshape(7, 3) ** 1.5
+    pts, u = _poly(P, [7], CurveForm("cubic", "bezier", "nonperiodic"), k=2)
+    np.testing.assert_allclose(u, [0, .5, 1, 1.5, 2])
+    np.testing.assert_allclose(pts, [P[0], (P[0] + 3 * P[1] + 3 * P[2] + P[3]) / 8, P[3],
+                                     (P[3] + 3 * P[4] + 3 * P[5] + P[6]) / 8, P[6]])
+    # pinned means nothing to a bezier: the same curve
+    np.testing.assert_allclose(_poly(P, [7], CurveForm("cubic", "bezier", "pinned"), k=2)[0], pts)
+
+
+def test_bezier_periodic_closes_on_its_first_point():
+    P = np.array([[0, 0, 0], [1, 0, 0], [2, 1, 0], [2, 2, 0], [1, 3, 0], [0, 2, 0]], float)
+    pts, _ = _poly(P, [6], CurveForm("cubic", "bezier", "periodic"), k=2)
+    np.testing.assert_allclose(pts, [P[0], (P[0] + 3 * P[1] + 3 * P[2] + P[3]) / 8, P[3],
+                                     (P[3] + 3 * P[4] + 3 * P[5] + P[0]) / 8, P[0]])
+
+
+def test_bspline_pinned_reflected_phantoms():
+    pts, _ = _poly([A, B, C], [3], CurveForm("cubic", "bspline", "pinned"))
+    # P[-1] = 2A - B, P[3] = 2C - B: the curve starts at A, ends at C
+    np.testing.assert_allclose(pts, [A, (A + 4 * B + C) / 6, C], atol=1e-15)
+
+
+def test_bspline_pinned_repeated_ends_as_hydra_draws():
+    pts, _ = _poly([A, B, C], [3], CurveForm("cubic", "bspline", "pinned"), phantoms="repeat")
+    np.testing.assert_allclose(pts, [A, (5 * A + B) / 6, (A + 4 * B + C) / 6, (B + 5 * C) / 6, C], atol=1e-15)
+
+
+def test_catmull_rom_pinned_and_nonperiodic():
+    pts, _ = _poly([A, B, C], [3], CurveForm("cubic", "catmullRom", "pinned"), k=2)
+    mid = (-(2 * A - B) + 9 * A + 9 * B - C) / 16
+    np.testing.assert_allclose(pts[:3], [A, mid, B], atol=1e-15)
+    np.testing.assert_allclose(pts[-1], C, atol=1e-15)
+    rep, _ = _poly([A, B, C], [3], CurveForm("cubic", "catmullRom", "pinned"), k=2, phantoms="repeat")
+    np.testing.assert_allclose(rep[1], (8 * A + 9 * B - C) / 16, atol=1e-15)
+    D = np.array([4.0, 0, 0])
+    pts, _ = _poly([A, B, C, D, A], [5], CurveForm("cubic", "catmullRom", "nonperiodic"))
+    np.testing.assert_allclose(pts, [B, C, D], atol=1e-15)  # through the inner points only
+
+
+def test_bspline_nonperiodic_and_periodic():
+    D = np.array([0.0, 5, 5])
+    pts, _ = _poly([A, B, C, D], [4], CurveForm("cubic", "bspline", "nonperiodic"))
+    np.testing.assert_allclose(pts, [(A + 4 * B + C) / 6, (B + 4 * C + D) / 6])
+    pts, _ = _poly([A, B, C, D], [4], CurveForm("cubic", "bspline", "periodic"))
+    np.testing.assert_allclose(pts, [(A + 4 * B + C) / 6, (B + 4 * C + D) / 6, (C + 4 * D + A) / 6,
+                                     (D + 4 * A + B) / 6, (A + 4 * B + C) / 6])
+    s = start_points(CurveSet(np.array([A, B, C, D]), [4]), CurveForm("cubic", "bspline", "nonperiodic"))
+    np.testing.assert_allclose(s[0], (A + 4 * B + C) / 6)
+    s = start_points(CurveSet(np.array([A, B, C, D]), [4]), CurveForm("cubic", "bspline", "pinned"))
+    np.testing.assert_array_equal(s[0], A)
+
+
+def test_vertex_count_rules_and_segments():
+    def ok(basis, wrap, counts):
+        good, why = cubic_count_problems(counts, CurveForm("cubic", basis, wrap))
+        return good.tolist(), [i for i, _ in why]
+
+    assert ok("bezier", "nonperiodic", [4, 5, 7, 3]) == ([True, False, True, False], [1, 3])
+    assert ok("bezier", "periodic", [6, 4, 3]) == ([True, False, True], [1])
+    assert ok("bspline", "pinned", [1, 2]) == ([False, True], [0])
+    assert ok("catmullRom", "nonperiodic", [3, 4]) == ([False, True], [0])
+    assert ok("bezier", "pinned", [4, 5])[0] == [True, False]
+    _, why = cubic_count_problems([5], CurveForm("cubic", "bezier", "nonperiodic"))
+    assert "cubic bezier nonperiodic with 5 points" in why[0][1] and "4 + 3k" in why[0][1]
+    # USD's own table of segment counts
+    np.testing.assert_array_equal(segment_counts([4, 7, 10], CurveForm("cubic", "bezier", "nonperiodic")), [1, 2, 3])
+    np.testing.assert_array_equal(segment_counts([5, 4, 6, 7], CurveForm("cubic", "bspline", "nonperiodic")), [2, 1, 3, 4])
+    np.testing.assert_array_equal(segment_counts([6, 9], CurveForm("cubic", "bezier", "periodic")), [2, 3])
+    np.testing.assert_array_equal(segment_counts([2, 7], CurveForm("cubic", "catmullRom", "pinned")), [1, 6])
+    with pytest.raises(InputError, match="hermite"):
+        CurveForm("cubic", "hermite").check("/G")
+
+
+def test_resample_cubic_even_arc_length_on_the_curve():
+    # a straight bezier whose handles crowd the start: even parameters are uneven along x,
+    # even arc lengths are x = 0, 0.75, 1.5, 2.25, 3
+    P = np.array([[0, 0, 0], [0.1, 0, 0], [0.2, 0, 0], [3, 0, 0]], float)
+    r = resample_cubic(CurveSet(P, [4]), CurveForm("cubic", "bezier"), 5)
+    np.testing.assert_allclose(r[0][:, 0], [0, .75, 1.5, 2.25, 3], atol=1e-6)
+    np.testing.assert_allclose(resample_cubic(CurveSet(P, [4]), CurveForm("cubic", "bezier"), 5,
+                                              per_segment=512)[0][:, 0], [0, .75, 1.5, 2.25, 3], atol=1e-6)
+    # a quarter circle (bspline pinned through 9 points on it): every point is on the cubic
+    # (a fine polyline of it), evenly spaced along it
+    th = np.linspace(0, np.pi / 2, 9)
+    Q = np.stack([np.cos(th), np.sin(th), 0 * th], 1)
+    form = CurveForm("cubic", "bspline", "pinned")
+    r = resample_cubic(CurveSet(Q, [9]), form, 7)[0]
+    fine, _ = cubic_polyline(CurveSet(Q, [9]), form, per_segment=2000)
+    a, b = fine.points[:-1], fine.points[1:]
+    f = np.clip(np.einsum("rsk,sk->rs", r[:, None] - a[None], b - a) / np.einsum("sk,sk->s", b - a, b - a), 0, 1)
+    d = np.linalg.norm(a[None] + f[..., None] * (b - a)[None] - r[:, None], axis=2).min(axis=1)
+    assert d.max() < 5e-9  # the fine polyline sags ~1.2e-9 off the curve
+    s = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(fine.points, axis=0), axis=1))])
+    at = s[np.linalg.norm(fine.points[None] - r[:, None], axis=2).argmin(axis=1)]
+    np.testing.assert_allclose(np.diff(at), s[-1] / 6, rtol=2e-3)
+
+
+def test_linear_form_is_the_polyline_resample_bit_for_bit():
+    rng = np.random.default_rng(3)
+    c = CurveSet(rng.normal(size=(17, 3)), [5, 7, 5])
+    a = resample_form(c, CurveForm("linear", "bspline", "pinned"), 9)
+    assert a.tobytes() == resample(c, 9).tobytes()

@@ -99,7 +99,7 @@ def test_asset_layout(name, samples_dir):
     assert guides
     assert guides.GetTypeAttr().Get() == UsdGeom.Tokens.cubic
     assert guides.GetBasisAttr().Get() == UsdGeom.Tokens.bspline
-    assert guides.GetWrapAttr().Get() == UsdGeom.Tokens.nonperiodic
+    assert guides.GetWrapAttr().Get() == UsdGeom.Tokens.pinned  # the drawn curve starts at the root
     gpts = np.asarray(guides.GetPointsAttr().Get())
     gcounts = np.asarray(guides.GetCurveVertexCountsAttr().Get())
     widths = np.asarray(guides.GetWidthsAttr().Get())

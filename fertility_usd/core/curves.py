@@ -237,3 +237,289 @@ def resample_dense(points: np.ndarray, n: int) -> np.ndarray:
     if points.ndim != 3 or points.shape[2] != 3 or points.shape[1] < 2:
         raise InputError(f"points must be (H, C >= 2, 3), found shape {points.shape}")
     return sample_dense_at(points, np.linspace(0.0, 1.0, n)[None, :])
+
+
+# ============================================================================================
+# Guide shapes: curves evaluated as UsdGeomBasisCurves defines them
+#
+# A cubic segment over the four control points ``W (4, 3)`` of its window is
+# ``P(t) = [t^3, t^2, t, 1] @ M @ W`` for ``t`` in [0, 1], ``M`` the basis matrix; a curve's
+# segments start every ``vstep`` control points (bezier 3, bspline and catmullRom 1).
+# ``periodic`` closes the curve by reusing its first ``4 - vstep`` control points;
+# ``pinned`` (bspline, catmullRom only; a pinned bezier is nonperiodic) adds one phantom point at
+# each end, ``P[-1] = 2 P[0] - P[1]`` and ``P[n] = 2 P[n-1] - P[n-2]``, so the curve starts at
+# ``P[0]`` and ends at ``P[n-1]``. (Hydra's Storm and its pinned-curve expansion repeat the end
+# points instead, twice for bspline and once for catmullRom: the same ends, other end segments;
+# ``phantoms="repeat"`` evaluates that way.) Linear curves are polylines (``wrap`` ignored).
+# ============================================================================================
+
+#: USD's cubic basis matrices, rows for ``[t^3, t^2, t, 1]``
+BASIS_MATRICES = {
+    "bezier": np.array([[-1, 3, -3, 1], [3, -6, 3, 0], [-3, 3, 0, 0], [1, 0, 0, 0]], np.float64),
+    "bspline": np.array([[-1, 3, -3, 1], [3, -6, 3, 0], [-3, 0, 3, 0], [1, 4, 1, 0]], np.float64) / 6.0,
+    "catmullRom": np.array([[-1, 3, -3, 1], [2, -5, 4, -1], [-1, 0, 1, 0], [0, 2, 0, 0]], np.float64) / 2.0,
+}
+#: control points between the starts of two segments
+VSTEP = {"bezier": 3, "bspline": 1, "catmullRom": 1}
+WRAPS = ("nonperiodic", "periodic", "pinned")
+#: samples per segment of the arc-length table the resampling inverts (the points returned lie
+#: on the curve exactly; their arc-length spacing is good to ~1e-5 of the length at 16)
+ARC_SAMPLES = 16
+
+
+@dataclass(frozen=True)
+class CurveForm:
+    """How a BasisCurves prim's control points make a curve: ``type``, ``basis``, ``wrap`` tokens."""
+
+    type: str = "linear"
+    basis: str = "bezier"
+    wrap: str = "nonperiodic"
+
+    @property
+    def cubic(self) -> bool:
+        return self.type == "cubic"
+
+    def check(self, where: str = "") -> None:
+        """InputError for a type, basis or wrap USD does not define (naming ``where``)."""
+        at = f"{where}: " if where else ""
+        if self.type not in ("linear", "cubic"):
+            raise InputError(f"{at}curve type {self.type!r} is not linear or cubic")
+        if self.wrap not in WRAPS:
+            raise InputError(f"{at}curve wrap {self.wrap!r} is not one of {', '.join(WRAPS)}")
+        if self.cubic and self.basis not in BASIS_MATRICES:
+            raise InputError(f"{at}cubic basis {self.basis!r} is not one of {', '.join(BASIS_MATRICES)}")
+
+    def describe(self) -> str:
+        return "linear" if not self.cubic else f"cubic {self.basis} {self.wrap}"
+
+
+def basis_weights(basis: str, t) -> np.ndarray:
+    """``(..., 4)`` weights of a segment's four control points at parameters ``t`` in [0, 1]."""
+    t = np.asarray(t, np.float64)
+    powers = np.stack([t * t * t, t * t, t, np.ones_like(t)], axis=-1)
+    return powers @ BASIS_MATRICES[basis]
+
+
+def cubic_count_problems(counts, form: CurveForm) -> tuple[np.ndarray, list]:
+    """Which curves have a vertex count USD's rules accept for ``form`` (always all for linear).
+
+    Returns ``(ok (N,) bool, reasons [(index, reason)])``. Cubic rules (UsdGeomBasisCurves):
+    nonperiodic ``count >= 4`` and ``(count - 4) % vstep == 0``; periodic ``count % vstep == 0``
+    (and at least 3 points); pinned bspline / catmullRom ``count >= 2``.
+    """
+    counts = np.asarray(counts, np.int64)
+    if not form.cubic:
+        return np.ones(counts.shape, bool), []
+    v = VSTEP[form.basis]
+    wrap = _effective_wrap(form)
+    if wrap == "pinned":
+        ok, rule = counts >= 2, "at least 2 points"
+    elif wrap == "periodic":
+        ok, rule = (counts >= 3) & (counts % v == 0), ("a multiple of 3 points" if v == 3 else "at least 3 points")
+    else:
+        ok = (counts >= 4) & ((counts - 4) % v == 0)
+        rule = "4 + 3k points (k >= 0)" if v == 3 else "at least 4 points"
+    bad = np.flatnonzero(~ok & (counts > 0))
+    return ok, [(int(i), f"is {form.describe()} with {int(counts[i])} points; it needs {rule}") for i in bad]
+
+
+def _effective_wrap(form: CurveForm) -> str:
+    return "nonperiodic" if form.wrap == "pinned" and form.basis == "bezier" else form.wrap
+
+
+def _expand_cubic(curves: CurveSet, form: CurveForm, phantoms: str = "reflect"):
+    """Control points as a plain nonperiodic curve set: ``(points (E, 3), counts (N,))``.
+
+    Pinned curves get their phantom end points, periodic ones their first ``4 - vstep`` points
+    again. Counts must satisfy :func:`cubic_count_problems`.
+    """
+    p, n = curves.points, curves.counts
+    off = curves.offsets
+    wrap = _effective_wrap(form)
+    if wrap == "nonperiodic":
+        return p, n
+    N = n.size
+    cid = curves.curve_index()
+    if wrap == "periodic":
+        extra = 4 - VSTEP[form.basis]
+        m = n + extra
+        eoff = np.cumsum(m) - m
+        out = np.empty((int(m.sum()), 3))
+        out[np.arange(p.shape[0]) + extra * cid] = p
+        k = np.arange(extra)
+        src = off[:, None] + (k[None, :] % n[:, None])       # a 3-point bspline wraps twice over its start
+        out[(eoff + n)[:, None] + k[None, :]] = p[src]
+        return out, m
+    if phantoms == "reflect":
+        lead, tail = 1, 1
+    elif phantoms == "repeat":
+        lead = tail = 2 if form.basis == "bspline" else 1
+    else:
+        raise InputError(f"phantoms must be 'reflect' or 'repeat', got {phantoms!r}")
+    m = n + lead + tail
+    eoff = np.cumsum(m) - m
+    out = np.empty((int(m.sum()), 3))
+    out[np.arange(p.shape[0]) + lead + (lead + tail) * cid] = p
+    first, last = p[off], p[off + n - 1]
+    if phantoms == "reflect":
+        out[eoff] = 2.0 * first - p[off + 1]
+        out[eoff + m - 1] = 2.0 * last - p[off + n - 2]
+    else:
+        for k in range(lead):  # one or two columns, not per curve
+            out[eoff + k] = first
+            out[eoff + m - 1 - k] = last
+    return out, m
+
+
+def segment_counts(counts, form: CurveForm) -> np.ndarray:
+    """``(N,)`` segments of each curve (USD's table; pinned counts ``count - 1``)."""
+    counts = np.asarray(counts, np.int64)
+    if not form.cubic:
+        return np.maximum(counts - 1, 0) if form.wrap != "periodic" else counts.copy()
+    v = VSTEP[form.basis]
+    wrap = _effective_wrap(form)
+    if wrap == "periodic":
+        return counts // v
+    if wrap == "pinned":
+        return counts - 1
+    return (counts - 4) // v + 1
+
+
+class _Cubic:
+    """A cubic curve set ready to evaluate at global parameters ``u`` in ``[0, segments]``."""
+
+    def __init__(self, curves: CurveSet, form: CurveForm, phantoms: str = "reflect"):
+        pts, m = _expand_cubic(curves, form, phantoms)
+        self.points = pts
+        self.offsets = np.cumsum(m) - m
+        self.segments = (m - 4) // VSTEP[form.basis] + 1
+        self.vstep = VSTEP[form.basis]
+        self.basis = form.basis
+
+    def at(self, curve: np.ndarray, u: np.ndarray, derivative: bool = False) -> np.ndarray:
+        """``(..., 3)`` points of curves ``curve`` (int, any shape) at parameters ``u`` (same
+        shape), or with ``derivative`` the tangents ``dP/du``."""
+        S = self.segments[curve]
+        s = np.minimum(np.floor(u).astype(np.int64), S - 1)
+        np.maximum(s, 0, out=s)
+        t = u - s
+        if derivative:
+            w = np.stack([3.0 * t * t, 2.0 * t, np.ones_like(t), np.zeros_like(t)], axis=-1) @ BASIS_MATRICES[self.basis]
+        else:
+            w = basis_weights(self.basis, t)
+        start = self.offsets[curve] + s * self.vstep
+        out = w[..., 0, None] * self.points[start]
+        for k in range(1, 4):
+            out += w[..., k, None] * self.points[start + k]
+        return out
+
+
+def cubic_polyline(curves: CurveSet, form: CurveForm, per_segment: int = ARC_SAMPLES,
+                   phantoms: str = "reflect") -> tuple[CurveSet, np.ndarray]:
+    """Each cubic curve sampled ``per_segment`` times per segment, as a polyline.
+
+    Returns ``(polyline CurveSet, u (P',))``: ``segments * per_segment + 1`` points per curve
+    (a periodic curve ends where it starts), and the curve parameter of every sample.
+    """
+    cub = _Cubic(curves, form, phantoms)
+    k = int(per_segment)
+    cnt = cub.segments * k + 1
+    cid = np.repeat(np.arange(cnt.size, dtype=np.int64), cnt)
+    first = np.cumsum(cnt) - cnt
+    u = (np.arange(cid.size, dtype=np.int64) - first[cid]) / float(k)
+    return CurveSet(cub.at(cid, u), cnt), u
+
+
+def resample_cubic(curves: CurveSet, form: CurveForm, n_points: int, per_segment: int = ARC_SAMPLES,
+                   phantoms: str = "reflect") -> np.ndarray:
+    """``(N, n_points, 3)``: points *on* each cubic curve at ``n_points`` even arc lengths.
+
+    The arc length is that of a ``per_segment`` polyline; the parameter found there is evaluated
+    on the cubic itself, so every point returned lies on the curve the renderer draws. Counts
+    must satisfy :func:`cubic_count_problems`.
+    """
+    n_points = int(n_points)
+    if n_points < 2:
+        raise InputError(f"n_points must be >= 2, got {n_points}")
+    N = curves.n_curves
+    if N == 0:
+        return np.zeros((0, n_points, 3))
+    cub = _Cubic(curves, form, phantoms)
+    k = int(per_segment)
+    cnt = cub.segments * k + 1
+    cid = np.repeat(np.arange(N, dtype=np.int64), cnt)
+    first = np.cumsum(cnt) - cnt
+    u = (np.arange(cid.size, dtype=np.int64) - first[cid]) / float(k)
+    poly = CurveSet(cub.at(cid, u), cnt)
+    cum = np.cumsum(_segment_lengths(poly))
+    last = first + cnt - 1
+    start = cum[first]
+    s = start[:, None] + (cum[last] - start)[:, None] * np.linspace(0.0, 1.0, n_points)[None, :]
+    j = np.searchsorted(cum, s.ravel(), side="right").reshape(N, n_points)
+    j = np.minimum(np.maximum(j, (first + 1)[:, None]), last[:, None])
+    c0, c1 = cum[j - 1], cum[j]
+    d = c1 - c0
+    f = np.divide(s - c0, d, out=np.zeros_like(s), where=d > 0)
+    np.clip(f, 0.0, 1.0, out=f)
+    lo, hi = u[j - 1], u[j]
+    uu = lo + f * (hi - lo)
+    rows = np.broadcast_to(np.arange(N)[:, None], uu.shape)
+    # Newton on the arc length inside the table interval (the chord from its start stands for
+    # the arc: good to the cube of the interval): the linear guess alone is off by up to ~0.2%
+    # of the length where the speed changes fast (bezier handles crowding an end)
+    base = poly.points[j - 1]
+    for _ in range(2):
+        chord = np.linalg.norm(cub.at(rows, uu) - base, axis=-1)
+        speed = np.linalg.norm(cub.at(rows, uu, derivative=True), axis=-1)
+        step = np.divide(c0 + chord - s, speed, out=np.zeros_like(s), where=speed > 0)
+        uu = np.clip(uu - step, lo, hi)
+    return cub.at(rows, uu)
+
+
+def resample_form(curves: CurveSet, form: CurveForm, n_points: int, phantoms: str = "reflect") -> np.ndarray:
+    """``(N, n_points, 3)`` even arc-length points of curves of one ``form``: linear ones by
+    :func:`resample` (bytes as before), cubic ones by :func:`resample_cubic`."""
+    if not form.cubic:
+        return resample(curves, n_points)
+    return resample_cubic(curves, form, n_points, phantoms=phantoms)
+
+
+def start_points(curves: CurveSet, form: CurveForm, phantoms: str = "reflect") -> np.ndarray:
+    """``(N, 3)`` where each curve starts (its first point unless cubic nonperiodic bspline /
+    catmullRom, whose curves start inside their control polygon). Empty curves give NaN."""
+    out = np.full((curves.n_curves, 3), np.nan)
+    has = curves.counts > 0
+    out[has] = curves.points[curves.offsets[has]]
+    if form.cubic and _effective_wrap(form) in ("nonperiodic", "periodic") and form.basis != "bezier":
+        ok, _ = cubic_count_problems(curves.counts, form)
+        rows = np.flatnonzero(ok)
+        if rows.size:
+            sub = subset(curves, rows)
+            out[rows] = _Cubic(sub, form, phantoms).at(np.arange(rows.size), np.zeros(rows.size))
+    return out
+
+
+def subset(curves: CurveSet, rows) -> CurveSet:
+    """The curves ``rows`` (int indices, in that order) as a curve set of their own."""
+    rows = np.asarray(rows, np.int64)
+    cnt = curves.counts[rows]
+    first = np.cumsum(cnt) - cnt
+    idx = np.repeat(curves.offsets[rows] - first, cnt) + np.arange(int(cnt.sum()), dtype=np.int64)
+    return CurveSet(curves.points[idx], cnt)
+
+
+def resample_forms(curves: CurveSet, forms, form_of_curve, n_points: int, rows=None,
+                   phantoms: str = "reflect") -> np.ndarray:
+    """``(len(rows), n_points, 3)``: curves of several forms (``forms`` a list of
+    :class:`CurveForm`, ``form_of_curve (N,)`` indices into it) resampled by arc length.
+
+    ``rows``: the curves to resample (default all); they must have valid counts for their form.
+    One pass per form present, not per curve.
+    """
+    rows = np.arange(curves.n_curves) if rows is None else np.asarray(rows, np.int64)
+    fo = np.asarray(form_of_curve, np.int64)[rows]
+    out = np.empty((rows.size, int(n_points), 3))
+    for f in np.unique(fo):
+        sel = np.flatnonzero(fo == f)
+        out[sel] = resample_form(subset(curves, rows[sel]), forms[int(f)], n_points, phantoms=phantoms)
+    return out

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom
 
+from fertility_usd.core.curves import CurveForm
 from fertility_usd.errors import InputError
 
 __all__ = [
@@ -153,6 +154,21 @@ class GuideSource:
     @property
     def count(self) -> int:
         return int(self.counts.shape[0])
+
+    def curve_forms(self):
+        """``(forms [core.curves.CurveForm], form_of_curve (N,) int64)``: the distinct
+        type / basis / wrap of the guide prims and which one each curve has.
+
+        Raises InputError naming the prim when a token is not one USD defines.
+        """
+        forms, of_prim = [], []
+        for path, t, b, w in zip(self.prim_paths, self.types, self.bases, self.wraps):
+            form = CurveForm(t, b, w)
+            form.check(path)
+            if form not in forms:
+                forms.append(form)
+            of_prim.append(forms.index(form))
+        return forms, np.asarray(of_prim, np.int64)[self.prim_of_curve]
 
 
 @dataclass(frozen=True)
