@@ -262,9 +262,11 @@ BASIS_MATRICES = {
 #: control points between the starts of two segments
 VSTEP = {"bezier": 3, "bspline": 1, "catmullRom": 1}
 WRAPS = ("nonperiodic", "periodic", "pinned")
-#: samples per segment of the arc-length table the resampling inverts (the points returned lie
-#: on the curve exactly; their arc-length spacing is good to ~1e-5 of the length at 16)
-ARC_SAMPLES = 16
+#: samples per segment of the arc-length table the resampling inverts: the points returned lie
+#: on the curve exactly; their arc lengths are those of this polyline, short of the curve's by
+#: O(1/ARC_SAMPLES^2): at 8, points within 1.2e-3 of the length of where exact arc lengths put
+#: them on 5000 random 7-point curves (bezier; 2e-4 bspline), at 16 within 3e-4 for twice the time
+ARC_SAMPLES = 8
 
 
 @dataclass(frozen=True)
@@ -293,11 +295,18 @@ class CurveForm:
         return "linear" if not self.cubic else f"cubic {self.basis} {self.wrap}"
 
 
-def basis_weights(basis: str, t) -> np.ndarray:
-    """``(..., 4)`` weights of a segment's four control points at parameters ``t`` in [0, 1]."""
+def basis_weights(basis: str, t, derivative: bool = False) -> np.ndarray:
+    """``(..., 4)`` weights of a segment's four control points at parameters ``t`` in [0, 1]
+    (with ``derivative``: of the tangent ``dP/dt``)."""
     t = np.asarray(t, np.float64)
-    powers = np.stack([t * t * t, t * t, t, np.ones_like(t)], axis=-1)
-    return powers @ BASIS_MATRICES[basis]
+    M = BASIS_MATRICES[basis]
+    out = np.empty(t.shape + (4,))
+    for k in range(4):  # Horner per column: a (n, 4) @ (4, 4) matmul is ~10x slower here
+        if derivative:
+            out[..., k] = (3.0 * M[0, k] * t + 2.0 * M[1, k]) * t + M[2, k]
+        else:
+            out[..., k] = ((M[0, k] * t + M[1, k]) * t + M[2, k]) * t + M[3, k]
+    return out
 
 
 def cubic_count_problems(counts, form: CurveForm) -> tuple[np.ndarray, list]:
@@ -402,16 +411,39 @@ class _Cubic:
         S = self.segments[curve]
         s = np.minimum(np.floor(u).astype(np.int64), S - 1)
         np.maximum(s, 0, out=s)
-        t = u - s
-        if derivative:
-            w = np.stack([3.0 * t * t, 2.0 * t, np.ones_like(t), np.zeros_like(t)], axis=-1) @ BASIS_MATRICES[self.basis]
-        else:
-            w = basis_weights(self.basis, t)
+        w = basis_weights(self.basis, u - s, derivative)
         start = self.offsets[curve] + s * self.vstep
         out = w[..., 0, None] * self.points[start]
         for k in range(1, 4):
             out += w[..., k, None] * self.points[start + k]
         return out
+
+    def table(self, k: int) -> tuple[CurveSet, np.ndarray]:
+        """Every curve at ``k`` even parameters per segment plus its end: ``(polyline, u)``.
+
+        The weights at ``j / k`` are the same for every segment: one ``(k, 4) @ (4, 3 S)``
+        product instead of a gather per sample.
+        """
+        S = self.segments
+        N = S.size
+        seg_curve = np.repeat(np.arange(N, dtype=np.int64), S)
+        seg_first = np.cumsum(S) - S
+        seg_in = np.arange(seg_curve.size, dtype=np.int64) - seg_first[seg_curve]
+        start = self.offsets[seg_curve] + seg_in * self.vstep
+        win = self.points[start[None, :] + np.arange(4)[:, None]]          # (4, Sg, 3)
+        W = basis_weights(self.basis, np.arange(k) / float(k))             # (k, 4)
+        dense = (W @ win.reshape(4, -1)).reshape(k, -1, 3)                 # (k, Sg, 3)
+        cnt = S * k + 1
+        first = np.cumsum(cnt) - cnt
+        out = np.empty((int(cnt.sum()), 3))
+        pos = (first[seg_curve] + seg_in * k)[None, :] + np.arange(k)[:, None]
+        out[pos] = dense
+        ends = self.offsets + (S - 1) * self.vstep
+        wend = basis_weights(self.basis, 1.0)
+        out[first + cnt - 1] = sum(wend[j] * self.points[ends + j] for j in range(4))
+        cid = np.repeat(np.arange(N, dtype=np.int64), cnt)
+        u = (np.arange(cid.size, dtype=np.int64) - first[cid]) / float(k)
+        return CurveSet(out, cnt), u
 
 
 def cubic_polyline(curves: CurveSet, form: CurveForm, per_segment: int = ARC_SAMPLES,
@@ -421,13 +453,7 @@ def cubic_polyline(curves: CurveSet, form: CurveForm, per_segment: int = ARC_SAM
     Returns ``(polyline CurveSet, u (P',))``: ``segments * per_segment + 1`` points per curve
     (a periodic curve ends where it starts), and the curve parameter of every sample.
     """
-    cub = _Cubic(curves, form, phantoms)
-    k = int(per_segment)
-    cnt = cub.segments * k + 1
-    cid = np.repeat(np.arange(cnt.size, dtype=np.int64), cnt)
-    first = np.cumsum(cnt) - cnt
-    u = (np.arange(cid.size, dtype=np.int64) - first[cid]) / float(k)
-    return CurveSet(cub.at(cid, u), cnt), u
+    return _Cubic(curves, form, phantoms).table(int(per_segment))
 
 
 def resample_cubic(curves: CurveSet, form: CurveForm, n_points: int, per_segment: int = ARC_SAMPLES,
@@ -445,12 +471,9 @@ def resample_cubic(curves: CurveSet, form: CurveForm, n_points: int, per_segment
     if N == 0:
         return np.zeros((0, n_points, 3))
     cub = _Cubic(curves, form, phantoms)
-    k = int(per_segment)
-    cnt = cub.segments * k + 1
-    cid = np.repeat(np.arange(N, dtype=np.int64), cnt)
+    poly, u = cub.table(int(per_segment))
+    cnt = poly.counts
     first = np.cumsum(cnt) - cnt
-    u = (np.arange(cid.size, dtype=np.int64) - first[cid]) / float(k)
-    poly = CurveSet(cub.at(cid, u), cnt)
     cum = np.cumsum(_segment_lengths(poly))
     last = first + cnt - 1
     start = cum[first]
