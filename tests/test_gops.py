@@ -230,12 +230,25 @@ def test_clumps_follow_the_surface_not_space():
 
 
 def test_clump_density_from_a_primvar_map():
+    from fertility_usd.gops.clump import clump_membership
+
     fur = fur_on(GRID, 3000.0)
-    m = np.where(GRID.points[:, 0] < 0.5, 0.0, 40.0)
-    out = run("Clump", fur, GroomContext(GRID, seed=1, primvars={"cd": m}), {"density": "primvar:cd"})
+    m = np.where(GRID.points[:, 0] < 0.5, 0.0, 40.0)   # per skin point: 0 on the left half, 40 right
+    ctx = GroomContext(GRID, seed=1, primvars={"cd": m})
+    out = run("Clump", fur, ctx, {"density": "primvar:cd"})
     cid = out.extra["clump"]
-    # all clump centres on the right half: clumps exist, and hairs far left join clumps anyway
-    assert cid.max() >= 3 and (cid >= 0).all()
+    _, centre = clump_membership(fur, ctx, PrimvarRef("cd"))
+    # the map's count: 40 per unit area over the right half (0.5) plus the column of triangles
+    # that straddles x = 0.5 (~1): ~21 clumps, where a constant density gives 1 (density 1), 40
+    # (the map's 40 everywhere) or 50 (the default)
+    assert 14 <= cid.max() + 1 <= 28, cid.max() + 1
+    # every centre hair is on the painted half (one edge of slack for the straddling triangles)
+    x = fur.root_position[centre, 0]
+    assert x.min() >= 0.5 - 0.05 - 0.02, x.min()
+    # and the hairs on the unpainted half join those clumps anyway
+    assert (cid >= 0).all()
+    left = fur.root_position[:, 0] < 0.2
+    assert np.isin(cid[left], cid[fur.root_position[:, 0] > 0.5]).all()
 
 
 # ---------------------------------------------------------------------- Curl
