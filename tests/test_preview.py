@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 
@@ -51,8 +52,8 @@ def test_cell_colours_present(hand_scene, hand_picture):
     assert np.median(cos) > 0.98
 
 
-def test_fur_pixels_over_skin(hand_picture):
-    pic, _ = hand_picture
+def test_fur_pixels_over_skin(hand_scene, hand_picture):
+    pic, cam = hand_picture
     fur = pic.fur > 0
     assert fur.sum() > 0.05 * fur.size
     # fur grows out of the skin: most fur pixels are over the skin or just beside it
@@ -64,10 +65,51 @@ def test_fur_pixels_over_skin(hand_picture):
     # fur changes the picture where it is drawn
     bg = (pic.rgb == (np.array(preview.BACKGROUND) * 255 + 0.5).astype(np.uint8)).all(axis=2)
     assert not (bg & fur).any()
+    # but not over the skin where the skin hides it: hairs growing away from the camera (the
+    # palm's underside seen from the top) show only where they stick out past the silhouette
+    p = np.asarray(hand_scene.fur_points, np.float64)
+    first = p[:, 1] - p[:, 0]
+    away = first @ cam.forward > 0.5 * np.linalg.norm(first, axis=1)
+    assert away.sum() > 500
+    far = dataclasses.replace(hand_scene, fur_points=hand_scene.fur_points[away],
+                              fur_guide=hand_scene.fur_guide[away])
+    pic = preview.render(far, cam, style_edges=False, guides=False)
+    fur = pic.fur > 0
+    assert fur.sum() > 500                               # they do peek out at the sides
+    assert (fur & pic.hit).sum() < 0.02 * fur.sum()      # none over the skin in front of them
+
+
+def _sheet_scene(hairs):
+    """A 2 x 2 square skin in z = 0 and hand-placed straight hairs ``[(root, tip)]`` (up axis Z)."""
+    pts = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], float)
+    fur = np.array([np.linspace(a, b, 8) for a, b in hairs], np.float32)
+    return preview.Scene(skin_points=pts, skin_triangles=np.array([[0, 1, 2], [0, 2, 3]]),
+                         vertex_cell=np.zeros(4, np.int64), style_points=np.zeros((1, 3)),
+                         style_edges=np.zeros((0, 2), np.int64), fur_points=fur,
+                         fur_guide=np.zeros(len(hairs), np.int64), up_axis="Z")
 
 
 def test_depth_test_hides_far_side(hand_scene):
-    # looking from below, the fur on top is behind the hand: fewer fur pixels inside the silhouette
+    # seen from the top (+z): a hair above the sheet shows, a hair under it is hidden, and a
+    # hair as deep but beside the sheet (nothing in front of it) shows
+    front = ([-0.5, -0.3, 0.05], [-0.5, 0.3, 0.6])
+    under = ([0.5, 0.3, -0.05], [0.5, -0.3, -0.6])
+    beside = ([1.4, -0.3, -0.05], [1.4, 0.3, -0.6])
+    scene = _sheet_scene([front, under, beside])
+    cam = preview.Camera.framing(scene, "top", 200, 180)
+    seen = []
+    for hair in (front, under, beside):
+        one = _sheet_scene([hair])
+        pic = preview.render(one, cam, style_edges=False, guides=False)
+        px, py, _ = cam.project(np.linspace(*np.asarray(hair, np.float32), 50)[5:-5])
+        inside = (px >= 0) & (px < cam.width) & (py >= 0) & (py < cam.height)
+        assert inside.all()
+        f = pic.fur > 0
+        near = f | np.roll(f, 1, 0) | np.roll(f, -1, 0) | np.roll(f, 1, 1) | np.roll(f, -1, 1)  # a pixel of slack
+        seen.append(near[py.astype(int), px.astype(int)])
+    assert seen[0].all() and seen[2].all()
+    assert not seen[1].any()
+    # on the hand too: the fur changes the picture, and a picture without fur has none
     cam = preview.Camera.framing(hand_scene, "top", 200, 180)
     pic = preview.render(hand_scene, cam)
     no_fur = preview.render(hand_scene, cam, fur=False)
