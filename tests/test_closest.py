@@ -6,14 +6,58 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fertility_usd.core.closest import closest_on_triangles, closest_points_on_mesh
+from fertility_usd.core.closest import closest_points_on_mesh
+
+
+def point_triangle_distance(p, a, b, c):
+    """Distance from ``p`` to triangle ``abc`` (all ``(N, 3)``), as the constrained minimisation
+    it is, solved case by case and independently of ``core.closest``: the minimiser is the
+    foot of the perpendicular on the plane when that lies inside, else on one of the three
+    edges (each a clamped segment projection)."""
+    def dot(x, y):
+        return np.einsum("ij,ij->i", x, y)
+
+    def to_segment(s0, s1):
+        d = s1 - s0
+        L2 = dot(d, d)
+        t = np.clip(np.divide(dot(p - s0, d), L2, out=np.zeros_like(L2), where=L2 > 0), 0.0, 1.0)
+        return np.linalg.norm(p - (s0 + t[:, None] * d), axis=1)
+
+    best = np.minimum(np.minimum(to_segment(a, b), to_segment(b, c)), to_segment(c, a))
+    e0, e1, r = b - a, c - a, p - a
+    g00, g01, g11, r0, r1 = dot(e0, e0), dot(e0, e1), dot(e1, e1), dot(e0, r), dot(e1, r)
+    det = g00 * g11 - g01 * g01
+    ok = det > 1e-14 * g00 * g11
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (g11 * r0 - g01 * r1) / det
+        t = (g00 * r1 - g01 * r0) / det
+    inside = ok & (s >= 0) & (t >= 0) & (s + t <= 1)
+    foot = a + np.where(inside, s, 0)[:, None] * e0 + np.where(inside, t, 0)[:, None] * e1
+    return np.where(inside, np.minimum(best, np.linalg.norm(p - foot, axis=1)), best)
 
 
 def brute_force(points, triangles, queries):
     q = np.repeat(queries, triangles.shape[0], axis=0)
     t = np.tile(triangles, (queries.shape[0], 1))
-    _, d2 = closest_on_triangles(q, points[t[:, 0]], points[t[:, 1]], points[t[:, 2]])
-    return np.sqrt(d2.reshape(queries.shape[0], triangles.shape[0]).min(axis=1))
+    d = point_triangle_distance(q, points[t[:, 0]], points[t[:, 1]], points[t[:, 2]])
+    return d.reshape(queries.shape[0], triangles.shape[0]).min(axis=1)
+
+
+def test_reference_against_dense_sampling_of_the_triangle():
+    """The reference itself, against the nearest of ~20k points spread over each triangle."""
+    rng = np.random.default_rng(11)
+    k = 200
+    i, j = np.meshgrid(np.arange(k + 1), np.arange(k + 1), indexing="ij")
+    keep = i + j <= k
+    s, t = i[keep] / k, j[keep] / k
+    for _ in range(40):
+        a, b, c = rng.normal(size=(3, 3))
+        p = rng.normal(size=(1, 3)) * 1.5
+        dense = a + s[:, None] * (b - a) + t[:, None] * (c - a)
+        want = np.linalg.norm(dense - p, axis=1).min()
+        got = point_triangle_distance(p, a[None], b[None], c[None])[0]
+        step = max(np.linalg.norm(b - a), np.linalg.norm(c - a), np.linalg.norm(c - b)) / k
+        assert got <= want + 1e-12 and want - got <= step
 
 
 def wavy_grid(n, rng, jitter):
