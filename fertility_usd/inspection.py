@@ -19,6 +19,7 @@ import os
 import numpy as np
 
 from fertility_usd.errors import FertilityError, InputError
+from fertility_usd.sketch import groom_in_memory, triangle_edges
 
 __all__ = ["inspect_path", "text_lines", "compose", "fur_prims", "read_fur", "read_style_mesh", "skin_cell"]
 
@@ -271,7 +272,6 @@ def _fur_problems(fs, problems):
 
 def _inspect_grooms(stage, hairs, crosstalk_samples, log):
     from fertility_usd import pipeline
-    from fertility_usd.preview import groom_in_memory
 
     out = []
     reqs = {r.name: r.density for r in pipeline._requests(stage, None, None, {})}
@@ -336,10 +336,8 @@ def inspect_path(path, *, hairs=INSPECT_HAIRS, crosstalk_samples=CROSSTALK_SAMPL
                            "purpose": str(pp.GetAttribute("purpose").Get()) if pp else None}
         sp, stris = read_style_mesh(stage, d["style_path"])
         if sp.shape[0]:
-            from fertility_usd.preview import _edges_of
-
             fs["style_mesh"] = {"path": d["style_path"], "points": int(sp.shape[0]), "triangles": int(stris.shape[0]),
-                                "edges": int(_edges_of(stris).shape[0])}
+                                "edges": int(triangle_edges(stris).shape[0])}
         sk = stage.GetPrimAtPath(d["skin_path"]) if d["skin_path"] else None
         if sk:
             cell = skin_cell(stage, d["skin_path"], prim.GetName(), len(_get(sk, "points", np.zeros((0, 3)))))

@@ -38,7 +38,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fertility_usd import sketch
 from fertility_usd.errors import InputError, UsageError
+from fertility_usd.sketch import triangle_edges
 
 __all__ = ["Scene", "Camera", "Picture", "scene_from_asset", "scene_from_layer", "render", "compare_legacy",
            "write_png", "read_png", "draw_text", "preview_file", "VIEWS"]
@@ -79,14 +81,6 @@ class Scene:
     up_axis: str = "Y"
     label: str = ""
     numbers: dict = field(default_factory=dict)   # for captions and the PNG's tEXt chunks
-
-
-def _edges_of(triangles) -> np.ndarray:
-    t = np.asarray(triangles, np.int64).reshape(-1, 3)
-    if t.size == 0:
-        return np.zeros((0, 2), np.int64)
-    e = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
-    return np.unique(e, axis=0)
 
 
 def _dominant(gi, gw) -> np.ndarray:
@@ -138,28 +132,7 @@ def _open(path):
 
 def groom_in_memory(stage, *, hairs=PREVIEW_HAIRS, density=None, method=None, groom=None, log=None):
     """``[(binding, fur)]`` for the grooms of ``stage`` at a modest density (about ``hairs`` hairs each)."""
-    from fertility_usd import pipeline
-    from fertility_usd.core.skin import triangulate
-    from fertility_usd.usd import read
-
-    reqs = pipeline._requests(stage, None, None, {"method": method})
-    if groom is not None:
-        reqs = [r for r in reqs if r.name == groom]
-        if not reqs:
-            raise UsageError(f"no groom named {groom!r} in the asset")
-    out = []
-    for r in reqs:
-        if density is None:
-            src = read.read_skin(stage, r.skin)
-            skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices, name=src.prim_path)
-            area = float(skin.triangle_areas().sum())
-            r.density = min(float(r.density), hairs / max(area, 1e-30))
-        else:
-            r.density = float(density)
-        pipeline._validate_request(r)
-        binding = pipeline.bind_groom(stage, r, log=log)
-        out.append((binding, pipeline.grow_fur(binding)))
-    return out
+    return sketch.groom_in_memory(stage, hairs=hairs, density=density, method=method, groom=groom, log=log)
 
 
 def scene_from_asset(asset, *, hairs=PREVIEW_HAIRS, density=None, method=None, crosstalk_samples=0, groom=None,
@@ -201,7 +174,7 @@ def scene_from_layer(asset, layer, *, groom=None) -> Scene:
         except InputError:
             pass
     return Scene(skin_points=skin.points, skin_triangles=skin.triangles, vertex_cell=cell,
-                 style_points=style_pts, style_edges=_edges_of(style_tris), fur_points=data["points"],
+                 style_points=style_pts, style_edges=triangle_edges(style_tris), fur_points=data["points"],
                  fur_guide=_dominant(data["guide_indices"], data["guide_weights"]), guide_points=gpts,
                  guide_counts=gcounts, up_axis=_up_axis(stage), label=str(furs[0].GetPath()),
                  numbers={"hairs": int(data["points"].shape[0])})

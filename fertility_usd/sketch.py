@@ -1,0 +1,49 @@
+"""Grooms evaluated in memory at a modest density, for looking at an asset (``inspect``,
+``preview``) rather than writing it; and the edges of a triangle list.
+
+Both ``inspection`` and ``preview`` use these; neither imports the other for them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fertility_usd.errors import UsageError
+
+__all__ = ["groom_in_memory", "triangle_edges"]
+
+
+def triangle_edges(triangles) -> np.ndarray:
+    """``(E, 2)`` the distinct edges (sorted corner pairs) of ``triangles (T, 3)``."""
+    t = np.asarray(triangles, np.int64).reshape(-1, 3)
+    if t.size == 0:
+        return np.zeros((0, 2), np.int64)
+    e = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    return np.unique(e, axis=0)
+
+
+def groom_in_memory(stage, *, hairs, density=None, method=None, groom=None, log=None):
+    """``[(binding, fur)]`` for the grooms of ``stage`` at a modest density (about ``hairs`` hairs
+    each; ``density`` overrides), or only the groom named ``groom`` (UsageError when none is)."""
+    from fertility_usd import pipeline
+    from fertility_usd.core.skin import triangulate
+    from fertility_usd.usd import read
+
+    reqs = pipeline._requests(stage, None, None, {"method": method})
+    if groom is not None:
+        reqs = [r for r in reqs if r.name == groom]
+        if not reqs:
+            raise UsageError(f"no groom named {groom!r} in the asset")
+    out = []
+    for r in reqs:
+        if density is None:
+            src = read.read_skin(stage, r.skin)
+            skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices, name=src.prim_path)
+            area = float(skin.triangle_areas().sum())
+            r.density = min(float(r.density), hairs / max(area, 1e-30))
+        else:
+            r.density = float(density)
+        pipeline._validate_request(r)
+        binding = pipeline.bind_groom(stage, r, log=log)
+        out.append((binding, pipeline.grow_fur(binding)))
+    return out
