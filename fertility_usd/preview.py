@@ -18,7 +18,8 @@ What the picture shows
   and the samples that pass are averaged per pixel (many hairs in a pixel blend, so a dense
   groom reads as a coat rather than noise). Hair colour goes from a dark root to a tip in its
   guide's colour. Hairs that show cross-talk (``core.crosstalk``) are drawn red;
-- the guides as white lines on top (depth tested).
+- the guides as white lines on top (depth tested): the curves their prims' type / basis / wrap
+  define (``core.curves``), not their control points.
 
 The camera is a pinhole looking at the object along a named view (``front``, ``side``,
 ``top``, ``back``, relative to the stage's up axis) or a direction ``x,y,z`` (from the object
@@ -116,12 +117,20 @@ def scene_from_binding(binding, fur, *, up_axis="Y", crosstalk_samples=0, label=
             d = np.where(fur.guide_weights[rows] > 1e-3, np.nan_to_num(d, nan=-1), -1)
             far = g[np.arange(rows.size), np.argmax(d, axis=1)]
             links = np.stack([fur.root_position[rows], style.roots[far]], axis=1)
-    gs = binding.guide_src
+    gs = _drawn_guides(binding.guide_src)
     return Scene(skin_points=skin.points, skin_triangles=skin.triangles, vertex_cell=style.vertex_cell,
                  style_points=style.roots, style_edges=style.edges, fur_points=fur.points,
                  fur_guide=_dominant(fur.guide_indices, fur.guide_weights), guide_points=gs.points,
                  guide_counts=gs.counts, fur_flag=flag, links=links, up_axis=up_axis, label=label,
                  numbers={"hairs": int(fur.count), "method": style.method, **numbers})
+
+
+def _drawn_guides(gs):
+    """The guides as the curves their prims define (cubic ones sampled along the curve)."""
+    from fertility_usd.core.curves import CurveSet, drawn_polylines
+
+    forms, form_of_curve = gs.curve_forms()
+    return drawn_polylines(CurveSet(gs.points, gs.counts), forms, form_of_curve)
 
 
 def _open(path):
@@ -169,7 +178,7 @@ def scene_from_layer(asset, layer, *, groom=None) -> Scene:
     gpts, gcounts = np.zeros((0, 3)), np.zeros(0, np.int64)
     if cand.curves:
         try:
-            gs = read.read_guides(stage, cand.curves)
+            gs = _drawn_guides(read.read_guides(stage, cand.curves))
             gpts, gcounts = gs.points, gs.counts
         except InputError:
             pass

@@ -218,3 +218,17 @@ def test_linear_form_is_the_polyline_resample_bit_for_bit():
     c = CurveSet(rng.normal(size=(17, 3)), [5, 7, 5])
     a = resample_form(c, CurveForm("linear", "bspline", "pinned"), 9)
     assert a.tobytes() == resample(c, 9).tobytes()
+
+
+def test_drawn_polylines_keep_the_curve_order():
+    from fertility_usd.core.curves import drawn_polylines
+
+    P = np.arange(36, dtype=float).reshape(12, 3)
+    c = CurveSet(P, [4, 2, 5, 1])   # cubic bezier, linear, cubic bezier (5: no curve), linear
+    forms = [CurveForm("cubic", "bezier"), CurveForm("linear")]
+    d = drawn_polylines(c, forms, [0, 1, 0, 1], per_segment=2)
+    np.testing.assert_array_equal(d.counts, [3, 2, 5, 1])
+    np.testing.assert_allclose(d.curve(0), [P[0], (P[0] + 3 * P[1] + 3 * P[2] + P[3]) / 8, P[3]])
+    np.testing.assert_array_equal(d.curve(1), P[4:6])
+    np.testing.assert_array_equal(d.curve(2), P[6:11])
+    np.testing.assert_array_equal(d.curve(3), P[11:])

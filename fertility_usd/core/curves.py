@@ -546,3 +546,31 @@ def resample_forms(curves: CurveSet, forms, form_of_curve, n_points: int, rows=N
         sel = np.flatnonzero(fo == f)
         out[sel] = resample_form(subset(curves, rows[sel]), forms[int(f)], n_points, phantoms=phantoms)
     return out
+
+
+def drawn_polylines(curves: CurveSet, forms, form_of_curve, per_segment: int = 4) -> CurveSet:
+    """The curves as polylines to draw, in their order: cubic ones sampled ``per_segment`` times
+    a segment (:func:`cubic_polyline`), linear ones and cubic ones whose counts USD rejects as
+    their control points."""
+    fo = np.asarray(form_of_curve, np.int64)
+    counts = curves.counts.copy()
+    pts, owner = [], []
+    for f, form in enumerate(forms):
+        rows = np.flatnonzero(fo == f)
+        plain = rows
+        if form.cubic and rows.size:
+            ok, _ = cubic_count_problems(curves.counts[rows], form)
+            plain, cubic = rows[~ok], rows[ok]
+            if cubic.size:
+                line, _ = cubic_polyline(subset(curves, cubic), form, per_segment)
+                counts[cubic] = line.counts
+                pts.append(line.points)
+                owner.append(np.repeat(cubic, line.counts))
+        if plain.size:
+            sub = subset(curves, plain)
+            pts.append(sub.points)
+            owner.append(np.repeat(plain, sub.counts))
+    if not pts:
+        return CurveSet(np.zeros((0, 3)), counts)
+    order = np.argsort(np.concatenate(owner), kind="stable")
+    return CurveSet(np.concatenate(pts)[order], counts)
