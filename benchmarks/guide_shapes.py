@@ -7,6 +7,9 @@ the hairs within 0.03 guide spacings of a guide root: the largest distance betwe
 shape and its nearest guide's shape (offsets from the root, both curves evaluated as
 UsdGeomBasisCurves defines them, read back from the layers as written, compared at equal
 arc-length fractions), as a share of the guide's length; the median over those hairs.
+Fur ``cubic`` is the layer as written, ``linear`` the same groom with ``--curve-type linear``
+(the resampled blend itself), ``fit`` a pinned bspline whose control points are solved so that
+it runs through those linear points (what writing interpolating control points would give).
 
 Speed: 5000 guides of 7 control points evaluated and resampled to 16 points, the work every frame
 of time-sampled guides repeats (``core.curves.resample_forms``), beside the linear resample.
@@ -107,13 +110,29 @@ def shapes(curves: cv.CurveSet, form: cv.CurveForm, phantoms="reflect"):
     return pts - pts[:, :1], L
 
 
+def interpolating(curves: cv.CurveSet):
+    """Bspline control points whose pinned curve runs through every point of ``curves`` (all of
+    one count n): joint i of a pinned bspline is ``(P[i-1] + 4 P[i] + P[i+1]) / 6`` inside and
+    ``P[0]``, ``P[n-1]`` at the ends, with the spec's phantoms or Hydra's repeated ends alike."""
+    n = int(curves.counts[0])
+    A = np.zeros((n, n))
+    A[0, 0] = A[-1, -1] = 1.0
+    for i in range(1, n - 1):  # n x n, once
+        A[i, i - 1:i + 2] = [1 / 6, 4 / 6, 1 / 6]
+    q = curves.points.reshape(-1, n, 3)
+    p = np.einsum("ij,hjk->hik", np.linalg.inv(A), q)
+    return cv.CurveSet(p.reshape(-1, 3), curves.counts), cv.CurveForm("cubic", "bspline", "pinned")
+
+
 def measure(work: Path, name: str, form: cv.CurveForm, cvs: np.ndarray, density: float, curve_type: str):
     from fertility_usd.pipeline import groom
 
     asset = work / f"{name}.usda"
     write_asset(asset, cvs, form)
     out = work / f"{name}_{curve_type}_fur.usdc"
-    groom(str(asset), str(out), cvs=16, density=density, curve_type=curve_type, quiet=True, validate=False)
+    fit = curve_type == "fit"
+    groom(str(asset), str(out), cvs=16, density=density, curve_type="linear" if fit else curve_type,
+          quiet=True, validate=False)
     stage = Usd.Stage.Open(str(work / f"{name}_{curve_type}_fur.entry.usda"))
     (gcurves, gform, _), = read_curves(stage, "/Hand/Guides", fur=False)
     gshape, glen = shapes(gcurves, gform)
@@ -122,6 +141,8 @@ def measure(work: Path, name: str, form: cv.CurveForm, cvs: np.ndarray, density:
     worst = []
     n_hairs = 0
     for fcurves, fform, gi in read_curves(stage, "/Hand", fur=True):
+        if fit:
+            fcurves, fform = interpolating(fcurves)
         n_hairs += fcurves.n_curves
         fstart = cv.start_points(fcurves, fform)
         d, near = cKDTree(groots).query(fstart)
@@ -187,7 +208,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         for name, form, shape in cases:
-            for curve_type in ("cubic", "linear"):
+            for curve_type in ("cubic", "linear", "fit"):
                 worst, n, spacing, gcurves, gform = measure(work, name, form, reauthored(sample, shape),
                                                             args.density, curve_type)
                 gap = f"{100 * phantom_gap(gcurves, gform):.2f}%" if form.wrap == "pinned" and form.cubic else "-"
