@@ -153,6 +153,10 @@ def test_catmull_rom_pinned_and_nonperiodic():
     D = np.array([4.0, 0, 0])
     pts, _ = _poly([A, B, C, D, A], [5], CurveForm("cubic", "catmullRom", "nonperiodic"))
     np.testing.assert_allclose(pts, [B, C, D], atol=1e-15)  # through the inner points only
+    # periodic: windows [A B C D], [B C D A], [C D A B], [D A B C]: through B, C, D, A, back to B
+    pts, _ = _poly([A, B, C, D], [4], CurveForm("cubic", "catmullRom", "periodic"), k=2)
+    np.testing.assert_allclose(pts[::2], [B, C, D, A, B], atol=1e-15)
+    np.testing.assert_allclose(pts[1], (-A + 9 * B + 9 * C - D) / 16, atol=1e-15)
 
 
 def test_bspline_nonperiodic_and_periodic():
