@@ -236,3 +236,27 @@ def test_drawn_polylines_keep_the_curve_order():
     np.testing.assert_array_equal(d.curve(1), P[4:6])
     np.testing.assert_array_equal(d.curve(2), P[6:11])
     np.testing.assert_array_equal(d.curve(3), P[11:])
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), form=st.sampled_from(
+    [("bezier", "nonperiodic", 7), ("bezier", "periodic", 6), ("bspline", "pinned", 5), ("bspline", "nonperiodic", 6),
+     ("bspline", "periodic", 5), ("catmullRom", "pinned", 4), ("catmullRom", "nonperiodic", 7),
+     ("catmullRom", "periodic", 5)]), n=st.integers(2, 24))
+def test_resample_cubic_against_a_fine_polyline(seed, form, n):
+    """Random guide-like curves (wandering, rising) of every form: the points match the even
+    arc-length points of a 2048-per-segment polyline of the same curve to 1e-4 of the length."""
+    basis, wrap, count = form
+    rng = np.random.default_rng(seed)
+    if wrap == "periodic":  # loops: noisy circles
+        th = 2 * np.pi * np.arange(count) / count
+        pts = np.stack([np.cos(th), np.sin(th), 0 * th], 1)[None] + rng.normal(size=(3, count, 3)) * 0.1
+    else:
+        pts = np.cumsum(rng.normal(size=(3, count, 3)) * 0.3 + [0, 0, 1], axis=1)
+    c = CurveSet(pts.reshape(-1, 3), [count] * 3)
+    f = CurveForm("cubic", basis, wrap)
+    got = resample_cubic(c, f, n)
+    fine, _ = cubic_polyline(c, f, per_segment=2048)
+    want = resample(fine, n)
+    L = arc_lengths(fine)
+    assert (np.linalg.norm(got - want, axis=2).max(axis=1) <= 1e-4 * L).all()

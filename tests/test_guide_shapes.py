@@ -51,18 +51,20 @@ def _stage(path, type_, basis, wrap, shape, counts=None):
 
 
 def _fur(path):
+    """``(CurveSet, CurveForm)`` of the fur the entry layer ``path`` composes: every fur prim
+    (one, or the parts of one groom) read in its own written form, proxies left out."""
     stage = Usd.Stage.Open(str(path))
     prims = [p for p in Usd.PrimRange(stage.GetPseudoRoot())
              if p.IsA(UsdGeom.BasisCurves) and p.HasAttribute("primvars:fertility:guideIndices")
              and not p.GetName().endswith("Proxy")]
-    out = []
+    pts, counts, forms = [], [], set()
     for p in prims:
         c = UsdGeom.BasisCurves(p)
-        form = cv.CurveForm(str(c.GetTypeAttr().Get()), str(c.GetBasisAttr().Get()), str(c.GetWrapAttr().Get()))
-        curves = cv.CurveSet(np.asarray(c.GetPointsAttr().Get(), np.float64),
-                             np.asarray(c.GetCurveVertexCountsAttr().Get()))
-        out.append((curves, form))
-    return out
+        forms.add(cv.CurveForm(str(c.GetTypeAttr().Get()), str(c.GetBasisAttr().Get()), str(c.GetWrapAttr().Get())))
+        pts.append(np.asarray(c.GetPointsAttr().Get(), np.float64))
+        counts.append(np.asarray(c.GetCurveVertexCountsAttr().Get()))
+    (form,) = forms
+    return [(cv.CurveSet(np.concatenate(pts), np.concatenate(counts)), form)]
 
 
 def _guide_offsets(type_, basis, wrap, shape, n):

@@ -263,9 +263,8 @@ BASIS_MATRICES = {
 VSTEP = {"bezier": 3, "bspline": 1, "catmullRom": 1}
 WRAPS = ("nonperiodic", "periodic", "pinned")
 #: samples per segment of the arc-length table the resampling inverts: the points returned lie
-#: on the curve exactly; their arc lengths are those of this polyline, short of the curve's by
-#: O(1/ARC_SAMPLES^2): at 8, points within 1.2e-3 of the length of where exact arc lengths put
-#: them on 5000 random 7-point curves (bezier; 2e-4 bspline), at 16 within 3e-4 for twice the time
+#: on the curve exactly, at arc lengths measured piece by piece (chord and control polygon of
+#: each piece between table samples, error ~ARC_SAMPLES^-4)
 ARC_SAMPLES = 8
 
 
@@ -405,11 +404,13 @@ class _Cubic:
         self.vstep = VSTEP[form.basis]
         self.basis = form.basis
 
-    def at(self, curve: np.ndarray, u: np.ndarray, derivative: bool = False) -> np.ndarray:
+    def at(self, curve: np.ndarray, u: np.ndarray, derivative: bool = False, segment=None) -> np.ndarray:
         """``(..., 3)`` points of curves ``curve`` (int, any shape) at parameters ``u`` (same
-        shape), or with ``derivative`` the tangents ``dP/du``."""
+        shape), or with ``derivative`` the tangents ``dP/du``; ``segment`` picks the segment
+        (default ``floor(u)``: at a knot, the one that starts there; a bezier's tangent may jump)."""
         S = self.segments[curve]
-        s = np.minimum(np.floor(u).astype(np.int64), S - 1)
+        s = np.floor(u).astype(np.int64) if segment is None else np.asarray(segment, np.int64)
+        s = np.minimum(s, S - 1)
         np.maximum(s, 0, out=s)
         w = basis_weights(self.basis, u - s, derivative)
         start = self.offsets[curve] + s * self.vstep
@@ -418,8 +419,11 @@ class _Cubic:
             out += w[..., k, None] * self.points[start + k]
         return out
 
-    def table(self, k: int) -> tuple[CurveSet, np.ndarray]:
-        """Every curve at ``k`` even parameters per segment plus its end: ``(polyline, u)``.
+    def table(self, k: int, tangents: bool = False):
+        """Every curve at ``k`` even parameters per segment plus its end: ``(polyline, u)``; with
+        ``tangents`` also ``(start (P', 3), end (P', 3))``: ``dP/du`` at each sample as the
+        interval after it starts and as the interval before it ends (they differ at a bezier
+        knot with broken handles).
 
         The weights at ``j / k`` are the same for every segment: one ``(k, 4) @ (4, 3 S)``
         product instead of a gather per sample.
@@ -430,20 +434,39 @@ class _Cubic:
         seg_first = np.cumsum(S) - S
         seg_in = np.arange(seg_curve.size, dtype=np.int64) - seg_first[seg_curve]
         start = self.offsets[seg_curve] + seg_in * self.vstep
-        win = self.points[start[None, :] + np.arange(4)[:, None]]          # (4, Sg, 3)
-        W = basis_weights(self.basis, np.arange(k) / float(k))             # (k, 4)
-        dense = (W @ win.reshape(4, -1)).reshape(k, -1, 3)                 # (k, Sg, 3)
+        win = self.points[start[None, :] + np.arange(4)[:, None]].reshape(4, -1)  # (4, Sg * 3)
         cnt = S * k + 1
         first = np.cumsum(cnt) - cnt
-        out = np.empty((int(cnt.sum()), 3))
         pos = (first[seg_curve] + seg_in * k)[None, :] + np.arange(k)[:, None]
-        out[pos] = dense
         ends = self.offsets + (S - 1) * self.vstep
-        wend = basis_weights(self.basis, 1.0)
-        out[first + cnt - 1] = sum(wend[j] * self.points[ends + j] for j in range(4))
+        t = np.arange(k) / float(k)
+
+        def fill(weights, rows, end_weights, end_rows):
+            vals = np.zeros((int(cnt.sum()), 3))
+            vals[rows] = (weights @ win).reshape(k, -1, 3)               # (k, Sg, 3)
+            if end_weights is not None:
+                vals[end_rows] = sum(end_weights[j] * self.points[ends + j] for j in range(4))
+            return vals
+
+        pts = fill(basis_weights(self.basis, t), pos, basis_weights(self.basis, 1.0), first + cnt - 1)
         cid = np.repeat(np.arange(N, dtype=np.int64), cnt)
         u = (np.arange(cid.size, dtype=np.int64) - first[cid]) / float(k)
-        return CurveSet(out, cnt), u
+        if not tangents:
+            return CurveSet(pts, cnt), u
+        d_start = fill(basis_weights(self.basis, t, True), pos, None, None)
+        d_end = fill(basis_weights(self.basis, t + 1.0 / k, True), pos + 1, None, None)
+        return CurveSet(pts, cnt), u, d_start, d_end
+
+
+def _arc_between(pa, da, pb, db, h):
+    """Arc length of a cubic piece from its ends ``pa``, ``pb`` and tangents ``da``, ``db`` over a
+    parameter span ``h`` (Gravesen: the mean of the chord and of the Bezier control polygon of the
+    piece; the error falls ~16x per halving, against 4x for the chord alone)."""
+    a = da * (h / 3.0)[..., None]
+    b = db * (h / 3.0)[..., None]
+    chord = np.linalg.norm(pb - pa, axis=-1)
+    poly = np.linalg.norm(a, axis=-1) + np.linalg.norm(pb - b - pa - a, axis=-1) + np.linalg.norm(b, axis=-1)
+    return 0.5 * (chord + poly)
 
 
 def cubic_polyline(curves: CurveSet, form: CurveForm, per_segment: int = ARC_SAMPLES,
@@ -471,10 +494,13 @@ def resample_cubic(curves: CurveSet, form: CurveForm, n_points: int, per_segment
     if N == 0:
         return np.zeros((0, n_points, 3))
     cub = _Cubic(curves, form, phantoms)
-    poly, u = cub.table(int(per_segment))
+    poly, u, d_start, d_end = cub.table(int(per_segment), tangents=True)
     cnt = poly.counts
     first = np.cumsum(cnt) - cnt
-    cum = np.cumsum(_segment_lengths(poly))
+    seg = np.zeros(u.size)
+    seg[1:] = _arc_between(poly.points[:-1], d_start[:-1], poly.points[1:], d_end[1:], np.diff(u))
+    seg[first] = 0.0
+    cum = np.cumsum(seg)
     last = first + cnt - 1
     start = cum[first]
     s = start[:, None] + (cum[last] - start)[:, None] * np.linspace(0.0, 1.0, n_points)[None, :]
@@ -487,16 +513,17 @@ def resample_cubic(curves: CurveSet, form: CurveForm, n_points: int, per_segment
     lo, hi = u[j - 1], u[j]
     uu = lo + f * (hi - lo)
     rows = np.broadcast_to(np.arange(N)[:, None], uu.shape)
-    # Newton on the arc length inside the table interval (the chord from its start stands for
-    # the arc: good to the cube of the interval): the linear guess alone is off by up to ~0.2%
-    # of the length where the speed changes fast (bezier handles crowding an end)
-    base = poly.points[j - 1]
+    # Newton on the arc length inside the table interval, measured the same way as the table
+    pa, da = poly.points[j - 1], d_start[j - 1]
+    piece = np.floor(lo).astype(np.int64)   # the segment of the table interval, even at its end
     for _ in range(2):
-        chord = np.linalg.norm(cub.at(rows, uu) - base, axis=-1)
-        speed = np.linalg.norm(cub.at(rows, uu, derivative=True), axis=-1)
-        step = np.divide(c0 + chord - s, speed, out=np.zeros_like(s), where=speed > 0)
+        pb = cub.at(rows, uu, segment=piece)
+        db = cub.at(rows, uu, derivative=True, segment=piece)
+        arc = _arc_between(pa, da, pb, db, uu - lo)
+        speed = np.linalg.norm(db, axis=-1)
+        step = np.divide(c0 + arc - s, speed, out=np.zeros_like(s), where=speed > 0)
         uu = np.clip(uu - step, lo, hi)
-    return cub.at(rows, uu)
+    return cub.at(rows, uu, segment=piece)
 
 
 def resample_form(curves: CurveSet, form: CurveForm, n_points: int, phantoms: str = "reflect") -> np.ndarray:
