@@ -266,6 +266,10 @@ WRAPS = ("nonperiodic", "periodic", "pinned")
 #: on the curve exactly, at arc lengths measured piece by piece (chord and control polygon of
 #: each piece between table samples, error ~ARC_SAMPLES^-4)
 ARC_SAMPLES = 8
+#: Newton steps from the table's linear guess to the arc length asked for (converging
+#: quadratically from within a table interval: one leaves up to ~1e-5 of the length where the
+#: speed changes fast, two ~1e-9)
+NEWTON_STEPS = 2
 
 
 @dataclass(frozen=True)
@@ -419,6 +423,21 @@ class _Cubic:
             out += w[..., k, None] * self.points[start + k]
         return out
 
+    def at_with_tangent(self, curve, u, segment):
+        """``(points, tangents)`` as :meth:`at` gives them, from one gather of the windows."""
+        s = np.maximum(np.minimum(np.asarray(segment, np.int64), self.segments[curve] - 1), 0)
+        t = u - s
+        w = basis_weights(self.basis, t)
+        dw = basis_weights(self.basis, t, True)
+        start = self.offsets[curve] + s * self.vstep
+        p = self.points[start]
+        out, tan = w[..., 0, None] * p, dw[..., 0, None] * p
+        for k in range(1, 4):
+            p = self.points[start + k]
+            out += w[..., k, None] * p
+            tan += dw[..., k, None] * p
+        return out, tan
+
     def table(self, k: int, tangents: bool = False):
         """Every curve at ``k`` even parameters per segment plus its end: ``(polyline, u)``; with
         ``tangents`` also ``(start (P', 3), end (P', 3))``: ``dP/du`` at each sample as the
@@ -437,24 +456,24 @@ class _Cubic:
         win = self.points[start[None, :] + np.arange(4)[:, None]].reshape(4, -1)  # (4, Sg * 3)
         cnt = S * k + 1
         first = np.cumsum(cnt) - cnt
-        pos = (first[seg_curve] + seg_in * k)[None, :] + np.arange(k)[:, None]
         ends = self.offsets + (S - 1) * self.vstep
         t = np.arange(k) / float(k)
+        after = (seg_first + S) * k      # where each curve's last sample goes in the flat samples
+        Sg = seg_curve.size
 
-        def fill(weights, rows, end_weights, end_rows):
-            vals = np.zeros((int(cnt.sum()), 3))
-            vals[rows] = (weights @ win).reshape(k, -1, 3)               # (k, Sg, 3)
-            if end_weights is not None:
-                vals[end_rows] = sum(end_weights[j] * self.points[ends + j] for j in range(4))
-            return vals
+        def samples(weights):            # (Sg * k, 3): segment after segment, curve after curve
+            v = (weights @ win).reshape(k, Sg, 3)
+            return np.ascontiguousarray(v.transpose(1, 0, 2)).reshape(-1, 3)
 
-        pts = fill(basis_weights(self.basis, t), pos, basis_weights(self.basis, 1.0), first + cnt - 1)
+        wend = basis_weights(self.basis, 1.0)
+        last = sum(wend[j] * self.points[ends + j] for j in range(4))
+        pts = np.insert(samples(basis_weights(self.basis, t)), after, last, axis=0)
         cid = np.repeat(np.arange(N, dtype=np.int64), cnt)
         u = (np.arange(cid.size, dtype=np.int64) - first[cid]) / float(k)
         if not tangents:
             return CurveSet(pts, cnt), u
-        d_start = fill(basis_weights(self.basis, t, True), pos, None, None)
-        d_end = fill(basis_weights(self.basis, t + 1.0 / k, True), pos + 1, None, None)
+        d_start = np.insert(samples(basis_weights(self.basis, t, True)), after, 0.0, axis=0)
+        d_end = np.insert(samples(basis_weights(self.basis, t + 1.0 / k, True)), seg_first * k, 0.0, axis=0)
         return CurveSet(pts, cnt), u, d_start, d_end
 
 
@@ -464,9 +483,16 @@ def _arc_between(pa, da, pb, db, h):
     piece; the error falls ~16x per halving, against 4x for the chord alone)."""
     a = da * (h / 3.0)[..., None]
     b = db * (h / 3.0)[..., None]
-    chord = np.linalg.norm(pb - pa, axis=-1)
-    poly = np.linalg.norm(a, axis=-1) + np.linalg.norm(pb - b - pa - a, axis=-1) + np.linalg.norm(b, axis=-1)
-    return 0.5 * (chord + poly)
+    chord = pb - pa
+    mid = chord - b - a
+    poly = _norm(a) + _norm(mid) + _norm(b)
+    poly += _norm(chord)
+    poly *= 0.5
+    return poly
+
+
+def _norm(v):
+    return np.sqrt(np.einsum("...k,...k->...", v, v))  # ~3x np.linalg.norm on (n, 3)
 
 
 def cubic_polyline(curves: CurveSet, form: CurveForm, per_segment: int = ARC_SAMPLES,
@@ -516,11 +542,10 @@ def resample_cubic(curves: CurveSet, form: CurveForm, n_points: int, per_segment
     # Newton on the arc length inside the table interval, measured the same way as the table
     pa, da = poly.points[j - 1], d_start[j - 1]
     piece = np.floor(lo).astype(np.int64)   # the segment of the table interval, even at its end
-    for _ in range(2):
-        pb = cub.at(rows, uu, segment=piece)
-        db = cub.at(rows, uu, derivative=True, segment=piece)
+    for _ in range(NEWTON_STEPS):
+        pb, db = cub.at_with_tangent(rows, uu, piece)
         arc = _arc_between(pa, da, pb, db, uu - lo)
-        speed = np.linalg.norm(db, axis=-1)
+        speed = _norm(db)
         step = np.divide(c0 + arc - s, speed, out=np.zeros_like(s), where=speed > 0)
         uu = np.clip(uu - step, lo, hi)
     return cub.at(rows, uu, segment=piece)
