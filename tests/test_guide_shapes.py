@@ -19,6 +19,7 @@ S_BEND = np.array([[0, 0, 0], [.02, 0, .05], [.04, 0, .1], [0, 0, .15], [-.04, 0
 BEZIER = np.array([[0, 0, 0], [0, 0, .075], [.09, 0, .075], [.09, 0, .15], [.09, 0, .225], [0, 0, .225], [0, 0, .3]])
 FORMS = [("cubic", "bezier", "nonperiodic", BEZIER), ("cubic", "bspline", "pinned", S_BEND),
          ("cubic", "catmullRom", "pinned", S_BEND), ("linear", "bspline", "nonperiodic", S_BEND)]
+IDS = [f"{b}-{w}" if t == "cubic" else t for t, b, w, _ in FORMS]
 
 
 def _stage(path, type_, basis, wrap, shape, counts=None):
@@ -73,7 +74,7 @@ def _guide_offsets(type_, basis, wrap, shape, n):
     return r - r[0]
 
 
-@pytest.mark.parametrize("type_,basis,wrap,shape", FORMS, ids=[f"{b}-{w}" if t == "cubic" else t for t, b, w, _ in FORMS])
+@pytest.mark.parametrize("type_,basis,wrap,shape", FORMS, ids=IDS)
 def test_linear_fur_is_the_guide_curve_resampled(tmp_path, type_, basis, wrap, shape):
     """Every hair blends nine copies of one curve: it is that curve, at the fur's point count."""
     from fertility_usd.pipeline import groom
@@ -90,7 +91,7 @@ def test_linear_fur_is_the_guide_curve_resampled(tmp_path, type_, basis, wrap, s
         assert np.abs(want - (poly - poly[0])).max() > 0.002  # catmullRom runs through its points: closest
 
 
-@pytest.mark.parametrize("type_,basis,wrap,shape", FORMS, ids=[f"{b}-{w}" if t == "cubic" else t for t, b, w, _ in FORMS])
+@pytest.mark.parametrize("type_,basis,wrap,shape", FORMS, ids=IDS)
 def test_cubic_fur_follows_the_guide_curve(tmp_path, type_, basis, wrap, shape):
     """The written cubic fur, evaluated as its own type / basis / wrap say, stays within 2% of
     the guide's length of the guide's curve (the cubic through 16 points smooths a little)."""

@@ -438,11 +438,8 @@ class _Cubic:
             tan += dw[..., k, None] * p
         return out, tan
 
-    def table(self, k: int, tangents: bool = False):
-        """Every curve at ``k`` even parameters per segment plus its end: ``(polyline, u)``; with
-        ``tangents`` also ``(start (P', 3), end (P', 3))``: ``dP/du`` at each sample as the
-        interval after it starts and as the interval before it ends (they differ at a bezier
-        knot with broken handles).
+    def table(self, k: int):
+        """Every curve at ``k`` even parameters per segment plus its end: ``(polyline, u)``.
 
         The weights at ``j / k`` are the same for every segment: one ``(k, 4) @ (4, 3 S)``
         product instead of a gather per sample.
@@ -470,11 +467,7 @@ class _Cubic:
         pts = np.insert(samples(basis_weights(self.basis, t)), after, last, axis=0)
         cid = np.repeat(np.arange(N, dtype=np.int64), cnt)
         u = (np.arange(cid.size, dtype=np.int64) - first[cid]) / float(k)
-        if not tangents:
-            return CurveSet(pts, cnt), u
-        d_start = np.insert(samples(basis_weights(self.basis, t, True)), after, 0.0, axis=0)
-        d_end = np.insert(samples(basis_weights(self.basis, t + 1.0 / k, True)), seg_first * k, 0.0, axis=0)
-        return CurveSet(pts, cnt), u, d_start, d_end
+        return CurveSet(pts, cnt), u
 
 
 def _arc_between(pa, da, pb, db, h):
@@ -509,9 +502,10 @@ def resample_cubic(curves: CurveSet, form: CurveForm, n_points: int, per_segment
                    phantoms: str = "reflect") -> np.ndarray:
     """``(N, n_points, 3)``: points *on* each cubic curve at ``n_points`` even arc lengths.
 
-    The arc length is that of a ``per_segment`` polyline; the parameter found there is evaluated
-    on the cubic itself, so every point returned lies on the curve the renderer draws. Counts
-    must satisfy :func:`cubic_count_problems`.
+    Arc lengths come from a table of ``per_segment`` pieces per segment (each measured from its
+    ends and tangents, :func:`_arc_between`), refined by Newton steps inside the piece; the
+    parameter found is evaluated on the cubic itself, so every point returned lies on the curve
+    the renderer draws. Counts must satisfy :func:`cubic_count_problems`.
     """
     n_points = int(n_points)
     if n_points < 2:
@@ -520,35 +514,53 @@ def resample_cubic(curves: CurveSet, form: CurveForm, n_points: int, per_segment
     if N == 0:
         return np.zeros((0, n_points, 3))
     cub = _Cubic(curves, form, phantoms)
-    poly, u, d_start, d_end = cub.table(int(per_segment), tangents=True)
-    cnt = poly.counts
-    first = np.cumsum(cnt) - cnt
-    seg = np.zeros(u.size)
-    seg[1:] = _arc_between(poly.points[:-1], d_start[:-1], poly.points[1:], d_end[1:], np.diff(u))
-    seg[first] = 0.0
-    cum = np.cumsum(seg)
-    last = first + cnt - 1
-    start = cum[first]
-    s = start[:, None] + (cum[last] - start)[:, None] * np.linspace(0.0, 1.0, n_points)[None, :]
-    j = np.searchsorted(cum, s.ravel(), side="right").reshape(N, n_points)
-    j = np.minimum(np.maximum(j, (first + 1)[:, None]), last[:, None])
-    c0, c1 = cum[j - 1], cum[j]
+    k = int(per_segment)
+    S = cub.segments
+    seg_curve = np.repeat(np.arange(N, dtype=np.int64), S)
+    seg_first = np.cumsum(S) - S
+    seg_in = np.arange(seg_curve.size, dtype=np.int64) - seg_first[seg_curve]
+    Sg = seg_curve.size
+    win = cub.points[(cub.offsets[seg_curve] + seg_in * cub.vstep)[None, :] + np.arange(4)[:, None]].reshape(4, -1)
+    # a table per segment, (k + 1) samples with both ends: no curve-end bookkeeping, and each
+    # interval's tangents are its own segment's (one-sided at a bezier knot)
+    t = np.arange(k + 1) / float(k)
+    P = (basis_weights(cub.basis, t) @ win).reshape(k + 1, Sg, 3)
+    D = (basis_weights(cub.basis, t, True) @ win).reshape(k + 1, Sg, 3)
+    cw = np.zeros((k + 1, Sg))
+    np.cumsum(_arc_between(P[:-1], D[:-1], P[1:], D[1:], np.full((k, Sg), 1.0 / k)), axis=0, out=cw[1:])
+    run = np.cumsum(cw[-1])
+    seg_start = run - cw[-1]
+    seg_start[1:] = run[:-1]          # exactly the running sum: segment g ends where g + 1 starts
+    keys = (seg_start[None, :] + cw).T.ravel()   # (Sg * (k + 1),) in curve, segment, sample order
+    c_first = seg_first * (k + 1)
+    c_last = (seg_first + S) * (k + 1) - 2        # the last interval's first sample
+    start = keys[c_first]
+    total = keys[c_last + 1] - start
+    s = start[:, None] + total[:, None] * np.linspace(0.0, 1.0, n_points)[None, :]
+    J = np.searchsorted(keys, s.ravel(), side="right").reshape(N, n_points) - 1
+    np.clip(J, c_first[:, None], c_last[:, None], out=J)
+    g, i0 = np.divmod(J, k + 1)
+    at_end = i0 == k                  # on a segment's last sample: its last interval
+    i0[at_end] = k - 1
+    J[at_end] -= 1
+    c0, c1 = keys[J], keys[J + 1]
     d = c1 - c0
     f = np.divide(s - c0, d, out=np.zeros_like(s), where=d > 0)
     np.clip(f, 0.0, 1.0, out=f)
-    lo, hi = u[j - 1], u[j]
-    uu = lo + f * (hi - lo)
-    rows = np.broadcast_to(np.arange(N)[:, None], uu.shape)
+    lo = i0 / float(k)
+    tt = lo + f / k
+    hi = lo + 1.0 / k
+    rows = np.broadcast_to(np.arange(N)[:, None], tt.shape)
+    piece = seg_in[g]
     # Newton on the arc length inside the table interval, measured the same way as the table
-    pa, da = poly.points[j - 1], d_start[j - 1]
-    piece = np.floor(lo).astype(np.int64)   # the segment of the table interval, even at its end
+    pa, da = P[i0, g], D[i0, g]
     for _ in range(NEWTON_STEPS):
-        pb, db = cub.at_with_tangent(rows, uu, piece)
-        arc = _arc_between(pa, da, pb, db, uu - lo)
+        pb, db = cub.at_with_tangent(rows, piece + tt, piece)
+        arc = _arc_between(pa, da, pb, db, tt - lo)
         speed = _norm(db)
         step = np.divide(c0 + arc - s, speed, out=np.zeros_like(s), where=speed > 0)
-        uu = np.clip(uu - step, lo, hi)
-    return cub.at(rows, uu, segment=piece)
+        tt = np.clip(tt - step, lo, hi)
+    return cub.at(rows, piece + tt, segment=piece)
 
 
 def resample_form(curves: CurveSet, form: CurveForm, n_points: int, phantoms: str = "reflect") -> np.ndarray:
