@@ -7,12 +7,13 @@ the hairs within 0.03 guide spacings of a guide root: the largest distance betwe
 shape and its nearest guide's shape (offsets from the root, both curves evaluated as
 UsdGeomBasisCurves defines them, read back from the layers as written, compared at equal
 arc-length fractions), as a share of the guide's length; the median over those hairs.
-Fur ``cubic`` is the layer as written, ``linear`` the same groom with ``--curve-type linear``
+Fur ``cubic`` is the layer as written (explicit phantom end points, the default), ``pinned`` with
+``--curve-form pinned``, ``linear`` the same groom with ``--curve-type linear``
 (the resampled blend itself), ``fit`` a pinned bspline whose control points are solved so that
 it runs through those linear points (what writing interpolating control points would give).
 
 Speed: 5000 guides of 7 control points evaluated and resampled to 16 points, the work every frame
-of time-sampled guides repeats (``core.curves.resample_forms``), beside the linear resample.
+of time-sampled guides repeats (``core.curves.resample_bases``), beside the linear resample.
 
     python benchmarks/guide_shapes.py [--density 20000] [--repeat 5]
 """
@@ -57,7 +58,7 @@ def reauthored(guides: np.ndarray, which: str) -> np.ndarray:
     return root[:, None] + L * (a[None, :, None] * up[:, None] + b[None, :, None] * side[:, None])
 
 
-def write_asset(path: Path, cvs: np.ndarray, form: cv.CurveForm):
+def write_asset(path: Path, cvs: np.ndarray, form: cv.CurveBasis):
     layer = Sdf.Layer.CreateNew(str(path))
     layer.subLayerPaths.append(str(HAND))
     stage = Usd.Stage.Open(layer)
@@ -77,9 +78,15 @@ def write_asset(path: Path, cvs: np.ndarray, form: cv.CurveForm):
 
 
 def read_curves(stage, root: str, *, fur: bool):
-    """World points of every BasisCurves prim under ``root`` (fur prims only, or guides only):
-    ``[(CurveSet, CurveForm, extra)]``; ``extra`` has the fur's guide indices. Reads whatever form
-    the writer chose (native pinned or explicit phantom points, one prim or parts)."""
+    """World curves of every BasisCurves prim under ``root`` (fur prims only, or guides only):
+    ``[(CurveSet, CurveBasis, phantoms, guide indices or None)]``.
+
+    Fur goes through ``usd.fur_curves.read_fur_curves`` (either written form, one prim or
+    parts): ``explicit`` fur is a nonperiodic bspline over the hair points with the ends
+    repeated twice more, which is the pinned curve with Hydra's repeated phantoms; ``pinned``
+    fur is evaluated as the spec's pinned curve (reflected phantoms)."""
+    from fertility_usd.usd.fur_curves import read_fur_curves
+
     out = []
     cache = UsdGeom.XformCache()
     for prim in Usd.PrimRange(stage.GetPrimAtPath(root)):
@@ -87,20 +94,27 @@ def read_curves(stage, root: str, *, fur: bool):
             continue
         if fur and prim.GetName().endswith("Proxy"):
             continue
-        c = UsdGeom.BasisCurves(prim)
         m = np.array(cache.GetLocalToWorldTransform(prim), np.float64)
-        p = np.asarray(c.GetPointsAttr().Get(), np.float64)
-        p = p @ m[:3, :3] + m[3, :3]
-        counts = np.asarray(c.GetCurveVertexCountsAttr().Get(), np.int64)
-        form = cv.CurveForm(str(c.GetTypeAttr().Get()), str(c.GetBasisAttr().Get()), str(c.GetWrapAttr().Get()))
-        extra = None
+        c = UsdGeom.BasisCurves(prim)
+        tokens = cv.CurveBasis(str(c.GetTypeAttr().Get()), str(c.GetBasisAttr().Get()), str(c.GetWrapAttr().Get()))
+        gi, phantoms = None, "reflect"
         if fur:
-            extra = np.asarray(prim.GetAttribute("primvars:fertility:guideIndices").Get(), np.int64)
-        out.append((cv.CurveSet(p, counts), form, extra))
+            fc = read_fur_curves(prim)
+            p = np.asarray(fc.points, np.float64).reshape(-1, 3)
+            counts = np.full(fc.hairs, fc.points_per_hair, np.int64)
+            if fc.form in ("explicit", "pinned"):
+                tokens = cv.CurveBasis("cubic", "bspline", "pinned")
+                phantoms = "repeat" if fc.form == "explicit" else "reflect"
+            gi = np.asarray(prim.GetAttribute("primvars:fertility:guideIndices").Get(), np.int64)
+        else:
+            p = np.asarray(c.GetPointsAttr().Get(), np.float64)
+            counts = np.asarray(c.GetCurveVertexCountsAttr().Get(), np.int64)
+        p = p @ m[:3, :3] + m[3, :3]
+        out.append((cv.CurveSet(p, counts), tokens, phantoms, gi))
     return out
 
 
-def shapes(curves: cv.CurveSet, form: cv.CurveForm, phantoms="reflect"):
+def shapes(curves: cv.CurveSet, form: cv.CurveBasis, phantoms="reflect"):
     """``(N, K, 3)`` offsets from the start at even arc-length fractions, and ``(N,)`` lengths."""
     if form.cubic:
         pts = cv.resample_cubic(curves, form, K, per_segment=64, phantoms=phantoms)
@@ -121,42 +135,43 @@ def interpolating(curves: cv.CurveSet):
         A[i, i - 1:i + 2] = [1 / 6, 4 / 6, 1 / 6]
     q = curves.points.reshape(-1, n, 3)
     p = np.einsum("ij,hjk->hik", np.linalg.inv(A), q)
-    return cv.CurveSet(p.reshape(-1, 3), curves.counts), cv.CurveForm("cubic", "bspline", "pinned")
+    return cv.CurveSet(p.reshape(-1, 3), curves.counts), cv.CurveBasis("cubic", "bspline", "pinned"), "repeat"
 
 
-def measure(work: Path, name: str, form: cv.CurveForm, cvs: np.ndarray, density: float, curve_type: str):
+def measure(work: Path, name: str, form: cv.CurveBasis, cvs: np.ndarray, density: float, curve_type: str):
     from fertility_usd.pipeline import groom
 
     asset = work / f"{name}.usda"
     write_asset(asset, cvs, form)
     out = work / f"{name}_{curve_type}_fur.usdc"
     fit = curve_type == "fit"
-    groom(str(asset), str(out), cvs=16, density=density, curve_type="linear" if fit else curve_type,
+    groom(str(asset), str(out), cvs=16, density=density, curve_type="cubic" if curve_type == "pinned" else
+          "linear" if fit else curve_type, curve_form="pinned" if curve_type == "pinned" else None,
           quiet=True, validate=False)
     stage = Usd.Stage.Open(str(work / f"{name}_{curve_type}_fur.entry.usda"))
-    (gcurves, gform, _), = read_curves(stage, "/Hand/Guides", fur=False)
+    (gcurves, gform, _, _), = read_curves(stage, "/Hand/Guides", fur=False)
     gshape, glen = shapes(gcurves, gform)
     groots = cv.start_points(gcurves, gform)
     spacing = float(np.median(cKDTree(groots).query(groots, k=2)[0][:, 1]))
     worst = []
     n_hairs = 0
-    for fcurves, fform, gi in read_curves(stage, "/Hand", fur=True):
+    for fcurves, fform, phantoms, gi in read_curves(stage, "/Hand", fur=True):
         if fit:
-            fcurves, fform = interpolating(fcurves)
+            fcurves, fform, phantoms = interpolating(fcurves)
         n_hairs += fcurves.n_curves
-        fstart = cv.start_points(fcurves, fform)
+        fstart = cv.start_points(fcurves, fform, phantoms)
         d, near = cKDTree(groots).query(fstart)
         sel = np.flatnonzero((d < 0.03 * spacing) & (near == gi[:, 0]))
         if not sel.size:
             continue
-        fshape, _ = shapes(cv.subset(fcurves, sel), fform)
+        fshape, _ = shapes(cv.subset(fcurves, sel), fform, phantoms)
         g = near[sel]
         worst.append(np.linalg.norm(fshape - gshape[g], axis=2).max(axis=1) / glen[g])
     worst = np.concatenate(worst) if worst else np.zeros(0)
     return worst, n_hairs, spacing, gcurves, gform
 
 
-def phantom_gap(curves: cv.CurveSet, form: cv.CurveForm) -> float:
+def phantom_gap(curves: cv.CurveSet, form: cv.CurveBasis) -> float:
     """Median over guides of the largest distance between the spec's pinned evaluation (reflected
     phantom points) and Hydra's (repeated end points), as a share of the length."""
     a, L = shapes(curves, form, "reflect")
@@ -170,13 +185,13 @@ def bench_eval(n_guides: int, repeat: int):
     cvs = base + np.cumsum(rng.normal(size=(n_guides, 7, 3)) * 0.1 + [0, 0, 1], axis=1)
     curves = cv.CurveSet(cvs.reshape(-1, 3), np.full(n_guides, 7))
     rows = []
-    forms = [cv.CurveForm("linear"), cv.CurveForm("cubic", "bezier", "nonperiodic"),
-             cv.CurveForm("cubic", "bspline", "pinned"), cv.CurveForm("cubic", "catmullRom", "pinned")]
+    forms = [cv.CurveBasis("linear"), cv.CurveBasis("cubic", "bezier", "nonperiodic"),
+             cv.CurveBasis("cubic", "bspline", "pinned"), cv.CurveBasis("cubic", "catmullRom", "pinned")]
     times = {f: [] for f in forms}
     for _ in range(repeat):  # alternate, so a busy spell of the machine hits every form alike
         for f in forms:
             t = time.perf_counter()
-            cv.resample_forms(curves, [f], np.zeros(n_guides, np.int64), 16)
+            cv.resample_bases(curves, [f], np.zeros(n_guides, np.int64), 16)
             times[f].append(time.perf_counter() - t)
     lin = min(times[forms[0]])
     for f in forms:
@@ -198,17 +213,17 @@ def main(argv=None) -> int:
     counts = np.asarray(g.GetCurveVertexCountsAttr().Get())
     sample = pts.reshape(counts.size, counts[0], 3)
 
-    cases = [("bezier", cv.CurveForm("cubic", "bezier", "nonperiodic"), "bezier"),
-             ("bspline", cv.CurveForm("cubic", "bspline", "pinned"), "s"),
-             ("catmullRom", cv.CurveForm("cubic", "catmullRom", "pinned"), "s"),
-             ("linear", cv.CurveForm("linear"), "s")]
+    cases = [("bezier", cv.CurveBasis("cubic", "bezier", "nonperiodic"), "bezier"),
+             ("bspline", cv.CurveBasis("cubic", "bspline", "pinned"), "s"),
+             ("catmullRom", cv.CurveBasis("cubic", "catmullRom", "pinned"), "s"),
+             ("linear", cv.CurveBasis("linear"), "s")]
     print(f"hand sample, {counts.size} guides re-authored with 7 control points, --cvs 16, density {args.density:g}")
     print(f"{'guides':<30} {'fur':<7} {'hairs':>6} {'measured':>8} {'median':>7} {'p90':>7} {'max':>7}"
           f" {'pinned: spec vs Hydra':>22}")
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         for name, form, shape in cases:
-            for curve_type in ("cubic", "linear", "fit"):
+            for curve_type in ("cubic", "pinned", "linear", "fit"):
                 worst, n, spacing, gcurves, gform = measure(work, name, form, reauthored(sample, shape),
                                                             args.density, curve_type)
                 gap = f"{100 * phantom_gap(gcurves, gform):.2f}%" if form.wrap == "pinned" and form.cubic else "-"

@@ -55,6 +55,7 @@ class GroomRequest:
     seed: int = 0
     points_per_curve: int = 0
     curve_type: str = "cubic"
+    curve_form: str = "explicit"
     density_primvar: str = ""
     islands: str = "bald"
     method: str = "geodesic"
@@ -100,7 +101,7 @@ def _requests(stage, skin, guides, overrides) -> list[GroomRequest]:
             reqs.append(GroomRequest(name=name, skin=skin or s.skin,
                                      guides=list(guides) if guides else list(s.guides), density=s.density,
                                      seed=s.seed, points_per_curve=s.points_per_curve, curve_type=s.curve_type,
-                                     density_primvar=s.density_primvar, islands=s.islands_without_guides,
+                                     curve_form=s.curve_form, density_primvar=s.density_primvar, islands=s.islands_without_guides,
                                      method=method, gops=gops, source="schema"))
     else:
         skin_path, guide_paths = read.resolve_sources(stage, skin, guides)
@@ -122,6 +123,7 @@ def _validate_request(r: GroomRequest):
         raise UsageError(f"groom {r.name!r}: points per curve must be >= 2 (or 0: the guides' count); "
                          f"got {r.points_per_curve}")
     _check_choice("curve type", r.curve_type, ("cubic", "linear"))
+    _check_choice("curve form", r.curve_form, ("explicit", "pinned"))
     _check_choice("islands without guides", r.islands, ("bald", "nearest"))
     _check_choice("style mesh method", r.method, ("geodesic", "legacy"))
     for name, params in r.gops:
@@ -202,8 +204,8 @@ class Binding:
     notes: list
     timings: dict
     root_points: np.ndarray = None  # (H, 3) the roots on the rest skin (the weights evaluate them)
-    guide_forms: list = None        # [core.curves.CurveForm] of the guide prims (None: all linear)
-    guide_form_of_curve: np.ndarray = None  # (G,) index into guide_forms
+    guide_bases: list = None        # [core.curves.CurveBasis] of the guide prims (None: all linear)
+    guide_basis_of_curve: np.ndarray = None  # (G,) index into guide_bases
 
 
 def _guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
@@ -219,43 +221,43 @@ def _guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
     shapes = np.zeros((n_guides, C, 3))
     ok_rows = np.flatnonzero(style.used)
     safe = np.where(np.isfinite(guide_points), guide_points, 0.0)
-    forms = binding.guide_forms
-    if forms is None or not any(f.cubic for f in forms):
+    bases = binding.guide_bases
+    if bases is None or not any(f.cubic for f in bases):
         point_used = np.repeat(style.used, counts)  # linear guides: the same call, the same bytes
         shapes[ok_rows] = curves_mod.resample(curves_mod.CurveSet(safe[point_used], counts[ok_rows]), C)
     else:
-        shapes[ok_rows] = curves_mod.resample_forms(curves_mod.CurveSet(safe, counts), forms,
-                                                    binding.guide_form_of_curve, C, rows=ok_rows)
+        shapes[ok_rows] = curves_mod.resample_bases(curves_mod.CurveSet(safe, counts), bases,
+                                                    binding.guide_basis_of_curve, C, rows=ok_rows)
     normals = np.zeros((n_guides, 3))
     normals[ok_rows] = skin.smooth_normals_at(style.root_tri[ok_rows], style.root_bary[ok_rows])
     return GuideShapes(offsets=shapes - shapes[:, :1, :], normals=normals)
 
 
-def _usable_guides(curves, forms, form_of_curve):
+def _usable_guides(curves, bases, basis_of_curve):
     """``(usable (G,), reasons)``: ``core.curves.validate_guides`` plus USD's vertex-count rules
     for cubic guides (a bezier guide of 5 points is no curve); one reason per guide."""
     usable, reasons = curves_mod.validate_guides(curves)
     flagged = {i for i, _ in reasons}
-    for f, form in enumerate(forms):
-        if not form.cubic:
+    for f, basis in enumerate(bases):
+        if not basis.cubic:
             continue
-        rows = np.flatnonzero(form_of_curve == f)
-        ok, why = curves_mod.cubic_count_problems(curves.counts[rows], form)
+        rows = np.flatnonzero(basis_of_curve == f)
+        ok, why = curves_mod.cubic_count_problems(curves.counts[rows], basis)
         usable[rows[~ok]] = False
         reasons += [(int(rows[i]), r) for i, r in why if int(rows[i]) not in flagged]
     reasons.sort(key=lambda r: r[0])
     return usable, reasons
 
 
-def _guide_starts(curves, forms, form_of_curve) -> np.ndarray:
+def _guide_starts(curves, bases, basis_of_curve) -> np.ndarray:
     """``(G, 3)`` where each guide's curve starts: its root (NaN for a guide without points)."""
     roots = np.full((curves.n_curves, 3), np.nan)
     has_points = curves.counts > 0
     roots[has_points] = curves.points[curves.offsets[has_points]]
-    for f, form in enumerate(forms):
-        rows = np.flatnonzero(form_of_curve == f)
-        if form.cubic and rows.size:
-            roots[rows] = curves_mod.start_points(curves_mod.subset(curves, rows), form)
+    for f, basis in enumerate(bases):
+        rows = np.flatnonzero(basis_of_curve == f)
+        if basis.cubic and rows.size:
+            roots[rows] = curves_mod.start_points(curves_mod.subset(curves, rows), basis)
     return roots
 
 
@@ -274,7 +276,7 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     key = (req.skin, tuple(req.guides), req.method, time, rest_primvar)
     t = clock()
     if shared is not None and key in shared:
-        src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes, forms, form_of_curve = shared[key]
+        src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes, bases, basis_of_curve = shared[key]
         timings["read"] = clock() - t
         timings["style_mesh"] = 0.0
     else:
@@ -286,12 +288,12 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
                            left_handed=src.world_left_handed, name=src.prim_path)
         guide_curves = curves_mod.CurveSet(gsrc.points, gsrc.counts)
-        forms, form_of_curve = gsrc.curve_forms()
-        usable, curve_reasons = _usable_guides(guide_curves, forms, form_of_curve)
+        bases, basis_of_curve = gsrc.curve_bases()
+        usable, curve_reasons = _usable_guides(guide_curves, bases, basis_of_curve)
         timings["read"] = clock() - t
 
         t = clock()
-        roots = _guide_starts(guide_curves, forms, form_of_curve)
+        roots = _guide_starts(guide_curves, bases, basis_of_curve)
         roots[~usable] = np.nan
         # degenerate / duplicate / non-manifold / inconsistent-winding counts (sorts, which
         # release the GIL) beside the style mesh, whose Dijkstra holds it: ~0.1 s on 1M triangles
@@ -304,7 +306,7 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         if note:  # proceed, and say so
             log(note)
         if shared is not None:
-            shared[key] = (src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes, forms, form_of_curve)
+            shared[key] = (src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes, bases, basis_of_curve)
     n_guides = guide_curves.n_curves
     dropped = [{"index": i, "reason": reason} for i, reason in curve_reasons]
     curve_bad = {i for i, _ in curve_reasons}
@@ -345,7 +347,7 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     return Binding(request=req, src=src, guide_src=gsrc, skin=skin, style=style, roots=roots_s, guide_indices=gi,
                    guide_weights=gw, root_points=root_points, guide_counts=guide_curves.counts, points_per_curve=max(C, 2), dropped=dropped,
                    bald=bald, primvars=primvars, notes=notes, timings=timings,
-                   guide_forms=forms, guide_form_of_curve=form_of_curve)
+                   guide_bases=bases, guide_basis_of_curve=basis_of_curve)
 
 
 def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list | None = None) -> Fur:
@@ -406,7 +408,7 @@ def layer_content(binding: Binding, fur: Fur, *, log=None):
         surface_face=skin.tri_face[fur.root_tri], surface_triangle=skin.tri_fan[fur.root_tri],
         surface_bary=triangle_bary_to_face_uv(skin, fur.root_tri, fur.root_bary), ids=fur.ids,
         style_points=style.roots, style_triangles=style.triangles, style_guide_index=np.arange(n_guides),
-        skin_cell=style.vertex_cell, curve_type=req.curve_type, st=st, skin_local_to_world=src.local_to_world,
+        skin_cell=style.vertex_cell, curve_type=req.curve_type, curve_form=req.curve_form, st=st, skin_local_to_world=src.local_to_world,
         parent_to_world=src.parent_to_world, guide_count=n_guides, guide_paths=tuple(binding.guide_src.prim_paths))
 
 
@@ -428,6 +430,7 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:
                  "triangles": skin.n_triangles, "skipped_faces": int(skin.skipped_faces.size),
                  **topology_counts(skin)},
         "fur": {"count": fur.count, "points_per_curve": int(fur.points.shape[1]), "curve_type": req.curve_type,
+                "curve_form": req.curve_form if req.curve_type == "cubic" else None,
                 "bald_on_islands_without_guides": binding.bald, "density": req.density, "seed": req.seed,
                 "gops": [name for name, _ in req.gops]},
     }
@@ -451,7 +454,7 @@ def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_s
 
 
 def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
-          curve_type=None, islands=None, method=None, report=None, log_stream=sys.stderr, quiet=False,
+          curve_type=None, curve_form=None, islands=None, method=None, report=None, log_stream=sys.stderr, quiet=False,
           crosstalk_samples=0, validate=True, log=None, rest_primvar=False) -> dict:
     """Groom ``input`` (a path or an open ``Usd.Stage``) and write the fur layer ``output``.
 
@@ -464,9 +467,10 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     output : str | os.PathLike, a ``.usdc`` or ``.usda`` path; an ``<stem>.entry.usda`` beside it
         sublayers the fur over the input.
     skin, guides : prim paths (a Mesh; one or more BasisCurves), overriding the grooms' own.
-    density, seed, cvs, curve_type, islands, method : override every groom's values
-        (hairs per unit area; random seed; points per curve; "cubic"/"linear"; "bald"/"nearest";
-        "geodesic"/"legacy").
+    density, seed, cvs, curve_type, curve_form, islands, method : override every groom's values
+        (hairs per unit area; random seed; points per curve; "cubic"/"linear"; how cubic curves
+        are written, "explicit" (phantom end points, the default) or "pinned" (``wrap = pinned``),
+        see ``usd.fur_curves``; "bald"/"nearest"; "geodesic"/"legacy").
     time : the time code to read (default: the stage's default time).
     report : optional path of a JSON report.
     log : a ``progress.Logger`` (default: one on ``log_stream``, quiet when ``quiet``): log lines
@@ -499,7 +503,7 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
         write.check_output_path(output, input_path, stage=st)
     overrides = {"density": None if density is None else float(density), "seed": None if seed is None else int(seed),
                  "points_per_curve": None if cvs is None else int(cvs), "curve_type": curve_type,
-                 "islands": islands, "method": method}
+                 "curve_form": curve_form, "islands": islands, "method": method}
     for note in read.find_candidates(st).notes():
         log(note)
     requests = _requests(st, skin, guides, overrides)
@@ -527,7 +531,8 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     provenance = {"parameters": {"skin": skin, "guides": list(guides) if guides else None,
                                  "density": overrides["density"], "seed": overrides["seed"],
                                  "cvs": overrides["points_per_curve"], "time": None if time is None else float(time),
-                                 "curveType": curve_type, "islands": islands, "method": method},
+                                 "curveType": curve_type, "curveForm": curve_form, "islands": islands,
+                                 "method": method},
                   "grooms": [r.name for r in requests]}
     validator = _output_validator() if validate else None
     written = write.write_groom_layers(output, input_path, metadata, contents, provenance, input_stage=st,

@@ -129,8 +129,8 @@ def _drawn_guides(gs):
     """The guides as the curves their prims define (cubic ones sampled along the curve)."""
     from fertility_usd.core.curves import CurveSet, drawn_polylines
 
-    forms, form_of_curve = gs.curve_forms()
-    return drawn_polylines(CurveSet(gs.points, gs.counts), forms, form_of_curve)
+    bases, basis_of_curve = gs.curve_bases()
+    return drawn_polylines(CurveSet(gs.points, gs.counts), bases, basis_of_curve)
 
 
 def _open(path):

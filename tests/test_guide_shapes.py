@@ -52,25 +52,32 @@ def _stage(path, type_, basis, wrap, shape, counts=None):
 
 
 def _fur(path):
-    """``(CurveSet, CurveForm)`` of the fur the entry layer ``path`` composes: every fur prim
-    (one, or the parts of one groom) read in its own written form, proxies left out."""
+    """``[(CurveSet, CurveBasis, phantoms)]``: the fur the entry layer ``path`` composes, every
+    fur prim (one, or the parts of one groom) read through ``usd.fur_curves`` in the form it was
+    written (explicit phantom end points: the pinned curve with Hydra's repeated ends; pinned:
+    the spec's reflected phantoms), proxies left out."""
+    from fertility_usd.usd.fur_curves import read_fur_curves
+
     stage = Usd.Stage.Open(str(path))
     prims = [p for p in Usd.PrimRange(stage.GetPseudoRoot())
              if p.IsA(UsdGeom.BasisCurves) and p.HasAttribute("primvars:fertility:guideIndices")
              and not p.GetName().endswith("Proxy")]
-    pts, counts, forms = [], [], set()
+    pts, forms = [], set()
     for p in prims:
-        c = UsdGeom.BasisCurves(p)
-        forms.add(cv.CurveForm(str(c.GetTypeAttr().Get()), str(c.GetBasisAttr().Get()), str(c.GetWrapAttr().Get())))
-        pts.append(np.asarray(c.GetPointsAttr().Get(), np.float64))
-        counts.append(np.asarray(c.GetCurveVertexCountsAttr().Get()))
+        fc = read_fur_curves(p)
+        forms.add(fc.form)
+        pts.append(np.asarray(fc.points, np.float64))
     (form,) = forms
-    return [(cv.CurveSet(np.concatenate(pts), np.concatenate(counts)), form)]
+    pts = np.concatenate(pts)
+    curves = cv.CurveSet(pts.reshape(-1, 3), np.full(pts.shape[0], pts.shape[1]))
+    if form == "linear":
+        return [(curves, cv.CurveBasis("linear"), "reflect")]
+    return [(curves, cv.CurveBasis("cubic", "bspline", "pinned"), "repeat" if form == "explicit" else "reflect")]
 
 
 def _guide_offsets(type_, basis, wrap, shape, n):
-    form = cv.CurveForm(type_, basis, wrap)
-    r = cv.resample_form(cv.CurveSet(shape, [len(shape)]), form, n)[0]
+    form = cv.CurveBasis(type_, basis, wrap)
+    r = cv.resample_basis(cv.CurveSet(shape, [len(shape)]), form, n)[0]
     return r - r[0]
 
 
@@ -81,7 +88,7 @@ def test_linear_fur_is_the_guide_curve_resampled(tmp_path, type_, basis, wrap, s
 
     src = _stage(tmp_path / "a.usda", type_, basis, wrap, shape)
     groom(src, str(tmp_path / "fur.usdc"), density=300, cvs=12, curve_type="linear", quiet=True)
-    (fur, form), = _fur(tmp_path / "fur.entry.usda")
+    (fur, form, _), = _fur(tmp_path / "fur.entry.usda")
     assert not form.cubic and fur.n_curves > 100
     hairs = fur.points.reshape(fur.n_curves, 12, 3)
     want = _guide_offsets(type_, basis, wrap, shape, 12)
@@ -91,21 +98,30 @@ def test_linear_fur_is_the_guide_curve_resampled(tmp_path, type_, basis, wrap, s
         assert np.abs(want - (poly - poly[0])).max() > 0.002  # catmullRom runs through its points: closest
 
 
+@pytest.mark.parametrize("curve_form", ["explicit", "pinned"])
 @pytest.mark.parametrize("type_,basis,wrap,shape", FORMS, ids=IDS)
-def test_cubic_fur_follows_the_guide_curve(tmp_path, type_, basis, wrap, shape):
-    """The written cubic fur, evaluated as its own type / basis / wrap say, stays within 2% of
-    the guide's length of the guide's curve (the cubic through 16 points smooths a little)."""
+def test_cubic_fur_follows_the_guide_curve(tmp_path, type_, basis, wrap, shape, curve_form):
+    """The written cubic fur, in either form and evaluated as that form is drawn, stays within
+    2% of the guide's length of the guide's curve (the cubic through 16 points smooths a little)."""
     from fertility_usd.pipeline import groom
 
     src = _stage(tmp_path / "a.usda", type_, basis, wrap, shape)
-    groom(src, str(tmp_path / "fur.usdc"), density=300, cvs=16, quiet=True)
-    (fur, form), = _fur(tmp_path / "fur.entry.usda")
-    assert form.cubic
-    hair = cv.resample_cubic(fur, form, 101, per_segment=32)
+    groom(src, str(tmp_path / "fur.usdc"), density=300, cvs=16, curve_form=curve_form, quiet=True)
+    (fur, form, phantoms), = _fur(tmp_path / "fur.entry.usda")
+    assert form.cubic and phantoms == ("repeat" if curve_form == "explicit" else "reflect")
+    hair = cv.resample_cubic(fur, form, 101, per_segment=32, phantoms=phantoms)
     guide = _guide_offsets(type_, basis, wrap, shape, 101)
     length = np.linalg.norm(np.diff(guide, axis=0), axis=1).sum()
     err = np.linalg.norm(hair - hair[:, :1] - guide, axis=2).max(axis=1) / length
     assert np.median(err) < 0.02 and err.max() < 0.03
+    # the layer's own tokens and points, evaluated as they stand, draw the same curve
+    stage = Usd.Stage.Open(str(tmp_path / "fur.entry.usda"))
+    prim = next(p for p in Usd.PrimRange(stage.GetPseudoRoot()) if p.IsA(UsdGeom.BasisCurves)
+                and p.HasAttribute("primvars:fertility:guideIndices") and not p.GetName().endswith("Proxy"))
+    c = UsdGeom.BasisCurves(prim)
+    raw = cv.CurveSet(np.asarray(c.GetPointsAttr().Get(), np.float64), np.asarray(c.GetCurveVertexCountsAttr().Get()))
+    tokens = cv.CurveBasis(str(c.GetTypeAttr().Get()), str(c.GetBasisAttr().Get()), str(c.GetWrapAttr().Get()))
+    np.testing.assert_allclose(cv.resample_cubic(raw, tokens, 101, per_segment=32), hair, atol=1e-9)
 
 
 def test_guide_with_a_count_usd_rejects_is_dropped_with_the_rule(tmp_path):

@@ -5,6 +5,13 @@ A curve set is flat: ``points (P, 3)`` float64 and ``counts (N,)`` int64 with
 Fur, where every hair has the same point count ``C``, is a dense ``(H, C, 3)`` block instead;
 :func:`resample_dense` and :func:`sample_dense_at` work on that.
 
+Pinned ends written out (:func:`pin_ends`, :func:`unpin_ends`, :func:`has_pinned_ends`): a
+cubic ``bspline`` whose first and last points are each repeated :data:`BSPLINE_PHANTOMS` more
+times starts exactly at its first point and ends exactly at its last as a plain ``nonperiodic``
+curve, in any reader, which is what ``wrap = pinned`` asks of the readers that honour it (USD's
+``HdsiPinnedCurveExpandingSceneIndex`` makes the same phantom points: two per end for a bspline,
+one for a catmullRom).
+
 Every function here is whole-array numpy (``searchsorted`` over one cumulative arc-length array
 with per-curve offsets), chunked over rows where the temporaries would otherwise be large.
 """
@@ -273,7 +280,7 @@ NEWTON_STEPS = 2
 
 
 @dataclass(frozen=True)
-class CurveForm:
+class CurveBasis:
     """How a BasisCurves prim's control points make a curve: ``type``, ``basis``, ``wrap`` tokens."""
 
     type: str = "linear"
@@ -312,18 +319,18 @@ def basis_weights(basis: str, t, derivative: bool = False) -> np.ndarray:
     return out
 
 
-def cubic_count_problems(counts, form: CurveForm) -> tuple[np.ndarray, list]:
-    """Which curves have a vertex count USD's rules accept for ``form`` (always all for linear).
+def cubic_count_problems(counts, basis: CurveBasis) -> tuple[np.ndarray, list]:
+    """Which curves have a vertex count USD's rules accept for ``basis`` (always all for linear).
 
     Returns ``(ok (N,) bool, reasons [(index, reason)])``. Cubic rules (UsdGeomBasisCurves):
     nonperiodic ``count >= 4`` and ``(count - 4) % vstep == 0``; periodic ``count % vstep == 0``
     (and at least 3 points); pinned bspline / catmullRom ``count >= 2``.
     """
     counts = np.asarray(counts, np.int64)
-    if not form.cubic:
+    if not basis.cubic:
         return np.ones(counts.shape, bool), []
-    v = VSTEP[form.basis]
-    wrap = _effective_wrap(form)
+    v = VSTEP[basis.basis]
+    wrap = _effective_wrap(basis)
     if wrap == "pinned":
         ok, rule = counts >= 2, "at least 2 points"
     elif wrap == "periodic":
@@ -332,14 +339,14 @@ def cubic_count_problems(counts, form: CurveForm) -> tuple[np.ndarray, list]:
         ok = (counts >= 4) & ((counts - 4) % v == 0)
         rule = "4 + 3k points (k >= 0)" if v == 3 else "at least 4 points"
     bad = np.flatnonzero(~ok & (counts > 0))
-    return ok, [(int(i), f"is {form.describe()} with {int(counts[i])} points; it needs {rule}") for i in bad]
+    return ok, [(int(i), f"is {basis.describe()} with {int(counts[i])} points; it needs {rule}") for i in bad]
 
 
-def _effective_wrap(form: CurveForm) -> str:
-    return "nonperiodic" if form.wrap == "pinned" and form.basis == "bezier" else form.wrap
+def _effective_wrap(basis: CurveBasis) -> str:
+    return "nonperiodic" if basis.wrap == "pinned" and basis.basis == "bezier" else basis.wrap
 
 
-def _expand_cubic(curves: CurveSet, form: CurveForm, phantoms: str = "reflect"):
+def _expand_cubic(curves: CurveSet, basis: CurveBasis, phantoms: str = "reflect"):
     """Control points as a plain nonperiodic curve set: ``(points (E, 3), counts (N,))``.
 
     Pinned curves get their phantom end points, periodic ones their first ``4 - vstep`` points
@@ -347,13 +354,13 @@ def _expand_cubic(curves: CurveSet, form: CurveForm, phantoms: str = "reflect"):
     """
     p, n = curves.points, curves.counts
     off = curves.offsets
-    wrap = _effective_wrap(form)
+    wrap = _effective_wrap(basis)
     if wrap == "nonperiodic":
         return p, n
     N = n.size
     cid = curves.curve_index()
     if wrap == "periodic":
-        extra = 4 - VSTEP[form.basis]
+        extra = 4 - VSTEP[basis.basis]
         m = n + extra
         eoff = np.cumsum(m) - m
         out = np.empty((int(m.sum()), 3))
@@ -365,7 +372,7 @@ def _expand_cubic(curves: CurveSet, form: CurveForm, phantoms: str = "reflect"):
     if phantoms == "reflect":
         lead, tail = 1, 1
     elif phantoms == "repeat":
-        lead = tail = 2 if form.basis == "bspline" else 1
+        lead = tail = 2 if basis.basis == "bspline" else 1
     else:
         raise InputError(f"phantoms must be 'reflect' or 'repeat', got {phantoms!r}")
     m = n + lead + tail
@@ -383,13 +390,13 @@ def _expand_cubic(curves: CurveSet, form: CurveForm, phantoms: str = "reflect"):
     return out, m
 
 
-def segment_counts(counts, form: CurveForm) -> np.ndarray:
+def segment_counts(counts, basis: CurveBasis) -> np.ndarray:
     """``(N,)`` segments of each curve (USD's table; pinned counts ``count - 1``)."""
     counts = np.asarray(counts, np.int64)
-    if not form.cubic:
-        return np.maximum(counts - 1, 0) if form.wrap != "periodic" else counts.copy()
-    v = VSTEP[form.basis]
-    wrap = _effective_wrap(form)
+    if not basis.cubic:
+        return np.maximum(counts - 1, 0) if basis.wrap != "periodic" else counts.copy()
+    v = VSTEP[basis.basis]
+    wrap = _effective_wrap(basis)
     if wrap == "periodic":
         return counts // v
     if wrap == "pinned":
@@ -400,13 +407,13 @@ def segment_counts(counts, form: CurveForm) -> np.ndarray:
 class _Cubic:
     """A cubic curve set ready to evaluate at global parameters ``u`` in ``[0, segments]``."""
 
-    def __init__(self, curves: CurveSet, form: CurveForm, phantoms: str = "reflect"):
-        pts, m = _expand_cubic(curves, form, phantoms)
+    def __init__(self, curves: CurveSet, basis: CurveBasis, phantoms: str = "reflect"):
+        pts, m = _expand_cubic(curves, basis, phantoms)
         self.points = pts
         self.offsets = np.cumsum(m) - m
-        self.segments = (m - 4) // VSTEP[form.basis] + 1
-        self.vstep = VSTEP[form.basis]
-        self.basis = form.basis
+        self.segments = (m - 4) // VSTEP[basis.basis] + 1
+        self.vstep = VSTEP[basis.basis]
+        self.basis = basis.basis
 
     def at(self, curve: np.ndarray, u: np.ndarray, derivative: bool = False, segment=None) -> np.ndarray:
         """``(..., 3)`` points of curves ``curve`` (int, any shape) at parameters ``u`` (same
@@ -488,17 +495,17 @@ def _norm(v):
     return np.sqrt(np.einsum("...k,...k->...", v, v))  # ~3x np.linalg.norm on (n, 3)
 
 
-def cubic_polyline(curves: CurveSet, form: CurveForm, per_segment: int = ARC_SAMPLES,
+def cubic_polyline(curves: CurveSet, basis: CurveBasis, per_segment: int = ARC_SAMPLES,
                    phantoms: str = "reflect") -> tuple[CurveSet, np.ndarray]:
     """Each cubic curve sampled ``per_segment`` times per segment, as a polyline.
 
     Returns ``(polyline CurveSet, u (P',))``: ``segments * per_segment + 1`` points per curve
     (a periodic curve ends where it starts), and the curve parameter of every sample.
     """
-    return _Cubic(curves, form, phantoms).table(int(per_segment))
+    return _Cubic(curves, basis, phantoms).table(int(per_segment))
 
 
-def resample_cubic(curves: CurveSet, form: CurveForm, n_points: int, per_segment: int = ARC_SAMPLES,
+def resample_cubic(curves: CurveSet, basis: CurveBasis, n_points: int, per_segment: int = ARC_SAMPLES,
                    phantoms: str = "reflect") -> np.ndarray:
     """``(N, n_points, 3)``: points *on* each cubic curve at ``n_points`` even arc lengths.
 
@@ -513,7 +520,7 @@ def resample_cubic(curves: CurveSet, form: CurveForm, n_points: int, per_segment
     N = curves.n_curves
     if N == 0:
         return np.zeros((0, n_points, 3))
-    cub = _Cubic(curves, form, phantoms)
+    cub = _Cubic(curves, basis, phantoms)
     k = int(per_segment)
     S = cub.segments
     seg_curve = np.repeat(np.arange(N, dtype=np.int64), S)
@@ -563,26 +570,26 @@ def resample_cubic(curves: CurveSet, form: CurveForm, n_points: int, per_segment
     return cub.at(rows, piece + tt, segment=piece)
 
 
-def resample_form(curves: CurveSet, form: CurveForm, n_points: int, phantoms: str = "reflect") -> np.ndarray:
-    """``(N, n_points, 3)`` even arc-length points of curves of one ``form``: linear ones by
+def resample_basis(curves: CurveSet, basis: CurveBasis, n_points: int, phantoms: str = "reflect") -> np.ndarray:
+    """``(N, n_points, 3)`` even arc-length points of curves of one ``basis``: linear ones by
     :func:`resample` (bytes as before), cubic ones by :func:`resample_cubic`."""
-    if not form.cubic:
+    if not basis.cubic:
         return resample(curves, n_points)
-    return resample_cubic(curves, form, n_points, phantoms=phantoms)
+    return resample_cubic(curves, basis, n_points, phantoms=phantoms)
 
 
-def start_points(curves: CurveSet, form: CurveForm, phantoms: str = "reflect") -> np.ndarray:
+def start_points(curves: CurveSet, basis: CurveBasis, phantoms: str = "reflect") -> np.ndarray:
     """``(N, 3)`` where each curve starts (its first point unless cubic nonperiodic bspline /
     catmullRom, whose curves start inside their control polygon). Empty curves give NaN."""
     out = np.full((curves.n_curves, 3), np.nan)
     has = curves.counts > 0
     out[has] = curves.points[curves.offsets[has]]
-    if form.cubic and _effective_wrap(form) in ("nonperiodic", "periodic") and form.basis != "bezier":
-        ok, _ = cubic_count_problems(curves.counts, form)
+    if basis.cubic and _effective_wrap(basis) in ("nonperiodic", "periodic") and basis.basis != "bezier":
+        ok, _ = cubic_count_problems(curves.counts, basis)
         rows = np.flatnonzero(ok)
         if rows.size:
             sub = subset(curves, rows)
-            out[rows] = _Cubic(sub, form, phantoms).at(np.arange(rows.size), np.zeros(rows.size))
+            out[rows] = _Cubic(sub, basis, phantoms).at(np.arange(rows.size), np.zeros(rows.size))
     return out
 
 
@@ -595,38 +602,38 @@ def subset(curves: CurveSet, rows) -> CurveSet:
     return CurveSet(curves.points[idx], cnt)
 
 
-def resample_forms(curves: CurveSet, forms, form_of_curve, n_points: int, rows=None,
+def resample_bases(curves: CurveSet, bases, basis_of_curve, n_points: int, rows=None,
                    phantoms: str = "reflect") -> np.ndarray:
-    """``(len(rows), n_points, 3)``: curves of several forms (``forms`` a list of
-    :class:`CurveForm`, ``form_of_curve (N,)`` indices into it) resampled by arc length.
+    """``(len(rows), n_points, 3)``: curves of several bases (``bases`` a list of
+    :class:`CurveBasis`, ``basis_of_curve (N,)`` indices into it) resampled by arc length.
 
-    ``rows``: the curves to resample (default all); they must have valid counts for their form.
-    One pass per form present, not per curve.
+    ``rows``: the curves to resample (default all); they must have valid counts for their basis.
+    One pass per basis present, not per curve.
     """
     rows = np.arange(curves.n_curves) if rows is None else np.asarray(rows, np.int64)
-    fo = np.asarray(form_of_curve, np.int64)[rows]
+    fo = np.asarray(basis_of_curve, np.int64)[rows]
     out = np.empty((rows.size, int(n_points), 3))
     for f in np.unique(fo):
         sel = np.flatnonzero(fo == f)
-        out[sel] = resample_form(subset(curves, rows[sel]), forms[int(f)], n_points, phantoms=phantoms)
+        out[sel] = resample_basis(subset(curves, rows[sel]), bases[int(f)], n_points, phantoms=phantoms)
     return out
 
 
-def drawn_polylines(curves: CurveSet, forms, form_of_curve, per_segment: int = 4) -> CurveSet:
+def drawn_polylines(curves: CurveSet, bases, basis_of_curve, per_segment: int = 4) -> CurveSet:
     """The curves as polylines to draw, in their order: cubic ones sampled ``per_segment`` times
     a segment (:func:`cubic_polyline`), linear ones and cubic ones whose counts USD rejects as
     their control points."""
-    fo = np.asarray(form_of_curve, np.int64)
+    fo = np.asarray(basis_of_curve, np.int64)
     counts = curves.counts.copy()
     pts, owner = [], []
-    for f, form in enumerate(forms):
+    for f, basis in enumerate(bases):
         rows = np.flatnonzero(fo == f)
         plain = rows
-        if form.cubic and rows.size:
-            ok, _ = cubic_count_problems(curves.counts[rows], form)
+        if basis.cubic and rows.size:
+            ok, _ = cubic_count_problems(curves.counts[rows], basis)
             plain, cubic = rows[~ok], rows[ok]
             if cubic.size:
-                line, _ = cubic_polyline(subset(curves, cubic), form, per_segment)
+                line, _ = cubic_polyline(subset(curves, cubic), basis, per_segment)
                 counts[cubic] = line.counts
                 pts.append(line.points)
                 owner.append(np.repeat(cubic, line.counts))
@@ -638,3 +645,62 @@ def drawn_polylines(curves: CurveSet, forms, form_of_curve, per_segment: int = 4
         return CurveSet(np.zeros((0, 3)), counts)
     order = np.argsort(np.concatenate(owner), kind="stable")
     return CurveSet(np.concatenate(pts)[order], counts)
+#: phantom points per end that make a nonperiodic cubic bspline start and end at its end points:
+#: the uniform cubic B-spline over ``(P0, P0, P0, P1)`` evaluates to ``P0`` at its start
+BSPLINE_PHANTOMS = 2
+
+
+def pin_ends(values: np.ndarray, repeat: int = BSPLINE_PHANTOMS) -> np.ndarray:
+    """``(H, C, ...)`` -> ``(H, C + 2 * repeat, ...)``: every row's first value ``repeat`` more
+    times before it and its last value ``repeat`` more times after it.
+
+    Works on any per-point array of a dense curve set (points ``(H, C, 3)``, widths ``(H, C)``),
+    so every vertex array of a curve gets the same phantom values. Same dtype; ``repeat = 0``
+    returns ``values`` itself.
+    """
+    values = np.asarray(values)
+    repeat = int(repeat)
+    if repeat < 0:
+        raise InputError(f"repeat must be >= 0, got {repeat}")
+    if repeat == 0:
+        return values
+    if values.ndim < 2 or (values.shape[0] and values.shape[1] < 1):
+        raise InputError(f"values must be (H, C >= 1, ...), found shape {values.shape}")
+    H, C = values.shape[:2]
+    out = np.empty((H, C + 2 * repeat) + values.shape[2:], values.dtype)
+    out[:, repeat:repeat + C] = values
+    out[:, :repeat] = values[:, :1]
+    out[:, repeat + C:] = values[:, -1:]
+    return out
+
+
+def unpin_ends(values: np.ndarray, repeat: int = BSPLINE_PHANTOMS) -> np.ndarray:
+    """The inverse of :func:`pin_ends`: ``(H, K, ...)`` -> ``(H, K - 2 * repeat, ...)`` (a view),
+    the phantom values dropped. ``K - 2 * repeat`` must be at least 1."""
+    values = np.asarray(values)
+    repeat = int(repeat)
+    if repeat == 0:
+        return values
+    if values.ndim < 2 or values.shape[1] < 2 * repeat + 1:
+        raise InputError(f"values must be (H, K >= {2 * repeat + 1}, ...) to drop {repeat} phantom "
+                         f"value(s) per end, found shape {values.shape}")
+    return values[:, repeat:values.shape[1] - repeat]
+
+
+def has_pinned_ends(values: np.ndarray, repeat: int = BSPLINE_PHANTOMS) -> np.ndarray:
+    """``(H,)`` bool: rows of ``values (H, K, ...)`` whose first ``repeat + 1`` values are equal
+    and whose last ``repeat + 1`` are (exactly: phantom values are copies)."""
+    values = np.asarray(values)
+    H = values.shape[0] if values.ndim else 0
+    repeat = int(repeat)
+    if values.ndim < 2 or values.shape[1] < 2 * repeat + 1:
+        return np.zeros(H, bool)
+    K = values.shape[1]
+    flat = values.reshape(H, K, int(np.prod(values.shape[2:], dtype=np.int64)))
+    ok = np.ones(H, bool)
+    # one (H,) column at a time: ~3x faster than reducing over the small trailing axes
+    for j in range(flat.shape[2]):
+        for k in range(repeat):
+            ok &= flat[:, k, j] == flat[:, repeat, j]
+            ok &= flat[:, K - 1 - k, j] == flat[:, K - 1 - repeat, j]
+    return ok
