@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom
 
+from fertility_usd.core.curves import CurveBasis
 from fertility_usd.errors import InputError
 from fertility_usd.usd import skel
 
@@ -157,6 +158,21 @@ class GuideSource:
     @property
     def count(self) -> int:
         return int(self.counts.shape[0])
+
+    def curve_bases(self):
+        """``(bases [core.curves.CurveBasis], basis_of_curve (N,) int64)``: the distinct
+        type / basis / wrap of the guide prims and which one each curve has.
+
+        Raises InputError naming the prim when a token is not one USD defines.
+        """
+        found, of_prim = [], []
+        for path, t, b, w in zip(self.prim_paths, self.types, self.bases, self.wraps):
+            basis = CurveBasis(t, b, w)
+            basis.check(path)
+            if basis not in found:
+                found.append(basis)
+            of_prim.append(found.index(basis))
+        return found, np.asarray(of_prim, np.int64)[self.prim_of_curve]
 
 
 @dataclass(frozen=True)
