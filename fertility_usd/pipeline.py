@@ -56,6 +56,7 @@ class GroomRequest:
     points_per_curve: int = 0
     curve_type: str = "cubic"
     density_primvar: str = ""
+    density_map: object = None                    # maps.texture.TextureSpec (fertility:density connected)
     islands: str = "bald"
     method: str = "geodesic"
     gops: list = field(default_factory=list)      # [(gop name, params dict)]
@@ -100,7 +101,8 @@ def _requests(stage, skin, guides, overrides) -> list[GroomRequest]:
             reqs.append(GroomRequest(name=name, skin=skin or s.skin,
                                      guides=list(guides) if guides else list(s.guides), density=s.density,
                                      seed=s.seed, points_per_curve=s.points_per_curve, curve_type=s.curve_type,
-                                     density_primvar=s.density_primvar, islands=s.islands_without_guides,
+                                     density_primvar=s.density_primvar, density_map=s.density_map,
+                                     islands=s.islands_without_guides,
                                      method=method, gops=gops, source="schema"))
     else:
         skin_path, guide_paths = read.resolve_sources(stage, skin, guides)
@@ -108,6 +110,8 @@ def _requests(stage, skin, guides, overrides) -> list[GroomRequest]:
                                  gops=[("MeshStyle", {})]))
     out = []
     for r in reqs:
+        if overrides.get("density") is not None and r.density_map is not None:
+            r = replace(r, density_map=None)  # the flag is a constant density: it overrides the map too
         r = replace(r, **{k: v for k, v in overrides.items() if v is not None})
         if not any(name == "MeshStyle" for name, _ in r.gops):
             r.gops.insert(0, ("MeshStyle", {}))  # a groom always starts from its guides
@@ -178,6 +182,69 @@ def _uv_name(src):
     return None
 
 
+def request_maps(req: GroomRequest) -> list:
+    """Every ``TextureSpec`` a request samples (density first, then operator parameters)."""
+    from fertility_usd.gops.registry import MapRef, _primvar_ref
+
+    specs = [req.density_map] if req.density_map is not None else []
+    for _, params in req.gops:
+        for v in params.values():
+            ref = _primvar_ref(v)
+            if isinstance(ref, MapRef) and ref.spec not in specs:
+                specs.append(ref.spec)
+    return specs
+
+
+class _SkinMaps:
+    """Painted maps over one skin: ``field(spec)`` gives a ``maps.field.MapField`` (UV corners
+    converted once per UV primvar, textures shared through a ``TextureCache``)."""
+
+    def __init__(self, skin, src, textures):
+        self._skin, self._src, self.textures = skin, src, textures
+        self._uv, self._fields = {}, {}
+
+    def field(self, spec):
+        from fertility_usd.maps.field import MapField
+
+        f = self._fields.get(spec)
+        if f is None:
+            tex = self.textures.get(spec)
+            name = spec.uv_primvar
+            if name not in self._uv:
+                pv = self._src.primvars.get(name)
+                if pv is None or np.ndim(pv.values) != 2 or np.shape(pv.values)[1] < 2:
+                    uvs = sorted(n for n, p in self._src.primvars.items()
+                                 if np.ndim(p.values) == 2 and np.shape(p.values)[1] == 2) or ["(none)"]
+                    what = "no primvar" if pv is None else "no two-component primvar"
+                    raise InputError(f"{spec.where()}: the skin {self._src.prim_path} has {what} {name!r} for the "
+                                     f"texture's st (UV primvars it has: {', '.join(uvs)})")
+                try:
+                    self._uv[name] = _skin_primvar_corners(self._skin, self._src, name, 2)
+                except InputError as exc:
+                    raise InputError(f"{spec.where()}: {exc}") from None
+            f = self._fields[spec] = MapField.build(tex, self._uv[name], self._src.prim_path)
+        return f
+
+    def report(self, fur) -> list:
+        """Per map: file, tiles, value bound and the roots that took the fallback."""
+        from fertility_usd.maps.sampling import udim_tiles
+
+        out = []
+        for spec, f in self._fields.items():
+            tex = f.texture
+            d = tex.describe()
+            d["tiles_read"] = sorted(tex.tiles_read)
+            if spec.udim and fur.count:
+                uv = f.uv(fur.root_tri, fur.root_bary)
+                tiles = udim_tiles(uv[:, 0], uv[:, 1])
+                present = set(d["tiles"])
+                numbers, counts = np.unique(tiles, return_counts=True)
+                d["missing_tiles"] = {int(n): int(c) for n, c in zip(numbers, counts) if n and int(n) not in present}
+                d["outside_udim_range"] = int(counts[numbers == 0].sum())
+            out.append(d)
+        return out
+
+
 @dataclass(eq=False)
 class Binding:
     """Everything a groom computes once, at the pose it was read at (the rest pose).
@@ -202,6 +269,7 @@ class Binding:
     notes: list
     timings: dict
     root_points: np.ndarray = None  # (H, 3) the roots on the rest skin (the weights evaluate them)
+    maps: object = None             # _SkinMaps: the painted maps over this skin (None: none used)
 
 
 def _guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
@@ -289,7 +357,19 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     if req.density_primvar:
         name = req.density_primvar  # a missing or non-scalar one gets its InputError from the reader
         density_map = primvars[name] if name in primvars else _skin_primvar_corners(skin, src, name, 1)
-    roots_s = sampling.sample_roots(skin, req.density, req.seed, density_map)
+    maps = None
+    specs = request_maps(req)
+    if specs:
+        from fertility_usd.maps.texture import TextureCache
+
+        textures = shared.setdefault("textures", TextureCache()) if shared is not None else TextureCache()
+        maps = _SkinMaps(skin, src, textures)
+        for spec in specs:  # every map's file, channels and UVs checked before any is sampled
+            maps.field(spec)
+    if req.density_map is not None:
+        roots_s = _painted_roots(skin, req, maps.field(req.density_map), density_map)
+    else:
+        roots_s = sampling.sample_roots(skin, req.density, req.seed, density_map)
     timings["roots"] = clock() - t
 
     t = clock()
@@ -306,7 +386,22 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     C = int(req.points_per_curve) or int(np.max(guide_curves.counts[style.used]))
     return Binding(request=req, src=src, guide_src=gsrc, skin=skin, style=style, roots=roots_s, guide_indices=gi,
                    guide_weights=gw, root_points=root_points, guide_counts=guide_curves.counts, points_per_curve=max(C, 2), dropped=dropped,
-                   bald=bald, primvars=primvars, notes=notes, timings=timings)
+                   bald=bald, primvars=primvars, notes=notes, timings=timings, maps=maps)
+
+
+def _painted_roots(skin, req: GroomRequest, mf, density_map):
+    """Roots under a painted density (``fertility:density`` connected): the map's value is the
+    density, in hairs per unit area; a ``densityPrimvar`` (``(T, 3)`` corner values, checked as
+    without a map) multiplies it, interpolated at each point."""
+    if density_map is None:
+        return sampling.sample_roots_field(skin, 1.0, req.seed, mf.at, mf.bound())
+    corners = np.asarray(density_map, np.float64)
+    sampling._triangle_map(skin, corners)  # finite, >= 0, the right shape
+
+    def field(tri, bary):
+        return mf.at(tri, bary) * np.einsum("qk,qk->q", corners[tri], bary)
+
+    return sampling.sample_roots_field(skin, 1.0, req.seed, field, mf.bound() * float(corners.max(initial=0.0)))
 
 
 def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list | None = None) -> Fur:
@@ -337,7 +432,7 @@ def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list
     # the style mesh's graph serves geodesic GOPs too (same topology at every pose: edge
     # lengths at rest, which is what hair membership should follow)
     ctx = GroomContext(skin=skin, seed=req.seed, primvars=binding.primvars, style=binding.style,
-                       graph=binding.style.skin_graph, in_place=True)
+                       graph=binding.style.skin_graph, in_place=True, maps=binding.maps)
     ctx.guides = guides
     if op_timings is not None:
         op_timings.append(("set-up", clock() - t))
@@ -392,6 +487,8 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:
                 "bald_on_islands_without_guides": binding.bald, "density": req.density, "seed": req.seed,
                 "gops": [name for name, _ in req.gops]},
     }
+    if binding.maps is not None:
+        report["maps"] = binding.maps.report(fur)
     if crosstalk_samples:
         # the style mesh's graph: original points first, so the skin's corner indices hold
         ct = cross_talk(skin, style, fur.root_tri, fur.root_bary, fur.guide_indices, fur.guide_weights,
@@ -408,7 +505,15 @@ def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_s
     t = _time.perf_counter()
     fur = grow_fur(binding)
     timings = dict(binding.timings, gops=_time.perf_counter() - t)
-    return layer_content(binding, fur, log=log), groom_report(binding, fur, crosstalk_samples=crosstalk_samples), timings
+    report = groom_report(binding, fur, crosstalk_samples=crosstalk_samples)
+    for m in report.get("maps", ()):
+        for tile, count in m.get("missing_tiles", {}).items():
+            (log or (lambda _: None))(f"groom {req.name!r}: {m['parameter']}: UDIM tile {tile} of {m['file']} does not "
+                                      f"exist; {count} roots on it took the fallback")
+        if m.get("outside_udim_range"):
+            (log or (lambda _: None))(f"groom {req.name!r}: {m['parameter']}: {m['outside_udim_range']} roots have UVs "
+                                      f"outside the UDIM tiles 1001-1100 of {m['file']}; they took the fallback")
+    return layer_content(binding, fur, log=log), report, timings
 
 
 def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
@@ -464,13 +569,14 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     for note in read.find_candidates(st).notes():
         log(note)
     requests = _requests(st, skin, guides, overrides)
+    shared = {}  # grooms on one skin and guides share the read and the style mesh
     for r in requests:
         _validate_request(r)
+    _open_maps(requests, shared, log)
     t_open = clock() - t
     log.begin(5 * len(requests) + 1, "groom")
 
     contents, reports = [], []
-    shared = {}  # grooms on one skin and guides share the read and the style mesh
     totals = {"read": t_open, "style_mesh": 0.0, "roots": 0.0, "weights": 0.0, "gops": 0.0}
     for r in requests:
         log(f"groom {r.name!r}: skin {r.skin}, guides {', '.join(r.guides)}")
@@ -504,6 +610,22 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     if report:
         _write_json_atomically(report, result)
     return result
+
+
+def _open_maps(requests, shared, log):
+    """Open every texture's header(s) before any work: a missing or unreadable file, or a channel
+    the image lacks, is an input error now, not after the style mesh."""
+    specs = [(r, spec) for r in requests for spec in request_maps(r)]
+    if not specs:
+        return
+    from fertility_usd.maps.texture import TextureCache
+
+    textures = shared.setdefault("textures", TextureCache())
+    for r, spec in specs:
+        textures.get(spec)
+        if spec.udim:
+            log(f"groom {r.name!r}: {spec.param}: UDIM set {spec.file}, tiles "
+                f"{', '.join(str(n) for n, _ in spec.tiles)}")
 
 
 def _output_validator():

@@ -209,6 +209,105 @@ def sample_points(skin, seed: int, tri: np.ndarray, j: np.ndarray) -> np.ndarray
     return bary
 
 
+#: bits of the packed candidate order given to the key (the rest: triangle and candidate index)
+_MIN_KEY_BITS = 16
+
+
+def _candidates(skin, density: float, seed: int, bound: float):
+    """Per triangle ``K_t = ceil(density * bound * area_t)`` candidate points: the first ``K_t``
+    samples of the triangle's sequence (:func:`sample_points`). ``(K (T,), tri (N,), j (N,))``."""
+    T = skin.n_triangles
+    top = float(density) * float(bound) * skin.triangle_areas()
+    too_many = ~(top < INT32_MAX)
+    if too_many.any():
+        t = int(np.flatnonzero(too_many)[0])
+        raise InputError(f"{skin.name}: face {int(skin.tri_face[t])} would get up to {float(top[t]):.3g} hairs "
+                         f"(map bound {float(bound):.3g}); hair ids are int32: lower the density or the map's scale")
+    K = np.ceil(top).astype(np.int64)
+    total = int(K.sum())
+    tri = np.repeat(np.arange(T, dtype=np.int64), K)
+    j = np.arange(total, dtype=np.int64) - np.repeat(np.cumsum(K) - K, K)
+    return K, tri, j
+
+
+def sample_roots_field(skin, density: float, seed: int, field, bound: float) -> Roots:
+    """Scatter roots with a density that varies *inside* triangles (a painted texture).
+
+    ``field(tri (Q,), bary (Q, 3)) -> (Q,)`` multiplies ``density`` at any point of the skin
+    (finite, >= 0, at most ``bound``). The result follows the field exactly as the plain
+    sampler follows a constant density, with the same ids and positions:
+
+    - Candidates: triangle ``t`` offers the first ``K_t = ceil(density * bound * area_t)``
+      samples of its own sequence (the points :func:`sample_points` gives, ids ``j * T + t``).
+    - Count: ``n_t = floor(E_t + u_t)``, ``u_t`` the same golden-ratio offsets as
+      :func:`triangle_counts`, ``E_t = area_t * density * mean(field at the K_t candidates)``,
+      a randomly shifted low-discrepancy estimate of the field's integral over the triangle
+      (unbiased; exact where the field is constant on the triangle). Totals therefore follow the
+      map's integral, not a cull of a denser scatter after the fact.
+    - Choice: the ``n_t`` candidates of smallest ``(j + 1/2) / field``. Where the field is
+      constant that is ``j < n_t``, as without a map; where it varies, a candidate survives
+      while its index is below a threshold proportional to the field at its position, so hairs
+      keep the sequence's even spread inside every painted region. A candidate where the field
+      is 0 is never taken (``n_t`` never exceeds the candidates with a positive value).
+
+    Every candidate's position and id depend on ``(seed, t, j)`` only: repainting a map adds or
+    removes hairs, and a hair that exists before and after sits at the same root with the same id.
+    """
+    T = skin.n_triangles
+    if not (np.isfinite(bound) and bound >= 0):
+        raise InputError(f"{skin.name}: the density map's bound is {bound!r}; it must be finite and >= 0")
+    if bound == 0 or T == 0:
+        return Roots(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3), np.float64))
+    K, tri, j = _candidates(skin, density, seed, bound)
+    max_k = int(K.max()) if T else 0
+    if max_k and (max_k - 1) * T + (T - 1) > INT32_MAX:
+        raise InputError(f"{skin.name}: hair ids would overflow int32 (up to {max_k} candidate hairs on one of "
+                         f"{T} triangles); lower the density or the map's scale")
+    bary = sample_points(skin, seed, tri, j)
+    m = np.asarray(field(tri, bary), np.float64)
+    if m.shape != tri.shape:
+        raise ValueError(f"density field returned shape {m.shape} for {tri.shape[0]} points")
+    bad = ~np.isfinite(m) | (m < 0)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(f"{skin.name}: the density map must be finite and >= 0; it gives {m[i]!r} on face "
+                         f"{int(skin.tri_face[tri[i]])} ({int(bad.sum())} of {m.size} points)")
+    area = skin.triangle_areas()
+    E = np.bincount(tri, weights=m, minlength=T)
+    E *= float(density) * area / np.maximum(K, 1)
+    key = key_of("fertility.sample_roots", int(seed))
+    n = np.floor(E + _triangle_offsets(key, T)).astype(np.int64)
+    # order candidates per triangle by (j + 1/2) / m: one sort of packed (triangle, key, j)
+    t_bits = max(int(T - 1).bit_length(), 1)
+    j_bits = max(int(max_k - 1).bit_length(), 1)
+    k_bits = 63 - t_bits - j_bits
+    positive = m > 0
+    if k_bits >= _MIN_KEY_BITS:
+        qmax = (1 << k_bits) - 1
+        with np.errstate(divide="ignore"):
+            lk = np.log2(j + 0.5) - np.log2(np.where(positive, m / float(bound), 1.0))
+        # log2 of the key spans [-1, 63): qmax - 1 levels over 64 units, zero-valued candidates last
+        q = np.clip((lk + 1.0) * ((qmax - 1) / 64.0), 0, qmax - 1).astype(np.uint64)
+        q[~positive] = qmax
+        packed = (tri.astype(np.uint64) << np.uint64(k_bits + j_bits)) | (q << np.uint64(j_bits)) | j.astype(np.uint64)
+        packed.sort()
+        st = (packed >> np.uint64(k_bits + j_bits)).astype(np.int64)
+        sj = (packed & np.uint64((1 << j_bits) - 1)).astype(np.int64)
+        sq_ok = ((packed >> np.uint64(j_bits)) & np.uint64(qmax)) != np.uint64(qmax)
+    else:  # astronomically many triangles x candidates: a lexsort does the same
+        with np.errstate(divide="ignore"):
+            kk = np.where(positive, (j + 0.5) / np.where(positive, m, 1.0), np.inf)
+        order = np.lexsort((j, kk, tri))
+        st, sj, sq_ok = tri[order], j[order], positive[order]
+    start = np.cumsum(K) - K
+    rank = np.arange(st.size, dtype=np.int64) - start[st]
+    take = (rank < n[st]) & sq_ok
+    ids = np.sort(sj[take] * T + st[take])
+    rtri = ids % T
+    rj = ids // T
+    return Roots(ids=ids, tri=rtri, bary=sample_points(skin, seed, rtri, rj))
+
+
 def sample_roots(skin, density: float, seed: int = 0, density_map=None) -> Roots:
     """Scatter fur roots over ``skin``.
 

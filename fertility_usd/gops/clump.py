@@ -1,7 +1,8 @@
 """Clump: pull hairs towards the centre hair of their clump.
 
 Clump centres are fur roots of their own: :func:`core.sampling.sample_roots` at ``density``
-(centres per unit area; a primvar name gives a painted density map) with a seed derived from the
+(centres per unit area; a primvar name gives a density map per skin point, a connected
+texture one painted at any resolution) with a seed derived from the
 groom seed, so they are stable under the same rules as hair roots. Membership is decided *over
 the surface*: the skin's vertices are coloured by geodesic (edge-graph Dijkstra) distance from
 each centre's nearest vertex, and a hair joins the clump of its root triangle's dominant corner
@@ -23,17 +24,20 @@ from dataclasses import replace
 
 import numpy as np
 
-from fertility_usd.core.sampling import sample_roots
+from fertility_usd.core.sampling import sample_roots, sample_roots_field
 from fertility_usd.core.threads import run_blocks
 from fertility_usd.gops.context import for_chunks, output_points, rows_of
-from fertility_usd.gops.registry import Param, PrimvarRef, register
+from fertility_usd.gops.registry import MapRef, Param, PrimvarRef, register
 
 
 def clump_membership(fur, ctx, density):
     """``(clump (H,) int64 index or -1, centre_hair (K,) row index of each clump's centre hair)``."""
     skin = ctx.skin
     seed = ctx.key("Clump", 1) & 0x7FFFFFFFFFFFFFFF
-    if isinstance(density, PrimvarRef):
+    if isinstance(density, MapRef):  # painted: the map's value is the centres per unit area
+        mf = ctx.map_field(density)
+        centres = sample_roots_field(skin, 1.0, seed, mf.at, mf.bound())
+    elif isinstance(density, PrimvarRef):
         centres = sample_roots(skin, 1.0, seed, density_map=ctx.primvar(density.name))
     else:
         centres = sample_roots(skin, float(density), seed)

@@ -28,7 +28,9 @@ class GroomContext:
     (CSR ``(V, V)``), built on first use if not given. ``in_place``: operators may overwrite the
     incoming fur's arrays instead of allocating new ones (the pipeline sets it when it owns the
     fur; the default keeps every GOP a pure function). ``threads``: workers for the operators'
-    chunk loops (default: ``FERTILITY_THREADS`` or the core count).
+    chunk loops (default: ``FERTILITY_THREADS`` or the core count). ``maps``: what turns a
+    painted map (``registry.MapRef``) into values at points of the skin: an object whose
+    ``field(spec)`` gives a ``maps.field.MapField`` (the pipeline's, over the skin's UVs).
     """
 
     skin: object
@@ -38,6 +40,7 @@ class GroomContext:
     graph: object = None
     in_place: bool = False
     threads: int | None = None
+    maps: object = None
     _cache: dict = field(default_factory=dict, repr=False)
 
     # ------------------------------------------------------------------ primvars
@@ -55,8 +58,17 @@ class GroomContext:
                              f"value per point ({V},) or per triangle corner ({T}, 3)")
         return a
 
-    def hair_values(self, fur, name: str) -> np.ndarray:
-        """``(H,)`` primvar ``name`` interpolated at every hair root (barycentric)."""
+    def map_field(self, ref):
+        """The ``maps.field.MapField`` of a ``registry.MapRef``; UsageError without maps."""
+        if self.maps is None:
+            raise UsageError(f"{ref.name}: painted maps need the skin's UVs; this evaluation has none")
+        return self.maps.field(ref.spec)
+
+    def hair_values(self, fur, name) -> np.ndarray:
+        """``(H,)`` primvar ``name`` interpolated at every hair root (barycentric), or a painted
+        map (a ``registry.MapRef``) sampled at every root's UV."""
+        if not isinstance(name, str):
+            return self.map_field(name).at(fur.root_tri, fur.root_bary).astype(np.float64)
         a = self.primvar(name)
         if a.ndim == 1:
             return self.skin.evaluate(fur.root_tri, fur.root_bary, a[:, None])[:, 0]

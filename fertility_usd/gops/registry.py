@@ -19,6 +19,12 @@ Driving a parameter per hair
     ``np.asarray(p)[..., None]``. A parameter registered with ``per_hair=False`` is a property
     of the skin rather than of a hair (Clump's ``density``): it too takes a primvar, but the
     operator receives the :class:`PrimvarRef` and reads the whole map (``ctx.primvar(name)``).
+
+Driving a parameter by a painted map
+    ``{"map": TextureSpec}`` (a parameter connected to a ``UsdUVTexture`` output, see
+    ``usd.shading``) works the same way through :class:`MapRef`: per-hair values sampled at the
+    roots' UVs (``ctx.hair_values``), replacing the scalar and checked against the range; a
+    ``per_hair=False`` parameter receives the :class:`MapRef` (``ctx.density_field(ref)``).
 """
 
 from __future__ import annotations
@@ -73,6 +79,18 @@ class GopSpec:
         raise KeyError(name)
 
 
+@dataclass(frozen=True)
+class MapRef:
+    """A parameter value bound to a painted map (a ``maps.texture.TextureSpec``); resolved per
+    hair by the context."""
+
+    spec: Any
+
+    @property
+    def name(self) -> str:
+        return self.spec.where()
+
+
 _REGISTRY: dict[str, GopSpec] = {}
 
 
@@ -120,8 +138,10 @@ def get(name: str) -> GopSpec:
 
 
 def _primvar_ref(value):
-    if isinstance(value, PrimvarRef):
+    if isinstance(value, (PrimvarRef, MapRef)):
         return value
+    if isinstance(value, dict) and set(value) == {"map"}:
+        return MapRef(value["map"])
     if isinstance(value, dict) and set(value) == {"primvar"} and isinstance(value["primvar"], str):
         return PrimvarRef(value["primvar"])
     if isinstance(value, str) and value.startswith("primvar:") and len(value) > len("primvar:"):
@@ -187,7 +207,10 @@ def _resolve(spec: GopSpec, fur, ctx, params: dict | None) -> dict:
     resolved = {}
     for p in spec.params:
         v = bound[p.name]
-        if isinstance(v, PrimvarRef):
+        if isinstance(v, MapRef):
+            if p.per_hair:
+                v = check_value(spec.name, p, ctx.hair_values(fur, v), where=f"map {v.name}")
+        elif isinstance(v, PrimvarRef):
             if p.per_hair:
                 v = check_value(spec.name, p, ctx.hair_values(fur, v.name), where=f"primvar {v.name!r}")
             else:  # a skin-wide map (e.g. a density map); the operator receives the raw primvar

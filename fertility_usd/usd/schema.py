@@ -171,8 +171,9 @@ class GopSpec:
     type_name: str            # prim type, e.g. "FertilityCurlGop"
     gop_name: str             # operator name, e.g. "Curl"
     prim_path: str
-    # param (camelCase, without namespace) -> value, or {"primvar": name} when a skin primvar
-    # drives it per hair. Every schema parameter is present (fallbacks applied).
+    # param (camelCase, without namespace) -> value, {"primvar": name} when a skin primvar
+    # drives it per hair, or {"map": TextureSpec} when it is connected to a UsdUVTexture output.
+    # Every schema parameter is present (fallbacks applied).
     params: dict[str, Any] = field(default_factory=dict)
     active: bool = True
 
@@ -189,6 +190,7 @@ class GroomSpec:
     curve_type: str = "cubic"       # "cubic" | "linear"
     output_name: str = ""           # never empty after reading: defaults to the groom's name
     density_primvar: str = ""       # "" = none
+    density_map: Any = None         # maps.texture.TextureSpec when fertility:density is connected
     islands_without_guides: str = "bald"  # "bald" | "nearest"
     gops: list[GopSpec] = field(default_factory=list)
     ignored_children: list[str] = field(default_factory=list)  # child prims that are no GOP
@@ -214,13 +216,19 @@ def _plain(value):
 
 def _gop_params(prim) -> dict[str, Any]:
     """All ``fertility:<param>`` values of a GOP prim, with primvar overrides applied."""
+    from fertility_usd.usd.shading import texture_spec
+
     params: dict[str, Any] = {}
     overrides: dict[str, str] = {}
+    maps: dict[str, Any] = {}
     for attr in prim.GetAttributes():
         name = attr.GetName()
         if not name.startswith(NAMESPACE):
             continue
         rest = name[len(NAMESPACE):]
+        if ":" not in rest and attr.HasAuthoredConnections():
+            maps[rest] = texture_spec(attr)  # the connected value replaces the attribute's own
+            continue
         value = attr.Get()
         if rest.endswith(PRIMVAR_SUFFIX):
             param = rest[: -len(PRIMVAR_SUFFIX)]
@@ -235,6 +243,8 @@ def _gop_params(prim) -> dict[str, Any]:
             params[rest] = _plain(value)
     for param, primvar in overrides.items():
         params[param] = {"primvar": primvar}
+    for param, spec in maps.items():
+        params[param] = {"map": spec}
     return params
 
 
@@ -294,6 +304,9 @@ def read_groom(prim) -> GroomSpec:
         density_primvar=str(get("densityPrimvar", "")),
         islands_without_guides=str(get("islandsWithoutGuides", "bald")),
     )
+    from fertility_usd.usd.shading import texture_spec
+
+    spec.density_map = texture_spec(prim.GetAttribute(NAMESPACE + "density"))
     if spec.curve_type not in ("cubic", "linear"):
         raise InputError(f"{path}: fertility:curveType is {spec.curve_type!r}; "
                          "allowed: cubic, linear")

@@ -1,0 +1,83 @@
+"""A texture over a skin: the map's value at points given as ``(triangle, barycentrics)``.
+
+The value at a point is the texture at the skin's UV there (``uv_corners`` interpolated with
+the barycentrics, as every renderer interpolates a face-varying ``st``). It depends on the
+points alone, never on how many there are or in which order, so a groom evaluated part by part
+gets the same values as one evaluated whole.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fertility_usd.errors import InputError
+
+
+#: points per block: bounded temporaries (a few (n, 2) float64 arrays) whatever the count
+BLOCK = 1 << 20
+
+
+@dataclass(eq=False)
+class MapField:
+    """``texture`` (a :class:`~fertility_usd.maps.texture.Texture`) seen through ``uv_corners``,
+    ``(T, 3, 2)`` float64, the UV of every corner of the triangulated skin."""
+
+    texture: object
+    uv_corners: np.ndarray
+
+    @classmethod
+    def build(cls, texture, uv_corners, skin_name: str):
+        """Check the UVs (finite) and build; InputError naming parameter, file and prim."""
+        uv = np.asarray(uv_corners, np.float64)
+        bad = ~np.isfinite(uv).all(axis=(1, 2))
+        if bad.any():
+            t = int(np.flatnonzero(bad)[0])
+            raise InputError(f"{texture.spec.where()}: the skin {skin_name} primvar {texture.spec.uv_primvar!r} "
+                             f"holds non-finite UVs on {int(bad.sum())} triangles (first: triangle {t}, "
+                             f"{uv[t].tolist()})")
+        return cls(texture, uv)
+
+    def uv(self, tri, bary) -> np.ndarray:
+        """``(Q, 2)`` UVs at the points."""
+        tri = np.asarray(tri, np.int64)
+        c = self.uv_corners[tri]                 # (Q, 3, 2)
+        b = np.asarray(bary, np.float64)
+        out = c[:, 0, :] * b[:, 0:1]
+        out += c[:, 1, :] * b[:, 1:2]
+        out += c[:, 2, :] * b[:, 2:3]
+        return out
+
+    def at(self, tri, bary) -> np.ndarray:
+        """``(Q,)`` float32 map values at the points."""
+        tri = np.asarray(tri, np.int64)
+        Q = tri.shape[0]
+        out = np.empty(Q, np.float32)
+        for a in range(0, Q, BLOCK):
+            b = min(Q, a + BLOCK)
+            out[a:b] = self.texture.sample(self.uv(tri[a:b], bary[a:b]))
+        return out
+
+    def bound(self) -> float:
+        """An upper bound of the values anywhere on the skin (see ``Texture.bound``)."""
+        tex = self.texture
+        if not tex.spec.udim:
+            return tex.bound()
+        # tiles under the skin: every tile a triangle's UV box spans
+        lo = np.clip(np.floor(self.uv_corners.min(axis=1)), -1, 10)
+        hi = np.clip(np.floor(self.uv_corners.max(axis=1)), -1, 10)
+        boxes = _unique_rows(np.concatenate([lo, hi], axis=1).astype(np.int64))
+        tiles = set()
+        for u0, v0, u1, v1 in boxes.tolist():
+            for u in range(max(u0, 0), min(u1, 9) + 1):
+                for v in range(max(v0, 0), min(v1, 9) + 1):
+                    tiles.add(1001 + u + 10 * v)
+        return tex.bound([n for n in sorted(tiles) if n in tex._tiles])
+
+
+def _unique_rows(a: np.ndarray) -> np.ndarray:
+    """Unique rows of small ints (tile boxes) through one packed int64 key."""
+    k = ((a[:, 0] + 16) << 48) | ((a[:, 1] + 16) << 32) | ((a[:, 2] + 16) << 16) | (a[:, 3] + 16)
+    k = np.unique(k)
+    return np.stack([(k >> 48) - 16, ((k >> 32) & 0xFFFF) - 16, ((k >> 16) & 0xFFFF) - 16, (k & 0xFFFF) - 16], axis=1)
