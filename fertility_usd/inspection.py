@@ -281,6 +281,14 @@ def _inspect_grooms(stage, hairs, crosstalk_samples, log):
         rep["fur"]["evaluated_density"] = binding.request.density
         rep["fur"]["density"] = full
         rep["fur"]["expected_count"] = int(round(fur.count * full / max(binding.request.density, 1e-30)))
+        if binding.request.density_map is not None:  # painted: the map gives the density
+            scale = binding.request.density_scale
+            rep["fur"]["density"] = "painted"
+            rep["fur"]["evaluated_density"] = f"painted x {scale:.3g}"
+            rep["fur"]["expected_count"] = int(round(fur.count / max(scale, 1e-30)))
+        if binding.maps is not None:
+            for m, f in zip(rep.get("maps", []), binding.maps._fields.values()):
+                m["range"] = list(f.texture.value_range())
         st = fur_statistics(fur.points, fur.widths, fur.guide_indices, fur.guide_weights,
                             guide_count=int(binding.guide_counts.size), ids=fur.ids)
         rep["fur"]["length"], rep["fur"]["width"] = st["length"], st["width"]
@@ -388,7 +396,14 @@ def text_lines(r: dict) -> list[str]:
         if "cross_talk" in s:
             ct = s["cross_talk"]
             lines.append(f"    cross-talk: {100 * ct['share']:.1f}% ({ct['offenders']}/{ct['checked']} hairs checked)")
-        lines.append(f"    fur: ~{f['expected_count']} hairs at density {f['density']:g} "
+        for m in g.get("maps", []):
+            lines.append(f"    map {m['parameter']}: {m['file']} ({m['output']} of {m['channels']} channels, "
+                         f"{m['size'][0]}x{m['size'][1]} {m['type']}"
+                         + (f", tiles {', '.join(map(str, m['tiles']))}" if m["tiles"] else "")
+                         + f"), values {_fmt(m['range'][0])}..{_fmt(m['range'][1])}"
+                         + (f"; missing tiles {m['missing_tiles']}" if m.get("missing_tiles") else ""))
+        density = f["density"] if isinstance(f["density"], str) else f"{f['density']:g}"
+        lines.append(f"    fur: ~{f['expected_count']} hairs at density {density} "
                      f"(checked {f['count']}), length {_fmt(f['length']['median'])} median "
                      f"[{_fmt(f['length']['min'])}..{_fmt(f['length']['max'])}], width {_fmt(f['width']['median'])}")
     for fs in r["fur"]:

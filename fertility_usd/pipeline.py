@@ -57,6 +57,7 @@ class GroomRequest:
     curve_type: str = "cubic"
     density_primvar: str = ""
     density_map: object = None                    # maps.texture.TextureSpec (fertility:density connected)
+    density_scale: float = 1.0                    # multiplies a painted density (previews thin it)
     islands: str = "bald"
     method: str = "geodesic"
     gops: list = field(default_factory=list)      # [(gop name, params dict)]
@@ -394,14 +395,15 @@ def _painted_roots(skin, req: GroomRequest, mf, density_map):
     density, in hairs per unit area; a ``densityPrimvar`` (``(T, 3)`` corner values, checked as
     without a map) multiplies it, interpolated at each point."""
     if density_map is None:
-        return sampling.sample_roots_field(skin, 1.0, req.seed, mf.at, mf.bound())
+        return sampling.sample_roots_field(skin, req.density_scale, req.seed, mf.at, mf.bound())
     corners = np.asarray(density_map, np.float64)
     sampling._triangle_map(skin, corners)  # finite, >= 0, the right shape
 
     def field(tri, bary):
         return mf.at(tri, bary) * np.einsum("qk,qk->q", corners[tri], bary)
 
-    return sampling.sample_roots_field(skin, 1.0, req.seed, field, mf.bound() * float(corners.max(initial=0.0)))
+    return sampling.sample_roots_field(skin, req.density_scale, req.seed, field,
+                                       mf.bound() * float(corners.max(initial=0.0)))
 
 
 def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list | None = None) -> Fur:

@@ -136,6 +136,14 @@ def _open(path):
     return stage_mod.open_stage(path)[0]
 
 
+def _painted_bound(stage, r, src, skin) -> float:
+    """The bound of a request's painted density map (the most hairs per unit area it gives)."""
+    from fertility_usd import pipeline
+    from fertility_usd.maps.texture import TextureCache
+
+    return pipeline._SkinMaps(skin, src, TextureCache()).field(r.density_map).bound()
+
+
 def groom_in_memory(stage, *, hairs=PREVIEW_HAIRS, density=None, method=None, groom=None, log=None):
     """``[(binding, fur)]`` for the grooms of ``stage`` at a modest density (about ``hairs`` hairs each)."""
     from fertility_usd import pipeline
@@ -153,7 +161,11 @@ def groom_in_memory(stage, *, hairs=PREVIEW_HAIRS, density=None, method=None, gr
             src = read.read_skin(stage, r.skin)
             skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices, name=src.prim_path)
             area = float(skin.triangle_areas().sum())
-            r.density = min(float(r.density), hairs / max(area, 1e-30))
+            if r.density_map is not None:  # painted: at most area x the map's bound hairs
+                top = _painted_bound(stage, r, src, skin)
+                r.density_scale = min(1.0, hairs / max(area * top, 1e-30)) if top > 0 else 1.0
+            else:
+                r.density = min(float(r.density), hairs / max(area, 1e-30))
         else:
             r.density = float(density)
         pipeline._validate_request(r)

@@ -19,6 +19,7 @@ def plane_asset(path, *, n=40, density=None, params=None, uv_name="st", uv=None,
     ``gops``: ``{gop type: {param: value}}`` (MeshStyle first always)."""
     stage = Usd.Stage.CreateNew(str(path))
     UsdGeom.SetStageUpAxis(stage, "Z")
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
     xs = np.linspace(0.0, 1.0, n + 1)
     X, Y = np.meshgrid(xs, xs)
     pts = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], 1)
@@ -27,7 +28,7 @@ def plane_asset(path, *, n=40, density=None, params=None, uv_name="st", uv=None,
         for j in range(n):
             a = i * (n + 1) + j
             idx += [a, a + 1, a + n + 2, a + n + 1]
-    UsdGeom.Xform.Define(stage, "/Plane")
+    stage.SetDefaultPrim(UsdGeom.Xform.Define(stage, "/Plane").GetPrim())
     skin = UsdGeom.Mesh.Define(stage, "/Plane/Skin")
     skin.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(pts.astype(np.float32)))
     skin.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(n * n, 4, np.int32)))
@@ -46,6 +47,9 @@ def plane_asset(path, *, n=40, density=None, params=None, uv_name="st", uv=None,
     curves.CreateTypeAttr("linear")
     curves.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(gp.reshape(-1, 3).astype(np.float32)))
     curves.CreateCurveVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(roots.shape[0], C, np.int32)))
+    curves.CreateWidthsAttr(Vt.FloatArray([0.01]))
+    curves.SetWidthsInterpolation("constant")
+    curves.CreateExtentAttr(UsdGeom.Curves.ComputeExtent(curves.GetPointsAttr().Get(), Vt.FloatArray([0.01])))
     stage.DefinePrim("/Plane/Maps", "Scope")
     groom = stage.DefinePrim("/Grooms/Fur", "FertilityGroom")
     groom.CreateRelationship("fertility:skin").SetTargets([Sdf.Path("/Plane/Skin")])

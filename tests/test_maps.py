@@ -290,7 +290,7 @@ def test_bad_maps_one_error_line_nothing_written(tmp_path, case):
     elif case == "nonfinite":
         kw["uv"] = lambda xy: np.where(xy > 0.9, np.nan, xy)
     asset = plane_asset(tmp_path / "plane.usda", density=settings, **kw)
-    proc = _cli("groom", asset, "-o", tmp_path / "fur.usdc")
+    proc = _cli("groom", asset, "-o", tmp_path / "fur.usdc", "-q")
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("fertility-usd: error: "), proc.stderr

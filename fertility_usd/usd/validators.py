@@ -22,6 +22,8 @@ GuideIndices          ``primvars:fertility:guideIndices``: uniform int3 in [0, g
 UniqueIds             ``primvars:fertility:id``: no value twice
 StyleMesh             on Mesh prims carrying ``primvars:fertility:guideIndex`` (our style mesh):
                       ``subdivisionScheme`` none and ``purpose`` guide
+TextureReadable       on grooms and operators: every ``fertility:<param>`` connected to a
+                      ``UsdUVTexture`` output can read its file (each UDIM tile) and channel
 ===================== =============================================================================
 
 The guide count for GuideIndices comes from, in order: the curves prim's
@@ -51,7 +53,7 @@ import numpy as np
 from pxr import Sdf, Usd, UsdGeom, UsdValidation
 
 from fertility_usd.errors import InputError, ValidationError
-from fertility_usd.usd.schema import VALIDATOR_PLUGIN_NAME, register_plugins_if_available
+from fertility_usd.usd.schema import GOP_TYPES, VALIDATOR_PLUGIN_NAME, register_plugins_if_available
 
 KEYWORD = "fertility"
 WEIGHT_TOLERANCE = 1e-4
@@ -484,6 +486,26 @@ def check_style_mesh(prim, time_range=None):
     return out
 
 
+def check_textures(prim, time_range=None):
+    """Every groom or operator parameter connected to a texture can be read: the connection
+    leads to a UsdUVTexture output, its file (every UDIM tile) opens and has the channel."""
+    from fertility_usd.maps.texture import Texture
+    from fertility_usd.usd.schema import NAMESPACE
+    from fertility_usd.usd.shading import texture_spec
+
+    rule = "TextureReadable"
+    out = []
+    for attr in prim.GetAttributes():
+        name = attr.GetName()
+        if not name.startswith(NAMESPACE) or ":" in name[len(NAMESPACE):] or not attr.HasAuthoredConnections():
+            continue
+        try:
+            Texture(texture_spec(attr))
+        except InputError as exc:
+            out.append(_err(rule, prim, str(exc)))
+    return out
+
+
 @dataclass(frozen=True)
 class Rule:
     name: str
@@ -517,6 +539,8 @@ RULES: tuple[Rule, ...] = (
     Rule("UniqueIds", check_unique_ids, _CURVES, "primvars:fertility:id holds no duplicate."),
     Rule("StyleMesh", check_style_mesh, ("UsdGeomMesh",),
          "A fertility style mesh has subdivisionScheme none and purpose guide."),
+    Rule("TextureReadable", check_textures, ("FertilityGroom",) + tuple(GOP_TYPES),
+         "A groom parameter connected to a UsdUVTexture output can read its texture."),
 )
 RULE_NAMES = tuple(r.name for r in RULES)
 
