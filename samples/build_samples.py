@@ -174,6 +174,114 @@ def build_groomed(name: str, out_dir: Path) -> Path:
     return _export(layer, path)
 
 
+#: painted grooms: name -> (asset it sublayers, groom prim, output name, settings, GOPs); their maps
+#: are written by :func:`paint_maps` into ``maps/`` beside the layer (OpenImageIO)
+PAINTED = {
+    "creature_painted": ("creature_head", "Painted", "PaintedFur", {"seed": 5}, [
+        ("FertilityMeshStyleGop", {}),
+        ("FertilityClumpGop", {"density": 60.0, "profile": 1.5}),
+        ("FertilityLengthGop", {}),
+        ("FertilityWidthGop", {"root": 0.004, "tip": 0.0005}),
+    ]),
+}
+
+#: the maps of the painted groom: (parameter owner, parameter, file, shader settings)
+PAINTED_MAPS = [
+    ("", "density", "./maps/density.<UDIM>.png",
+     {"scale": (1500.0, 1500.0, 1500.0, 1.0), "wrapS": "clamp", "wrapT": "clamp"}),
+    ("Length", "scale", "./maps/length.<UDIM>.exr", {"wrapS": "clamp", "wrapT": "clamp"}),
+    ("Clump", "amount", "./maps/clump.png", {"wrapS": "repeat", "wrapT": "repeat", "sourceColorSpace": "raw"}),
+]
+
+
+def paint_maps(out_dir: Path) -> list[Path]:
+    """Write the painted groom's maps (small, deterministic pictures) and return their paths.
+
+    The creature's UVs put each part in its own UDIM tile (head 1001, ears 1002 and 1003, eye
+    1004). Density (8-bit grey PNG tiles, 256 px): a gradient over the head with a bald disc
+    (exactly 0) on the crown, ears at half density; no tile for the eye, so it takes the
+    fallback 0 (bald). Length scale (half-float EXR tiles, 128 px): 0.6 at the bottom of each
+    tile to 1.4 at the top. Clump amount (one 8-bit PNG, repeated over every tile): stripes.
+    """
+    from fertility_usd.maps.texture import write_image
+
+    maps = out_dir / "maps"
+    maps.mkdir(parents=True, exist_ok=True)
+    written = []
+    n = 256
+    c = (np.arange(n) + 0.5) / n
+    S, T = np.meshgrid(c, 1.0 - c)                       # st of each texel centre (row 0 = top)
+    head = 0.35 + 0.65 * (0.5 + 0.5 * np.sin(2 * np.pi * S) * np.cos(np.pi * T))
+    head[(S - 0.5) ** 2 + (T - 0.75) ** 2 < 0.09 ** 2] = 0.0
+    for tile, img in ((1001, head), (1002, np.full((n, n), 0.5)), (1003, np.full((n, n), 0.5))):
+        written.append(Path(write_image(maps / f"density.{tile}.png", img, "uint8")))
+    m = 128
+    cm = (np.arange(m) + 0.5) / m
+    _, TL = np.meshgrid(cm, 1.0 - cm)
+    for tile in (1001, 1002, 1003):
+        written.append(Path(write_image(maps / f"length.{tile}.exr", 0.6 + 0.8 * TL, "half")))
+    k = 64
+    ck = (np.arange(k) + 0.5) / k
+    SK, _ = np.meshgrid(ck, ck)
+    written.append(Path(write_image(maps / "clump.png", 0.2 + 0.6 * (np.sin(8 * np.pi * SK) > 0), "uint8")))
+    return written
+
+
+def build_painted(name: str, out_dir: Path) -> Path:
+    """Write ``out_dir/<name>.usda`` (the asset sublayered, one groom whose density, length and
+    clump are connected to UsdUVTexture shaders under /Grooms/Maps) and its maps."""
+    from pxr import UsdShade
+
+    asset, prim_name, output, settings, gops = PAINTED[name]
+    cfg = ASSETS[asset]
+    paint_maps(out_dir)
+    path = out_dir / f"{name}.usda"
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    layer.documentation = (f"A groom painted with maps (density, length, clump) for {asset}.usda, "
+                           "its parameters connected to UsdUVTexture shaders. Built by samples/build_samples.py.")
+    stage = Usd.Stage.Open(layer)
+    UsdGeom.SetStageUpAxis(stage, cfg["up"])
+    UsdGeom.SetStageMetersPerUnit(stage, cfg["meters_per_unit"])
+    stage.SetDefaultPrim(stage.OverridePrim(cfg["root"]))
+    root = cfg["root"]
+    stage.DefinePrim("/Grooms", "Scope")
+    groom = stage.DefinePrim(f"/Grooms/{prim_name}", "FertilityGroom")
+    groom.CreateRelationship("fertility:skin").SetTargets([Sdf.Path(f"{root}/Skin")])
+    groom.CreateRelationship("fertility:guides").SetTargets([Sdf.Path(f"{root}/Guides")])
+    groom.CreateAttribute("fertility:outputName", Sdf.ValueTypeNames.String).Set(output)
+    for key, value in settings.items():
+        groom.CreateAttribute(f"fertility:{key}", Sdf.ValueTypeNames.Int).Set(value)
+    for type_name, params in gops:
+        gop = stage.DefinePrim(f"/Grooms/{prim_name}/{type_name[len('Fertility'):-len('Gop')]}", type_name)
+        for key, value in params.items():
+            gop.CreateAttribute(f"fertility:{key}", Sdf.ValueTypeNames.Float).Set(value)
+    UsdShade.Material.Define(stage, "/Grooms/Maps")
+    reader = UsdShade.Shader.Define(stage, "/Grooms/Maps/UV")
+    reader.CreateIdAttr("UsdPrimvarReader_float2")
+    reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set("st")
+    uv = reader.CreateOutput("result", Sdf.ValueTypeNames.Float2)
+    for owner, param, file, shader_settings in PAINTED_MAPS:
+        shader_name = (owner or "Density") + param[0].upper() + param[1:] if owner else "Density"
+        tex = UsdShade.Shader.Define(stage, f"/Grooms/Maps/{shader_name}")
+        tex.CreateIdAttr("UsdUVTexture")
+        tex.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath(file))
+        tex.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(uv)
+        for key, value in shader_settings.items():
+            if key == "scale":
+                tex.CreateInput(key, Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(*value))
+            else:
+                tex.CreateInput(key, Sdf.ValueTypeNames.Token).Set(value)
+        out = tex.CreateOutput("r", Sdf.ValueTypeNames.Float)
+        target = groom if not owner else stage.GetPrimAtPath(f"/Grooms/{prim_name}/{owner}")
+        attr = target.GetAttribute(f"fertility:{param}")
+        if not attr:
+            attr = target.CreateAttribute(f"fertility:{param}", Sdf.ValueTypeNames.Float)
+        attr.SetConnections([out.GetAttr().GetPath()])
+    del stage
+    layer.subLayerPaths = [f"./{asset}.usda"]
+    return _export(layer, path)
+
+
 #: the animated sample: name -> (asset it sublayers, first frame, frame count)
 ANIMATED = {
     "hand_closing": ("hand", 1001, 24),
@@ -259,14 +367,16 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent,
                     help="output folder (default: samples/)")
-    every = sorted(ASSETS) + sorted(GROOMED) + sorted(ANIMATED)
+    every = sorted(ASSETS) + sorted(GROOMED) + sorted(ANIMATED) + sorted(PAINTED)
     ap.add_argument("names", nargs="*", help=f"assets to build, of {every} (default: all)")
     args = ap.parse_args(argv)
-    unknown = sorted(set(args.names) - set(ASSETS) - set(GROOMED) - set(ANIMATED))
+    unknown = sorted(set(args.names) - set(ASSETS) - set(GROOMED) - set(ANIMATED) - set(PAINTED))
     if unknown:
         ap.error(f"unknown assets: {unknown}")
-    for name in args.names or list(ASSETS) + list(GROOMED) + list(ANIMATED):
-        if name in ANIMATED:
+    for name in args.names or list(ASSETS) + list(GROOMED) + list(ANIMATED) + list(PAINTED):
+        if name in PAINTED:
+            path = build_painted(name, args.out)
+        elif name in ANIMATED:
             path = build_animated(name, args.out)
         else:
             path = build_groomed(name, args.out) if name in GROOMED else build_asset(name, args.out)

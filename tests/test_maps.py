@@ -320,3 +320,26 @@ def test_density_flag_overrides_the_map(painted):
     rep = groom(str(asset), str(tmp / "fur.usdc"), density=2000.0, quiet=True)
     assert rep["fur"]["count"] == pytest.approx(2000, rel=0.02)
     assert "maps" not in rep["grooms"][0]
+
+
+def test_painted_sample_rebuilds_and_grooms(samples_dir, tmp_path):
+    import sys
+
+    import OpenImageIO as oiio
+
+    subprocess.run([sys.executable, str(samples_dir / "build_samples.py"), "--out", str(tmp_path), "creature_painted"],
+                   check=True, capture_output=True)
+    assert (tmp_path / "creature_painted.usda").read_bytes() == (samples_dir / "creature_painted.usda").read_bytes()
+    for p in sorted((samples_dir / "maps").iterdir()):   # pixels, not bytes: headers name the library version
+        a, b = oiio.ImageInput.open(str(p)), oiio.ImageInput.open(str(tmp_path / "maps" / p.name))
+        assert np.array_equal(a.read_image(oiio.FLOAT), b.read_image(oiio.FLOAT)), p.name
+        a.close()
+        b.close()
+        assert p.stat().st_size < 64_000
+    shutil.copy(samples_dir / "creature_head.usda", tmp_path / "creature_head.usda")
+    rep = groom(str(tmp_path / "creature_painted.usda"), str(tmp_path / "fur.usdc"), quiet=True)
+    g = rep["grooms"][0]
+    assert {m["parameter"].rsplit(".", 1)[1] for m in g["maps"]} == {"fertility:density", "fertility:scale",
+                                                                       "fertility:amount"}
+    assert sorted(next(m for m in g["maps"] if m["parameter"].endswith("density"))["tiles_read"]) == [1001, 1002, 1003]
+    assert g["fur"]["count"] > 5000
