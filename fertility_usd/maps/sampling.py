@@ -56,18 +56,21 @@ def decode_float(values, srgb: bool) -> np.ndarray:
 
 
 def wrap_index(i: np.ndarray, n: int, mode: str):
-    """Texel indices ``i`` (any ints) wrapped into ``[0, n)``; with ``mode == "black"`` also the
-    mask of indices inside the image (the others are clamped and must be taken as 0)."""
+    """Texel indices ``i`` (any ints) wrapped into ``[0, n)``, in place when ``i`` allows; with
+    ``mode == "black"`` also the mask of indices inside the image (the others are clamped and
+    must be taken as 0)."""
     if mode == "repeat":
-        return np.mod(i, n), None
+        if n & (n - 1) == 0:          # a power of two: one bitwise and (two's complement wraps)
+            return np.bitwise_and(i, n - 1, out=i), None
+        return np.mod(i, n, out=i), None
     if mode == "mirror":
-        m = np.mod(i, 2 * n)
+        m = np.mod(i, 2 * n, out=i)
         return np.where(m < n, m, 2 * n - 1 - m), None
     if mode == "clamp":
-        return np.clip(i, 0, n - 1), None
+        return np.clip(i, 0, n - 1, out=i), None
     if mode == "black":
         inside = (i >= 0) & (i < n)
-        return np.clip(i, 0, n - 1), inside
+        return np.clip(i, 0, n - 1, out=i), inside
     raise ValueError(f"wrap mode {mode!r}; valid: {', '.join(WRAP_MODES)}")
 
 
@@ -87,48 +90,69 @@ def bilinear(texels: np.ndarray, s, t, wrap_s: str = "clamp", wrap_t: str = "cla
     Returns
     -------
     (Q,) float32
+
+    Coordinates are float32 texel units (a 16k image still resolves 1/1000 of a texel); indices
+    int32. Integer texels without sRGB are blended as they are and normalised once at the end
+    (blending is linear); with sRGB each texel goes through the table first.
     """
     H, W = texels.shape
+    if H * W >= 2**31:
+        raise ValueError(f"image of {W}x{H} texels: too large for one lookup table")
     flat = texels.reshape(-1)
-    x = np.asarray(s, np.float64) * W
-    x -= 0.5
-    y = np.subtract(1.0, t, dtype=np.float64)
-    y *= H
-    y -= 0.5
+    x = np.multiply(s, np.float32(W), dtype=np.float32)
+    x -= np.float32(0.5)
+    y = np.subtract(np.float32(1.0), t, dtype=np.float32)
+    y *= np.float32(H)
+    y -= np.float32(0.5)
     x0 = np.floor(x)
     y0 = np.floor(y)
-    fx = (x - x0).astype(np.float32)
-    fy = (y - y0).astype(np.float32)
-    x0 = x0.astype(np.int64)
-    y0 = y0.astype(np.int64)
-    cx0, inx0 = wrap_index(x0, W, wrap_s)
-    cx1, inx1 = wrap_index(x0 + 1, W, wrap_s)
-    cy0, iny0 = wrap_index(y0, H, wrap_t)
-    cy1, iny1 = wrap_index(y0 + 1, H, wrap_t)
-    cy0 *= W
-    cy1 *= W
+    x -= x0                             # x, y: the fractions now
+    y -= y0
+    ix = x0.astype(np.int32)
+    iy = y0.astype(np.int32)
+    del x0, y0
+    ix1 = ix + np.int32(1)
+    iy1 = iy + np.int32(1)
+    cx0, inx0 = wrap_index(ix, W, wrap_s)
+    cx1, inx1 = wrap_index(ix1, W, wrap_s)
+    cy0, iny0 = wrap_index(iy, H, wrap_t)
+    cy1, iny1 = wrap_index(iy1, H, wrap_t)
+    cy0 *= np.int32(W)
+    cy1 *= np.int32(W)
+    # a plain normalising table: blend the raw integers, scale once (an sRGB table: per texel)
+    linear_int = (table is not None and flat.dtype.kind == "u"
+                  and abs(float(table[table.size // 2]) - (table.size // 2) / (table.size - 1)) < 1e-7
+                  and float(table[-1]) == 1.0)
 
     def fetch(cy, cx, iny, inx):
-        v = flat[cy + cx]
-        v = table[v] if table is not None else decode_float(v, srgb)
+        idx = np.add(cy, cx)
+        v = flat[idx]
+        if linear_int:
+            v = v.astype(np.float32)
+        elif table is not None:
+            v = table[v]
+        else:
+            v = decode_float(v, srgb)
         mask = iny if inx is None else (inx if iny is None else iny & inx)
         if mask is not None:
-            v = np.where(mask, v, np.float32(0))
+            v *= mask
         return v
 
     top = fetch(cy0, cx0, iny0, inx0)
     right = fetch(cy0, cx1, iny0, inx1)
     right -= top
-    right *= fx
+    right *= x
     top += right                       # row y0 blended along x
     bottom = fetch(cy1, cx0, iny1, inx0)
     br = fetch(cy1, cx1, iny1, inx1)
     br -= bottom
-    br *= fx
+    br *= x
     bottom += br                       # row y0 + 1
     bottom -= top
-    bottom *= fy
+    bottom *= y
     top += bottom
+    if linear_int:
+        top *= np.float32(1.0 / (table.size - 1))
     return top
 
 
