@@ -343,3 +343,77 @@ def test_painted_sample_rebuilds_and_grooms(samples_dir, tmp_path):
                                                                        "fertility:amount"}
     assert sorted(next(m for m in g["maps"] if m["parameter"].endswith("density"))["tiles_read"]) == [1001, 1002, 1003]
     assert g["fur"]["count"] > 5000
+
+
+# ------------------------------------------------------------------------------ the sampler (no USD)
+
+
+def _grid_skin(n=12):
+    from fertility_usd.core.skin import triangulate
+
+    xs = np.linspace(0.0, 1.0, n + 1)
+    X, Y = np.meshgrid(xs, xs)
+    P = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], 1)
+    idx = [[i * (n + 1) + j, i * (n + 1) + j + 1, (i + 1) * (n + 1) + j + 1, (i + 1) * (n + 1) + j]
+           for i in range(n) for j in range(n)]
+    return triangulate(P, np.full(n * n, 4), np.asarray(idx).ravel(), np.zeros(0, np.int64), left_handed=False,
+                       name="/Grid")
+
+
+def _cells_field(skin, cells):
+    """A map constant on a 4x4 grid of squares of the unit square (values ``cells (4, 4)``)."""
+    def field(tri, bary):
+        p = skin.evaluate(tri, bary)
+        i = np.clip((p[:, 1] * 4).astype(int), 0, 3)
+        j = np.clip((p[:, 0] * 4).astype(int), 0, 3)
+        return cells[i, j]
+    return field
+
+
+@settings(max_examples=25, deadline=None)
+@given(hs.lists(hs.sampled_from([0.0, 0.25, 0.5, 1.0]), min_size=16, max_size=16),
+       hs.integers(0, 15), hs.sampled_from([0.0, 0.5, 1.0]), hs.integers(0, 2**31 - 1))
+def test_field_sampler_zero_stability_and_ids(values, cell, new, seed):
+    from fertility_usd.core import sampling
+
+    skin = _grid_skin()
+    a = np.asarray(values).reshape(4, 4)
+    b = a.copy()
+    b.flat[cell] = new
+    ra = sampling.sample_roots_field(skin, 3000.0, seed, _cells_field(skin, a), 1.0)
+    rb = sampling.sample_roots_field(skin, 3000.0, seed, _cells_field(skin, b), 1.0)
+    for r, m in ((ra, a), (rb, b)):
+        p = skin.evaluate(r.tri, r.bary)
+        v = m[np.clip((p[:, 1] * 4).astype(int), 0, 3), np.clip((p[:, 0] * 4).astype(int), 0, 3)]
+        assert (v > 0).all()                                  # a 0 grows no hair
+        assert np.all(np.diff(r.ids) > 0) and r.ids.max(initial=0) < 2**31
+    common, ia, ib = np.intersect1d(ra.ids, rb.ids, return_indices=True)
+    assert np.array_equal(ra.bary[ia], rb.bary[ib])               # no root moves
+    assert np.array_equal(ra.tri[ia], rb.tri[ib])
+    total = 3000.0 * a.mean()
+    assert abs(ra.count - total) <= max(0.05 * total, 12)
+
+
+def test_field_sampler_with_a_constant_map_is_the_plain_sampler():
+    from fertility_usd.core import sampling
+
+    skin = _grid_skin()
+    plain = sampling.sample_roots(skin, 2000.0, 4)
+    painted = sampling.sample_roots_field(skin, 1.0, 4, lambda t, b: np.full(t.shape, 2000.0), 2000.0)
+    assert np.array_equal(plain.ids, painted.ids) and np.array_equal(plain.bary, painted.bary)
+
+
+def test_map_values_are_a_function_of_the_roots_alone(tmp_path):
+    from fertility_usd.maps.field import MapField
+
+    p = write_image(tmp_path / "m.exr", np.random.default_rng(0).random((32, 32)).astype(np.float32), "float")
+    skin = _grid_skin(4)
+    uv = skin.points[skin.triangles][:, :, :2]
+    mf = MapField.build(Texture(spec(p, wrap_s="repeat", wrap_t="clamp")), uv, "/Grid")
+    rng = np.random.default_rng(1)
+    tri = rng.integers(0, skin.n_triangles, 500)
+    bary = rng.dirichlet((1, 1, 1), 500)
+    whole = mf.at(tri, bary)
+    parts = np.concatenate([mf.at(tri[k::3], bary[k::3]) for k in range(3)])
+    order = np.concatenate([np.arange(500)[k::3] for k in range(3)])
+    assert np.array_equal(whole[order], parts)
