@@ -198,11 +198,44 @@ def request_maps(req: GroomRequest) -> list:
 
 class _SkinMaps:
     """Painted maps over one skin: ``field(spec)`` gives a ``maps.field.MapField`` (UV corners
-    converted once per UV primvar, textures shared through a ``TextureCache``)."""
+    converted once per UV primvar, textures shared through a ``TextureCache``; the UVs at a set
+    of roots interpolated once for all the maps that read them)."""
 
     def __init__(self, skin, src, textures):
         self._skin, self._src, self.textures = skin, src, textures
-        self._uv, self._fields = {}, {}
+        self._uv, self._uv32, self._fields, self._last = {}, {}, {}, {}
+
+    def uv_corners(self, name, spec=None):
+        """``(T, 3, 2)`` float64 corner UVs of the skin primvar ``name`` (converted once)."""
+        if name not in self._uv:
+            pv = self._src.primvars.get(name)
+            if pv is None or np.ndim(pv.values) != 2 or np.shape(pv.values)[1] < 2:
+                uvs = sorted(n for n, p in self._src.primvars.items()
+                             if np.ndim(p.values) == 2 and np.shape(p.values)[1] == 2) or ["(none)"]
+                what = "no primvar" if pv is None else "no two-component primvar"
+                where = f"{spec.where()}: " if spec is not None else ""
+                raise InputError(f"{where}the skin {self._src.prim_path} has {what} {name!r} for the "
+                                 f"texture's st (UV primvars it has: {', '.join(uvs)})")
+            try:
+                self._uv[name] = _skin_primvar_corners(self._skin, self._src, name, 2)
+            except InputError as exc:
+                raise InputError(f"{spec.where()}: {exc}" if spec is not None else str(exc)) from None
+        return self._uv[name]
+
+    def _uv_fn(self, name):
+        from fertility_usd.maps.field import interpolate_uv
+
+        corners = self._uv32[name]
+
+        def uv(tri, bary):
+            last = self._last.get(name)
+            if last is not None and last[0] is tri and last[1] is bary:
+                return last[2]
+            out = interpolate_uv(corners, tri, bary)
+            self._last[name] = (tri, bary, out)   # the next map at the same roots reuses it
+            return out
+
+        return uv
 
     def field(self, spec):
         from fertility_usd.maps.field import MapField
@@ -211,20 +244,16 @@ class _SkinMaps:
         if f is None:
             tex = self.textures.get(spec)
             name = spec.uv_primvar
-            if name not in self._uv:
-                pv = self._src.primvars.get(name)
-                if pv is None or np.ndim(pv.values) != 2 or np.shape(pv.values)[1] < 2:
-                    uvs = sorted(n for n, p in self._src.primvars.items()
-                                 if np.ndim(p.values) == 2 and np.shape(p.values)[1] == 2) or ["(none)"]
-                    what = "no primvar" if pv is None else "no two-component primvar"
-                    raise InputError(f"{spec.where()}: the skin {self._src.prim_path} has {what} {name!r} for the "
-                                     f"texture's st (UV primvars it has: {', '.join(uvs)})")
-                try:
-                    self._uv[name] = _skin_primvar_corners(self._skin, self._src, name, 2)
-                except InputError as exc:
-                    raise InputError(f"{spec.where()}: {exc}") from None
-            f = self._fields[spec] = MapField.build(tex, self._uv[name], self._src.prim_path)
+            corners = self.uv_corners(name, spec)
+            f = MapField.build(tex, corners, self._src.prim_path)
+            self._uv32.setdefault(name, f.uv_corners)
+            f.uv_fn = self._uv_fn(name)
+            self._fields[spec] = f
         return f
+
+    def forget_roots(self):
+        """Drop the remembered UVs of the last roots (their arrays may be freed)."""
+        self._last.clear()
 
     def report(self, fur) -> list:
         """Per map: file, tiles, value bound and the roots that took the fallback."""
@@ -244,6 +273,23 @@ class _SkinMaps:
                 d["outside_udim_range"] = int(counts[numbers == 0].sum())
             out.append(d)
         return out
+
+
+def _open_skin_maps(req: GroomRequest, skin, src, shared):
+    """The request's maps over ``skin``, every file, channel and UV checked and the tiles under
+    the skin read (run beside the style mesh: OpenImageIO decodes without the GIL)."""
+    specs = request_maps(req)
+    if not specs:
+        return None
+    from fertility_usd.maps.texture import TextureCache
+
+    textures = shared.setdefault("textures", TextureCache()) if shared is not None else TextureCache()
+    maps = _SkinMaps(skin, src, textures)
+    for spec in specs:
+        maps.field(spec)
+    for spec in specs:
+        maps.field(spec).prefetch()
+    return maps
 
 
 @dataclass(eq=False)
@@ -303,6 +349,7 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     clock = _time.perf_counter
     key = (req.skin, tuple(req.guides), req.method, time, rest_primvar)
     t = clock()
+    opening = None
     if shared is not None and key in shared:
         src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes = shared[key]
         timings["read"] = clock() - t
@@ -326,12 +373,14 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         roots[~usable] = np.nan
         # degenerate / duplicate / non-manifold / inconsistent-winding counts (sorts, which
         # release the GIL) beside the style mesh, whose Dijkstra holds it: ~0.1 s on 1M triangles
-        with ThreadPoolExecutor(max_workers=1) as pool:
+        with ThreadPoolExecutor(max_workers=2) as pool:
             counting = pool.submit(topology_note, skin)
+            opening = pool.submit(_open_skin_maps, req, skin, src, shared)
             try:
                 style = build_style_mesh(skin, roots, method=req.method)
             finally:
                 note = counting.result()
+                opening.exception()  # wait; its error, if any, is raised below
         if note:  # proceed, and say so
             log(note)
         if shared is not None:
@@ -358,19 +407,13 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     if req.density_primvar:
         name = req.density_primvar  # a missing or non-scalar one gets its InputError from the reader
         density_map = primvars[name] if name in primvars else _skin_primvar_corners(skin, src, name, 1)
-    maps = None
-    specs = request_maps(req)
-    if specs:
-        from fertility_usd.maps.texture import TextureCache
-
-        textures = shared.setdefault("textures", TextureCache()) if shared is not None else TextureCache()
-        maps = _SkinMaps(skin, src, textures)
-        for spec in specs:  # every map's file, channels and UVs checked before any is sampled
-            maps.field(spec)
+    maps = opening.result() if opening is not None else _open_skin_maps(req, skin, src, shared)
     if req.density_map is not None:
         roots_s = _painted_roots(skin, req, maps.field(req.density_map), density_map)
     else:
         roots_s = sampling.sample_roots(skin, req.density, req.seed, density_map)
+    if maps is not None:
+        maps.forget_roots()
     timings["roots"] = clock() - t
 
     t = clock()
@@ -439,6 +482,8 @@ def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list
     if op_timings is not None:
         op_timings.append(("set-up", clock() - t))
     fur = registry.run_chain(fur, ctx, req.gops, timings=op_timings)
+    if binding.maps is not None:
+        binding.maps.forget_roots()
     if fur.widths.shape[1] != fur.points.shape[1]:
         fur = replace(fur, widths=np.repeat(fur.widths[:, :1].astype(np.float32), fur.points.shape[1], axis=1))
     return fur
@@ -454,7 +499,9 @@ def layer_content(binding: Binding, fur: Fur, *, log=None):
     st = None
     if uv_name is not None:
         try:
-            st = interpolate_corners(_skin_primvar_corners(skin, src, uv_name, 2), fur.root_tri, fur.root_bary)
+            corners = binding.maps.uv_corners(uv_name) if binding.maps is not None else \
+                _skin_primvar_corners(skin, src, uv_name, 2)
+            st = interpolate_corners(corners, fur.root_tri, fur.root_bary)
         except InputError as exc:
             log(f"UVs not carried to the fur: {exc}")
     n_guides = binding.guide_counts.size

@@ -305,7 +305,7 @@ def sample_roots_field(skin, density: float, seed: int, field, bound: float) -> 
     ids = np.sort(sj[take] * T + st[take])
     rtri = ids % T
     rj = ids // T
-    return Roots(ids=ids, tri=rtri, bary=sample_points(skin, seed, rtri, rj))
+    return Roots(ids=ids, tri=rtri, bary=bary[start[rtri] + rj])   # candidate j of t: row start_t + j
 
 
 def sample_roots(skin, density: float, seed: int = 0, density_map=None) -> Roots:

@@ -22,32 +22,32 @@ BLOCK = 1 << 20
 @dataclass(eq=False)
 class MapField:
     """``texture`` (a :class:`~fertility_usd.maps.texture.Texture`) seen through ``uv_corners``,
-    ``(T, 3, 2)`` float64, the UV of every corner of the triangulated skin."""
+    ``(T, 3, 2)`` float32, the UV of every corner of the triangulated skin (float32: what USD
+    stores for texCoord2f, and half the bytes gathered per lookup). ``uv_fn``, optional: a
+    function ``(tri, bary) -> (Q, 2)`` shared by the maps of one skin (it may remember its
+    last answer, so several maps at the same roots interpolate the UVs once)."""
 
     texture: object
     uv_corners: np.ndarray
+    uv_fn: object = None
 
     @classmethod
-    def build(cls, texture, uv_corners, skin_name: str):
+    def build(cls, texture, uv_corners, skin_name: str, uv_fn=None):
         """Check the UVs (finite) and build; InputError naming parameter, file and prim."""
-        uv = np.asarray(uv_corners, np.float64)
+        uv = np.asarray(uv_corners, np.float32)
         bad = ~np.isfinite(uv).all(axis=(1, 2))
         if bad.any():
             t = int(np.flatnonzero(bad)[0])
             raise InputError(f"{texture.spec.where()}: the skin {skin_name} primvar {texture.spec.uv_primvar!r} "
                              f"holds non-finite UVs on {int(bad.sum())} triangles (first: triangle {t}, "
                              f"{uv[t].tolist()})")
-        return cls(texture, uv)
+        return cls(texture, uv, uv_fn)
 
     def uv(self, tri, bary) -> np.ndarray:
-        """``(Q, 2)`` UVs at the points."""
-        tri = np.asarray(tri, np.int64)
-        c = self.uv_corners[tri]                 # (Q, 3, 2)
-        b = np.asarray(bary, np.float64)
-        out = c[:, 0, :] * b[:, 0:1]
-        out += c[:, 1, :] * b[:, 1:2]
-        out += c[:, 2, :] * b[:, 2:3]
-        return out
+        """``(Q, 2)`` float32 UVs at the points."""
+        if self.uv_fn is not None:
+            return self.uv_fn(tri, bary)
+        return interpolate_uv(self.uv_corners, tri, bary)
 
     def at(self, tri, bary) -> np.ndarray:
         """``(Q,)`` float32 map values at the points."""
@@ -59,12 +59,12 @@ class MapField:
             out[a:b] = self.texture.sample(self.uv(tri[a:b], bary[a:b]))
         return out
 
-    def bound(self) -> float:
-        """An upper bound of the values anywhere on the skin (see ``Texture.bound``)."""
+    def tiles(self) -> list[int]:
+        """The existing tiles under the skin (0: a single image): every tile a triangle's UV box
+        spans."""
         tex = self.texture
         if not tex.spec.udim:
-            return tex.bound()
-        # tiles under the skin: every tile a triangle's UV box spans
+            return [0]
         lo = np.clip(np.floor(self.uv_corners.min(axis=1)), -1, 10)
         hi = np.clip(np.floor(self.uv_corners.max(axis=1)), -1, 10)
         boxes = _unique_rows(np.concatenate([lo, hi], axis=1).astype(np.int64))
@@ -73,7 +73,27 @@ class MapField:
             for u in range(max(u0, 0), min(u1, 9) + 1):
                 for v in range(max(v0, 0), min(v1, 9) + 1):
                     tiles.add(1001 + u + 10 * v)
-        return tex.bound([n for n in sorted(tiles) if n in tex._tiles])
+        return [n for n in sorted(tiles) if n in tex._tiles]
+
+    def bound(self) -> float:
+        """An upper bound of the values anywhere on the skin (see ``Texture.bound``)."""
+        return self.texture.bound(self.tiles()) if self.texture.spec.udim else self.texture.bound()
+
+    def prefetch(self) -> None:
+        """Read the pixels of every tile under the skin now (OpenImageIO decodes without the
+        GIL, so this overlaps with other work on another thread)."""
+        for number in self.tiles():
+            self.texture._texels(number)
+
+
+def interpolate_uv(uv_corners, tri, bary) -> np.ndarray:
+    """``(Q, 2)`` float32: ``uv_corners (T, 3, 2)`` at ``(tri (Q,), bary (Q, 3))``."""
+    c = uv_corners[np.asarray(tri)]              # (Q, 3, 2)
+    b = np.asarray(bary).astype(np.float32)
+    out = c[:, 0, :] * b[:, 0:1]
+    out += c[:, 1, :] * b[:, 1:2]
+    out += c[:, 2, :] * b[:, 2:3]
+    return out
 
 
 def _unique_rows(a: np.ndarray) -> np.ndarray:

@@ -233,7 +233,7 @@ class Texture:
         Reads the pixels of the tiles hit (once); counts the lookups that took the fallback in
         :attr:`missing` (per UDIM tile) and :attr:`outside`.
         """
-        st = np.asarray(st, np.float64)
+        st = np.asarray(st)
         s, t = st[:, 0], st[:, 1]
         c = self.spec.channel
         scale = np.float32(self.spec.scale[c])
