@@ -417,3 +417,41 @@ def test_map_values_are_a_function_of_the_roots_alone(tmp_path):
     parts = np.concatenate([mf.at(tri[k::3], bary[k::3]) for k in range(3)])
     order = np.concatenate([np.arange(500)[k::3] for k in range(3)])
     assert np.array_equal(whole[order], parts)
+
+
+def test_udim_groom_missing_tile_takes_the_fallback_and_is_reported(tmp_path):
+    (tmp_path / "maps").mkdir()
+    write_image(tmp_path / "maps" / "len.1001.exr", np.full((16, 16), 2.0, np.float32), "float")
+    asset = plane_asset(tmp_path / "plane.usda", base_density=2000.0, uv=lambda xy: xy * [2.0, 1.0],
+                        params={("FertilityLengthGop", "scale"): {"file": "./maps/len.<UDIM>.exr",
+                                                                  "fallback": (0.5, 0.5, 0.5, 1)}},
+                        gops={"FertilityLengthGop": {}})
+    lines = []
+    rep = groom(str(asset), str(tmp_path / "fur.usdc"), log=_Log(lines))
+    _, st, pts = fur(tmp_path / "fur.usdc")
+    length = np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(axis=1)
+    on_1002 = st[:, 0] >= 1.0
+    assert length[~on_1002] == pytest.approx(0.2, rel=1e-4)
+    assert length[on_1002] == pytest.approx(0.05, rel=1e-4)
+    m = rep["grooms"][0]["maps"][0]
+    assert m["tiles"] == [1001] and m["missing_tiles"] == {1002: int(on_1002.sum())}
+    assert any("UDIM tile 1002" in line and f"{int(on_1002.sum())} roots" in line for line in lines)
+
+
+class _Log:
+    """A logger that keeps its lines (the pipeline's Logger interface, the parts groom uses)."""
+
+    def __init__(self, lines):
+        self.lines = lines
+
+    def __call__(self, msg):
+        self.lines.append(str(msg))
+
+    def begin(self, *a, **k):
+        pass
+
+    def step_done(self, *a, **k):
+        pass
+
+    def end(self, *a, **k):
+        pass

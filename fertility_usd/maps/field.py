@@ -15,8 +15,8 @@ import numpy as np
 from fertility_usd.errors import InputError
 
 
-#: points per block: bounded temporaries (a few (n, 2) float64 arrays) whatever the count
-BLOCK = 1 << 20
+#: points per block: bounded temporaries (a few (n,) float32 arrays) whatever the count
+BLOCK = 1 << 22
 
 
 @dataclass(eq=False)
@@ -53,6 +53,8 @@ class MapField:
         """``(Q,)`` float32 map values at the points."""
         tri = np.asarray(tri, np.int64)
         Q = tri.shape[0]
+        if Q <= BLOCK:   # the arrays themselves: a shared uv_fn recognises roots it has seen
+            return self.texture.sample(self.uv(tri, bary))
         out = np.empty(Q, np.float32)
         for a in range(0, Q, BLOCK):
             b = min(Q, a + BLOCK)
