@@ -189,15 +189,24 @@ def triangle_counts(skin, density: float, seed: int, density_map=None) -> np.nda
     return np.floor(expected + u).astype(np.int64)
 
 
-def sample_points(skin, seed: int, tri: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """``(Q, 3)`` barycentrics of sample ``j`` of triangle ``tri`` (independent of the density)."""
+def sample_points(skin, seed: int, tri: np.ndarray, j: np.ndarray, counts=None) -> np.ndarray:
+    """``(Q, 3)`` barycentrics of sample ``j`` of triangle ``tri`` (independent of the density).
+
+    ``counts (T,)``, optional: ``tri`` is ``repeat(arange(T), counts)``; the per-triangle hashes
+    are then computed once per triangle instead of once per sample (same values).
+    """
     key = key_of("fertility.sample_roots", int(seed))
     tri = np.asarray(tri, dtype=np.int64)
     jf = np.asarray(j, dtype=np.float64)
-    tu = tri.astype(np.uint64)
-    r1 = hash_uniform(key, tu, stream=1)
+    if counts is not None:
+        tt = np.arange(np.asarray(counts).shape[0], dtype=np.uint64)
+        r1 = np.repeat(hash_uniform(key, tt, stream=1), counts)
+        r2 = np.repeat(hash_uniform(key, tt, stream=2), counts)
+    else:
+        tu = tri.astype(np.uint64)
+        r1 = hash_uniform(key, tu, stream=1)
+        r2 = hash_uniform(key, tu, stream=2)
     r1 += jf * _R2_A1
-    r2 = hash_uniform(key, tu, stream=2)
     r2 += jf * _R2_A2
     np.subtract(r1, np.floor(r1), out=r1)
     np.subtract(r2, np.floor(r2), out=r2)
@@ -263,7 +272,7 @@ def sample_roots_field(skin, density: float, seed: int, field, bound: float) -> 
     if max_k and (max_k - 1) * T + (T - 1) > INT32_MAX:
         raise InputError(f"{skin.name}: hair ids would overflow int32 (up to {max_k} candidate hairs on one of "
                          f"{T} triangles); lower the density or the map's scale")
-    bary = sample_points(skin, seed, tri, j)
+    bary = sample_points(skin, seed, tri, j, counts=K)
     m = np.asarray(field(tri, bary), np.float64)
     if m.shape != tri.shape:
         raise ValueError(f"density field returned shape {m.shape} for {tri.shape[0]} points")
@@ -284,10 +293,13 @@ def sample_roots_field(skin, density: float, seed: int, field, bound: float) -> 
     positive = m > 0
     if k_bits >= _MIN_KEY_BITS:
         qmax = (1 << k_bits) - 1
-        with np.errstate(divide="ignore"):
-            lk = np.log2(j + 0.5) - np.log2(np.where(positive, m / float(bound), 1.0))
-        # log2 of the key spans [-1, 63): qmax - 1 levels over 64 units, zero-valued candidates last
-        q = np.clip((lk + 1.0) * ((qmax - 1) / 64.0), 0, qmax - 1).astype(np.uint64)
+        # log2 of the key (float32: 2**-18 of its range, finer than the 16+ bits kept) spans
+        # [-1, 63): qmax - 1 levels over 64 units, zero-valued candidates last
+        lk = np.log2(j.astype(np.float32) + np.float32(0.5))
+        lk -= np.log2(np.where(positive, m / float(bound), 1.0).astype(np.float32))
+        lk += np.float32(1.0)
+        lk *= np.float32((qmax - 1) / 64.0)
+        q = np.clip(lk, 0, qmax - 1).astype(np.uint64)
         q[~positive] = qmax
         packed = (tri.astype(np.uint64) << np.uint64(k_bits + j_bits)) | (q << np.uint64(j_bits)) | j.astype(np.uint64)
         packed.sort()
