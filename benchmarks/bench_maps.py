@@ -171,6 +171,12 @@ def bench_groom(work, size, hairs, repeat, n=289, guides=5000, cvs=6):
         ta = [r["timings"]["total"] for kk, nm, _, r in rows if kk == k and nm == "plain"][0]
         tb = [r["timings"]["total"] for kk, nm, _, r in rows if kk == k and nm == "painted"][0]
         print(f"run {k}: painted / plain = {b / a:.3f} (wall), {tb / ta:.3f} (in-process total)")
+    best = {name: (min(w for _, nm, w, _ in rows if nm == name),
+                   min(r["timings"]["total"] for _, nm, _, r in rows if nm == name),
+                   min(r["timings"]["roots"] for _, nm, _, r in rows if nm == name)) for name in ("plain", "painted")}
+    print(f"best of {repeat}: painted / plain = {best['painted'][0] / best['plain'][0]:.3f} (wall), "
+          f"{best['painted'][1] / best['plain'][1]:.3f} (in-process total); roots stage {best['plain'][2]:.2f} -> "
+          f"{best['painted'][2]:.2f} s")
 
 
 def bench_udim_memory(work, size, n):
