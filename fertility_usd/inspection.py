@@ -287,7 +287,7 @@ def _inspect_grooms(stage, hairs, crosstalk_samples, log):
             rep["fur"]["evaluated_density"] = f"painted x {scale:.3g}"
             rep["fur"]["expected_count"] = int(round(fur.count / max(scale, 1e-30)))
         if binding.maps is not None:
-            for m, f in zip(rep.get("maps", []), binding.maps._fields.values()):
+            for m, f in zip(rep.get("maps", []), binding.maps.fields()):
                 m["range"] = list(f.texture.value_range())
         st = fur_statistics(fur.points, fur.widths, fur.guide_indices, fur.guide_weights,
                             guide_count=int(binding.guide_counts.size), ids=fur.ids)

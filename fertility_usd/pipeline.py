@@ -196,83 +196,19 @@ def request_maps(req: GroomRequest) -> list:
     return specs
 
 
-class _SkinMaps:
-    """Painted maps over one skin: ``field(spec)`` gives a ``maps.field.MapField`` (UV corners
-    converted once per UV primvar, textures shared through a ``TextureCache``; the UVs at a set
-    of roots interpolated once for all the maps that read them)."""
+def _skin_maps(skin, src, textures):
+    """The painted maps over this skin (``maps.field.SkinMaps``), its UV primvars converted to
+    triangle corners by the same code as every other primvar."""
+    from fertility_usd.maps.field import SkinMaps
 
-    def __init__(self, skin, src, textures):
-        self._skin, self._src, self.textures = skin, src, textures
-        self._uv, self._uv32, self._fields, self._last = {}, {}, {}, {}
+    def corners(name):
+        pv = src.primvars.get(name)
+        if pv is None or np.ndim(pv.values) != 2 or np.shape(pv.values)[1] < 2:
+            raise KeyError(name)
+        return _skin_primvar_corners(skin, src, name, 2)
 
-    def uv_corners(self, name, spec=None):
-        """``(T, 3, 2)`` float64 corner UVs of the skin primvar ``name`` (converted once)."""
-        if name not in self._uv:
-            pv = self._src.primvars.get(name)
-            if pv is None or np.ndim(pv.values) != 2 or np.shape(pv.values)[1] < 2:
-                uvs = sorted(n for n, p in self._src.primvars.items()
-                             if np.ndim(p.values) == 2 and np.shape(p.values)[1] == 2) or ["(none)"]
-                what = "no primvar" if pv is None else "no two-component primvar"
-                where = f"{spec.where()}: " if spec is not None else ""
-                raise InputError(f"{where}the skin {self._src.prim_path} has {what} {name!r} for the "
-                                 f"texture's st (UV primvars it has: {', '.join(uvs)})")
-            try:
-                self._uv[name] = _skin_primvar_corners(self._skin, self._src, name, 2)
-            except InputError as exc:
-                raise InputError(f"{spec.where()}: {exc}" if spec is not None else str(exc)) from None
-        return self._uv[name]
-
-    def _uv_fn(self, name):
-        from fertility_usd.maps.field import interpolate_uv
-
-        corners = self._uv32[name]
-
-        def uv(tri, bary):
-            last = self._last.get(name)
-            if last is not None and last[0] is tri and last[1] is bary:
-                return last[2]
-            out = interpolate_uv(corners, tri, bary)
-            self._last[name] = (tri, bary, out)   # the next map at the same roots reuses it
-            return out
-
-        return uv
-
-    def field(self, spec):
-        from fertility_usd.maps.field import MapField
-
-        f = self._fields.get(spec)
-        if f is None:
-            tex = self.textures.get(spec)
-            name = spec.uv_primvar
-            corners = self.uv_corners(name, spec)
-            f = MapField.build(tex, corners, self._src.prim_path)
-            self._uv32.setdefault(name, f.uv_corners)
-            f.uv_fn = self._uv_fn(name)
-            self._fields[spec] = f
-        return f
-
-    def forget_roots(self):
-        """Drop the remembered UVs of the last roots (their arrays may be freed)."""
-        self._last.clear()
-
-    def report(self, fur) -> list:
-        """Per map: file, tiles, value bound and the roots that took the fallback."""
-        from fertility_usd.maps.sampling import udim_tiles
-
-        out = []
-        for spec, f in self._fields.items():
-            tex = f.texture
-            d = tex.describe()
-            d["tiles_read"] = sorted(tex.tiles_read)
-            if spec.udim and fur.count:
-                uv = f.uv(fur.root_tri, fur.root_bary)
-                tiles = udim_tiles(uv[:, 0], uv[:, 1])
-                present = set(d["tiles"])
-                numbers, counts = np.unique(tiles, return_counts=True)
-                d["missing_tiles"] = {int(n): int(c) for n, c in zip(numbers, counts) if n and int(n) not in present}
-                d["outside_udim_range"] = int(counts[numbers == 0].sum())
-            out.append(d)
-        return out
+    uv_names = sorted(n for n, p in src.primvars.items() if np.ndim(p.values) == 2 and np.shape(p.values)[1] == 2)
+    return SkinMaps(src.prim_path, corners, uv_names, textures)
 
 
 def _open_skin_maps(req: GroomRequest, skin, src, shared):
@@ -284,7 +220,7 @@ def _open_skin_maps(req: GroomRequest, skin, src, shared):
     from fertility_usd.maps.texture import TextureCache
 
     textures = shared.setdefault("textures", TextureCache()) if shared is not None else TextureCache()
-    maps = _SkinMaps(skin, src, textures)
+    maps = _skin_maps(skin, src, textures)
     for spec in specs:
         maps.field(spec)
     for spec in specs:
@@ -316,7 +252,7 @@ class Binding:
     notes: list
     timings: dict
     root_points: np.ndarray = None  # (H, 3) the roots on the rest skin (the weights evaluate them)
-    maps: object = None             # _SkinMaps: the painted maps over this skin (None: none used)
+    maps: object = None             # maps.field.SkinMaps: the painted maps over this skin (None: none used)
 
 
 def _guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:

@@ -141,7 +141,7 @@ def _painted_bound(stage, r, src, skin) -> float:
     from fertility_usd import pipeline
     from fertility_usd.maps.texture import TextureCache
 
-    return pipeline._SkinMaps(skin, src, TextureCache()).field(r.density_map).bound()
+    return pipeline._skin_maps(skin, src, TextureCache()).field(r.density_map).bound()
 
 
 def groom_in_memory(stage, *, hairs=PREVIEW_HAIRS, density=None, method=None, groom=None, log=None):

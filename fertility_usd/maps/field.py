@@ -75,7 +75,7 @@ class MapField:
             for u in range(max(u0, 0), min(u1, 9) + 1):
                 for v in range(max(v0, 0), min(v1, 9) + 1):
                     tiles.add(1001 + u + 10 * v)
-        return [n for n in sorted(tiles) if n in tex._tiles]
+        return [n for n in sorted(tiles) if tex.has_tile(n)]
 
     def bound(self) -> float:
         """An upper bound of the values anywhere on the skin (see ``Texture.bound``)."""
@@ -85,7 +85,7 @@ class MapField:
         """Read the pixels of every tile under the skin now (OpenImageIO decodes without the
         GIL, so this overlaps with other work on another thread)."""
         for number in self.tiles():
-            self.texture._texels(number)
+            self.texture.load(number)
 
 
 def interpolate_uv(uv_corners, tri, bary) -> np.ndarray:
@@ -103,3 +103,83 @@ def _unique_rows(a: np.ndarray) -> np.ndarray:
     k = ((a[:, 0] + 16) << 48) | ((a[:, 1] + 16) << 32) | ((a[:, 2] + 16) << 16) | (a[:, 3] + 16)
     k = np.unique(k)
     return np.stack([(k >> 48) - 16, ((k >> 32) & 0xFFFF) - 16, ((k >> 16) & 0xFFFF) - 16, (k & 0xFFFF) - 16], axis=1)
+
+
+class SkinMaps:
+    """Painted maps over one skin: ``field(spec)`` gives a :class:`MapField` (UV corners converted
+    once per UV primvar, textures shared through a ``maps.texture.TextureCache``; the UVs at a set
+    of roots interpolated once for all the maps that read them).
+
+    ``corners(name) -> (T, 3, 2)`` float64 converts a skin UV primvar to triangle corners (KeyError
+    when the skin has no such two-component primvar); ``uv_names`` lists the ones it has, for
+    messages.
+    """
+
+    def __init__(self, skin_name: str, corners, uv_names, textures):
+        self.skin_name, self._corners, self._uv_names, self.textures = skin_name, corners, list(uv_names), textures
+        self._uv, self._uv32, self._fields, self._last = {}, {}, {}, {}
+
+    def uv_corners(self, name, spec=None) -> np.ndarray:
+        """``(T, 3, 2)`` float64 corner UVs of the skin primvar ``name`` (converted once)."""
+        if name not in self._uv:
+            where = f"{spec.where()}: " if spec is not None else ""
+            try:
+                self._uv[name] = self._corners(name)
+            except KeyError:
+                raise InputError(f"{where}the skin {self.skin_name} has no two-component primvar {name!r} for "
+                                 f"the texture's st (UV primvars it has: {', '.join(self._uv_names) or '(none)'})"
+                                 ) from None
+            except InputError as exc:
+                raise InputError(f"{where}{exc}") from None
+        return self._uv[name]
+
+    def _uv_fn(self, name):
+        corners = self._uv32[name]
+
+        def uv(tri, bary):
+            last = self._last.get(name)
+            if last is not None and last[0] is tri and last[1] is bary:
+                return last[2]
+            out = interpolate_uv(corners, tri, bary)
+            self._last[name] = (tri, bary, out)   # the next map at the same roots reuses it
+            return out
+
+        return uv
+
+    def field(self, spec) -> MapField:
+        f = self._fields.get(spec)
+        if f is None:
+            tex = self.textures.get(spec)
+            name = spec.uv_primvar
+            f = MapField.build(tex, self.uv_corners(name, spec), self.skin_name)
+            self._uv32.setdefault(name, f.uv_corners)
+            f.uv_fn = self._uv_fn(name)
+            self._fields[spec] = f
+        return f
+
+    def fields(self) -> list[MapField]:
+        return list(self._fields.values())
+
+    def forget_roots(self) -> None:
+        """Drop the remembered UVs of the last roots (their arrays may be freed)."""
+        self._last.clear()
+
+    def report(self, fur) -> list[dict]:
+        """Per map: file, tiles, the tiles read and, for UDIM sets, the roots that took the
+        fallback (per missing tile, and outside the tiles 1001-1100)."""
+        from fertility_usd.maps.sampling import udim_tiles
+
+        out = []
+        for spec, f in self._fields.items():
+            tex = f.texture
+            d = tex.describe()
+            d["tiles_read"] = sorted(tex.tiles_read)
+            if spec.udim and fur.count:
+                uv = f.uv(fur.root_tri, fur.root_bary)
+                tiles = udim_tiles(uv[:, 0], uv[:, 1])
+                present = set(d["tiles"])
+                numbers, counts = np.unique(tiles, return_counts=True)
+                d["missing_tiles"] = {int(n): int(c) for n, c in zip(numbers, counts) if n and int(n) not in present}
+                d["outside_udim_range"] = int(counts[numbers == 0].sum())
+            out.append(d)
+        return out

@@ -195,6 +195,14 @@ class Texture:
                      wrap_s=ws, wrap_t=wt)
 
     # ------------------------------------------------------------------ pixels
+    def has_tile(self, number: int) -> bool:
+        """Whether tile ``number`` exists (0: the single image of a non-UDIM texture)."""
+        return number in self._tiles
+
+    def load(self, number: int = 0) -> None:
+        """Read the pixels of tile ``number`` now (they are read on first lookup otherwise)."""
+        self._texels(number)
+
     def _texels(self, number: int) -> _Tile:
         tile = self._tiles[number]
         if tile.texels is None:
