@@ -455,3 +455,15 @@ class _Log:
 
     def end(self, *a, **k):
         pass
+
+
+def test_tiff_16_bit_and_jpeg(tmp_path):
+    grey = np.array([[0, 1000], [30000, 65535]], np.uint16)
+    p = write_image(tmp_path / "g.tif", grey, "uint16")
+    c = np.array([(0.25, 0.75), (0.75, 0.75), (0.25, 0.25), (0.75, 0.25)])
+    v = Texture(spec(p, wrap_s="clamp", wrap_t="clamp")).sample(c)   # 16-bit: raw under auto
+    assert v.tolist() == pytest.approx((grey.ravel() / 65535.0).tolist(), abs=1e-6)
+    rgb = np.full((8, 8, 3), 128, np.uint8)
+    j = write_image(tmp_path / "c.jpg", rgb, "uint8")
+    v = Texture(spec(j, wrap_s="clamp", wrap_t="clamp")).sample(c)   # 8-bit RGB: sRGB under auto
+    assert v.tolist() == pytest.approx([float(ms.srgb_to_linear(np.float32(128 / 255)))] * 4, abs=0.01)
