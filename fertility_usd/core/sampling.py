@@ -223,8 +223,9 @@ _MIN_KEY_BITS = 16
 
 
 def _candidates(skin, density: float, seed: int, bound: float):
-    """Per triangle ``K_t = ceil(density * bound * area_t)`` candidate points: the first ``K_t``
-    samples of the triangle's sequence (:func:`sample_points`). ``(K (T,), tri (N,), j (N,))``."""
+    """Per triangle ``K_t = floor(density * bound * area_t + u_t)`` candidate points (the
+    plain sampler's count at the map's bound, same offsets ``u_t``): the first ``K_t`` samples
+    of the triangle's sequence (:func:`sample_points`). ``(K (T,), tri (N,), j (N,))``."""
     T = skin.n_triangles
     top = float(density) * float(bound) * skin.triangle_areas()
     too_many = ~(top < INT32_MAX)
@@ -232,7 +233,8 @@ def _candidates(skin, density: float, seed: int, bound: float):
         t = int(np.flatnonzero(too_many)[0])
         raise InputError(f"{skin.name}: face {int(skin.tri_face[t])} would get up to {float(top[t]):.3g} hairs "
                          f"(map bound {float(bound):.3g}); hair ids are int32: lower the density or the map's scale")
-    K = np.ceil(top).astype(np.int64)
+    key = key_of("fertility.sample_roots", int(seed))
+    K = np.floor(top + _triangle_offsets(key, T)).astype(np.int64)
     total = int(K.sum())
     tri = np.repeat(np.arange(T, dtype=np.int64), K)
     j = np.arange(total, dtype=np.int64) - np.repeat(np.cumsum(K) - K, K)
@@ -246,13 +248,14 @@ def sample_roots_field(skin, density: float, seed: int, field, bound: float) -> 
     (finite, >= 0, at most ``bound``). The result follows the field exactly as the plain
     sampler follows a constant density, with the same ids and positions:
 
-    - Candidates: triangle ``t`` offers the first ``K_t = ceil(density * bound * area_t)``
-      samples of its own sequence (the points :func:`sample_points` gives, ids ``j * T + t``).
-    - Count: ``n_t = floor(E_t + u_t)``, ``u_t`` the same golden-ratio offsets as
-      :func:`triangle_counts`, ``E_t = area_t * density * mean(field at the K_t candidates)``,
-      a randomly shifted low-discrepancy estimate of the field's integral over the triangle
-      (unbiased; exact where the field is constant on the triangle). Totals therefore follow the
-      map's integral, not a cull of a denser scatter after the fact.
+    - Candidates: triangle ``t`` offers the first ``K_t`` samples of its own sequence (the
+      points :func:`sample_points` gives, ids ``j * T + t``), ``K_t`` the plain sampler's count
+      at density ``density * bound`` (:func:`triangle_counts`, the same offsets).
+    - Count: ``n_t = floor(E_t + v_t)`` with ``E_t = sum(field / bound)`` over the candidates
+      (each candidate stands for ``1 / (density * bound)`` of the area) and ``v_t`` golden-ratio
+      offsets of their own: an unbiased, low-discrepancy estimate of the field's integral over
+      the triangle, so totals follow the map's integral (not a cull of a denser scatter after
+      the fact) and ``n_t`` never exceeds the candidates where the field is positive.
     - Choice: the ``n_t`` candidates of smallest ``(j + 1/2) / field``. Where the field is
       constant that is ``j < n_t``, as without a map; where it varies, a candidate survives
       while its index is below a threshold proportional to the field at its position, so hairs
@@ -281,11 +284,9 @@ def sample_roots_field(skin, density: float, seed: int, field, bound: float) -> 
         i = int(np.flatnonzero(bad)[0])
         raise InputError(f"{skin.name}: the density map must be finite and >= 0; it gives {m[i]!r} on face "
                          f"{int(skin.tri_face[tri[i]])} ({int(bad.sum())} of {m.size} points)")
-    area = skin.triangle_areas()
-    E = np.bincount(tri, weights=m, minlength=T)
-    E *= float(density) * area / np.maximum(K, 1)
-    key = key_of("fertility.sample_roots", int(seed))
-    n = np.floor(E + _triangle_offsets(key, T)).astype(np.int64)
+    E = np.bincount(tri, weights=np.minimum(m / float(bound), 1.0), minlength=T)
+    n = np.floor(E + _triangle_offsets(key_of("fertility.sample_roots.map", int(seed)), T)).astype(np.int64)
+    np.minimum(n, K, out=n)
     # order candidates per triangle by (j + 1/2) / m: one sort of packed (triangle, key, j)
     t_bits = max(int(T - 1).bit_length(), 1)
     j_bits = max(int(max_k - 1).bit_length(), 1)
