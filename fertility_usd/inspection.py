@@ -25,6 +25,8 @@ __all__ = ["inspect_path", "text_lines", "compose", "fur_prims", "read_fur", "re
 INSPECT_HAIRS = 20000
 CROSSTALK_SAMPLES = 1000
 CROSSTALK_WARN = 0.01
+#: share of close root pairs with different guides above which ``inspect`` warns of seams
+SEAM_WARN = 0.01
 WEIGHT_TOLERANCE = 1e-4
 
 
@@ -227,6 +229,10 @@ def _groom_problems(rep, problems):
     if ct and ct["share"] > CROSSTALK_WARN:
         _problem(problems, "error", name, f"cross-talk: {100 * ct['share']:.1f}% of {ct['checked']} hairs take a "
                  f"guide far away over the skin (method {s['method']}; the geodesic style mesh avoids this)")
+    se = s.get("seams")
+    if se and se["share"] > SEAM_WARN:
+        _problem(problems, "warning", name, f"seams: {100 * se['share']:.1f}% of {se['pairs']} close root pairs take "
+                 f"guides differing by more than {se['threshold']:g} (L1): a parting nobody groomed")
     sk = rep["skin"]
     if sk.get("skipped_faces"):
         _problem(problems, "warning", sk["path"], f"{sk['skipped_faces']} faces skipped (holes or < 3 corners)")
@@ -276,7 +282,7 @@ def _inspect_grooms(stage, hairs, crosstalk_samples, log):
     out = []
     reqs = {r.name: r.density for r in pipeline._requests(stage, None, None, {})}
     for binding, fur in groom_in_memory(stage, hairs=hairs, log=log):
-        rep = pipeline.groom_report(binding, fur, crosstalk_samples=crosstalk_samples)
+        rep = pipeline.groom_report(binding, fur, crosstalk_samples=crosstalk_samples, seams=True)
         full = reqs.get(rep["name"], binding.request.density)
         rep["fur"]["evaluated_density"] = binding.request.density
         rep["fur"]["density"] = full
@@ -388,6 +394,9 @@ def text_lines(r: dict) -> list[str]:
         if "cross_talk" in s:
             ct = s["cross_talk"]
             lines.append(f"    cross-talk: {100 * ct['share']:.1f}% ({ct['offenders']}/{ct['checked']} hairs checked)")
+        if "seams" in s:
+            se = s["seams"]
+            lines.append(f"    seams: {100 * se['share']:.1f}% ({se['seams']}/{se['pairs']} close root pairs)")
         lines.append(f"    fur: ~{f['expected_count']} hairs at density {f['density']:g} "
                      f"(checked {f['count']}), length {_fmt(f['length']['median'])} median "
                      f"[{_fmt(f['length']['min'])}..{_fmt(f['length']['max'])}], width {_fmt(f['width']['median'])}")

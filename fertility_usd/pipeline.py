@@ -29,6 +29,7 @@ from fertility_usd import __version__
 from fertility_usd.core import curves as curves_mod
 from fertility_usd.core import sampling
 from fertility_usd.core.crosstalk import cross_talk
+from fertility_usd.core.seams import seam_share
 from fertility_usd.core.skin import corner_values, interpolate_corners, triangle_bary_to_face_uv, triangulate
 from fertility_usd.core.style_mesh import build_style_mesh
 from fertility_usd.core.topology import topology_counts, topology_note
@@ -371,8 +372,9 @@ def layer_content(binding: Binding, fur: Fur, *, log=None):
         parent_to_world=src.parent_to_world, guide_count=n_guides, guide_paths=tuple(binding.guide_src.prim_paths))
 
 
-def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:
-    """The per-groom part of the report (see the README for its fields)."""
+def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0, seams=False) -> dict:
+    """The per-groom part of the report (see the README for its fields); ``seams``: also the seam
+    check (:func:`core.seams.seam_share`) over the fur's roots."""
     req, skin, style, src = binding.request, binding.skin, binding.style, binding.src
     summary = style.summary()
     report = {
@@ -398,6 +400,10 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:
                         csr=style.skin_graph,
                         max_samples=crosstalk_samples, seed=req.seed)
         report["style_mesh"]["cross_talk"] = ct.as_dict()
+    if seams:
+        report["style_mesh"]["seams"] = seam_share(skin, fur.root_tri, fur.root_bary, fur.guide_indices,
+                                                   fur.guide_weights, guides=int(style.used.sum()),
+                                                   csr=style.skin_graph, seed=req.seed).as_dict()
     return report
 
 

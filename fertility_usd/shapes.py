@@ -650,6 +650,33 @@ def place_guides(points, face_counts, face_indices, spacing: float, seed: int = 
     return roots, normals
 
 
+def farthest_point_roots(points, face_counts, face_indices, count: int, seed: int = 0):
+    """``count`` guide roots at skin points, each the point farthest (straight line) from those before.
+
+    Farthest-point sampling spreads roots evenly at any density without a spacing to choose:
+    the way a groomer's well-spaced guides look. The first point is drawn with ``seed``; only
+    points that belong to a face are candidates.
+
+    Returns
+    -------
+    roots : (count, 3) float64
+    normals : (count, 3) float64, unit vertex normals there
+    """
+    p = np.asarray(points, np.float64)
+    idx = np.asarray(face_indices, np.int64)
+    cand = np.unique(idx)
+    count = int(min(count, cand.size))
+    d = np.full(cand.size, np.inf)
+    pick = np.empty(count, np.int64)
+    pick[0] = Generator(PCG64(seed)).integers(cand.size) if count else 0
+    for k in range(count):   # count steps of a whole-array update (count is small: guides)
+        if k:
+            pick[k] = int(np.argmax(d))
+        np.minimum(d, np.linalg.norm(p[cand] - p[cand[pick[k]]], axis=1), out=d)
+    vn = vertex_normals(p, face_counts, face_indices)
+    return p[cand[pick]], vn[cand[pick]]
+
+
 def grow_guides(roots, normals, n_points: int = 6, length=0.25, lean=(0.0, -1.0, 0.0),
                 seed: int = 0, *, bend: float = 1.1, jitter: float = 0.15) -> np.ndarray:
     """Grow guide curves: each leaves the skin along its normal and arcs towards ``lean``.

@@ -65,6 +65,16 @@ class StyleMesh:
     extra_tri: np.ndarray = field(repr=False, default=None)      # (R,) sorted skin triangles holding roots
     extra_cell: np.ndarray = field(repr=False, default=None)     # (R,) guide inserted there
     spacing: np.ndarray = field(repr=False, default=None)        # (G,) local guide spacing (3rd neighbour)
+    #: the refined triangles inside the skin triangles that hold roots (``extra_tri``), so the
+    #: weights there blend over the inserted root's vertex like anywhere else: ``split_ptr``
+    #: (R'+1,) CSR over the sorted unique split triangles ``split_parent``; per child, its
+    #: corners as barycentrics of the parent ``split_bary (M, 3, 3)`` and as a skin point
+    #: ``split_vertex (M, 3)`` or, for an inserted root, its guide ``split_guide (M, 3)`` (-1 else)
+    split_parent: np.ndarray = field(repr=False, default=None)
+    split_ptr: np.ndarray = field(repr=False, default=None)
+    split_bary: np.ndarray = field(repr=False, default=None)
+    split_vertex: np.ndarray = field(repr=False, default=None)
+    split_guide: np.ndarray = field(repr=False, default=None)
     #: the refined skin's edge graph (CSR, original points first): other geodesic work on this
     #: skin (clump membership) reuses it instead of building its own
     skin_graph: object = field(repr=False, default=None)
@@ -347,6 +357,7 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     extra_tri = root_tri[extra_rows][order]
     extra_cell = extra_rows[order]
 
+    split_tables = _split_tables(skin, ref, split, root_bary)
     spacing = _guide_spacing(snapped, used, skin)
     timings["cells"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
@@ -363,7 +374,29 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
                      dropped=dropped, triangles=style_tris, edges=style_edges, loose_edges=loose, lone_guides=lone,
                      vertex_cell=cell[: ref.n_original_points], n_components=n_comp, islands_without_guides=islands,
                      prims=prims, ring_ptr=ptr, ring_prims=ring, tri_cells=tri_cells, extra_tri=extra_tri,
-                     extra_cell=extra_cell, spacing=spacing, skin_graph=csr, timings=timings, stats=stats)
+                     extra_cell=extra_cell, spacing=spacing, skin_graph=csr, timings=timings, stats=stats,
+                     **split_tables)
+
+
+def _split_tables(skin: Skin, ref, split: np.ndarray, root_bary: np.ndarray) -> dict:
+    """The refined children of the split skin triangles ``split`` (sorted), see :class:`StyleMesh`."""
+    n0 = ref.n_original_points
+    is_split = np.zeros(skin.n_triangles, bool)
+    is_split[split] = True
+    rows = np.flatnonzero(is_split[ref.tri_origin])
+    rows = rows[np.argsort(ref.tri_origin[rows], kind="stable")]
+    parent = ref.tri_origin[rows]
+    child = ref.triangles[rows]                                             # (M, 3) refined vertices
+    guide_of_vertex = np.full(ref.points.shape[0], -1, np.int64)
+    owned = ref.root_vertex >= n0
+    guide_of_vertex[ref.root_vertex[owned]] = np.flatnonzero(owned)
+    is_root = child >= n0
+    guide = np.where(is_root, guide_of_vertex[child], -1)
+    # an original corner is one-hot in its parent; an inserted root sits at its own barycentrics
+    onehot = (child[:, :, None] == skin.triangles[parent][:, None, :]).astype(np.float64)
+    bary = np.where(is_root[:, :, None], root_bary[np.maximum(guide, 0)], onehot)
+    return {"split_parent": split, "split_ptr": np.searchsorted(parent, np.append(split, np.iinfo(np.int64).max)),
+            "split_bary": bary, "split_vertex": np.where(is_root, -1, child), "split_guide": guide}
 
 
 def _build_legacy(skin, snapped, root_tri, root_bary, used, dropped, timings, edge_factor):

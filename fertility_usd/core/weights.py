@@ -122,20 +122,73 @@ def _vertex_prims(style: StyleMesh, skin: Skin, prim_table: TrianglePrims, threa
     return cached
 
 
-def _inside(bary: np.ndarray) -> np.ndarray:
-    """Rows of ``bary (n, 3)`` strictly inside their triangle (column-wise: no 3-wide reduction).
+def _top_three(ids: np.ndarray, w: np.ndarray):
+    """The three heaviest distinct guides of ``ids, w (n, K)`` (a guide in several slots: summed).
 
-    Only a projection strictly inside a triangle is surely the answer the full search would
-    give; a point that lands on a prim's border takes the full search.
+    Returns ``(n, 3)`` ids and weights (not renormalised; :func:`_merge_repeated` does that).
     """
-    return np.minimum(np.minimum(bary[:, 0], bary[:, 1]), bary[:, 2]) > 1e-9
+    k = ids.shape[1]
+    total = np.empty(w.shape)
+    for j in range(k):   # K columns: the first slot of a guide gets its summed weight, the others 0
+        t = np.zeros(w.shape[0])
+        first = np.ones(w.shape[0], bool)
+        for i in range(k):
+            same = ids[:, i] == ids[:, j]
+            t += np.where(same, w[:, i], 0.0)
+            if i < j:
+                first &= ~same
+        total[:, j] = np.where(first, t, 0.0)
+    order = np.argsort(-total, axis=1, kind="stable")[:, :3]
+    return np.take_along_axis(ids, order, axis=1), np.take_along_axis(total, order, axis=1)
 
 
-def _weights_chunk(style: StyleMesh, skin: Skin, tri: np.ndarray, points: np.ndarray, prim_table: TrianglePrims,
-                   vertex_prim, has_extra, legacy_tree):
+def _split_weights(style: StyleMesh, tri, tri_bary, points, prim_table: TrianglePrims, vertex_prim):
+    """The corner blend of :func:`_weights_chunk` in skin triangles that hold inserted roots.
+
+    Such a triangle was split at its roots; a query finds the child it lies in (barycentrics
+    in the parent's plane, where the children tile it exactly) and blends over that child's
+    corners, an inserted root counting as a corner whose prim holds its guide. So the weights
+    reach 1 at a guide's root and stay continuous across the children and the parent's edges.
+    """
+    k = np.searchsorted(style.split_parent, tri)
+    start = style.split_ptr[k]
+    count = style.split_ptr[k + 1] - start
+    q = np.repeat(np.arange(tri.size), count)
+    child = np.repeat(start - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
+    from fertility_usd.core.refine import _bary_in_child
+
+    cb = _bary_in_child(tri_bary[q], style.split_bary[child])
+    score = cb.min(axis=1)                                   # the containing child: least negative
+    group = np.cumsum(count) - count
+    best = np.maximum.reduceat(score, group)
+    hit = np.flatnonzero(score >= np.repeat(best, count))
+    first = hit[np.concatenate(([True], q[hit][1:] != q[hit][:-1]))]
+    pick, b = child[first], np.clip(cb[first], 0.0, None)
+    b /= b.sum(axis=1, keepdims=True)
+    vert, guide = style.split_vertex[pick], style.split_guide[pick]
+    root_prim = style.ring_prims[style.ring_ptr[np.maximum(guide, 0)]]   # any prim holding the guide
+    c3 = np.where(guide >= 0, root_prim, vertex_prim[np.maximum(vert, 0)])
+    b3, _ = prim_table.closest(points, c3)
+    b3 *= b[:, :, None]
+    ids = np.take(style.prims, c3, axis=0).reshape(tri.size, 9)
+    return _top_three(ids, b3.reshape(tri.size, 9))
+
+
+def _weights_chunk(style: StyleMesh, skin: Skin, tri: np.ndarray, tri_bary: np.ndarray, points: np.ndarray,
+                   prim_table: TrianglePrims, vertex_prim, has_extra, legacy_tree):
+    """``(Q, 3)`` guides and weights (unmerged) of the queries of one block.
+
+    A query in a triangle whose three corners have one closest prim takes the closest point on
+    that prim. Where the corners' prims differ, the query takes each corner's prim's weights at
+    its own position, blended by its barycentrics in the skin triangle, and keeps the three
+    heaviest guides: on a skin edge only the edge's two corners count, so the weights are
+    continuous across every edge of the skin. (Taking the closest of the corners' prims instead
+    jumps where two prims are equally close: beside a fold or saddle of the style mesh, hairs
+    side by side took different guides.)
+    """
     q_count = points.shape[0]
-    prim = np.full(q_count, -1, np.int64)
-    bary = np.zeros((q_count, 3))
+    gi = np.full((q_count, 3), -1, np.int64)
+    gw = np.zeros((q_count, 3))
     if vertex_prim is None:
         slow = np.arange(q_count)
     else:
@@ -143,39 +196,35 @@ def _weights_chunk(style: StyleMesh, skin: Skin, tri: np.ndarray, points: np.nda
         c0, c1, c2 = (vertex_prim[corners[:, k]] for k in range(3))   # each corner's closest prim
         some_none = (c0 < 0) | (c1 < 0) | (c2 < 0)
         all_none = (c0 < 0) & (c1 < 0) & (c2 < 0)   # an island without guides: no prim, bald
-        slow_mask = has_extra[tri] | (some_none & ~all_none)
-        fast_mask = ~slow_mask & ~some_none
+        in_split = has_extra[tri] & ~some_none
+        slow_mask = some_none & ~all_none
+        fast_mask = ~slow_mask & ~some_none & ~in_split
         # most hairs see one prim at all three corners: one test instead of three
         one_mask = fast_mask & (c0 == c1) & (c1 == c2)
         one = np.flatnonzero(one_mask)
         three = np.flatnonzero(fast_mask & ~one_mask)
-        retry = [np.flatnonzero(slow_mask)]
+        slow = np.flatnonzero(slow_mask)
         if one.size:
             b1, _ = prim_table.closest(points[one], c0[one])
-            ok = _inside(b1)
-            prim[one[ok]] = c0[one[ok]]
-            bary[one[ok]] = b1[ok]
-            retry.append(one[~ok])
+            gi[one] = np.take(style.prims, c0[one], axis=0)
+            gw[one] = b1
         if three.size:
             c3 = np.stack([c0[three], c1[three], c2[three]], axis=1)
-            b3, d2 = prim_table.closest(points[three], c3)
-            pick = np.argmin(d2, axis=1)
-            rows = np.arange(three.size)
-            b_pick = b3[rows, pick]
-            ok = _inside(b_pick)
-            prim[three[ok]] = c3[rows, pick][ok]
-            bary[three[ok]] = b_pick[ok]
-            retry.append(three[~ok])
-        slow = np.concatenate(retry)
+            b3, _ = prim_table.closest(points[three], c3)                       # (n, 3, 3)
+            b3 *= tri_bary[three][:, :, None]
+            ids = np.take(style.prims, c3, axis=0).reshape(three.size, 9)
+            gi[three], gw[three] = _top_three(ids, b3.reshape(three.size, 9))
+        split = np.flatnonzero(in_split)
+        if split.size:
+            gi[split], gw[split] = _split_weights(style, tri[split], tri_bary[split], points[split], prim_table,
+                                                  vertex_prim)
     if slow.size:
         cells = _query_cells(style, tri[slow], points[slow], legacy_tree)
-        prim[slow], bary[slow] = _best_prims(style, points[slow], cells, prim_table)
-    # rows without a prim have zero barycentrics already; their guides become -1
-    gi = np.take(style.prims, np.maximum(prim, 0), axis=0)
-    none = prim < 0
-    if none.any():
-        gi[none] = -1
-    return gi, bary
+        prim, bary = _best_prims(style, points[slow], cells, prim_table)
+        # rows without a prim have zero barycentrics already; their guides become -1
+        gi[slow] = np.where((prim >= 0)[:, None], np.take(style.prims, np.maximum(prim, 0), axis=0), -1)
+        gw[slow] = bary
+    return gi, gw
 
 
 def _merge_repeated(gi: np.ndarray, gw: np.ndarray):
@@ -267,7 +316,7 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
         pts = skin.evaluate(t, b)
         if points_out is not None:
             points_out[s:s + chunk] = pts
-        ci, cw = _weights_chunk(style, skin, t, pts, prim_table, vertex_prim, has_extra, legacy_tree)
+        ci, cw = _weights_chunk(style, skin, t, b, pts, prim_table, vertex_prim, has_extra, legacy_tree)
         gi[s:s + chunk], gw[s:s + chunk] = _merge_repeated(ci, cw)
 
     run_blocks(work, range(0, q_count, chunk), n_threads)
