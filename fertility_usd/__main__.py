@@ -1,5 +1,3 @@
-import sys
+from fertility_usd.cli import entry
 
-from fertility_usd.cli import main
-
-sys.exit(main())
+entry()

@@ -140,7 +140,13 @@ def _cmd_assemble(a):
     return 0
 
 
+#: set once a command has written, validated and fsynced everything it writes: the process may
+#: then leave without freeing its heap (:func:`entry`)
+_OUTPUTS_SAFE = False
+
+
 def _cmd_groom(a):
+    global _OUTPUTS_SAFE
     from fertility_usd.pipeline import groom
 
     if a.frames is not None:
@@ -152,6 +158,7 @@ def _cmd_groom(a):
     groom(a.input, a.output, skin=a.skin, guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs,
           time=a.time, curve_type=a.curve_type, islands=a.islands, method=a.method, report=a.report,
           quiet=a.quiet, crosstalk_samples=a.crosstalk, validate=not a.no_validate, log=_logger(a))
+    _OUTPUTS_SAFE = True   # groom() returns after every layer is validated, fsynced and in place
     return 0
 
 
@@ -282,5 +289,26 @@ def main(argv=None) -> int:
         return 130
 
 
+def entry() -> None:
+    """The ``fertility-usd`` executable (and ``python -m fertility_usd``): :func:`main`, then exit.
+
+    After a groom that wrote, validated and fsynced its layers, the process leaves with
+    ``os._exit`` once stdout and stderr are flushed: an ordinary exit frees a ~1 GiB heap
+    array by array and page by page (and waits for USD's and numpy's teardown), work nobody
+    needs; the kernel takes the pages back at once. Only here, never in :func:`main` or the
+    library: a caller in the same process keeps its interpreter.
+    """
+    code = main()
+    if _OUTPUTS_SAFE and code == 0:
+        import os
+
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        finally:
+            os._exit(0)
+    sys.exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()

@@ -125,21 +125,41 @@ def _vertex_prims(style: StyleMesh, skin: Skin, prim_table: TrianglePrims, threa
 def _top_three(ids: np.ndarray, w: np.ndarray):
     """The three heaviest distinct guides of ``ids, w (n, K)`` (a guide in several slots: summed).
 
-    Returns ``(n, 3)`` ids and weights (not renormalised; :func:`_merge_repeated` does that).
+    Returns ``(n, 3)`` ids and weights (not renormalised:
+    :func:`_merge_repeated` does that); a row with fewer than three guides repeats one with
+    weight 0. Works in place on contiguous columns (row-wise sorts of short rows, or fresh
+    arrays per step, measured several times slower).
     """
-    k = ids.shape[1]
-    total = np.empty(w.shape)
-    for j in range(k):   # K columns: the first slot of a guide gets its summed weight, the others 0
-        t = np.zeros(w.shape[0])
-        first = np.ones(w.shape[0], bool)
-        for i in range(k):
-            same = ids[:, i] == ids[:, j]
-            t += np.where(same, w[:, i], 0.0)
-            if i < j:
-                first &= ~same
-        total[:, j] = np.where(first, t, 0.0)
-    order = np.argsort(-total, axis=1, kind="stable")[:, :3]
-    return np.take_along_axis(ids, order, axis=1), np.take_along_axis(total, order, axis=1)
+    n, k = ids.shape
+    ic = [np.ascontiguousarray(ids[:, j]) for j in range(k)]
+    wc = [np.ascontiguousarray(w[:, j], dtype=np.float64) for j in range(k)]
+    tot = [c.copy() for c in wc]
+    first = [np.ones(n, bool) for _ in range(k)]
+    same = np.empty(n, bool)
+    for j in range(1, k):
+        for i in range(j):
+            np.equal(ic[i], ic[j], out=same)
+            np.add(tot[i], wc[j], out=tot[i], where=same)
+            np.add(tot[j], wc[i], out=tot[j], where=same)
+            first[j] &= ~same
+    for j in range(k):                          # a guide's later slots never win
+        np.copyto(tot[j], -1.0, where=~first[j])
+    out_i = np.empty((n, 3), ids.dtype)
+    out_w = np.empty((n, 3))
+    best_v, best_i, best_j = np.empty(n), np.empty(n, ids.dtype), np.empty(n, np.int8)
+    for r in range(3):
+        best_v[:], best_i[:], best_j[:] = tot[0], ic[0], 0
+        for j in range(1, k):
+            np.greater(tot[j], best_v, out=same)
+            np.copyto(best_v, tot[j], where=same)
+            np.copyto(best_i, ic[j], where=same)
+            np.copyto(best_j, j, where=same)
+        out_i[:, r] = best_i
+        np.maximum(best_v, 0.0, out=out_w[:, r])
+        if r < 2:
+            for j in range(k):                  # taken: below any untaken slot
+                np.copyto(tot[j], -2.0, where=best_j == j)
+    return out_i, out_w
 
 
 def _split_weights(style: StyleMesh, tri, tri_bary, points, prim_table: TrianglePrims, vertex_prim):
@@ -209,11 +229,31 @@ def _weights_chunk(style: StyleMesh, skin: Skin, tri: np.ndarray, tri_bary: np.n
             gi[one] = np.take(style.prims, c0[one], axis=0)
             gw[one] = b1
         if three.size:
-            c3 = np.stack([c0[three], c1[three], c2[three]], axis=1)
-            b3, _ = prim_table.closest(points[three], c3)                       # (n, 3, 3)
-            b3 *= tri_bary[three][:, :, None]
-            ids = np.take(style.prims, c3, axis=0).reshape(three.size, 9)
-            gi[three], gw[three] = _top_three(ids, b3.reshape(three.size, 9))
+            # two corners sharing a prim (most rows here) count as one corner with both weights:
+            # two prims, six slots, instead of three and nine
+            a, b, c = c0[three], c1[three], c2[three]
+            tb = tri_bary[three]
+            pair = (a == b) | (b == c) | (a == c)
+            two, full = np.flatnonzero(pair), np.flatnonzero(~pair)
+            if two.size:
+                a2, b2, c2_ = a[two], b[two], c[two]
+                odd_first = b2 == c2_                         # the odd corner is a
+                p = np.where(odd_first, b2, a2)               # the prim of two corners
+                q = np.where(odd_first, a2, np.where(a2 == b2, c2_, b2))
+                t2 = tb[two]
+                wq = np.where(odd_first, t2[:, 0], np.where(a2 == b2, t2[:, 2], t2[:, 1]))
+                cp = np.stack([p, q], axis=1)
+                b2w, _ = prim_table.closest(points[three[two]], cp)              # (n, 2, 3)
+                b2w[:, 0] *= (1.0 - wq)[:, None]
+                b2w[:, 1] *= wq[:, None]
+                ids = np.take(style.prims, cp, axis=0).reshape(two.size, 6)
+                gi[three[two]], gw[three[two]] = _top_three(ids, b2w.reshape(two.size, 6))
+            if full.size:
+                c3 = np.stack([a[full], b[full], c[full]], axis=1)
+                b3, _ = prim_table.closest(points[three[full]], c3)              # (n, 3, 3)
+                b3 *= tb[full][:, :, None]
+                ids = np.take(style.prims, c3, axis=0).reshape(full.size, 9)
+                gi[three[full]], gw[three[full]] = _top_three(ids, b3.reshape(full.size, 9))
         split = np.flatnonzero(in_split)
         if split.size:
             gi[split], gw[split] = _split_weights(style, tri[split], tri_bary[split], points[split], prim_table,
