@@ -167,11 +167,63 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
         d2 = out_d2[rows]
         rows = rows[(d2 > on_surface2) & (d2 > (0.02 * near_dist.reshape(rows.size, k)[:, 0]) ** 2)]
     if rows.size:
-        _exact_pass(points, triangles, queries, rows, out_tri, out_bary, out_d2, chunk)
+        if rows.size <= FEW_EXACT:
+            _exact_pass_few(points, triangles, queries, rows, tree, out_tri, out_bary, out_d2, chunk)
+        else:
+            _exact_pass(points, triangles, queries, rows, out_tri, out_bary, out_d2, chunk)
     return out_tri, out_bary, np.sqrt(out_d2)
 
 
-def _fan_pass(points, triangles, queries, rows, near, out_tri, out_bary, out_d2, chunk):
+#: at most this many queries left for the exact pass take :func:`_exact_pass_few` (the point
+#: tree already built) instead of a tree over every triangle's centroid: on a 1M-triangle skin
+#: whose guides float a little above the facets, 13 such roots cost ~0.6-0.9 s the other way
+FEW_EXACT = 256
+
+
+def _exact_pass_few(points, triangles, queries, rows, tree, out_tri, out_bary, out_d2, chunk, big_factor=8.0):
+    """Exact closest point for a few ``rows``, through the k-d tree over the mesh points.
+
+    A triangle with a point closer than ``d`` to the query has a corner closer than ``d`` plus
+    its longest edge, so the triangles around the points within ``d + L`` (``L``: the longest
+    edge of any triangle but the few far larger than the rest) hold every candidate; those
+    large ones (longest edge above ``big_factor`` times the median) are tested against every
+    row, as in :func:`_exact_pass`.
+    """
+    cols = [points[triangles[:, k]] for k in range(3)]
+    longest2 = np.zeros(triangles.shape[0])
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        e = cols[i] - cols[j]
+        np.maximum(longest2, np.einsum("ij,ij->i", e, e), out=longest2)
+    del cols
+    big = longest2 > big_factor ** 2 * np.median(longest2)
+    big_ids = np.flatnonzero(big)
+    reach = float(np.sqrt(longest2[~big].max(initial=0.0)))
+    found = tree.query_ball_point(queries[rows], np.sqrt(out_d2[rows]) + reach * (1 + 1e-12) + 1e-300)
+    count = np.fromiter((len(f) for f in found), np.int64, rows.size)
+    width = int(count.max(initial=0))
+    if width == 0:
+        if big_ids.size:
+            _keep_closer(np.repeat(rows, big_ids.size), np.tile(big_ids, rows.size), queries, points, triangles,
+                         out_tri, out_bary, out_d2)
+        return
+    # a (R, width) table of near points, short lists padded with their own first point (a
+    # repeated point adds no candidate); the fan pass keeps the best of all (the best so far
+    # is among them: its triangle has a corner within d + L)
+    near = np.empty((rows.size, width), np.int64)
+    for i, f in enumerate(found):   # a loop over the few rows (<= FEW_EXACT), not over hairs
+        near[i, :len(f)] = f
+        near[i, len(f):] = f[0] if len(f) else 0
+    keep = count > 0
+    # the fan pass replaces a row's answer by the best of its candidates, which hold the best
+    # so far unless that was a large triangle: those are tested after it, keeping the closer
+    _fan_pass(points, triangles, queries, rows[keep], near[keep], out_tri, out_bary, out_d2, chunk,
+              dedupe=True)
+    if big_ids.size:
+        _keep_closer(np.repeat(rows, big_ids.size), np.tile(big_ids, rows.size), queries, points, triangles,
+                     out_tri, out_bary, out_d2)
+
+
+def _fan_pass(points, triangles, queries, rows, near, out_tri, out_bary, out_d2, chunk, dedupe=False):
     """Closest point of ``queries[rows]`` among the triangles touching their ``near (R, k)`` points.
 
     Overwrites the outputs of ``rows`` (each query's candidates include whatever an earlier,
@@ -198,7 +250,7 @@ def _fan_pass(points, triangles, queries, rows, near, out_tri, out_bary, out_d2,
     tri_all = np.repeat(np.repeat(cand_tri, 3), count)
     n_tri = triangles.shape[0]
     pair = owner_all * n_tri + tri_all
-    if k > 1:  # a triangle touching two near points of one query is tested once
+    if k > 1 or dedupe:  # a triangle touching two near points of one query is tested once
         pair = sorted_unique(pair)
     else:
         pair.sort()
