@@ -348,8 +348,14 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
     vertex_prim = has_extra = None
     if style.method != "legacy":
         vertex_prim = _vertex_prims(style, skin, prim_table, n_threads)
+        # triangles holding a root whose cell reaches none of their corners (two roots shared
+        # a triangle): only there do the corners' prims miss a guide, and the blend runs over
+        # the split triangle's children. A root whose cell owns a corner is in that corner's
+        # prims already (each gives it weight 1 at the root), so the corners blend as anywhere:
+        # the split's children next to a corner are slivers where the weights would swing
         has_extra = np.zeros(skin.n_triangles, bool)
-        has_extra[style.extra_tri] = True
+        et = style.extra_tri
+        has_extra[et[(style.tri_cells[et] != style.extra_cell[:, None]).all(axis=1)]] = True
 
     def work(s):
         t, b = tri[s:s + chunk], bary[s:s + chunk]
