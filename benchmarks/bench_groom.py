@@ -1,7 +1,7 @@
 """The whole ``fertility-usd groom`` process against Blender's whole process, side by side in one run.
 
 Run: ``python benchmarks/bench_groom.py [--assets sphere blender] [--guides 5000] [--hairs 1000000]
-[--cvs 6] [--repeat 3] [--blender-python PYTHON]``
+[--cvs 6] [--repeat 3] [--curve-form explicit pinned] [--blender-python PYTHON]``
 
 Two assets of ~1M triangles with 5000 guides of 6 points, built once and cached in ``--work``:
 
@@ -13,8 +13,9 @@ Two assets of ~1M triangles with 5000 guides of 6 points, built once and cached 
 Each repeat runs, one after the other, the installed ``fertility-usd groom`` (1M hairs) and a
 whole Blender process (``benchmarks/blender_interpolate.py``: bpy imports the same USD, builds
 Interpolate Curves with the same guides and hair count, evaluates once), each from process
-start to exit, with its own peak memory (``wait4``). The ratio of the two walls in one repeat is
-what counts on a shared machine. Without a Python that has bpy, only our side runs.
+start to exit, with its own peak memory (``wait4``); with several ``--curve-form`` values our
+side runs once per form in each repeat (forms alternated). The ratio of the walls in one repeat
+is what counts on a shared machine. Without a Python that has bpy, only our side runs.
 """
 
 from __future__ import annotations
@@ -152,6 +153,8 @@ def main():
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--blender-python", help="a Python with the bpy wheel (default: this one, if it has bpy)")
     ap.add_argument("--no-blender", action="store_true", help="only our side")
+    ap.add_argument("--curve-form", nargs="+", default=["explicit"], choices=("explicit", "pinned"),
+                    help="our curve forms to run, alternated within each repeat")
     args = ap.parse_args()
     os.makedirs(args.work, exist_ok=True)
     exe = shutil.which("fertility-usd")
@@ -182,32 +185,36 @@ def main():
     for name, (path, area, n_tri) in assets.items():
         density = args.hairs / area
         for k in range(args.repeat):
-            out = os.path.join(args.work, f"fur_{name}_{k}.usdc")
-            report = os.path.join(args.work, f"report_{name}_{k}.json")
-            wall, peak, rc, _, err = run_process([exe, "groom", path, "-o", out, "--density", f"{density:.6f}",
-                                                  "--report", report, "-q"], args.work, "ours")
-            if rc != 0:
-                sys.exit(err)
-            rep = json.load(open(report))
-            row = {"asset": name, "run": k, "triangles": n_tri, "ours": (wall, peak, rep), "blender": None}
+            blender = None
             if bpy_python:
                 bwall, bpeak, brc, bout, berr = run_process([bpy_python, blender_script, path, str(args.hairs)],
                                                             args.work, "blender")
                 if brc != 0:
                     sys.exit(f"Blender side failed: {berr[-2000:]}")
-                row["blender"] = (bwall, bpeak, json.loads(next(x for x in bout.splitlines() if x.startswith("{"))))
-            rows.append(row)
+                blender = (bwall, bpeak, json.loads(next(x for x in bout.splitlines() if x.startswith("{"))))
+            for form in args.curve_form:
+                out = os.path.join(args.work, f"fur_{name}_{k}_{form}.usdc")
+                report = os.path.join(args.work, f"report_{name}_{k}_{form}.json")
+                wall, peak, rc, _, err = run_process([exe, "groom", path, "-o", out, "--density", f"{density:.6f}",
+                                                      "--report", report, "--curve-form", form, "-q"],
+                                                     args.work, "ours")
+                if rc != 0:
+                    sys.exit(err)
+                rep = json.load(open(report))
+                rows.append({"asset": name, "run": k, "form": form, "triangles": n_tri, "file": os.path.getsize(out),
+                             "ours": (wall, peak, rep), "blender": blender})
     print(f"\n{args.guides} guides x {args.cvs} points, target {args.hairs} hairs; machine: {os.cpu_count()} cores "
           "(shared: read the ratios, not the absolute times)")
-    print(f"{'asset':8s} {'run':>3s} {'tris':>8s} {'hairs':>8s} {'wall s':>7s} {'MiB':>6s} {'outside':>7s} | "
+    print(f"{'asset':8s} {'run':>3s} {'form':>8s} {'tris':>8s} {'hairs':>8s} {'wall s':>7s} {'MiB':>6s} "
+          f"{'file MiB':>8s} {'outside':>7s} | "
           f"{'Blender':>7s} {'MiB':>6s} {'curves':>8s} | {'ratio':>5s}   our stages (s) / Blender's phases (s)")
     for r in rows:
         wall, peak, rep = r["ours"]
         tm = rep["timings"]
         stages = " ".join(f"{key}={tm[key]:.2f}" for key in ("read", "style_mesh", "roots", "weights", "gops",
                                                             "write", "total"))
-        line = (f"{r['asset']:8s} {r['run']:3d} {r['triangles']:8d} {rep['fur']['count']:8d} {wall:7.2f} {peak:6.0f} "
-                f"{wall - tm['total']:7.2f} | ")
+        line = (f"{r['asset']:8s} {r['run']:3d} {r['form']:>8s} {r['triangles']:8d} {rep['fur']['count']:8d} "
+                f"{wall:7.2f} {peak:6.0f} {r['file'] / 2**20:8.0f} {wall - tm['total']:7.2f} | ")
         if r["blender"]:
             bwall, bpeak, b = r["blender"]
             phases = " ".join(f"{key}={b[key]:.2f}" for key in ("import_bpy", "usd_import", "evaluate"))
@@ -217,11 +224,12 @@ def main():
         print(line)
     if any(r["blender"] for r in rows):
         for name in assets:
-            ratios = [r["ours"][0] / r["blender"][0] for r in rows if r["asset"] == name and r["blender"]]
-            peaks = [(r["ours"][1], r["blender"][1]) for r in rows if r["asset"] == name and r["blender"]]
-            print(f"{name}: wall ratio ours/Blender best {min(ratios):.2f}, median {float(np.median(ratios)):.2f} "
-                  f"(target <= 0.5); peak ours {max(p[0] for p in peaks):.0f} MiB vs Blender "
-                  f"{min(p[1] for p in peaks):.0f} MiB")
+            for form in args.curve_form:
+                mine = [r for r in rows if r["asset"] == name and r["form"] == form and r["blender"]]
+                ratios = [r["ours"][0] / r["blender"][0] for r in mine]
+                print(f"{name} {form}: wall ratio ours/Blender best {min(ratios):.2f}, median "
+                      f"{float(np.median(ratios)):.2f} (target <= 0.5); peak ours {max(r['ours'][1] for r in mine):.0f}"
+                      f" MiB vs Blender {min(r['blender'][1] for r in mine):.0f} MiB")
     print("outside: the wall outside the report's timed stages (start-up, imports, exit)")
 
 

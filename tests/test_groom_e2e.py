@@ -17,6 +17,8 @@ from installed import exe  # tests/ is on sys.path under pytest
 pxr = pytest.importorskip("pxr")
 from pxr import Sdf, Usd, UsdGeom  # noqa: E402
 
+from fertility_usd.usd.fur_curves import read_fur_curves  # noqa: E402
+
 SAMPLES = ["creature_head.usda", "hand.usda"]
 
 
@@ -83,11 +85,15 @@ def test_layer_contract(groomed):
     curves = UsdGeom.BasisCurves(furs[0])
     for attr in ("type", "basis", "wrap"):
         assert furs[0].GetAttribute(attr).HasAuthoredValue(), attr
-    assert curves.GetTypeAttr().Get() == "cubic" and curves.GetWrapAttr().Get() == "pinned"
+    # the default curve form: a nonperiodic bspline with each hair's root and tip twice more
+    assert curves.GetTypeAttr().Get() == "cubic" and curves.GetWrapAttr().Get() == "nonperiodic"
+    assert furs[0].GetCustomDataByKey("fertility:curveForm") == "explicit"
     counts = np.asarray(curves.GetCurveVertexCountsAttr().Get())
     H = counts.size
     pts = np.asarray(curves.GetPointsAttr().Get())
     assert counts.sum() == len(pts) and (counts == counts[0]).all()
+    hairs = read_fur_curves(furs[0])
+    assert hairs.form == "explicit" and hairs.points.shape == (H, counts[0] - 4, 3)
     assert curves.GetWidthsAttr().HasAuthoredValue()
     assert curves.GetWidthsInterpolation() in ("vertex", "constant")
     assert not furs[0].HasAttribute("primvars:widths")
@@ -133,9 +139,7 @@ def test_roots_on_skin_and_hairs_grow_out(groomed):
     fur = fur_prims(composed)[0]
     curves = UsdGeom.BasisCurves(fur)
     m = np.asarray(curves.ComputeLocalToWorldTransform(Usd.TimeCode.Default()), np.float64)
-    counts = np.asarray(curves.GetCurveVertexCountsAttr().Get())
-    pts = np.asarray(curves.GetPointsAttr().Get(), np.float64) @ m[:3, :3] + m[3, :3]
-    pts = pts.reshape(counts.size, counts[0], 3)
+    pts = read_fur_curves(fur).points.astype(np.float64) @ m[:3, :3] + m[3, :3]
     api = UsdGeom.PrimvarsAPI(fur)
     face = np.asarray(api.GetPrimvar("fertility:surfaceFace").Get())
     fan = np.asarray(api.GetPrimvar("fertility:surfaceTriangle").Get())
@@ -191,6 +195,28 @@ def test_same_seed_same_bytes(tmp_path, samples_dir):
         proc = run(["groom", asset, "-o", str(tmp_path / name), "--seed", "3", "-q"])
         assert proc.returncode == 0, proc.stderr
     assert sha(tmp_path / "one.usdc") == sha(tmp_path / "two.usdc")
+
+
+def test_curve_form_flag_same_hairs_same_bytes(tmp_path, samples_dir):
+    """--curve-form pinned and the explicit default hold the same hairs; each form gives the
+    same bytes run after run; a bad form is a usage error."""
+    asset = os.path.join(samples_dir, "hand.usda")
+    for name, extra in (("e1.usdc", []), ("e2.usdc", ["--curve-form", "explicit"]),
+                        ("p1.usdc", ["--curve-form", "pinned"]), ("p2.usdc", ["--curve-form", "pinned"])):
+        proc = run(["groom", asset, "-o", str(tmp_path / name), "--density", "300", "-q", *extra])
+        assert proc.returncode == 0, proc.stderr
+    assert sha(tmp_path / "p1.usdc") == sha(tmp_path / "p2.usdc")
+    stages = [Usd.Stage.Open(str(tmp_path / f"{n}.entry.usda")) for n in ("e1", "p1")]
+    explicit, pinned = (st.GetPrimAtPath("/Hand/Fur") for st in stages)
+    assert explicit.GetAttribute("wrap").Get() == "nonperiodic" and pinned.GetAttribute("wrap").Get() == "pinned"
+    a, b = read_fur_curves(explicit), read_fur_curves(pinned)
+    assert (a.form, b.form) == ("explicit", "pinned")
+    np.testing.assert_array_equal(a.points, b.points)
+    assert len(explicit.GetAttribute("points").Get()) == len(pinned.GetAttribute("points").Get()) + 4 * b.hairs
+    params = Sdf.Layer.FindOrOpen(str(tmp_path / "p1.usdc")).customLayerData["fertility"]
+    assert params["parameters"]["curveForm"] == "pinned" and params["grooms"]["/Hand/Fur"]["curveForm"] == "pinned"
+    proc = run(["groom", asset, "-o", str(tmp_path / "x.usdc"), "--curve-form", "bezier"])
+    assert proc.returncode == 2 and "--curve-form" in proc.stderr and not os.path.exists(tmp_path / "x.usdc")
 
 
 def test_usage_errors_exit_2_one_line(tmp_path, samples_dir):
