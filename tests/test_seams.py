@@ -97,7 +97,7 @@ def test_weights_continuous_across_skin_edges(samples_dir, sample):
     gi1, gw1 = interpolation_weights(style, skin, t1, b1)
     gi2, gw2 = interpolation_weights(style, skin, t2, b2)
     d = weight_distance(gi1, gw1, gi2, gw2)
-    assert (d < 1e-9).mean() > 0.999, np.sort(d)[-5:]
+    assert (d < 1e-9).all(), np.sort(d)[-5:]   # before the corner blend: 0.5% of edges on the monkey jumped
 
 
 @pytest.mark.parametrize("sample", ["suzanne.usdc", "creature_head.usda", "hand.usda", "creature_groomed.usda"])
