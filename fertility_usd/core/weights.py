@@ -1,12 +1,15 @@
 """Interpolation weights: any point on the skin -> three guides and three weights.
 
-A query point takes the closest point on the style mesh, but only among style triangles and
-edges *around its own cells*. Those are the guides that are near over the surface, so a hair on
-one finger cannot reach a style triangle of the next finger even when it is closer through the
-air. In practice: every skin point first finds its closest prim in its own cell's ring (once
-per style mesh), and a hair tests the closest prims of its triangle's three corners; triangles
-holding inserted guide roots, or touching an island border, search the union of the rings of
-all their cells instead.
+Every skin point takes the closest point on the style mesh among the style triangles and edges
+*around its own cell* (once per style mesh). Those are the guides that are near over the
+surface, so a hair on one finger cannot reach a style triangle of the next finger even when it
+is closer through the air. A hair then evaluates its triangle corners' prims at its own
+position and blends their weights by its barycentrics in the skin triangle, keeping the three
+heaviest guides: on a skin edge only that edge's two corners count, so the weights are the same
+on both sides of every edge (continuous wherever the skin is). Triangles holding an inserted
+guide root whose cell owns none of their corners blend over the split triangle's children
+instead (the root a corner of its own); triangles touching an island without guides search the
+union of their cells' rings.
 
 Style edges that belong to no triangle are searched as degenerate triangles ``(a, b, b)``, and a
 guide alone on its island as ``(a, a, a)``: two weights, or one.
