@@ -29,6 +29,7 @@ from fertility_usd import __version__
 from fertility_usd.core import curves as curves_mod
 from fertility_usd.core import sampling
 from fertility_usd.core.crosstalk import cross_talk
+from fertility_usd.core.seams import seam_share
 from fertility_usd.core.skin import corner_values, interpolate_corners, triangle_bary_to_face_uv, triangulate
 from fertility_usd.core.style_mesh import build_style_mesh
 from fertility_usd.core.topology import topology_counts, topology_note
@@ -57,6 +58,8 @@ class GroomRequest:
     curve_type: str = "cubic"
     curve_form: str = "explicit"
     density_primvar: str = ""
+    density_map: object = None                    # maps.texture.TextureSpec (fertility:density connected)
+    density_scale: float = 1.0                    # multiplies a painted density (previews thin it)
     islands: str = "bald"
     method: str = "geodesic"
     gops: list = field(default_factory=list)      # [(gop name, params dict)]
@@ -101,7 +104,8 @@ def _requests(stage, skin, guides, overrides) -> list[GroomRequest]:
             reqs.append(GroomRequest(name=name, skin=skin or s.skin,
                                      guides=list(guides) if guides else list(s.guides), density=s.density,
                                      seed=s.seed, points_per_curve=s.points_per_curve, curve_type=s.curve_type,
-                                     curve_form=s.curve_form, density_primvar=s.density_primvar, islands=s.islands_without_guides,
+                                     curve_form=s.curve_form, density_primvar=s.density_primvar,
+                                     density_map=s.density_map, islands=s.islands_without_guides,
                                      method=method, gops=gops, source="schema"))
     else:
         skin_path, guide_paths = read.resolve_sources(stage, skin, guides)
@@ -109,6 +113,8 @@ def _requests(stage, skin, guides, overrides) -> list[GroomRequest]:
                                  gops=[("MeshStyle", {})]))
     out = []
     for r in reqs:
+        if overrides.get("density") is not None and r.density_map is not None:
+            r = replace(r, density_map=None)  # the flag is a constant density: it overrides the map too
         r = replace(r, **{k: v for k, v in overrides.items() if v is not None})
         if not any(name == "MeshStyle" for name, _ in r.gops):
             r.gops.insert(0, ("MeshStyle", {}))  # a groom always starts from its guides
@@ -180,6 +186,51 @@ def _uv_name(src):
     return None
 
 
+def request_maps(req: GroomRequest) -> list:
+    """Every ``TextureSpec`` a request samples (density first, then operator parameters)."""
+    from fertility_usd.gops.registry import MapRef, _primvar_ref
+
+    specs = [req.density_map] if req.density_map is not None else []
+    for _, params in req.gops:
+        for v in params.values():
+            ref = _primvar_ref(v)
+            if isinstance(ref, MapRef) and ref.spec not in specs:
+                specs.append(ref.spec)
+    return specs
+
+
+def _skin_maps(skin, src, textures):
+    """The painted maps over this skin (``maps.field.SkinMaps``), its UV primvars converted to
+    triangle corners by the same code as every other primvar."""
+    from fertility_usd.maps.field import SkinMaps
+
+    def corners(name):
+        pv = src.primvars.get(name)
+        if pv is None or np.ndim(pv.values) != 2 or np.shape(pv.values)[1] < 2:
+            raise KeyError(name)
+        return _skin_primvar_corners(skin, src, name, 2)
+
+    uv_names = sorted(n for n, p in src.primvars.items() if np.ndim(p.values) == 2 and np.shape(p.values)[1] == 2)
+    return SkinMaps(src.prim_path, corners, uv_names, textures)
+
+
+def _open_skin_maps(req: GroomRequest, skin, src, shared):
+    """The request's maps over ``skin``, every file, channel and UV checked and the tiles under
+    the skin read (run beside the style mesh: OpenImageIO decodes without the GIL)."""
+    specs = request_maps(req)
+    if not specs:
+        return None
+    from fertility_usd.maps.texture import TextureCache
+
+    textures = shared.setdefault("textures", TextureCache()) if shared is not None else TextureCache()
+    maps = _skin_maps(skin, src, textures)
+    for spec in specs:
+        maps.field(spec)
+    for spec in specs:
+        maps.field(spec).prefetch()
+    return maps
+
+
 @dataclass(eq=False)
 class Binding:
     """Everything a groom computes once, at the pose it was read at (the rest pose).
@@ -206,6 +257,7 @@ class Binding:
     root_points: np.ndarray = None  # (H, 3) the roots on the rest skin (the weights evaluate them)
     guide_bases: list = None        # [core.curves.CurveBasis] of the guide prims (None: all linear)
     guide_basis_of_curve: np.ndarray = None  # (G,) index into guide_bases
+    maps: object = None             # maps.field.SkinMaps: the painted maps over this skin (None: none used)
 
 
 def _guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
@@ -279,6 +331,7 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     bind_pose = rest_primvar if bind_pose is None else bool(bind_pose)
     key = (req.skin, tuple(req.guides), req.method, time, rest_primvar, bind_pose)
     t = clock()
+    opening = None
     if shared is not None and key in shared:
         src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes, bases, basis_of_curve = shared[key]
         timings["read"] = clock() - t
@@ -301,12 +354,14 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         roots[~usable] = np.nan
         # degenerate / duplicate / non-manifold / inconsistent-winding counts (sorts, which
         # release the GIL) beside the style mesh, whose Dijkstra holds it: ~0.1 s on 1M triangles
-        with ThreadPoolExecutor(max_workers=1) as pool:
+        with ThreadPoolExecutor(max_workers=2) as pool:
             counting = pool.submit(topology_note, skin)
+            opening = pool.submit(_open_skin_maps, req, skin, src, shared)
             try:
                 style = build_style_mesh(skin, roots, method=req.method)
             finally:
                 note = counting.result()
+                opening.exception()  # wait; its error, if any, is raised below
         if note:  # proceed, and say so
             log(note)
         if shared is not None:
@@ -333,7 +388,13 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     if req.density_primvar:
         name = req.density_primvar  # a missing or non-scalar one gets its InputError from the reader
         density_map = primvars[name] if name in primvars else _skin_primvar_corners(skin, src, name, 1)
-    roots_s = sampling.sample_roots(skin, req.density, req.seed, density_map)
+    maps = opening.result() if opening is not None else _open_skin_maps(req, skin, src, shared)
+    if req.density_map is not None:
+        roots_s = _painted_roots(skin, req, maps.field(req.density_map), density_map)
+    else:
+        roots_s = sampling.sample_roots(skin, req.density, req.seed, density_map)
+    if maps is not None:
+        maps.forget_roots()
     timings["roots"] = clock() - t
 
     t = clock()
@@ -351,7 +412,23 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     return Binding(request=req, src=src, guide_src=gsrc, skin=skin, style=style, roots=roots_s, guide_indices=gi,
                    guide_weights=gw, root_points=root_points, guide_counts=guide_curves.counts, points_per_curve=max(C, 2), dropped=dropped,
                    bald=bald, primvars=primvars, notes=notes, timings=timings,
-                   guide_bases=bases, guide_basis_of_curve=basis_of_curve)
+                   guide_bases=bases, guide_basis_of_curve=basis_of_curve, maps=maps)
+
+
+def _painted_roots(skin, req: GroomRequest, mf, density_map):
+    """Roots under a painted density (``fertility:density`` connected): the map's value is the
+    density, in hairs per unit area; a ``densityPrimvar`` (``(T, 3)`` corner values, checked as
+    without a map) multiplies it, interpolated at each point."""
+    if density_map is None:
+        return sampling.sample_roots_field(skin, req.density_scale, req.seed, mf.at, mf.bound())
+    corners = np.asarray(density_map, np.float64)
+    sampling._triangle_map(skin, corners)  # finite, >= 0, the right shape
+
+    def field(tri, bary):
+        return mf.at(tri, bary) * np.einsum("qk,qk->q", corners[tri], bary)
+
+    return sampling.sample_roots_field(skin, req.density_scale, req.seed, field,
+                                       mf.bound() * float(corners.max(initial=0.0)))
 
 
 def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list | None = None) -> Fur:
@@ -382,11 +459,13 @@ def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list
     # the style mesh's graph serves geodesic GOPs too (same topology at every pose: edge
     # lengths at rest, which is what hair membership should follow)
     ctx = GroomContext(skin=skin, seed=req.seed, primvars=binding.primvars, style=binding.style,
-                       graph=binding.style.skin_graph, in_place=True)
+                       graph=binding.style.skin_graph, in_place=True, maps=binding.maps)
     ctx.guides = guides
     if op_timings is not None:
         op_timings.append(("set-up", clock() - t))
     fur = registry.run_chain(fur, ctx, req.gops, timings=op_timings)
+    if binding.maps is not None:
+        binding.maps.forget_roots()
     if fur.widths.shape[1] != fur.points.shape[1]:
         fur = replace(fur, widths=np.repeat(fur.widths[:, :1].astype(np.float32), fur.points.shape[1], axis=1))
     return fur
@@ -402,7 +481,9 @@ def layer_content(binding: Binding, fur: Fur, *, log=None):
     st = None
     if uv_name is not None:
         try:
-            st = interpolate_corners(_skin_primvar_corners(skin, src, uv_name, 2), fur.root_tri, fur.root_bary)
+            corners = binding.maps.uv_corners(uv_name) if binding.maps is not None else \
+                _skin_primvar_corners(skin, src, uv_name, 2)
+            st = interpolate_corners(corners, fur.root_tri, fur.root_bary)
         except InputError as exc:
             log(f"UVs not carried to the fur: {exc}")
     n_guides = binding.guide_counts.size
@@ -416,8 +497,9 @@ def layer_content(binding: Binding, fur: Fur, *, log=None):
         parent_to_world=src.parent_to_world, guide_count=n_guides, guide_paths=tuple(binding.guide_src.prim_paths))
 
 
-def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:
-    """The per-groom part of the report (see the README for its fields)."""
+def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0, seams=False) -> dict:
+    """The per-groom part of the report (see the README for its fields); ``seams``: also the seam
+    check (:func:`core.seams.seam_share`) over the fur's roots."""
     req, skin, style, src = binding.request, binding.skin, binding.style, binding.src
     summary = style.summary()
     report = {
@@ -438,12 +520,18 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:
                 "bald_on_islands_without_guides": binding.bald, "density": req.density, "seed": req.seed,
                 "gops": [name for name, _ in req.gops]},
     }
+    if binding.maps is not None:
+        report["maps"] = binding.maps.report(fur)
     if crosstalk_samples:
         # the style mesh's graph: original points first, so the skin's corner indices hold
         ct = cross_talk(skin, style, fur.root_tri, fur.root_bary, fur.guide_indices, fur.guide_weights,
                         csr=style.skin_graph,
                         max_samples=crosstalk_samples, seed=req.seed)
         report["style_mesh"]["cross_talk"] = ct.as_dict()
+    if seams:
+        report["style_mesh"]["seams"] = seam_share(skin, fur.root_tri, fur.root_bary, fur.guide_indices,
+                                                   fur.guide_weights, guides=int(style.used.sum()),
+                                                   csr=style.skin_graph, seed=req.seed).as_dict()
     return report
 
 
@@ -455,7 +543,15 @@ def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_s
     t = _time.perf_counter()
     fur = grow_fur(binding)
     timings = dict(binding.timings, gops=_time.perf_counter() - t)
-    return layer_content(binding, fur, log=log), groom_report(binding, fur, crosstalk_samples=crosstalk_samples), timings
+    report = groom_report(binding, fur, crosstalk_samples=crosstalk_samples)
+    for m in report.get("maps", ()):
+        for tile, count in m.get("missing_tiles", {}).items():
+            (log or (lambda _: None))(f"groom {req.name!r}: {m['parameter']}: UDIM tile {tile} of {m['file']} does not "
+                                      f"exist; {count} roots on it took the fallback")
+        if m.get("outside_udim_range"):
+            (log or (lambda _: None))(f"groom {req.name!r}: {m['parameter']}: {m['outside_udim_range']} roots have UVs "
+                                      f"outside the UDIM tiles 1001-1100 of {m['file']}; they took the fallback")
+    return layer_content(binding, fur, log=log), report, timings
 
 
 def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
@@ -517,13 +613,14 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     for note in read.find_candidates(st).notes():
         log(note)
     requests = _requests(st, skin, guides, overrides)
+    shared = {}  # grooms on one skin and guides share the read and the style mesh
     for r in requests:
         _validate_request(r)
+    _open_maps(requests, shared, log)
     t_open = clock() - t
     log.begin(5 * len(requests) + 1, "groom")
 
     contents, reports = [], []
-    shared = {}  # grooms on one skin and guides share the read and the style mesh
     totals = {"read": t_open, "style_mesh": 0.0, "roots": 0.0, "weights": 0.0, "gops": 0.0}
     for r in requests:
         log(f"groom {r.name!r}: skin {r.skin}, guides {', '.join(r.guides)}")
@@ -579,6 +676,22 @@ def _write_skel_bound(output, input_path, metadata, contents, provenance, st, ti
     for path, skeleton in bound.items():
         log(f"{path}: bound to the skeleton {skeleton} (the renderer skins it)")
     return written
+
+
+def _open_maps(requests, shared, log):
+    """Open every texture's header(s) before any work: a missing or unreadable file, or a channel
+    the image lacks, is an input error now, not after the style mesh."""
+    specs = [(r, spec) for r in requests for spec in request_maps(r)]
+    if not specs:
+        return
+    from fertility_usd.maps.texture import TextureCache
+
+    textures = shared.setdefault("textures", TextureCache())
+    for r, spec in specs:
+        textures.get(spec)
+        if spec.udim:
+            log(f"groom {r.name!r}: {spec.param}: UDIM set {spec.file}, tiles "
+                f"{', '.join(str(n) for n, _ in spec.tiles)}")
 
 
 def _output_validator():
