@@ -82,16 +82,29 @@ def clump_membership(fur, ctx, density):
     Param("profile", 1.0, (0.01, 100.0), "exponent of the root-to-tip ramp t**profile"),
 ], doc=__doc__)
 def clump(fur, ctx, density=50.0, amount=0.5, profile=1.0):
-    H, C = fur.count, fur.points_per_curve
     clump_id, centre_hair = clump_membership(fur, ctx, density)
+    return pull_to_centres(fur, ctx, clump_id, fur.points[centre_hair].copy(), amount, profile)
+
+
+def pull_to_centres(fur, ctx, clump_id, centre_pts, amount=0.5, profile=1.0):
+    """Pull every hair towards its clump's centre hair (the operator once membership is known).
+
+    Parameters
+    ----------
+    fur : Fur, ``H`` hairs of ``C`` points
+    clump_id : (H,) int64, each hair's clump (-1: none)
+    centre_pts : (K, C, 3) float32, the points of every clump's centre hair *before* the pull
+        (a copy: the fur may be written in place)
+    amount, profile : scalars or (H,) arrays (the operator's parameters)
+    """
+    H, C = fur.count, fur.points_per_curve
     extra = dict(fur.extra)
     extra["clump"] = clump_id
-    if centre_hair.size == 0:   # no centre landed on the skin (tiny density): nothing to pull
+    if centre_pts.shape[0] == 0:   # no centre landed on the skin (tiny density): nothing to pull
         out = output_points(fur, ctx)
         if out is not fur.points:
             out[...] = fur.points
         return replace(fur, points=out, extra=extra)
-    centre_pts = fur.points[centre_hair].copy()          # (K, C, 3), read before any write
     out = output_points(fur, ctx)
     t = np.linspace(0.0, 1.0, C, dtype=np.float32)[None, :]
     amount = np.asarray(amount, np.float32)

@@ -1,0 +1,548 @@
+"""Interactive grooming: bind once, then follow edits of the stage by recomputing what they touch.
+
+    from fertility_usd.session import GroomSession
+    session = GroomSession("asset.usda", density=2000, seed=7)   # binds and grows once
+    ... edit guides or GOP parameters on session.stage ...
+    report = session.update()      # what changed, hairs recomputed, seconds per step
+    session.write("fur.usdc")      # the layers groom() writes
+
+The session listens to the stage's change notices (``Usd.Notice.ObjectsChanged``), so an update
+re-reads only the prims an edit touched, and compares what it read with what it holds:
+
+- **guide shapes** (points move, roots stay): the guide shapes are made again (cheap), and only
+  the hairs that name a changed guide are grown again, plus the members of every clump whose
+  centre hair is among them (Clump pulls a hair towards its centre hair);
+- **a guide root moved, a guide added or deleted**: the style mesh and the weights of every
+  root are computed again (full recomputation of that step, not a local one; the skin is not
+  read again and the roots are not scattered again), Clump memberships too (they follow the
+  geodesics of the refined skin, which has a vertex at every root); then only the hairs whose
+  weights, guides, clump or default width differ are grown again;
+- **a GOP parameter**: the chain reruns from the operator after MeshStyle on (the points after
+  MeshStyle are kept), reusing Clump memberships whose density did not change; a change in
+  MeshStyle itself reruns the whole chain;
+- **the skin, the groom's own settings, anything else**: a full rebind of that groom.
+
+An operator not known to be *local* (``GopSpec.local``: each hair from that hair alone) and
+not Clump makes every edit regrow the whole chain. Whatever the path, the result is what a
+fresh :func:`pipeline.groom` of the edited stage computes, bit for bit (tests/test_session.py
+checks random edit sequences against fresh grooms): each step either runs the pipeline's own
+functions on a subset of hairs whose results are known to equal the whole run's, or runs whole.
+"""
+
+from __future__ import annotations
+
+import os
+import time as _time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from fertility_usd import pipeline
+from fertility_usd.gops import registry
+from fertility_usd.gops.clump import clump_membership, pull_to_centres
+from fertility_usd.gops.fur import Fur
+
+
+@dataclass(eq=False)
+class _ClumpCache:
+    key: str                    # the density it was computed for (membership depends on nothing else here)
+    clump_id: np.ndarray        # (H,) clump of each hair, -1: none
+    centre_hair: np.ndarray     # (K,) row of each clump's centre hair
+    centre_pts: np.ndarray      # (K, C, 3) centre hairs' points before the pull
+    member_order: np.ndarray    # (M,) hair rows sorted by clump (hairs with a clump only)
+    member_start: np.ndarray    # (K + 1,) CSR starts into member_order
+
+
+def _clump_cache(key, clump_id, centre_hair, centre_pts) -> _ClumpCache:
+    has = np.flatnonzero(clump_id >= 0)
+    order = has[np.argsort(clump_id[has], kind="stable")]
+    start = np.searchsorted(clump_id[order], np.arange(centre_hair.size + 1))
+    return _ClumpCache(key, clump_id, centre_hair, centre_pts, order, start)
+
+
+def _csr_rows(order, start, keys) -> np.ndarray:
+    """Rows listed under every one of ``keys`` in a CSR (``order``, ``start``)."""
+    keys = np.asarray(keys, np.int64)
+    if keys.size == 0:
+        return np.zeros(0, np.int64)
+    a, b = start[keys], start[keys + 1]
+    n = b - a
+    idx = np.repeat(a - np.cumsum(n) + n, n) + np.arange(int(n.sum()))
+    return order[idx]
+
+
+@dataclass(eq=False)
+class _Groom:
+    binding: pipeline.Binding
+    fur: Fur = None
+    ctx: object = None
+    checkpoint: tuple = None        # (points, widths) after the MeshStyle step, (H, C, 3) and (H, C)
+    clumps: dict = field(default_factory=dict)  # step index -> _ClumpCache
+    guide_order: np.ndarray = None  # hair rows sorted by guide named (any slot)
+    guide_start: np.ndarray = None  # (G + 1,)
+
+    @property
+    def request(self):
+        return self.binding.request
+
+
+def _mesh_style_step(steps) -> int:
+    for i, (name, _) in enumerate(steps):
+        if name == "MeshStyle":
+            return i
+    return -1
+
+
+def _chain_is_local(steps) -> bool:
+    """Every operator runs hair by hair, except Clump, which the session knows how to follow."""
+    return all(name == "Clump" or registry.get(name).local for name, _ in steps)
+
+
+class GroomSession:
+    """A groom kept alive: bind once, then :meth:`update` after edits of :attr:`stage`.
+
+    Parameters
+    ----------
+    input : str | os.PathLike | Usd.Stage
+        The asset (opened with every payload loaded) or an open stage.
+    skin, guides, density, seed, cvs, time, curve_type, islands, method, rest_primvar :
+        as :func:`fertility_usd.pipeline.groom` takes them.
+    log : callable taking one line, optional (the pipeline's log lines).
+    """
+
+    def __init__(self, input, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
+                 curve_type=None, islands=None, method=None, rest_primvar=False, log=None):
+        from pxr import Tf, Usd
+
+        from fertility_usd.usd import stage as stage_mod
+
+        pipeline.check_overrides(density=density, cvs=cvs)
+        self._log = log or (lambda m: None)
+        self.stage, self.input_path = stage_mod.open_stage(input)
+        if self.input_path is None and not isinstance(input, (str, os.PathLike)):
+            self.input_path = self.stage.GetRootLayer().realPath or None
+        self._skin, self._guides, self._time, self._rest = skin, guides, time, rest_primvar
+        self._overrides = pipeline.groom_overrides(density=density, seed=seed, cvs=cvs, curve_type=curve_type,
+                                                   islands=islands, method=method)
+        self._changed: set = set()
+        self._listener = Tf.Notice.Register(Usd.Notice.ObjectsChanged, self._on_change, self.stage)
+        t = _time.perf_counter()
+        self.requests = pipeline.groom_requests(self.stage, skin, guides, self._overrides)
+        shared = {}
+        self._grooms = [self._bind(r, shared) for r in self.requests]
+        self.first_seconds = _time.perf_counter() - t
+
+    # ------------------------------------------------------------------ notices
+    def _on_change(self, notice, sender):
+        for p in notice.GetResyncedPaths():
+            self._changed.add(str(p.GetPrimPath()))
+        for p in notice.GetChangedInfoOnlyPaths():
+            # "/" alone: layer metadata (read again when writing); otherwise a prim or property
+            if p != p.absoluteRootPath:
+                self._changed.add(str(p.GetPrimPath()))
+
+    def close(self) -> None:
+        """Stop listening to the stage."""
+        if self._listener is not None:
+            self._listener.Revoke()
+            self._listener = None
+
+    # ------------------------------------------------------------------ results
+    @property
+    def grooms(self) -> list[str]:
+        return [g.request.name for g in self._grooms]
+
+    def fur(self, name: str | None = None) -> Fur:
+        """The current fur of groom ``name`` (default: the first groom)."""
+        return self._groom(name).fur
+
+    def binding(self, name: str | None = None) -> pipeline.Binding:
+        return self._groom(name).binding
+
+    def _groom(self, name):
+        if name is None:
+            return self._grooms[0]
+        for g in self._grooms:
+            if g.request.name == name:
+                return g
+        from fertility_usd.errors import UsageError
+        raise UsageError(f"no groom {name!r} in this session; grooms: {', '.join(self.grooms)}")
+
+    def layer_contents(self) -> list:
+        """``usd.write.GroomLayerContent`` of every groom, as :func:`pipeline.groom` writes them."""
+        return [pipeline.layer_content(g.binding, g.fur, log=self._log) for g in self._grooms]
+
+    def write(self, output, *, validate: bool = True) -> list:
+        """Write the fur layer ``output`` and its entry layer (atomically, as ``groom`` does)."""
+        from fertility_usd.usd import write
+
+        write.check_output_path(output, self.input_path, stage=self.stage)
+        return pipeline.write_grooms(output, self.input_path, self.stage, self.requests, self.layer_contents(),
+                                     skin=self._skin, guides=self._guides, overrides=self._overrides,
+                                     time=self._time, validate=validate)
+
+    # ------------------------------------------------------------------ binding and growing
+    def _bind(self, req, shared=None) -> _Groom:
+        b = pipeline.bind_groom(self.stage, req, time=self._time, log=self._log, rest_primvar=self._rest,
+                                shared=shared)
+        g = _Groom(binding=b)
+        self._index_guides(g)
+        self._grow_all(g)
+        return g
+
+    def _index_guides(self, g: _Groom) -> None:
+        gi = g.binding.guide_indices
+        G = g.binding.guide_counts.size
+        flat = gi.ravel()
+        rows = np.repeat(np.arange(gi.shape[0], dtype=np.int64), gi.shape[1])
+        order = np.argsort(flat, kind="stable")
+        g.guide_order = rows[order]
+        g.guide_start = np.searchsorted(flat[order], np.arange(G + 1))
+
+    def _grow_all(self, g: _Groom, start: int = 0) -> int:
+        """Run the chain for every hair (from the checkpoint after MeshStyle when ``start`` > it)."""
+        steps = g.request.gops
+        m = _mesh_style_step(steps)
+        if start > m >= 0 and g.checkpoint is not None and g.fur is not None:
+            fur = g.fur
+            np.copyto(fur.points, g.checkpoint[0])
+            widths = fur.widths if fur.widths.shape == g.checkpoint[1].shape else np.empty_like(g.checkpoint[1])
+            np.copyto(widths, g.checkpoint[1])
+            fur = replace(fur, widths=widths, extra={})
+            first = m + 1
+        else:
+            fur, g.ctx = pipeline.grow_start(g.binding)
+            first = 0
+        fur = self._run_steps(g, fur, steps, first, rows=None)
+        g.fur = pipeline.finish_widths(fur)
+        return g.fur.count
+
+    def _run_steps(self, g: _Groom, fur: Fur, steps, first: int, rows):
+        """Steps ``first:`` of the chain on ``fur`` (all hairs, or the hairs at ``rows``).
+
+        Runs of operators between Clump steps go through ``registry.run_chain`` as the pipeline's
+        do (a split at an operator that is no per-hair pass changes nothing: the chain flushes
+        its group of passes there anyway).
+        """
+        ctx = g.ctx
+        m = _mesh_style_step(steps)
+        i = first
+        while i < len(steps):
+            name, params = steps[i]
+            if name == "Clump":
+                fur = self._clump_step(g, fur, i, params, rows)
+                i += 1
+                continue
+            j = i
+            while j < len(steps) and steps[j][0] != "Clump" and not (j > i and j == m + 1):
+                j += 1
+            fur = registry.run_chain(fur, ctx, steps[i:j])
+            if i <= m < j:  # the checkpoint: points and widths after MeshStyle
+                w = fur.widths if fur.widths.shape[1] == fur.points.shape[1] else pipeline.finish_widths(fur).widths
+                if rows is None:
+                    g.checkpoint = (fur.points.copy(), w.copy())
+                elif g.checkpoint is not None:
+                    g.checkpoint[0][rows] = fur.points
+                    g.checkpoint[1][rows] = w
+            i = j
+        return fur
+
+    def _clump_step(self, g: _Groom, fur: Fur, i: int, params, rows):
+        spec = registry.get("Clump")
+        kw = registry.resolve_params(spec, fur, g.ctx, params)
+        density = kw.pop("density")
+        if rows is None:
+            key = repr(density)
+            cache = g.clumps.get(i)
+            if cache is None or cache.key != key:
+                clump_id, centre_hair = clump_membership(fur, g.ctx, density)
+            else:
+                clump_id, centre_hair = cache.clump_id, cache.centre_hair
+            centre_pts = fur.points[centre_hair].copy()
+            g.clumps[i] = _clump_cache(key, clump_id, centre_hair, centre_pts)
+            return pull_to_centres(fur, g.ctx, clump_id, centre_pts, **kw)
+        cache = g.clumps[i]
+        pos = np.searchsorted(rows, cache.centre_hair)
+        pos_ok = np.minimum(pos, rows.size - 1)
+        here = rows[pos_ok] == cache.centre_hair
+        cache.centre_pts[here] = fur.points[pos_ok[here]]
+        return pull_to_centres(fur, g.ctx, cache.clump_id[rows], cache.centre_pts, **kw)
+
+    def _grow_rows(self, g: _Groom, rows: np.ndarray) -> int:
+        """Grow the hairs at ``rows`` (sorted, closed under clumps) again and put them in place."""
+        if rows.size == 0:
+            return 0
+        b = g.binding
+        full = g.fur
+        width = pipeline.default_width(b.style)
+        C = b.points_per_curve
+        sub = Fur(ids=full.ids[rows], root_tri=full.root_tri[rows], root_bary=full.root_bary[rows],
+                  root_position=full.root_position[rows], root_normal=full.root_normal[rows],
+                  points=np.empty((rows.size, C, 3), np.float32), widths=np.full((rows.size, 1), width, np.float32),
+                  guide_indices=full.guide_indices[rows], guide_weights=full.guide_weights[rows])
+        sub = pipeline.finish_widths(self._run_steps(g, sub, g.request.gops, 0, rows=rows))
+        full.points[rows] = sub.points
+        full.widths[rows] = sub.widths
+        return int(rows.size)
+
+    def _clump_closure(self, g: _Groom, mask: np.ndarray) -> np.ndarray:
+        """``mask`` (H,) bool of hairs whose inputs changed -> sorted rows to grow again: with
+        them, every member of a clump whose centre hair is among them, step after step."""
+        for i in sorted(g.clumps):
+            c = g.clumps[i]
+            hit = np.flatnonzero(mask[c.centre_hair])
+            if hit.size:
+                mask[_csr_rows(c.member_order, c.member_start, hit)] = True
+        return np.flatnonzero(mask)
+
+    # ------------------------------------------------------------------ updates
+    def update(self) -> dict:
+        """Follow the edits made on :attr:`stage` since the last update (or the binding).
+
+        Returns
+        -------
+        dict: ``changes`` (one line per groom and edit), ``hairs`` (recomputed, all grooms),
+        ``seconds`` (per step: ``read``, ``style_mesh``, ``weights``, ``grow``, ``total``) and
+        ``grooms`` (the same per groom).
+
+        Raises
+        ------
+        FertilityError
+            The edited stage is not a valid groom; the session keeps its last good fur and the
+            pending changes (the next update looks at them again).
+        """
+        clock = _time.perf_counter
+        t0 = clock()
+        changed = set(self._changed)
+        seconds = {"read": 0.0, "style_mesh": 0.0, "weights": 0.0, "grow": 0.0}
+        out = {"changes": [], "hairs": 0, "seconds": seconds, "grooms": []}
+        if not changed:
+            seconds["total"] = clock() - t0
+            return out
+        guide_prims = {p for g in self._grooms for p in g.request.guides}
+        skin_prims = {g.request.skin for g in self._grooms}
+        # a change on guide prims only (the interactive case) cannot change which grooms exist
+        only_guides = all(any(_related(c, p) for p in guide_prims) and not any(_related(c, s) for s in skin_prims)
+                          and c != "/" for c in changed)
+        t = clock()
+        requests = self.requests if only_guides else pipeline.groom_requests(self.stage, self._skin, self._guides,
+                                                                             self._overrides)
+        seconds["read"] += clock() - t
+        plans = []
+        same_grooms = [r.name for r in requests] == [g.request.name for g in self._grooms]
+        for k, req in enumerate(requests):
+            old = self._grooms[k] if same_grooms else None
+            plans.append(self._plan(old, req, changed, seconds))
+        # nothing above changed the session: commit
+        new_grooms = []
+        for plan in plans:
+            g, lines, hairs = plan()
+            new_grooms.append(g)
+            out["changes"].extend(f"{g.request.name}: {line}" for line in lines)
+            out["hairs"] += hairs
+            out["grooms"].append({"name": g.request.name, "changes": lines, "hairs": hairs})
+        self._grooms = new_grooms
+        self.requests = requests
+        self._changed -= changed
+        seconds["total"] = clock() - t0
+        return out
+
+    def _plan(self, g: _Groom | None, req, changed, seconds):
+        """Read what an edit touched and decide the work; returns a function doing it. Every
+        input error is raised here, before the session changes (a rebind runs here whole)."""
+        clock = _time.perf_counter
+        if g is None or _request_key(g.request) != _request_key(req) or any(_related(c, req.skin) for c in changed):
+            t = clock()
+            ng = self._bind(req)
+            seconds["grow"] += clock() - t
+            why = "groom added" if g is None else "full rebind (skin or groom settings changed)"
+            return lambda: (ng, [why], ng.fur.count)
+        b = g.binding
+        gsrc = b.guide_src
+        if any(_related(c, p) for c in changed for p in req.guides):
+            from fertility_usd.usd import read
+
+            t = clock()
+            gsrc = read.read_guides(self.stage, req.guides, self._time)
+            seconds["read"] += clock() - t
+        old = b.guide_src
+        same_points = gsrc is old or (np.array_equal(gsrc.counts, old.counts)
+                                      and np.array_equal(gsrc.points, old.points, equal_nan=True))
+        same_meta = gsrc is old or (gsrc.types == old.types and gsrc.bases == old.bases and gsrc.wraps == old.wraps
+                                    and gsrc.prim_paths == old.prim_paths)
+        if not same_meta:  # curve type or basis: how guides are read may change with them
+            return self._plan(None, req, changed, seconds)
+        first_step = _first_difference(g.request.gops, req.gops)
+        if same_points and first_step is None:
+            return lambda: (g, [], 0)
+        same_roots = same_points or (np.array_equal(gsrc.counts, old.counts)
+                                     and np.array_equal(_roots(gsrc), _roots(old), equal_nan=True))
+        new_b = replace(b, guide_src=gsrc, request=req)
+        if not same_roots:
+            from fertility_usd.core import curves as curves_mod
+
+            t = clock()
+            guide_curves = curves_mod.CurveSet(gsrc.points, gsrc.counts)
+            style, usable, reasons = pipeline.build_groom_style(b.skin, guide_curves, req.method, log=self._log)
+            dropped = pipeline.dropped_guides(req, gsrc, style, reasons)
+            seconds["style_mesh"] += clock() - t
+            t = clock()
+            roots_s, gi, gw, root_points, bald = pipeline.bind_weights(style, b.skin, b.sampled_roots, req.islands)
+            seconds["weights"] += clock() - t
+            new_b = replace(new_b, style=style, roots=roots_s, guide_indices=gi, guide_weights=gw,
+                            root_points=root_points, guide_counts=guide_curves.counts,
+                            points_per_curve=pipeline.fur_points_per_curve(req, guide_curves.counts, style),
+                            dropped=dropped, bald=bald)
+
+        def apply():
+            lines = []
+            t = clock()
+            hairs = self._apply(g, new_b, same_points, same_roots, first_step, lines)
+            seconds["grow"] += clock() - t
+            return g, lines, hairs
+        return apply
+
+    def _apply(self, g: _Groom, nb, same_points, same_roots, first_step, lines) -> int:
+        b = g.binding
+        steps = nb.request.gops
+        local = _chain_is_local(steps)
+        g.binding = nb
+        if not same_roots:
+            self._index_guides(g)
+            lines.append("guide roots changed: style mesh and weights recomputed (whole step)")
+            same_hairs = (nb.roots.count == b.roots.count and np.array_equal(nb.roots.ids, b.roots.ids)
+                          and nb.points_per_curve == b.points_per_curve)
+            if not (same_hairs and local and first_step is None and g.fur is not None
+                    and pipeline.default_width(nb.style) == pipeline.default_width(b.style)):
+                lines.append("whole chain regrown (hairs, default width or operators changed)")
+                g.fur, g.checkpoint, g.clumps = None, None, {}
+                return self._grow_all(g)
+            return self._regrow_changed(g, b, lines)
+        if not same_points:
+            old_shapes = g.ctx.guides
+            g.ctx.guides = pipeline.guide_shapes(nb, nb.skin, nb.guide_src.points)
+            changed = _changed_guides(old_shapes, g.ctx.guides)
+            lines.append(f"{changed.size} guide shape(s) changed")
+            if first_step is not None or not local:
+                lines.append("operators changed too: whole chain regrown" if first_step is not None
+                             else "an operator in the chain is not local: whole chain regrown")
+                return self._grow_all(g)
+            mask = np.zeros(g.fur.count, bool)
+            mask[_csr_rows(g.guide_order, g.guide_start, changed)] = True
+            return self._grow_rows(g, self._clump_closure(g, mask))
+        lines.append(f"operator {steps[first_step][0]!r} (step {first_step}) changed"
+                     if first_step < len(steps) else "operators removed")
+        m = _mesh_style_step(steps)
+        if first_step > m >= 0 and _mesh_style_step(b.request.gops) == m:
+            lines.append(f"chain rerun from step {m + 1} (the points after MeshStyle kept)")
+            # memberships of Clump steps stay (same density: same membership), wherever they are
+            g.clumps = {i: c for i, c in g.clumps.items() if i < len(steps) and steps[i][0] == "Clump"}
+            return self._grow_all(g, start=m + 1)
+        lines.append("whole chain rerun")
+        return self._grow_all(g)
+
+    def _regrow_changed(self, g: _Groom, old_b, lines) -> int:
+        """After new weights: grow again the hairs whose inputs differ (weights, guide shapes,
+        roots, clump or clump centre), and what their clumps need."""
+        nb = g.binding
+        old_fur, old_ctx, old_clumps = g.fur, g.ctx, g.clumps
+        fur0, ctx = pipeline.grow_start(nb)
+        ids = _content_ids(old_ctx.guides, ctx.guides)
+        G0 = old_ctx.guides.offsets.shape[0]
+        old_c, new_c = ids[:G0], ids[G0:]
+        need = ~(np.all(old_b.guide_weights == nb.guide_weights, axis=1)
+                 & np.all(old_c[old_b.guide_indices] == new_c[nb.guide_indices], axis=1)
+                 & np.all(old_fur.root_position == fur0.root_position, axis=1)
+                 & np.all(old_fur.root_normal == fur0.root_normal, axis=1))
+        lines.append(f"{int(need.sum())} hairs with new weights or guides")
+        fur = replace(old_fur, guide_indices=nb.guide_indices, guide_weights=nb.guide_weights,
+                      root_position=fur0.root_position, root_normal=fur0.root_normal)
+        g.fur, g.ctx = fur, ctx
+        # memberships again: they follow the geodesics of the refined skin (a vertex at every root)
+        clumps = {}
+        for i, (name, params) in enumerate(nb.request.gops):
+            if name != "Clump":
+                continue
+            density = registry.resolve_params(registry.get("Clump"), fur, ctx, params)["density"]
+            cid, centre = clump_membership(fur, ctx, density)
+            C = nb.points_per_curve
+            pts = np.zeros((centre.size, C, 3), np.float32)
+            old = old_clumps.get(i)
+            if old is None:
+                need[centre] = True
+            else:
+                # a hair's centre changed: grown again; a centre without its points kept: grown again
+                new_centre = np.where(cid >= 0, centre[np.maximum(cid, 0)], -1)
+                old_centre = np.where(old.clump_id >= 0, old.centre_hair[np.maximum(old.clump_id, 0)], -1)
+                need |= new_centre != old_centre
+                k_old = np.full(fur.count, -1, np.int64)
+                k_old[old.centre_hair] = np.arange(old.centre_hair.size)
+                was = k_old[centre]
+                pts[was >= 0] = old.centre_pts[was[was >= 0]]
+                need[centre[was < 0]] = True
+            clumps[i] = _clump_cache(repr(density), cid, centre, pts)
+        g.clumps = clumps
+        return self._grow_rows(g, self._clump_closure(g, need))
+
+
+def _related(changed: str, prim: str) -> bool:
+    """A change at prim path ``changed`` may touch ``prim`` (itself, an ancestor or a descendant)."""
+    if changed == prim or changed == "/":
+        return True
+    return prim.startswith(changed + "/") or changed.startswith(prim + "/")
+
+
+def _request_key(r):
+    return (r.name, r.skin, tuple(r.guides), r.density, r.seed, r.points_per_curve, r.curve_type,
+            r.density_primvar, r.islands, r.method)
+
+
+def _first_difference(old_steps, new_steps):
+    """Index of the first step that differs (name or parameters), None when the chains are equal."""
+    for i, (a, b) in enumerate(zip(old_steps, new_steps)):
+        if a[0] != b[0] or not _params_equal(a[1], b[1]):
+            return i
+    if len(old_steps) != len(new_steps):
+        return min(len(old_steps), len(new_steps))
+    return None
+
+
+def _params_equal(a: dict, b: dict) -> bool:
+    if set(a) != set(b):
+        return False
+    for k in a:
+        x, y = a[k], b[k]
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            if not np.array_equal(np.asarray(x), np.asarray(y)):
+                return False
+        elif x != y or type(x) is not type(y):
+            return False
+    return True
+
+
+def _roots(gsrc) -> np.ndarray:
+    counts = gsrc.counts
+    roots = np.full((counts.size, 3), np.nan)
+    has = counts > 0
+    offsets = np.cumsum(counts) - counts
+    roots[has] = gsrc.points[offsets[has]]
+    return roots
+
+
+def _changed_guides(old, new) -> np.ndarray:
+    """Guides whose offsets or root normal differ (bitwise)."""
+    G = old.offsets.shape[0]
+    a = old.offsets.reshape(G, -1)
+    b = new.offsets.reshape(G, -1)
+    diff = np.any(a.view(np.uint64) != b.view(np.uint64), axis=1)
+    diff |= np.any(old.normals.view(np.uint64) != new.normals.view(np.uint64), axis=1)
+    return np.flatnonzero(diff)
+
+
+def _content_ids(old, new) -> np.ndarray:
+    """One id per distinct guide content (offsets and normal, bitwise) over old then new guides."""
+    rows = np.concatenate([np.concatenate([old.offsets.reshape(old.offsets.shape[0], -1), old.normals], 1),
+                           np.concatenate([new.offsets.reshape(new.offsets.shape[0], -1), new.normals], 1)])
+    rows = np.ascontiguousarray(rows).view(np.uint64)
+    _, inverse = np.unique(rows, axis=0, return_inverse=True)
+    return inverse.reshape(-1)
