@@ -412,8 +412,11 @@ class GroomSession:
             lines.append("guide roots changed: style mesh and weights recomputed (whole step)")
             same_hairs = (nb.roots.count == b.roots.count and np.array_equal(nb.roots.ids, b.roots.ids)
                           and nb.points_per_curve == b.points_per_curve)
-            if not (same_hairs and local and first_step is None and g.fur is not None
-                    and pipeline.default_width(nb.style) == pipeline.default_width(b.style)):
+            # the default width reaches the layer only when no Width operator writes the widths
+            # (no operator makes points from widths)
+            widths_ok = (pipeline.default_width(nb.style) == pipeline.default_width(b.style)
+                         or any(name == "Width" for name, _ in steps))
+            if not (same_hairs and local and first_step is None and g.fur is not None and widths_ok):
                 lines.append("whole chain regrown (hairs, default width or operators changed)")
                 g.fur, g.checkpoint, g.clumps = None, None, {}
                 return self._grow_all(g)
