@@ -357,10 +357,8 @@ def grow_start(binding: Binding, *, skin=None, guide_points=None):
 
     See :func:`grow_fur` for ``skin`` and ``guide_points``.
     """
-    req = binding.request
     skin = binding.skin if skin is None else skin
-    guide_points = binding.guide_src.points if guide_points is None else guide_points
-    guides = guide_shapes(binding, skin, guide_points)
+    ctx = grow_context(binding, skin=skin, guide_points=guide_points)
     r = binding.roots
     same_pose = skin is binding.skin and binding.root_points is not None
     pos = binding.root_points if same_pose else skin.evaluate(r.tri, r.bary)
@@ -372,12 +370,19 @@ def grow_start(binding: Binding, *, skin=None, guide_points=None):
               points=np.empty((H, C, 3), np.float32), widths=np.full((H, 1), width, np.float32),
               guide_indices=binding.guide_indices,
               guide_weights=binding.guide_weights)
+    return fur, ctx
+
+
+def grow_context(binding: Binding, *, skin=None, guide_points=None) -> GroomContext:
+    """The context the GOP chain runs in, with the guide shapes (``ctx.guides``)."""
+    skin = binding.skin if skin is None else skin
+    guide_points = binding.guide_src.points if guide_points is None else guide_points
     # the style mesh's graph serves geodesic GOPs too (same topology at every pose: edge
     # lengths at rest, which is what hair membership should follow)
-    ctx = GroomContext(skin=skin, seed=req.seed, primvars=binding.primvars, style=binding.style,
+    ctx = GroomContext(skin=skin, seed=binding.request.seed, primvars=binding.primvars, style=binding.style,
                        graph=binding.style.skin_graph, in_place=True)
-    ctx.guides = guides
-    return fur, ctx
+    ctx.guides = guide_shapes(binding, skin, guide_points)
+    return ctx
 
 
 def finish_widths(fur: Fur) -> Fur:

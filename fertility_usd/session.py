@@ -76,7 +76,7 @@ class _Groom:
     binding: pipeline.Binding
     fur: Fur = None
     ctx: object = None
-    checkpoint: tuple = None        # (points, widths) after the MeshStyle step, (H, C, 3) and (H, C)
+    checkpoint: np.ndarray = None   # (H, C, 3) points after the MeshStyle step
     clumps: dict = field(default_factory=dict)  # step index -> _ClumpCache
     guide_order: np.ndarray = None  # hair rows sorted by guide named (any slot)
     guide_start: np.ndarray = None  # (G + 1,)
@@ -205,10 +205,10 @@ class GroomSession:
         m = _mesh_style_step(steps)
         if start > m >= 0 and g.checkpoint is not None and g.fur is not None:
             fur = g.fur
-            np.copyto(fur.points, g.checkpoint[0])
-            widths = fur.widths if fur.widths.shape == g.checkpoint[1].shape else np.empty_like(g.checkpoint[1])
-            np.copyto(widths, g.checkpoint[1])
-            fur = replace(fur, widths=widths, extra={})
+            np.copyto(fur.points, g.checkpoint)
+            # MeshStyle leaves every hair its root width at every point: the default width
+            fur.widths[...] = np.float32(pipeline.default_width(g.binding.style))
+            fur = replace(fur, extra={})
             first = m + 1
         else:
             fur, g.ctx = pipeline.grow_start(g.binding)
@@ -237,13 +237,11 @@ class GroomSession:
             while j < len(steps) and steps[j][0] != "Clump" and not (j > i and j == m + 1):
                 j += 1
             fur = registry.run_chain(fur, ctx, steps[i:j])
-            if i <= m < j:  # the checkpoint: points and widths after MeshStyle
-                w = fur.widths if fur.widths.shape[1] == fur.points.shape[1] else pipeline.finish_widths(fur).widths
+            if i <= m < j:  # the checkpoint: points after MeshStyle
                 if rows is None:
-                    g.checkpoint = (fur.points.copy(), w.copy())
+                    g.checkpoint = fur.points.copy()
                 elif g.checkpoint is not None:
-                    g.checkpoint[0][rows] = fur.points
-                    g.checkpoint[1][rows] = w
+                    g.checkpoint[rows] = fur.points
             i = j
         return fur
 
@@ -449,17 +447,16 @@ class GroomSession:
         roots, clump or clump centre), and what their clumps need."""
         nb = g.binding
         old_fur, old_ctx, old_clumps = g.fur, g.ctx, g.clumps
-        fur0, ctx = pipeline.grow_start(nb)
+        # same roots on the same skin: root positions and normals are the same bits (grow_start
+        # evaluates them from the skin, the triangle and the barycentrics alone)
+        ctx = pipeline.grow_context(nb)
         ids = _content_ids(old_ctx.guides, ctx.guides)
         G0 = old_ctx.guides.offsets.shape[0]
         old_c, new_c = ids[:G0], ids[G0:]
         need = ~(np.all(old_b.guide_weights == nb.guide_weights, axis=1)
-                 & np.all(old_c[old_b.guide_indices] == new_c[nb.guide_indices], axis=1)
-                 & np.all(old_fur.root_position == fur0.root_position, axis=1)
-                 & np.all(old_fur.root_normal == fur0.root_normal, axis=1))
+                 & np.all(old_c[old_b.guide_indices] == new_c[nb.guide_indices], axis=1))
         lines.append(f"{int(need.sum())} hairs with new weights or guides")
-        fur = replace(old_fur, guide_indices=nb.guide_indices, guide_weights=nb.guide_weights,
-                      root_position=fur0.root_position, root_normal=fur0.root_normal)
+        fur = replace(old_fur, guide_indices=nb.guide_indices, guide_weights=nb.guide_weights)
         g.fur, g.ctx = fur, ctx
         # memberships again: they follow the geodesics of the refined skin (a vertex at every root)
         clumps = {}
