@@ -110,3 +110,60 @@ def test_exact_ties_and_large_regions_give_none():
     s0 = np.array([0, 1, 2])
     src, dd, pp = geodesic.colour_tree(g2, s0)
     assert geodesic.recolour_local(g2, s0[:2], src, dd, pp, max_share=0.01) is None
+
+
+STYLE_FIELDS = ("roots", "root_tri", "root_bary", "used", "triangles", "edges", "loose_edges", "lone_guides",
+                "vertex_cell", "prims", "ring_ptr", "ring_prims", "tri_cells", "extra_tri", "extra_cell", "spacing",
+                "root_vertex")
+
+
+def _sphere_skin(n):
+    import os
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
+    try:
+        from common import cube_sphere
+    finally:
+        sys.path.pop(0)
+    from fertility_usd.core.skin import triangulate
+
+    P, T = cube_sphere(n)
+    return triangulate(P, np.full(len(T), 3), T.ravel(), np.zeros(0, np.int64))
+
+
+@settings(max_examples=40, deadline=None)
+@given(guides=st.integers(5, 120), seed=st.integers(0, 2**31 - 1),
+       edits=st.lists(st.sampled_from(["move", "add", "delete", "dense"]), min_size=1, max_size=4))
+def test_style_mesh_built_from_the_previous_one_is_the_same(guides, seed, edits):
+    from fertility_usd.core.style_mesh import build_style_mesh
+
+    skin = _sphere_skin(8)
+    rng = np.random.default_rng(seed)
+    roots = rng.normal(size=(guides, 3))
+    roots /= np.linalg.norm(roots, axis=1, keepdims=True)
+    style = build_style_mesh(skin, roots)
+    for kind in edits:
+        gm = np.arange(len(roots))
+        r = roots.copy()
+        if kind == "move":
+            g = int(rng.integers(len(r)))
+            r[g] += rng.normal(scale=0.05, size=3)
+        elif kind == "delete" and len(r) > 2:
+            g = int(rng.integers(len(r)))
+            r = np.delete(r, g, axis=0)
+            gm = np.where(gm < g, gm, gm - 1)
+            gm[g] = -1
+        else:  # a new root, anywhere or right beside another (several roots in one triangle)
+            p = rng.normal(size=3) if kind == "add" else r[int(rng.integers(len(r)))] + rng.normal(scale=0.01, size=3)
+            g = int(rng.integers(len(r) + 1))
+            r = np.insert(r, g, p / np.linalg.norm(p), axis=0)
+            gm = np.where(gm < g, gm, gm + 1)
+        local = build_style_mesh(skin, r, previous=style, guide_map=gm)
+        whole = build_style_mesh(skin, r)
+        for name in STYLE_FIELDS:
+            assert np.array_equal(getattr(local, name), getattr(whole, name), equal_nan=True), (kind, name)
+        for a, b in zip(local.colour_state[:2], whole.colour_state[:2]):  # seeds, distances
+            assert np.array_equal(a, b)
+        assert (local.skin_graph != whole.skin_graph).nnz == 0
+        style, roots = local, r

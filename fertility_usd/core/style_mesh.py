@@ -70,6 +70,14 @@ class StyleMesh:
     skin_graph: object = field(repr=False, default=None)
     timings: dict = field(default_factory=dict)
     stats: dict = field(default_factory=dict)
+    #: (G,) refined vertex of each guide (-1: not inserted), and the colouring forest before the
+    #: borders were straightened (source vertex, distance, predecessor per refined vertex):
+    #: what a later build with ``previous=`` recolours locally from
+    root_vertex: np.ndarray = field(repr=False, default=None)
+    colour_state: tuple = field(repr=False, default=None)
+    #: built with ``previous=``: (old refined vertex -> new or -1, new vertices whose edges may
+    #: differ), for other colourings of the refined skin (Clump's) to carry over as well
+    carried: tuple = field(repr=False, default=None)
 
     @property
     def guide_count(self) -> int:
@@ -229,7 +237,8 @@ def _skin_graph_layout(skin: Skin, edges_out: Future):
 
 def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_tolerance: float = 2.0,
                      duplicate_tolerance: float = 1e-7, straighten: bool = True,
-                     opposite_edges: bool = False, legacy_edge_factor: float = 2.0) -> StyleMesh:
+                     opposite_edges: bool = False, legacy_edge_factor: float = 2.0,
+                     previous: StyleMesh | None = None, guide_map=None) -> StyleMesh:
     """Build the style mesh of ``roots (G, 3)`` on ``skin``.
 
     Parameters
@@ -246,6 +255,11 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     opposite_edges : bool
         Also give the graph an edge across every pair of neighbouring triangles (the other
         accuracy fix; slower, see the benchmark).
+    previous, guide_map : StyleMesh, (G_old,) int, optional
+        The style mesh of the same skin before an edit of the roots, and each old guide's
+        index now (-1: deleted). The colouring is then made again only where the edit can
+        reach (:func:`geodesic.recolour_local`), or whole where that would not be exact; the
+        result is the same StyleMesh either way (``stats["local_colouring"]`` says which).
     """
     if method not in ("geodesic", "legacy"):
         raise ValueError(f"unknown style mesh method {method!r}; valid: 'geodesic', 'legacy'")
@@ -290,7 +304,16 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     t = time.perf_counter()
     seeds = ref.root_vertex[used]
     guide_of_seed = np.flatnonzero(used)
-    label, dist = geodesic.colour_vertices(csr, seeds)
+    carried = _carry_colouring(previous, guide_map, ref, root_tri, root_bary, used) if previous is not None else None
+    found = None
+    if carried is not None:
+        found = geodesic.recolour_local(csr, seeds, *carried[2:], carried[1])
+    local_colouring = found is not None
+    if found is None:
+        source, dist, pred = geodesic.colour_tree(csr, seeds)
+    else:
+        source, dist, pred, _ = found
+    label = geodesic.labels_of(source, seeds, n_ref)
     timings["colour"] = time.perf_counter() - t
     t = time.perf_counter()
     border_edges = np.concatenate([e[geodesic.crossing_edges(e, label)] for e in edge_lists])
@@ -353,6 +376,7 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
 
     stats = {
         "refined_points": int(n_ref),
+        "local_colouring": bool(local_colouring),
         "inserted_roots": int(extra_rows.size),
         "border_vertices_moved": int(moved.size),
         "guides_without_triangles": int((used & ~in_tri).sum()),
@@ -363,7 +387,76 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
                      dropped=dropped, triangles=style_tris, edges=style_edges, loose_edges=loose, lone_guides=lone,
                      vertex_cell=cell[: ref.n_original_points], n_components=n_comp, islands_without_guides=islands,
                      prims=prims, ring_ptr=ptr, ring_prims=ring, tri_cells=tri_cells, extra_tri=extra_tri,
-                     extra_cell=extra_cell, spacing=spacing, skin_graph=csr, timings=timings, stats=stats)
+                     extra_cell=extra_cell, spacing=spacing, skin_graph=csr, timings=timings, stats=stats,
+                     root_vertex=ref.root_vertex, colour_state=(source, dist, pred),
+                     carried=None if carried is None else carried[:2])
+
+
+def _carry_colouring(previous: StyleMesh, guide_map, ref, root_tri, root_bary, used):
+    """The previous style mesh's colouring forest in this refined skin's vertex numbering.
+
+    Returns ``(vmap (V_old,) old vertex -> new or -1, dirty (K,) new vertices whose edges may
+    differ, source, dist, pred)`` for :func:`geodesic.recolour_local`, or None when nothing
+    can be carried over. Every edge an insertion adds joins vertices of one original triangle,
+    so the graphs differ only inside the triangles that held a changed root, before or after.
+    """
+    if previous.colour_state is None or previous.root_vertex is None or guide_map is None:
+        return None
+    n0 = ref.n_original_points
+    old_source, old_dist, old_pred = previous.colour_state
+    if previous.vertex_cell.shape[0] != n0:
+        return None
+    guide_map = np.asarray(guide_map, np.int64)
+    g_old = guide_map.shape[0]
+    if previous.root_vertex.shape[0] != g_old:
+        return None
+    g_new = root_tri.shape[0]
+    old_of_new = np.full(g_new, -1, np.int64)
+    mapped = np.flatnonzero(guide_map >= 0)
+    old_of_new[guide_map[mapped]] = mapped
+    # a guide is unchanged when its root is on the same triangle at the same barycentrics
+    o = old_of_new
+    has = o >= 0
+    same = np.zeros(g_new, bool)
+    same[has] = ((previous.root_tri[o[has]] == root_tri[has])
+                 & np.all(previous.root_bary[o[has]] == root_bary[has], axis=1)
+                 & (previous.used[o[has]] == used[has]))
+    changed_new = np.flatnonzero(~same)
+    changed_old = np.setdiff1d(np.arange(g_old), o[same])
+    hosts = np.concatenate([root_tri[changed_new], previous.root_tri[changed_old]])
+    hosts = np.unique(hosts[hosts >= 0])
+    hit = np.zeros(int(ref.tri_origin.max(initial=0)) + 1, bool)
+    hit[hosts] = True
+    # inserted vertices of untouched triangles are the same points with the same edges
+    vmap = np.full(old_source.shape[0], -1, np.int64)
+    vmap[:n0] = np.arange(n0)
+    keep = same & (ref.root_vertex >= n0)
+    keep[keep] &= ~hit[np.maximum(root_tri[keep], 0)]
+    ov = previous.root_vertex[o[keep]]
+    ok = ov >= n0
+    vmap[ov[ok]] = ref.root_vertex[keep][ok]
+    n_new = ref.points.shape[0]
+    dirty_mask = np.zeros(n_new, bool)
+    dirty_mask[ref.triangles[hit[ref.tri_origin]].ravel()] = True   # inside the touched triangles
+    dirty_mask[n0:] = True
+    dirty_mask[vmap[ov[ok]]] = False
+    dirty_mask[ref.triangles[hit[ref.tri_origin]].ravel()] = True
+    source = np.full(n_new, -1, np.int64)
+    dist = np.full(n_new, np.inf)
+    pred = np.full(n_new, -1, np.int64)
+    alive = np.flatnonzero(vmap >= 0)
+    nv = vmap[alive]
+    src = old_source[alive]
+    src_new = np.where(src >= 0, vmap[np.maximum(src, 0)], -1)
+    lost = (src >= 0) & (src_new < 0)        # its seed's vertex is gone: the whole cell is redone
+    source[nv] = src_new
+    dist[nv] = old_dist[alive]
+    pr = old_pred[alive]
+    pred[nv] = np.where(pr >= 0, vmap[np.maximum(pr, 0)], -1)
+    dirty_mask[nv[lost]] = True
+    broken = (pr >= 0) & (pred[nv] < 0)      # its path ran through a vertex that is gone
+    dirty_mask[nv[broken]] = True
+    return vmap, np.flatnonzero(dirty_mask), source, dist, pred
 
 
 def _build_legacy(skin, snapped, root_tri, root_bary, used, dropped, timings, edge_factor):
