@@ -236,8 +236,12 @@ def read_sources(stage, req: GroomRequest, *, time=None, rest_primvar=False, log
     return src, gsrc, skin, curves_mod.CurveSet(gsrc.points, gsrc.counts), notes
 
 
-def build_groom_style(skin, guide_curves, method, *, log=None):
-    """The style mesh of ``guide_curves`` on ``skin``: ``(StyleMesh, usable (G,), curve_reasons)``."""
+def build_groom_style(skin, guide_curves, method, *, log=None, previous=None, guide_map=None, topology=True):
+    """The style mesh of ``guide_curves`` on ``skin``: ``(StyleMesh, usable (G,), curve_reasons)``.
+
+    ``previous``, ``guide_map``: see :func:`core.style_mesh.build_style_mesh` (the same result,
+    coloured locally). ``topology=False`` skips the skin's topology note (already logged).
+    """
     log = log or (lambda m: None)
     usable, curve_reasons = curves_mod.validate_guides(guide_curves)
     roots = np.full((guide_curves.n_curves, 3), np.nan)
@@ -247,11 +251,11 @@ def build_groom_style(skin, guide_curves, method, *, log=None):
     # degenerate / duplicate / non-manifold / inconsistent-winding counts (sorts, which
     # release the GIL) beside the style mesh, whose Dijkstra holds it: ~0.1 s on 1M triangles
     with ThreadPoolExecutor(max_workers=1) as pool:
-        counting = pool.submit(topology_note, skin)
+        counting = pool.submit(topology_note, skin) if topology else None
         try:
-            style = build_style_mesh(skin, roots, method=method)
+            style = build_style_mesh(skin, roots, method=method, previous=previous, guide_map=guide_map)
         finally:
-            note = counting.result()
+            note = counting.result() if counting is not None else None
     if note:  # proceed, and say so
         log(note)
     return style, usable, curve_reasons

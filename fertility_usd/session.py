@@ -39,25 +39,42 @@ import numpy as np
 
 from fertility_usd import pipeline
 from fertility_usd.gops import registry
-from fertility_usd.gops.clump import clump_membership, pull_to_centres
+from fertility_usd.core import geodesic
+from fertility_usd.gops.clump import clump_centres, clump_members, pull_to_centres
 from fertility_usd.gops.fur import Fur
 
 
 @dataclass(eq=False)
 class _ClumpCache:
-    key: str                    # the density it was computed for (membership depends on nothing else here)
+    key: str                    # the density it was computed for (with the skin and roots: all it depends on)
     clump_id: np.ndarray        # (H,) clump of each hair, -1: none
     centre_hair: np.ndarray     # (K,) row of each clump's centre hair
     centre_pts: np.ndarray      # (K, C, 3) centre hairs' points before the pull
     member_order: np.ndarray    # (M,) hair rows sorted by clump (hairs with a clump only)
     member_start: np.ndarray    # (K + 1,) CSR starts into member_order
+    seeds: np.ndarray = None    # clump centres' skin vertices and points (clump_centres)
+    cpos: np.ndarray = None
+    tree: tuple = None          # their colouring forest on the refined skin (geodesic.colour_tree)
 
 
-def _clump_cache(key, clump_id, centre_hair, centre_pts) -> _ClumpCache:
+def _clump_cache(key, clump_id, centre_hair, centre_pts, seeds=None, cpos=None, tree=None) -> _ClumpCache:
     has = np.flatnonzero(clump_id >= 0)
     order = has[np.argsort(clump_id[has], kind="stable")]
     start = np.searchsorted(clump_id[order], np.arange(centre_hair.size + 1))
-    return _ClumpCache(key, clump_id, centre_hair, centre_pts, order, start)
+    return _ClumpCache(key, clump_id, centre_hair, centre_pts, order, start, seeds, cpos, tree)
+
+
+def _membership(fur, ctx, density):
+    """Clump membership as the Clump operator computes it (``clump_membership``), keeping the
+    colouring forest: ``(clump_id, centre_hair, seeds, cpos, tree)``."""
+    seeds, cpos = clump_centres(ctx, density)
+    if seeds.size == 0 or fur.count == 0:
+        return np.full(fur.count, -1, np.int64), np.zeros(0, np.int64), seeds, cpos, None
+    graph = ctx.edge_graph()
+    tree = geodesic.colour_tree(graph, seeds)
+    label = geodesic.labels_of(tree[0], seeds, graph.shape[0])
+    clump_id, centre_hair = clump_members(fur, ctx, seeds, cpos, label)
+    return clump_id, centre_hair, seeds, cpos, tree
 
 
 def _csr_rows(order, start, keys) -> np.ndarray:
@@ -253,11 +270,12 @@ class GroomSession:
             key = repr(density)
             cache = g.clumps.get(i)
             if cache is None or cache.key != key:
-                clump_id, centre_hair = clump_membership(fur, g.ctx, density)
+                clump_id, centre_hair, seeds, cpos, tree = _membership(fur, g.ctx, density)
             else:
                 clump_id, centre_hair = cache.clump_id, cache.centre_hair
+                seeds, cpos, tree = cache.seeds, cache.cpos, cache.tree
             centre_pts = fur.points[centre_hair].copy()
-            g.clumps[i] = _clump_cache(key, clump_id, centre_hair, centre_pts)
+            g.clumps[i] = _clump_cache(key, clump_id, centre_hair, centre_pts, seeds, cpos, tree)
             return pull_to_centres(fur, g.ctx, clump_id, centre_pts, **kw)
         cache = g.clumps[i]
         pos = np.searchsorted(rows, cache.centre_hair)
@@ -381,7 +399,9 @@ class GroomSession:
 
             t = clock()
             guide_curves = curves_mod.CurveSet(gsrc.points, gsrc.counts)
-            style, usable, reasons = pipeline.build_groom_style(b.skin, guide_curves, req.method, log=self._log)
+            style, usable, reasons = pipeline.build_groom_style(
+                b.skin, guide_curves, req.method, log=self._log, previous=b.style,
+                guide_map=_guide_map(_roots(old), _roots(gsrc)), topology=False)
             dropped = pipeline.dropped_guides(req, gsrc, style, reasons)
             seconds["style_mesh"] += clock() - t
             t = clock()
@@ -407,7 +427,8 @@ class GroomSession:
         g.binding = nb
         if not same_roots:
             self._index_guides(g)
-            lines.append("guide roots changed: style mesh and weights recomputed (whole step)")
+            how = "colouring made again locally" if nb.style.stats.get("local_colouring") else "coloured whole"
+            lines.append(f"guide roots changed: style mesh built again ({how}), weights of every root again")
             same_hairs = (nb.roots.count == b.roots.count and np.array_equal(nb.roots.ids, b.roots.ids)
                           and nb.points_per_curve == b.points_per_curve)
             # the default width reaches the layer only when no Width operator writes the widths
@@ -464,11 +485,16 @@ class GroomSession:
             if name != "Clump":
                 continue
             density = registry.resolve_params(registry.get("Clump"), fur, ctx, params)["density"]
-            cid, centre = clump_membership(fur, ctx, density)
+            old = old_clumps.get(i)
+            if old is not None and old.key != repr(density):
+                old = None
+            cid, centre, seeds, cpos, tree, how = self._membership_after_edit(fur, ctx, density, old, nb.style)
+            lines.append(f"Clump (step {i}) membership: {how}")
             C = nb.points_per_curve
             pts = np.zeros((centre.size, C, 3), np.float32)
-            old = old_clumps.get(i)
-            if old is None:
+            if old is not None and cid is old.clump_id:
+                pts = old.centre_pts
+            elif old is None:
                 need[centre] = True
             else:
                 # a hair's centre changed: grown again; a centre without its points kept: grown again
@@ -480,9 +506,34 @@ class GroomSession:
                 was = k_old[centre]
                 pts[was >= 0] = old.centre_pts[was[was >= 0]]
                 need[centre[was < 0]] = True
-            clumps[i] = _clump_cache(repr(density), cid, centre, pts)
+            clumps[i] = _clump_cache(repr(density), cid, centre, pts, seeds, cpos, tree)
         g.clumps = clumps
         return self._grow_rows(g, self._clump_closure(g, need))
+
+    @staticmethod
+    def _membership_after_edit(fur, ctx, density, old, style):
+        """Clump membership on the new refined skin: its colouring made again only where the
+        root edit reached (exact, else whole), and the old membership kept when no skin
+        point changed clump. Returns ``(clump_id, centre_hair, seeds, cpos, tree, what was done)``."""
+        if old is None or old.tree is None or style.carried is None:
+            return (*_membership(fur, ctx, density), "coloured whole")
+        graph = ctx.edge_graph()
+        n_new = graph.shape[0]
+        vmap, dirty = style.carried
+        source, dist, pred, lost = geodesic.carry_forest(vmap, n_new, *old.tree)
+        found = geodesic.recolour_local(graph, old.seeds, source, dist, pred, np.union1d(dirty, lost))
+        how = "coloured again locally"
+        if found is None:
+            tree, how = geodesic.colour_tree(graph, old.seeds), "coloured whole (a tie or a large region)"
+        else:
+            tree = found[:3]
+        n0 = ctx.skin.n_points
+        label = geodesic.labels_of(tree[0], old.seeds, n_new)
+        old_label = geodesic.labels_of(old.tree[0], old.seeds, old.tree[0].shape[0])
+        if np.array_equal(label[:n0], old_label[:n0]):  # hairs read the labels of skin points only
+            return old.clump_id, old.centre_hair, old.seeds, old.cpos, tree, how + ", unchanged"
+        cid, centre = clump_members(fur, ctx, old.seeds, old.cpos, label)
+        return cid, centre, old.seeds, old.cpos, tree, how
 
 
 def _related(changed: str, prim: str) -> bool:
@@ -546,3 +597,23 @@ def _content_ids(old, new) -> np.ndarray:
     rows = np.ascontiguousarray(rows).view(np.uint64)
     _, inverse = np.unique(rows, axis=0, return_inverse=True)
     return inverse.reshape(-1)
+
+
+def _guide_map(old_roots: np.ndarray, new_roots: np.ndarray) -> np.ndarray:
+    """``(G_old,)`` each old guide's index among the new ones (-1: gone), matching the longest
+    run of equal roots at the start and at the end (one guide moved, added or deleted). Only a
+    hint: the style mesh checks every guide it is told is the same."""
+    a = np.ascontiguousarray(old_roots).view(np.uint64).reshape(old_roots.shape[0], -1)
+    b = np.ascontiguousarray(new_roots).view(np.uint64).reshape(new_roots.shape[0], -1)
+    n = min(a.shape[0], b.shape[0])
+    diff = np.flatnonzero(np.any(a[:n] != b[:n], axis=1))
+    head = int(diff[0]) if diff.size else n
+    ra, rb = a[::-1][:n], b[::-1][:n]
+    diff = np.flatnonzero(np.any(ra != rb, axis=1))
+    tail = min(int(diff[0]) if diff.size else n, n - head)
+    out = np.full(a.shape[0], -1, np.int64)
+    out[:head] = np.arange(head)
+    out[a.shape[0] - tail:] = b.shape[0] - tail + np.arange(tail)
+    if a.shape[0] == b.shape[0]:  # same count: the guides between are the same guides, edited
+        out[head:a.shape[0] - tail] = np.arange(head, a.shape[0] - tail)
+    return out

@@ -74,6 +74,29 @@ def colour_tree(graph: csr_matrix, seed_vertices: np.ndarray):
             np.where(pred >= 0, pred, -1).astype(np.int64, copy=False))
 
 
+def carry_forest(vmap: np.ndarray, n_new: int, source, dist, pred):
+    """A colouring forest moved into another numbering of (mostly) the same graph's vertices.
+
+    ``vmap (V_old,)``: each old vertex's new id, -1 for a vertex that is gone. Returns
+    ``(source, dist, pred, lost)`` over ``n_new`` vertices (new ones: -1, inf, -1) and ``lost``,
+    the new ids of vertices whose seed or path predecessor is gone: pass them to
+    :func:`recolour_local` as dirty, with the vertices whose edges changed.
+    """
+    vmap = np.asarray(vmap, np.int64)
+    s_new = np.full(n_new, -1, np.int64)
+    d_new = np.full(n_new, np.inf)
+    p_new = np.full(n_new, -1, np.int64)
+    alive = np.flatnonzero(vmap >= 0)
+    nv = vmap[alive]
+    src = source[alive]
+    s_new[nv] = np.where(src >= 0, vmap[np.maximum(src, 0)], -1)
+    d_new[nv] = dist[alive]
+    pr = pred[alive]
+    p_new[nv] = np.where(pr >= 0, vmap[np.maximum(pr, 0)], -1)
+    lost = nv[((src >= 0) & (s_new[nv] < 0)) | ((pr >= 0) & (p_new[nv] < 0))]
+    return s_new, d_new, p_new, lost
+
+
 def _rows_edges(graph: csr_matrix, rows: np.ndarray):
     """``(u, v, w)``: every stored edge leaving the vertices ``rows``."""
     indptr = graph.indptr

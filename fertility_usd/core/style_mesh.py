@@ -441,21 +441,8 @@ def _carry_colouring(previous: StyleMesh, guide_map, ref, root_tri, root_bary, u
     dirty_mask[n0:] = True
     dirty_mask[vmap[ov[ok]]] = False
     dirty_mask[ref.triangles[hit[ref.tri_origin]].ravel()] = True
-    source = np.full(n_new, -1, np.int64)
-    dist = np.full(n_new, np.inf)
-    pred = np.full(n_new, -1, np.int64)
-    alive = np.flatnonzero(vmap >= 0)
-    nv = vmap[alive]
-    src = old_source[alive]
-    src_new = np.where(src >= 0, vmap[np.maximum(src, 0)], -1)
-    lost = (src >= 0) & (src_new < 0)        # its seed's vertex is gone: the whole cell is redone
-    source[nv] = src_new
-    dist[nv] = old_dist[alive]
-    pr = old_pred[alive]
-    pred[nv] = np.where(pr >= 0, vmap[np.maximum(pr, 0)], -1)
-    dirty_mask[nv[lost]] = True
-    broken = (pr >= 0) & (pred[nv] < 0)      # its path ran through a vertex that is gone
-    dirty_mask[nv[broken]] = True
+    source, dist, pred, lost = geodesic.carry_forest(vmap, n_new, old_source, old_dist, old_pred)
+    dirty_mask[lost] = True
     return vmap, np.flatnonzero(dirty_mask), source, dist, pred
 
 

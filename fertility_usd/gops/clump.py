@@ -31,19 +31,36 @@ from fertility_usd.gops.registry import Param, PrimvarRef, register
 
 def clump_membership(fur, ctx, density):
     """``(clump (H,) int64 index or -1, centre_hair (K,) row index of each clump's centre hair)``."""
+    seeds, cpos = clump_centres(ctx, density)
+    if seeds.size == 0 or fur.count == 0:
+        return np.full(fur.count, -1, np.int64), np.zeros(0, np.int64)
+    label, _ = ctx.colour_vertices(seeds)
+    return clump_members(fur, ctx, seeds, cpos, label)
+
+
+def clump_centres(ctx, density):
+    """Clump centres: ``(seeds (K,) skin vertex of each centre, distinct; cpos (K, 3) centre points)``."""
     skin = ctx.skin
     seed = ctx.key("Clump", 1) & 0x7FFFFFFFFFFFFFFF
     if isinstance(density, PrimvarRef):
         centres = sample_roots(skin, 1.0, seed, density_map=ctx.primvar(density.name))
     else:
         centres = sample_roots(skin, float(density), seed)
-    H = fur.count
-    if centres.count == 0 or H == 0:
-        return np.full(H, -1, np.int64), np.zeros(0, np.int64)
+    if centres.count == 0:
+        return np.zeros(0, np.int64), np.zeros((0, 3))
     cvert = skin.triangles[centres.tri, np.argmax(centres.bary, axis=1)]
     seeds, first = np.unique(cvert, return_index=True)   # one centre per vertex
     cpos = skin.evaluate(centres.tri[first], centres.bary[first])
-    label, _ = ctx.colour_vertices(seeds)
+    return seeds, cpos
+
+
+def clump_members(fur, ctx, seeds, cpos, label):
+    """Membership from the geodesic colouring ``label`` (skin vertex -> index into ``seeds``);
+    see :func:`clump_membership`."""
+    skin = ctx.skin
+    H = fur.count
+    if seeds.size == 0 or H == 0:
+        return np.full(H, -1, np.int64), np.zeros(0, np.int64)
     hc = np.empty(H, np.int64)   # each hair's clump: the label of its root triangle's dominant corner
     d2 = np.empty(H)             # and its squared distance to that clump's centre
 
