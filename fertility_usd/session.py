@@ -40,6 +40,7 @@ import numpy as np
 from fertility_usd import pipeline
 from fertility_usd.gops import registry
 from fertility_usd.core import geodesic
+from fertility_usd.core.weights import update_weights
 from fertility_usd.gops.clump import clump_centres, clump_members, pull_to_centres
 from fertility_usd.gops.fur import Fur
 
@@ -142,6 +143,7 @@ class GroomSession:
         self._overrides = pipeline.groom_overrides(density=density, seed=seed, cvs=cvs, curve_type=curve_type,
                                                    islands=islands, method=method)
         self._changed: set = set()
+        self._weights_note = ""
         self._listener = Tf.Notice.Register(Usd.Notice.ObjectsChanged, self._on_change, self.stage)
         t = _time.perf_counter()
         self.requests = pipeline.groom_requests(self.stage, skin, guides, self._overrides)
@@ -399,13 +401,26 @@ class GroomSession:
 
             t = clock()
             guide_curves = curves_mod.CurveSet(gsrc.points, gsrc.counts)
+            guide_map = _guide_map(_roots(old), _roots(gsrc))
             style, usable, reasons = pipeline.build_groom_style(
-                b.skin, guide_curves, req.method, log=self._log, previous=b.style,
-                guide_map=_guide_map(_roots(old), _roots(gsrc)), topology=False)
+                b.skin, guide_curves, req.method, log=self._log, previous=b.style, guide_map=guide_map,
+                topology=False)
             dropped = pipeline.dropped_guides(req, gsrc, style, reasons)
             seconds["style_mesh"] += clock() - t
             t = clock()
-            roots_s, gi, gw, root_points, bald = pipeline.bind_weights(style, b.skin, b.sampled_roots, req.islands)
+            got = None
+            if b.bald == 0:  # every sampled root has guides: the same roots keep them or not
+                got = update_weights(b.style, style, b.skin, guide_map, b.roots.tri, b.roots.bary,
+                                     b.guide_indices, b.guide_weights, islands=req.islands)
+            if got is not None and not (got[0][:, 0] >= 0).all():
+                got = None
+            if got is not None:
+                roots_s, gi, gw, root_points, bald = b.roots, got[0], got[1], b.root_points, 0
+                self._weights_note = f"weights again for {got[2].size} roots"
+            else:
+                roots_s, gi, gw, root_points, bald = pipeline.bind_weights(style, b.skin, b.sampled_roots,
+                                                                           req.islands)
+                self._weights_note = "weights of every root again"
             seconds["weights"] += clock() - t
             new_b = replace(new_b, style=style, roots=roots_s, guide_indices=gi, guide_weights=gw,
                             root_points=root_points, guide_counts=guide_curves.counts,
@@ -428,7 +443,7 @@ class GroomSession:
         if not same_roots:
             self._index_guides(g)
             how = "colouring made again locally" if nb.style.stats.get("local_colouring") else "coloured whole"
-            lines.append(f"guide roots changed: style mesh built again ({how}), weights of every root again")
+            lines.append(f"guide roots changed: style mesh built again ({how}), {self._weights_note}")
             same_hairs = (nb.roots.count == b.roots.count and np.array_equal(nb.roots.ids, b.roots.ids)
                           and nb.points_per_curve == b.points_per_curve)
             # the default width reaches the layer only when no Width operator writes the widths

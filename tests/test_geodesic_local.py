@@ -167,3 +167,42 @@ def test_style_mesh_built_from_the_previous_one_is_the_same(guides, seed, edits)
             assert np.array_equal(a, b)
         assert (local.skin_graph != whole.skin_graph).nnz == 0
         style, roots = local, r
+
+
+@settings(max_examples=40, deadline=None)
+@given(guides=st.integers(5, 120), seed=st.integers(0, 2**31 - 1),
+       edits=st.lists(st.sampled_from(["move", "add", "delete", "dense"]), min_size=1, max_size=3))
+def test_weights_updated_after_root_edits_are_the_whole_ones(guides, seed, edits):
+    from fertility_usd.core import sampling
+    from fertility_usd.core.style_mesh import build_style_mesh
+    from fertility_usd.core.weights import interpolation_weights, update_weights
+
+    skin = _sphere_skin(8)
+    rng = np.random.default_rng(seed)
+    roots = rng.normal(size=(guides, 3))
+    roots /= np.linalg.norm(roots, axis=1, keepdims=True)
+    hairs = sampling.sample_roots(skin, 600.0, seed)
+    style = build_style_mesh(skin, roots)
+    gi, gw = interpolation_weights(style, skin, hairs.tri, hairs.bary)
+    for kind in edits:
+        gm = np.arange(len(roots))
+        r = roots.copy()
+        if kind == "move":
+            g = int(rng.integers(len(r)))
+            r[g] += rng.normal(scale=0.05, size=3)
+        elif kind == "delete" and len(r) > 2:
+            g = int(rng.integers(len(r)))
+            r = np.delete(r, g, axis=0)
+            gm = np.where(gm < g, gm, gm - 1)
+            gm[g] = -1
+        else:
+            p = rng.normal(size=3) if kind == "add" else r[int(rng.integers(len(r)))] + rng.normal(scale=0.01, size=3)
+            g = int(rng.integers(len(r) + 1))
+            r = np.insert(r, g, p / np.linalg.norm(p), axis=0)
+            gm = np.where(gm < g, gm, gm + 1)
+        new = build_style_mesh(skin, r, previous=style, guide_map=gm)
+        got = update_weights(style, new, skin, gm, hairs.tri, hairs.bary, gi, gw)
+        assert got is not None
+        wgi, wgw = interpolation_weights(build_style_mesh(skin, r), skin, hairs.tri, hairs.bary)
+        assert np.array_equal(got[0], wgi) and np.array_equal(got[1].view(np.uint64), wgw.view(np.uint64)), kind
+        style, roots, gi, gw = new, r, got[0], got[1]
