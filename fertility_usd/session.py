@@ -40,6 +40,7 @@ import numpy as np
 from fertility_usd import pipeline
 from fertility_usd.gops import registry
 from fertility_usd.core import geodesic
+from fertility_usd.core.style_mesh import keep_point_tree
 from fertility_usd.core.weights import update_weights
 from fertility_usd.gops.clump import clump_centres, clump_members, pull_to_centres
 from fertility_usd.gops.fur import Fur
@@ -205,6 +206,7 @@ class GroomSession:
         b = pipeline.bind_groom(self.stage, req, time=self._time, log=self._log, rest_primvar=self._rest,
                                 shared=shared)
         g = _Groom(binding=b)
+        keep_point_tree(b.skin)  # root edits snap their roots with it
         self._index_guides(g)
         self._grow_all(g)
         return g

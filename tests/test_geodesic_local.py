@@ -138,7 +138,10 @@ def _sphere_skin(n):
 def test_style_mesh_built_from_the_previous_one_is_the_same(guides, seed, edits):
     from fertility_usd.core.style_mesh import build_style_mesh
 
-    skin = _sphere_skin(8)
+    from fertility_usd.core.style_mesh import keep_point_tree
+
+    skin, other = _sphere_skin(8), _sphere_skin(8)
+    keep_point_tree(skin)  # the local builds snap with a kept tree, the whole ones build theirs
     rng = np.random.default_rng(seed)
     roots = rng.normal(size=(guides, 3))
     roots /= np.linalg.norm(roots, axis=1, keepdims=True)
@@ -160,7 +163,7 @@ def test_style_mesh_built_from_the_previous_one_is_the_same(guides, seed, edits)
             r = np.insert(r, g, p / np.linalg.norm(p), axis=0)
             gm = np.where(gm < g, gm, gm + 1)
         local = build_style_mesh(skin, r, previous=style, guide_map=gm)
-        whole = build_style_mesh(skin, r)
+        whole = build_style_mesh(other, r)
         for name in STYLE_FIELDS:
             assert np.array_equal(getattr(local, name), getattr(whole, name), equal_nan=True), (kind, name)
         for a, b in zip(local.colour_state[:2], whole.colour_state[:2]):  # seeds, distances

@@ -78,6 +78,10 @@ class StyleMesh:
     #: built with ``previous=``: (old refined vertex -> new or -1, new vertices whose edges may
     #: differ), for other colourings of the refined skin (Clump's) to carry over as well
     carried: tuple = field(repr=False, default=None)
+    #: (G, 3) the roots as given, and each one's closest skin point before the far and duplicate
+    #: tests (tri, bary, distance; tri -1 for a root not finite): what a later build reuses
+    input_roots: np.ndarray = field(repr=False, default=None)
+    snap_raw: tuple = field(repr=False, default=None)
 
     @property
     def guide_count(self) -> int:
@@ -138,7 +142,9 @@ def _search_tables(n_guides, triangles, loose_edges, lone):
     return prims, ptr, pid
 
 
-def _prepare_roots(skin: Skin, roots: np.ndarray, far_tolerance: float, duplicate_tolerance: float):
+def _prepare_roots(skin: Skin, roots: np.ndarray, far_tolerance: float, duplicate_tolerance: float, known=None):
+    """Snap, drop far and duplicate roots. ``known``: ``(G,)`` bool of roots whose closest point
+    is given in ``known_raw`` (tri, bary, dist per guide), as an earlier build found it."""
     g = roots.shape[0]
     dropped = []
     finite = np.isfinite(roots).all(axis=1)
@@ -148,7 +154,17 @@ def _prepare_roots(skin: Skin, roots: np.ndarray, far_tolerance: float, duplicat
     tri = np.full(g, -1, np.int64)
     bary = np.zeros((g, 3))
     snapped = np.full((g, 3), np.nan)
-    t, b, d = closest.closest_points_on_mesh(skin.points, skin.triangles, roots[live])
+    raw_tri, raw_bary, raw_d = np.full(g, -1, np.int64), np.zeros((g, 3)), np.full(g, np.inf)
+    todo = live if known is None else live[~known[0][live]]
+    if known is not None:
+        have = live[known[0][live]]
+        raw_tri[have], raw_bary[have], raw_d[have] = known[1][0][have], known[1][1][have], known[1][2][have]
+    if todo.size:
+        # one query gives the same answer alone or among others
+        raw_tri[todo], raw_bary[todo], raw_d[todo] = closest.closest_points_on_mesh(
+            skin.points, skin.triangles, roots[todo], tree=skin.__dict__.get("_point_tree"))
+    t, b, d = raw_tri[live], raw_bary[live], raw_d[live]
+    snap_raw = (raw_tri, raw_bary, raw_d)
     # tolerance relative to the local edge length (the mean edge of the triangle hit)
     pa, pb, pc = (skin.points[skin.triangles[t, k]] for k in range(3))
     local_edge = (np.linalg.norm(pa - pb, axis=1) + np.linalg.norm(pb - pc, axis=1)
@@ -181,7 +197,7 @@ def _prepare_roots(skin: Skin, roots: np.ndarray, far_tolerance: float, duplicat
             tri[gone] = -1
             snapped[gone] = np.nan
     dropped.sort(key=lambda d: d.index)
-    return snapped, tri, bary, dropped
+    return snapped, tri, bary, dropped, snap_raw
 
 
 def _islands_without_guides(csr, label, ref) -> list:
@@ -275,7 +291,9 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
         if method == "geodesic" and not opposite_edges:
             skin_edges = Future()
             layout = pool.submit(_skin_graph_layout, skin, skin_edges)
-        snapped, root_tri, root_bary, dropped = _prepare_roots(skin, roots, far_tolerance, duplicate_tolerance)
+        known = _known_snaps(previous, guide_map, roots) if previous is not None else None
+        snapped, root_tri, root_bary, dropped, snap_raw = _prepare_roots(skin, roots, far_tolerance,
+                                                                         duplicate_tolerance, known)
         used = root_tri >= 0
         timings["snap"] = time.perf_counter() - t0
         if method == "legacy":
@@ -388,8 +406,36 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
                      vertex_cell=cell[: ref.n_original_points], n_components=n_comp, islands_without_guides=islands,
                      prims=prims, ring_ptr=ptr, ring_prims=ring, tri_cells=tri_cells, extra_tri=extra_tri,
                      extra_cell=extra_cell, spacing=spacing, skin_graph=csr, timings=timings, stats=stats,
-                     root_vertex=ref.root_vertex, colour_state=(source, dist, pred),
+                     root_vertex=ref.root_vertex, colour_state=(source, dist, pred), input_roots=roots.copy(),
+                     snap_raw=snap_raw,
                      carried=None if carried is None else carried[:2])
+
+
+def keep_point_tree(skin: Skin) -> None:
+    """Keep the k-d tree of the skin's points on ``skin``: later builds on it snap roots without
+    building it again (~0.2 s on 1M triangles; the same answers). For interactive sessions."""
+    if "_point_tree" not in skin.__dict__:
+        skin.__dict__["_point_tree"] = closest.point_tree(skin.points)
+
+
+def _known_snaps(previous: StyleMesh, guide_map, roots):
+    """Closest points the previous build found for roots given again unchanged (same bits)."""
+    if previous.input_roots is None or previous.snap_raw is None or guide_map is None:
+        return None
+    gm = np.asarray(guide_map, np.int64)
+    if gm.shape[0] != previous.input_roots.shape[0]:
+        return None
+    g = roots.shape[0]
+    known = np.zeros(g, bool)
+    raw = (np.full(g, -1, np.int64), np.zeros((g, 3)), np.full(g, np.inf))
+    old = np.flatnonzero((gm >= 0) & (gm < g))
+    new = gm[old]
+    same = np.all(previous.input_roots[old] == roots[new], axis=1) & (previous.snap_raw[0][old] >= 0)
+    old, new = old[same], new[same]
+    known[new] = True
+    for k in range(3):
+        raw[k][new] = previous.snap_raw[k][old]
+    return known, raw
 
 
 def _carry_colouring(previous: StyleMesh, guide_map, ref, root_tri, root_bary, used):
