@@ -40,7 +40,7 @@ import numpy as np
 from fertility_usd import pipeline
 from fertility_usd.gops import registry
 from fertility_usd.core import geodesic
-from fertility_usd.core.style_mesh import keep_point_tree
+from fertility_usd.core.style_mesh import keep_for_edits
 from fertility_usd.core.weights import update_weights
 from fertility_usd.gops.clump import clump_centres, clump_members, pull_to_centres
 from fertility_usd.gops.fur import Fur
@@ -206,7 +206,7 @@ class GroomSession:
         b = pipeline.bind_groom(self.stage, req, time=self._time, log=self._log, rest_primvar=self._rest,
                                 shared=shared)
         g = _Groom(binding=b)
-        keep_point_tree(b.skin)  # root edits snap their roots with it
+        keep_for_edits(b.skin)  # root edits snap their roots with it
         self._index_guides(g)
         self._grow_all(g)
         return g
@@ -219,6 +219,27 @@ class GroomSession:
         order = np.argsort(flat, kind="stable")
         g.guide_order = rows[order]
         g.guide_start = np.searchsorted(flat[order], np.arange(G + 1))
+
+    def _reindex_guides(self, g: _Groom, old_b, guide_map, rows) -> bool:
+        """The guide -> hairs index after a root edit, from the old one: guides renumbered
+        (``guide_map`` keeps their order), the hairs at ``rows`` (weighted again) moved."""
+        gm = np.asarray(guide_map, np.int64)
+        live = gm[gm >= 0]
+        if g.guide_order is None or (live.size > 1 and np.any(np.diff(live) <= 0)):
+            return False
+        H = old_b.roots.count
+        counts = np.diff(g.guide_start)
+        guide = np.repeat(gm, counts)
+        moved = np.zeros(H, bool)
+        moved[rows] = True
+        keep = (guide >= 0) & ~moved[g.guide_order]
+        kept = guide[keep] * H + g.guide_order[keep]            # sorted: guides keep their order
+        gi = g.binding.guide_indices[rows]
+        added = np.sort((gi * H + rows[:, None]).ravel())
+        keys = np.insert(kept, np.searchsorted(kept, added), added)
+        g.guide_order = keys % H
+        g.guide_start = np.searchsorted(keys // H, np.arange(g.binding.guide_counts.size + 1))
+        return True
 
     def _grow_all(self, g: _Groom, start: int = 0) -> int:
         """Run the chain for every hair (from the checkpoint after MeshStyle when ``start`` > it)."""
@@ -419,31 +440,37 @@ class GroomSession:
             if got is not None:
                 roots_s, gi, gw, root_points, bald = b.roots, got[0], got[1], b.root_points, 0
                 self._weights_note = f"weights again for {got[2].size} roots"
+                weight_rows = got[2]
             else:
                 roots_s, gi, gw, root_points, bald = pipeline.bind_weights(style, b.skin, b.sampled_roots,
                                                                            req.islands)
                 self._weights_note = "weights of every root again"
+                weight_rows = None
             seconds["weights"] += clock() - t
             new_b = replace(new_b, style=style, roots=roots_s, guide_indices=gi, guide_weights=gw,
                             root_points=root_points, guide_counts=guide_curves.counts,
                             points_per_curve=pipeline.fur_points_per_curve(req, guide_curves.counts, style),
                             dropped=dropped, bald=bald)
 
+        edit = None if same_roots else (guide_map, weight_rows)
+
         def apply():
             lines = []
             t = clock()
-            hairs = self._apply(g, new_b, same_points, same_roots, first_step, lines)
+            hairs = self._apply(g, new_b, same_points, same_roots, first_step, lines, edit)
             seconds["grow"] += clock() - t
             return g, lines, hairs
         return apply
 
-    def _apply(self, g: _Groom, nb, same_points, same_roots, first_step, lines) -> int:
+    def _apply(self, g: _Groom, nb, same_points, same_roots, first_step, lines, edit=None) -> int:
         b = g.binding
         steps = nb.request.gops
         local = _chain_is_local(steps)
         g.binding = nb
         if not same_roots:
-            self._index_guides(g)
+            guide_map, weight_rows = edit
+            if weight_rows is None or not self._reindex_guides(g, b, guide_map, weight_rows):
+                self._index_guides(g)
             how = "colouring made again locally" if nb.style.stats.get("local_colouring") else "coloured whole"
             lines.append(f"guide roots changed: style mesh built again ({how}), {self._weights_note}")
             same_hairs = (nb.roots.count == b.roots.count and np.array_equal(nb.roots.ids, b.roots.ids)
@@ -456,7 +483,7 @@ class GroomSession:
                 lines.append("whole chain regrown (hairs, default width or operators changed)")
                 g.fur, g.checkpoint, g.clumps = None, None, {}
                 return self._grow_all(g)
-            return self._regrow_changed(g, b, lines)
+            return self._regrow_changed(g, b, lines, guide_map, weight_rows)
         if not same_points:
             old_shapes = g.ctx.guides
             g.ctx.guides = pipeline.guide_shapes(nb, nb.skin, nb.guide_src.points)
@@ -480,7 +507,7 @@ class GroomSession:
         lines.append("whole chain rerun")
         return self._grow_all(g)
 
-    def _regrow_changed(self, g: _Groom, old_b, lines) -> int:
+    def _regrow_changed(self, g: _Groom, old_b, lines, guide_map, weight_rows) -> int:
         """After new weights: grow again the hairs whose inputs differ (weights, guide shapes,
         roots, clump or clump centre), and what their clumps need."""
         nb = g.binding
@@ -488,11 +515,23 @@ class GroomSession:
         # same roots on the same skin: root positions and normals are the same bits (grow_start
         # evaluates them from the skin, the triangle and the barycentrics alone)
         ctx = pipeline.grow_context(nb)
-        ids = _content_ids(old_ctx.guides, ctx.guides)
-        G0 = old_ctx.guides.offsets.shape[0]
-        old_c, new_c = ids[:G0], ids[G0:]
-        need = ~(np.all(old_b.guide_weights == nb.guide_weights, axis=1)
-                 & np.all(old_c[old_b.guide_indices] == new_c[nb.guide_indices], axis=1))
+        G = nb.guide_counts.size
+        o = np.full(G, -1, np.int64)
+        hit = np.flatnonzero(guide_map >= 0)
+        o[guide_map[hit]] = hit
+        a, bb = old_ctx.guides, ctx.guides
+        has = np.flatnonzero(o >= 0)
+        same_shape = np.zeros(G, bool)
+        same_shape[has] = (np.all(a.offsets[o[has]].reshape(has.size, -1).view(np.uint64)
+                                  == bb.offsets[has].reshape(has.size, -1).view(np.uint64), axis=1)
+                           & np.all(a.normals[o[has]].view(np.uint64) == bb.normals[has].view(np.uint64), axis=1))
+        need = np.zeros(nb.roots.count, bool)
+        # hairs naming a guide whose shape differs (or that is new), found through the guide index
+        need[_csr_rows(g.guide_order, g.guide_start, np.flatnonzero(~same_shape))] = True
+        rows = np.arange(nb.roots.count) if weight_rows is None else weight_rows
+        gi_o, gi_n = old_b.guide_indices[rows], nb.guide_indices[rows]
+        need[rows] |= ~(np.all(old_b.guide_weights[rows] == nb.guide_weights[rows], axis=1)
+                        & np.all(o[gi_n] == gi_o, axis=1))
         lines.append(f"{int(need.sum())} hairs with new weights or guides")
         fur = replace(old_fur, guide_indices=nb.guide_indices, guide_weights=nb.guide_weights)
         g.fur, g.ctx = fur, ctx
@@ -523,7 +562,10 @@ class GroomSession:
                 was = k_old[centre]
                 pts[was >= 0] = old.centre_pts[was[was >= 0]]
                 need[centre[was < 0]] = True
-            clumps[i] = _clump_cache(repr(density), cid, centre, pts, seeds, cpos, tree)
+            if old is not None and cid is old.clump_id:
+                clumps[i] = replace(old, centre_pts=pts, tree=tree)
+            else:
+                clumps[i] = _clump_cache(repr(density), cid, centre, pts, seeds, cpos, tree)
         g.clumps = clumps
         return self._grow_rows(g, self._clump_closure(g, need))
 

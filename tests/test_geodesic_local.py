@@ -138,10 +138,10 @@ def _sphere_skin(n):
 def test_style_mesh_built_from_the_previous_one_is_the_same(guides, seed, edits):
     from fertility_usd.core.style_mesh import build_style_mesh
 
-    from fertility_usd.core.style_mesh import keep_point_tree
+    from fertility_usd.core.style_mesh import keep_for_edits
 
     skin, other = _sphere_skin(8), _sphere_skin(8)
-    keep_point_tree(skin)  # the local builds snap with a kept tree, the whole ones build theirs
+    keep_for_edits(skin)  # the local builds snap with a kept tree, the whole ones build theirs
     rng = np.random.default_rng(seed)
     roots = rng.normal(size=(guides, 3))
     roots /= np.linalg.norm(roots, axis=1, keepdims=True)

@@ -288,7 +288,8 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
         # while this one snaps them, then add the inserted roots' edges (no original edge is
         # ever removed by an insertion)
         layout = skin_edges = None
-        if method == "geodesic" and not opposite_edges:
+        kept = skin.__dict__.get("_edge_graph")
+        if method == "geodesic" and not opposite_edges and kept is None:
             skin_edges = Future()
             layout = pool.submit(_skin_graph_layout, skin, skin_edges)
         known = _known_snaps(previous, guide_map, roots) if previous is not None else None
@@ -305,11 +306,14 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
 
         t = time.perf_counter()
         n_ref = ref.points.shape[0]
-        if layout is not None:
-            # the edge lengths here while the other thread sorts the CSR layout
-            edges0 = skin_edges.result()
-            lengths0 = graph.edge_lengths(skin.points, edges0)
-            csr0 = graph.graph_from_layout(layout.result(), lengths0)
+        if layout is not None or (kept is not None and not opposite_edges):
+            if kept is not None:
+                edges0, csr0 = kept
+            else:
+                # the edge lengths here while the other thread sorts the CSR layout
+                edges0 = skin_edges.result()
+                lengths0 = graph.edge_lengths(skin.points, edges0)
+                csr0 = graph.graph_from_layout(layout.result(), lengths0)
             new_edges, csr = graph.add_vertex_edges(edges0, csr0, ref.points, ref.new_edges, merged=False)
             edge_lists = (edges0, new_edges)  # the refined skin's edges, in two lists (no merge copy)
         else:
@@ -411,11 +415,18 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
                      carried=None if carried is None else carried[:2])
 
 
-def keep_point_tree(skin: Skin) -> None:
-    """Keep the k-d tree of the skin's points on ``skin``: later builds on it snap roots without
-    building it again (~0.2 s on 1M triangles; the same answers). For interactive sessions."""
+def keep_for_edits(skin: Skin) -> None:
+    """Keep on ``skin`` what every style mesh build on it makes again: the k-d tree of its
+    points (snapping) and its own edge graph (the next build keeps the one it makes). Later
+    builds give the same answers, without ~0.3 s + ~0.5 s on 1M triangles; it holds ~150 MB
+    there. For interactive sessions. (``add_vertex_edges`` never changes the graph it is given.)"""
     if "_point_tree" not in skin.__dict__:
         skin.__dict__["_point_tree"] = closest.point_tree(skin.points)
+    if "_edge_graph" not in skin.__dict__:  # as build_style_mesh makes it (the same arrays)
+        edges0 = graph.unique_edges(skin.triangles, skin.n_points)
+        csr0 = graph.graph_from_layout(graph.csr_layout(edges0, skin.n_points),
+                                       graph.edge_lengths(skin.points, edges0))
+        skin.__dict__["_edge_graph"] = (edges0, csr0)
 
 
 def _known_snaps(previous: StyleMesh, guide_map, roots):
