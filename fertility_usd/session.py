@@ -12,11 +12,14 @@ re-reads only the prims an edit touched, and compares what it read with what it 
 - **guide shapes** (points move, roots stay): the guide shapes are made again (cheap), and only
   the hairs that name a changed guide are grown again, plus the members of every clump whose
   centre hair is among them (Clump pulls a hair towards its centre hair);
-- **a guide root moved, a guide added or deleted**: the style mesh and the weights of every
-  root are computed again (full recomputation of that step, not a local one; the skin is not
-  read again and the roots are not scattered again), Clump memberships too (they follow the
-  geodesics of the refined skin, which has a vertex at every root); then only the hairs whose
-  weights, guides, clump or default width differ are grown again;
+- **a guide root moved, a guide added or deleted**: the style mesh is built again from the
+  previous one (``build_style_mesh(previous=...)``: only new roots are snapped, the colouring
+  is made again only in the cells the edit reaches, exactly or else whole; root insertion,
+  border straightening and the cells run whole), the weights again only for the roots whose
+  search inputs changed (``core.weights.update_weights``), Clump's colouring of the refined
+  skin (which has a vertex at every root) is carried over the same way and its membership
+  kept when no skin point changed clump; then only the hairs whose weights, guides, clump or
+  default width differ are grown again. The skin is not read again, the roots not scattered;
 - **a GOP parameter**: the chain reruns from the operator after MeshStyle on (the points after
   MeshStyle are kept), reusing Clump memberships whose density did not change; a change in
   MeshStyle itself reruns the whole chain;
@@ -206,9 +209,9 @@ class GroomSession:
         b = pipeline.bind_groom(self.stage, req, time=self._time, log=self._log, rest_primvar=self._rest,
                                 shared=shared)
         g = _Groom(binding=b)
-        keep_for_edits(b.skin)  # root edits snap their roots with it
         self._index_guides(g)
         self._grow_all(g)
+        keep_for_edits(b.skin)  # after the chain's temporaries are gone: root edits reuse it
         return g
 
     def _index_guides(self, g: _Groom) -> None:
@@ -217,7 +220,7 @@ class GroomSession:
         flat = gi.ravel()
         rows = np.repeat(np.arange(gi.shape[0], dtype=np.int64), gi.shape[1])
         order = np.argsort(flat, kind="stable")
-        g.guide_order = rows[order]
+        g.guide_order = rows[order].astype(np.int32 if gi.shape[0] < 2**31 else np.int64)
         g.guide_start = np.searchsorted(flat[order], np.arange(G + 1))
 
     def _reindex_guides(self, g: _Groom, old_b, guide_map, rows) -> bool:
@@ -233,11 +236,11 @@ class GroomSession:
         moved = np.zeros(H, bool)
         moved[rows] = True
         keep = (guide >= 0) & ~moved[g.guide_order]
-        kept = guide[keep] * H + g.guide_order[keep]            # sorted: guides keep their order
+        kept = guide[keep] * H + g.guide_order[keep].astype(np.int64)  # sorted: guides keep their order
         gi = g.binding.guide_indices[rows]
         added = np.sort((gi * H + rows[:, None]).ravel())
         keys = np.insert(kept, np.searchsorted(kept, added), added)
-        g.guide_order = keys % H
+        g.guide_order = (keys % H).astype(g.guide_order.dtype)
         g.guide_start = np.searchsorted(keys // H, np.arange(g.binding.guide_counts.size + 1))
         return True
 

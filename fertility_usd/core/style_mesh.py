@@ -426,7 +426,9 @@ def keep_for_edits(skin: Skin) -> None:
         edges0 = graph.unique_edges(skin.triangles, skin.n_points)
         csr0 = graph.graph_from_layout(graph.csr_layout(edges0, skin.n_points),
                                        graph.edge_lengths(skin.points, edges0))
-        skin.__dict__["_edge_graph"] = (edges0, csr0)
+        # edges as int32 when they fit: the same values for every use, half the bytes kept
+        small = edges0.astype(np.int32) if skin.n_points < 2**31 else edges0
+        skin.__dict__["_edge_graph"] = (small, csr0)
 
 
 def _known_snaps(previous: StyleMesh, guide_map, roots):
