@@ -60,13 +60,16 @@ class _ClumpCache:
     seeds: np.ndarray = None    # clump centres' skin vertices and points (clump_centres)
     cpos: np.ndarray = None
     tree: tuple = None          # their colouring forest on the refined skin (geodesic.colour_tree)
+    graph: object = None        # the graph it was made on
+    tie_free: bool = None       # geodesic.has_exact_ties said no (None: not looked at yet)
 
 
-def _clump_cache(key, clump_id, centre_hair, centre_pts, seeds=None, cpos=None, tree=None) -> _ClumpCache:
+def _clump_cache(key, clump_id, centre_hair, centre_pts, seeds=None, cpos=None, tree=None, graph=None,
+                 tie_free=None) -> _ClumpCache:
     has = np.flatnonzero(clump_id >= 0)
     order = has[np.argsort(clump_id[has], kind="stable")]
     start = np.searchsorted(clump_id[order], np.arange(centre_hair.size + 1))
-    return _ClumpCache(key, clump_id, centre_hair, centre_pts, order, start, seeds, cpos, tree)
+    return _ClumpCache(key, clump_id, centre_hair, centre_pts, order, start, seeds, cpos, tree, graph, tie_free)
 
 
 def _membership(fur, ctx, density):
@@ -299,11 +302,12 @@ class GroomSession:
             cache = g.clumps.get(i)
             if cache is None or cache.key != key:
                 clump_id, centre_hair, seeds, cpos, tree = _membership(fur, g.ctx, density)
+                graph, tie_free = g.ctx.edge_graph(), None
             else:
                 clump_id, centre_hair = cache.clump_id, cache.centre_hair
-                seeds, cpos, tree = cache.seeds, cache.cpos, cache.tree
+                seeds, cpos, tree, graph, tie_free = cache.seeds, cache.cpos, cache.tree, cache.graph, cache.tie_free
             centre_pts = fur.points[centre_hair].copy()
-            g.clumps[i] = _clump_cache(key, clump_id, centre_hair, centre_pts, seeds, cpos, tree)
+            g.clumps[i] = _clump_cache(key, clump_id, centre_hair, centre_pts, seeds, cpos, tree, graph, tie_free)
             return pull_to_centres(fur, g.ctx, clump_id, centre_pts, **kw)
         cache = g.clumps[i]
         pos = np.searchsorted(rows, cache.centre_hair)
@@ -547,7 +551,8 @@ class GroomSession:
             old = old_clumps.get(i)
             if old is not None and old.key != repr(density):
                 old = None
-            cid, centre, seeds, cpos, tree, how = self._membership_after_edit(fur, ctx, density, old, nb.style)
+            cid, centre, seeds, cpos, tree, how, tie_free = self._membership_after_edit(fur, ctx, density, old,
+                                                                                         nb.style)
             lines.append(f"Clump (step {i}) membership: {how}")
             C = nb.points_per_curve
             pts = np.zeros((centre.size, C, 3), np.float32)
@@ -565,10 +570,11 @@ class GroomSession:
                 was = k_old[centre]
                 pts[was >= 0] = old.centre_pts[was[was >= 0]]
                 need[centre[was < 0]] = True
+            graph = ctx.edge_graph()
             if old is not None and cid is old.clump_id:
-                clumps[i] = replace(old, centre_pts=pts, tree=tree)
+                clumps[i] = replace(old, centre_pts=pts, tree=tree, graph=graph, tie_free=tie_free)
             else:
-                clumps[i] = _clump_cache(repr(density), cid, centre, pts, seeds, cpos, tree)
+                clumps[i] = _clump_cache(repr(density), cid, centre, pts, seeds, cpos, tree, graph, tie_free)
         g.clumps = clumps
         return self._grow_rows(g, self._clump_closure(g, need))
 
@@ -576,26 +582,31 @@ class GroomSession:
     def _membership_after_edit(fur, ctx, density, old, style):
         """Clump membership on the new refined skin: its colouring made again only where the
         root edit reached (exact, else whole), and the old membership kept when no skin
-        point changed clump. Returns ``(clump_id, centre_hair, seeds, cpos, tree, what was done)``."""
+        point changed clump. Returns ``(clump_id, centre_hair, seeds, cpos, tree, what was done,
+        tie_free)``."""
         if old is None or old.tree is None or style.carried is None:
-            return (*_membership(fur, ctx, density), "coloured whole")
+            return (*_membership(fur, ctx, density), "coloured whole", None)
+        if old.tie_free is None:  # once per whole colouring (see geodesic.has_exact_ties)
+            old.tie_free = not geodesic.has_exact_ties(old.graph, *old.tree[:2])
+        if not old.tie_free:
+            return (*_membership(fur, ctx, density), "coloured whole (exact ties in it)", None)
         graph = ctx.edge_graph()
         n_new = graph.shape[0]
         vmap, dirty = style.carried
         source, dist, pred, lost = geodesic.carry_forest(vmap, n_new, *old.tree)
         found = geodesic.recolour_local(graph, old.seeds, source, dist, pred, np.union1d(dirty, lost))
-        how = "coloured again locally"
+        how, tie_free = "coloured again locally", True
         if found is None:
-            tree, how = geodesic.colour_tree(graph, old.seeds), "coloured whole (a tie or a large region)"
+            tree, how, tie_free = geodesic.colour_tree(graph, old.seeds), "coloured whole (a tie or a large region)", None
         else:
             tree = found[:3]
         n0 = ctx.skin.n_points
         label = geodesic.labels_of(tree[0], old.seeds, n_new)
         old_label = geodesic.labels_of(old.tree[0], old.seeds, old.tree[0].shape[0])
         if np.array_equal(label[:n0], old_label[:n0]):  # hairs read the labels of skin points only
-            return old.clump_id, old.centre_hair, old.seeds, old.cpos, tree, how + ", unchanged"
+            return old.clump_id, old.centre_hair, old.seeds, old.cpos, tree, how + ", unchanged", tie_free
         cid, centre = clump_members(fur, ctx, old.seeds, old.cpos, label)
-        return cid, centre, old.seeds, old.cpos, tree, how
+        return cid, centre, old.seeds, old.cpos, tree, how, tie_free
 
 
 def _related(changed: str, prim: str) -> bool:
@@ -650,15 +661,6 @@ def _changed_guides(old, new) -> np.ndarray:
     diff = np.any(a.view(np.uint64) != b.view(np.uint64), axis=1)
     diff |= np.any(old.normals.view(np.uint64) != new.normals.view(np.uint64), axis=1)
     return np.flatnonzero(diff)
-
-
-def _content_ids(old, new) -> np.ndarray:
-    """One id per distinct guide content (offsets and normal, bitwise) over old then new guides."""
-    rows = np.concatenate([np.concatenate([old.offsets.reshape(old.offsets.shape[0], -1), old.normals], 1),
-                           np.concatenate([new.offsets.reshape(new.offsets.shape[0], -1), new.normals], 1)])
-    rows = np.ascontiguousarray(rows).view(np.uint64)
-    _, inverse = np.unique(rows, axis=0, return_inverse=True)
-    return inverse.reshape(-1)
 
 
 def _guide_map(old_roots: np.ndarray, new_roots: np.ndarray) -> np.ndarray:

@@ -105,7 +105,10 @@ def test_exact_ties_and_large_regions_give_none():
     seeds = np.array([idx[0, 4], idx[8, 4]])
     source, dist, pred = geodesic.colour_tree(g, np.array([idx[0, 4]]))
     assert geodesic.recolour_local(g, seeds, source, dist, pred, max_share=1.0) is None
+    whole = geodesic.colour_tree(g, seeds)
+    assert geodesic.has_exact_ties(g, *whole[:2])
     pts2, tri2 = _mesh(400, 3)
+    assert not geodesic.has_exact_ties(_graph(pts2, tri2), *geodesic.colour_tree(_graph(pts2, tri2), [0, 5, 9])[:2])
     g2 = _graph(pts2, tri2)
     s0 = np.array([0, 1, 2])
     src, dd, pp = geodesic.colour_tree(g2, s0)

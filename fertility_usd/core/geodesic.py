@@ -74,6 +74,29 @@ def colour_tree(graph: csr_matrix, seed_vertices: np.ndarray):
             np.where(pred >= 0, pred, -1).astype(np.int64, copy=False))
 
 
+def has_exact_ties(graph: csr_matrix, source: np.ndarray, dist: np.ndarray, chunk: int = 1 << 18) -> bool:
+    """Does some vertex have two shortest-path neighbours at the same distance leading to
+    different seeds? There a whole colouring takes whichever scipy visits first, and that order
+    depends on everything else in the graph: a local recolouring can only match a whole one
+    on a colouring without such ties (one pass over the edges; check once, then every local
+    recolouring keeps the property where it recolours, :func:`recolour_local`)."""
+    n = graph.shape[0]
+    for a in range(0, n, chunk):
+        b = min(n, a + chunk)
+        rows = np.arange(a, b)
+        u, v, w = _rows_edges(graph, rows)
+        on_path = (dist[v] + w == dist[u]) & np.isfinite(dist[u]) & (dist[u] > 0) & (u != v)
+        u, v = u[on_path], v[on_path]
+        if u.size == 0:
+            continue
+        first_d = np.full(b - a, np.inf)
+        np.minimum.at(first_d, u - a, dist[v])
+        met_first = dist[v] == first_d[u - a]
+        if np.any(source[v[met_first]] != source[u[met_first]]):
+            return True
+    return False
+
+
 def carry_forest(vmap: np.ndarray, n_new: int, source, dist, pred):
     """A colouring forest moved into another numbering of (mostly) the same graph's vertices.
 
@@ -122,10 +145,13 @@ def recolour_local(graph: csr_matrix, seed_vertices: np.ndarray, source: np.ndar
 
     Exactness: distances are the same bits as a whole run (a vertex's distance is the least of
     ``dist(u) + w(u, v)`` over its neighbours, whichever order they are met in). A vertex's seed
-    is the whole run's too unless two of its shortest-path neighbours lead to different seeds
-    (an exact tie, which scipy breaks by visiting order): where a tie touches the recoloured
-    region, or the region passes ``max_share`` of the vertices, the answer is None and the
-    caller colours the whole graph (``tests/test_geodesic_local.py`` checks against whole runs).
+    is the whole run's too unless two of its shortest-path neighbours at the same distance lead
+    to different seeds (an exact tie, which scipy breaks by visiting order): where a tie touches
+    the recoloured region, or the region passes ``max_share`` of the vertices, the answer is
+    None and the caller colours the whole graph. Outside the region nothing changes, so the
+    answer is the whole run's when the earlier colouring had no tie anywhere
+    (:func:`has_exact_ties`; then neither has this one). ``tests/test_geodesic_local.py``
+    checks it against whole runs.
 
     Returns
     -------

@@ -82,6 +82,8 @@ class StyleMesh:
     #: tests (tri, bary, distance; tri -1 for a root not finite): what a later build reuses
     input_roots: np.ndarray = field(repr=False, default=None)
     snap_raw: tuple = field(repr=False, default=None)
+    #: no exact tie in the colouring (geodesic.has_exact_ties); None: not looked at yet
+    tie_free: bool = None
 
     @property
     def guide_count(self) -> int:
@@ -411,7 +413,7 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
                      prims=prims, ring_ptr=ptr, ring_prims=ring, tri_cells=tri_cells, extra_tri=extra_tri,
                      extra_cell=extra_cell, spacing=spacing, skin_graph=csr, timings=timings, stats=stats,
                      root_vertex=ref.root_vertex, colour_state=(source, dist, pred), input_roots=roots.copy(),
-                     snap_raw=snap_raw,
+                     snap_raw=snap_raw, tie_free=True if local_colouring else None,
                      carried=None if carried is None else carried[:2])
 
 
@@ -460,6 +462,10 @@ def _carry_colouring(previous: StyleMesh, guide_map, ref, root_tri, root_bary, u
     so the graphs differ only inside the triangles that held a changed root, before or after.
     """
     if previous.colour_state is None or previous.root_vertex is None or guide_map is None:
+        return None
+    if previous.tie_free is None:  # once per whole colouring: local ones keep it (recolour_local)
+        previous.tie_free = not geodesic.has_exact_ties(previous.skin_graph, *previous.colour_state[:2])
+    if not previous.tie_free:
         return None
     n0 = ref.n_original_points
     old_source, old_dist, old_pred = previous.colour_state
