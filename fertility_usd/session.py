@@ -137,9 +137,8 @@ class GroomSession:
 
     def __init__(self, input, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
                  curve_type=None, islands=None, method=None, rest_primvar=False, log=None):
-        from pxr import Tf, Usd
-
         from fertility_usd.usd import stage as stage_mod
+        from fertility_usd.usd.changes import ChangeListener
 
         pipeline.check_overrides(density=density, cvs=cvs)
         self._log = log or (lambda m: None)
@@ -149,9 +148,9 @@ class GroomSession:
         self._skin, self._guides, self._time, self._rest = skin, guides, time, rest_primvar
         self._overrides = pipeline.groom_overrides(density=density, seed=seed, cvs=cvs, curve_type=curve_type,
                                                    islands=islands, method=method)
-        self._changed: set = set()
         self._weights_note = ""
-        self._listener = Tf.Notice.Register(Usd.Notice.ObjectsChanged, self._on_change, self.stage)
+        self._listener = ChangeListener(self.stage)
+        self._changed = self._listener.changed
         t = _time.perf_counter()
         self.requests = pipeline.groom_requests(self.stage, skin, guides, self._overrides)
         shared = {}
@@ -159,19 +158,9 @@ class GroomSession:
         self.first_seconds = _time.perf_counter() - t
 
     # ------------------------------------------------------------------ notices
-    def _on_change(self, notice, sender):
-        for p in notice.GetResyncedPaths():
-            self._changed.add(str(p.GetPrimPath()))
-        for p in notice.GetChangedInfoOnlyPaths():
-            # "/" alone: layer metadata (read again when writing); otherwise a prim or property
-            if p != p.absoluteRootPath:
-                self._changed.add(str(p.GetPrimPath()))
-
     def close(self) -> None:
         """Stop listening to the stage."""
-        if self._listener is not None:
-            self._listener.Revoke()
-            self._listener = None
+        self._listener.revoke()
 
     # ------------------------------------------------------------------ results
     @property

@@ -19,17 +19,20 @@ import os
 import sys
 import time as _time
 
-from fertility_usd.errors import FertilityError, InputError
+from fertility_usd.errors import FertilityError
 
 
 def layer_stamps(stage) -> dict:
-    """``{real path: (mtime_ns, size)}`` of every layer file the stage uses (anonymous ones: none)."""
+    """``{real path: (mtime_ns, size)}`` of every layer file the stage uses."""
+    from fertility_usd.usd.changes import layer_files
+
     stamps = {}
-    for layer in stage.GetUsedLayers():
-        path = layer.realPath
-        if path and os.path.isfile(path):
+    for path in layer_files(stage):
+        try:
             st = os.stat(path)
-            stamps[path] = (st.st_mtime_ns, st.st_size)
+        except OSError:  # mid-save
+            continue
+        stamps[path] = (st.st_mtime_ns, st.st_size)
     return stamps
 
 
@@ -45,24 +48,6 @@ def _changed(stamps: dict) -> list:
     return out
 
 
-def _reload(paths) -> None:
-    """Reload the layers at ``paths``; InputError with USD's message when one does not parse."""
-    from pxr import Sdf, Tf
-
-    from fertility_usd.usd.stage import _tf_message
-
-    for path in paths:
-        layer = Sdf.Layer.Find(path)
-        if layer is None:
-            continue
-        try:
-            ok = layer.Reload(force=True)
-        except Tf.ErrorException as exc:
-            raise InputError(f"{path}: could not be read again: {_tf_message(exc)}") from None
-        if not ok:
-            raise InputError(f"{path}: could not be read again")
-
-
 def watch(input, output, *, interval: float = 0.25, out=None, err=None, max_updates: int | None = None,
           validate: bool = True, **groom_kwargs) -> int:
     """Groom ``input`` into ``output``, then rewrite ``output`` after every save; returns 0.
@@ -73,6 +58,7 @@ def watch(input, output, *, interval: float = 0.25, out=None, err=None, max_upda
     """
     from fertility_usd.session import GroomSession
     from fertility_usd.usd import write
+    from fertility_usd.usd.changes import reload_layer_files
 
     out = out or sys.stdout
     err = err or sys.stderr
@@ -108,7 +94,7 @@ def watch(input, output, *, interval: float = 0.25, out=None, err=None, max_upda
             names = ", ".join(os.path.basename(p) for p in paths)
             try:
                 t = clock()
-                _reload(paths)
+                reload_layer_files(paths)
                 report = session.update()
                 t_update = clock() - t
                 if not report["changes"]:
