@@ -204,6 +204,14 @@ class GroomSession:
         self._index_guides(g)
         self._grow_all(g)
         keep_for_edits(b.skin)  # after the chain's temporaries are gone: root edits reuse it
+        # whether the colourings may be made again locally (exact ties: never), looked at now
+        # rather than at the first root edit
+        style = b.style
+        if style.colour_state is not None and style.tie_free is None:
+            style.tie_free = not geodesic.has_exact_ties(style.skin_graph, *style.colour_state[:2])
+        for c in g.clumps.values():
+            if c.tree is not None and c.tie_free is None:
+                c.tie_free = not geodesic.has_exact_ties(c.graph, *c.tree[:2])
         return g
 
     def _index_guides(self, g: _Groom) -> None:
