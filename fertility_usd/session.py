@@ -232,6 +232,27 @@ class GroomSession:
             return False
         H = old_b.roots.count
         counts = np.diff(g.guide_start)
+        G = g.binding.guide_counts.size
+        if gm.shape[0] == G and np.array_equal(gm, np.arange(G)):
+            # same numbering: move only the hairs whose guides changed, segment by segment
+            old_gi, new_gi = old_b.guide_indices[rows], g.binding.guide_indices[rows]
+            ch = rows[np.any(old_gi != new_gi, axis=1)]
+            if ch.size == 0:
+                return True
+            aff = np.unique(np.concatenate([old_b.guide_indices[ch].ravel(), g.binding.guide_indices[ch].ravel()]))
+            a, n = g.guide_start[aff], counts[aff]
+            pos = np.repeat(a - np.cumsum(n) + n, n) + np.arange(int(n.sum()))
+            rem = np.sort(pos[np.isin(g.guide_order[pos], ch)])
+            add_g = g.binding.guide_indices[ch].ravel()
+            add_r = np.repeat(ch, 3)
+            at = g.guide_start[add_g]
+            at = at - np.searchsorted(rem, at)          # positions once the old entries are gone
+            order = np.insert(np.delete(g.guide_order, rem), at, add_r.astype(g.guide_order.dtype))
+            delta = np.bincount(add_g, minlength=G) - np.bincount(np.searchsorted(g.guide_start, rem, side="right") - 1,
+                                                                  minlength=G)
+            g.guide_order = order
+            g.guide_start = np.concatenate([[0], np.cumsum(counts + delta)])
+            return True
         guide = np.repeat(gm, counts)
         moved = np.zeros(H, bool)
         moved[rows] = True

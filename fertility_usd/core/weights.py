@@ -376,14 +376,22 @@ def update_weights(old: StyleMesh, new: StyleMesh, skin: Skin, guide_map, tri, b
     new.__dict__["_vertex_prim"] = vp_new
     # per triangle: corners' prims, its cells (and their rings), the roots inserted in it
     vp_changed = vp_new != carried
-    tc_old = np.where(old.tri_cells >= 0, gmap[np.maximum(old.tri_cells, 0)], -1)
-    flag = (vp_changed[skin.triangles].any(axis=1) | (tc_old != new.tri_cells).any(axis=1)
-            | ((new.tri_cells >= 0) & touched[np.maximum(new.tri_cells, 0)]).any(axis=1))
+    identity = gmap.shape[0] == G and np.array_equal(gmap, np.arange(G))
+    # column by column: numpy's reductions over a 3-wide last axis are slow
+    flag = np.zeros(skin.n_triangles, bool)
+    touched_or_none = np.append(touched, False)   # index -1 (no cell): not touched
+    for k in range(3):
+        tc_new = new.tri_cells[:, k]
+        tc_old = old.tri_cells[:, k] if identity else np.where(old.tri_cells[:, k] >= 0,
+                                                                 gmap[np.maximum(old.tri_cells[:, k], 0)], -1)
+        flag |= vp_changed[skin.triangles[:, k]]
+        flag |= tc_old != tc_new
+        flag |= touched_or_none[tc_new]
     ex_old = np.where(old.extra_cell >= 0, gmap[np.maximum(old.extra_cell, 0)], -1)
     flag[old.extra_tri[(ex_old < 0) | touched[np.maximum(ex_old, 0)]]] = True
     flag[new.extra_tri[touched[new.extra_cell]]] = True
     rows = np.flatnonzero(flag[np.asarray(tri, np.int64)])
-    gi = np.where(guide_indices >= 0, gmap[np.maximum(guide_indices, 0)], -1)
+    gi = guide_indices.copy() if identity else np.where(guide_indices >= 0, gmap[np.maximum(guide_indices, 0)], -1)
     gw = guide_weights.copy()
     if rows.size:
         gi[rows], gw[rows] = interpolation_weights(new, skin, np.asarray(tri)[rows], np.asarray(bary)[rows],
