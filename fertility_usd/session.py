@@ -130,13 +130,13 @@ class GroomSession:
     ----------
     input : str | os.PathLike | Usd.Stage
         The asset (opened with every payload loaded) or an open stage.
-    skin, guides, density, seed, cvs, time, curve_type, islands, method, rest_primvar :
+    skin, guides, density, seed, cvs, time, curve_type, curve_form, islands, method, rest_primvar :
         as :func:`fertility_usd.pipeline.groom` takes them.
     log : callable taking one line, optional (the pipeline's log lines).
     """
 
     def __init__(self, input, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
-                 curve_type=None, islands=None, method=None, rest_primvar=False, log=None):
+                 curve_type=None, curve_form=None, islands=None, method=None, rest_primvar=False, log=None):
         from fertility_usd.usd import stage as stage_mod
         from fertility_usd.usd.changes import ChangeListener
 
@@ -147,7 +147,7 @@ class GroomSession:
             self.input_path = self.stage.GetRootLayer().realPath or None
         self._skin, self._guides, self._time, self._rest = skin, guides, time, rest_primvar
         self._overrides = pipeline.groom_overrides(density=density, seed=seed, cvs=cvs, curve_type=curve_type,
-                                                   islands=islands, method=method)
+                                                   curve_form=curve_form, islands=islands, method=method)
         self._weights_note = ""
         self._listener = ChangeListener(self.stage)
         self._changed = self._listener.changed
@@ -636,7 +636,7 @@ def _related(changed: str, prim: str) -> bool:
 
 def _request_key(r):
     return (r.name, r.skin, tuple(r.guides), r.density, r.seed, r.points_per_curve, r.curve_type,
-            r.density_primvar, r.islands, r.method)
+            getattr(r, "curve_form", None), r.density_primvar, r.islands, r.method)
 
 
 def _first_difference(old_steps, new_steps):
