@@ -67,7 +67,7 @@ def set_guides(stage_or_layer_stage, path, curves):
     return gc
 
 
-def build(folder, *, n=10, guides=40, density=3000.0, points=6, chain=CHAIN, seed=3):
+def build(folder, *, n=10, guides=40, density=3000.0, points=6, chain=CHAIN, seed=3, curve_type="linear"):
     """Write ``folder/asset.usda`` (sublayers ``skin.usda`` and ``guides.usda``, holds the groom);
     returns its path and the guide curves ``(G, points, 3)``."""
     import fertility_usd  # noqa: F401  (the schema plugin, before pxr.Usd)
@@ -94,7 +94,7 @@ def build(folder, *, n=10, guides=40, density=3000.0, points=6, chain=CHAIN, see
     groom.CreateAttribute("fertility:outputName", Sdf.ValueTypeNames.String).Set("Fur")
     groom.CreateAttribute("fertility:density", Sdf.ValueTypeNames.Float).Set(density)
     groom.CreateAttribute("fertility:seed", Sdf.ValueTypeNames.Int).Set(seed)
-    groom.CreateAttribute("fertility:curveType", Sdf.ValueTypeNames.Token).Set("linear")
+    groom.CreateAttribute("fertility:curveType", Sdf.ValueTypeNames.Token).Set(curve_type)
     for type_name, params in chain:
         gop = root.DefinePrim(f"/Ball/Groom/{type_name[len('Fertility'):-len('Gop')]}", type_name)
         for key, value in params.items():

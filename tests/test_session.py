@@ -135,3 +135,22 @@ def test_a_broken_edit_raises_and_keeps_the_last_fur(asset, tmp_path):
     ss.set_guides(session.stage, "/Ball/Guides", c)   # fixed: the next update follows
     assert session.update()["hairs"] > 0
     assert _same_as_fresh(session, str(tmp_path), "b")
+
+
+def test_cubic_fur_and_a_second_groom_follow_too(tmp_path):
+    """A cubic groom (written in the default curve form) and flag overrides, through a few edits."""
+    path, curves = ss.build(str(tmp_path), n=8, guides=25, density=700.0, points=5, curve_type="cubic")
+    session = GroomSession(path, seed=11, cvs=7)
+    c = curves.copy()
+    c[3, 2:] += 0.02
+    ss.set_guides(session.stage, "/Ball/Guides", c)
+    session.update()
+    c[6] += np.array([0.02, -0.01, 0.0])
+    ss.set_guides(session.stage, "/Ball/Guides", c)
+    session.update()
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    session.write(str(a / "fur.usdc"))
+    groom(session.stage, str(b / "fur.usdc"), seed=11, cvs=7, quiet=True)
+    assert (a / "fur.usdc").read_bytes() == (b / "fur.usdc").read_bytes()
