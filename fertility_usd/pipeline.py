@@ -29,6 +29,7 @@ from fertility_usd import __version__
 from fertility_usd.core import curves as curves_mod
 from fertility_usd.core import sampling
 from fertility_usd.core.crosstalk import cross_talk
+from fertility_usd.core.seams import seam_share
 from fertility_usd.core.skin import corner_values, interpolate_corners, triangle_bary_to_face_uv, triangulate
 from fertility_usd.core.style_mesh import build_style_mesh
 from fertility_usd.core.topology import topology_counts, topology_note
@@ -204,23 +205,62 @@ class Binding:
     notes: list
     timings: dict
     root_points: np.ndarray = None  # (H, 3) the roots on the rest skin (the weights evaluate them)
+    guide_bases: list = None        # [core.curves.CurveBasis] of the guide prims (None: all linear)
+    guide_basis_of_curve: np.ndarray = None  # (G,) index into guide_bases
     sampled_roots: sampling.Roots = None  # every root sampled, islands without guides included
 
 
 def guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
-    """Guide offsets resampled to the fur's point count, and the skin normal at each root."""
+    """Guide offsets resampled to the fur's point count, and the skin normal at each root.
+
+    Each guide is the curve its prim's type / basis / wrap define (``core.curves``), resampled by
+    arc length: the same evaluation at bind time and for every frame of time-sampled guides.
+    """
     style = binding.style
     counts = binding.guide_counts
     n_guides = counts.size
     C = binding.points_per_curve
     shapes = np.zeros((n_guides, C, 3))
     ok_rows = np.flatnonzero(style.used)
-    point_used = np.repeat(style.used, counts)
     safe = np.where(np.isfinite(guide_points), guide_points, 0.0)
-    shapes[ok_rows] = curves_mod.resample(curves_mod.CurveSet(safe[point_used], counts[ok_rows]), C)
+    bases = binding.guide_bases
+    if bases is None or not any(f.cubic for f in bases):
+        point_used = np.repeat(style.used, counts)  # linear guides: the same call, the same bytes
+        shapes[ok_rows] = curves_mod.resample(curves_mod.CurveSet(safe[point_used], counts[ok_rows]), C)
+    else:
+        shapes[ok_rows] = curves_mod.resample_bases(curves_mod.CurveSet(safe, counts), bases,
+                                                    binding.guide_basis_of_curve, C, rows=ok_rows)
     normals = np.zeros((n_guides, 3))
     normals[ok_rows] = skin.smooth_normals_at(style.root_tri[ok_rows], style.root_bary[ok_rows])
     return GuideShapes(offsets=shapes - shapes[:, :1, :], normals=normals)
+
+
+def _usable_guides(curves, bases, basis_of_curve):
+    """``(usable (G,), reasons)``: ``core.curves.validate_guides`` plus USD's vertex-count rules
+    for cubic guides (a bezier guide of 5 points is no curve); one reason per guide."""
+    usable, reasons = curves_mod.validate_guides(curves)
+    flagged = {i for i, _ in reasons}
+    for f, basis in enumerate(bases):
+        if not basis.cubic:
+            continue
+        rows = np.flatnonzero(basis_of_curve == f)
+        ok, why = curves_mod.cubic_count_problems(curves.counts[rows], basis)
+        usable[rows[~ok]] = False
+        reasons += [(int(rows[i]), r) for i, r in why if int(rows[i]) not in flagged]
+    reasons.sort(key=lambda r: r[0])
+    return usable, reasons
+
+
+def guide_starts(curves, bases, basis_of_curve) -> np.ndarray:
+    """``(G, 3)`` where each guide's curve starts: its root (NaN for a guide without points)."""
+    roots = np.full((curves.n_curves, 3), np.nan)
+    has_points = curves.counts > 0
+    roots[has_points] = curves.points[curves.offsets[has_points]]
+    for f, basis in enumerate(bases):
+        rows = np.flatnonzero(basis_of_curve == f)
+        if basis.cubic and rows.size:
+            roots[rows] = curves_mod.start_points(curves_mod.subset(curves, rows), basis)
+    return roots
 
 
 def read_sources(stage, req: GroomRequest, *, time=None, rest_primvar=False, log=None):
@@ -238,17 +278,17 @@ def read_sources(stage, req: GroomRequest, *, time=None, rest_primvar=False, log
     return src, gsrc, skin, curves_mod.CurveSet(gsrc.points, gsrc.counts), notes
 
 
-def build_groom_style(skin, guide_curves, method, *, log=None, previous=None, guide_map=None, topology=True):
+def build_groom_style(skin, guide_curves, method, bases, basis_of_curve, *, log=None, previous=None, guide_map=None,
+                      topology=True):
     """The style mesh of ``guide_curves`` on ``skin``: ``(StyleMesh, usable (G,), curve_reasons)``.
 
-    ``previous``, ``guide_map``: see :func:`core.style_mesh.build_style_mesh` (the same result,
-    coloured locally). ``topology=False`` skips the skin's topology note (already logged).
+    ``bases``, ``basis_of_curve``: ``GuideSource.curve_bases()``. ``previous``, ``guide_map``:
+    see :func:`core.style_mesh.build_style_mesh` (the same result, coloured locally).
+    ``topology=False`` skips the skin's topology note (already logged).
     """
     log = log or (lambda m: None)
-    usable, curve_reasons = curves_mod.validate_guides(guide_curves)
-    roots = np.full((guide_curves.n_curves, 3), np.nan)
-    has_points = guide_curves.counts > 0
-    roots[has_points] = guide_curves.points[guide_curves.offsets[has_points]]
+    usable, curve_reasons = _usable_guides(guide_curves, bases, basis_of_curve)
+    roots = guide_starts(guide_curves, bases, basis_of_curve)
     roots[~usable] = np.nan
     # degenerate / duplicate / non-manifold / inconsistent-winding counts (sorts, which
     # release the GIL) beside the style mesh, whose Dijkstra holds it: ~0.1 s on 1M triangles
@@ -324,16 +364,18 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     key = (req.skin, tuple(req.guides), req.method, time, rest_primvar)
     t = clock()
     if shared is not None and key in shared:
-        src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes = shared[key]
+        src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes, bases, basis_of_curve = shared[key]
         timings["read"] = clock() - t
         timings["style_mesh"] = 0.0
     else:
         src, gsrc, skin, guide_curves, notes = read_sources(stage, req, time=time, rest_primvar=rest_primvar, log=log)
+        bases, basis_of_curve = gsrc.curve_bases()
         timings["read"] = clock() - t
         t = clock()
-        style, usable, curve_reasons = build_groom_style(skin, guide_curves, req.method, log=log)
+        style, usable, curve_reasons = build_groom_style(skin, guide_curves, req.method, bases, basis_of_curve,
+                                                         log=log)
         if shared is not None:
-            shared[key] = (src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes)
+            shared[key] = (src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes, bases, basis_of_curve)
     dropped = dropped_guides(req, gsrc, style, curve_reasons)
     if "style_mesh" not in timings:
         timings["style_mesh"] = clock() - t
@@ -350,7 +392,8 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     return Binding(request=req, src=src, guide_src=gsrc, skin=skin, style=style, roots=roots_s, guide_indices=gi,
                    guide_weights=gw, root_points=root_points, guide_counts=guide_curves.counts,
                    points_per_curve=fur_points_per_curve(req, guide_curves.counts, style), dropped=dropped,
-                   bald=bald, primvars=primvars, notes=notes, timings=timings, sampled_roots=sampled)
+                   bald=bald, primvars=primvars, notes=notes, timings=timings,
+                   guide_bases=bases, guide_basis_of_curve=basis_of_curve, sampled_roots=sampled)
 
 
 def default_width(style) -> float:
@@ -439,8 +482,9 @@ def layer_content(binding: Binding, fur: Fur, *, log=None):
         parent_to_world=src.parent_to_world, guide_count=n_guides, guide_paths=tuple(binding.guide_src.prim_paths))
 
 
-def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:
-    """The per-groom part of the report (see the README for its fields)."""
+def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0, seams=False) -> dict:
+    """The per-groom part of the report (see the README for its fields); ``seams``: also the seam
+    check (:func:`core.seams.seam_share`) over the fur's roots."""
     req, skin, style, src = binding.request, binding.skin, binding.style, binding.src
     summary = style.summary()
     report = {
@@ -467,6 +511,10 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:
                         csr=style.skin_graph,
                         max_samples=crosstalk_samples, seed=req.seed)
         report["style_mesh"]["cross_talk"] = ct.as_dict()
+    if seams:
+        report["style_mesh"]["seams"] = seam_share(skin, fur.root_tri, fur.root_bary, fur.guide_indices,
+                                                   fur.guide_weights, guides=int(style.used.sum()),
+                                                   csr=style.skin_graph, seed=req.seed).as_dict()
     return report
 
 

@@ -450,9 +450,10 @@ class GroomSession:
             t = clock()
             guide_curves = curves_mod.CurveSet(gsrc.points, gsrc.counts)
             guide_map = _guide_map(_roots(old), _roots(gsrc))
+            bases, basis_of_curve = gsrc.curve_bases()
             style, usable, reasons = pipeline.build_groom_style(
-                b.skin, guide_curves, req.method, log=self._log, previous=b.style, guide_map=guide_map,
-                topology=False)
+                b.skin, guide_curves, req.method, bases, basis_of_curve, log=self._log, previous=b.style,
+                guide_map=guide_map, topology=False)
             dropped = pipeline.dropped_guides(req, gsrc, style, reasons)
             seconds["style_mesh"] += clock() - t
             t = clock()
@@ -663,12 +664,11 @@ def _params_equal(a: dict, b: dict) -> bool:
 
 
 def _roots(gsrc) -> np.ndarray:
-    counts = gsrc.counts
-    roots = np.full((counts.size, 3), np.nan)
-    has = counts > 0
-    offsets = np.cumsum(counts) - counts
-    roots[has] = gsrc.points[offsets[has]]
-    return roots
+    """``(G, 3)`` where each guide's curve starts, as the style mesh takes it (a cubic guide's
+    start is no control point: moving its second one may move its root)."""
+    from fertility_usd.core.curves import CurveSet
+
+    return pipeline.guide_starts(CurveSet(gsrc.points, gsrc.counts), *gsrc.curve_bases())
 
 
 def _changed_guides(old, new) -> np.ndarray:

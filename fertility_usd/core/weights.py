@@ -1,12 +1,15 @@
 """Interpolation weights: any point on the skin -> three guides and three weights.
 
-A query point takes the closest point on the style mesh, but only among style triangles and
-edges *around its own cells*. Those are the guides that are near over the surface, so a hair on
-one finger cannot reach a style triangle of the next finger even when it is closer through the
-air. In practice: every skin point first finds its closest prim in its own cell's ring (once
-per style mesh), and a hair tests the closest prims of its triangle's three corners; triangles
-holding inserted guide roots, or touching an island border, search the union of the rings of
-all their cells instead.
+Every skin point takes the closest point on the style mesh among the style triangles and edges
+*around its own cell* (once per style mesh). Those are the guides that are near over the
+surface, so a hair on one finger cannot reach a style triangle of the next finger even when it
+is closer through the air. A hair then evaluates its triangle corners' prims at its own
+position and blends their weights by its barycentrics in the skin triangle, keeping the three
+heaviest guides: on a skin edge only that edge's two corners count, so the weights are the same
+on both sides of every edge (continuous wherever the skin is). Triangles holding an inserted
+guide root whose cell owns none of their corners blend over the split triangle's children
+instead (the root a corner of its own); triangles touching an island without guides search the
+union of their cells' rings.
 
 Style edges that belong to no triangle are searched as degenerate triangles ``(a, b, b)``, and a
 guide alone on its island as ``(a, a, a)``: two weights, or one.
@@ -135,20 +138,93 @@ def _vertex_prims_into(out, vertices, style, skin, prim_table, threads, chunk=VE
     run_blocks(work, range(0, n, chunk), threads)
 
 
-def _inside(bary: np.ndarray) -> np.ndarray:
-    """Rows of ``bary (n, 3)`` strictly inside their triangle (column-wise: no 3-wide reduction).
+def _top_three(ids: np.ndarray, w: np.ndarray):
+    """The three heaviest distinct guides of ``ids, w (n, K)`` (a guide in several slots: summed).
 
-    Only a projection strictly inside a triangle is surely the answer the full search would
-    give; a point that lands on a prim's border takes the full search.
+    Returns ``(n, 3)`` ids and weights (not renormalised:
+    :func:`_merge_repeated` does that); a row with fewer than three guides repeats one with
+    weight 0. Works in place on contiguous columns (row-wise sorts of short rows, or fresh
+    arrays per step, measured several times slower).
     """
-    return np.minimum(np.minimum(bary[:, 0], bary[:, 1]), bary[:, 2]) > 1e-9
+    n, k = ids.shape
+    ic = [np.ascontiguousarray(ids[:, j]) for j in range(k)]
+    wc = [np.ascontiguousarray(w[:, j], dtype=np.float64) for j in range(k)]
+    tot = [c.copy() for c in wc]
+    first = [np.ones(n, bool) for _ in range(k)]
+    same = np.empty(n, bool)
+    for j in range(1, k):
+        for i in range(j):
+            np.equal(ic[i], ic[j], out=same)
+            np.add(tot[i], wc[j], out=tot[i], where=same)
+            np.add(tot[j], wc[i], out=tot[j], where=same)
+            first[j] &= ~same
+    for j in range(k):                          # a guide's later slots never win
+        np.copyto(tot[j], -1.0, where=~first[j])
+    out_i = np.empty((n, 3), ids.dtype)
+    out_w = np.empty((n, 3))
+    best_v, best_i, best_j = np.empty(n), np.empty(n, ids.dtype), np.empty(n, np.int8)
+    for r in range(3):
+        best_v[:], best_i[:], best_j[:] = tot[0], ic[0], 0
+        for j in range(1, k):
+            np.greater(tot[j], best_v, out=same)
+            np.copyto(best_v, tot[j], where=same)
+            np.copyto(best_i, ic[j], where=same)
+            np.copyto(best_j, j, where=same)
+        out_i[:, r] = best_i
+        np.maximum(best_v, 0.0, out=out_w[:, r])
+        if r < 2:
+            for j in range(k):                  # taken: below any untaken slot
+                np.copyto(tot[j], -2.0, where=best_j == j)
+    return out_i, out_w
 
 
-def _weights_chunk(style: StyleMesh, skin: Skin, tri: np.ndarray, points: np.ndarray, prim_table: TrianglePrims,
-                   vertex_prim, has_extra, legacy_tree):
+def _split_weights(style: StyleMesh, tri, tri_bary, points, prim_table: TrianglePrims, vertex_prim):
+    """The corner blend of :func:`_weights_chunk` in skin triangles that hold inserted roots.
+
+    Such a triangle was split at its roots; a query finds the child it lies in (barycentrics
+    in the parent's plane, where the children tile it exactly) and blends over that child's
+    corners, an inserted root counting as a corner whose prim holds its guide. So the weights
+    reach 1 at a guide's root and stay continuous across the children and the parent's edges.
+    """
+    k = np.searchsorted(style.split_parent, tri)
+    start = style.split_ptr[k]
+    count = style.split_ptr[k + 1] - start
+    q = np.repeat(np.arange(tri.size), count)
+    child = np.repeat(start - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
+    from fertility_usd.core.refine import _bary_in_child
+
+    cb = _bary_in_child(tri_bary[q], style.split_bary[child])
+    score = cb.min(axis=1)                                   # the containing child: least negative
+    group = np.cumsum(count) - count
+    best = np.maximum.reduceat(score, group)
+    hit = np.flatnonzero(score >= np.repeat(best, count))
+    first = hit[np.concatenate(([True], q[hit][1:] != q[hit][:-1]))]
+    pick, b = child[first], np.clip(cb[first], 0.0, None)
+    b /= b.sum(axis=1, keepdims=True)
+    vert, guide = style.split_vertex[pick], style.split_guide[pick]
+    root_prim = style.ring_prims[style.ring_ptr[np.maximum(guide, 0)]]   # any prim holding the guide
+    c3 = np.where(guide >= 0, root_prim, vertex_prim[np.maximum(vert, 0)])
+    b3, _ = prim_table.closest(points, c3)
+    b3 *= b[:, :, None]
+    ids = np.take(style.prims, c3, axis=0).reshape(tri.size, 9)
+    return _top_three(ids, b3.reshape(tri.size, 9))
+
+
+def _weights_chunk(style: StyleMesh, skin: Skin, tri: np.ndarray, tri_bary: np.ndarray, points: np.ndarray,
+                   prim_table: TrianglePrims, vertex_prim, has_extra, legacy_tree):
+    """``(Q, 3)`` guides and weights (unmerged) of the queries of one block.
+
+    A query in a triangle whose three corners have one closest prim takes the closest point on
+    that prim. Where the corners' prims differ, the query takes each corner's prim's weights at
+    its own position, blended by its barycentrics in the skin triangle, and keeps the three
+    heaviest guides: on a skin edge only the edge's two corners count, so the weights are
+    continuous across every edge of the skin. (Taking the closest of the corners' prims instead
+    jumps where two prims are equally close: beside a fold or saddle of the style mesh, hairs
+    side by side took different guides.)
+    """
     q_count = points.shape[0]
-    prim = np.full(q_count, -1, np.int64)
-    bary = np.zeros((q_count, 3))
+    gi = np.full((q_count, 3), -1, np.int64)
+    gw = np.zeros((q_count, 3))
     if vertex_prim is None:
         slow = np.arange(q_count)
     else:
@@ -156,39 +232,55 @@ def _weights_chunk(style: StyleMesh, skin: Skin, tri: np.ndarray, points: np.nda
         c0, c1, c2 = (vertex_prim[corners[:, k]] for k in range(3))   # each corner's closest prim
         some_none = (c0 < 0) | (c1 < 0) | (c2 < 0)
         all_none = (c0 < 0) & (c1 < 0) & (c2 < 0)   # an island without guides: no prim, bald
-        slow_mask = has_extra[tri] | (some_none & ~all_none)
-        fast_mask = ~slow_mask & ~some_none
+        in_split = has_extra[tri] & ~some_none
+        slow_mask = some_none & ~all_none
+        fast_mask = ~slow_mask & ~some_none & ~in_split
         # most hairs see one prim at all three corners: one test instead of three
         one_mask = fast_mask & (c0 == c1) & (c1 == c2)
         one = np.flatnonzero(one_mask)
         three = np.flatnonzero(fast_mask & ~one_mask)
-        retry = [np.flatnonzero(slow_mask)]
+        slow = np.flatnonzero(slow_mask)
         if one.size:
             b1, _ = prim_table.closest(points[one], c0[one])
-            ok = _inside(b1)
-            prim[one[ok]] = c0[one[ok]]
-            bary[one[ok]] = b1[ok]
-            retry.append(one[~ok])
+            gi[one] = np.take(style.prims, c0[one], axis=0)
+            gw[one] = b1
         if three.size:
-            c3 = np.stack([c0[three], c1[three], c2[three]], axis=1)
-            b3, d2 = prim_table.closest(points[three], c3)
-            pick = np.argmin(d2, axis=1)
-            rows = np.arange(three.size)
-            b_pick = b3[rows, pick]
-            ok = _inside(b_pick)
-            prim[three[ok]] = c3[rows, pick][ok]
-            bary[three[ok]] = b_pick[ok]
-            retry.append(three[~ok])
-        slow = np.concatenate(retry)
+            # two corners sharing a prim (most rows here) count as one corner with both weights:
+            # two prims, six slots, instead of three and nine
+            a, b, c = c0[three], c1[three], c2[three]
+            tb = tri_bary[three]
+            pair = (a == b) | (b == c) | (a == c)
+            two, full = np.flatnonzero(pair), np.flatnonzero(~pair)
+            if two.size:
+                a2, b2, c2_ = a[two], b[two], c[two]
+                odd_first = b2 == c2_                         # the odd corner is a
+                p = np.where(odd_first, b2, a2)               # the prim of two corners
+                q = np.where(odd_first, a2, np.where(a2 == b2, c2_, b2))
+                t2 = tb[two]
+                wq = np.where(odd_first, t2[:, 0], np.where(a2 == b2, t2[:, 2], t2[:, 1]))
+                cp = np.stack([p, q], axis=1)
+                b2w, _ = prim_table.closest(points[three[two]], cp)              # (n, 2, 3)
+                b2w[:, 0] *= (1.0 - wq)[:, None]
+                b2w[:, 1] *= wq[:, None]
+                ids = np.take(style.prims, cp, axis=0).reshape(two.size, 6)
+                gi[three[two]], gw[three[two]] = _top_three(ids, b2w.reshape(two.size, 6))
+            if full.size:
+                c3 = np.stack([a[full], b[full], c[full]], axis=1)
+                b3, _ = prim_table.closest(points[three[full]], c3)              # (n, 3, 3)
+                b3 *= tb[full][:, :, None]
+                ids = np.take(style.prims, c3, axis=0).reshape(full.size, 9)
+                gi[three[full]], gw[three[full]] = _top_three(ids, b3.reshape(full.size, 9))
+        split = np.flatnonzero(in_split)
+        if split.size:
+            gi[split], gw[split] = _split_weights(style, tri[split], tri_bary[split], points[split], prim_table,
+                                                  vertex_prim)
     if slow.size:
         cells = _query_cells(style, tri[slow], points[slow], legacy_tree)
-        prim[slow], bary[slow] = _best_prims(style, points[slow], cells, prim_table)
-    # rows without a prim have zero barycentrics already; their guides become -1
-    gi = np.take(style.prims, np.maximum(prim, 0), axis=0)
-    none = prim < 0
-    if none.any():
-        gi[none] = -1
-    return gi, bary
+        prim, bary = _best_prims(style, points[slow], cells, prim_table)
+        # rows without a prim have zero barycentrics already; their guides become -1
+        gi[slow] = np.where((prim >= 0)[:, None], np.take(style.prims, np.maximum(prim, 0), axis=0), -1)
+        gw[slow] = bary
+    return gi, gw
 
 
 def _merge_repeated(gi: np.ndarray, gw: np.ndarray):
@@ -272,15 +364,21 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
     vertex_prim = has_extra = None
     if style.method != "legacy":
         vertex_prim = _vertex_prims(style, skin, prim_table, n_threads)
+        # triangles holding a root whose cell reaches none of their corners (two roots shared
+        # a triangle): only there do the corners' prims miss a guide, and the blend runs over
+        # the split triangle's children. A root whose cell owns a corner is in that corner's
+        # prims already (each gives it weight 1 at the root), so the corners blend as anywhere:
+        # the split's children next to a corner are slivers where the weights would swing
         has_extra = np.zeros(skin.n_triangles, bool)
-        has_extra[style.extra_tri] = True
+        et = style.extra_tri
+        has_extra[et[(style.tri_cells[et] != style.extra_cell[:, None]).all(axis=1)]] = True
 
     def work(s):
         t, b = tri[s:s + chunk], bary[s:s + chunk]
         pts = skin.evaluate(t, b)
         if points_out is not None:
             points_out[s:s + chunk] = pts
-        ci, cw = _weights_chunk(style, skin, t, pts, prim_table, vertex_prim, has_extra, legacy_tree)
+        ci, cw = _weights_chunk(style, skin, t, b, pts, prim_table, vertex_prim, has_extra, legacy_tree)
         gi[s:s + chunk], gw[s:s + chunk] = _merge_repeated(ci, cw)
 
     run_blocks(work, range(0, q_count, chunk), n_threads)
