@@ -57,17 +57,22 @@ def fibonacci(count):
     return np.stack([np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)], 1)
 
 
-def set_guides(stage_or_layer_stage, path, curves):
+def set_guides(stage_or_layer_stage, path, curves, basis=None):
+    """Author ``curves (G, P, 3)`` as BasisCurves ``path``: linear, or cubic with ``basis``."""
     from pxr import UsdGeom, Vt
 
     gc = UsdGeom.BasisCurves.Define(stage_or_layer_stage, path)
-    gc.CreateTypeAttr("linear")
+    gc.CreateTypeAttr("linear" if basis is None else "cubic")
+    if basis is not None:
+        gc.CreateBasisAttr(basis)
+        gc.CreateWrapAttr("nonperiodic")
     gc.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(curves.reshape(-1, 3), np.float32)))
     gc.CreateCurveVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(curves), curves.shape[1], np.int32)))
     return gc
 
 
-def build(folder, *, n=10, guides=40, density=3000.0, points=6, chain=CHAIN, seed=3, curve_type="linear"):
+def build(folder, *, n=10, guides=40, density=3000.0, points=6, chain=CHAIN, seed=3, curve_type="linear",
+          guide_basis=None):
     """Write ``folder/asset.usda`` (sublayers ``skin.usda`` and ``guides.usda``, holds the groom);
     returns its path and the guide curves ``(G, points, 3)``."""
     import fertility_usd  # noqa: F401  (the schema plugin, before pxr.Usd)
@@ -83,7 +88,7 @@ def build(folder, *, n=10, guides=40, density=3000.0, points=6, chain=CHAIN, see
     skin.GetRootLayer().Save()
     curves = guide_curves(fibonacci(guides), points)
     gstage = Usd.Stage.CreateNew(os.path.join(folder, "guides.usda"))
-    set_guides(gstage, "/Ball/Guides", curves)
+    set_guides(gstage, "/Ball/Guides", curves, guide_basis)
     gstage.GetRootLayer().Save()
     root = Usd.Stage.CreateNew(os.path.join(folder, "asset.usda"))
     root.GetRootLayer().subLayerPaths = ["./guides.usda", "./skin.usda"]

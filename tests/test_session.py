@@ -154,3 +154,20 @@ def test_cubic_fur_and_a_second_groom_follow_too(tmp_path):
     session.write(str(a / "fur.usdc"))
     groom(session.stage, str(b / "fur.usdc"), seed=11, cvs=7, quiet=True)
     assert (a / "fur.usdc").read_bytes() == (b / "fur.usdc").read_bytes()
+
+
+def test_cubic_guides_moving_a_second_control_point_moves_the_root(tmp_path):
+    """A B-spline guide starts between its first control points: editing the second one is a
+    root edit, which the session must see as one (as a fresh groom does)."""
+    path, curves = ss.build(str(tmp_path), n=8, guides=25, density=700.0, points=6, guide_basis="bspline")
+    session = GroomSession(path)
+    c = curves.copy()
+    c[4, 1] += np.array([0.03, 0.02, 0.0])
+    ss.set_guides(session.stage, "/Ball/Guides", c, "bspline")
+    report = session.update()
+    assert any("guide roots changed" in line for line in report["changes"])
+    assert _same_as_fresh(session, str(tmp_path), "c1")
+    c[9, 3:] += 0.02  # later points only: a shape edit
+    ss.set_guides(session.stage, "/Ball/Guides", c, "bspline")
+    assert any("shape" in line for line in session.update()["changes"])
+    assert _same_as_fresh(session, str(tmp_path), "c2")
