@@ -58,6 +58,8 @@ class GroomRequest:
     curve_type: str = "cubic"
     curve_form: str = "explicit"
     density_primvar: str = ""
+    density_map: object = None                    # maps.texture.TextureSpec (fertility:density connected)
+    density_scale: float = 1.0                    # multiplies a painted density (previews thin it)
     islands: str = "bald"
     method: str = "geodesic"
     gops: list = field(default_factory=list)      # [(gop name, params dict)]
@@ -102,7 +104,8 @@ def _requests(stage, skin, guides, overrides) -> list[GroomRequest]:
             reqs.append(GroomRequest(name=name, skin=skin or s.skin,
                                      guides=list(guides) if guides else list(s.guides), density=s.density,
                                      seed=s.seed, points_per_curve=s.points_per_curve, curve_type=s.curve_type,
-                                     curve_form=s.curve_form, density_primvar=s.density_primvar, islands=s.islands_without_guides,
+                                     curve_form=s.curve_form, density_primvar=s.density_primvar,
+                                     density_map=s.density_map, islands=s.islands_without_guides,
                                      method=method, gops=gops, source="schema"))
     else:
         skin_path, guide_paths = read.resolve_sources(stage, skin, guides)
@@ -110,6 +113,8 @@ def _requests(stage, skin, guides, overrides) -> list[GroomRequest]:
                                  gops=[("MeshStyle", {})]))
     out = []
     for r in reqs:
+        if overrides.get("density") is not None and r.density_map is not None:
+            r = replace(r, density_map=None)  # the flag is a constant density: it overrides the map too
         r = replace(r, **{k: v for k, v in overrides.items() if v is not None})
         if not any(name == "MeshStyle" for name, _ in r.gops):
             r.gops.insert(0, ("MeshStyle", {}))  # a groom always starts from its guides
@@ -181,6 +186,51 @@ def _uv_name(src):
     return None
 
 
+def request_maps(req: GroomRequest) -> list:
+    """Every ``TextureSpec`` a request samples (density first, then operator parameters)."""
+    from fertility_usd.gops.registry import MapRef, _primvar_ref
+
+    specs = [req.density_map] if req.density_map is not None else []
+    for _, params in req.gops:
+        for v in params.values():
+            ref = _primvar_ref(v)
+            if isinstance(ref, MapRef) and ref.spec not in specs:
+                specs.append(ref.spec)
+    return specs
+
+
+def _skin_maps(skin, src, textures):
+    """The painted maps over this skin (``maps.field.SkinMaps``), its UV primvars converted to
+    triangle corners by the same code as every other primvar."""
+    from fertility_usd.maps.field import SkinMaps
+
+    def corners(name):
+        pv = src.primvars.get(name)
+        if pv is None or np.ndim(pv.values) != 2 or np.shape(pv.values)[1] < 2:
+            raise KeyError(name)
+        return _skin_primvar_corners(skin, src, name, 2)
+
+    uv_names = sorted(n for n, p in src.primvars.items() if np.ndim(p.values) == 2 and np.shape(p.values)[1] == 2)
+    return SkinMaps(src.prim_path, corners, uv_names, textures)
+
+
+def _open_skin_maps(req: GroomRequest, skin, src, shared):
+    """The request's maps over ``skin``, every file, channel and UV checked and the tiles under
+    the skin read (run beside the style mesh: OpenImageIO decodes without the GIL)."""
+    specs = request_maps(req)
+    if not specs:
+        return None
+    from fertility_usd.maps.texture import TextureCache
+
+    textures = shared.setdefault("textures", TextureCache()) if shared is not None else TextureCache()
+    maps = _skin_maps(skin, src, textures)
+    for spec in specs:
+        maps.field(spec)
+    for spec in specs:
+        maps.field(spec).prefetch()
+    return maps
+
+
 @dataclass(eq=False)
 class Binding:
     """Everything a groom computes once, at the pose it was read at (the rest pose).
@@ -207,6 +257,7 @@ class Binding:
     root_points: np.ndarray = None  # (H, 3) the roots on the rest skin (the weights evaluate them)
     guide_bases: list = None        # [core.curves.CurveBasis] of the guide prims (None: all linear)
     guide_basis_of_curve: np.ndarray = None  # (G,) index into guide_bases
+    maps: object = None             # maps.field.SkinMaps: the painted maps over this skin (None: none used)
     sampled_roots: sampling.Roots = None  # every root sampled, islands without guides included
 
 
@@ -279,12 +330,13 @@ def read_sources(stage, req: GroomRequest, *, time=None, rest_primvar=False, log
 
 
 def build_groom_style(skin, guide_curves, method, bases, basis_of_curve, *, log=None, previous=None, guide_map=None,
-                      topology=True):
-    """The style mesh of ``guide_curves`` on ``skin``: ``(StyleMesh, usable (G,), curve_reasons)``.
+                      topology=True, beside=None):
+    """The style mesh of ``guide_curves`` on ``skin``: ``(StyleMesh, usable (G,), curve_reasons, beside)``.
 
     ``bases``, ``basis_of_curve``: ``GuideSource.curve_bases()``. ``previous``, ``guide_map``:
     see :func:`core.style_mesh.build_style_mesh` (the same result, coloured locally).
-    ``topology=False`` skips the skin's topology note (already logged).
+    ``topology=False`` skips the skin's topology note (already logged). ``beside``: a function
+    run on another thread meanwhile; its finished Future is returned (None without one).
     """
     log = log or (lambda m: None)
     usable, curve_reasons = _usable_guides(guide_curves, bases, basis_of_curve)
@@ -292,15 +344,18 @@ def build_groom_style(skin, guide_curves, method, bases, basis_of_curve, *, log=
     roots[~usable] = np.nan
     # degenerate / duplicate / non-manifold / inconsistent-winding counts (sorts, which
     # release the GIL) beside the style mesh, whose Dijkstra holds it: ~0.1 s on 1M triangles
-    with ThreadPoolExecutor(max_workers=1) as pool:
+    with ThreadPoolExecutor(max_workers=2) as pool:
         counting = pool.submit(topology_note, skin) if topology else None
+        other = pool.submit(beside) if beside is not None else None
         try:
             style = build_style_mesh(skin, roots, method=method, previous=previous, guide_map=guide_map)
         finally:
             note = counting.result() if counting is not None else None
+            if other is not None:
+                other.exception()  # wait; its error, if any, is the caller's to raise
     if note:  # proceed, and say so
         log(note)
-    return style, usable, curve_reasons
+    return style, usable, curve_reasons, other
 
 
 def dropped_guides(req: GroomRequest, gsrc, style, curve_reasons) -> list:
@@ -320,13 +375,19 @@ def dropped_guides(req: GroomRequest, gsrc, style, curve_reasons) -> list:
     return dropped
 
 
-def sample_groom_roots(req: GroomRequest, skin, src, primvars) -> sampling.Roots:
+def sample_groom_roots(req: GroomRequest, skin, src, primvars, maps) -> sampling.Roots:
     """Every fur root of the groom, before islands without guides are taken out."""
     density_map = None
     if req.density_primvar:
         name = req.density_primvar  # a missing or non-scalar one gets its InputError from the reader
         density_map = primvars[name] if name in primvars else _skin_primvar_corners(skin, src, name, 1)
-    return sampling.sample_roots(skin, req.density, req.seed, density_map)
+    if req.density_map is not None:
+        roots_s = _painted_roots(skin, req, maps.field(req.density_map), density_map)
+    else:
+        roots_s = sampling.sample_roots(skin, req.density, req.seed, density_map)
+    if maps is not None:
+        maps.forget_roots()
+    return roots_s
 
 
 def bind_weights(style, skin, roots_s: sampling.Roots, islands: str):
@@ -363,6 +424,7 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     clock = _time.perf_counter
     key = (req.skin, tuple(req.guides), req.method, time, rest_primvar)
     t = clock()
+    opening = None
     if shared is not None and key in shared:
         src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes, bases, basis_of_curve = shared[key]
         timings["read"] = clock() - t
@@ -372,8 +434,10 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         bases, basis_of_curve = gsrc.curve_bases()
         timings["read"] = clock() - t
         t = clock()
-        style, usable, curve_reasons = build_groom_style(skin, guide_curves, req.method, bases, basis_of_curve,
-                                                         log=log)
+        # the maps' textures are read beside the style mesh (OpenImageIO decodes without the GIL)
+        style, usable, curve_reasons, opening = build_groom_style(
+            skin, guide_curves, req.method, bases, basis_of_curve, log=log,
+            beside=lambda: _open_skin_maps(req, skin, src, shared))
         if shared is not None:
             shared[key] = (src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes, bases, basis_of_curve)
     dropped = dropped_guides(req, gsrc, style, curve_reasons)
@@ -382,7 +446,8 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
 
     t = clock()
     primvars = _CornerPrimvars(skin, src)
-    sampled = sample_groom_roots(req, skin, src, primvars)
+    maps = opening.result() if opening is not None else _open_skin_maps(req, skin, src, shared)
+    sampled = sample_groom_roots(req, skin, src, primvars, maps)
     timings["roots"] = clock() - t
 
     t = clock()
@@ -393,7 +458,23 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
                    guide_weights=gw, root_points=root_points, guide_counts=guide_curves.counts,
                    points_per_curve=fur_points_per_curve(req, guide_curves.counts, style), dropped=dropped,
                    bald=bald, primvars=primvars, notes=notes, timings=timings,
-                   guide_bases=bases, guide_basis_of_curve=basis_of_curve, sampled_roots=sampled)
+                   guide_bases=bases, guide_basis_of_curve=basis_of_curve, maps=maps, sampled_roots=sampled)
+
+
+def _painted_roots(skin, req: GroomRequest, mf, density_map):
+    """Roots under a painted density (``fertility:density`` connected): the map's value is the
+    density, in hairs per unit area; a ``densityPrimvar`` (``(T, 3)`` corner values, checked as
+    without a map) multiplies it, interpolated at each point."""
+    if density_map is None:
+        return sampling.sample_roots_field(skin, req.density_scale, req.seed, mf.at, mf.bound())
+    corners = np.asarray(density_map, np.float64)
+    sampling._triangle_map(skin, corners)  # finite, >= 0, the right shape
+
+    def field(tri, bary):
+        return mf.at(tri, bary) * np.einsum("qk,qk->q", corners[tri], bary)
+
+    return sampling.sample_roots_field(skin, req.density_scale, req.seed, field,
+                                       mf.bound() * float(corners.max(initial=0.0)))
 
 
 def default_width(style) -> float:
@@ -429,7 +510,7 @@ def grow_context(binding: Binding, *, skin=None, guide_points=None) -> GroomCont
     # the style mesh's graph serves geodesic GOPs too (same topology at every pose: edge
     # lengths at rest, which is what hair membership should follow)
     ctx = GroomContext(skin=skin, seed=binding.request.seed, primvars=binding.primvars, style=binding.style,
-                       graph=binding.style.skin_graph, in_place=True)
+                       graph=binding.style.skin_graph, in_place=True, maps=binding.maps)
     ctx.guides = guide_shapes(binding, skin, guide_points)
     return ctx
 
@@ -455,6 +536,8 @@ def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list
     if op_timings is not None:
         op_timings.append(("set-up", clock() - t))
     fur = registry.run_chain(fur, ctx, binding.request.gops, timings=op_timings)
+    if binding.maps is not None:
+        binding.maps.forget_roots()
     return finish_widths(fur)
 
 
@@ -468,7 +551,9 @@ def layer_content(binding: Binding, fur: Fur, *, log=None):
     st = None
     if uv_name is not None:
         try:
-            st = interpolate_corners(_skin_primvar_corners(skin, src, uv_name, 2), fur.root_tri, fur.root_bary)
+            corners = binding.maps.uv_corners(uv_name) if binding.maps is not None else \
+                _skin_primvar_corners(skin, src, uv_name, 2)
+            st = interpolate_corners(corners, fur.root_tri, fur.root_bary)
         except InputError as exc:
             log(f"UVs not carried to the fur: {exc}")
     n_guides = binding.guide_counts.size
@@ -505,6 +590,8 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0, seams=False
                 "bald_on_islands_without_guides": binding.bald, "density": req.density, "seed": req.seed,
                 "gops": [name for name, _ in req.gops]},
     }
+    if binding.maps is not None:
+        report["maps"] = binding.maps.report(fur)
     if crosstalk_samples:
         # the style mesh's graph: original points first, so the skin's corner indices hold
         ct = cross_talk(skin, style, fur.root_tri, fur.root_bary, fur.guide_indices, fur.guide_weights,
@@ -525,7 +612,15 @@ def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_s
     t = _time.perf_counter()
     fur = grow_fur(binding)
     timings = dict(binding.timings, gops=_time.perf_counter() - t)
-    return layer_content(binding, fur, log=log), groom_report(binding, fur, crosstalk_samples=crosstalk_samples), timings
+    report = groom_report(binding, fur, crosstalk_samples=crosstalk_samples)
+    for m in report.get("maps", ()):
+        for tile, count in m.get("missing_tiles", {}).items():
+            (log or (lambda _: None))(f"groom {req.name!r}: {m['parameter']}: UDIM tile {tile} of {m['file']} does not "
+                                      f"exist; {count} roots on it took the fallback")
+        if m.get("outside_udim_range"):
+            (log or (lambda _: None))(f"groom {req.name!r}: {m['parameter']}: {m['outside_udim_range']} roots have UVs "
+                                      f"outside the UDIM tiles 1001-1100 of {m['file']}; they took the fallback")
+    return layer_content(binding, fur, log=log), report, timings
 
 
 def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
@@ -581,11 +676,12 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     for note in read.find_candidates(st).notes():
         log(note)
     requests = groom_requests(st, skin, guides, overrides)
+    shared = {}  # grooms on one skin and guides share the read and the style mesh
+    _open_maps(requests, shared, log)
     t_open = clock() - t
     log.begin(5 * len(requests) + 1, "groom")
 
     contents, reports = [], []
-    shared = {}  # grooms on one skin and guides share the read and the style mesh
     totals = {"read": t_open, "style_mesh": 0.0, "roots": 0.0, "weights": 0.0, "gops": 0.0}
     for r in requests:
         log(f"groom {r.name!r}: skin {r.skin}, guides {', '.join(r.guides)}")
@@ -647,6 +743,22 @@ def write_grooms(output, input_path, stage, requests, contents, *, skin=None, gu
     validator = _output_validator() if validate else None
     return write.write_groom_layers(output, input_path, metadata, contents, provenance, input_stage=stage,
                                     **({"validate": validator} if validator else {}))
+
+
+def _open_maps(requests, shared, log):
+    """Open every texture's header(s) before any work: a missing or unreadable file, or a channel
+    the image lacks, is an input error now, not after the style mesh."""
+    specs = [(r, spec) for r in requests for spec in request_maps(r)]
+    if not specs:
+        return
+    from fertility_usd.maps.texture import TextureCache
+
+    textures = shared.setdefault("textures", TextureCache())
+    for r, spec in specs:
+        textures.get(spec)
+        if spec.udim:
+            log(f"groom {r.name!r}: {spec.param}: UDIM set {spec.file}, tiles "
+                f"{', '.join(str(n) for n, _ in spec.tiles)}")
 
 
 def _output_validator():

@@ -281,6 +281,8 @@ class GroomSession:
             first = 0
         fur = self._run_steps(g, fur, steps, first, rows=None)
         g.fur = pipeline.finish_widths(fur)
+        if g.binding.maps is not None:
+            g.binding.maps.forget_roots()
         return g.fur.count
 
     def _run_steps(self, g: _Groom, fur: Fur, steps, first: int, rows):
@@ -347,6 +349,8 @@ class GroomSession:
                   points=np.empty((rows.size, C, 3), np.float32), widths=np.full((rows.size, 1), width, np.float32),
                   guide_indices=full.guide_indices[rows], guide_weights=full.guide_weights[rows])
         sub = pipeline.finish_widths(self._run_steps(g, sub, g.request.gops, 0, rows=rows))
+        if b.maps is not None:
+            b.maps.forget_roots()
         full.points[rows] = sub.points
         full.widths[rows] = sub.widths
         return int(rows.size)
@@ -417,7 +421,8 @@ class GroomSession:
         """Read what an edit touched and decide the work; returns a function doing it. Every
         input error is raised here, before the session changes (a rebind runs here whole)."""
         clock = _time.perf_counter
-        if g is None or _request_key(g.request) != _request_key(req) or any(_related(c, req.skin) for c in changed):
+        if (g is None or not _params_equal(dict(_request_key(g.request)), dict(_request_key(req)))
+                or any(_related(c, req.skin) for c in changed)):
             t = clock()
             ng = self._bind(req)
             seconds["grow"] += clock() - t
@@ -451,7 +456,7 @@ class GroomSession:
             guide_curves = curves_mod.CurveSet(gsrc.points, gsrc.counts)
             guide_map = _guide_map(_roots(old), _roots(gsrc))
             bases, basis_of_curve = gsrc.curve_bases()
-            style, usable, reasons = pipeline.build_groom_style(
+            style, usable, reasons, _ = pipeline.build_groom_style(
                 b.skin, guide_curves, req.method, bases, basis_of_curve, log=self._log, previous=b.style,
                 guide_map=guide_map, topology=False)
             dropped = pipeline.dropped_guides(req, gsrc, style, reasons)
@@ -636,8 +641,10 @@ def _related(changed: str, prim: str) -> bool:
 
 
 def _request_key(r):
-    return (r.name, r.skin, tuple(r.guides), r.density, r.seed, r.points_per_curve, r.curve_type,
-            getattr(r, "curve_form", None), r.density_primvar, r.islands, r.method)
+    """Everything of a request but its operators (a difference there: the groom is bound again)."""
+    from dataclasses import fields
+
+    return [(f.name, getattr(r, f.name)) for f in fields(r) if f.name not in ("gops", "source")]
 
 
 def _first_difference(old_steps, new_steps):
@@ -658,8 +665,13 @@ def _params_equal(a: dict, b: dict) -> bool:
         if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
             if not np.array_equal(np.asarray(x), np.asarray(y)):
                 return False
-        elif x != y or type(x) is not type(y):
-            return False
+        else:
+            try:
+                differ = type(x) is not type(y) or bool(x != y)
+            except (ValueError, TypeError):  # a value whose comparison is no plain bool: call it changed
+                differ = True
+            if differ:
+                return False
     return True
 
 
