@@ -171,3 +171,25 @@ def test_cubic_guides_moving_a_second_control_point_moves_the_root(tmp_path):
     ss.set_guides(session.stage, "/Ball/Guides", c, "bspline")
     assert any("shape" in line for line in session.update()["changes"])
     assert _same_as_fresh(session, str(tmp_path), "c2")
+
+
+def test_samples_with_two_grooms_and_painted_maps(samples_dir, tmp_path):
+    """The bundled grooms (body fur and undercoat on one skin; a groom painted with maps) follow a
+    shape edit and a root move of their guides, byte for byte."""
+    from pxr import UsdGeom, Vt
+
+    for name in ("creature_groomed.usda", "creature_painted.usda"):
+        session = GroomSession(str(samples_dir / name))
+        curves = UsdGeom.BasisCurves(session.stage.GetPrimAtPath(session.requests[0].guides[0]))
+        pts = np.asarray(curves.GetPointsAttr().Get(), np.float64)
+        counts = np.asarray(curves.GetCurveVertexCountsAttr().Get())
+        off = np.cumsum(counts) - counts
+        for g in (3, 17):
+            pts[off[g] + 2:off[g] + counts[g]] += 0.01
+        curves.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy(pts.astype(np.float32)))
+        session.update()
+        assert _same_as_fresh(session, str(tmp_path), name + "1")
+        pts[off[5]:off[5] + counts[5]] += np.array([0.005, 0.0, 0.003])
+        curves.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy(pts.astype(np.float32)))
+        assert any("guide roots changed" in line for line in session.update()["changes"])
+        assert _same_as_fresh(session, str(tmp_path), name + "2")
