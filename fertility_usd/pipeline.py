@@ -258,10 +258,9 @@ class Binding:
     guide_bases: list = None        # [core.curves.CurveBasis] of the guide prims (None: all linear)
     guide_basis_of_curve: np.ndarray = None  # (G,) index into guide_bases
     maps: object = None             # maps.field.SkinMaps: the painted maps over this skin (None: none used)
-    sampled_roots: sampling.Roots = None  # every root sampled, islands without guides included
 
 
-def guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
+def _guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
     """Guide offsets resampled to the fur's point count, and the skin normal at each root.
 
     Each guide is the curve its prim's type / basis / wrap define (``core.curves``), resampled by
@@ -302,7 +301,7 @@ def _usable_guides(curves, bases, basis_of_curve):
     return usable, reasons
 
 
-def guide_starts(curves, bases, basis_of_curve) -> np.ndarray:
+def _guide_starts(curves, bases, basis_of_curve) -> np.ndarray:
     """``(G, 3)`` where each guide's curve starts: its root (NaN for a guide without points)."""
     roots = np.full((curves.n_curves, 3), np.nan)
     has_points = curves.counts > 0
@@ -314,104 +313,6 @@ def guide_starts(curves, bases, basis_of_curve) -> np.ndarray:
     return roots
 
 
-def read_sources(stage, req: GroomRequest, *, time=None, rest_primvar=False, log=None):
-    """Read one groom's skin and guides: ``(SkinSource, GuideSource, Skin, CurveSet, notes)``."""
-    from fertility_usd.usd import read
-
-    log = log or (lambda m: None)
-    src = read.read_skin(stage, req.skin, time, rest_primvar=rest_primvar)
-    gsrc = read.read_guides(stage, req.guides, time)
-    notes = [n for n in (src.time_note, gsrc.time_note) if n]
-    for n in notes:
-        log(n)
-    skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
-                       left_handed=src.world_left_handed, name=src.prim_path)
-    return src, gsrc, skin, curves_mod.CurveSet(gsrc.points, gsrc.counts), notes
-
-
-def build_groom_style(skin, guide_curves, method, bases, basis_of_curve, *, log=None, previous=None, guide_map=None,
-                      topology=True, beside=None):
-    """The style mesh of ``guide_curves`` on ``skin``: ``(StyleMesh, usable (G,), curve_reasons, beside)``.
-
-    ``bases``, ``basis_of_curve``: ``GuideSource.curve_bases()``. ``previous``, ``guide_map``:
-    see :func:`core.style_mesh.build_style_mesh` (the same result, coloured locally).
-    ``topology=False`` skips the skin's topology note (already logged). ``beside``: a function
-    run on another thread meanwhile; its finished Future is returned (None without one).
-    """
-    log = log or (lambda m: None)
-    usable, curve_reasons = _usable_guides(guide_curves, bases, basis_of_curve)
-    roots = guide_starts(guide_curves, bases, basis_of_curve)
-    roots[~usable] = np.nan
-    # degenerate / duplicate / non-manifold / inconsistent-winding counts (sorts, which
-    # release the GIL) beside the style mesh, whose Dijkstra holds it: ~0.1 s on 1M triangles
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        counting = pool.submit(topology_note, skin) if topology else None
-        other = pool.submit(beside) if beside is not None else None
-        try:
-            style = build_style_mesh(skin, roots, method=method, previous=previous, guide_map=guide_map)
-        finally:
-            note = counting.result() if counting is not None else None
-            if other is not None:
-                other.exception()  # wait; its error, if any, is the caller's to raise
-    if note:  # proceed, and say so
-        log(note)
-    return style, usable, curve_reasons, other
-
-
-def dropped_guides(req: GroomRequest, gsrc, style, curve_reasons) -> list:
-    """The report's ``dropped`` entries; InputError when no guide at all is usable."""
-    dropped = [{"index": i, "reason": reason} for i, reason in curve_reasons]
-    curve_bad = {i for i, _ in curve_reasons}
-    dropped += [{"index": d.index, "reason": f"{d.reason}: {d.detail}"} for d in style.dropped
-                if d.index not in curve_bad]
-    dropped.sort(key=lambda d: d["index"])
-    for d in dropped:
-        d["prim"] = gsrc.prim_paths[int(gsrc.prim_of_curve[d["index"]])]
-        d["curve"] = int(gsrc.curve_in_prim[d["index"]])
-    if not style.used.any():
-        first = dropped[0] if dropped else {"index": "-", "reason": "no guides"}
-        raise InputError(f"groom {req.name!r}: no usable guide among {style.used.size} on {', '.join(req.guides)} "
-                         f"(guide {first['index']}: {first['reason']})")
-    return dropped
-
-
-def sample_groom_roots(req: GroomRequest, skin, src, primvars, maps) -> sampling.Roots:
-    """Every fur root of the groom, before islands without guides are taken out."""
-    density_map = None
-    if req.density_primvar:
-        name = req.density_primvar  # a missing or non-scalar one gets its InputError from the reader
-        density_map = primvars[name] if name in primvars else _skin_primvar_corners(skin, src, name, 1)
-    if req.density_map is not None:
-        roots_s = _painted_roots(skin, req, maps.field(req.density_map), density_map)
-    else:
-        roots_s = sampling.sample_roots(skin, req.density, req.seed, density_map)
-    if maps is not None:
-        maps.forget_roots()
-    return roots_s
-
-
-def bind_weights(style, skin, roots_s: sampling.Roots, islands: str):
-    """Weights of every root: ``(roots kept, guide_indices, guide_weights, root_points, bald count)``.
-
-    Roots on an island without guides are taken out (``islands="bald"``).
-    """
-    root_points = np.empty((roots_s.count, 3))
-    gi, gw = interpolation_weights(style, skin, roots_s.tri, roots_s.bary, islands=islands,
-                                   points_out=root_points)
-    keep = gi[:, 0] >= 0
-    bald = int((~keep).sum())
-    if bald:
-        roots_s = sampling.Roots(roots_s.ids[keep], roots_s.tri[keep], roots_s.bary[keep])
-        gi, gw, root_points = gi[keep], gw[keep], root_points[keep]
-    return roots_s, gi, gw, root_points, bald
-
-
-def fur_points_per_curve(req: GroomRequest, guide_counts, style) -> int:
-    """Points per hair: the request's, or the most points of any used guide (at least 2)."""
-    C = int(req.points_per_curve) or int(np.max(guide_counts[style.used]))
-    return max(C, 2)
-
-
 def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None) -> Binding:
     """Read one groom and bind it: style mesh, roots, weights (the expensive, once-only part).
 
@@ -419,6 +320,8 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     ``shared``: a dict kept across the grooms of one run; grooms on the same skin and guides
     (body fur and undercoat, say) then read them and build the style mesh once.
     """
+    from fertility_usd.usd import read
+
     log = log or (lambda m: None)
     timings = step_timings(log)  # a Logger hears of each finished step
     clock = _time.perf_counter
@@ -430,35 +333,82 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         timings["read"] = clock() - t
         timings["style_mesh"] = 0.0
     else:
-        src, gsrc, skin, guide_curves, notes = read_sources(stage, req, time=time, rest_primvar=rest_primvar, log=log)
+        src = read.read_skin(stage, req.skin, time, rest_primvar=rest_primvar)
+        gsrc = read.read_guides(stage, req.guides, time)
+        notes = [n for n in (src.time_note, gsrc.time_note) if n]
+        for n in notes:
+            log(n)
+        skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
+                           left_handed=src.world_left_handed, name=src.prim_path)
+        guide_curves = curves_mod.CurveSet(gsrc.points, gsrc.counts)
         bases, basis_of_curve = gsrc.curve_bases()
+        usable, curve_reasons = _usable_guides(guide_curves, bases, basis_of_curve)
         timings["read"] = clock() - t
+
         t = clock()
-        # the maps' textures are read beside the style mesh (OpenImageIO decodes without the GIL)
-        style, usable, curve_reasons, opening = build_groom_style(
-            skin, guide_curves, req.method, bases, basis_of_curve, log=log,
-            beside=lambda: _open_skin_maps(req, skin, src, shared))
+        roots = _guide_starts(guide_curves, bases, basis_of_curve)
+        roots[~usable] = np.nan
+        # degenerate / duplicate / non-manifold / inconsistent-winding counts (sorts, which
+        # release the GIL) beside the style mesh, whose Dijkstra holds it: ~0.1 s on 1M triangles
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            counting = pool.submit(topology_note, skin)
+            opening = pool.submit(_open_skin_maps, req, skin, src, shared)
+            try:
+                style = build_style_mesh(skin, roots, method=req.method)
+            finally:
+                note = counting.result()
+                opening.exception()  # wait; its error, if any, is raised below
+        if note:  # proceed, and say so
+            log(note)
         if shared is not None:
             shared[key] = (src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes, bases, basis_of_curve)
-    dropped = dropped_guides(req, gsrc, style, curve_reasons)
+    n_guides = guide_curves.n_curves
+    dropped = [{"index": i, "reason": reason} for i, reason in curve_reasons]
+    curve_bad = {i for i, _ in curve_reasons}
+    dropped += [{"index": d.index, "reason": f"{d.reason}: {d.detail}"} for d in style.dropped
+                if d.index not in curve_bad]
+    dropped.sort(key=lambda d: d["index"])
+    for d in dropped:
+        d["prim"] = gsrc.prim_paths[int(gsrc.prim_of_curve[d["index"]])]
+        d["curve"] = int(gsrc.curve_in_prim[d["index"]])
     if "style_mesh" not in timings:
         timings["style_mesh"] = clock() - t
+    if not style.used.any():
+        first = dropped[0] if dropped else {"index": "-", "reason": "no guides"}
+        raise InputError(f"groom {req.name!r}: no usable guide among {n_guides} on {', '.join(req.guides)} "
+                         f"(guide {first['index']}: {first['reason']})")
 
     t = clock()
     primvars = _CornerPrimvars(skin, src)
+    density_map = None
+    if req.density_primvar:
+        name = req.density_primvar  # a missing or non-scalar one gets its InputError from the reader
+        density_map = primvars[name] if name in primvars else _skin_primvar_corners(skin, src, name, 1)
     maps = opening.result() if opening is not None else _open_skin_maps(req, skin, src, shared)
-    sampled = sample_groom_roots(req, skin, src, primvars, maps)
+    if req.density_map is not None:
+        roots_s = _painted_roots(skin, req, maps.field(req.density_map), density_map)
+    else:
+        roots_s = sampling.sample_roots(skin, req.density, req.seed, density_map)
+    if maps is not None:
+        maps.forget_roots()
     timings["roots"] = clock() - t
 
     t = clock()
-    roots_s, gi, gw, root_points, bald = bind_weights(style, skin, sampled, req.islands)
+    root_points = np.empty((roots_s.count, 3))
+    gi, gw = interpolation_weights(style, skin, roots_s.tri, roots_s.bary, islands=req.islands,
+                                   points_out=root_points)
+    keep = gi[:, 0] >= 0
+    bald = int((~keep).sum())
+    if bald:
+        roots_s = sampling.Roots(roots_s.ids[keep], roots_s.tri[keep], roots_s.bary[keep])
+        gi, gw, root_points = gi[keep], gw[keep], root_points[keep]
     timings["weights"] = clock() - t
 
+    C = int(req.points_per_curve) or int(np.max(guide_curves.counts[style.used]))
     return Binding(request=req, src=src, guide_src=gsrc, skin=skin, style=style, roots=roots_s, guide_indices=gi,
-                   guide_weights=gw, root_points=root_points, guide_counts=guide_curves.counts,
-                   points_per_curve=fur_points_per_curve(req, guide_curves.counts, style), dropped=dropped,
+                   guide_weights=gw, root_points=root_points, guide_counts=guide_curves.counts, points_per_curve=max(C, 2), dropped=dropped,
                    bald=bald, primvars=primvars, notes=notes, timings=timings,
-                   guide_bases=bases, guide_basis_of_curve=basis_of_curve, maps=maps, sampled_roots=sampled)
+                   guide_bases=bases, guide_basis_of_curve=basis_of_curve, maps=maps)
 
 
 def _painted_roots(skin, req: GroomRequest, mf, density_map):
@@ -477,51 +427,6 @@ def _painted_roots(skin, req: GroomRequest, mf, density_map):
                                        mf.bound() * float(corners.max(initial=0.0)))
 
 
-def default_width(style) -> float:
-    """Width of hairs when the groom has no Width operator (a share of the median guide spacing)."""
-    return DEFAULT_WIDTH_OF_SPACING * float(np.nanmedian(style.spacing))
-
-
-def grow_start(binding: Binding, *, skin=None, guide_points=None):
-    """The fur and context the GOP chain starts from: ``(Fur with roots only, GroomContext)``.
-
-    See :func:`grow_fur` for ``skin`` and ``guide_points``.
-    """
-    skin = binding.skin if skin is None else skin
-    ctx = grow_context(binding, skin=skin, guide_points=guide_points)
-    r = binding.roots
-    same_pose = skin is binding.skin and binding.root_points is not None
-    pos = binding.root_points if same_pose else skin.evaluate(r.tri, r.bary)
-    nrm = skin.smooth_normals_at(r.tri, r.bary)
-    width = default_width(binding.style)
-    H = r.count
-    C = binding.points_per_curve
-    fur = Fur(ids=r.ids, root_tri=r.tri, root_bary=r.bary, root_position=pos, root_normal=nrm,
-              points=np.empty((H, C, 3), np.float32), widths=np.full((H, 1), width, np.float32),
-              guide_indices=binding.guide_indices,
-              guide_weights=binding.guide_weights)
-    return fur, ctx
-
-
-def grow_context(binding: Binding, *, skin=None, guide_points=None) -> GroomContext:
-    """The context the GOP chain runs in, with the guide shapes (``ctx.guides``)."""
-    skin = binding.skin if skin is None else skin
-    guide_points = binding.guide_src.points if guide_points is None else guide_points
-    # the style mesh's graph serves geodesic GOPs too (same topology at every pose: edge
-    # lengths at rest, which is what hair membership should follow)
-    ctx = GroomContext(skin=skin, seed=binding.request.seed, primvars=binding.primvars, style=binding.style,
-                       graph=binding.style.skin_graph, in_place=True, maps=binding.maps)
-    ctx.guides = guide_shapes(binding, skin, guide_points)
-    return ctx
-
-
-def finish_widths(fur: Fur) -> Fur:
-    """Widths per point when the chain left one per hair."""
-    if fur.widths.shape[1] != fur.points.shape[1]:
-        fur = replace(fur, widths=np.repeat(fur.widths[:, :1].astype(np.float32), fur.points.shape[1], axis=1))
-    return fur
-
-
 def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list | None = None) -> Fur:
     """Run the groom's GOP chain on the bound roots.
 
@@ -532,13 +437,34 @@ def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list
     """
     clock = _time.perf_counter
     t = clock()
-    fur, ctx = grow_start(binding, skin=skin, guide_points=guide_points)
+    req = binding.request
+    skin = binding.skin if skin is None else skin
+    guide_points = binding.guide_src.points if guide_points is None else guide_points
+    guides = _guide_shapes(binding, skin, guide_points)
+    r = binding.roots
+    same_pose = skin is binding.skin and binding.root_points is not None
+    pos = binding.root_points if same_pose else skin.evaluate(r.tri, r.bary)
+    nrm = skin.smooth_normals_at(r.tri, r.bary)
+    width = DEFAULT_WIDTH_OF_SPACING * float(np.nanmedian(binding.style.spacing))
+    H = r.count
+    C = binding.points_per_curve
+    fur = Fur(ids=r.ids, root_tri=r.tri, root_bary=r.bary, root_position=pos, root_normal=nrm,
+              points=np.empty((H, C, 3), np.float32), widths=np.full((H, 1), width, np.float32),
+              guide_indices=binding.guide_indices,
+              guide_weights=binding.guide_weights)
+    # the style mesh's graph serves geodesic GOPs too (same topology at every pose: edge
+    # lengths at rest, which is what hair membership should follow)
+    ctx = GroomContext(skin=skin, seed=req.seed, primvars=binding.primvars, style=binding.style,
+                       graph=binding.style.skin_graph, in_place=True, maps=binding.maps)
+    ctx.guides = guides
     if op_timings is not None:
         op_timings.append(("set-up", clock() - t))
-    fur = registry.run_chain(fur, ctx, binding.request.gops, timings=op_timings)
+    fur = registry.run_chain(fur, ctx, req.gops, timings=op_timings)
     if binding.maps is not None:
         binding.maps.forget_roots()
-    return finish_widths(fur)
+    if fur.widths.shape[1] != fur.points.shape[1]:
+        fur = replace(fur, widths=np.repeat(fur.widths[:, :1].astype(np.float32), fur.points.shape[1], axis=1))
+    return fur
 
 
 def layer_content(binding: Binding, fur: Fur, *, log=None):
@@ -671,12 +597,15 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     input_path = input_path or opened_path
     if input_path is not None:
         write.check_output_path(output, input_path, stage=st)
-    overrides = groom_overrides(density=density, seed=seed, cvs=cvs, curve_type=curve_type, curve_form=curve_form,
-                                islands=islands, method=method)
+    overrides = {"density": None if density is None else float(density), "seed": None if seed is None else int(seed),
+                 "points_per_curve": None if cvs is None else int(cvs), "curve_type": curve_type,
+                 "curve_form": curve_form, "islands": islands, "method": method}
     for note in read.find_candidates(st).notes():
         log(note)
-    requests = groom_requests(st, skin, guides, overrides)
+    requests = _requests(st, skin, guides, overrides)
     shared = {}  # grooms on one skin and guides share the read and the style mesh
+    for r in requests:
+        _validate_request(r)
     _open_maps(requests, shared, log)
     t_open = clock() - t
     log.begin(5 * len(requests) + 1, "groom")
@@ -694,8 +623,17 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
         reports.append(rep)
 
     t = clock()
-    written = write_grooms(output, input_path, st, requests, contents, skin=skin, guides=guides, overrides=overrides,
-                           time=time, validate=validate)
+    metadata = read.stage_metadata(st)
+    # normalised types, so a call from Python and one from the command line give the same bytes
+    provenance = {"parameters": {"skin": skin, "guides": list(guides) if guides else None,
+                                 "density": overrides["density"], "seed": overrides["seed"],
+                                 "cvs": overrides["points_per_curve"], "time": None if time is None else float(time),
+                                 "curveType": curve_type, "curveForm": curve_form, "islands": islands,
+                                 "method": method},
+                  "grooms": [r.name for r in requests]}
+    validator = _output_validator() if validate else None
+    written = write.write_groom_layers(output, input_path, metadata, contents, provenance, input_stage=st,
+                                       **({"validate": validator} if validator else {}))
     totals["write"] = clock() - t
     totals["total"] = clock() - t0
     log.step_done("write", totals["write"])
@@ -707,42 +645,6 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     if report:
         _write_json_atomically(report, result)
     return result
-
-
-def groom_overrides(*, density=None, seed=None, cvs=None, curve_type=None, curve_form=None, islands=None,
-                    method=None) -> dict:
-    """The flags' values as :class:`GroomRequest` fields (None: the groom's own value)."""
-    return {"density": None if density is None else float(density), "seed": None if seed is None else int(seed),
-            "points_per_curve": None if cvs is None else int(cvs), "curve_type": curve_type,
-            "curve_form": curve_form, "islands": islands, "method": method}
-
-
-def groom_requests(stage, skin, guides, overrides) -> list[GroomRequest]:
-    """The grooms of ``stage`` after ``overrides`` (:func:`groom_overrides`), checked (UsageError)."""
-    requests = _requests(stage, skin, guides, overrides)
-    for r in requests:
-        _validate_request(r)
-    return requests
-
-
-def write_grooms(output, input_path, stage, requests, contents, *, skin=None, guides=None, overrides=None,
-                 time=None, validate=True) -> list:
-    """Write the fur layer and its entry layer for ``contents`` (one ``GroomLayerContent`` per
-    groom of ``requests``), atomically (``usd.write``); returns the paths written."""
-    from fertility_usd.usd import read, write
-
-    overrides = overrides or groom_overrides()
-    metadata = read.stage_metadata(stage)
-    # normalised types, so a call from Python and one from the command line give the same bytes
-    provenance = {"parameters": {"skin": skin, "guides": list(guides) if guides else None,
-                                 "density": overrides["density"], "seed": overrides["seed"],
-                                 "cvs": overrides["points_per_curve"], "time": None if time is None else float(time),
-                                 "curveType": overrides["curve_type"], "curveForm": overrides["curve_form"],
-                                 "islands": overrides["islands"], "method": overrides["method"]},
-                  "grooms": [r.name for r in requests]}
-    validator = _output_validator() if validate else None
-    return write.write_groom_layers(output, input_path, metadata, contents, provenance, input_stage=stage,
-                                    **({"validate": validator} if validator else {}))
 
 
 def _open_maps(requests, shared, log):

@@ -32,15 +32,6 @@ from fertility_usd.gops.registry import MapRef, Param, PrimvarRef, register
 
 def clump_membership(fur, ctx, density):
     """``(clump (H,) int64 index or -1, centre_hair (K,) row index of each clump's centre hair)``."""
-    seeds, cpos = clump_centres(ctx, density)
-    if seeds.size == 0 or fur.count == 0:
-        return np.full(fur.count, -1, np.int64), np.zeros(0, np.int64)
-    label, _ = ctx.colour_vertices(seeds)
-    return clump_members(fur, ctx, seeds, cpos, label)
-
-
-def clump_centres(ctx, density):
-    """Clump centres: ``(seeds (K,) skin vertex of each centre, distinct; cpos (K, 3) centre points)``."""
     skin = ctx.skin
     seed = ctx.key("Clump", 1) & 0x7FFFFFFFFFFFFFFF
     if isinstance(density, MapRef):  # painted: the map's value is the centres per unit area
@@ -50,21 +41,13 @@ def clump_centres(ctx, density):
         centres = sample_roots(skin, 1.0, seed, density_map=ctx.primvar(density.name))
     else:
         centres = sample_roots(skin, float(density), seed)
-    if centres.count == 0:
-        return np.zeros(0, np.int64), np.zeros((0, 3))
+    H = fur.count
+    if centres.count == 0 or H == 0:
+        return np.full(H, -1, np.int64), np.zeros(0, np.int64)
     cvert = skin.triangles[centres.tri, np.argmax(centres.bary, axis=1)]
     seeds, first = np.unique(cvert, return_index=True)   # one centre per vertex
     cpos = skin.evaluate(centres.tri[first], centres.bary[first])
-    return seeds, cpos
-
-
-def clump_members(fur, ctx, seeds, cpos, label):
-    """Membership from the geodesic colouring ``label`` (skin vertex -> index into ``seeds``);
-    see :func:`clump_membership`."""
-    skin = ctx.skin
-    H = fur.count
-    if seeds.size == 0 or H == 0:
-        return np.full(H, -1, np.int64), np.zeros(0, np.int64)
+    label, _ = ctx.colour_vertices(seeds)
     hc = np.empty(H, np.int64)   # each hair's clump: the label of its root triangle's dominant corner
     d2 = np.empty(H)             # and its squared distance to that clump's centre
 
@@ -103,29 +86,16 @@ def clump_members(fur, ctx, seeds, cpos, label):
     Param("profile", 1.0, (0.01, 100.0), "exponent of the root-to-tip ramp t**profile"),
 ], doc=__doc__)
 def clump(fur, ctx, density=50.0, amount=0.5, profile=1.0):
-    clump_id, centre_hair = clump_membership(fur, ctx, density)
-    return pull_to_centres(fur, ctx, clump_id, fur.points[centre_hair].copy(), amount, profile)
-
-
-def pull_to_centres(fur, ctx, clump_id, centre_pts, amount=0.5, profile=1.0):
-    """Pull every hair towards its clump's centre hair (the operator once membership is known).
-
-    Parameters
-    ----------
-    fur : Fur, ``H`` hairs of ``C`` points
-    clump_id : (H,) int64, each hair's clump (-1: none)
-    centre_pts : (K, C, 3) float32, the points of every clump's centre hair *before* the pull
-        (a copy: the fur may be written in place)
-    amount, profile : scalars or (H,) arrays (the operator's parameters)
-    """
     H, C = fur.count, fur.points_per_curve
+    clump_id, centre_hair = clump_membership(fur, ctx, density)
     extra = dict(fur.extra)
     extra["clump"] = clump_id
-    if centre_pts.shape[0] == 0:   # no centre landed on the skin (tiny density): nothing to pull
+    if centre_hair.size == 0:   # no centre landed on the skin (tiny density): nothing to pull
         out = output_points(fur, ctx)
         if out is not fur.points:
             out[...] = fur.points
         return replace(fur, points=out, extra=extra)
+    centre_pts = fur.points[centre_hair].copy()          # (K, C, 3), read before any write
     out = output_points(fur, ctx)
     t = np.linspace(0.0, 1.0, C, dtype=np.float32)[None, :]
     amount = np.asarray(amount, np.float32)
