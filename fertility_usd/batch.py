@@ -218,6 +218,6 @@ def add_parser(sub):
 def cmd_batch(a) -> int:
     from fertility_usd.pipeline import check_overrides
 
-    check_overrides(density=a.density, cvs=a.cvs)  # once, before any asset is started
+    check_overrides(density=a.density, cvs=a.cvs, hairs_per_part=a.hairs_per_part)  # once, before any asset is started
     results = run_batch(a.assets, a.out_dir, timeout=a.timeout, jobs=a.jobs, groom_args=groom_args_from(a))
     return 0 if all(r.status == "ok" for r in results) else 2

@@ -49,6 +49,10 @@ def add_override_options(p, suffix: str = "") -> list:
                    help="skin islands without guides: no fur (bald, default) or take the nearest guide" + suffix)
     p.add_argument("--method", choices=("geodesic", "legacy"),
                    help="style mesh: geodesic (default) or the legacy point-cloud one, for comparison" + suffix)
+    p.add_argument("--hairs-per-part", type=int, metavar="N",
+                   help="at most N hairs per part of a groom (default 1000000, fewer for hairs of more than "
+                        "16 points: at most 16M points per part); parts are bound, grown and written one "
+                        "at a time, each a payload of its own" + suffix)
     return p._actions[before:]
 
 
@@ -129,7 +133,7 @@ def _cmd_shot(a):
     farm.run_shot(a.input, a.output, frames=a.frames, rest_time=a.rest_time, per_frame_layers=a.per_frame_layers,
                   chunk=a.chunk, dask_address=a.dask, workers=a.workers, quiet=a.quiet, skin=a.skin,
                   guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs, curve_type=a.curve_type,
-                  islands=a.islands, method=a.method)
+                  islands=a.islands, method=a.method, hairs_per_part=a.hairs_per_part)
     return 0
 
 
@@ -151,7 +155,8 @@ def _cmd_groom(a):
 
     groom(a.input, a.output, skin=a.skin, guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs,
           time=a.time, curve_type=a.curve_type, islands=a.islands, method=a.method, report=a.report,
-          quiet=a.quiet, crosstalk_samples=a.crosstalk, validate=not a.no_validate, log=_logger(a))
+          quiet=a.quiet, crosstalk_samples=a.crosstalk, validate=not a.no_validate, log=_logger(a),
+          hairs_per_part=a.hairs_per_part)
     return 0
 
 

@@ -27,6 +27,7 @@ import numpy as np
 
 from fertility_usd import __version__
 from fertility_usd.core import curves as curves_mod
+from fertility_usd.core import parts as parts_mod
 from fertility_usd.core import sampling
 from fertility_usd.core.crosstalk import cross_talk
 from fertility_usd.core.skin import corner_values, interpolate_corners, triangle_bary_to_face_uv, triangulate
@@ -62,8 +63,11 @@ class GroomRequest:
     source: str = "flags"                         # "schema" (a FertilityGroom prim) or "flags"
 
 
-def check_overrides(*, density=None, cvs=None) -> None:
-    """Check the override values that need no asset (``--density``, ``--cvs``); UsageError."""
+def check_overrides(*, density=None, cvs=None, hairs_per_part=None) -> None:
+    """Check the override values that need no asset (``--density``, ``--cvs``,
+    ``--hairs-per-part``); UsageError."""
+    if hairs_per_part is not None and int(hairs_per_part) < 1:
+        raise UsageError(f"--hairs-per-part must be >= 1 hair; got {hairs_per_part}")
     if cvs is not None and int(cvs) < 2:
         raise UsageError(f"--cvs must be >= 2 points per curve; got {cvs}")
     if density is not None and not (np.isfinite(float(density)) and float(density) > 0):
@@ -220,12 +224,45 @@ def _guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
     return GuideShapes(offsets=shapes - shapes[:, :1, :], normals=normals)
 
 
-def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None) -> Binding:
-    """Read one groom and bind it: style mesh, roots, weights (the expensive, once-only part).
+@dataclass(eq=False)
+class GroomSetup:
+    """A groom bound except for its hairs: read, style mesh, hair counts and the part plan.
+
+    Per-hair data (roots, weights) is made part by part (:func:`bind_part`), so a groom of any
+    size holds one part's hairs at a time. ``counts (T,)``: hairs of every triangle (zero on
+    triangles of islands without guides when ``islands == "bald"``: ``bald_triangles_hairs``
+    hairs left out); ``plan``: ``core.parts.PartPlan``.
+    """
+
+    request: GroomRequest
+    src: object
+    guide_src: object
+    skin: object
+    style: object
+    guide_counts: np.ndarray
+    points_per_curve: int
+    dropped: list
+    primvars: dict
+    notes: list
+    timings: dict
+    counts: np.ndarray
+    plan: object
+    bald_planned: int = 0
+
+    @property
+    def n_parts(self) -> int:
+        return self.plan.n_parts
+
+
+def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None,
+               hairs_per_part=None) -> GroomSetup:
+    """Read one groom, build its style mesh, count its hairs and plan its parts.
 
     ``rest_primvar``: bind on the skin's ``primvars:rest`` / ``primvars:pref`` when it has one.
     ``shared``: a dict kept across the grooms of one run; grooms on the same skin and guides
     (body fur and undercoat, say) then read them and build the style mesh once.
+    ``hairs_per_part``: at most this many hairs per part (default:
+    ``core.parts.default_hairs_per_part``; ``0``: one part).
     """
     from fertility_usd.usd import read
 
@@ -289,9 +326,38 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     if req.density_primvar:
         name = req.density_primvar  # a missing or non-scalar one gets its InputError from the reader
         density_map = primvars[name] if name in primvars else _skin_primvar_corners(skin, src, name, 1)
-    roots_s = sampling.sample_roots(skin, req.density, req.seed, density_map)
+    counts = sampling.triangle_counts(skin, req.density, req.seed, density_map)
+    sampling.check_id_range(skin, counts, req.density)
+    bald_planned = 0
+    if req.islands == "bald" and req.method != "legacy":
+        # a triangle none of whose corners is in a guide's cell is on an island without guides:
+        # its hairs would find no guide (the weights' own test), so they are never made
+        cell = np.asarray(style.vertex_cell)
+        bald_tri = (cell[skin.triangles] < 0).all(axis=1)
+        if bald_tri.any():
+            bald_planned = int(counts[bald_tri].sum())
+            counts = np.where(bald_tri, 0, counts)
+    C = max(int(req.points_per_curve) or int(np.max(guide_curves.counts[style.used])), 2)
+    n = parts_mod.default_hairs_per_part(C) if hairs_per_part is None else int(hairs_per_part)
+    if n <= 0:
+        n = max(int(counts.sum()), 1)
+    centroids = skin.points[skin.triangles].mean(axis=1)
+    plan = parts_mod.plan_parts(centroids, counts, n)
     timings["roots"] = clock() - t
+    return GroomSetup(request=req, src=src, guide_src=gsrc, skin=skin, style=style, guide_counts=guide_curves.counts,
+                      points_per_curve=C, dropped=dropped, primvars=primvars, notes=notes, timings=timings,
+                      counts=counts, plan=plan, bald_planned=bald_planned)
 
+
+def bind_part(setup: GroomSetup, p: int, *, timings: dict | None = None) -> Binding:
+    """Roots and weights of part ``p`` of ``setup``: a :class:`Binding` of that part's hairs."""
+    clock = _time.perf_counter
+    t = clock()
+    req, skin, style = setup.request, setup.skin, setup.style
+    tri, j = parts_mod.part_hairs(setup.plan, p)
+    roots_s = sampling.roots_at(skin, req.seed, tri, j)
+    del tri, j
+    t_roots = clock() - t
     t = clock()
     root_points = np.empty((roots_s.count, 3))
     gi, gw = interpolation_weights(style, skin, roots_s.tri, roots_s.bary, islands=req.islands,
@@ -301,28 +367,60 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     if bald:
         roots_s = sampling.Roots(roots_s.ids[keep], roots_s.tri[keep], roots_s.bary[keep])
         gi, gw, root_points = gi[keep], gw[keep], root_points[keep]
-    timings["weights"] = clock() - t
+    t_weights = clock() - t
+    if timings is not None:
+        timings["roots"] = timings.get("roots", 0.0) + t_roots
+        timings["weights"] = timings.get("weights", 0.0) + t_weights
+    return Binding(request=req, src=setup.src, guide_src=setup.guide_src, skin=skin, style=style, roots=roots_s,
+                   guide_indices=gi, guide_weights=gw, root_points=root_points, guide_counts=setup.guide_counts,
+                   points_per_curve=setup.points_per_curve, dropped=setup.dropped, bald=bald,
+                   primvars=setup.primvars, notes=setup.notes, timings=dict(setup.timings, roots=t_roots, weights=t_weights))
 
-    C = int(req.points_per_curve) or int(np.max(guide_curves.counts[style.used]))
-    return Binding(request=req, src=src, guide_src=gsrc, skin=skin, style=style, roots=roots_s, guide_indices=gi,
-                   guide_weights=gw, root_points=root_points, guide_counts=guide_curves.counts, points_per_curve=max(C, 2), dropped=dropped,
-                   bald=bald, primvars=primvars, notes=notes, timings=timings)
+
+def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None) -> Binding:
+    """Read one groom and bind all its hairs at once: style mesh, roots, weights.
+
+    The hairs come in part order (``core.parts``) as one part. ``rest_primvar`` and ``shared``
+    as in :func:`bind_setup`. A groom of many millions of hairs is better bound part by part
+    (:func:`bind_setup` + :func:`bind_part`).
+    """
+    setup = bind_setup(stage, req, time=time, log=log, rest_primvar=rest_primvar, shared=shared, hairs_per_part=0)
+    binding = bind_part(setup, 0)
+    binding.timings["roots"] += setup.timings["roots"]
+    binding.bald += setup.bald_planned
+    return binding
 
 
-def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list | None = None) -> Fur:
+def groom_context(binding, *, skin=None, guide_points=None) -> GroomContext:
+    """The context a groom's GOP chain runs in (a :class:`Binding` or a :class:`GroomSetup`):
+    one for all the parts of a groom, so what operators cache per skin is made once."""
+    req = binding.request
+    skin = binding.skin if skin is None else skin
+    guide_points = binding.guide_src.points if guide_points is None else guide_points
+    # the style mesh's graph serves geodesic GOPs too (same topology at every pose: edge
+    # lengths at rest, which is what hair membership should follow)
+    ctx = GroomContext(skin=skin, seed=req.seed, primvars=binding.primvars, style=binding.style,
+                       graph=binding.style.skin_graph, in_place=True)
+    ctx.guides = _guide_shapes(binding, skin, guide_points)
+    return ctx
+
+
+def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list | None = None,
+             ctx: GroomContext | None = None, steps=None) -> Fur:
     """Run the groom's GOP chain on the bound roots.
 
     ``skin`` (a ``core.skin.Skin`` with the same topology, e.g. a deformed pose) and
     ``guide_points`` (``(P, 3)`` world, same counts, e.g. simulated guides) default to the
     binding's own. Roots keep their triangles, barycentrics, guides and weights.
     ``op_timings``: a list that receives ``(stage, seconds)`` for the set-up and each operator.
+    ``ctx``: a context from :func:`groom_context` for the same skin and guides (shared by the
+    parts of a groom); ``steps``: the operators to run (default: the groom's chain).
     """
     clock = _time.perf_counter
     t = clock()
-    req = binding.request
     skin = binding.skin if skin is None else skin
-    guide_points = binding.guide_src.points if guide_points is None else guide_points
-    guides = _guide_shapes(binding, skin, guide_points)
+    if ctx is None:
+        ctx = groom_context(binding, skin=skin, guide_points=guide_points)
     r = binding.roots
     same_pose = skin is binding.skin and binding.root_points is not None
     pos = binding.root_points if same_pose else skin.evaluate(r.tri, r.bary)
@@ -334,32 +432,117 @@ def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list
               points=np.empty((H, C, 3), np.float32), widths=np.full((H, 1), width, np.float32),
               guide_indices=binding.guide_indices,
               guide_weights=binding.guide_weights)
-    # the style mesh's graph serves geodesic GOPs too (same topology at every pose: edge
-    # lengths at rest, which is what hair membership should follow)
-    ctx = GroomContext(skin=skin, seed=req.seed, primvars=binding.primvars, style=binding.style,
-                       graph=binding.style.skin_graph, in_place=True)
-    ctx.guides = guides
     if op_timings is not None:
         op_timings.append(("set-up", clock() - t))
-    fur = registry.run_chain(fur, ctx, req.gops, timings=op_timings)
+    fur = registry.run_chain(fur, ctx, binding.request.gops if steps is None else steps, timings=op_timings)
     if fur.widths.shape[1] != fur.points.shape[1]:
         fur = replace(fur, widths=np.repeat(fur.widths[:, :1].astype(np.float32), fur.points.shape[1], axis=1))
     return fur
 
 
-def layer_content(binding: Binding, fur: Fur, *, log=None):
-    """The arrays ``usd.write`` puts on the layer for this groom."""
+def _clump_plans(setup: GroomSetup, ctx: GroomContext, skin) -> dict:
+    """The whole-groom data of every Clump step, for a groom grown in several parts.
+
+    One pass over every part's roots (no weights: islands without guides have no hairs planned)
+    finds each clump's centre hair (``gops.clump.CentreSearch``: the same min over ``(d2, id)``
+    as one whole groom); the centre hairs are then bound and grown on their own through the
+    steps before the Clump, so every part pulls towards the very points the whole groom would.
+    """
+    from fertility_usd.gops import clump as clump_mod
+
+    steps = setup.request.gops
+    where = [i for i, (name, _) in enumerate(steps) if name == "Clump"]
+    if not where or setup.n_parts <= 1:
+        return {}
+    searches = {}
+    for i in where:
+        density = registry.bind_params("Clump", steps[i][1])["density"]
+        label, cpos = clump_mod.clump_field(ctx, density)
+        searches[i] = (density, label, cpos, clump_mod.CentreSearch(cpos.shape[0]))
+    for p in range(setup.n_parts):
+        tri, j = parts_mod.part_hairs(setup.plan, p)
+        r = sampling.roots_at(setup.skin, setup.request.seed, tri, j)
+        pos = skin.evaluate(r.tri, r.bary)
+        for density, label, cpos, search in searches.values():
+            hc, d2 = clump_mod.hair_clumps(skin, label, cpos, r.tri, r.bary, pos)
+            search.add(hc, d2, r.ids, r.tri, r.bary)
+    plans = {}
+    ctx.plans = plans
+    for i in where:  # in chain order: a later Clump's centre hairs go through the earlier ones
+        density, _, cpos, search = searches[i]
+        used = search.used()
+        remap = np.full(cpos.shape[0], -1, np.int64)
+        remap[used] = np.arange(used.size)
+        roots = sampling.Roots(search.ids[used], search.tri[used], search.bary[used])
+        points = np.zeros((used.size, setup.points_per_curve, 3), np.float32)
+        if used.size:
+            centre = _bind_roots(setup, roots)
+            saved = ctx.step
+            points = grow_fur(centre, skin=skin, ctx=ctx, steps=steps[:i]).points
+            ctx.step = saved
+        plans[i] = clump_mod.ClumpPlan(density=density, remap=remap, centre_points=np.ascontiguousarray(points))
+    return plans
+
+
+def _bind_roots(setup: GroomSetup, roots) -> Binding:
+    """A :class:`Binding` of the given roots (their weights computed; none removed)."""
+    root_points = np.empty((roots.count, 3))
+    gi, gw = interpolation_weights(setup.style, setup.skin, roots.tri, roots.bary, islands=setup.request.islands,
+                                   points_out=root_points)
+    return Binding(request=setup.request, src=setup.src, guide_src=setup.guide_src, skin=setup.skin,
+                   style=setup.style, roots=roots, guide_indices=gi, guide_weights=gw, root_points=root_points,
+                   guide_counts=setup.guide_counts, points_per_curve=setup.points_per_curve,
+                   dropped=setup.dropped, bald=0, primvars=setup.primvars, notes=setup.notes, timings={})
+
+
+def grow_parts(setup: GroomSetup, *, skin=None, guide_points=None, bindings=None, timings: dict | None = None):
+    """Bind and grow a groom part by part: yields ``(p, Binding, Fur)`` for every part in order.
+
+    Only one part's hairs are alive at a time (when the caller drops them). ``bindings``: the
+    parts' bindings made before (a shot re-blends guides every frame with them); ``timings``
+    receives ``roots``, ``weights`` and ``gops`` seconds (summed over the parts).
+    Hair by hair the fur is the one a single part gives (``_clump_plans``).
+    """
+    clock = _time.perf_counter
+    timings = {} if timings is None else timings
+    t = clock()
+    skin = setup.skin if skin is None else skin
+    ctx = groom_context(setup, skin=skin, guide_points=guide_points)
+    ctx.plans = _clump_plans(setup, ctx, skin)
+    timings["gops"] = timings.get("gops", 0.0) + clock() - t
+    for p in range(setup.n_parts):
+        binding = bindings[p] if bindings is not None else bind_part(setup, p, timings=timings)
+        t = clock()
+        fur = grow_fur(binding, skin=skin, ctx=ctx)
+        timings["gops"] = timings.get("gops", 0.0) + clock() - t
+        yield p, binding, fur
+
+
+def _root_uvs(binding, log):
+    """``(T, 3, 2)`` skin UVs at triangle corners, or ``None`` (no UVs, or unusable: logged)."""
+    src, skin = binding.src, binding.skin
+    uv_name = _uv_name(src)
+    if uv_name is None:
+        return None
+    try:
+        return _skin_primvar_corners(skin, src, uv_name, 2)
+    except InputError as exc:
+        log(f"UVs not carried to the fur: {exc}")
+        return None
+
+
+def layer_content(binding: Binding, fur: Fur, *, log=None, uv_corners=False):
+    """The arrays ``usd.write`` puts on the layer for this groom (or part).
+
+    ``uv_corners``: the skin UVs at triangle corners from :func:`_root_uvs` (``None``: no UVs),
+    made once for all the parts of a groom; by default computed here.
+    """
     from fertility_usd.usd.write import GroomLayerContent
 
     log = log or (lambda m: None)
     src, skin, style, req = binding.src, binding.skin, binding.style, binding.request
-    uv_name = _uv_name(src)
-    st = None
-    if uv_name is not None:
-        try:
-            st = interpolate_corners(_skin_primvar_corners(skin, src, uv_name, 2), fur.root_tri, fur.root_bary)
-        except InputError as exc:
-            log(f"UVs not carried to the fur: {exc}")
+    corners = _root_uvs(binding, log) if uv_corners is False else uv_corners
+    st = None if corners is None else interpolate_corners(corners, fur.root_tri, fur.root_bary)
     n_guides = binding.guide_counts.size
     return GroomLayerContent(
         name=req.name, skin_path=src.prim_path, points=fur.points, widths=fur.widths,
@@ -371,8 +554,21 @@ def layer_content(binding: Binding, fur: Fur, *, log=None):
         parent_to_world=src.parent_to_world, guide_count=n_guides, guide_paths=tuple(binding.guide_src.prim_paths))
 
 
-def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:
-    """The per-groom part of the report (see the README for its fields)."""
+def _empty_fur(setup: GroomSetup) -> Fur:
+    C = setup.points_per_curve
+    z = np.zeros(0, np.int64)
+    return Fur(ids=z, root_tri=z, root_bary=np.zeros((0, 3)), root_position=np.zeros((0, 3)),
+               root_normal=np.zeros((0, 3)), points=np.zeros((0, C, 3), np.float32),
+               widths=np.zeros((0, C), np.float32), guide_indices=np.zeros((0, 3), np.int64),
+               guide_weights=np.zeros((0, 3)))
+
+
+def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0, hairs=None, bald=None, parts=None) -> dict:
+    """The per-groom part of the report (see the README for its fields).
+
+    A groom written in parts passes its totals: ``hairs``, ``bald``, ``parts`` (``{"count",
+    "hairs_per_part"}``); ``fur`` then holds the hairs the cross-talk check samples.
+    """
     req, skin, style, src = binding.request, binding.skin, binding.style, binding.src
     summary = style.summary()
     report = {
@@ -388,10 +584,14 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:
         "skin": {"path": src.prim_path, "points": skin.n_points, "faces": skin.n_faces,
                  "triangles": skin.n_triangles, "skipped_faces": int(skin.skipped_faces.size),
                  **topology_counts(skin)},
-        "fur": {"count": fur.count, "points_per_curve": int(fur.points.shape[1]), "curve_type": req.curve_type,
-                "bald_on_islands_without_guides": binding.bald, "density": req.density, "seed": req.seed,
+        "fur": {"count": fur.count if hairs is None else int(hairs), "points_per_curve": int(fur.points.shape[1]),
+                "curve_type": req.curve_type,
+                "bald_on_islands_without_guides": binding.bald if bald is None else int(bald),
+                "density": req.density, "seed": req.seed,
                 "gops": [name for name, _ in req.gops]},
     }
+    if parts is not None:
+        report["fur"]["parts"] = dict(parts)
     if crosstalk_samples:
         # the style mesh's graph: original points first, so the skin's corner indices hold
         ct = cross_talk(skin, style, fur.root_tri, fur.root_bary, fur.guide_indices, fur.guide_weights,
@@ -403,7 +603,7 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:
 
 def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_samples=0, rest_primvar=False,
                    shared=None):
-    """Bind and grow one groom; returns ``(GroomLayerContent, report dict, timings)``."""
+    """Bind and grow one groom at once; returns ``(GroomLayerContent, report dict, timings)``."""
     binding = bind_groom(stage, req, time=time, log=log, rest_primvar=rest_primvar, shared=shared)
     t = _time.perf_counter()
     fur = grow_fur(binding)
@@ -411,9 +611,51 @@ def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_s
     return layer_content(binding, fur, log=log), groom_report(binding, fur, crosstalk_samples=crosstalk_samples), timings
 
 
+def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cells_shared=False):
+    """Grow ``setup`` part by part into ``writer`` (a ``usd.write.FurWriter``); returns
+    ``(report dict, timings)``. One part's hairs are alive at a time."""
+    log = log or (lambda m: None)
+    clock = _time.perf_counter
+    timings = {"roots": 0.0, "weights": 0.0, "gops": 0.0, "write": 0.0}
+    plan = setup.plan
+    first = None
+    total = bald = 0
+    sample = []  # hairs for the cross-talk check: a hashed share of every part
+    share = min(1.0, 4.0 * crosstalk_samples / max(plan.total, 1)) if crosstalk_samples else 0.0
+    uv_corners = False
+    for p, binding, fur in grow_parts(setup, timings=timings):
+        t = clock()
+        if first is None:
+            first = binding
+            uv_corners = _root_uvs(binding, log)
+            writer.begin_groom(layer_content(binding, _empty_fur(setup), uv_corners=None),
+                               share=parts_mod.proxy_share(plan.total), cells_shared=cells_shared)
+        writer.add_part(layer_content(binding, fur, log=log, uv_corners=uv_corners), hairs_per_part=plan.hairs_per_part)
+        total += fur.count
+        bald += binding.bald
+        if share:
+            rows = np.flatnonzero(sampling.hash_uniform(sampling.key_of("fertility.crosstalk"), fur.ids) < share)
+            sample.append(fur.subset(rows))
+        del fur, binding
+        timings["write"] += clock() - t
+    fur_s = _empty_fur(setup)
+    if sample:
+        fs = sample
+        fur_s = replace(fs[0], **{k: np.concatenate([getattr(f, k) for f in fs])
+                                  for k in ("ids", "root_tri", "root_bary", "root_position", "root_normal",
+                                            "points", "widths", "guide_indices", "guide_weights")}, extra={})
+    report = groom_report(first, fur_s, crosstalk_samples=crosstalk_samples, hairs=total,
+                          bald=bald + setup.bald_planned,
+                          parts={"count": plan.n_parts, "hairs_per_part": plan.hairs_per_part})
+    timings["roots"] += setup.timings.get("roots", 0.0)
+    timings["read"] = setup.timings.get("read", 0.0)
+    timings["style_mesh"] = setup.timings.get("style_mesh", 0.0)
+    return report, timings
+
+
 def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
           curve_type=None, islands=None, method=None, report=None, log_stream=sys.stderr, quiet=False,
-          crosstalk_samples=0, validate=True, log=None, rest_primvar=False) -> dict:
+          crosstalk_samples=0, validate=True, log=None, rest_primvar=False, hairs_per_part=None) -> dict:
     """Groom ``input`` (a path or an open ``Usd.Stage``) and write the fur layer ``output``.
 
     ``rest_primvar``: bind on the skin's ``primvars:rest`` / ``primvars:pref`` when present
@@ -430,6 +672,8 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
         "geodesic"/"legacy").
     time : the time code to read (default: the stage's default time).
     report : optional path of a JSON report.
+    hairs_per_part : at most this many hairs per part (default ``core.parts.default_hairs_per_part``):
+        every groom is bound, grown and written part by part.
     log : a ``progress.Logger`` (default: one on ``log_stream``, quiet when ``quiet``): log lines
         and step progress (a bar on a terminal, timestamped lines otherwise, or JSON lines).
 
@@ -448,7 +692,7 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     clock = _time.perf_counter
     t0 = clock()
     input_path = None if not isinstance(input, (str, os.PathLike)) else os.fspath(input)
-    check_overrides(density=density, cvs=cvs)
+    check_overrides(density=density, cvs=cvs, hairs_per_part=hairs_per_part)
     if report and not os.path.isdir(os.path.dirname(os.path.abspath(os.fspath(report)))):  # before any work
         raise UsageError(f"--report: folder {os.path.dirname(os.path.abspath(os.fspath(report)))} does not exist")
     if input_path is not None:
@@ -469,31 +713,44 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     t_open = clock() - t
     log.begin(5 * len(requests) + 1, "groom")
 
-    contents, reports = [], []
+    reports = []
     shared = {}  # grooms on one skin and guides share the read and the style mesh
-    totals = {"read": t_open, "style_mesh": 0.0, "roots": 0.0, "weights": 0.0, "gops": 0.0}
-    for r in requests:
-        log(f"groom {r.name!r}: skin {r.skin}, guides {', '.join(r.guides)}")
-        content, rep, tm = evaluate_groom(st, r, time=time, log=log, crosstalk_samples=crosstalk_samples,
-                                          rest_primvar=rest_primvar, shared=shared)
-        log.step_done("gops", tm["gops"])
-        for k, v in tm.items():
-            totals[k] += v
-        contents.append(content)
-        reports.append(rep)
-
-    t = clock()
+    totals = {"read": t_open, "style_mesh": 0.0, "roots": 0.0, "weights": 0.0, "gops": 0.0, "write": 0.0}
     metadata = read.stage_metadata(st)
     # normalised types, so a call from Python and one from the command line give the same bytes
     provenance = {"parameters": {"skin": skin, "guides": list(guides) if guides else None,
                                  "density": overrides["density"], "seed": overrides["seed"],
                                  "cvs": overrides["points_per_curve"], "time": None if time is None else float(time),
-                                 "curveType": curve_type, "islands": islands, "method": method},
+                                 "curveType": curve_type, "islands": islands, "method": method,
+                                 "hairsPerPart": None if hairs_per_part is None else int(hairs_per_part)},
                   "grooms": [r.name for r in requests]}
     validator = _output_validator() if validate else None
-    written = write.write_groom_layers(output, input_path, metadata, contents, provenance, input_stage=st,
-                                       **({"validate": validator} if validator else {}))
-    totals["write"] = clock() - t
+    writer = write.FurWriter(output, input_path, metadata, provenance, input_stage=st, validate=validator)
+    skins = {}
+    for r in requests:
+        skins[r.skin] = skins.get(r.skin, 0) + 1
+    try:
+        for r in requests:
+            log(f"groom {r.name!r}: skin {r.skin}, guides {', '.join(r.guides)}")
+            setup = bind_setup(st, r, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
+                               hairs_per_part=hairs_per_part)
+            if setup.n_parts > 1:
+                log(f"groom {r.name!r}: {setup.plan.total} hairs in {setup.n_parts} parts of at most "
+                    f"{setup.plan.hairs_per_part}")
+            rep, tm = write_groom(writer, setup, log=log, crosstalk_samples=crosstalk_samples,
+                                  cells_shared=skins[r.skin] > 1)
+            del setup
+            log.step_done("weights", tm["weights"])
+            log.step_done("gops", tm["gops"])
+            for k, v in tm.items():
+                totals[k] += v
+            reports.append(rep)
+        t = clock()
+        written = writer.finish()
+    except BaseException:
+        writer.abort()
+        raise
+    totals["write"] += clock() - t
     totals["total"] = clock() - t0
     log.step_done("write", totals["write"])
     log.end()
@@ -516,7 +773,8 @@ def _output_validator():
         return None
 
     def check(layer_path):
-        issues = validators.validate_layer_file(layer_path, include_builtin=False)
+        # a fur layer is checked before its part layers are in place: parts are checked on their own
+        issues = validators.validate_layer_file(layer_path, include_builtin=False, load_payloads=False)
         validators.raise_for_errors(issues, f"the fur layer written for {os.path.basename(layer_path)}")
 
     return check

@@ -65,7 +65,7 @@ INT32_MAX = 2**31 - 1
 
 @dataclass(eq=False)
 class Roots:
-    """Fur roots sorted by id: ``ids (H,) int64``, ``tri (H,) int64``, ``bary (H, 3) float64``."""
+    """Fur roots (sorted by id from :func:`sample_roots`; in part order from :func:`roots_at`): ``ids (H,) int64``, ``tri (H,) int64``, ``bary (H, 3) float64``."""
 
     ids: np.ndarray
     tri: np.ndarray
@@ -243,11 +243,7 @@ def sample_roots(skin, density: float, seed: int = 0, density_map=None) -> Roots
     total = int(counts.sum())
     if total == 0:
         return Roots(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3), np.float64))
-    max_n = int(counts.max())
-    if (max_n - 1) * T + (T - 1) > INT32_MAX:
-        raise InputError(f"{skin.name}: hair ids would overflow int32 (up to {max_n} hairs on one of "
-                         f"{T} triangles; ids are j * T + t and must stay below 2**31); lower the "
-                         f"density (currently {float(density)!r}) or use a coarser skin")
+    check_id_range(skin, counts, density)
     tri = np.repeat(np.arange(T, dtype=np.int64), counts)
     j = np.arange(total, dtype=np.int64) - np.repeat(np.cumsum(counts) - counts, counts)
     ids = np.sort(j * T + tri)          # one int64 sort: (j, t) order is id order
@@ -255,3 +251,22 @@ def sample_roots(skin, density: float, seed: int = 0, density_map=None) -> Roots
     np.floor_divide(ids, T, out=j)
     bary = sample_points(skin, seed, tri, j)
     return Roots(ids=ids, tri=tri, bary=bary)
+
+
+def check_id_range(skin, counts: np.ndarray, density=None) -> None:
+    """InputError when ids ``j * T + t`` of triangles with ``counts (T,)`` hairs overflow int32."""
+    T = skin.n_triangles
+    max_n = int(counts.max()) if counts.size else 0
+    if max_n and (max_n - 1) * T + (T - 1) > INT32_MAX:
+        raise InputError(f"{skin.name}: hair ids would overflow int32 (up to {max_n} hairs on one of "
+                         f"{T} triangles; ids are j * T + t and must stay below 2**31); lower the "
+                         f"density (currently {float(density)!r}) or use a coarser skin")
+
+
+def roots_at(skin, seed: int, tri: np.ndarray, j: np.ndarray) -> Roots:
+    """The roots of samples ``j (Q,)`` of triangles ``tri (Q,)``, in the order given (one part of
+    a groom: :mod:`core.parts`); the same ids and barycentrics :func:`sample_roots` gives them."""
+    tri = np.asarray(tri, np.int64)
+    j = np.asarray(j, np.int64)
+    ids = j * skin.n_triangles + tri
+    return Roots(ids=ids, tri=tri, bary=sample_points(skin, seed, tri, j))

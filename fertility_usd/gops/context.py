@@ -38,6 +38,10 @@ class GroomContext:
     graph: object = None
     in_place: bool = False
     threads: int | None = None
+    #: per-step data for a groom grown part by part (``pipeline.grow_parts``): step index -> plan
+    plans: dict | None = None
+    #: the index in the chain of the step running now (set by ``registry.run_chain``)
+    step: int | None = None
     _cache: dict = field(default_factory=dict, repr=False)
 
     # ------------------------------------------------------------------ primvars

@@ -232,10 +232,12 @@ def run_chain(fur, ctx, steps, timings: list | None = None):
         group.clear()
         return fur
 
-    for name, params in steps:
+    for index, (name, params) in enumerate(steps):
         spec = get(name)
         if spec.hair_pass is None:
             fur = flush(fur)
+        if hasattr(ctx, "step"):
+            ctx.step = index  # operators that need the whole groom find their step's plan by it
         t = clock()
         resolved = _resolve(spec, fur, ctx, params)
         if spec.hair_pass is not None:

@@ -19,7 +19,9 @@ Extent                ``extent`` authored, 2 finite corners, min <= max
 GuideWeights          ``primvars:fertility:guideWeights``: uniform float3 rows >= 0 summing to 1
                       (within 1e-4)
 GuideIndices          ``primvars:fertility:guideIndices``: uniform int3 in [0, guide count)
-UniqueIds             ``primvars:fertility:id``: no value twice
+UniqueIds             ``primvars:fertility:id``: no value twice, in one prim nor across the
+                      loaded parts of one groom (children of a prim with
+                      ``customData fertility:parts``)
 StyleMesh             on Mesh prims carrying ``primvars:fertility:guideIndex`` (our style mesh):
                       ``subdivisionScheme`` none and ``purpose`` guide
 ===================== =============================================================================
@@ -35,6 +37,8 @@ process that only has ``PXR_PLUGINPATH_NAME`` set) and imports
 ``fertility_usd.usd.plugin_validators`` to get the implementations. When the plugin was not
 registered before the ``ValidationRegistry`` was first used, :func:`register_validators` registers
 the same validators programmatically under the same names instead.
+
+A prim with payloads that is not loaded (an unloaded part of a groom) is skipped by every rule.
 
 Values are read at ``Usd.TimeCode.EarliestTime()``: the default value, or the first time sample
 of an animated attribute.
@@ -463,7 +467,35 @@ def check_unique_ids(prim, time_range=None):
         first = np.flatnonzero(ids == dup[0])
         out.append(_err(rule, prim, f"{dup.size} hair ids occur more than once: {_fmt(dup)} "
                                     f"(id {dup[0]} on curves {_fmt(first)})"))
+    out += _ids_across_parts(prim, uniq)
     return out
+
+
+def _ids_across_parts(prim, own_unique) -> list:
+    """The parts of one groom (children of a prim with ``customData fertility:parts``) share no
+    id; checked once per groom, on its first loaded part, over the loaded parts."""
+    parent = prim.GetParent()
+    if not parent or parent.GetCustomDataByKey("fertility:parts") is None:
+        return []
+    parts = [c for c in parent.GetChildren() if c.IsA(UsdGeom.BasisCurves) and c.IsLoaded()
+             and c.HasAttribute("primvars:fertility:id")]
+    if not parts or parts[0].GetPath() != prim.GetPath() or len(parts) < 2:
+        return []
+    seen = [own_unique]
+    for other in parts[1:]:
+        v = _get(other.GetAttribute("primvars:fertility:id"))
+        if v is not None:
+            seen.append(np.unique(np.asarray(v, np.int64)))
+    allids = np.concatenate(seen)
+    owner = np.repeat(np.arange(len(seen)), [a.size for a in seen])
+    o = np.argsort(allids, kind="stable")
+    same = np.flatnonzero(allids[o][1:] == allids[o][:-1])
+    if not same.size:
+        return []
+    k = same[0]
+    a, b = parts[owner[o][k]].GetName(), parts[owner[o][k + 1]].GetName()
+    return [_err("UniqueIds", prim, f"{same.size} hair ids occur in more than one part of {parent.GetPath()}: "
+                                    f"{_fmt(allids[o][same])} (id {allids[o][k]} in {a} and {b})")]
 
 
 def check_style_mesh(prim, time_range=None):
@@ -525,6 +557,8 @@ def _safe(rule: Rule):
     """Wrap a task so a bug in a check reports an error instead of killing the validation."""
     def task(prim, time_range=None):
         try:
+            if prim.HasAuthoredPayloads() and not prim.IsLoaded():
+                return []  # an unloaded part of a groom: its data is not on the stage
             return rule.fn(prim, time_range)
         except Exception as exc:  # noqa: BLE001
             return [_err(rule.name, prim, f"the check could not run: {type(exc).__name__}: {exc}")]
@@ -635,15 +669,21 @@ def validate_stage(stage, include_builtin: bool = True) -> list[Issue]:
     return sorted(issues, key=lambda i: (i.prim, i.rule, i.message))
 
 
-def validate_layer_file(path: str | os.PathLike, include_builtin: bool = True) -> list[Issue]:
-    """Open the layer file at ``path`` as a stage and :func:`validate_stage` it."""
+def validate_layer_file(path: str | os.PathLike, include_builtin: bool = True, *,
+                        load_payloads: bool = True) -> list[Issue]:
+    """Open the layer file at ``path`` as a stage and :func:`validate_stage` it.
+
+    ``load_payloads=False``: open it without loading payloads (the parts of a groom), e.g. a
+    fur layer checked before its part layers are in place.
+    """
     from pxr import Tf
 
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such layer file")
     try:
-        stage = Usd.Stage.Open(str(path))
+        load = Usd.Stage.LoadAll if load_payloads else Usd.Stage.LoadNone
+        stage = Usd.Stage.Open(str(path), load)
     except Tf.ErrorException as exc:
         raise InputError(f"{path}: USD cannot open it: {str(exc).strip()}") from exc
     if stage is None:

@@ -99,14 +99,13 @@ from dataclasses import dataclass
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, Vt
 
+from fertility_usd.core.parts import default_hairs_per_part, proxy_mask, proxy_share
 from fertility_usd.errors import OutputError
 
-__all__ = ["GroomLayerContent", "check_output_path", "entry_path_for", "write_groom_layers",
-           "guide_colors"]
+__all__ = ["FurWriter", "GroomLayerContent", "check_output_path", "entry_path_for", "write_groom_layers",
+           "guide_colors", "parts_folder_for", "part_file_name", "part_name"]
 
 SUFFIXES = (".usdc", ".usda")
-#: the proxy fur holds every PROXY_STRIDE-th hair
-PROXY_STRIDE = 10
 _INT32 = np.iinfo(np.int32)
 
 
@@ -141,6 +140,18 @@ class GroomLayerContent:
     parent_to_world: np.ndarray | None = None     # (4, 4) see above
     guide_count: int | None = None  # number of guides (global numbering); written for validators
     guide_paths: tuple = ()         # guide prims of the input: given ``guide`` purpose on the layer
+
+    def rows(self, rows) -> "GroomLayerContent":
+        """The same groom with only the hairs at ``rows`` (a slice or index array): one part."""
+        from dataclasses import replace
+
+        def cut(a):
+            return None if a is None else np.asarray(a)[rows]
+
+        return replace(self, points=cut(self.points), widths=cut(self.widths), guide_indices=cut(self.guide_indices),
+                       guide_weights=cut(self.guide_weights), surface_face=cut(self.surface_face),
+                       surface_triangle=cut(self.surface_triangle), surface_bary=cut(self.surface_bary),
+                       ids=cut(self.ids), st=cut(self.st))
 
     @property
     def fur_path(self) -> str:
@@ -330,7 +341,8 @@ def _shaped(groom, field_name, value, shape, dtype):
     return a
 
 
-def _check(g: GroomLayerContent):
+def _check_static(g: GroomLayerContent) -> dict:
+    """The groom-wide fields of ``g`` checked (name, paths, curve type, style mesh, skin cells)."""
     name = g.name
     if not Sdf.Path.IsValidIdentifier(name):
         _fail(name, "the name is not a valid USD prim name")
@@ -342,6 +354,34 @@ def _check(g: GroomLayerContent):
         _fail(name, f"skin_path {g.skin_path!r} is not an absolute prim path")
     if g.curve_type not in ("cubic", "linear"):
         _fail(name, f"curve_type must be 'cubic' or 'linear', found {g.curve_type!r}")
+    sp = _shaped(name, "style_points", g.style_points, (None, 3), np.float64)
+    n_style = sp.shape[0]
+    tris = _shaped(name, "style_triangles", g.style_triangles, (None, 3), np.int32).reshape(-1, 3)
+    if tris.size and (tris.min() < 0 or tris.max() >= n_style):
+        row = int(np.flatnonzero(((tris < 0) | (tris >= n_style)).any(axis=1))[0])
+        _fail(name, f"style triangle {row} uses point {tris[row].tolist()}, but there are {n_style} style points")
+    sgi = _shaped(name, "style_guide_index", g.style_guide_index, (n_style,), np.int32)
+    colors = None
+    if g.style_cell_colors is not None:
+        colors = _shaped(name, "style_cell_colors", g.style_cell_colors, (n_style, 3), np.float32)
+        _finite(name, "style_cell_colors", colors, unit="point")
+    cell = _shaped(name, "skin_cell", g.skin_cell, (None,), np.int32)
+    for key, m in (("parent_to_world", g.parent_to_world), ("skin_local_to_world", g.skin_local_to_world)):
+        if m is not None:
+            m = np.asarray(m, dtype=np.float64)
+            if m.shape != (4, 4) or not np.isfinite(m).all():
+                _fail(name, f"{key} must be a finite (4, 4) matrix, found shape {m.shape}")
+    # style points of dropped guides (NaN) are left out; a triangle must not use one
+    keep = np.isfinite(sp).all(axis=1) if n_style else np.zeros(0, bool)
+    if not keep.all() and tris.size and (~keep[tris]).any():
+        row = int(np.flatnonzero((~keep[tris]).any(axis=1))[0])
+        _fail(name, f"style triangle {row} uses a non-finite style point ({tris[row].tolist()})")
+    return dict(sp=sp, tris=tris, sgi=sgi, colors=colors, cell=cell, keep=keep)
+
+
+def _check_hairs(g: GroomLayerContent) -> dict:
+    """The per-hair fields of ``g`` checked (shapes, finiteness, int32 ranges, guide count)."""
+    name = g.name
     pts = np.asarray(g.points)
     if pts.ndim != 3 or pts.shape[2] != 3:
         _fail(name, f"points must have shape (H, C, 3), found {pts.shape}")
@@ -367,32 +407,14 @@ def _check(g: GroomLayerContent):
     if g.st is not None:
         uv = _shaped(name, "st", g.st, (h, 2), np.float32)
         _finite(name, "st", uv)
-    sp = _shaped(name, "style_points", g.style_points, (None, 3), np.float64)
-    n_style = sp.shape[0]
-    tris = _shaped(name, "style_triangles", g.style_triangles, (None, 3), np.int32).reshape(-1, 3)
-    if tris.size and (tris.min() < 0 or tris.max() >= n_style):
-        row = int(np.flatnonzero(((tris < 0) | (tris >= n_style)).any(axis=1))[0])
-        _fail(name, f"style triangle {row} uses point {tris[row].tolist()}, but there are {n_style} style points")
-    sgi = _shaped(name, "style_guide_index", g.style_guide_index, (n_style,), np.int32)
-    colors = None
-    if g.style_cell_colors is not None:
-        colors = _shaped(name, "style_cell_colors", g.style_cell_colors, (n_style, 3), np.float32)
-        _finite(name, "style_cell_colors", colors, unit="point")
-    cell = _shaped(name, "skin_cell", g.skin_cell, (None,), np.int32)
     if g.guide_count is not None and h and int(g.guide_count) <= int(gi.max()):
         _fail(name, f"guide_indices use guide {int(gi.max())}, but guide_count is {int(g.guide_count)}")
-    for key, m in (("parent_to_world", g.parent_to_world), ("skin_local_to_world", g.skin_local_to_world)):
-        if m is not None:
-            m = np.asarray(m, dtype=np.float64)
-            if m.shape != (4, 4) or not np.isfinite(m).all():
-                _fail(name, f"{key} must be a finite (4, 4) matrix, found shape {m.shape}")
-    # style points of dropped guides (NaN) are left out; a triangle must not use one
-    keep = np.isfinite(sp).all(axis=1) if n_style else np.zeros(0, bool)
-    if not keep.all() and tris.size and (~keep[tris]).any():
-        row = int(np.flatnonzero((~keep[tris]).any(axis=1))[0])
-        _fail(name, f"style triangle {row} uses a non-finite style point ({tris[row].tolist()})")
-    return dict(points=pts, widths=widths, gi=gi, gw=gw, sf=sf, stri=st_, sb=sb, ids=ids, uv=uv,
-                sp=sp, tris=tris, sgi=sgi, colors=colors, cell=cell, keep=keep)
+    return dict(points=pts, widths=widths, gi=gi, gw=gw, sf=sf, stri=st_, sb=sb, ids=ids, uv=uv)
+
+
+def _check(g: GroomLayerContent) -> dict:
+    """Every field of ``g`` checked: :func:`_check_static` and :func:`_check_hairs`."""
+    return dict(_check_static(g), **_check_hairs(g))
 
 
 # --------------------------------------------------------------------------------------------
@@ -455,25 +477,44 @@ def _ints(a) -> Vt.IntArray:
     return Vt.IntArray.FromNumpy(np.ascontiguousarray(a, dtype=np.int32).reshape(-1))
 
 
-def _prepare(g: GroomLayerContent, arrays: dict, parent_to_world: np.ndarray, cell_name: str) -> dict:
-    """Every Vt value of one groom, built outside the ChangeBlock (numpy + Vt + extents)."""
+def _widths_values(w: np.ndarray, c: int):
+    """``(Vt.FloatArray, interpolation)``: one value when every width is equal, else per point."""
+    if w.size and (w == w.flat[0]).all():
+        return Vt.FloatArray([float(w.flat[0])]), UsdGeom.Tokens.constant
+    full = w if w.ndim == 2 else np.repeat(w[:, None], c, axis=1)
+    return Vt.FloatArray.FromNumpy(np.ascontiguousarray(full, dtype=np.float32).reshape(-1)), UsdGeom.Tokens.vertex
+
+
+def _check_transform(g, parent_to_world) -> np.ndarray:
     m = np.asarray(parent_to_world, dtype=np.float64)
     if not np.isfinite(m).all() or abs(np.linalg.det(m[:3, :3])) < 1e-300:
         _fail(g.name, "the skin's parent transform is singular; the fur cannot be put in its space")
+    return m
+
+
+def _prepare_hairs(g: GroomLayerContent, arrays: dict, m: np.ndarray) -> tuple[dict, np.ndarray]:
+    """The Vt values of one part's hairs (and their points in P's space, for the proxy)."""
     h, c = arrays["points"].shape[:2]
     local = _to_parent(arrays["points"].reshape(-1, 3), m)
     vt_points = _vec3f(local)
-    w = arrays["widths"]
-    if w.size and (w == w.flat[0]).all():
-        vt_widths = Vt.FloatArray([float(w.flat[0])])
-        widths_interp = UsdGeom.Tokens.constant
-    else:
-        full = w if w.ndim == 2 else np.repeat(w[:, None], c, axis=1)
-        vt_widths = Vt.FloatArray.FromNumpy(np.ascontiguousarray(full, dtype=np.float32).reshape(-1))
-        widths_interp = UsdGeom.Tokens.vertex
+    vt_widths, widths_interp = _widths_values(arrays["widths"], c)
     extent = UsdGeom.Curves.ComputeExtent(vt_points, vt_widths) if h else None
-    proxy = _proxy_values(arrays, local, h, c, widths_interp)
+    v = dict(
+        curve_type=g.curve_type, points=vt_points, widths=vt_widths, widths_interp=widths_interp,
+        extent=extent, counts=_ints(np.full(h, c)),
+        gi=Vt.Vec3iArray.FromNumpy(np.ascontiguousarray(arrays["gi"], dtype=np.int32).reshape(-1, 3)),
+        gw=_vec3f(arrays["gw"]),
+        sf=_ints(arrays["sf"]), stri=_ints(arrays["stri"]),
+        sb=Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(arrays["sb"], dtype=np.float32).reshape(-1, 2)),
+        ids=_ints(arrays["ids"]),
+        uv=None if arrays["uv"] is None else
+        Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(arrays["uv"], dtype=np.float32).reshape(-1, 2)),
+        hairs=int(h), guide_count=None if g.guide_count is None else int(g.guide_count))
+    return v, local
 
+
+def _prepare_static(g: GroomLayerContent, arrays: dict, m: np.ndarray, cell_name: str) -> dict:
+    """The Vt values of what a groom writes once: style mesh, skin cells, paths."""
     keep = arrays["keep"]
     sp, tris, sgi = arrays["sp"], arrays["tris"], arrays["sgi"]
     colors = arrays["colors"] if arrays["colors"] is not None else guide_colors(sgi)
@@ -484,85 +525,144 @@ def _prepare(g: GroomLayerContent, arrays: dict, parent_to_world: np.ndarray, ce
     style_local = _to_parent(sp, m)
     vt_style_points = _vec3f(style_local)
     style_extent = UsdGeom.PointBased.ComputeExtent(vt_style_points) if len(sp) else None
-    out = dict(
-        fur_path=g.fur_path, style_path=g.style_path, skin_path=str(Sdf.Path(g.skin_path)),
-        curve_type=g.curve_type, points=vt_points, widths=vt_widths, widths_interp=widths_interp,
-        extent=extent, counts=_ints(np.full(h, c)),
-        gi=Vt.Vec3iArray.FromNumpy(np.ascontiguousarray(arrays["gi"], dtype=np.int32).reshape(-1, 3)),
-        gw=_vec3f(arrays["gw"]),
-        sf=_ints(arrays["sf"]), stri=_ints(arrays["stri"]),
-        sb=Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(arrays["sb"], dtype=np.float32).reshape(-1, 2)),
-        ids=_ints(arrays["ids"]),
-        uv=None if arrays["uv"] is None else
-        Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(arrays["uv"], dtype=np.float32).reshape(-1, 2)),
-        style_points=vt_style_points, style_extent=style_extent,
+    return dict(
+        name=g.name, fur_path=g.fur_path, style_path=g.style_path, skin_path=str(Sdf.Path(g.skin_path)),
+        curve_type=g.curve_type, style_points=vt_style_points, style_extent=style_extent,
         style_counts=_ints(np.full(tris.shape[0], 3)), style_indices=_ints(tris),
         style_gi=_ints(sgi), style_colors=_vec3f(colors),
         style_left_handed=bool(np.linalg.det(m[:3, :3]) < 0),
-        cell=_ints(arrays["cell"]), cell_name=cell_name,
-        hairs=int(h), points_per_curve=int(c), style_points_count=int(len(sp)),
+        cell=_ints(arrays["cell"]), cell_name=cell_name, style_points_count=int(len(sp)),
         guide_count=None if g.guide_count is None else int(g.guide_count),
-        proxy_path=g.proxy_path, proxy=proxy,
-        guide_paths=sorted({str(Sdf.Path(p)) for p in (g.guide_paths or ())}),
-    )
-    return out
+        proxy_path=g.proxy_path,
+        guide_paths=sorted({str(Sdf.Path(p)) for p in (g.guide_paths or ())}))
 
 
-def _proxy_values(arrays: dict, local: np.ndarray, h: int, c: int, widths_interp) -> dict:
-    """The proxy fur's Vt values: every PROXY_STRIDE-th hair (at least one when there are hairs)."""
-    rows = np.arange(0, h, PROXY_STRIDE)
-    p = len(rows)
-    pts = local.reshape(h, c, 3)[rows] if h else local.reshape(0, 3)
-    vt_points = _vec3f(pts)
-    w = arrays["widths"]
-    if widths_interp == UsdGeom.Tokens.constant:
-        vt_widths = Vt.FloatArray([float(w.flat[0])])
-    else:
-        full = w if w.ndim == 2 else np.repeat(w[:, None], c, axis=1)
-        vt_widths = Vt.FloatArray.FromNumpy(np.ascontiguousarray(full[rows], dtype=np.float32).reshape(-1))
+class _ProxyRows:
+    """The proxy's hairs gathered part by part (a hash of the id picks them: ``core.parts``)."""
 
-    def sub(key, width=None):
-        a = np.ascontiguousarray(arrays[key][rows])
-        return a if width is None else a.reshape(-1, width)
+    def __init__(self, share: float):
+        self.share = float(share)
+        self.rows = []      # per part: dict of arrays
+        self.first = None   # the first hair of the groom: the proxy of a groom the hash picks none of
 
-    return dict(
-        points=vt_points, widths=vt_widths, counts=_ints(np.full(p, c)),
-        extent=UsdGeom.Curves.ComputeExtent(vt_points, vt_widths) if p else None,
-        gi=Vt.Vec3iArray.FromNumpy(sub("gi").astype(np.int32).reshape(-1, 3)),
-        gw=_vec3f(sub("gw")), sf=_ints(sub("sf")), stri=_ints(sub("stri")),
-        sb=Vt.Vec2fArray.FromNumpy(sub("sb").astype(np.float32).reshape(-1, 2)),
-        uv=None if arrays["uv"] is None else Vt.Vec2fArray.FromNumpy(sub("uv").astype(np.float32).reshape(-1, 2)),
-        hairs=int(p))
+    def add(self, arrays: dict, local: np.ndarray, c: int) -> None:
+        h = arrays["points"].shape[0]
+        if h == 0:
+            return
+        pick = np.flatnonzero(proxy_mask(arrays["ids"], self.share))
+        if self.first is None:
+            self.first = self._take(arrays, local, c, np.zeros(1, np.int64))
+        if pick.size:
+            self.rows.append(self._take(arrays, local, c, pick))
+
+    @staticmethod
+    def _take(arrays, local, c, rows):
+        w = arrays["widths"]
+        w = (w if w.ndim == 2 else np.repeat(w[:, None], c, axis=1))[rows].astype(np.float32)
+        return dict(points=local.reshape(-1, c, 3)[rows], widths=w, gi=arrays["gi"][rows], gw=arrays["gw"][rows],
+                    sf=arrays["sf"][rows], stri=arrays["stri"][rows], sb=arrays["sb"][rows],
+                    uv=None if arrays["uv"] is None else arrays["uv"][rows])
+
+    def values(self, c: int) -> dict:
+        parts = self.rows or ([self.first] if self.first is not None else [])
+        if not parts:
+            return dict(points=Vt.Vec3fArray(), widths=Vt.FloatArray(), widths_interp=UsdGeom.Tokens.constant,
+                        counts=Vt.IntArray(), extent=None, gi=Vt.Vec3iArray(), gw=Vt.Vec3fArray(), sf=Vt.IntArray(),
+                        stri=Vt.IntArray(), sb=Vt.Vec2fArray(), uv=None, hairs=0)
+
+        def cat(key):
+            return np.concatenate([p[key] for p in parts])
+
+        pts = cat("points")
+        vt_points = _vec3f(pts)
+        vt_widths, interp = _widths_values(cat("widths"), c)
+        uv = None if parts[0]["uv"] is None else cat("uv")
+        return dict(
+            points=vt_points, widths=vt_widths, widths_interp=interp, counts=_ints(np.full(pts.shape[0], c)),
+            extent=UsdGeom.Curves.ComputeExtent(vt_points, vt_widths),
+            gi=Vt.Vec3iArray.FromNumpy(np.ascontiguousarray(cat("gi"), dtype=np.int32).reshape(-1, 3)),
+            gw=_vec3f(cat("gw")), sf=_ints(cat("sf")), stri=_ints(cat("stri")),
+            sb=Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(cat("sb"), dtype=np.float32).reshape(-1, 2)),
+            uv=None if uv is None else Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(uv, dtype=np.float32)),
+            hairs=int(pts.shape[0]))
+
+
+def _author_curves(prim, v: dict, *, ids=True):
+    """The curve attributes and per-hair primvars of a fur part or of the proxy."""
+    T = Sdf.ValueTypeNames
+    uni = UsdGeom.Tokens.uniform
+    cubic = v["curve_type"] == "cubic"
+    _attr(prim, "basis", T.Token, UsdGeom.Tokens.bspline, uniform=True)
+    _attr(prim, "curveVertexCounts", T.IntArray, v["counts"])
+    if v["extent"] is not None:
+        _attr(prim, "extent", T.Float3Array, v["extent"])
+    _attr(prim, "points", T.Point3fArray, v["points"])
+    _attr(prim, "primvars:fertility:guideIndices", T.Int3Array, v["gi"], interpolation=uni)
+    _attr(prim, "primvars:fertility:guideWeights", T.Float3Array, v["gw"], interpolation=uni)
+    if ids:
+        _attr(prim, "primvars:fertility:id", T.IntArray, v["ids"], interpolation=uni)
+    _attr(prim, "primvars:fertility:surfaceBary", T.Float2Array, v["sb"], interpolation=uni)
+    _attr(prim, "primvars:fertility:surfaceFace", T.IntArray, v["sf"], interpolation=uni)
+    _attr(prim, "primvars:fertility:surfaceTriangle", T.IntArray, v["stri"], interpolation=uni)
+    if v["uv"] is not None:
+        _attr(prim, "primvars:st", T.TexCoord2fArray, v["uv"], interpolation=uni)
+    _attr(prim, "type", T.Token, UsdGeom.Tokens.cubic if cubic else UsdGeom.Tokens.linear, uniform=True)
+    _attr(prim, "widths", T.FloatArray, v["widths"], interpolation=v["widths_interp"])
+    _attr(prim, "wrap", T.Token, UsdGeom.Tokens.pinned if cubic else UsdGeom.Tokens.nonperiodic, uniform=True)
+
+
+def part_name(index: int) -> str:
+    """``Part0003``: the prim name of part ``index`` of a groom."""
+    return f"Part{int(index):04d}"
+
+
+def parts_folder_for(output_path) -> str:
+    """``<dir>/<stem>.parts``: the folder of the part layers of the fur layer ``<dir>/<stem>.<ext>``."""
+    out = os.path.abspath(os.fspath(output_path))
+    stem = os.path.splitext(os.path.basename(out))[0]
+    return os.path.join(os.path.dirname(out), stem + ".parts")
+
+
+def part_file_name(groom: str, index: int, ext: str) -> str:
+    """``<groom>.part0003<ext>``: the layer file of part ``index`` of ``groom``."""
+    return f"{groom}.part{int(index):04d}{ext}"
+
+
+def _part_layer(md: dict, ext: str, name: str, v: dict):
+    """One part's layer: ``def BasisCurves "<name>"`` (the default prim) and the stage metadata."""
+    layer = Sdf.Layer.CreateAnonymous("part" + ext)
+    with Sdf.ChangeBlock():
+        _set_stage_metadata(layer, dict(md, default_prim=None, start_time_code=None, end_time_code=None))
+        layer.defaultPrim = name
+        prim = Sdf.CreatePrimInLayer(layer, "/" + name)
+        prim.specifier = Sdf.SpecifierDef
+        prim.typeName = "BasisCurves"
+        data = {"part": int(v["index"])}
+        if v["guide_count"] is not None:
+            data["guideCount"] = int(v["guide_count"])
+        prim.customData = {"fertility": data}
+        _author_curves(prim, v)
+    return layer
 
 
 def _author_groom(layer, v: dict):
+    """One groom on the fur layer: the Xform of its parts (payloads), proxy, style mesh, overs."""
     T = Sdf.ValueTypeNames
     fur = Sdf.CreatePrimInLayer(layer, v["fur_path"])
     fur.specifier = Sdf.SpecifierDef
-    fur.typeName = "BasisCurves"
+    fur.typeName = "Xform"
+    data = {"parts": len(v["parts"]), "hairsPerPart": int(v["hairs_per_part"]), "hairs": int(v["hairs"])}
     if v["guide_count"] is not None:
-        fur.customData = {"fertility": {"guideCount": int(v["guide_count"])}}  # key path fertility:guideCount
-    cubic = v["curve_type"] == "cubic"
-    _attr(fur, "basis", T.Token, UsdGeom.Tokens.bspline, uniform=True)
-    _attr(fur, "curveVertexCounts", T.IntArray, v["counts"])
-    if v["extent"] is not None:
-        _attr(fur, "extent", T.Float3Array, v["extent"])
-    _attr(fur, "points", T.Point3fArray, v["points"])
-    _attr(fur, "primvars:fertility:guideIndices", T.Int3Array, v["gi"], interpolation=UsdGeom.Tokens.uniform)
-    _attr(fur, "primvars:fertility:guideWeights", T.Float3Array, v["gw"], interpolation=UsdGeom.Tokens.uniform)
-    _attr(fur, "primvars:fertility:id", T.IntArray, v["ids"], interpolation=UsdGeom.Tokens.uniform)
-    _attr(fur, "primvars:fertility:surfaceBary", T.Float2Array, v["sb"], interpolation=UsdGeom.Tokens.uniform)
-    _attr(fur, "primvars:fertility:surfaceFace", T.IntArray, v["sf"], interpolation=UsdGeom.Tokens.uniform)
-    _attr(fur, "primvars:fertility:surfaceTriangle", T.IntArray, v["stri"], interpolation=UsdGeom.Tokens.uniform)
-    if v["uv"] is not None:
-        _attr(fur, "primvars:st", T.TexCoord2fArray, v["uv"], interpolation=UsdGeom.Tokens.uniform)
+        data["guideCount"] = int(v["guide_count"])
+    fur.customData = {"fertility": data}
     _attr(fur, "purpose", T.Token, UsdGeom.Tokens.render, uniform=True)
-    _attr(fur, "type", T.Token, UsdGeom.Tokens.cubic if cubic else UsdGeom.Tokens.linear, uniform=True)
-    _attr(fur, "widths", T.FloatArray, v["widths"], interpolation=v["widths_interp"])
-    _attr(fur, "wrap", T.Token, UsdGeom.Tokens.pinned if cubic else UsdGeom.Tokens.nonperiodic, uniform=True)
-
     fur_rel = Sdf.RelationshipSpec(fur, "proxyPrim", custom=False, variability=Sdf.VariabilityUniform)
     fur_rel.targetPathList.explicitItems = [Sdf.Path(v["proxy_path"])]
+    for part in v["parts"]:
+        spec = Sdf.PrimSpec(fur, part["name"], Sdf.SpecifierDef, "BasisCurves")
+        spec.payloadList.explicitItems = [Sdf.Payload(part["asset"])]
+        if part["extent"] is not None:  # bounds of an unloaded part
+            _attr(spec, "extent", T.Float3Array, part["extent"])
     _author_proxy(layer, v)
 
     style = Sdf.CreatePrimInLayer(layer, v["style_path"])
@@ -591,32 +691,16 @@ def _author_groom(layer, v: dict):
 def _author_proxy(layer, v: dict):
     """``<name>Proxy``: a decimated copy of the fur in ``proxy`` purpose (see the contract)."""
     T = Sdf.ValueTypeNames
-    p = v["proxy"]
+    p = dict(v["proxy"], curve_type=v["curve_type"])
     proxy = Sdf.CreatePrimInLayer(layer, v["proxy_path"])
     proxy.specifier = Sdf.SpecifierDef
     proxy.typeName = "BasisCurves"
-    data = {"proxyStride": PROXY_STRIDE}
+    data = {"proxyShare": float(v["proxy_share"])}
     if v["guide_count"] is not None:
         data["guideCount"] = int(v["guide_count"])
     proxy.customData = {"fertility": data}
-    cubic = v["curve_type"] == "cubic"
-    uni = UsdGeom.Tokens.uniform
-    _attr(proxy, "basis", T.Token, UsdGeom.Tokens.bspline, uniform=True)
-    _attr(proxy, "curveVertexCounts", T.IntArray, p["counts"])
-    if p["extent"] is not None:
-        _attr(proxy, "extent", T.Float3Array, p["extent"])
-    _attr(proxy, "points", T.Point3fArray, p["points"])
-    _attr(proxy, "primvars:fertility:guideIndices", T.Int3Array, p["gi"], interpolation=uni)
-    _attr(proxy, "primvars:fertility:guideWeights", T.Float3Array, p["gw"], interpolation=uni)
-    _attr(proxy, "primvars:fertility:surfaceBary", T.Float2Array, p["sb"], interpolation=uni)
-    _attr(proxy, "primvars:fertility:surfaceFace", T.IntArray, p["sf"], interpolation=uni)
-    _attr(proxy, "primvars:fertility:surfaceTriangle", T.IntArray, p["stri"], interpolation=uni)
-    if p["uv"] is not None:
-        _attr(proxy, "primvars:st", T.TexCoord2fArray, p["uv"], interpolation=uni)
+    _author_curves(proxy, p, ids=False)
     _attr(proxy, "purpose", T.Token, UsdGeom.Tokens.proxy, uniform=True)
-    _attr(proxy, "type", T.Token, UsdGeom.Tokens.cubic if cubic else UsdGeom.Tokens.linear, uniform=True)
-    _attr(proxy, "widths", T.FloatArray, p["widths"], interpolation=v["widths_interp"])
-    _attr(proxy, "wrap", T.Token, UsdGeom.Tokens.pinned if cubic else UsdGeom.Tokens.nonperiodic, uniform=True)
 
 
 def _set_stage_metadata(layer, md: dict):
@@ -675,9 +759,267 @@ def _plain(value):
 # the entry point
 
 
+class FurWriter:
+    """Writes the layers of one run part by part (see the contract), with bounded memory.
+
+    ::
+
+        w = FurWriter(output_path, input_path, metadata, provenance, input_stage=stage)
+        w.begin_groom(content_of_the_first_part, share=proxy_share)  # style mesh, skin cells, ...
+        for each part: w.add_part(content_of_that_part)              # exported, checked, fsynced
+        paths = w.finish()                                           # fur layer, entry, replace
+
+    Each part is exported to a temporary file beside its target in ``<stem>.parts/`` as soon
+    as it is given (so only one part's arrays are alive), checked and fsynced; nothing replaces
+    anything before :meth:`finish` has exported and checked every layer. :meth:`abort` (or an
+    exception inside :meth:`finish`) removes every temporary file.
+    """
+
+    def __init__(self, output_path, input_path, metadata, provenance=None, *, input_stage=None,
+                 validate=None, timings: dict | None = None):
+        self._clock = time.perf_counter
+        self._t0 = self._clock()
+        self.fur_target, self.entry_target = check_output_path(output_path, input_path, stage=input_stage)
+        self.parts_dir = parts_folder_for(self.fur_target)
+        if os.path.exists(self.parts_dir) and not os.path.isdir(self.parts_dir):
+            raise OutputError(f"{output_path}: {self.parts_dir} (the folder of the part layers) is a file")
+        self.ext = os.path.splitext(self.fur_target)[1]
+        self.input_path, self.input_stage, self.provenance = input_path, input_stage, provenance
+        self.validate, self.timings = validate, timings
+        self.md = _metadata_dict(metadata)
+        self.grooms: list[dict] = []
+        self.temps: list[tuple[str, str]] = []   # (temporary file, target)
+        self._made_dir = False
+        self._paths: dict[str, str] = {}
+        self._skins: dict[str, int] = {}
+        self._stage_for_xform = input_stage
+        self._spent = dict(check=0.0, prepare=0.0, author=0.0, export=0.0)
+
+    # ------------------------------------------------------------------ grooms and parts
+    def begin_groom(self, g: GroomLayerContent, *, share: float | None = None, cells_shared: bool = False):
+        """Start groom ``g`` (its style mesh, skin cells, paths; its hair arrays are not used).
+
+        ``share``: the proxy's share of the hairs (default ``core.parts.proxy_share`` of ``g``'s
+        hair count); ``cells_shared``: another groom of this run has the same skin (its cells go
+        to ``primvars:fertility:cell:<name>``).
+        """
+        t = self._clock()
+        if not self.md["default_prim"]:
+            # the input has none: the skin's top prim, so the entry layer can be referenced as is
+            self.md["default_prim"] = str(Sdf.Path(str(g.skin_path)).GetPrefixes()[0].name) \
+                if Sdf.Path.IsValidPathString(str(g.skin_path)) else None
+        arrays = _check_static(g)
+        for p in (g.fur_path, g.proxy_path, g.style_path):
+            if p in self._paths or p in self._skins:
+                raise OutputError(f"groom {g.name!r}: prim path {p} is used twice in this output")
+            self._paths[p] = g.name
+            if self.input_stage is not None:
+                prim = self.input_stage.GetPrimAtPath(p)
+                if prim and not (prim.HasAttribute("primvars:fertility:guideIndices")
+                                 or prim.HasAttribute("primvars:fertility:guideIndex")
+                                 or prim.GetCustomDataByKey("fertility:parts") is not None):
+                    raise OutputError(f"groom {g.name!r}: {p} already holds a {prim.GetTypeName() or 'typeless'} "
+                                      f"prim in the input; choose another groom name")
+        if str(g.skin_path) in self._paths:
+            raise OutputError(f"groom {g.name!r}: prim path {g.skin_path} is used twice in this output")
+        self._skins[str(g.skin_path)] = self._skins.get(str(g.skin_path), 0) + 1
+        if self.input_stage is not None:
+            _check_against_input(g, arrays, self.input_stage, self.md["default_time"])
+        p2w = g.parent_to_world
+        if p2w is None:
+            if self._stage_for_xform is None and self.input_path is not None:
+                from fertility_usd.usd.stage import open_stage  # local: only needed here
+                self._stage_for_xform, _ = open_stage(self.input_path, load_all=False)
+            if self._stage_for_xform is None:
+                _fail(g.name, "parent_to_world is missing and there is no input stage to compute it on")
+            from fertility_usd.usd.read import parent_to_world
+            p2w = parent_to_world(self._stage_for_xform, g.skin_path, self.md["default_time"])
+        m = _check_transform(g, p2w)
+        cell_name = f"primvars:fertility:cell:{g.name}" if cells_shared else "primvars:fertility:cell"
+        v = _prepare_static(g, arrays, m, cell_name)
+        h = int(np.asarray(g.ids).shape[0])
+        v.update(matrix=m, parts=[], hairs=0, points_per_curve=None, hairs_per_part=0,
+                 proxy_share=float(proxy_share(h) if share is None else share), extent_box=None)
+        v["proxy_rows"] = _ProxyRows(v["proxy_share"])
+        self.grooms.append(v)
+        self._spent["check"] += self._clock() - t
+
+    def add_part(self, g: GroomLayerContent, *, hairs_per_part: int | None = None) -> str:
+        """Export the hairs of ``g`` as the next part of the groom begun last; returns its target."""
+        v = self.grooms[-1]
+        if g.name != v["name"]:
+            raise OutputError(f"groom {g.name!r}: a part given while groom {v['name']!r} is being written")
+        t = self._clock()
+        arrays = _check_hairs(g)
+        h, c = arrays["points"].shape[:2]
+        if v["points_per_curve"] is None:
+            v["points_per_curve"] = int(c)
+        elif h and c != v["points_per_curve"]:
+            _fail(g.name, f"every part needs the same points per curve; found {c} after {v['points_per_curve']}")
+        t1 = self._clock()
+        hv, local = _prepare_hairs(g, arrays, v["matrix"])
+        index = len(v["parts"])
+        hv["index"] = index
+        v["proxy_rows"].add(arrays, local, int(c))
+        del local, arrays
+        name = part_name(index)
+        layer = _part_layer(self.md, self.ext, name, hv)
+        t2 = self._clock()
+        if not os.path.isdir(self.parts_dir):
+            os.makedirs(self.parts_dir, exist_ok=True)
+            self._made_dir = True
+        file_name = part_file_name(v["name"], index, self.ext)
+        target = os.path.join(self.parts_dir, file_name)
+        if index == 0:
+            for stale in _part_files(self.parts_dir, v["name"]):
+                remove_stale_temps(os.path.join(self.parts_dir, stale))
+        remove_stale_temps(target)
+        tmp = temp_path(target)
+        self.temps.append((tmp, target))
+        _export_checked(layer, tmp, target, ["/" + name])
+        del layer
+        if self.validate is not None:
+            self.validate(tmp)
+        v["parts"].append(dict(name=name, asset=f"./{os.path.basename(self.parts_dir)}/{file_name}",
+                               extent=hv["extent"], hairs=int(h)))
+        v["hairs"] += int(h)
+        v["hairs_per_part"] = max(int(v["hairs_per_part"]), int(hairs_per_part or 0), int(h))
+        if hv["extent"] is not None:
+            e = np.asarray(hv["extent"], np.float64)
+            v["extent_box"] = e if v["extent_box"] is None else np.stack([np.minimum(v["extent_box"][0], e[0]),
+                                                                        np.maximum(v["extent_box"][1], e[1])])
+        self._spent["check"] += t1 - t
+        self._spent["prepare"] += t2 - t1
+        self._spent["export"] += self._clock() - t2
+        return target
+
+    # ------------------------------------------------------------------ the fur and entry layers
+    def finish(self) -> list[str]:
+        """Author the fur layer and the entry layer, check them, then move every file into place:
+        the parts first, then the fur layer, the entry layer last. Returns ``[fur, entry]``."""
+        try:
+            return self._finish()
+        except BaseException:
+            self.abort()
+            raise
+
+    def _finish(self) -> list[str]:
+        if not self.grooms:
+            raise OutputError("no groom to write")
+        t = self._clock()
+        from fertility_usd import __version__
+        md, fur_target = self.md, self.fur_target
+        for v in self.grooms:
+            if not v["parts"]:
+                _fail(v["name"], "no part was written")
+            v["extent"] = None if v["extent_box"] is None else Vt.Vec3fArray.FromNumpy(
+                np.asarray(v["extent_box"], np.float32))
+            v["proxy"] = v.pop("proxy_rows").values(v["points_per_curve"] or 2)
+        fur_dir = os.path.dirname(fur_target)
+        info = {"toolVersion": __version__}
+        if self.input_path is not None:
+            info["input"] = _relative_asset(os.path.realpath(os.fspath(self.input_path)), os.path.realpath(fur_dir))
+        for k, val in (self.provenance or {}).items():
+            if str(k) not in ("toolVersion", "input", "grooms"):
+                info[str(k)] = _plain(val)
+        info.setdefault("parameters", {})
+        info["grooms"] = {v["fur_path"]: {"skinPath": v["skin_path"], "hairs": v["hairs"],
+                                          "pointsPerCurve": int(v["points_per_curve"] or 0),
+                                          "curveType": v["curve_type"], "parts": len(v["parts"]),
+                                          "styleMeshPoints": v["style_points_count"]} for v in self.grooms}
+        fur_layer = Sdf.Layer.CreateAnonymous("fur" + self.ext)
+        with Sdf.ChangeBlock():
+            _set_stage_metadata(fur_layer, md)
+            fur_layer.customLayerData = {"fertility": info}
+            for v in sorted(self.grooms, key=lambda v: v["fur_path"]):
+                _author_groom(fur_layer, v)
+        entry_layer = None
+        if self.input_path is not None:
+            entry_layer = Sdf.Layer.CreateAnonymous("entry.usda")
+            _set_stage_metadata(entry_layer, md)
+            entry_layer.customLayerData = {"fertility": {"toolVersion": __version__,
+                                                         "furLayer": "./" + os.path.basename(fur_target)}}
+            entry_layer.subLayerPaths = ["./" + os.path.basename(fur_target), info["input"]]
+        t3 = self._clock()
+        must = [p for v in self.grooms for p in [v["fur_path"], v["proxy_path"]]
+                + [v["fur_path"] + "/" + part["name"] for part in v["parts"]]]
+        jobs = [(fur_layer, fur_target, must)]
+        if entry_layer is not None:
+            jobs.append((entry_layer, self.entry_target, []))
+        for _, target, _ in jobs:
+            remove_stale_temps(target)  # left by a run killed outright
+        layer_temps = []
+        for layer, target, must_have in jobs:
+            tmp = temp_path(target)
+            self.temps.append((tmp, target))
+            layer_temps.append(tmp)
+            _export_checked(layer, tmp, target, must_have)
+            if self.validate is not None and layer is fur_layer:
+                self.validate(tmp)
+        t4 = self._clock()
+        written_parts = set()
+        for tmp, target in self.temps:  # parts first (in order), then the fur layer, the entry last
+            os.replace(tmp, target)
+            if os.path.dirname(target) == self.parts_dir:
+                written_parts.add(os.path.basename(target))
+            else:
+                _fsync_dir(os.path.dirname(target))
+            existing = Sdf.Layer.Find(target)
+            if existing:
+                existing.Reload(True)
+        self.temps = []
+        if os.path.isdir(self.parts_dir):
+            _fsync_dir(self.parts_dir)
+            # parts of an earlier run that this one no longer has (fewer parts, a groom renamed)
+            for name in _part_files(self.parts_dir, None):
+                if name not in written_parts and name.endswith(self.ext):
+                    try:
+                        os.unlink(os.path.join(self.parts_dir, name))
+                    except OSError:
+                        pass
+        if self.timings is not None:
+            self.timings.update(self._spent, author=t3 - t, export=self._spent["export"] + t4 - t3,
+                                replace=self._clock() - t4, total=self._clock() - self._t0)
+        return [target for _, target, _ in jobs]
+
+    def abort(self) -> None:
+        """Remove every temporary file of this run (and the parts folder if this run made it empty)."""
+        for tmp, _ in self.temps:
+            if os.path.exists(tmp):
+                try:
+                    os.unlink(tmp)
+                except OSError:
+                    pass
+        self.temps = []
+        if self._made_dir:
+            try:
+                os.rmdir(self.parts_dir)
+            except OSError:
+                pass
+
+
+_PART_FILE = re.compile(r"^(?P<groom>.+)\.part(?P<index>\d{4,})\.(usdc|usda)$")
+
+
+def _part_files(folder: str, groom: str | None) -> list[str]:
+    """Names of the part layers in ``folder`` (of ``groom``, or of any groom)."""
+    try:
+        names = sorted(os.listdir(folder))
+    except OSError:
+        return []
+    out = []
+    for name in names:
+        m = _PART_FILE.match(name)
+        if m and (groom is None or m.group("groom") == groom):
+            out.append(name)
+    return out
+
+
 def write_groom_layers(output_path, input_path, metadata, grooms, provenance=None, *,
-                       input_stage=None, timings: dict | None = None, validate=None) -> list[str]:
-    """Write the fur layer at ``output_path`` and its entry layer; return the paths written.
+                       input_stage=None, timings: dict | None = None, validate=None,
+                       hairs_per_part: int | None = None) -> list[str]:
+    """Write the fur layer at ``output_path``, its part layers and its entry layer; return the
+    fur and entry paths.
 
     Parameters
     ----------
@@ -688,6 +1030,8 @@ def write_groom_layers(output_path, input_path, metadata, grooms, provenance=Non
     metadata : read.StageMetadata | Mapping | None
         Stage metadata to copy (``read.stage_metadata(stage)``).
     grooms : GroomLayerContent | sequence of GroomLayerContent
+        Whole grooms, cut into parts of consecutive rows here (a groom too large to hold at
+        once is written through :class:`FurWriter`, part by part).
     provenance : Mapping | None
         ``parameters`` (dict) and any other keys: stored in ``customLayerData["fertility"]``.
     input_stage : Usd.Stage, optional
@@ -696,8 +1040,11 @@ def write_groom_layers(output_path, input_path, metadata, grooms, provenance=Non
     timings : dict, optional
         Filled with seconds per step (``check``, ``prepare``, ``author``, ``export``, ``replace``).
     validate : callable, optional
-        ``validate(temp_fur_layer_path)`` runs on the exported fur layer before anything is moved
-        into place; an exception from it leaves the previous output untouched.
+        ``validate(temp_layer_path)`` runs on every exported part layer and on the fur layer
+        before anything is moved into place; an exception from it leaves the previous output
+        untouched.
+    hairs_per_part : int, optional
+        At most this many hairs per part (default ``core.parts.default_hairs_per_part``).
 
     Returns
     -------
@@ -710,119 +1057,29 @@ def write_groom_layers(output_path, input_path, metadata, grooms, provenance=Non
         Bad output path (see :func:`check_output_path`), inconsistent arrays (naming the groom,
         the field and the first bad row), name clashes, or a layer that fails to export/reload.
     """
-    clock = time.perf_counter
-    t0 = clock()
     if isinstance(grooms, GroomLayerContent):
         grooms = [grooms]
     grooms = list(grooms)
     if not grooms:
         raise OutputError("no groom to write")
-    fur_target, entry_target = check_output_path(output_path, input_path, stage=input_stage)
-    md = _metadata_dict(metadata)
-    if not md["default_prim"]:
-        # the input has none: the skin's top prim, so the entry layer can be referenced as is
-        md["default_prim"] = str(Sdf.Path(str(grooms[0].skin_path)).GetPrefixes()[0].name) \
-            if Sdf.Path.IsValidPathString(str(grooms[0].skin_path)) else None
-
-    # names: unique prim paths, no clash with the input
-    paths_seen: dict[str, str] = {}
+    writer = FurWriter(output_path, input_path, metadata, provenance, input_stage=input_stage,
+                       validate=validate, timings=timings)
     skins: dict[str, int] = {}
     for g in grooms:
         skins[str(g.skin_path)] = skins.get(str(g.skin_path), 0) + 1
-    checked = [_check(g) for g in grooms]
-    for g in grooms:
-        for p in (g.fur_path, g.proxy_path, g.style_path):
-            if p in paths_seen or p in skins:
-                raise OutputError(f"groom {g.name!r}: prim path {p} is used twice in this output")
-            paths_seen[p] = g.name
-            if input_stage is not None:
-                prim = input_stage.GetPrimAtPath(p)
-                if prim and not (prim.HasAttribute("primvars:fertility:guideIndices")
-                                 or prim.HasAttribute("primvars:fertility:guideIndex")):
-                    raise OutputError(f"groom {g.name!r}: {p} already holds a {prim.GetTypeName() or 'typeless'} "
-                                      f"prim in the input; choose another groom name")
-
-    t1 = clock()
-    if input_stage is not None:
-        for g, arrays in zip(grooms, checked):
-            _check_against_input(g, arrays, input_stage, md["default_time"])
-    stage_for_xform = input_stage
-    prepared = []
-    for g, arrays in zip(grooms, checked):
-        p2w = g.parent_to_world
-        if p2w is None:
-            if stage_for_xform is None and input_path is not None:
-                from fertility_usd.usd.stage import open_stage  # local: only needed here
-                stage_for_xform, _ = open_stage(input_path, load_all=False)
-            if stage_for_xform is None:
-                _fail(g.name, "parent_to_world is missing and there is no input stage to compute it on")
-            from fertility_usd.usd.read import parent_to_world
-            p2w = parent_to_world(stage_for_xform, g.skin_path, md["default_time"])
-        cell_name = "primvars:fertility:cell" if skins[str(g.skin_path)] == 1 else f"primvars:fertility:cell:{g.name}"
-        prepared.append(_prepare(g, arrays, p2w, cell_name))
-
-    t2 = clock()
-    from fertility_usd import __version__
-    fur_dir = os.path.dirname(fur_target)
-    info = {"toolVersion": __version__}
-    if input_path is not None:
-        info["input"] = _relative_asset(os.path.realpath(os.fspath(input_path)), os.path.realpath(fur_dir))
-    for k, val in (provenance or {}).items():
-        if str(k) not in ("toolVersion", "input", "grooms"):
-            info[str(k)] = _plain(val)
-    info.setdefault("parameters", {})
-    info["grooms"] = {v["fur_path"]: {"skinPath": v["skin_path"], "hairs": v["hairs"],
-                                      "pointsPerCurve": v["points_per_curve"],
-                                      "curveType": v["curve_type"],
-                                      "styleMeshPoints": v["style_points_count"]} for v in prepared}
-
-    fur_layer = Sdf.Layer.CreateAnonymous("fur" + os.path.splitext(fur_target)[1])
-    with Sdf.ChangeBlock():
-        _set_stage_metadata(fur_layer, md)
-        fur_layer.customLayerData = {"fertility": info}
-        for v in sorted(prepared, key=lambda v: v["fur_path"]):
-            _author_groom(fur_layer, v)
-
-    entry_layer = None
-    if input_path is not None:
-        entry_layer = Sdf.Layer.CreateAnonymous("entry.usda")
-        _set_stage_metadata(entry_layer, md)
-        entry_layer.customLayerData = {"fertility": {"toolVersion": __version__,
-                                                     "furLayer": "./" + os.path.basename(fur_target)}}
-        entry_layer.subLayerPaths = ["./" + os.path.basename(fur_target), info["input"]]
-
-    t3 = clock()
-    jobs = [(fur_layer, fur_target, [v[k] for v in prepared for k in ("fur_path", "proxy_path")])]
-    if entry_layer is not None:
-        jobs.append((entry_layer, entry_target, []))
-    temps = []
-    for _, target, _ in jobs:
-        remove_stale_temps(target)  # left by a run killed outright
     try:
-        for layer, target, must_have in jobs:
-            tmp = temp_path(target)
-            temps.append(tmp)
-            _export_checked(layer, tmp, target, must_have)
-            if validate is not None and layer is fur_layer:
-                validate(tmp)
-        t4 = clock()
-        for (layer, target, _), tmp in zip(jobs, temps):
-            os.replace(tmp, target)
-            _fsync_dir(os.path.dirname(target))
-            existing = Sdf.Layer.Find(target)
-            if existing:
-                existing.Reload(True)
-        if timings is not None:
-            timings.update(check=t1 - t0, prepare=t2 - t1, author=t3 - t2, export=t4 - t3,
-                           replace=clock() - t4, total=clock() - t0)
-    finally:
-        for tmp in temps:
-            if os.path.exists(tmp):
-                try:
-                    os.unlink(tmp)
-                except OSError:
-                    pass
-    return [target for _, target, _ in jobs]
+        for g in grooms:
+            writer.begin_groom(g, cells_shared=skins[str(g.skin_path)] > 1)
+            pts = np.asarray(g.points)
+            h = pts.shape[0] if pts.ndim == 3 else 0
+            c = pts.shape[1] if pts.ndim == 3 else 2
+            n = default_hairs_per_part(c) if hairs_per_part is None else max(int(hairs_per_part), 1)
+            for a in range(0, max(h, 1), n):
+                writer.add_part(g.rows(slice(a, min(a + n, h))), hairs_per_part=n)
+    except BaseException:
+        writer.abort()
+        raise
+    return writer.finish()
 
 
 def _check_against_input(g: GroomLayerContent, arrays: dict, stage, default_time) -> None:

@@ -1,0 +1,151 @@
+"""Parts: a groom's hairs cut into spatially coherent runs of at most ``hairs_per_part`` hairs.
+
+The hairs of a groom are put in one order that depends on the skin and the per-triangle hair
+counts only: triangles in the order of the Morton (Z-order) key of their centroid (quantised to
+21 bits per axis over the skin's bounds; ties by triangle number), and inside a triangle by
+sample index ``j``. A part is a run of consecutive hairs in that order: part ``p`` holds hairs
+``[p * N, (p + 1) * N)`` (``N`` = hairs per part). So neighbouring hairs share a part and a
+part's extent is tight (a Z-order run covers a few compact boxes), a hair's id and root (``j``
+and its triangle) never depend on ``N``, and changing ``N`` only regroups the same hairs.
+
+Memory: the plan holds a few ``(T,)`` arrays; one part's ``(triangle, j)`` pairs are made on
+demand (:func:`part_hairs`), so no array as long as the whole groom is ever built.
+
+Proxy hairs are chosen by a hash of the hair id (:func:`proxy_mask`), never by position, so the
+proxy holds the same hairs whatever the split.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fertility_usd.core.sampling import hash_uniform, key_of
+
+#: default hairs per part: 1M hairs x 16 points is 16M points (192 MB of float3), a sixth of
+#: Storm's 1 GiB buffer cap (~89M float3 points per prim); also capped by DEFAULT_POINTS_PER_PART
+DEFAULT_HAIRS_PER_PART = 1_000_000
+#: default ceiling on the points of one part, for long hairs (64 points: 250k hairs per part)
+DEFAULT_POINTS_PER_PART = 16_000_000
+#: the proxy holds this share of the hairs, and at most PROXY_MAX_HAIRS of them
+PROXY_SHARE = 0.1
+PROXY_MAX_HAIRS = 100_000
+
+_BITS = 21
+
+
+def default_hairs_per_part(points_per_curve: int) -> int:
+    """:data:`DEFAULT_HAIRS_PER_PART`, fewer for long hairs (at most :data:`DEFAULT_POINTS_PER_PART` points)."""
+    return max(1, min(DEFAULT_HAIRS_PER_PART, DEFAULT_POINTS_PER_PART // max(int(points_per_curve), 1)))
+
+
+def _spread_bits(v: np.ndarray) -> np.ndarray:
+    """uint64 with the low 21 bits of ``v`` spread to every third bit (Morton interleave)."""
+    x = v.astype(np.uint64) & np.uint64(0x1FFFFF)
+    x = (x | (x << np.uint64(32))) & np.uint64(0x1F00000000FFFF)
+    x = (x | (x << np.uint64(16))) & np.uint64(0x1F0000FF0000FF)
+    x = (x | (x << np.uint64(8))) & np.uint64(0x100F00F00F00F00F)
+    x = (x | (x << np.uint64(4))) & np.uint64(0x10C30C30C30C30C3)
+    x = (x | (x << np.uint64(2))) & np.uint64(0x1249249249249249)
+    return x
+
+
+def morton_keys(points: np.ndarray) -> np.ndarray:
+    """``(Q,)`` uint64 Z-order keys of ``points (Q, 3)`` over their own bounding box."""
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    if p.shape[0] == 0:
+        return np.zeros(0, np.uint64)
+    finite = np.isfinite(p).all(axis=1)
+    lo = p[finite].min(axis=0) if finite.any() else np.zeros(3)
+    hi = p[finite].max(axis=0) if finite.any() else np.ones(3)
+    span = np.where(hi > lo, hi - lo, 1.0)
+    q = np.clip((p - lo) / span * float((1 << _BITS) - 1), 0, (1 << _BITS) - 1)
+    q[~finite] = 0
+    q = q.astype(np.uint64)
+    return (_spread_bits(q[:, 0]) << np.uint64(2)) | (_spread_bits(q[:, 1]) << np.uint64(1)) | _spread_bits(q[:, 2])
+
+
+@dataclass(eq=False)
+class PartPlan:
+    """Where every part's hairs are, as runs of a triangle order.
+
+    ``order (U,)`` int64: the triangles with hairs, in Z-order; ``counts (U,)`` their hairs;
+    ``starts (U + 1,)`` int64 the first hair of each (cumulative); ``bounds (P + 1,)`` int64 the
+    first hair of each part (``bounds[-1]`` = the total). An empty groom has one empty part.
+    """
+
+    order: np.ndarray
+    counts: np.ndarray
+    starts: np.ndarray
+    bounds: np.ndarray
+    hairs_per_part: int
+
+    @property
+    def n_parts(self) -> int:
+        return int(self.bounds.size - 1)
+
+    @property
+    def total(self) -> int:
+        return int(self.bounds[-1])
+
+    def part_size(self, p: int) -> int:
+        return int(self.bounds[p + 1] - self.bounds[p])
+
+
+def plan_parts(centroids: np.ndarray, counts: np.ndarray, hairs_per_part: int) -> PartPlan:
+    """Cut the hairs of triangles with ``counts (T,)`` hairs at ``centroids (T, 3)`` into parts.
+
+    Parameters
+    ----------
+    centroids : (T, 3) float, one point per triangle (its centroid)
+    counts : (T,) int, hairs of each triangle
+    hairs_per_part : int >= 1
+
+    Returns
+    -------
+    PartPlan
+    """
+    n = int(hairs_per_part)
+    if n < 1:
+        raise ValueError(f"hairs_per_part must be >= 1, got {hairs_per_part}")
+    counts = np.asarray(counts, np.int64)
+    has = np.flatnonzero(counts > 0)
+    keys = morton_keys(np.asarray(centroids)[has])
+    order = has[np.argsort(keys, kind="stable")]
+    c = counts[order]
+    starts = np.zeros(c.size + 1, np.int64)
+    np.cumsum(c, out=starts[1:])
+    total = int(starts[-1])
+    n_parts = max(1, -(-total // n))
+    bounds = np.minimum(np.arange(n_parts + 1, dtype=np.int64) * n, total)
+    return PartPlan(order=order, counts=c, starts=starts, bounds=bounds, hairs_per_part=n)
+
+
+def part_hairs(plan: PartPlan, p: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(tri (n,), j (n,))`` int64: triangle and sample index of every hair of part ``p``, in order."""
+    a, b = int(plan.bounds[p]), int(plan.bounds[p + 1])
+    if b <= a:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    first = int(np.searchsorted(plan.starts, a, side="right")) - 1
+    last = int(np.searchsorted(plan.starts, b, side="left"))  # triangles first..last-1 overlap [a, b)
+    starts = plan.starts[first:last + 1]
+    lo = np.maximum(starts[:-1], a)
+    hi = np.minimum(starts[1:], b)
+    n_each = hi - lo
+    tri = np.repeat(plan.order[first:last], n_each)
+    j = np.arange(a, b, dtype=np.int64) - np.repeat(starts[:-1], n_each)
+    return tri, j
+
+
+def proxy_mask(ids: np.ndarray, share: float) -> np.ndarray:
+    """``(H,)`` bool: the hairs the proxy holds, by a hash of the id (``share`` of them on average)."""
+    return hash_uniform(key_of("fertility.proxy"), np.asarray(ids, np.int64)) < float(share)
+
+
+def proxy_share(total_hairs: int) -> float:
+    """The proxy's share for a groom of ``total_hairs``: :data:`PROXY_SHARE`, at most
+    :data:`PROXY_MAX_HAIRS` hairs on average (a small prim however large the groom)."""
+    if total_hairs <= 0:
+        return PROXY_SHARE
+    return float(min(PROXY_SHARE, PROXY_MAX_HAIRS / float(total_hairs)))
