@@ -141,11 +141,16 @@ def _write_binding(job: ShotJob, target: str) -> None:
     from fertility_usd.core.skin import triangulate
     from fertility_usd.usd import clips, read
 
+    from fertility_usd.usd.write import parts_folder_for
+
     folder = os.path.dirname(target)
     tmp = os.path.join(folder, f".bind-{_token()}.usdc")
     groom_kw = {k: v for k, v in job.groom.items() if v is not None}
     try:
-        report = pipeline.groom(job.input, tmp, time=job.rest_time, quiet=True, rest_primvar=True, **groom_kw)
+        # the parts go straight to the binding's own parts folder (the temporary fur layer and
+        # the binding are in one folder: the payload paths hold for both)
+        report = pipeline.groom(job.input, tmp, time=job.rest_time, quiet=True, rest_primvar=True,
+                                parts_folder=parts_folder_for(target), **groom_kw)
         for rep in report["grooms"]:
             _log(job, f"bound {rep['name']}: {rep['fur']['count']} hairs x {rep['fur']['points_per_curve']} points "
                       f"on {rep['skin']['path']} at rest (time {job.rest_time:g})")
@@ -153,18 +158,20 @@ def _write_binding(job: ShotJob, target: str) -> None:
         from fertility_usd.usd.stage import open_stage
         from fertility_usd import animate
         stage, _ = open_stage(job.input)
-        frames, p2w_rest = {}, {}
+        frames, p2w_rest, skins = {}, {}, {}
         for g in stored:
-            src = read.read_skin(stage, g.skin_path, job.rest_time, rest_primvar=True)
-            skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
-                               left_handed=src.world_left_handed, name=src.prim_path)
+            if g.skin_path not in skins:  # the parts of a groom share their skin
+                src = read.read_skin(stage, g.skin_path, job.rest_time, rest_primvar=True)
+                skins[g.skin_path] = (src, triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
+                                                       left_handed=src.world_left_handed, name=src.prim_path))
+            src, skin = skins[g.skin_path]
             # rest frames from the stored (float32) locations: the same inputs every frame uses
             tri = animate.triangles_of(skin, g.surface_face, g.surface_triangle)
             bary = animate.face_uv_to_bary(g.surface_bary, skin.left_handed)
             _, F = animate.root_frames(skin.points, skin.triangles,
                                        animate.vertex_normals(skin.points, skin.triangles), tri, bary)
             frames[g.fur_path] = (F[:, 2], F[:, 0])
-            p2w_rest[g.fur_path] = [float(x) for x in np.asarray(src.parent_to_world).reshape(-1)]
+            p2w_rest[g.groom_path or g.fur_path] = [float(x) for x in np.asarray(src.parent_to_world).reshape(-1)]
         shot = dict(job.key(), parentToWorldAtRest=p2w_rest)
         clips.add_binding(tmp, target, frames, shot)
     finally:
@@ -201,46 +208,77 @@ def ensure_binding(job: ShotJob) -> str:
 
 @dataclass(eq=False)
 class _Groom:
+    """One part of a groom, ready for per-frame evaluation."""
+
     fur_path: str
     skin_path: str
     evaluator: object
     widths: object
     rest_frames: np.ndarray            # (H, 3, 3) stored rest frames
-    proxy_path: str | None = None
-    proxy_stride: int = 0
+    groom_path: str = ""
+    proxy_path: str | None = None      # on the groom's first part
+    proxy_rows: np.ndarray | None = None
     proxy_widths: object = None
-    binding: object = None             # pipeline.Binding when the guides are time-sampled
-    guide_frames: object = None
-    guide_paths: tuple = ()
+    reblend: object = None             # _Reblend of the groom when its guides are time-sampled
+
+
+@dataclass(eq=False)
+class _Reblend:
+    """What re-blends a groom's time-sampled guides every frame: its setup and part bindings."""
+
+    setup: object                      # pipeline.GroomSetup
+    bindings: list                     # pipeline.Binding per part
+    guide_frames: object
+    guide_paths: tuple
 
 
 @dataclass(eq=False)
 class LoadedShot:
     job: ShotJob
     stage: object
-    grooms: list
+    grooms: list                       # _Groom per part, the parts of a groom together and in order
     metadata: dict
 
     def evaluate(self, frame: float) -> list:
-        """``[(fur_path, points (H*C, 3) float32 parent space, widths)]`` at ``frame``."""
+        """``[(fur path, points (H*C, 3) float32 parent space, widths)]`` at ``frame``: every part,
+        then its groom's proxy (the proxy's hairs of every part, in part order)."""
         from fertility_usd import pipeline
-        from fertility_usd.usd import clips, read
+        from fertility_usd.usd import read
 
         out = []
+        by_groom: dict = {}
         for g in self.grooms:
-            pts, p2w = clips.skin_pose(self.stage, g.skin_path, frame)
-            local = None
-            if g.binding is not None:
-                gsrc = read.read_guides(self.stage, list(g.guide_paths), frame)
-                rest_guides = g.guide_frames.to_rest(gsrc.points, gsrc.counts, pts)
-                fur = pipeline.grow_fur(g.binding, guide_points=rest_guides)
-                d = fur.points - fur.points[:, :1, :]
-                local = np.matmul(d, np.transpose(g.rest_frames, (0, 2, 1))).astype(np.float32)
-            hairs = g.evaluator.evaluate(pts, p2w, local=local)
-            out.append((g.fur_path, hairs.reshape(-1, 3), g.widths))
-            if g.proxy_path:  # the proxy holds every stride-th hair of the fur
-                out.append((g.proxy_path, hairs[::g.proxy_stride].reshape(-1, 3), g.proxy_widths))
+            by_groom.setdefault(g.groom_path or g.fur_path, []).append(g)
+        for parts in by_groom.values():
+            pts, p2w = clips_pose(self.stage, parts[0].skin_path, frame)
+            grown = None
+            rb = parts[0].reblend
+            if rb is not None:
+                gsrc = read.read_guides(self.stage, list(rb.guide_paths), frame)
+                rest_guides = rb.guide_frames.to_rest(gsrc.points, gsrc.counts, pts)
+                grown = pipeline.grow_parts(rb.setup, guide_points=rest_guides, bindings=rb.bindings)
+            proxy = []
+            for g in parts:
+                local = None
+                if grown is not None:
+                    _, _, fur = next(grown)
+                    d = fur.points - fur.points[:, :1, :]
+                    local = np.matmul(d, np.transpose(g.rest_frames, (0, 2, 1))).astype(np.float32)
+                    del fur, d
+                hairs = g.evaluator.evaluate(pts, p2w, local=local)
+                out.append((g.fur_path, hairs.reshape(-1, 3), g.widths))
+                if g.proxy_rows is not None and g.proxy_rows.size:
+                    proxy.append(hairs[g.proxy_rows])
+            head = parts[0]
+            if head.proxy_path and proxy:
+                out.append((head.proxy_path, np.concatenate(proxy).reshape(-1, 3), head.proxy_widths))
         return out
+
+
+def clips_pose(stage, skin_path, frame):
+    from fertility_usd.usd import clips
+
+    return clips.skin_pose(stage, skin_path, frame)
 
 
 def load_shot(job: ShotJob) -> LoadedShot:
@@ -255,36 +293,50 @@ def load_shot(job: ShotJob) -> LoadedShot:
     stage, _ = open_stage(job.input)
     requests = None
     grooms = []
+    skins = {}
+    reblends = {}
     for g in stored:
         if g.rest_normal is None:
             raise InputError(f"{job.bind_path}: {g.fur_path} has no rest frames (not a shot binding)")
-        src = read.read_skin(stage, g.skin_path, job.rest_time, rest_primvar=True)
-        skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
-                           left_handed=src.world_left_handed, name=src.prim_path)
+        if g.skin_path not in skins:  # the parts of a groom share their skin
+            src = read.read_skin(stage, g.skin_path, job.rest_time, rest_primvar=True)
+            skins[g.skin_path] = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
+                                             left_handed=src.world_left_handed, name=src.prim_path)
+        skin = skins[g.skin_path]
         tri = animate.triangles_of(skin, g.surface_face, g.surface_triangle)
         bary = animate.face_uv_to_bary(g.surface_bary, skin.left_handed)
         n = g.rest_normal.astype(np.float64)
         t = g.rest_tangent.astype(np.float64)
         F = np.stack([t, np.cross(n, t), n], axis=1)
-        p2w = np.asarray(shot.get("parentToWorldAtRest", {}).get(g.fur_path, np.eye(4).reshape(-1)),
+        p2w_all = shot.get("parentToWorldAtRest", {})
+        p2w = np.asarray(p2w_all.get(g.fur_path, p2w_all.get(g.groom_path, np.eye(4).reshape(-1))),
                          np.float64).reshape(4, 4)
         rest = g.points.astype(np.float64).reshape(-1, 3) @ p2w[:3, :3] + p2w[3, :3]
         ev = animate.FrameEvaluator.from_rest(skin, tri, bary, rest.reshape(g.points.shape), F)
-        item = _Groom(g.fur_path, g.skin_path, ev, g.widths, F, proxy_path=g.proxy_path,
-                      proxy_stride=g.proxy_stride, proxy_widths=g.proxy_widths)
+        item = _Groom(g.fur_path, g.skin_path, ev, g.widths, F, groom_path=g.groom_path, proxy_path=g.proxy_path,
+                      proxy_rows=g.proxy_rows, proxy_widths=g.proxy_widths)
         # time-sampled guides: the full binding, to re-blend them every frame
         if requests is None:
             requests = pipeline._requests(stage, job.groom.get("skin"), job.groom.get("guides"),
                                           _overrides(job.groom))
-        req = next((r for r in requests
-                    if f"{r.skin.rsplit('/', 1)[0] or ''}/{r.name}".replace("//", "/") == g.fur_path), None)
-        if req is not None and clips.points_time_sampled(stage, req.guides):
-            binding = pipeline.bind_groom(stage, req, time=job.rest_time, rest_primvar=True)
-            if not np.array_equal(binding.roots.ids.astype(np.int32), g.ids):
+        key = g.groom_path or g.fur_path
+        if key not in reblends:
+            req = next((r for r in requests
+                        if f"{r.skin.rsplit('/', 1)[0] or ''}/{r.name}".replace("//", "/") == key), None)
+            reblends[key] = None
+            if req is not None and clips.points_time_sampled(stage, req.guides):
+                setup = pipeline.bind_setup(stage, req, time=job.rest_time, rest_primvar=True,
+                                            hairs_per_part=job.groom.get("hairs_per_part"))
+                bindings = [pipeline.bind_part(setup, p) for p in range(setup.n_parts)]
+                reblends[key] = _Reblend(setup=setup, bindings=bindings,
+                                         guide_frames=animate.GuideFrames.from_style(setup.skin, setup.style),
+                                         guide_paths=tuple(req.guides))
+        rb = reblends[key]
+        if rb is not None:
+            k = sum(1 for x in grooms if (x.groom_path or x.fur_path) == key)
+            if k >= len(rb.bindings) or not np.array_equal(rb.bindings[k].roots.ids.astype(np.int32), g.ids):
                 raise InputError(f"{g.fur_path}: re-binding at rest gave other hairs than {job.bind_path}")
-            item.binding = binding
-            item.guide_frames = animate.GuideFrames.from_style(binding.skin, binding.style)
-            item.guide_paths = tuple(req.guides)
+            item.reblend = rb
         grooms.append(item)
     md = clips.layer_metadata(job.bind_path)
     return LoadedShot(job=job, stage=stage, grooms=grooms, metadata=md)
@@ -415,10 +467,12 @@ def run_shot(input, output, *, frames, rest_time=None, per_frame_layers=None, ch
         _write_binding(job, out)
         shot = load_shot(job)
         samples: dict = {}
+        widths: dict = {}
         for f in frame_list:
-            for fur_path, pts, _ in shot.evaluate(float(f)):
+            for fur_path, pts, w in shot.evaluate(float(f)):
                 samples.setdefault(fur_path, []).append((f, pts))
-        clips.add_time_samples(out, samples, (frame_list[0], frame_list[-1]))
+                widths[fur_path] = w
+        clips.add_time_samples(out, samples, (frame_list[0], frame_list[-1]), widths)
         clips.write_entry(write.entry_path_for(out), out, input)  # the fur over the input
         return {"output": out, "frames": frame_list, "seconds": _time.perf_counter() - t0}
 

@@ -67,18 +67,11 @@ def compose(layer_path, asset=None):
 
 
 def fur_prims(stage, *, proxies=False):
-    """BasisCurves prims written by fertility-usd (render fur; with ``proxies`` also the proxies)."""
-    from pxr import Usd, UsdGeom
+    """The fur of every groom written by fertility-usd: groom prims (their parts below them) and
+    single BasisCurves fur prims; with ``proxies`` also the proxies (``usd.read.fur_groom_prims``)."""
+    from fertility_usd.usd.read import fur_groom_prims
 
-    from fertility_usd.usd.read import FUR_MARKER
-
-    out = []
-    for prim in Usd.PrimRange(stage.GetPseudoRoot(), Usd.PrimAllPrimsPredicate):
-        if prim.IsA(UsdGeom.BasisCurves) and prim.HasAttribute(FUR_MARKER):
-            if not proxies and UsdGeom.Imageable(prim).GetPurposeAttr().Get() == UsdGeom.Tokens.proxy:
-                continue
-            out.append(prim)
-    return out
+    return fur_groom_prims(stage, proxies=proxies)
 
 
 def _world(prim):
@@ -94,10 +87,8 @@ def _get(prim, name, default=None):
     return default if v is None else np.asarray(v)
 
 
-def read_fur(prim) -> dict:
-    """The arrays of one fur prim (world points ``(H, C, 3)``) and where it belongs."""
-    from pxr import UsdGeom
-
+def _read_curves(prim) -> dict:
+    """The arrays of one BasisCurves fur prim (a part, or a single-prim fur), world points."""
     counts = _get(prim, "curveVertexCounts", np.zeros(0, np.int64)).astype(np.int64)
     pts = _get(prim, "points", np.zeros((0, 3), np.float32)).astype(np.float64).reshape(-1, 3)
     m = _world(prim)
@@ -105,11 +96,47 @@ def read_fur(prim) -> dict:
     H = counts.size
     C = int(counts[0]) if H else 0
     uniform = H > 0 and bool((counts == C).all()) and counts.sum() == len(pts)
-    points = pts.reshape(H, C, 3) if uniform else np.zeros((0, 2, 3))
-    widths = _get(prim, "widths", np.zeros(0, np.float32)).astype(np.float64)
-    gi = _get(prim, "primvars:fertility:guideIndices", np.zeros((0, 3), np.int64)).reshape(-1, 3)
-    gw = _get(prim, "primvars:fertility:guideWeights", np.zeros((0, 3), np.float32)).reshape(-1, 3)
-    ids = _get(prim, "primvars:fertility:id", np.zeros(0, np.int64))
+    w = _get(prim, "widths", np.zeros(0, np.float32)).astype(np.float64)
+    return {"counts": counts, "uniform": uniform, "C": C, "points": pts.reshape(H, C, 3) if uniform else None,
+            "widths": w, "constant_widths": w.size == 1,
+            "gi": _get(prim, "primvars:fertility:guideIndices", np.zeros((0, 3), np.int64)).reshape(-1, 3),
+            "gw": _get(prim, "primvars:fertility:guideWeights", np.zeros((0, 3), np.float32)).reshape(-1, 3),
+            "ids": _get(prim, "primvars:fertility:id", np.zeros(0, np.int64)),
+            "type": str(_get(prim, "type", ""))}
+
+
+def read_fur(prim) -> dict:
+    """The arrays of one groom's fur (world points ``(H, C, 3)``; the loaded parts of a groom
+    prim one after the other) and where it belongs. ``parts``: ``{"count", "loaded",
+    "hairs" (per loaded part), "hairs_per_part"}`` for a groom in parts, else ``None``."""
+    from pxr import UsdGeom
+
+    from fertility_usd.usd.read import fur_parts, is_groom_prim
+
+    grouped = is_groom_prim(prim)
+    pieces = [_read_curves(p) for p in fur_parts(prim)]
+    every = len(fur_parts(prim, loaded_only=False))
+    counts = np.concatenate([d["counts"] for d in pieces]) if pieces else np.zeros(0, np.int64)
+    H = counts.size
+    C = int(counts[0]) if H else 0
+    uniform = H > 0 and all(d["uniform"] and (d["C"] == C or not d["counts"].size) for d in pieces)
+    points = np.concatenate([d["points"] for d in pieces if d["points"] is not None]) if uniform \
+        else np.zeros((0, 2, 3))
+    if len(pieces) == 1 or not pieces:
+        widths = pieces[0]["widths"] if pieces else np.zeros(0)
+    elif all(d["constant_widths"] for d in pieces) and len({float(d["widths"][0]) for d in pieces}) == 1:
+        widths = pieces[0]["widths"]
+    else:  # parts may differ in interpolation: one width per point
+        widths = np.concatenate([np.repeat(d["widths"], d["counts"].sum()) if d["constant_widths"] else d["widths"]
+                                 for d in pieces])
+    gi = np.concatenate([d["gi"] for d in pieces]) if pieces else np.zeros((0, 3), np.int64)
+    gw = np.concatenate([d["gw"] for d in pieces]) if pieces else np.zeros((0, 3), np.float32)
+    ids = np.concatenate([d["ids"] for d in pieces]) if pieces else np.zeros(0, np.int64)
+    curve_type = pieces[0]["type"] if pieces else ""
+    parts = None
+    if grouped:
+        parts = {"count": every, "loaded": len(pieces), "hairs": [int(d["counts"].size) for d in pieces],
+                 "hairs_per_part": prim.GetCustomDataByKey("fertility:hairsPerPart")}
     rel = prim.GetRelationship("proxyPrim")
     proxy = [str(t) for t in rel.GetTargets()] if rel else []
     layer_info = {}
@@ -126,7 +153,7 @@ def read_fur(prim) -> dict:
     return {"path": str(prim.GetPath()), "counts": counts, "uniform": uniform, "points": points,
             "widths": widths, "guide_indices": gi, "guide_weights": gw, "ids": ids,
             "purpose": str(UsdGeom.Imageable(prim).GetPurposeAttr().Get()),
-            "curve_type": str(_get(prim, "type", "")), "proxy": proxy, "skin_path": skin,
+            "curve_type": curve_type, "proxy": proxy, "skin_path": skin, "parts": parts,
             "style_path": str(parent.AppendChild(prim.GetName() + "StyleMesh")), "guide_count": guide_count}
 
 
@@ -324,7 +351,8 @@ def inspect_path(path, *, hairs=INSPECT_HAIRS, crosstalk_samples=CROSSTALK_SAMPL
     for prim in furs:
         d = read_fur(prim)
         fs = {"path": d["path"], "skin": d["skin_path"], "purpose": d["purpose"], "curve_type": d["curve_type"],
-              "uniform_counts": bool(d["uniform"]), "proxy": None, "style_mesh": None, "skin_cell": None}
+              "uniform_counts": bool(d["uniform"]), "proxy": None, "style_mesh": None, "skin_cell": None,
+              "parts": d["parts"]}
         fs.update(fur_statistics(d["points"], d["widths"], d["guide_indices"], d["guide_weights"],
                                  d["guide_count"], d["ids"]))
         if not d["uniform"]:
@@ -396,6 +424,11 @@ def text_lines(r: dict) -> list[str]:
         lines.append(f"  fur {fs['path']} ({fs['purpose']}, {fs['curve_type']}): {fs['hairs']} hairs x "
                      f"{fs['points_per_curve']} points on {fs['skin'] or '?'}"
                      + (f"; proxy {fs['proxy']['path']} {fs['proxy']['hairs']} hairs" if fs["proxy"] else ""))
+        if fs.get("parts"):
+            pt = fs["parts"]
+            sizes = pt["hairs"]
+            lines.append(f"    parts: {pt['count']} ({pt['loaded']} loaded), at most {pt['hairs_per_part']} hairs each"
+                         + (f"; {min(sizes)}..{max(sizes)} hairs per loaded part" if sizes else ""))
         lines.append(f"    length median {_fmt(fs['length']['median'])} [{_fmt(fs['length']['min'])}.."
                      f"{_fmt(fs['length']['max'])}], width median {_fmt(fs['width']['median'])} "
                      f"[{_fmt(fs['width']['min'])}..{_fmt(fs['width']['max'])}]")

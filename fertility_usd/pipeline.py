@@ -655,7 +655,8 @@ def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cel
 
 def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
           curve_type=None, islands=None, method=None, report=None, log_stream=sys.stderr, quiet=False,
-          crosstalk_samples=0, validate=True, log=None, rest_primvar=False, hairs_per_part=None) -> dict:
+          crosstalk_samples=0, validate=True, log=None, rest_primvar=False, hairs_per_part=None,
+          parts_folder=None) -> dict:
     """Groom ``input`` (a path or an open ``Usd.Stage``) and write the fur layer ``output``.
 
     ``rest_primvar``: bind on the skin's ``primvars:rest`` / ``primvars:pref`` when present
@@ -674,6 +675,8 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     report : optional path of a JSON report.
     hairs_per_part : at most this many hairs per part (default ``core.parts.default_hairs_per_part``):
         every groom is bound, grown and written part by part.
+    parts_folder : the folder of the part layers (default ``<stem>.parts`` beside ``output``;
+        a shot's binding is groomed into a temporary file whose parts go where they stay).
     log : a ``progress.Logger`` (default: one on ``log_stream``, quiet when ``quiet``): log lines
         and step progress (a bar on a terminal, timestamped lines otherwise, or JSON lines).
 
@@ -725,7 +728,8 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
                                  "hairsPerPart": None if hairs_per_part is None else int(hairs_per_part)},
                   "grooms": [r.name for r in requests]}
     validator = _output_validator() if validate else None
-    writer = write.FurWriter(output, input_path, metadata, provenance, input_stage=st, validate=validator)
+    writer = write.FurWriter(output, input_path, metadata, provenance, input_stage=st, validate=validator,
+                             parts_folder=parts_folder)
     skins = {}
     for r in requests:
         skins[r.skin] = skins.get(r.skin, 0) + 1

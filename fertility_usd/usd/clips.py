@@ -122,7 +122,7 @@ def points_time_sampled(stage, paths) -> bool:
 
 @dataclass(eq=False)
 class StoredGroom:
-    """One fur prim of a binding layer, as stored (float32 as written)."""
+    """One fur prim of a binding layer (a part of a groom), as stored (float32 as written)."""
 
     fur_path: str
     skin_path: str
@@ -134,8 +134,9 @@ class StoredGroom:
     ids: np.ndarray             # (H,) int32
     rest_normal: np.ndarray | None   # (H, 3) float32 world, or None before the frames are added
     rest_tangent: np.ndarray | None  # (H, 3) float32 world
-    proxy_path: str | None = None    # the proxy fur (every proxy_stride-th hair), animated alike
-    proxy_stride: int = 0
+    groom_path: str = ""             # the groom's prim (the parent of its parts)
+    proxy_path: str | None = None    # the groom's proxy fur (animated alike), on its first part only
+    proxy_rows: np.ndarray | None = None  # rows of this part's hairs the proxy holds, in proxy order
     proxy_widths: object = None
 
     @property
@@ -166,8 +167,41 @@ def layer_info(layer) -> dict:
     return dict(data.get("fertility", {}))
 
 
+def _part_sources(layer, path, fur_path):
+    """``[(part path, spec in the binding layer, spec holding its data)]`` of one groom prim:
+    each part's data is in its own layer (the payload); a single-prim fur is its own part."""
+    spec = layer.GetPrimAtPath(fur_path)
+    if spec is None:
+        raise InputError(f"{path}: lists {fur_path} but has no prim there")
+    if spec.typeName == "BasisCurves":
+        return [(fur_path, spec, spec, layer)]
+    folder = os.path.dirname(os.path.abspath(os.fspath(path)))
+    out = []
+    for child in sorted(spec.nameChildren, key=lambda c: c.name):
+        payloads = list(child.payloadList.explicitItems) + list(child.payloadList.prependedItems)
+        if not payloads:
+            continue
+        asset = payloads[0].assetPath
+        part_file = asset if os.path.isabs(asset) else os.path.normpath(os.path.join(folder, asset))
+        part_layer = open_layer(part_file)
+        target = payloads[0].primPath if not payloads[0].primPath.isEmpty else \
+            Sdf.Path.absoluteRootPath.AppendChild(part_layer.defaultPrim)
+        data = part_layer.GetPrimAtPath(target)
+        if data is None:
+            raise InputError(f"{part_file}: has no prim {target} (part {child.path} of {path})")
+        out.append((str(child.path), child, data, part_layer))  # the layer kept: its specs die with it
+    return out
+
+
 def read_binding(path) -> tuple[dict, list[StoredGroom]]:
-    """The provenance dict and every fur prim of the fur layer at ``path``."""
+    """The provenance dict and every fur part of the fur layer at ``path`` (parts in order).
+
+    The proxy of a groom (``customData fertility:proxyShare``) holds the hairs
+    ``core.parts.proxy_mask`` picks, part after part (the first hair when it picks none): the
+    parts record which of their rows (``proxy_rows``), the first part the proxy's path.
+    """
+    from fertility_usd.core.parts import proxy_mask
+
     layer = open_layer(path)
     info = layer_info(layer)
     grooms = info.get("grooms") or {}
@@ -175,34 +209,45 @@ def read_binding(path) -> tuple[dict, list[StoredGroom]]:
         raise InputError(f"{path}: not a fur layer written by fertility-usd (no customLayerData fertility:grooms)")
     out = []
     for fur_path in sorted(grooms):
-        spec = layer.GetPrimAtPath(fur_path)
-        if spec is None:
-            raise InputError(f"{path}: lists {fur_path} but has no prim there")
-        pts = _default(spec, "points")
-        counts = np.asarray(_default(spec, "curveVertexCounts"), np.int64)
-        h = counts.size
-        c = int(counts[0]) if h else 0
-        arr = np.asarray(pts, dtype=np.float32).reshape(h, c, 3)
+        first = len(out)
+        for part_path, here, spec, _keep in _part_sources(layer, path, fur_path):
+            pts = _default(spec, "points")
+            counts = np.asarray(_default(spec, "curveVertexCounts"), np.int64)
+            h = counts.size
+            c = int(counts[0]) if h else 0
+            arr = np.asarray(pts, dtype=np.float32).reshape(h, c, 3)
 
-        def get(name, dtype, shape):
-            v = _default(spec, name)
-            return None if v is None else np.asarray(v, dtype=dtype).reshape(shape)
+            def get(name, dtype, shape, spec=spec):
+                v = _default(here, name)  # the binding layer's own opinion first (rest frames)
+                if v is None:
+                    v = _default(spec, name)
+                return None if v is None else np.asarray(v, dtype=dtype).reshape(shape)
 
-        out.append(StoredGroom(
-            fur_path=fur_path, skin_path=str(grooms[fur_path]["skinPath"]), points=arr,
-            widths=_default(spec, "widths"),
-            surface_face=get("primvars:fertility:surfaceFace", np.int32, (h,)),
-            surface_triangle=get("primvars:fertility:surfaceTriangle", np.int32, (h,)),
-            surface_bary=get("primvars:fertility:surfaceBary", np.float32, (h, 2)),
-            ids=get("primvars:fertility:id", np.int32, (h,)),
-            rest_normal=get("primvars:fertility:restNormal", np.float32, (h, 3)),
-            rest_tangent=get("primvars:fertility:restTangent", np.float32, (h, 3))))
+            out.append(StoredGroom(
+                fur_path=part_path, skin_path=str(grooms[fur_path]["skinPath"]), points=arr,
+                widths=_default(spec, "widths"),
+                surface_face=get("primvars:fertility:surfaceFace", np.int32, (h,)),
+                surface_triangle=get("primvars:fertility:surfaceTriangle", np.int32, (h,)),
+                surface_bary=get("primvars:fertility:surfaceBary", np.float32, (h, 2)),
+                ids=get("primvars:fertility:id", np.int32, (h,)),
+                rest_normal=get("primvars:fertility:restNormal", np.float32, (h, 3)),
+                rest_tangent=get("primvars:fertility:restTangent", np.float32, (h, 3)), groom_path=fur_path))
         proxy = layer.GetPrimAtPath(fur_path + "Proxy")
-        stride = int(((proxy.customData or {}).get("fertility") or {}).get("proxyStride", 0)) if proxy else 0
-        if stride > 0:
-            out[-1].proxy_path = fur_path + "Proxy"
-            out[-1].proxy_stride = stride
-            out[-1].proxy_widths = _default(proxy, "widths")
+        data = ((proxy.customData or {}).get("fertility") or {}) if proxy else {}
+        parts = out[first:]
+        if parts and ("proxyShare" in data or "proxyStride" in data):
+            if "proxyShare" in data:
+                share = float(data["proxyShare"])
+                for g in parts:
+                    g.proxy_rows = np.flatnonzero(proxy_mask(g.ids, share))
+                if not any(g.proxy_rows.size for g in parts):
+                    nonempty = next((g for g in parts if g.ids.size), None)
+                    if nonempty is not None:
+                        nonempty.proxy_rows = np.zeros(1, np.int64)
+            else:  # a layer written before parts: every stride-th hair of its one prim
+                parts[0].proxy_rows = np.arange(0, parts[0].ids.size, int(data["proxyStride"]))
+            parts[0].proxy_path = fur_path + "Proxy"
+            parts[0].proxy_widths = _default(proxy, "widths")
     return info, out
 
 
@@ -250,24 +295,30 @@ def _plain_dict(d: dict) -> dict:
     return out
 
 
-def add_time_samples(path, samples: dict, first_last) -> None:
+def add_time_samples(path, samples: dict, first_last, widths: dict | None = None) -> None:
     """Rewrite the fur layer ``path`` with time-sampled ``points`` and ``extent``.
 
     ``samples``: fur path -> list of ``(frame, points (P, 3) float32 parent space)``. The rest
-    points stay as the default value; ``startTimeCode``/``endTimeCode`` = ``first_last``.
+    points stay as the default value (in the part layers, for a groom in parts: the samples go
+    on the fur layer's part prims, over them); ``startTimeCode``/``endTimeCode`` =
+    ``first_last``. ``widths``: fur path -> widths as stored (default: the prim's own).
     """
+    T = Sdf.ValueTypeNames
     layer = open_layer(path)
     with Sdf.ChangeBlock():
         for fur_path, frames in sorted(samples.items()):
             spec = layer.GetPrimAtPath(fur_path)
-            widths = _default(spec, "widths")
-            pts_attr = spec.attributes["points"]
-            ext_attr = spec.attributes.get("extent")
+            w = (widths or {}).get(fur_path)
+            w = _default(spec, "widths") if w is None else w
+            pts_attr = spec.attributes.get("points") or Sdf.AttributeSpec(spec, "points", T.Point3fArray,
+                                                                          Sdf.VariabilityVarying)
+            ext_attr = spec.attributes.get("extent") or Sdf.AttributeSpec(spec, "extent", T.Float3Array,
+                                                                         Sdf.VariabilityVarying)
             for frame, pts in frames:
                 vt = _vec3f(pts)
                 layer.SetTimeSample(pts_attr.path, float(frame), vt)
                 if ext_attr is not None:
-                    layer.SetTimeSample(ext_attr.path, float(frame), UsdGeom.Curves.ComputeExtent(vt, widths))
+                    layer.SetTimeSample(ext_attr.path, float(frame), UsdGeom.Curves.ComputeExtent(vt, w))
         layer.startTimeCode = float(first_last[0])
         layer.endTimeCode = float(first_last[1])
     export_atomically(layer, path)

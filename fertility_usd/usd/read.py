@@ -29,12 +29,51 @@ from fertility_usd.errors import InputError
 __all__ = [
     "Candidates", "PrimvarData", "SkinSource", "GuideSource", "StageMetadata",
     "find_candidates", "read_skin", "read_guides", "resolve_sources", "stage_metadata",
-    "default_time", "parent_to_world", "FUR_MARKER", "STYLE_MARKER",
+    "default_time", "parent_to_world", "FUR_MARKER", "STYLE_MARKER", "PARTS_KEY",
+    "is_groom_prim", "is_fur_part", "fur_groom_prims", "fur_parts",
 ]
 
 #: attributes that mark prims written by fertility-usd itself (never offered as inputs)
 FUR_MARKER = "primvars:fertility:guideIndices"
 STYLE_MARKER = "primvars:fertility:guideIndex"
+#: customData key path of a groom's prim: the number of its parts (``usd.write``)
+PARTS_KEY = "fertility:parts"
+
+
+def is_groom_prim(prim) -> bool:
+    """The prim of a groom written in parts (an Xform whose children are its parts)."""
+    return bool(prim) and prim.GetCustomDataByKey(PARTS_KEY) is not None
+
+
+def is_fur_part(prim) -> bool:
+    """A part of a groom (loaded or not)."""
+    return bool(prim) and prim.IsA(UsdGeom.BasisCurves) and is_groom_prim(prim.GetParent())
+
+
+def fur_parts(groom_prim, *, loaded_only: bool = True) -> list:
+    """The BasisCurves parts of a groom prim, in name order (``Part0000``, ...); with
+    ``loaded_only`` only those whose payload is loaded. A fur prim of one BasisCurves (as
+    written before parts) is its own single part."""
+    if groom_prim.IsA(UsdGeom.BasisCurves):
+        return [groom_prim]
+    kids = [c for c in groom_prim.GetAllChildren() if c.IsA(UsdGeom.BasisCurves)]
+    if loaded_only:
+        kids = [c for c in kids if c.IsLoaded() and c.HasAttribute(FUR_MARKER)]
+    return sorted(kids, key=lambda c: c.GetName())
+
+
+def fur_groom_prims(stage, *, proxies: bool = False) -> list:
+    """The render fur of every groom on ``stage`` written by fertility-usd: groom prims with
+    parts, and single BasisCurves fur prims; with ``proxies`` the proxy prims too."""
+    out = []
+    for prim in Usd.PrimRange(stage.GetPseudoRoot(), Usd.PrimAllPrimsPredicate):
+        if is_groom_prim(prim):
+            out.append(prim)
+        elif prim.IsA(UsdGeom.BasisCurves) and prim.HasAttribute(FUR_MARKER) and not is_groom_prim(prim.GetParent()):
+            if not proxies and UsdGeom.Imageable(prim).GetPurposeAttr().Get() == UsdGeom.Tokens.proxy:
+                continue
+            out.append(prim)
+    return out
 
 _FLOAT_SCALARS = {
     "float": 1, "GfVec2f": 2, "GfVec3f": 3,
@@ -303,7 +342,8 @@ def find_candidates(stage) -> Candidates:
         if prim.IsA(UsdGeom.Mesh):
             (outputs if prim.HasAttribute(STYLE_MARKER) else meshes).append(str(prim.GetPath()))
         elif prim.IsA(UsdGeom.BasisCurves):
-            (outputs if prim.HasAttribute(FUR_MARKER) else curves).append(str(prim.GetPath()))
+            ours = prim.HasAttribute(FUR_MARKER) or is_fur_part(prim)  # an unloaded part has no primvars
+            (outputs if ours else curves).append(str(prim.GetPath()))
     return Candidates(meshes=meshes, curves=curves, instanced=instanced, outputs=outputs)
 
 

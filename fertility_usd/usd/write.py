@@ -776,11 +776,14 @@ class FurWriter:
     """
 
     def __init__(self, output_path, input_path, metadata, provenance=None, *, input_stage=None,
-                 validate=None, timings: dict | None = None):
+                 validate=None, timings: dict | None = None, parts_folder=None):
         self._clock = time.perf_counter
         self._t0 = self._clock()
         self.fur_target, self.entry_target = check_output_path(output_path, input_path, stage=input_stage)
-        self.parts_dir = parts_folder_for(self.fur_target)
+        self.parts_dir = parts_folder_for(self.fur_target) if parts_folder is None else \
+            os.path.abspath(os.fspath(parts_folder))
+        if os.path.dirname(self.parts_dir) != os.path.dirname(self.fur_target):
+            raise OutputError(f"{parts_folder}: the part layers' folder must be beside the fur layer")
         if os.path.exists(self.parts_dir) and not os.path.isdir(self.parts_dir):
             raise OutputError(f"{output_path}: {self.parts_dir} (the folder of the part layers) is a file")
         self.ext = os.path.splitext(self.fur_target)[1]
