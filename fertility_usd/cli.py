@@ -50,9 +50,9 @@ def add_override_options(p, suffix: str = "") -> list:
     p.add_argument("--method", choices=("geodesic", "legacy"),
                    help="style mesh: geodesic (default) or the legacy point-cloud one, for comparison" + suffix)
     p.add_argument("--hairs-per-part", type=int, metavar="N",
-                   help="at most N hairs per part of a groom (default 1000000, fewer for hairs of more than "
-                        "16 points: at most 16M points per part); parts are bound, grown and written one "
-                        "at a time, each a payload of its own" + suffix)
+                   help="at most N hairs per part of a groom (default 1048576 = 2**20, fewer for hairs of "
+                        "more than 16 points: at most 2**24 points per part); parts are bound, grown and "
+                        "written one at a time, each a payload of its own" + suffix)
     return p._actions[before:]
 
 

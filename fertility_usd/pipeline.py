@@ -516,6 +516,7 @@ def grow_parts(setup: GroomSetup, *, skin=None, guide_points=None, bindings=None
         fur = grow_fur(binding, skin=skin, ctx=ctx)
         timings["gops"] = timings.get("gops", 0.0) + clock() - t
         yield p, binding, fur
+        del binding, fur  # before the next part is made: one part alive at a time
 
 
 def _root_uvs(binding, log):

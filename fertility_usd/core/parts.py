@@ -3,8 +3,9 @@
 The hairs of a groom are put in one order that depends on the skin and the per-triangle hair
 counts only: triangles in the order of the Morton (Z-order) key of their centroid (quantised to
 21 bits per axis over the skin's bounds; ties by triangle number), and inside a triangle by
-sample index ``j``. A part is a run of consecutive hairs in that order: part ``p`` holds hairs
-``[p * N, (p + 1) * N)`` (``N`` = hairs per part). So neighbouring hairs share a part and a
+sample index ``j``. A part is a run of consecutive hairs in that order: with ``H`` hairs and at
+most ``N`` per part there are ``P = ceil(H / N)`` parts and part ``p`` holds hairs
+``[p * H // P, (p + 1) * H // P)`` (equal sizes within one hair). So neighbouring hairs share a part and a
 part's extent is tight (a Z-order run covers a few compact boxes), a hair's id and root (``j``
 and its triangle) never depend on ``N``, and changing ``N`` only regroups the same hairs.
 
@@ -23,11 +24,12 @@ import numpy as np
 
 from fertility_usd.core.sampling import hash_uniform, key_of
 
-#: default hairs per part: 1M hairs x 16 points is 16M points (192 MB of float3), a sixth of
-#: Storm's 1 GiB buffer cap (~89M float3 points per prim); also capped by DEFAULT_POINTS_PER_PART
-DEFAULT_HAIRS_PER_PART = 1_000_000
-#: default ceiling on the points of one part, for long hairs (64 points: 250k hairs per part)
-DEFAULT_POINTS_PER_PART = 16_000_000
+#: default hairs per part, 2**20 (1,048,576): at 16 points 16.8M points (201 MB of float3), a
+#: fifth of Storm's 1 GiB buffer cap (~89M float3 points per prim), and few enough parts for a
+#: 10M-hair groom (10) that renderers can sync them in parallel; capped by DEFAULT_POINTS_PER_PART
+DEFAULT_HAIRS_PER_PART = 1 << 20
+#: default ceiling on the points of one part (2**24), for long hairs (64 points: 262,144 hairs)
+DEFAULT_POINTS_PER_PART = 1 << 24
 #: the proxy holds this share of the hairs, and at most PROXY_MAX_HAIRS of them
 PROXY_SHARE = 0.1
 PROXY_MAX_HAIRS = 100_000
@@ -118,7 +120,8 @@ def plan_parts(centroids: np.ndarray, counts: np.ndarray, hairs_per_part: int) -
     np.cumsum(c, out=starts[1:])
     total = int(starts[-1])
     n_parts = max(1, -(-total // n))
-    bounds = np.minimum(np.arange(n_parts + 1, dtype=np.int64) * n, total)
+    # parts of equal size (within one hair), each at most n: no small last part
+    bounds = np.arange(n_parts + 1, dtype=np.int64) * total // n_parts
     return PartPlan(order=order, counts=c, starts=starts, bounds=bounds, hairs_per_part=n)
 
 
