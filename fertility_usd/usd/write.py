@@ -3,13 +3,34 @@
 The layer contract
 ==================
 
-``write_groom_layers(output_path, input_path, metadata, grooms, provenance)`` writes two files:
+``write_groom_layers(output_path, input_path, metadata, grooms, provenance)`` (or, part by part,
+:class:`FurWriter`) writes the fur layer, one layer per part of every groom, and the entry layer:
 
 ``<output>`` (``.usdc`` or ``.usda``): the **fur layer**. A sparse layer meant to be sublayered
 over the input asset (it does not sublayer the input itself). For each groom, with
 ``P = <parent of the skin>`` (e.g. skin ``/Creature/Skin`` -> ``P = /Creature``):
 
-``def BasisCurves "<P>/<name>"`` -- the fur
+``def Xform "<P>/<name>"`` -- the fur, in parts
+    ``uniform token purpose = "render"`` (the parts inherit it), ``rel proxyPrim =
+    <P>/<name>Proxy``, ``customData = {"fertility": {"parts": N, "hairsPerPart": n, "hairs": H,
+    "guideCount": G}}`` (key path ``fertility:parts`` marks a groom prim). Its children
+    ``def BasisCurves "Part0000"``, ``"Part0001"``, ... each carry one **payload**,
+    ``@./<stem>.parts/<name>.part0000<ext>@`` (the part layer's default prim), and the part's
+    ``extent`` (so an unloaded part still has bounds). Opening the entry layer loads every part;
+    ``Usd.Stage.Open(..., load=Usd.Stage.LoadNone)`` and ``stage.Load(part path)`` load a few,
+    which is a valid partial groom.
+
+    Parts (``core.parts``): at most ``hairs_per_part`` hairs each (default 2**20 = 1,048,576,
+    fewer for hairs of more than 16 points: at most 2**24 points, a fifth of Storm's 1 GiB
+    buffer cap), all of equal size within one hair, spatially coherent (runs of one Z-order of
+    the root triangles, so each part's extent is tight). A hair's id, root and points do not
+    depend on the split; ids are unique across the parts of a groom.
+
+``<stem>.parts/<name>.partNNNN<ext>`` beside the fur layer -- one layer per part
+    ``defaultPrim = "PartNNNN"``, the stage metadata of the fur layer, and
+    ``def BasisCurves "PartNNNN"`` with ``customData = {"fertility": {"part": NNNN,
+    "guideCount": G}}`` and:
+
     - ``uniform token type`` = ``cubic`` | ``linear``; ``uniform token basis`` = ``bspline``;
       ``uniform token wrap`` = ``pinned`` for cubic (the curve starts exactly at the root on
       the skin and ends at the tip), ``nonperiodic`` for linear. All three always authored.
@@ -17,12 +38,9 @@ over the input asset (it does not sublayer the input itself). For each groom, wi
       local-to-world), so the transforms above the skin apply to the fur as to the skin.
     - ``int[] curveVertexCounts``: the same count ``C`` for every hair.
     - ``float[] widths``: the *attribute* (never a widths primvar), ``interpolation = "vertex"``
-      (one per point), or ``"constant"`` (one value) when all widths are equal.
+      (one per point), or ``"constant"`` (one value) when all widths of the part are equal.
       Nothing is ever ``varying``.
-    - ``float3[] extent`` (``UsdGeom.Curves.ComputeExtent``), ``uniform token purpose = "render"``,
-      ``rel proxyPrim = <P>/<name>Proxy``.
-    - ``customData = {"fertility": {"guideCount": G}}`` (key path ``fertility:guideCount``)
-      when the guide count is given: the GuideIndices validator checks every index against it.
+    - ``float3[] extent`` (``UsdGeom.Curves.ComputeExtent``).
     - per-hair primvars, one element per curve, all ``interpolation = "uniform"``:
       ``int3[] primvars:fertility:guideIndices`` (global guide numbers: guide prims in the order
       given, then curve order), ``float3[] primvars:fertility:guideWeights`` (rows sum to 1),
@@ -34,11 +52,13 @@ over the input asset (it does not sublayer the input itself). For each groom, wi
       skin UV at the root) when given.
 
 ``def BasisCurves "<P>/<name>Proxy"`` -- the proxy fur, so usdview opens a heavy groom quickly
-    Every ``PROXY_STRIDE``-th hair (rows 0, 10, 20, ...; at least one hair) with the same
-    ``type``/``basis``/``wrap``, ``points``, ``curveVertexCounts``, ``widths``, ``extent`` and the
-    same per-hair primvars except ``primvars:fertility:id`` (so the one prim per groom carrying
-    hair ids is the render fur); ``uniform token purpose = "proxy"``,
-    ``customData = {"fertility": {"guideCount": G, "proxyStride": 10}}``.
+    One small prim per groom: the hairs a hash of their id picks (``core.parts.proxy_mask``;
+    ``share`` = 10% of the hairs, at most ~100k hairs: ``core.parts.proxy_share``), in part
+    order, so the same hairs whatever the split (the first hair when the hash picks none), with
+    the same ``type``/``basis``/``wrap``, ``points``, ``curveVertexCounts``, ``widths``,
+    ``extent`` and the same per-hair primvars except ``primvars:fertility:id`` (the parts are
+    the prims carrying hair ids); ``uniform token purpose = "proxy"``,
+    ``customData = {"fertility": {"guideCount": G, "proxyShare": share}}``.
 
 ``def Mesh "<P>/<name>StyleMesh"`` -- the style mesh (one vertex per usable guide)
     ``uniform token purpose = "guide"`` (hidden by default in usdview), ``uniform token
@@ -66,7 +86,8 @@ from the input (an input without ``defaultPrim`` gets the top prim above the fir
 the entry layer can be referenced without a prim path). ``customLayerData["fertility"]``
 holds the provenance: ``toolVersion``, ``input`` (the input path relative to the layer),
 ``parameters`` and whatever else the caller passes (scalars as is, lists as JSON text), plus
-``grooms`` (per fur prim: skin path, hair count, points per curve, curve type, style points).
+``grooms`` (per groom prim: skin path, hair count, parts, points per curve, curve type, style
+points).
 No timestamps, sorted keys, prims authored in path order: the same input and parameters give
 the same bytes.
 
@@ -76,8 +97,14 @@ strongest) and the same stage metadata (the root layer's metadata is the stage's
 written when the input has no file (an in-memory stage).
 
 Safety: each layer is exported to a temporary file beside its target
-(``.<name>.tmp-<host>-<pid><ext>``), reopened with ``Sdf.Layer.FindOrOpen`` to check it loads,
-fsynced and moved into place with ``os.replace`` (the entry layer last). An existing file is never
+(``.<name>.tmp-<host>-<pid><ext>``, the parts' in ``<stem>.parts/``), reopened with
+``Sdf.Layer.FindOrOpen`` to check it loads, checked by ``validate`` (every part layer on its own,
+the fur layer without loading its payloads), fsynced, and only when every layer of the run has
+been written and checked moved into place with ``os.replace``: the parts, then the fur layer,
+the entry layer last; then part layers an earlier run left that this run no longer has are
+removed. A failed run (an exception) leaves the previous output, or none. A run killed
+outright between two renames can leave new parts beside the previous fur layer (each file whole;
+the next run puts it right). An existing file is never
 saved over in place; temporary files are removed on any error. A run killed outright (SIGKILL,
 power loss) can leave its temporary files behind, never a broken target: the next run writing the
 same target removes them (:func:`remove_stale_temps`: same host and a dead pid, or older than an
