@@ -85,6 +85,14 @@ def _world(prim, time=Usd.TimeCode.Default()):
     return p @ m[:3, :3] + m[3, :3]
 
 
+def _part_spec(fur_path, groom="Fur", index=0):
+    """``(layer, spec)`` of part ``index`` of ``groom`` in the part layers beside ``fur_path``."""
+    folder = write.parts_folder_for(fur_path)
+    ext = os.path.splitext(str(fur_path))[1]
+    layer = Sdf.Layer.FindOrOpen(os.path.join(folder, write.part_file_name(groom, index, ext)))
+    return layer, layer.GetPrimAtPath("/" + write.part_name(index))
+
+
 def _no_temp_files(folder):
     return [f for f in os.listdir(folder) if ".tmp-" in f or f.startswith(".fertility-probe")]
 
@@ -95,11 +103,20 @@ def test_written_attributes_types_interpolations_counts(setup):
     written = _write(tmp_path, stage, input_path, [g])
     assert written == [str(tmp_path / "creature_fur.usdc"), str(tmp_path / "creature_fur.entry.usda")]
     layer = Sdf.Layer.FindOrOpen(written[0])
-    fur = layer.GetPrimAtPath("/Creature/Fur")
-    assert fur.specifier == Sdf.SpecifierDef and fur.typeName == "BasisCurves"
+    groom = layer.GetPrimAtPath("/Creature/Fur")
+    assert groom.specifier == Sdf.SpecifierDef and groom.typeName == "Xform"
+    assert groom.attributes["purpose"].default == "render"
+    assert groom.customData["fertility"]["parts"] == 1 and groom.customData["fertility"]["hairs"] == H
+    assert list(groom.relationships["proxyPrim"].targetPathList.explicitItems) == [Sdf.Path("/Creature/FurProxy")]
+    part_in_fur = layer.GetPrimAtPath("/Creature/Fur/Part0000")
+    assert part_in_fur.typeName == "BasisCurves"
+    assert [p.assetPath for p in part_in_fur.payloadList.explicitItems] == ["./creature_fur.parts/Fur.part0000.usdc"]
     assert layer.GetPrimAtPath("/Creature").specifier == Sdf.SpecifierOver
+    part_layer, fur = _part_spec(written[0])
+    assert fur.specifier == Sdf.SpecifierDef and fur.typeName == "BasisCurves" and part_layer.defaultPrim == "Part0000"
+    assert list(part_in_fur.attributes["extent"].default) == list(fur.attributes["extent"].default)
     a = fur.attributes
-    for key, value in (("type", "cubic"), ("basis", "bspline"), ("wrap", "pinned"), ("purpose", "render")):
+    for key, value in (("type", "cubic"), ("basis", "bspline"), ("wrap", "pinned")):
         assert a[key].default == value and a[key].variability == Sdf.VariabilityUniform
     assert a["points"].typeName == Sdf.ValueTypeNames.Point3fArray and len(a["points"].default) == H * C
     assert list(a["curveVertexCounts"].default) == [C] * H
@@ -158,7 +175,7 @@ def test_composed_world_points_match(setup):
     entry = Usd.Stage.Open(entry_path)
     assert entry.GetRootLayer().subLayerPaths == ["./creature_fur.usdc", "./creature.usda"]
     assert UsdGeom.GetStageUpAxis(entry) == "Z" and entry.GetTimeCodesPerSecond() == 30
-    fur = entry.GetPrimAtPath("/Creature/Fur")
+    fur = entry.GetPrimAtPath("/Creature/Fur/Part0000")
     assert fur.IsA(UsdGeom.BasisCurves) and UsdGeom.Imageable(fur).ComputePurpose() == "render"
     np.testing.assert_allclose(_world(fur), g.points.reshape(-1, 3), atol=1e-5)
     style = entry.GetPrimAtPath("/Creature/FurStyleMesh")
@@ -180,10 +197,11 @@ def test_layer_opens_alone_and_sublayered(setup):
     g = _groom(skin)
     fur_path, _ = _write(tmp_path, stage, input_path, [g])
     alone = Usd.Stage.Open(fur_path)
-    assert alone.GetPrimAtPath("/Creature/Fur").GetTypeName() == "BasisCurves"
+    assert alone.GetPrimAtPath("/Creature/Fur").GetTypeName() == "Xform"
+    assert alone.GetPrimAtPath("/Creature/Fur/Part0000").GetTypeName() == "BasisCurves"
     composed = Usd.Stage.CreateInMemory()
     composed.GetRootLayer().subLayerPaths = [fur_path, input_path]
-    fur = composed.GetPrimAtPath("/Creature/Fur")
+    fur = composed.GetPrimAtPath("/Creature/Fur/Part0000")
     np.testing.assert_allclose(_world(fur), g.points.reshape(-1, 3), atol=1e-5)
     assert composed.GetPrimAtPath("/Creature/Skin").GetTypeName() == "Mesh"
 
@@ -219,7 +237,7 @@ def test_rewrite_replaces_file_seen_by_open_layers(setup):
     g.points[:, 0] -= [0.0, 0.0, 1.0]  # roots stay on the skin
     _write(tmp_path, stage, input_path, [g])
     again = Usd.Stage.Open(entry_path)
-    np.testing.assert_allclose(_world(again.GetPrimAtPath("/Creature/Fur")), g.points.reshape(-1, 3), atol=1e-5)
+    np.testing.assert_allclose(_world(again.GetPrimAtPath("/Creature/Fur/Part0000")), g.points.reshape(-1, 3), atol=1e-5)
     assert held  # still usable
 
 
@@ -227,14 +245,14 @@ def test_widths_constant_and_per_hair_and_linear(setup):
     tmp_path, stage, input_path, skin = setup
     g = _groom(skin, widths=np.full((H, C), 0.01), curve_type="linear")
     fur_path, _ = _write(tmp_path, stage, input_path, [g], name="c.usda")
-    layer = Sdf.Layer.FindOrOpen(fur_path)  # keep the layer alive while its specs are used
-    a = layer.GetPrimAtPath("/Creature/Fur").attributes
+    layer, spec = _part_spec(fur_path)  # keep the layer alive while its specs are used
+    a = spec.attributes
     assert a["widths"].GetInfo("interpolation") == "constant" and list(a["widths"].default) == [pytest.approx(0.01)]
     assert a["type"].default == "linear" and a["basis"].default == "bspline" and a["wrap"].default == "nonperiodic"
     g2 = _groom(skin, widths=np.linspace(0.01, 0.05, H))
     fur_path, _ = _write(tmp_path, stage, input_path, [g2], name="d.usda")
-    layer2 = Sdf.Layer.FindOrOpen(fur_path)
-    w = layer2.GetPrimAtPath("/Creature/Fur").attributes["widths"]
+    layer2, spec2 = _part_spec(fur_path)
+    w = spec2.attributes["widths"]
     assert w.GetInfo("interpolation") == "vertex"
     np.testing.assert_allclose(np.asarray(w.default).reshape(H, C), np.linspace(0.01, 0.05, H)[:, None].repeat(C, 1), rtol=1e-6)
 
@@ -262,7 +280,7 @@ def test_mirrored_parent_sets_left_handed_style_mesh(tmp_path):
     g = _groom(skin)
     _, entry_path = _write(tmp_path, stage, input_path, [g])
     entry = Usd.Stage.Open(entry_path)
-    np.testing.assert_allclose(_world(entry.GetPrimAtPath("/Creature/Fur")), g.points.reshape(-1, 3), atol=1e-5)
+    np.testing.assert_allclose(_world(entry.GetPrimAtPath("/Creature/Fur/Part0000")), g.points.reshape(-1, 3), atol=1e-5)
     assert UsdGeom.Mesh(entry.GetPrimAtPath("/Creature/FurStyleMesh")).GetOrientationAttr().Get() == "leftHanded"
 
 
@@ -272,7 +290,7 @@ def test_parent_to_world_computed_from_input_when_missing(setup):
     g.parent_to_world = None
     _, entry_path = write.write_groom_layers(tmp_path / "x.usdc", input_path, read.stage_metadata(stage), g, {})
     entry = Usd.Stage.Open(entry_path)
-    np.testing.assert_allclose(_world(entry.GetPrimAtPath("/Creature/Fur")), g.points.reshape(-1, 3), atol=1e-5)
+    np.testing.assert_allclose(_world(entry.GetPrimAtPath("/Creature/Fur/Part0000")), g.points.reshape(-1, 3), atol=1e-5)
 
 
 def test_output_path_refusals(setup):
@@ -402,7 +420,8 @@ def test_one_million_curves_write_and_read_back(tmp_path):
     input_path.write_text("#usda 1.0\n")
     write.write_groom_layers(tmp_path / "fur.usdc", input_path, {"up_axis": "Z"}, [g], {})
     layer = Sdf.Layer.FindOrOpen(str(tmp_path / "fur.usdc"))
-    fur = layer.GetPrimAtPath(g.fur_path)
+    assert layer.GetPrimAtPath(g.fur_path).customData["fertility"]["parts"] == 1
+    part_layer, fur = _part_spec(tmp_path / "fur.usdc")
     assert fur is not None
     counts = np.asarray(fur.attributes["curveVertexCounts"].default)
     local = np.asarray(fur.attributes["points"].default)
