@@ -22,7 +22,10 @@ def _world(stage, path, t):
     return m
 
 
-def _fur_world(stage, t, fur="/Hand/Fur"):
+FUR = "/Hand/Fur/Part0000"  # the hand's groom fits in one part
+
+
+def _fur_world(stage, t, fur=FUR):
     prim = stage.GetPrimAtPath(fur)
     curves = UsdGeom.BasisCurves(prim)
     pts = np.asarray(curves.GetPointsAttr().Get(t), np.float64)
@@ -56,7 +59,7 @@ def test_roots_follow_the_deformed_skin_and_hairs_keep_their_angle(closing):
     # the angle is measured against the skin at each hair's own bound root (the binding the
     # layer stores), not at the nearest surface: where two parts of the hand touch, the
     # nearest surface to a root can be the other part
-    prim = stage.GetPrimAtPath("/Hand/Fur")
+    prim = stage.GetPrimAtPath(FUR)
     face = np.asarray(prim.GetAttribute("primvars:fertility:surfaceFace").Get(1001), np.int64)
     fan = np.asarray(prim.GetAttribute("primvars:fertility:surfaceTriangle").Get(1001), np.int64)
     uv = np.asarray(prim.GetAttribute("primvars:fertility:surfaceBary").Get(1001), np.float64)
@@ -87,27 +90,35 @@ def test_proxy_fur_follows_too(closing):
     stage = Usd.Stage.Open(str(closing / "cache.usda"))
     if not stage.GetPrimAtPath("/Hand/FurProxy"):
         pytest.skip("no proxy fur written")
-    stride = stage.GetPrimAtPath("/Hand/FurProxy").GetCustomDataByKey("fertility:proxyStride")
+    from fertility_usd.core.parts import proxy_mask
+
+    share = stage.GetPrimAtPath("/Hand/FurProxy").GetCustomDataByKey("fertility:proxyShare")
+    ids = np.asarray(stage.GetPrimAtPath(FUR).GetAttribute("primvars:fertility:id").Get())
+    rows = proxy_mask(ids, share)
+    assert 0 < rows.sum() < ids.size
     for t in (1001, 1012, 1024):
         fur = _fur_world(stage, t)
         proxy = _fur_world(stage, t, "/Hand/FurProxy")
-        np.testing.assert_array_equal(proxy, fur[::stride])
+        np.testing.assert_array_equal(proxy, fur[rows])
 
 
 def test_rest_frame_gives_the_rest_groom(closing):
     bind = Usd.Stage.Open(str(closing / "frames" / "bind.usdc"))
-    rest_pts = np.asarray(UsdGeom.BasisCurves(bind.GetPrimAtPath("/Hand/Fur")).GetPointsAttr().Get())
+    rest_pts = np.asarray(UsdGeom.BasisCurves(bind.GetPrimAtPath(FUR)).GetPointsAttr().Get())
     layer = Sdf.Layer.FindOrOpen(str(closing / "frames" / "frame.1001.usdc"))
-    at_rest = np.asarray(layer.QueryTimeSample("/Hand/Fur.points", 1001.0))
+    at_rest = np.asarray(layer.QueryTimeSample(FUR + ".points", 1001.0))
     np.testing.assert_allclose(at_rest, rest_pts, atol=2e-6)
 
 
 def test_binding_is_stored_in_the_fur_layer(closing):
     layer = Sdf.Layer.FindOrOpen(str(closing / "frames" / "bind.usdc"))
-    fur = layer.GetPrimAtPath("/Hand/Fur")
+    fur = layer.GetPrimAtPath(FUR)  # the rest frames: on the part prim of the binding layer
+    part_layer = Sdf.Layer.FindOrOpen(str(closing / "frames" / "bind.parts" / "Fur.part0000.usdc"))
+    part = part_layer.GetPrimAtPath("/Part0000")  # the rest: in the part's own layer
     for name in ("surfaceFace", "surfaceTriangle", "surfaceBary", "guideIndices", "guideWeights",
                  "restNormal", "restTangent"):
-        attr = fur.attributes[f"primvars:fertility:{name}"]
+        spec = fur if name.startswith("rest") else part
+        attr = spec.attributes[f"primvars:fertility:{name}"]
         assert attr.GetInfo("interpolation") == "uniform"
     n = np.asarray(fur.attributes["primvars:fertility:restNormal"].default)
     t = np.asarray(fur.attributes["primvars:fertility:restTangent"].default)
@@ -144,8 +155,8 @@ def test_twist_about_the_normal_is_followed(samples_dir, tmp_path):
     out = tmp_path / "fur.usdc"
     farm.run_shot(src, str(out), frames="1-2", rest_time=1, density=800.0, quiet=True)
     layer = Sdf.Layer.FindOrOpen(str(out))
-    p1 = np.asarray(layer.QueryTimeSample("/Hand/Fur.points", 1.0), np.float64)
-    p2 = np.asarray(layer.QueryTimeSample("/Hand/Fur.points", 2.0), np.float64)
+    p1 = np.asarray(layer.QueryTimeSample(FUR + ".points", 1.0), np.float64)
+    p2 = np.asarray(layer.QueryTimeSample(FUR + ".points", 2.0), np.float64)
     np.testing.assert_allclose(p2, p1 @ R + move, atol=2e-5)
 
 
@@ -160,13 +171,13 @@ def test_time_sampled_guides_are_reblended(samples_dir, tmp_path):
     out = tmp_path / "fur.usdc"
     farm.run_shot(src, str(out), frames="1-2", rest_time=1, density=800.0, quiet=True)
     layer = Sdf.Layer.FindOrOpen(str(out))
-    p1 = np.asarray(layer.QueryTimeSample("/Hand/Fur.points", 1.0), np.float64)
-    p2 = np.asarray(layer.QueryTimeSample("/Hand/Fur.points", 2.0), np.float64)
+    p1 = np.asarray(layer.QueryTimeSample(FUR + ".points", 1.0), np.float64)
+    p2 = np.asarray(layer.QueryTimeSample(FUR + ".points", 2.0), np.float64)
     # the skin does not move: frame 2 is the groom made with the frame-2 guides
     from fertility_usd.pipeline import groom
     groom(src, str(tmp_path / "at2.usdc"), time=2, density=800.0, quiet=True, validate=False)
-    ref_layer = Sdf.Layer.FindOrOpen(str(tmp_path / "at2.usdc"))
-    ref = np.asarray(ref_layer.GetAttributeAtPath("/Hand/Fur.points").default)
+    ref_layer = Sdf.Layer.FindOrOpen(str(tmp_path / "at2.parts" / "Fur.part0000.usdc"))
+    ref = np.asarray(ref_layer.GetAttributeAtPath("/Part0000.points").default)
     assert np.abs(p2 - p1).max() > 0.01
     np.testing.assert_allclose(p2, ref, atol=2e-5)
 

@@ -42,9 +42,25 @@ def test_parse_chunk_and_slices():
     assert farm.chunk_frames([1], 1, 3) == [] or farm.chunk_frames([1], 2, 3) == [1]
 
 
-def _points(cache, frame, fur="/Hand/Fur"):
+def _points(cache, frame, fur="/Hand/Fur/Part0000"):
     stage = Usd.Stage.Open(str(cache))
-    return np.asarray(UsdGeom.BasisCurves(stage.GetPrimAtPath(fur)).GetPointsAttr().Get(frame))
+    pts = np.asarray(UsdGeom.BasisCurves(stage.GetPrimAtPath(fur)).GetPointsAttr().Get(frame))
+    assert pts.ndim == 2 and pts.shape[0] > 0
+    return pts
+
+
+def _points_by_id(cache, frame, groom="/Hand/Fur"):
+    """Every part's points at ``frame``, hair by hair in id order: ``(ids, (H, C, 3))``."""
+    stage = Usd.Stage.Open(str(cache))
+    ids, pts = [], []
+    for part in stage.GetPrimAtPath(groom).GetAllChildren():
+        c = UsdGeom.BasisCurves(part)
+        n = len(c.GetCurveVertexCountsAttr().Get())
+        ids.append(np.asarray(part.GetAttribute("primvars:fertility:id").Get()))
+        pts.append(np.asarray(c.GetPointsAttr().Get(frame)).reshape(n, -1, 3))
+    ids, pts = np.concatenate(ids), np.concatenate(pts)
+    o = np.argsort(ids)
+    return ids[o], pts[o]
 
 
 @pytest.fixture(scope="module")
@@ -102,14 +118,14 @@ def test_value_clip_cache_opens_with_plain_usd(serial):
     cache = serial / "cache.usda"
     stage = Usd.Stage.Open(str(cache))
     assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (1001.0, 1012.0)
-    prim = stage.GetPrimAtPath("/Hand/Fur")
+    prim = stage.GetPrimAtPath("/Hand/Fur/Part0000")  # the clips are on every part
     assert Usd.ClipsAPI(prim).GetClipAssetPaths()
     attr = UsdGeom.BasisCurves(prim).GetPointsAttr()
     from pxr import Sdf
     previous = None
     for f in farm.parse_frames(FRAMES):
         layer = Sdf.Layer.OpenAsAnonymous(str(serial / "frames" / f"frame.{f}.usdc"))
-        want = np.asarray(layer.QueryTimeSample("/Hand/Fur.points", float(f)))
+        want = np.asarray(layer.QueryTimeSample("/Hand/Fur/Part0000.points", float(f)))
         got = np.asarray(attr.Get(f))
         assert np.array_equal(got, want), f
         if previous is not None:
@@ -121,7 +137,7 @@ def test_value_clip_cache_opens_with_plain_usd(serial):
     import subprocess
     import sys
     code = ("import sys; from pxr import Usd, UsdGeom; s = Usd.Stage.Open(sys.argv[1]); "
-            "UsdGeom.BasisCurves(s.GetPrimAtPath('/Hand/Fur')).GetPointsAttr().Get(1005); "
+            "UsdGeom.BasisCurves(s.GetPrimAtPath('/Hand/Fur/Part0000')).GetPointsAttr().Get(1005); "
             "print(sum('frame.' in l.identifier for l in s.GetUsedLayers()))")
     opened = int(subprocess.run([sys.executable, "-c", code, str(cache)], capture_output=True, text=True,
                                 check=True).stdout.split()[-1])
@@ -168,3 +184,22 @@ def test_dask_local_cluster_matches_the_serial_run(samples_dir, serial, tmp_path
     for f in farm.parse_frames(FRAMES):
         assert np.array_equal(_points(cache, f), _points(serial / "cache.usda", f)), f
     assert _frame_bytes(tmp_path / "frames") == _frame_bytes(serial / "frames")
+
+
+def test_parts_in_a_shot_give_the_same_hairs(samples_dir, serial, tmp_path):
+    """The closing hand bound in parts of 500 hairs: per-frame layers, clips on every part, and
+    hair by hair the serial run's fur at every frame (ids unique across parts)."""
+    out = tmp_path / "cache.usda"
+    frames = "1001-1004"
+    farm.run_shot(str(samples_dir / "hand_closing.usda"), str(out), frames=frames,
+                  per_frame_layers=str(tmp_path / "frames"), density=DENSITY, quiet=True, hairs_per_part=500)
+    assert len(os.listdir(tmp_path / "frames" / "bind.parts")) > 3
+    for f in farm.parse_frames(frames):
+        ids, pts = _points_by_id(out, f)
+        ref_ids, ref = _points_by_id(serial / "cache.usda", f)
+        assert np.unique(ids).size == ids.size
+        assert np.array_equal(ids, ref_ids) and np.array_equal(pts, ref), f
+        n = pts.shape[1] * 3  # the proxy: the same hairs, in part order
+        a, b = (np.asarray(UsdGeom.BasisCurves(Usd.Stage.Open(str(c)).GetPrimAtPath("/Hand/FurProxy"))
+                           .GetPointsAttr().Get(f)).reshape(-1, n) for c in (out, serial / "cache.usda"))
+        assert a.shape[0] > 10 and np.array_equal(a[np.lexsort(a.T[::-1])], b[np.lexsort(b.T[::-1])])
