@@ -200,6 +200,7 @@ def test_parts_in_a_shot_give_the_same_hairs(samples_dir, serial, tmp_path):
         assert np.unique(ids).size == ids.size
         assert np.array_equal(ids, ref_ids) and np.array_equal(pts, ref), f
         n = pts.shape[1] * 3  # the proxy: the same hairs, in part order
-        a, b = (np.asarray(UsdGeom.BasisCurves(Usd.Stage.Open(str(c)).GetPrimAtPath("/Hand/FurProxy"))
-                           .GetPointsAttr().Get(f)).reshape(-1, n) for c in (out, serial / "cache.usda"))
+        stages = [Usd.Stage.Open(str(c)) for c in (out, serial / "cache.usda")]
+        a, b = (np.asarray(UsdGeom.BasisCurves(st.GetPrimAtPath("/Hand/FurProxy")).GetPointsAttr().Get(f))
+                .reshape(-1, n) for st in stages)
         assert a.shape[0] > 10 and np.array_equal(a[np.lexsort(a.T[::-1])], b[np.lexsort(b.T[::-1])])
