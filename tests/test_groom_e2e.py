@@ -175,22 +175,29 @@ def test_python_module_and_api_with_open_stage(tmp_path, samples_dir):
 
     asset = tmp_path / "hand.usda"
     shutil.copy(os.path.join(samples_dir, "hand.usda"), asset)
-    proc = subprocess.run([sys.executable, "-m", "fertility_usd", "groom", str(asset), "-o", str(tmp_path / "a.usda"),
-                           "--density", "200", "-q"], capture_output=True, text=True, timeout=600)
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    proc = subprocess.run([sys.executable, "-m", "fertility_usd", "groom", str(asset), "-o",
+                           str(tmp_path / "a" / "fur.usda"), "--density", "200", "-q"],
+                          capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     stage = Usd.Stage.Open(str(asset))
-    rep = groom(stage, tmp_path / "b.usda", density=200, quiet=True)
+    rep = groom(stage, tmp_path / "b" / "fur.usda", density=200, quiet=True)
     assert rep["fur"]["count"] > 0
-    # same input, same seed: same bytes, whichever way it is called
-    assert open(tmp_path / "a.usda", "rb").read() == open(tmp_path / "b.usda", "rb").read()
+    # same input, same seed: same bytes, whichever way it is called (the fur layer names its
+    # parts folder after itself: same names in two folders)
+    for name in ("fur.usda", "fur.parts/Fur.part0000.usda"):
+        assert open(tmp_path / "a" / name, "rb").read() == open(tmp_path / "b" / name, "rb").read(), name
 
 
 def test_same_seed_same_bytes(tmp_path, samples_dir):
     asset = os.path.join(samples_dir, "hand.usda")
-    for name in ("one.usdc", "two.usdc"):
-        proc = run(["groom", asset, "-o", str(tmp_path / name), "--seed", "3", "-q"])
+    for name in ("one", "two"):
+        (tmp_path / name).mkdir()
+        proc = run(["groom", asset, "-o", str(tmp_path / name / "fur.usdc"), "--seed", "3", "-q"])
         assert proc.returncode == 0, proc.stderr
-    assert sha(tmp_path / "one.usdc") == sha(tmp_path / "two.usdc")
+    for name in ("fur.usdc", "fur.entry.usda", "fur.parts/Fur.part0000.usdc"):
+        assert sha(tmp_path / "one" / name) == sha(tmp_path / "two" / name), name
 
 
 def test_usage_errors_exit_2_one_line(tmp_path, samples_dir):

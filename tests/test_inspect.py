@@ -11,7 +11,7 @@ import pytest
 TOP_KEYS = {"tool", "version", "path", "kind", "up_axis", "candidates", "grooms", "fur", "problems", "ok", "error"}
 GROOM_KEYS = {"name", "source", "guide_prims", "guides", "style_mesh", "skin", "fur"}
 FUR_KEYS = {"path", "skin", "purpose", "curve_type", "uniform_counts", "proxy", "style_mesh", "skin_cell", "hairs",
-            "points_per_curve", "length", "width", "zero_length_hairs", "weights", "indices", "ids"}
+            "points_per_curve", "length", "width", "zero_length_hairs", "weights", "indices", "ids", "parts"}
 
 
 def run(*args):
@@ -77,7 +77,8 @@ def test_inspect_fur_layer(groomed):
     f = r["fur"][0]
     assert FUR_KEYS <= set(f)
     assert f["purpose"] == "render" and f["hairs"] > 1000 and f["uniform_counts"]
-    assert f["proxy"]["purpose"] == "proxy" and f["proxy"]["hairs"] == -(-f["hairs"] // 10)
+    assert f["proxy"]["purpose"] == "proxy" and 0.07 * f["hairs"] < f["proxy"]["hairs"] < 0.13 * f["hairs"]
+    assert f["parts"]["count"] == 1 and f["parts"]["loaded"] == 1 and f["parts"]["hairs"] == [f["hairs"]]
     assert f["weights"]["not_summing_to_1"] == 0 and f["weights"]["negative"] == 0
     assert f["indices"]["out_of_range"] == 0 and f["indices"]["guide_count"] == 188
     assert f["ids"]["duplicates"] == 0
@@ -97,10 +98,13 @@ def test_inspect_entry_layer(groomed):
 def test_inspect_flags_a_bad_layer(groomed, tmp_path):
     from pxr import Sdf, Vt
 
+    import shutil
+
     bad = tmp_path / "bad.usda"
-    Sdf.Layer.FindOrOpen(str(groomed)).Export(str(bad))
-    layer = Sdf.Layer.FindOrOpen(str(bad))
-    attr = layer.GetAttributeAtPath("/Hand/Fur.primvars:fertility:guideWeights")
+    Sdf.Layer.FindOrOpen(str(groomed)).Export(str(bad))  # its payloads: ./hand.parts/...
+    shutil.copytree(groomed.with_name("hand.parts"), tmp_path / "hand.parts")
+    layer = Sdf.Layer.FindOrOpen(str(tmp_path / "hand.parts" / "Fur.part0000.usdc"))
+    attr = layer.GetAttributeAtPath("/Part0000.primvars:fertility:guideWeights")
     w = list(attr.default)
     w[0] = (0.9, 0.9, 0.9)
     attr.default = Vt.Vec3fArray(w)
