@@ -345,7 +345,7 @@ def test_bad_guides_skipped_and_reported(work, samples_dir):
     assert all(d["prim"] == "/Hand/Guides" for d in dropped.values())
     assert rep["guides"]["used"] == rep["guides"]["count"] - 4
     layer = Usd.Stage.Open(str(out))
-    fur = UsdGeom.BasisCurves(layer.GetPrimAtPath("/Hand/Fur"))
+    fur = UsdGeom.BasisCurves(layer.GetPrimAtPath("/Hand/Fur/Part0000"))
     gi = np.asarray(fur.GetPrim().GetAttribute("primvars:fertility:guideIndices").Get())
     gw = np.asarray(fur.GetPrim().GetAttribute("primvars:fertility:guideWeights").Get())
     used = gi[gw > 0]
@@ -736,10 +736,13 @@ def test_rerun_is_idempotent_and_parallel_runs_do_not_interfere(work, samples_di
     for p in procs:
         _, err = p.communicate(timeout=300)
         assert p.returncode == 0, err
-    digests = {sha(work / f"fur{i}.usdc") for i in range(4)}
+    # each fur layer names its own parts folder: the parts are the same bytes
+    digests = {sha(work / f"fur{i}.parts" / "Fur.part0000.usdc") for i in range(4)}
     assert len(digests) == 1
+    first = sha(work / "fur0.usdc")
     proc = run(["groom", asset, "-o", work / "fur0.usdc", "--seed", "3", "-q"] + LOW)
-    assert proc.returncode == 0 and sha(work / "fur0.usdc") in digests
+    assert proc.returncode == 0 and sha(work / "fur0.parts" / "Fur.part0000.usdc") in digests
+    assert sha(work / "fur0.usdc") == first
     assert sha(asset) == before
     assert [n for n in os.listdir(work) if ".tmp-" in n] == []
 

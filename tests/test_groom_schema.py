@@ -33,7 +33,7 @@ def fur_arrays(path):
         counts = np.asarray(c.GetCurveVertexCountsAttr().Get())
         pts = np.asarray(c.GetPointsAttr().Get(), np.float64) @ m[:3, :3] + m[3, :3]
         api = UsdGeom.PrimvarsAPI(prim)
-        out[prim.GetName()] = {
+        part = {
             "ids": np.asarray(api.GetPrimvar("fertility:id").Get()),
             "points": pts.reshape(counts.size, counts[0], 3),
             "gi": np.asarray(api.GetPrimvar("fertility:guideIndices").Get()),
@@ -41,6 +41,13 @@ def fur_arrays(path):
             "widths": np.asarray(c.GetWidthsAttr().Get()),
             "type": c.GetTypeAttr().Get(),
         }
+        parent = prim.GetParent()
+        name = parent.GetName() if parent.GetCustomDataByKey("fertility:parts") is not None else prim.GetName()
+        if name in out:  # the next part of the groom
+            for k in ("ids", "points", "gi", "gw", "widths"):
+                out[name][k] = np.concatenate([out[name][k], part[k]])
+        else:
+            out[name] = part
     return out
 
 
@@ -84,7 +91,7 @@ def test_flags_override_the_groom(groomed_asset, tmp_path):
 def test_density_map_zero_is_bald(groomed_asset, tmp_path):
     groom(groomed_asset, tmp_path / "fur.usdc", quiet=True)
     stage = Usd.Stage.Open(str(tmp_path / "fur.entry.usda"))
-    fur = stage.GetPrimAtPath("/Creature/BodyFur")
+    fur = stage.GetPrimAtPath("/Creature/BodyFur/Part0000")  # one part: under 2**20 hairs
     face = np.asarray(UsdGeom.PrimvarsAPI(fur).GetPrimvar("fertility:surfaceFace").Get())
     skin = UsdGeom.Mesh(stage.GetPrimAtPath("/Creature/Skin"))
     density = np.asarray(UsdGeom.PrimvarsAPI(skin.GetPrim()).GetPrimvar("density").Get())
