@@ -266,6 +266,12 @@ def _groom_problems(rep, problems):
 def _fur_problems(fs, problems):
     where = fs["path"]
     w, ix = fs["weights"], fs["indices"]
+    pt = fs.get("parts")
+    if pt and pt["loaded"] < pt["count"]:
+        _problem(problems, "info", where, f"{pt['count'] - pt['loaded']} of {pt['count']} parts not loaded "
+                 "(their payloads): the figures are the loaded parts'")
+        if not pt["loaded"]:
+            return
     if not fs["uniform_counts"]:
         _problem(problems, "error", where, "hairs do not all have the same point count")
     if w["non_finite"] or w["negative"] or w["not_summing_to_1"]:
