@@ -281,3 +281,26 @@ def test_bad_hairs_per_part_is_a_usage_error(grooms):
     proc = subprocess.run([exe(), "groom", str(grooms["work"] / "creature_groomed.usda"), "-o",
                            str(grooms["work"] / "x.usdc"), "--hairs-per-part", "0"], capture_output=True, text=True)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "--hairs-per-part" in proc.stderr
+
+
+def test_two_clumps_after_per_hair_operators_are_the_same_in_any_split(samples_dir):
+    """Curl, Clump, Frizz, Clump: a later Clump's centre hairs go through the earlier one."""
+    from fertility_usd import pipeline
+
+    stage = Usd.Stage.Open(str(samples_dir / "hand.usda"))
+    req = pipeline._requests(stage, None, None, {"density": 2000.0})[0]
+    req.gops = [("MeshStyle", {}), ("Curl", {"radius": 0.02, "frequency": 3.0}), ("Clump", {"density": 40.0}),
+                ("Frizz", {"amount": 0.05}), ("Clump", {"density": 200.0, "amount": 0.3})]
+
+    def grown(n):
+        setup = pipeline.bind_setup(stage, req, hairs_per_part=n)
+        got = [(b.roots.ids.copy(), f.points.copy(), f.extra["clump"].copy()) for _, b, f in pipeline.grow_parts(setup)]
+        ids = np.concatenate([g[0] for g in got])
+        o = np.argsort(ids)
+        return setup.n_parts, ids[o], np.concatenate([g[1] for g in got])[o], np.concatenate([g[2] for g in got])[o]
+
+    n1, ids1, pts1, cl1 = grown(0)
+    n2, ids2, pts2, cl2 = grown(700)
+    assert n1 == 1 and n2 > 3 and ids1.size > 3000
+    assert np.array_equal(ids1, ids2) and np.array_equal(cl1, cl2) and (cl1 >= 0).all()
+    assert np.array_equal(pts1, pts2)
