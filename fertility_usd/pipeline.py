@@ -329,11 +329,12 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     counts = sampling.triangle_counts(skin, req.density, req.seed, density_map)
     sampling.check_id_range(skin, counts, req.density)
     bald_planned = 0
-    if req.islands == "bald" and req.method != "legacy":
+    no_cell = np.asarray(style.vertex_cell) < 0
+    if req.islands == "bald" and req.method != "legacy" and no_cell.any():
         # a triangle none of whose corners is in a guide's cell is on an island without guides:
         # its hairs would find no guide (the weights' own test), so they are never made
-        cell = np.asarray(style.vertex_cell)
-        bald_tri = (cell[skin.triangles] < 0).all(axis=1)
+        tris = skin.triangles
+        bald_tri = no_cell[tris[:, 0]] & no_cell[tris[:, 1]] & no_cell[tris[:, 2]]
         if bald_tri.any():
             bald_planned = int(counts[bald_tri].sum())
             counts = np.where(bald_tri, 0, counts)
@@ -341,8 +342,11 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     n = parts_mod.default_hairs_per_part(C) if hairs_per_part is None else int(hairs_per_part)
     if n <= 0:
         n = max(int(counts.sum()), 1)
-    centroids = skin.points[skin.triangles].mean(axis=1)
-    plan = parts_mod.plan_parts(centroids, counts, n)
+    # a triangle's first corner stands for it (a third of a centroid's gathers: the parts' runs
+    # are the same blocks of skin)
+    corners = skin.points[skin.triangles[:, 0]]
+    plan = parts_mod.plan_parts(corners, counts, n)
+    del corners
     timings["roots"] = clock() - t
     return GroomSetup(request=req, src=src, guide_src=gsrc, skin=skin, style=style, guide_counts=guide_curves.counts,
                       points_per_curve=C, dropped=dropped, primvars=primvars, notes=notes, timings=timings,
@@ -495,6 +499,15 @@ def _bind_roots(setup: GroomSetup, roots) -> Binding:
                    dropped=setup.dropped, bald=0, primvars=setup.primvars, notes=setup.notes, timings={})
 
 
+def growth_context(setup: GroomSetup, *, skin=None, guide_points=None) -> GroomContext:
+    """The one context every part of ``setup`` grows in, with the whole-groom plans of the steps
+    that need them (:func:`_clump_plans`)."""
+    skin = setup.skin if skin is None else skin
+    ctx = groom_context(setup, skin=skin, guide_points=guide_points)
+    ctx.plans = _clump_plans(setup, ctx, skin)
+    return ctx
+
+
 def grow_parts(setup: GroomSetup, *, skin=None, guide_points=None, bindings=None, timings: dict | None = None):
     """Bind and grow a groom part by part: yields ``(p, Binding, Fur)`` for every part in order.
 
@@ -507,8 +520,7 @@ def grow_parts(setup: GroomSetup, *, skin=None, guide_points=None, bindings=None
     timings = {} if timings is None else timings
     t = clock()
     skin = setup.skin if skin is None else skin
-    ctx = groom_context(setup, skin=skin, guide_points=guide_points)
-    ctx.plans = _clump_plans(setup, ctx, skin)
+    ctx = growth_context(setup, skin=skin, guide_points=guide_points)
     timings["gops"] = timings.get("gops", 0.0) + clock() - t
     for p in range(setup.n_parts):
         binding = bindings[p] if bindings is not None else bind_part(setup, p, timings=timings)
@@ -624,20 +636,30 @@ def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cel
     sample = []  # hairs for the cross-talk check: a hashed share of every part
     share = min(1.0, 4.0 * crosstalk_samples / max(plan.total, 1)) if crosstalk_samples else 0.0
     uv_corners = False
-    for p, binding, fur in grow_parts(setup, timings=timings):
+    t = clock()
+    ctx = growth_context(setup)
+    timings["gops"] += clock() - t
+    for p in range(setup.n_parts):
+        binding = bind_part(setup, p, timings=timings)
+        t = clock()
+        fur = grow_fur(binding, ctx=ctx)
+        timings["gops"] += clock() - t
         t = clock()
         if first is None:
-            first = binding
             uv_corners = _root_uvs(binding, log)
             writer.begin_groom(layer_content(binding, _empty_fur(setup), uv_corners=None),
                                share=parts_mod.proxy_share(plan.total), cells_shared=cells_shared)
-        writer.add_part(layer_content(binding, fur, log=log, uv_corners=uv_corners), hairs_per_part=plan.hairs_per_part)
+            first = replace(binding, roots=None, guide_indices=None, guide_weights=None, root_points=None)
         total += fur.count
         bald += binding.bald
         if share:
             rows = np.flatnonzero(sampling.hash_uniform(sampling.key_of("fertility.crosstalk"), fur.ids) < share)
             sample.append(fur.subset(rows))
-        del fur, binding
+        # the content is handed over: binding and fur dropped first, the writer frees the
+        # arrays once it has its Vt copies (one part's hairs, once, at the peak)
+        handover = [layer_content(binding, fur, log=log, uv_corners=uv_corners)]
+        del binding, fur
+        writer.add_part(handover, hairs_per_part=plan.hairs_per_part)
         timings["write"] += clock() - t
     fur_s = _empty_fur(setup)
     if sample:
@@ -730,6 +752,7 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
                   "grooms": [r.name for r in requests]}
     validator = _output_validator() if validate else None
     writer = write.FurWriter(output, input_path, metadata, provenance, input_stage=st, validate=validator,
+                             validate_part=_output_validator(part=True) if validate else None,
                              parts_folder=parts_folder)
     skins = {}
     for r in requests:
@@ -768,19 +791,27 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     return result
 
 
-def _output_validator():
-    """Our validators, run on the written layer before it replaces anything (when available)."""
+def _output_validator(*, part=False):
+    """Our validators, run on a written layer before it replaces anything (when available).
+
+    ``part``: a part layer, checked for its structure only (:data:`usd.validators.STRUCTURE_RULES`:
+    counts, topology, primvar sizes and interpolations, extent); its values (finite, int32,
+    shapes, guide range) were checked on the arrays before writing, and ``fertility-usd
+    validate`` runs every rule on the result.
+    """
     try:
         from fertility_usd.usd import validators
     except ImportError:  # pragma: no cover - validators ship with the package
         return None
     if not hasattr(validators, "raise_for_errors"):
         return None
+    rules = validators.STRUCTURE_RULES if part else None
 
     def check(layer_path):
         # a fur layer is checked before its part layers are in place: parts are checked on their own
-        issues = validators.validate_layer_file(layer_path, include_builtin=False, load_payloads=False)
-        validators.raise_for_errors(issues, f"the fur layer written for {os.path.basename(layer_path)}")
+        issues = validators.validate_layer_file(layer_path, include_builtin=False, load_payloads=False, rules=rules)
+        validators.raise_for_errors(issues, f"the {'part' if part else 'fur'} layer written for "
+                                            f"{os.path.basename(layer_path)}")
 
     return check
 

@@ -44,13 +44,12 @@ def test_empty_groom_has_one_empty_part():
 
 
 def test_morton_keys_interleave():
-    pts = np.array([[0.0, 0, 0], [1.0, 1, 1], [1.0, 0, 0], [0.0, 0, 1]])
-    k = parts.morton_keys(pts)
-    top = (1 << 21) - 1
-    assert k[0] == 0
-    assert k[1] == parts._spread_bits(np.array([top]))[0] * 7
-    assert k[2] == parts._spread_bits(np.array([top]))[0] << np.uint64(2)   # x is the highest bit
-    assert k[3] == parts._spread_bits(np.array([top]))[0]
+    pts = np.array([[0.0, 0, 0], [1.0, 1, 1], [1.0, 0, 0], [0.0, 0, 1], [0.0, 1, 0]])
+    k = parts.morton_keys(pts).tolist()
+    assert k[0] == 0 and k[1] == (1 << 30) - 1            # 10 bits per axis, interleaved
+    assert k[2] == 0b100 * int(parts._SPREAD[1]) * 0 + int(parts._SPREAD[1023]) << 2   # x: the highest bit
+    assert k[4] == int(parts._SPREAD[1023]) << 1 and k[3] == int(parts._SPREAD[1023])
+    assert int(parts._SPREAD[5]) == 0b1000001                # bits 0 and 2 -> bits 0 and 6
 
 
 @settings(max_examples=60, deadline=None)

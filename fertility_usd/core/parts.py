@@ -1,8 +1,8 @@
 """Parts: a groom's hairs cut into spatially coherent runs of at most ``hairs_per_part`` hairs.
 
 The hairs of a groom are put in one order that depends on the skin and the per-triangle hair
-counts only: triangles in the order of the Morton (Z-order) key of their centroid (quantised to
-21 bits per axis over the skin's bounds; ties by triangle number), and inside a triangle by
+counts only: triangles in the order of the Morton (Z-order) key of a point of each (its first
+corner, quantised to 10 bits per axis over the bounds of those points; ties by triangle number), and inside a triangle by
 sample index ``j``. A part is a run of consecutive hairs in that order: with ``H`` hairs and at
 most ``N`` per part there are ``P = ceil(H / N)`` parts and part ``p`` holds hairs
 ``[p * H // P, (p + 1) * H // P)`` (equal sizes within one hair). So neighbouring hairs share a part and a
@@ -34,38 +34,38 @@ DEFAULT_POINTS_PER_PART = 1 << 24
 PROXY_SHARE = 0.1
 PROXY_MAX_HAIRS = 100_000
 
-_BITS = 21
-
-
 def default_hairs_per_part(points_per_curve: int) -> int:
     """:data:`DEFAULT_HAIRS_PER_PART`, fewer for long hairs (at most :data:`DEFAULT_POINTS_PER_PART` points)."""
     return max(1, min(DEFAULT_HAIRS_PER_PART, DEFAULT_POINTS_PER_PART // max(int(points_per_curve), 1)))
 
 
-def _spread_bits(v: np.ndarray) -> np.ndarray:
-    """uint64 with the low 21 bits of ``v`` spread to every third bit (Morton interleave)."""
-    x = v.astype(np.uint64) & np.uint64(0x1FFFFF)
-    x = (x | (x << np.uint64(32))) & np.uint64(0x1F00000000FFFF)
-    x = (x | (x << np.uint64(16))) & np.uint64(0x1F0000FF0000FF)
-    x = (x | (x << np.uint64(8))) & np.uint64(0x100F00F00F00F00F)
-    x = (x | (x << np.uint64(4))) & np.uint64(0x10C30C30C30C30C3)
-    x = (x | (x << np.uint64(2))) & np.uint64(0x1249249249249249)
-    return x
+_BITS = 10
+
+#: the 10 bits of i spread to every third bit: a 30-bit Morton key is three lookups
+_SPREAD = np.zeros(1 << _BITS, np.uint64)
+for _b in range(_BITS):
+    _SPREAD |= ((np.arange(1 << _BITS, dtype=np.uint64) >> np.uint64(_b)) & np.uint64(1)) << np.uint64(3 * _b)
+del _b
 
 
 def morton_keys(points: np.ndarray) -> np.ndarray:
-    """``(Q,)`` uint64 Z-order keys of ``points (Q, 3)`` over their own bounding box."""
+    """``(Q,)`` uint64 30-bit Z-order keys of ``points (Q, 3)`` over their own bounding box
+    (1024 cells per axis: plenty to cut a groom into parts; x is the most significant bit)."""
     p = np.asarray(points, np.float64).reshape(-1, 3)
     if p.shape[0] == 0:
         return np.zeros(0, np.uint64)
     finite = np.isfinite(p).all(axis=1)
     lo = p[finite].min(axis=0) if finite.any() else np.zeros(3)
     hi = p[finite].max(axis=0) if finite.any() else np.ones(3)
-    span = np.where(hi > lo, hi - lo, 1.0)
-    q = np.clip((p - lo) / span * float((1 << _BITS) - 1), 0, (1 << _BITS) - 1)
-    q[~finite] = 0
-    q = q.astype(np.uint64)
-    return (_spread_bits(q[:, 0]) << np.uint64(2)) | (_spread_bits(q[:, 1]) << np.uint64(1)) | _spread_bits(q[:, 2])
+    scale = float((1 << _BITS) - 1) / np.where(hi > lo, hi - lo, 1.0)
+    key = np.zeros(p.shape[0], np.uint64)
+    for axis, shift in ((0, 2), (1, 1), (2, 0)):
+        q = p[:, axis] - lo[axis]
+        q *= scale[axis]
+        np.clip(q, 0, (1 << _BITS) - 1, out=q)
+        q[~finite] = 0
+        key |= _SPREAD[q.astype(np.intp)] << np.uint64(shift)
+    return key
 
 
 @dataclass(eq=False)
@@ -100,7 +100,7 @@ def plan_parts(centroids: np.ndarray, counts: np.ndarray, hairs_per_part: int) -
 
     Parameters
     ----------
-    centroids : (T, 3) float, one point per triangle (its centroid)
+    centroids : (T, 3) float, one point per triangle (the pipeline gives its first corner)
     counts : (T,) int, hairs of each triangle
     hairs_per_part : int >= 1
 
@@ -113,8 +113,13 @@ def plan_parts(centroids: np.ndarray, counts: np.ndarray, hairs_per_part: int) -
         raise ValueError(f"hairs_per_part must be >= 1, got {hairs_per_part}")
     counts = np.asarray(counts, np.int64)
     has = np.flatnonzero(counts > 0)
-    keys = morton_keys(np.asarray(centroids)[has])
-    order = has[np.argsort(keys, kind="stable")]
+    # (key, triangle) packed in one uint64 (30 + 32 bits): unique, so one plain sort gives the
+    # order with ties by triangle number, the same on every platform
+    packed = morton_keys(np.asarray(centroids)[has]) << np.uint64(32)
+    packed |= has.astype(np.uint64)
+    packed.sort()
+    order = (packed & np.uint64(0xFFFFFFFF)).astype(np.int64)
+    del packed
     c = counts[order]
     starts = np.zeros(c.size + 1, np.int64)
     np.cumsum(c, out=starts[1:])

@@ -645,14 +645,22 @@ def _to_issues(errors, ours: set[str]) -> list[Issue]:
     return issues
 
 
-def validate_stage(stage, include_builtin: bool = True) -> list[Issue]:
+#: the rules about a layer's structure (what a writer could get wrong about USD itself), as
+#: opposed to the values (finite, ranges, sums, ids) a writer checks on its arrays first
+STRUCTURE_RULES = ("CurveCounts", "CurveTopology", "PrimvarInterpolation", "PrimvarSize", "Extent")
+
+
+def validate_stage(stage, include_builtin: bool = True, *, rules=None) -> list[Issue]:
     """Run our validators (and, with ``include_builtin``, every validator USD knows) on ``stage``.
 
     Issues come sorted by prim path then rule. With ``include_builtin`` the stage's composition
     errors (e.g. a missing sublayer, which USD only warns about) are reported too, as rule
-    ``CompositionError``.
+    ``CompositionError``. ``rules``: only these of our rules (names, e.g. :data:`STRUCTURE_RULES`).
     """
     ours = our_validators()
+    if rules is not None:
+        keep = {f"{VALIDATOR_PLUGIN_NAME}:{r}" for r in rules}
+        ours = [v for v in ours if v.GetMetadata().name in keep]
     names = {v.GetMetadata().name for v in ours}
     validators = list(ours)
     issues: list[Issue] = []
@@ -670,7 +678,7 @@ def validate_stage(stage, include_builtin: bool = True) -> list[Issue]:
 
 
 def validate_layer_file(path: str | os.PathLike, include_builtin: bool = True, *,
-                        load_payloads: bool = True) -> list[Issue]:
+                        load_payloads: bool = True, rules=None) -> list[Issue]:
     """Open the layer file at ``path`` as a stage and :func:`validate_stage` it.
 
     ``load_payloads=False``: open it without loading payloads (the parts of a groom), e.g. a
@@ -688,7 +696,7 @@ def validate_layer_file(path: str | os.PathLike, include_builtin: bool = True, *
         raise InputError(f"{path}: USD cannot open it: {str(exc).strip()}") from exc
     if stage is None:
         raise InputError(f"{path}: USD cannot open it")
-    return validate_stage(stage, include_builtin=include_builtin)
+    return validate_stage(stage, include_builtin=include_builtin, rules=rules)
 
 
 def errors_in(issues: list[Issue]) -> list[Issue]:

@@ -803,7 +803,7 @@ class FurWriter:
     """
 
     def __init__(self, output_path, input_path, metadata, provenance=None, *, input_stage=None,
-                 validate=None, timings: dict | None = None, parts_folder=None):
+                 validate=None, validate_part=None, timings: dict | None = None, parts_folder=None):
         self._clock = time.perf_counter
         self._t0 = self._clock()
         self.fur_target, self.entry_target = check_output_path(output_path, input_path, stage=input_stage)
@@ -816,6 +816,7 @@ class FurWriter:
         self.ext = os.path.splitext(self.fur_target)[1]
         self.input_path, self.input_stage, self.provenance = input_path, input_stage, provenance
         self.validate, self.timings = validate, timings
+        self.validate_part = validate if validate_part is None else validate_part
         self.md = _metadata_dict(metadata)
         self.grooms: list[dict] = []
         self.temps: list[tuple[str, str]] = []   # (temporary file, target)
@@ -874,8 +875,15 @@ class FurWriter:
         self.grooms.append(v)
         self._spent["check"] += self._clock() - t
 
-    def add_part(self, g: GroomLayerContent, *, hairs_per_part: int | None = None) -> str:
-        """Export the hairs of ``g`` as the next part of the groom begun last; returns its target."""
+    def add_part(self, g, *, hairs_per_part: int | None = None) -> str:
+        """Export the hairs of ``g`` as the next part of the groom begun last; returns its target.
+
+        ``g``: a :class:`GroomLayerContent`, or a list holding one, which is emptied (the content
+        handed over: its arrays are freed as soon as their Vt copies are made, if nothing else
+        holds them).
+        """
+        if isinstance(g, list):
+            g = g.pop()
         v = self.grooms[-1]
         if g.name != v["name"]:
             raise OutputError(f"groom {g.name!r}: a part given while groom {v['name']!r} is being written")
@@ -891,14 +899,17 @@ class FurWriter:
         index = len(v["parts"])
         hv["index"] = index
         v["proxy_rows"].add(arrays, local, int(c))
-        del local, arrays
+        name_of_groom = g.name
+        del local, arrays, g
         name = part_name(index)
         layer = _part_layer(self.md, self.ext, name, hv)
+        extent = hv["extent"]
+        del hv  # the layer holds the Vt values: freed with it, after the export
         t2 = self._clock()
         if not os.path.isdir(self.parts_dir):
             os.makedirs(self.parts_dir, exist_ok=True)
             self._made_dir = True
-        file_name = part_file_name(v["name"], index, self.ext)
+        file_name = part_file_name(name_of_groom, index, self.ext)
         target = os.path.join(self.parts_dir, file_name)
         if index == 0:
             for stale in _part_files(self.parts_dir, v["name"]):
@@ -908,14 +919,14 @@ class FurWriter:
         self.temps.append((tmp, target))
         _export_checked(layer, tmp, target, ["/" + name])
         del layer
-        if self.validate is not None:
-            self.validate(tmp)
+        if self.validate_part is not None:
+            self.validate_part(tmp)
         v["parts"].append(dict(name=name, asset=f"./{os.path.basename(self.parts_dir)}/{file_name}",
-                               extent=hv["extent"], hairs=int(h)))
+                               extent=extent, hairs=int(h)))
         v["hairs"] += int(h)
         v["hairs_per_part"] = max(int(v["hairs_per_part"]), int(hairs_per_part or 0), int(h))
-        if hv["extent"] is not None:
-            e = np.asarray(hv["extent"], np.float64)
+        if extent is not None:
+            e = np.asarray(extent, np.float64)
             v["extent_box"] = e if v["extent_box"] is None else np.stack([np.minimum(v["extent_box"][0], e[0]),
                                                                         np.maximum(v["extent_box"][1], e[1])])
         self._spent["check"] += t1 - t
