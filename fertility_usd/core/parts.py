@@ -54,16 +54,20 @@ def morton_keys(points: np.ndarray) -> np.ndarray:
     p = np.asarray(points, np.float64).reshape(-1, 3)
     if p.shape[0] == 0:
         return np.zeros(0, np.uint64)
-    finite = np.isfinite(p).all(axis=1)
-    lo = p[finite].min(axis=0) if finite.any() else np.zeros(3)
-    hi = p[finite].max(axis=0) if finite.any() else np.ones(3)
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    finite = None
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all()):  # rare: leave non-finite points at 0
+        finite = np.isfinite(p).all(axis=1)
+        lo = p[finite].min(axis=0) if finite.any() else np.zeros(3)
+        hi = p[finite].max(axis=0) if finite.any() else np.ones(3)
     scale = float((1 << _BITS) - 1) / np.where(hi > lo, hi - lo, 1.0)
     key = np.zeros(p.shape[0], np.uint64)
     for axis, shift in ((0, 2), (1, 1), (2, 0)):
         q = p[:, axis] - lo[axis]
         q *= scale[axis]
+        if finite is not None:
+            q[~finite] = 0
         np.clip(q, 0, (1 << _BITS) - 1, out=q)
-        q[~finite] = 0
         key |= _SPREAD[q.astype(np.intp)] << np.uint64(shift)
     return key
 
