@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fertility_usd.core.curves import pin_ends
 from fertility_usd.errors import InputError, OutputError, UsageError
 
 #: environment variables holding a job array index (0-based), first found wins
@@ -219,6 +220,7 @@ class _Groom:
     proxy_path: str | None = None      # on the groom's first part
     proxy_rows: np.ndarray | None = None
     proxy_widths: object = None
+    phantoms: int = 0                  # phantom points per hair end in the layer's curve form
     reblend: object = None             # _Reblend of the groom when its guides are time-sampled
 
 
@@ -266,6 +268,8 @@ class LoadedShot:
                     local = np.matmul(d, np.transpose(g.rest_frames, (0, 2, 1))).astype(np.float32)
                     del fur, d
                 hairs = g.evaluator.evaluate(pts, p2w, local=local)
+                if g.phantoms:  # the frame's points in the binding's curve form
+                    hairs = pin_ends(hairs, g.phantoms)
                 out.append((g.fur_path, hairs.reshape(-1, 3), g.widths))
                 if g.proxy_rows is not None and g.proxy_rows.size:
                     proxy.append(hairs[g.proxy_rows])
@@ -314,7 +318,7 @@ def load_shot(job: ShotJob) -> LoadedShot:
         rest = g.points.astype(np.float64).reshape(-1, 3) @ p2w[:3, :3] + p2w[3, :3]
         ev = animate.FrameEvaluator.from_rest(skin, tri, bary, rest.reshape(g.points.shape), F)
         item = _Groom(g.fur_path, g.skin_path, ev, g.widths, F, groom_path=g.groom_path, proxy_path=g.proxy_path,
-                      proxy_rows=g.proxy_rows, proxy_widths=g.proxy_widths)
+                      proxy_rows=g.proxy_rows, proxy_widths=g.proxy_widths, phantoms=g.phantoms)
         # time-sampled guides: the full binding, to re-blend them every frame
         if requests is None:
             requests = pipeline._requests(stage, job.groom.get("skin"), job.groom.get("guides"),
@@ -346,7 +350,8 @@ def _overrides(g: dict) -> dict:
     return {"density": None if g.get("density") is None else float(g["density"]),
             "seed": None if g.get("seed") is None else int(g["seed"]),
             "points_per_curve": None if g.get("cvs") is None else int(g["cvs"]),
-            "curve_type": g.get("curve_type"), "islands": g.get("islands"), "method": g.get("method")}
+            "curve_type": g.get("curve_type"), "curve_form": g.get("curve_form"), "islands": g.get("islands"),
+            "method": g.get("method")}
 
 
 _LOADED: dict = {}

@@ -88,16 +88,17 @@ def _get(prim, name, default=None):
 
 
 def _read_curves(prim) -> dict:
-    """The arrays of one BasisCurves fur prim (a part, or a single-prim fur), world points."""
-    counts = _get(prim, "curveVertexCounts", np.zeros(0, np.int64)).astype(np.int64)
-    pts = _get(prim, "points", np.zeros((0, 3), np.float32)).astype(np.float64).reshape(-1, 3)
+    """The arrays of one BasisCurves fur prim (a part, or a single-prim fur): world hair points,
+    whatever the curve form (``usd.fur_curves.read_fur_curves``)."""
+    from fertility_usd.usd.fur_curves import read_fur_curves
+
+    curves = read_fur_curves(prim)
+    counts, uniform = curves.counts, curves.uniform
     m = _world(prim)
-    pts = pts @ m[:3, :3] + m[3, :3]
-    H = counts.size
-    C = int(counts[0]) if H else 0
-    uniform = H > 0 and bool((counts == C).all()) and counts.sum() == len(pts)
-    w = _get(prim, "widths", np.zeros(0, np.float32)).astype(np.float64)
-    return {"counts": counts, "uniform": uniform, "C": C, "points": pts.reshape(H, C, 3) if uniform else None,
+    C = curves.points_per_hair
+    pts = curves.points.astype(np.float64) @ m[:3, :3] + m[3, :3] if uniform else None
+    w = curves.widths.astype(np.float64).reshape(-1)
+    return {"counts": counts, "uniform": uniform, "C": C, "points": pts, "form": curves.form,
             "widths": w, "constant_widths": w.size == 1,
             "gi": _get(prim, "primvars:fertility:guideIndices", np.zeros((0, 3), np.int64)).reshape(-1, 3),
             "gw": _get(prim, "primvars:fertility:guideWeights", np.zeros((0, 3), np.float32)).reshape(-1, 3),
@@ -126,13 +127,14 @@ def read_fur(prim) -> dict:
         widths = pieces[0]["widths"] if pieces else np.zeros(0)
     elif all(d["constant_widths"] for d in pieces) and len({float(d["widths"][0]) for d in pieces}) == 1:
         widths = pieces[0]["widths"]
-    else:  # parts may differ in interpolation: one width per point
-        widths = np.concatenate([np.repeat(d["widths"], d["counts"].sum()) if d["constant_widths"] else d["widths"]
-                                 for d in pieces])
+    else:  # parts may differ in interpolation: one width per hair point
+        widths = np.concatenate([np.repeat(d["widths"], d["counts"].size * d["C"]) if d["constant_widths"]
+                                 else d["widths"] for d in pieces])
     gi = np.concatenate([d["gi"] for d in pieces]) if pieces else np.zeros((0, 3), np.int64)
     gw = np.concatenate([d["gw"] for d in pieces]) if pieces else np.zeros((0, 3), np.float32)
     ids = np.concatenate([d["ids"] for d in pieces]) if pieces else np.zeros(0, np.int64)
     curve_type = pieces[0]["type"] if pieces else ""
+    curve_form = pieces[0]["form"] if pieces else ""
     parts = None
     if grouped:
         parts = {"count": every, "loaded": len(pieces), "hairs": [int(d["counts"].size) for d in pieces],
@@ -153,7 +155,7 @@ def read_fur(prim) -> dict:
     return {"path": str(prim.GetPath()), "counts": counts, "uniform": uniform, "points": points,
             "widths": widths, "guide_indices": gi, "guide_weights": gw, "ids": ids,
             "purpose": str(UsdGeom.Imageable(prim).GetPurposeAttr().Get()),
-            "curve_type": curve_type, "proxy": proxy, "skin_path": skin, "parts": parts,
+            "curve_type": curve_type, "curve_form": curve_form, "proxy": proxy, "skin_path": skin, "parts": parts,
             "style_path": str(parent.AppendChild(prim.GetName() + "StyleMesh")), "guide_count": guide_count}
 
 
@@ -355,8 +357,13 @@ def inspect_path(path, *, hairs=INSPECT_HAIRS, crosstalk_samples=CROSSTALK_SAMPL
         for rep in result["grooms"]:
             _groom_problems(rep, problems)
     for prim in furs:
-        d = read_fur(prim)
+        try:
+            d = read_fur(prim)
+        except InputError as exc:  # a recorded curve form its data contradicts
+            _problem(problems, "error", str(prim.GetPath()), str(exc))
+            continue
         fs = {"path": d["path"], "skin": d["skin_path"], "purpose": d["purpose"], "curve_type": d["curve_type"],
+              "curve_form": d["curve_form"],
               "uniform_counts": bool(d["uniform"]), "proxy": None, "style_mesh": None, "skin_cell": None,
               "parts": d["parts"]}
         fs.update(fur_statistics(d["points"], d["widths"], d["guide_indices"], d["guide_weights"],
@@ -427,7 +434,8 @@ def text_lines(r: dict) -> list[str]:
                      f"[{_fmt(f['length']['min'])}..{_fmt(f['length']['max'])}], width {_fmt(f['width']['median'])}")
     for fs in r["fur"]:
         w = fs["weights"]
-        lines.append(f"  fur {fs['path']} ({fs['purpose']}, {fs['curve_type']}): {fs['hairs']} hairs x "
+        form = f", {fs['curve_form']}" if fs["curve_type"] == "cubic" else ""
+        lines.append(f"  fur {fs['path']} ({fs['purpose']}, {fs['curve_type']}{form}): {fs['hairs']} hairs x "
                      f"{fs['points_per_curve']} points on {fs['skin'] or '?'}"
                      + (f"; proxy {fs['proxy']['path']} {fs['proxy']['hairs']} hairs" if fs["proxy"] else ""))
         if fs.get("parts"):

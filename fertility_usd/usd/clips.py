@@ -18,7 +18,9 @@ The per-frame cache layout (one folder, ``DIR``)
     settings (a folder made for other settings is refused).
 ``DIR/frame.<NNNN>.usdc``
     One per frame: ``over`` every fur prim with ``points`` and ``extent`` as a single time sample
-    at the frame, and ``startTimeCode`` = ``endTimeCode`` = the frame.
+    at the frame, and ``startTimeCode`` = ``endTimeCode`` = the frame. The points are in the
+    binding's curve form (``usd.fur_curves``: explicit cubic fur keeps its phantom end points), so
+    they fit the binding's ``curveVertexCounts`` and widths.
 ``DIR/manifest.usda``
     The value-clip manifest: the clipped attributes (``points``, ``extent``) declared on every fur
     prim, no values, so USD never opens the clips to find out what they hold.
@@ -44,6 +46,7 @@ import numpy as np
 from pxr import Sdf, Usd, UsdGeom, Vt
 
 from fertility_usd.errors import InputError, OutputError
+from fertility_usd.usd.fur_curves import read_fur_curves
 
 BIND_NAME = "bind.usdc"
 MANIFEST_NAME = "manifest.usda"
@@ -126,8 +129,8 @@ class StoredGroom:
 
     fur_path: str
     skin_path: str
-    points: np.ndarray          # (H, C, 3) float32, parent space, the rest pose
-    widths: object              # Vt.FloatArray as stored (for extents)
+    points: np.ndarray          # (H, C, 3) float32, parent space, the rest pose (hair points)
+    widths: object              # Vt.FloatArray as stored (for extents of points in the layer's form)
     surface_face: np.ndarray    # (H,) int32
     surface_triangle: np.ndarray  # (H,) int32
     surface_bary: np.ndarray    # (H, 2) float32
@@ -138,6 +141,7 @@ class StoredGroom:
     proxy_path: str | None = None    # the groom's proxy fur (animated alike), on its first part only
     proxy_rows: np.ndarray | None = None  # rows of this part's hairs the proxy holds, in proxy order
     proxy_widths: object = None
+    phantoms: int = 0                # phantom points per hair end in the layer (usd.fur_curves)
 
     @property
     def clip_paths(self) -> list[str]:
@@ -211,11 +215,11 @@ def read_binding(path) -> tuple[dict, list[StoredGroom]]:
     for fur_path in sorted(grooms):
         first = len(out)
         for part_path, here, spec, _keep in _part_sources(layer, path, fur_path):
-            pts = _default(spec, "points")
-            counts = np.asarray(_default(spec, "curveVertexCounts"), np.int64)
-            h = counts.size
-            c = int(counts[0]) if h else 0
-            arr = np.asarray(pts, dtype=np.float32).reshape(h, c, 3)
+            curves = read_fur_curves(spec)  # the hair points, whatever the curve form
+            h = curves.hairs
+            if h and not curves.uniform:
+                raise InputError(f"{path}: {part_path} does not hold one point count per hair")
+            arr = curves.points
 
             def get(name, dtype, shape, spec=spec):
                 v = _default(here, name)  # the binding layer's own opinion first (rest frames)
@@ -231,7 +235,8 @@ def read_binding(path) -> tuple[dict, list[StoredGroom]]:
                 surface_bary=get("primvars:fertility:surfaceBary", np.float32, (h, 2)),
                 ids=get("primvars:fertility:id", np.int32, (h,)),
                 rest_normal=get("primvars:fertility:restNormal", np.float32, (h, 3)),
-                rest_tangent=get("primvars:fertility:restTangent", np.float32, (h, 3)), groom_path=fur_path))
+                rest_tangent=get("primvars:fertility:restTangent", np.float32, (h, 3)), groom_path=fur_path,
+                phantoms=curves.phantoms))
         proxy = layer.GetPrimAtPath(fur_path + "Proxy")
         data = ((proxy.customData or {}).get("fertility") or {}) if proxy else {}
         parts = out[first:]

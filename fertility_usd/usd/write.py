@@ -29,14 +29,20 @@ over the input asset (it does not sublayer the input itself). For each groom, wi
 ``<stem>.parts/<name>.partNNNN<ext>`` beside the fur layer -- one layer per part
     ``defaultPrim = "PartNNNN"``, the stage metadata of the fur layer, and
     ``def BasisCurves "PartNNNN"`` with ``customData = {"fertility": {"part": NNNN,
-    "guideCount": G}}`` and:
+    "guideCount": G, "curveForm": form}}`` and:
 
     - ``uniform token type`` = ``cubic`` | ``linear``; ``uniform token basis`` = ``bspline``;
-      ``uniform token wrap`` = ``pinned`` for cubic (the curve starts exactly at the root on
-      the skin and ends at the tip), ``nonperiodic`` for linear. All three always authored.
+      ``uniform token wrap``: all three always authored. Cubic fur comes in one of two forms
+      (``usd.fur_curves``), recorded as ``customData fertility:curveForm`` (on every part and
+      on the proxy); in both the curve starts exactly at the root on the skin and ends at the
+      tip: ``explicit`` (default): ``wrap = nonperiodic``, each hair's root and tip repeated
+      twice more, so ``C`` hair points are ``C + 4`` points (and vertex widths) in the layer,
+      drawn right by every reader; ``pinned``: ``wrap = pinned``, ``C`` points, drawn right
+      only by readers that honour ``pinned`` (docs/renderers.md). Linear fur:
+      ``wrap = nonperiodic``, ``C`` points, no form recorded.
     - ``point3f[] points``: in the space of ``P`` (world points times the inverse of P's
       local-to-world), so the transforms above the skin apply to the fur as to the skin.
-    - ``int[] curveVertexCounts``: the same count ``C`` for every hair.
+    - ``int[] curveVertexCounts``: the same count for every hair (``C``, or ``C + 4`` explicit).
     - ``float[] widths``: the *attribute* (never a widths primvar), ``interpolation = "vertex"``
       (one per point), or ``"constant"`` (one value) when all widths of the part are equal.
       Nothing is ever ``varying``.
@@ -58,7 +64,7 @@ over the input asset (it does not sublayer the input itself). For each groom, wi
     the same ``type``/``basis``/``wrap``, ``points``, ``curveVertexCounts``, ``widths``,
     ``extent`` and the same per-hair primvars except ``primvars:fertility:id`` (the parts are
     the prims carrying hair ids); ``uniform token purpose = "proxy"``,
-    ``customData = {"fertility": {"guideCount": G, "proxyShare": share}}``.
+    ``customData = {"fertility": {"guideCount": G, "proxyShare": share}}`` (and ``curveForm``).
 
 ``def Mesh "<P>/<name>StyleMesh"`` -- the style mesh (one vertex per usable guide)
     ``uniform token purpose = "guide"`` (hidden by default in usdview), ``uniform token
@@ -86,8 +92,8 @@ from the input (an input without ``defaultPrim`` gets the top prim above the fir
 the entry layer can be referenced without a prim path). ``customLayerData["fertility"]``
 holds the provenance: ``toolVersion``, ``input`` (the input path relative to the layer),
 ``parameters`` and whatever else the caller passes (scalars as is, lists as JSON text), plus
-``grooms`` (per groom prim: skin path, hair count, parts, points per curve, curve type, style
-points).
+``grooms`` (per groom prim: skin path, hair count, parts, points per hair ``C``, curve type, the
+curve form of cubic fur, style points).
 No timestamps, sorted keys, prims authored in path order: the same input and parameters give
 the same bytes.
 
@@ -126,8 +132,10 @@ from dataclasses import dataclass
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, Vt
 
+from fertility_usd.core.curves import pin_ends
 from fertility_usd.core.parts import default_hairs_per_part, proxy_mask, proxy_share
 from fertility_usd.errors import OutputError
+from fertility_usd.usd.fur_curves import CURVE_FORMS, DEFAULT_CURVE_FORM, phantoms_for, topology_tokens
 
 __all__ = ["FurWriter", "GroomLayerContent", "check_output_path", "entry_path_for", "write_groom_layers",
            "guide_colors", "parts_folder_for", "part_file_name", "part_name"]
@@ -161,6 +169,7 @@ class GroomLayerContent:
     style_guide_index: np.ndarray   # (G,) global guide number of each style point
     skin_cell: np.ndarray           # (V,) int cell (guide) per skin point, -1 = none
     curve_type: str = "cubic"       # "cubic" | "linear"
+    curve_form: str = DEFAULT_CURVE_FORM  # cubic fur: "explicit" (phantom end points) | "pinned"
     st: np.ndarray | None = None    # (H, 2) skin UV at the roots
     style_cell_colors: np.ndarray | None = None   # (G, 3) float in [0, 1]
     skin_local_to_world: np.ndarray | None = None  # (4, 4) for the record; not needed to write
@@ -381,6 +390,8 @@ def _check_static(g: GroomLayerContent) -> dict:
         _fail(name, f"skin_path {g.skin_path!r} is not an absolute prim path")
     if g.curve_type not in ("cubic", "linear"):
         _fail(name, f"curve_type must be 'cubic' or 'linear', found {g.curve_type!r}")
+    if g.curve_form not in CURVE_FORMS:
+        _fail(name, f"curve_form must be one of {', '.join(CURVE_FORMS)}, found {g.curve_form!r}")
     sp = _shaped(name, "style_points", g.style_points, (None, 3), np.float64)
     n_style = sp.shape[0]
     tris = _shaped(name, "style_triangles", g.style_triangles, (None, 3), np.int32).reshape(-1, 3)
@@ -504,12 +515,14 @@ def _ints(a) -> Vt.IntArray:
     return Vt.IntArray.FromNumpy(np.ascontiguousarray(a, dtype=np.int32).reshape(-1))
 
 
-def _widths_values(w: np.ndarray, c: int):
-    """``(Vt.FloatArray, interpolation)``: one value when every width is equal, else per point."""
+def _widths_values(w: np.ndarray, hair_c: int, phantoms: int = 0):
+    """``(Vt.FloatArray, interpolation, widths)``: one value when every width is equal (``widths``
+    that float), else one per point in the layer's form (``widths`` the ``(H, c)`` float32 array)."""
     if w.size and (w == w.flat[0]).all():
-        return Vt.FloatArray([float(w.flat[0])]), UsdGeom.Tokens.constant
-    full = w if w.ndim == 2 else np.repeat(w[:, None], c, axis=1)
-    return Vt.FloatArray.FromNumpy(np.ascontiguousarray(full, dtype=np.float32).reshape(-1)), UsdGeom.Tokens.vertex
+        return Vt.FloatArray([float(w.flat[0])]), UsdGeom.Tokens.constant, float(w.flat[0])
+    full = w if w.ndim == 2 else np.repeat(w[:, None], hair_c, axis=1)
+    full = pin_ends(np.ascontiguousarray(full, dtype=np.float32), phantoms)  # (H, c) as written
+    return Vt.FloatArray.FromNumpy(full.reshape(-1)), UsdGeom.Tokens.vertex, full
 
 
 def _check_transform(g, parent_to_world) -> np.ndarray:
@@ -519,15 +532,23 @@ def _check_transform(g, parent_to_world) -> np.ndarray:
     return m
 
 
-def _prepare_hairs(g: GroomLayerContent, arrays: dict, m: np.ndarray) -> tuple[dict, np.ndarray]:
-    """The Vt values of one part's hairs (and their points in P's space, for the proxy)."""
-    h, c = arrays["points"].shape[:2]
+def _prepare_hairs(g: GroomLayerContent, arrays: dict, m: np.ndarray):
+    """The Vt values of one part's hairs, and for the proxy their points in P's space and widths,
+    both in the layer's curve form: ``(values, points (H*c, 3), widths (H, c) or a float)``."""
+    h, hair_c = arrays["points"].shape[:2]
     local = _to_parent(arrays["points"].reshape(-1, 3), m)
+    # the one place the layer's curve form is made: every vertex array from here on (points,
+    # widths, the proxy's) is in the layer's form, C + 2 * phantoms points per hair
+    phantoms = phantoms_for(g.curve_type, g.curve_form)
+    if phantoms:
+        local = pin_ends(local.reshape(h, hair_c, 3), phantoms).reshape(-1, 3)
+    c = hair_c + 2 * phantoms
     vt_points = _vec3f(local)
-    vt_widths, widths_interp = _widths_values(arrays["widths"], c)
+    local = np.asarray(vt_points)  # a view of the Vt copy: an expanded numpy copy is freed here
+    vt_widths, widths_interp, widths = _widths_values(arrays["widths"], hair_c, phantoms)
     extent = UsdGeom.Curves.ComputeExtent(vt_points, vt_widths) if h else None
     v = dict(
-        curve_type=g.curve_type, points=vt_points, widths=vt_widths, widths_interp=widths_interp,
+        curve_type=g.curve_type, curve_form=g.curve_form if g.curve_type == "cubic" else None, points=vt_points, widths=vt_widths, widths_interp=widths_interp,
         extent=extent, counts=_ints(np.full(h, c)),
         gi=Vt.Vec3iArray.FromNumpy(np.ascontiguousarray(arrays["gi"], dtype=np.int32).reshape(-1, 3)),
         gw=_vec3f(arrays["gw"]),
@@ -537,7 +558,7 @@ def _prepare_hairs(g: GroomLayerContent, arrays: dict, m: np.ndarray) -> tuple[d
         uv=None if arrays["uv"] is None else
         Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(arrays["uv"], dtype=np.float32).reshape(-1, 2)),
         hairs=int(h), guide_count=None if g.guide_count is None else int(g.guide_count))
-    return v, local
+    return v, local, widths
 
 
 def _prepare_static(g: GroomLayerContent, arrays: dict, m: np.ndarray, cell_name: str) -> dict:
@@ -554,7 +575,8 @@ def _prepare_static(g: GroomLayerContent, arrays: dict, m: np.ndarray, cell_name
     style_extent = UsdGeom.PointBased.ComputeExtent(vt_style_points) if len(sp) else None
     return dict(
         name=g.name, fur_path=g.fur_path, style_path=g.style_path, skin_path=str(Sdf.Path(g.skin_path)),
-        curve_type=g.curve_type, style_points=vt_style_points, style_extent=style_extent,
+        curve_type=g.curve_type, curve_form=g.curve_form if g.curve_type == "cubic" else None,
+        style_points=vt_style_points, style_extent=style_extent,
         style_counts=_ints(np.full(tris.shape[0], 3)), style_indices=_ints(tris),
         style_gi=_ints(sgi), style_colors=_vec3f(colors),
         style_left_handed=bool(np.linalg.det(m[:3, :3]) < 0),
@@ -572,20 +594,24 @@ class _ProxyRows:
         self.rows = []      # per part: dict of arrays
         self.first = None   # the first hair of the groom: the proxy of a groom the hash picks none of
 
-    def add(self, arrays: dict, local: np.ndarray, c: int) -> None:
+    def add(self, arrays: dict, local: np.ndarray, widths, c: int) -> None:
+        """One part's hairs: ``local (H*c, 3)`` and ``widths`` (``(H, c)`` or a float) in the
+        layer's form."""
         h = arrays["points"].shape[0]
         if h == 0:
             return
         pick = np.flatnonzero(proxy_mask(arrays["ids"], self.share))
         if self.first is None:
-            self.first = self._take(arrays, local, c, np.zeros(1, np.int64))
+            self.first = self._take(arrays, local, widths, c, np.zeros(1, np.int64))
         if pick.size:
-            self.rows.append(self._take(arrays, local, c, pick))
+            self.rows.append(self._take(arrays, local, widths, c, pick))
 
     @staticmethod
-    def _take(arrays, local, c, rows):
-        w = arrays["widths"]
-        w = (w if w.ndim == 2 else np.repeat(w[:, None], c, axis=1))[rows].astype(np.float32)
+    def _take(arrays, local, widths, c, rows):
+        if isinstance(widths, float):
+            w = np.full((rows.size, c), widths, np.float32)
+        else:
+            w = widths[rows]
         return dict(points=local.reshape(-1, c, 3)[rows], widths=w, gi=arrays["gi"][rows], gw=arrays["gw"][rows],
                     sf=arrays["sf"][rows], stri=arrays["stri"][rows], sb=arrays["sb"][rows],
                     uv=None if arrays["uv"] is None else arrays["uv"][rows])
@@ -602,7 +628,7 @@ class _ProxyRows:
 
         pts = cat("points")
         vt_points = _vec3f(pts)
-        vt_widths, interp = _widths_values(cat("widths"), c)
+        vt_widths, interp, _ = _widths_values(cat("widths"), c)  # already in the layer's form
         uv = None if parts[0]["uv"] is None else cat("uv")
         return dict(
             points=vt_points, widths=vt_widths, widths_interp=interp, counts=_ints(np.full(pts.shape[0], c)),
@@ -618,8 +644,8 @@ def _author_curves(prim, v: dict, *, ids=True):
     """The curve attributes and per-hair primvars of a fur part or of the proxy."""
     T = Sdf.ValueTypeNames
     uni = UsdGeom.Tokens.uniform
-    cubic = v["curve_type"] == "cubic"
-    _attr(prim, "basis", T.Token, UsdGeom.Tokens.bspline, uniform=True)
+    type_, basis, wrap = topology_tokens(v["curve_type"], v["curve_form"])
+    _attr(prim, "basis", T.Token, basis, uniform=True)
     _attr(prim, "curveVertexCounts", T.IntArray, v["counts"])
     if v["extent"] is not None:
         _attr(prim, "extent", T.Float3Array, v["extent"])
@@ -633,9 +659,9 @@ def _author_curves(prim, v: dict, *, ids=True):
     _attr(prim, "primvars:fertility:surfaceTriangle", T.IntArray, v["stri"], interpolation=uni)
     if v["uv"] is not None:
         _attr(prim, "primvars:st", T.TexCoord2fArray, v["uv"], interpolation=uni)
-    _attr(prim, "type", T.Token, UsdGeom.Tokens.cubic if cubic else UsdGeom.Tokens.linear, uniform=True)
+    _attr(prim, "type", T.Token, type_, uniform=True)
     _attr(prim, "widths", T.FloatArray, v["widths"], interpolation=v["widths_interp"])
-    _attr(prim, "wrap", T.Token, UsdGeom.Tokens.pinned if cubic else UsdGeom.Tokens.nonperiodic, uniform=True)
+    _attr(prim, "wrap", T.Token, wrap, uniform=True)
 
 
 def part_name(index: int) -> str:
@@ -667,6 +693,8 @@ def _part_layer(md: dict, ext: str, name: str, v: dict):
         data = {"part": int(v["index"])}
         if v["guide_count"] is not None:
             data["guideCount"] = int(v["guide_count"])
+        if v["curve_form"] is not None:
+            data["curveForm"] = v["curve_form"]     # key path fertility:curveForm
         prim.customData = {"fertility": data}
         _author_curves(prim, v)
     return layer
@@ -718,13 +746,15 @@ def _author_groom(layer, v: dict):
 def _author_proxy(layer, v: dict):
     """``<name>Proxy``: a decimated copy of the fur in ``proxy`` purpose (see the contract)."""
     T = Sdf.ValueTypeNames
-    p = dict(v["proxy"], curve_type=v["curve_type"])
+    p = dict(v["proxy"], curve_type=v["curve_type"], curve_form=v["curve_form"])
     proxy = Sdf.CreatePrimInLayer(layer, v["proxy_path"])
     proxy.specifier = Sdf.SpecifierDef
     proxy.typeName = "BasisCurves"
     data = {"proxyShare": float(v["proxy_share"])}
     if v["guide_count"] is not None:
         data["guideCount"] = int(v["guide_count"])
+    if v["curve_form"] is not None:
+        data["curveForm"] = v["curve_form"]
     proxy.customData = {"fertility": data}
     _author_curves(proxy, p, ids=False)
     _attr(proxy, "purpose", T.Token, UsdGeom.Tokens.proxy, uniform=True)
@@ -895,12 +925,12 @@ class FurWriter:
         elif h and c != v["points_per_curve"]:
             _fail(g.name, f"every part needs the same points per curve; found {c} after {v['points_per_curve']}")
         t1 = self._clock()
-        hv, local = _prepare_hairs(g, arrays, v["matrix"])
+        hv, local, widths = _prepare_hairs(g, arrays, v["matrix"])
         index = len(v["parts"])
         hv["index"] = index
-        v["proxy_rows"].add(arrays, local, int(c))
+        v["proxy_rows"].add(arrays, local, widths, int(local.shape[0] // max(h, 1)) if h else int(c))
         name_of_groom = g.name
-        del local, arrays, g
+        del local, arrays, g, widths
         name = part_name(index)
         layer = _part_layer(self.md, self.ext, name, hv)
         extent = hv["extent"]
@@ -955,7 +985,8 @@ class FurWriter:
                 _fail(v["name"], "no part was written")
             v["extent"] = None if v["extent_box"] is None else Vt.Vec3fArray.FromNumpy(
                 np.asarray(v["extent_box"], np.float32))
-            v["proxy"] = v.pop("proxy_rows").values(v["points_per_curve"] or 2)
+            c = (v["points_per_curve"] or 2) + 2 * phantoms_for(v["curve_type"], v["curve_form"] or "")
+            v["proxy"] = v.pop("proxy_rows").values(c)
         fur_dir = os.path.dirname(fur_target)
         info = {"toolVersion": __version__}
         if self.input_path is not None:
@@ -967,6 +998,7 @@ class FurWriter:
         info["grooms"] = {v["fur_path"]: {"skinPath": v["skin_path"], "hairs": v["hairs"],
                                           "pointsPerCurve": int(v["points_per_curve"] or 0),
                                           "curveType": v["curve_type"], "parts": len(v["parts"]),
+                                          **({"curveForm": v["curve_form"]} if v["curve_form"] else {}),
                                           "styleMeshPoints": v["style_points_count"]} for v in self.grooms}
         fur_layer = Sdf.Layer.CreateAnonymous("fur" + self.ext)
         with Sdf.ChangeBlock():
