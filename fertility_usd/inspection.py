@@ -119,7 +119,7 @@ def read_fur(prim) -> dict:
     every = len(fur_parts(prim, loaded_only=False))
     counts = np.concatenate([d["counts"] for d in pieces]) if pieces else np.zeros(0, np.int64)
     H = counts.size
-    C = int(counts[0]) if H else 0
+    C = next((d["C"] for d in pieces if d["counts"].size), 0)  # hair points, whatever the form
     uniform = H > 0 and all(d["uniform"] and (d["C"] == C or not d["counts"].size) for d in pieces)
     points = np.concatenate([d["points"] for d in pieces if d["points"] is not None]) if uniform \
         else np.zeros((0, 2, 3))

@@ -472,21 +472,28 @@ def test_curve_forms_read_back_the_same_hairs(setup, curve_type, curve_form, wra
     g = _groom(skin, curve_type=curve_type, curve_form=curve_form)
     fur_path, entry_path = _write(tmp_path, stage, input_path, [g], name=f"{curve_type}_{curve_form}.usdc")
     layer = Sdf.Layer.FindOrOpen(fur_path)
-    spec = layer.GetPrimAtPath("/Creature/Fur")
+    part_layer, spec = _part_spec(fur_path)
     assert spec.attributes["wrap"].default == wrap
     assert list(spec.attributes["curveVertexCounts"].default) == [per_hair] * H
     recorded = (spec.customData.get("fertility") or {}).get("curveForm")
     assert recorded == (curve_form if curve_type == "cubic" else None)
     assert layer.customLayerData["fertility"]["grooms"]["/Creature/Fur"]["pointsPerCurve"] == C
     entry = Usd.Stage.Open(entry_path)
-    for fur in (spec, entry.GetPrimAtPath("/Creature/Fur")):
+    for fur in (spec, entry.GetPrimAtPath("/Creature/Fur/Part0000")):
         curves = read_fur_curves(fur)
         assert curves.form == (curve_form if curve_type == "cubic" else "linear")
         assert curves.points.shape == (H, C, 3) and curves.widths.shape == (H, C)
         np.testing.assert_allclose(curves.widths, g.widths, rtol=1e-6)
-    np.testing.assert_allclose(_world(entry.GetPrimAtPath("/Creature/Fur")), g.points.reshape(-1, 3), atol=1e-5)
-    proxy = read_fur_curves(entry.GetPrimAtPath("/Creature/FurProxy"))
-    np.testing.assert_array_equal(proxy.points, read_fur_curves(spec).points[::write.PROXY_STRIDE])
+    part = entry.GetPrimAtPath("/Creature/Fur/Part0000")
+    m = np.array(UsdGeom.Xformable(part).ComputeLocalToWorldTransform(Usd.TimeCode.Default()))
+    world = read_fur_curves(part).points.reshape(-1, 3).astype(np.float64) @ m[:3, :3] + m[3, :3]
+    np.testing.assert_allclose(world, g.points.reshape(-1, 3), atol=1e-5)
+    proxy_prim = entry.GetPrimAtPath("/Creature/FurProxy")
+    proxy = read_fur_curves(proxy_prim)
+    from fertility_usd.core.parts import proxy_mask
+    rows = proxy_mask(g.ids, proxy_prim.GetCustomDataByKey("fertility:proxyShare"))
+    rows = rows if rows.any() else np.arange(H) == 0  # the first hair when the hash picks none
+    np.testing.assert_array_equal(proxy.points, read_fur_curves(spec).points[rows])
     from fertility_usd.usd import validators
     assert validators.errors_in(validators.validate_stage(entry)) == []
 
@@ -498,15 +505,14 @@ def test_curve_form_detected_without_the_record_and_contradictions_refused(setup
     tmp_path, stage, input_path, skin = setup
     g = _groom(skin)
     fur_path, entry_path = _write(tmp_path, stage, input_path, [g])
-    layer = Sdf.Layer.FindOrOpen(fur_path)
-    spec = layer.GetPrimAtPath("/Creature/Fur")
+    layer, spec = _part_spec(fur_path)
     expected = read_fur_curves(spec).points
     spec.customData = {"fertility": {"guideCount": 3}}        # a layer without the record
     found = read_fur_curves(spec)
     assert found.form == "explicit" and found.recorded is None
     np.testing.assert_array_equal(found.points, expected)
     spec.customData = {"fertility": {"curveForm": "pinned"}}   # recorded, but wrap says otherwise
-    with pytest.raises(InputError, match=r"^/Creature/Fur: records fertility:curveForm = 'pinned' but wrap is 'nonperiodic'$"):
+    with pytest.raises(InputError, match=r"^/Part0000: records fertility:curveForm = 'pinned' but wrap is 'nonperiodic'$"):
         read_fur_curves(spec)
     spec.customData = {"fertility": {"curveForm": "explicit"}}
     pts = np.array(spec.attributes["points"].default).reshape(H, C + 4, 3)
@@ -516,7 +522,7 @@ def test_curve_form_detected_without_the_record_and_contradictions_refused(setup
         read_fur_curves(spec)
     layer.Save()
     issues = validators.errors_in(validators.validate_stage(Usd.Stage.Open(entry_path)))
-    assert [(i.rule, i.prim) for i in issues] == [("CurveForm", "/Creature/Fur")]
+    assert [(i.rule, i.prim) for i in issues] == [("CurveForm", "/Creature/Fur/Part0000")]
     assert "curve 3 of 5" in issues[0].message
     spec.customData = {"fertility": {"curveForm": "bogus"}}
     with pytest.raises(InputError, match=r"fertility:curveForm is 'bogus'; expected one of explicit, pinned"):
