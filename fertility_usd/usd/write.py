@@ -104,8 +104,10 @@ written when the input has no file (an in-memory stage).
 
 Safety: each layer is exported to a temporary file beside its target
 (``.<name>.tmp-<host>-<pid><ext>``, the parts' in ``<stem>.parts/``), reopened with
-``Sdf.Layer.FindOrOpen`` to check it loads, checked by ``validate`` (every part layer on its own,
-the fur layer without loading its payloads), fsynced, and only when every layer of the run has
+``Sdf.Layer.FindOrOpen`` to check it loads, checked by ``validate`` / ``validate_part`` (the
+groom command: every part layer on its own for its structure -- counts, topology, primvar sizes
+and interpolations, extent -- its values having been checked on the arrays before writing; the fur
+layer with every rule, without loading its payloads), fsynced, and only when every layer of the run has
 been written and checked moved into place with ``os.replace``: the parts, then the fur layer,
 the entry layer last; then part layers an earlier run left that this run no longer has are
 removed. A failed run (an exception) leaves the previous output, or none. A run killed
