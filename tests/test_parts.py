@@ -28,6 +28,7 @@ def test_plan_by_hand():
     # four triangles along x; triangle 2 has no hairs; 7 hairs, at most 3 per part -> 3 parts of 2, 2, 3
     centroids = np.array([[3.0, 0, 0], [0.0, 0, 0], [2.0, 0, 0], [1.0, 0, 0]])
     counts = np.array([2, 3, 0, 2])
+    assert parts.plan_parts(centroids, counts, 7).order.tolist() == [0, 1, 3]   # one part: triangle order
     plan = parts.plan_parts(centroids, counts, 3)
     assert plan.order.tolist() == [1, 3, 0]           # Z-order along x: x = 0, 1, 3
     assert plan.starts.tolist() == [0, 3, 5, 7]
@@ -70,8 +71,11 @@ def test_any_split_holds_every_hair_once(counts, n1, n2, seed):
         key = allh[:, 0] * 1000 + allh[:, 1]
         assert np.unique(key).size == key.size                    # every (triangle, j) once
         assert (np.bincount(allh[:, 0], minlength=counts.size) == counts).all()
-        seen.append(allh)
-    assert np.array_equal(seen[0], seen[1])                       # the same order whatever the split
+        seen.append((plan.n_parts, allh))
+    (p1, a), (p2, b) = seen
+    if p1 > 1 and p2 > 1:
+        assert np.array_equal(a, b)                               # the same order whatever the split
+    assert np.array_equal(a[np.lexsort(a.T)], b[np.lexsort(b.T)])  # the same hairs
 
 
 def test_proxy_mask_by_id_only():

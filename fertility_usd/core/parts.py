@@ -3,7 +3,9 @@
 The hairs of a groom are put in one order that depends on the skin and the per-triangle hair
 counts only: triangles in the order of the Morton (Z-order) key of a point of each (its first
 corner, quantised to 10 bits per axis over the bounds of those points; ties by triangle number), and inside a triangle by
-sample index ``j``. A part is a run of consecutive hairs in that order: with ``H`` hairs and at
+sample index ``j`` (a groom of one part keeps the triangles in their own order: no sort, and
+the skin's order is the one its gathers run fastest in). A part is a run of consecutive hairs
+in that order: with ``H`` hairs and at
 most ``N`` per part there are ``P = ceil(H / N)`` parts and part ``p`` holds hairs
 ``[p * H // P, (p + 1) * H // P)`` (equal sizes within one hair). So neighbouring hairs share a part and a
 part's extent is tight (a Z-order run covers a few compact boxes), a hair's id and root (``j``
@@ -54,21 +56,25 @@ def morton_keys(points: np.ndarray) -> np.ndarray:
     p = np.asarray(points, np.float64).reshape(-1, 3)
     if p.shape[0] == 0:
         return np.zeros(0, np.uint64)
-    lo, hi = p.min(axis=0), p.max(axis=0)
+    # per column: numpy's axis-0 reduction over three columns is ~20x slower than three 1-D ones
+    lo = np.array([p[:, k].min() for k in range(3)])
+    hi = np.array([p[:, k].max() for k in range(3)])
     finite = None
     if not (np.isfinite(lo).all() and np.isfinite(hi).all()):  # rare: leave non-finite points at 0
         finite = np.isfinite(p).all(axis=1)
         lo = p[finite].min(axis=0) if finite.any() else np.zeros(3)
         hi = p[finite].max(axis=0) if finite.any() else np.ones(3)
     scale = float((1 << _BITS) - 1) / np.where(hi > lo, hi - lo, 1.0)
-    key = np.zeros(p.shape[0], np.uint64)
-    for axis, shift in ((0, 2), (1, 1), (2, 0)):
-        q = p[:, axis] - lo[axis]
-        q *= scale[axis]
-        if finite is not None:
-            q[~finite] = 0
-        np.clip(q, 0, (1 << _BITS) - 1, out=q)
-        key |= _SPREAD[q.astype(np.intp)] << np.uint64(shift)
+    q = p - lo
+    q *= scale
+    if finite is not None:
+        q[~finite] = 0
+    np.clip(q, 0, (1 << _BITS) - 1, out=q)
+    qi = q.astype(np.intp)
+    del q
+    key = _SPREAD.take(qi[:, 0]) << np.uint64(2)
+    key |= _SPREAD.take(qi[:, 1]) << np.uint64(1)
+    key |= _SPREAD.take(qi[:, 2])
     return key
 
 
@@ -117,13 +123,16 @@ def plan_parts(centroids: np.ndarray, counts: np.ndarray, hairs_per_part: int) -
         raise ValueError(f"hairs_per_part must be >= 1, got {hairs_per_part}")
     counts = np.asarray(counts, np.int64)
     has = np.flatnonzero(counts > 0)
-    # (key, triangle) packed in one uint64 (30 + 32 bits): unique, so one plain sort gives the
-    # order with ties by triangle number, the same on every platform
-    packed = morton_keys(np.asarray(centroids)[has]) << np.uint64(32)
-    packed |= has.astype(np.uint64)
-    packed.sort()
-    order = (packed & np.uint64(0xFFFFFFFF)).astype(np.int64)
-    del packed
+    if int(counts[has].sum()) <= n:
+        order = has  # one part: triangle order (no sort; the skin's own, gather-friendly, order)
+    else:
+        # (key, triangle) packed in one uint64 (30 + 32 bits): unique, so one plain sort gives
+        # the order with ties by triangle number, the same on every platform
+        packed = morton_keys(np.asarray(centroids)[has]) << np.uint64(32)
+        packed |= has.astype(np.uint64)
+        packed.sort()
+        order = (packed & np.uint64(0xFFFFFFFF)).astype(np.int64)
+        del packed
     c = counts[order]
     starts = np.zeros(c.size + 1, np.int64)
     np.cumsum(c, out=starts[1:])
