@@ -1,7 +1,9 @@
 """The whole ``fertility-usd groom`` process on a large asset: wall time, peak memory, stage timings.
 
 Run: ``python benchmarks/bench_groom.py [--n 289] [--guides 5000] [--hairs 1000000] [--cvs 6]
-[--curve-form explicit pinned]`` (forms alternated within each repeat)
+[--curve-form explicit pinned] [--against SRC]`` (forms, and with ``--against`` another
+version's source tree, e.g. ``git archive main | tar -x -C SRC``, alternated within each repeat;
+the file size counts the part layers)
 
 Builds (once, cached in ``--work``) a ``.usdc`` asset: a ~1M-triangle closed skin (n=289) and
 5000 guides of 6 points, then runs the installed command as a separate process, the way a
@@ -69,6 +71,9 @@ def main():
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--curve-form", nargs="+", default=["explicit"], choices=("explicit", "pinned"),
                     help="the forms to run, alternated within each repeat (side by side on a shared machine)")
+    ap.add_argument("--against", metavar="SRC",
+                    help="also run another version's source tree (e.g. git archive main | tar -x -C SRC) as "
+                         "'python -m fertility_usd' with PYTHONPATH=SRC, alternated with the installed one")
     args = ap.parse_args()
     os.makedirs(args.work, exist_ok=True)
     asset = os.path.join(args.work, f"sphere_{args.n}_{args.guides}_{args.cvs}.usdc")
@@ -81,31 +86,40 @@ def main():
     if exe is None:
         sys.exit("fertility-usd is not installed (pip install .)")
     density = args.hairs / area
+    versions = {"this": ([exe], {})}
+    if args.against:
+        versions["against"] = ([sys.executable, "-m", "fertility_usd"], {"PYTHONPATH": os.path.abspath(args.against)})
     rows = []
-    for k, form in [(k, f) for k in range(args.repeat) for f in args.curve_form]:
-        out = os.path.join(args.work, f"fur_{k}_{form}.usdc")
-        report = os.path.join(args.work, f"report_{k}_{form}.json")
+    for k, form, version in [(k, f, v) for k in range(args.repeat) for f in args.curve_form for v in versions]:
+        cmd, env = versions[version]
+        name = f"{k}_{form}_{version}"
+        out = os.path.join(args.work, f"fur_{name}.usdc")
+        report = os.path.join(args.work, f"report_{name}.json")
         t = time.perf_counter()
-        log = os.path.join(args.work, f"stderr_{k}_{form}.txt")
+        log = os.path.join(args.work, f"stderr_{name}.txt")
         with open(log, "w") as err:
-            proc = subprocess.Popen([exe, "groom", asset, "-o", out, "--density", f"{density:.6f}", "--report",
-                                     report, "--curve-form", form, "-q"], stdout=err, stderr=err)
+            proc = subprocess.Popen(cmd + ["groom", asset, "-o", out, "--density", f"{density:.6f}", "--report",
+                                           report, "--curve-form", form, "-q"], stdout=err, stderr=err,
+                                    env={**os.environ, **env})
             _, status, usage = os.wait4(proc.pid, 0)   # this run's own peak, not the largest child so far
         wall = time.perf_counter() - t
         peak = usage.ru_maxrss
         if os.waitstatus_to_exitcode(status) != 0:
             sys.exit(open(log).read())
         rep = json.load(open(report))
-        rows.append((form, wall, peak / 1024.0, os.path.getsize(out), rep))
+        parts = os.path.join(args.work, f"fur_{name}.parts")  # the part layers hold the hairs
+        size = os.path.getsize(out) + (sum(os.path.getsize(os.path.join(parts, f)) for f in os.listdir(parts))
+                                       if os.path.isdir(parts) else 0)
+        rows.append((f"{form}/{version}" if args.against else form, wall, peak / 1024.0, size, rep))
     print(f"\nasset: {args.n}: {12 * args.n ** 2} triangles, {args.guides} guides x {args.cvs} points; "
           f"target {args.hairs} hairs")
-    print(f"{'run':>4s} {'form':>8s} {'hairs':>9s} {'wall s':>7s} {'peak MiB':>9s} {'file MiB':>9s}   "
+    print(f"{'run':>4s} {'form':>16s} {'hairs':>9s} {'wall s':>7s} {'peak MiB':>9s} {'file MiB':>9s}   "
           f"stage timings inside the process (s)")
     for k, (form, wall, peak, size, rep) in enumerate(rows):
         tm = rep["timings"]
         stages = "  ".join(f"{key}={tm[key]:.2f}" for key in ("read", "style_mesh", "roots", "weights", "gops",
                                                               "write", "total"))
-        print(f"{k:4d} {form:>8s} {rep['fur']['count']:9d} {wall:7.2f} {peak:9.0f} {size / 2**20:9.0f}   {stages}")
+        print(f"{k:4d} {form:>16s} {rep['fur']['count']:9d} {wall:7.2f} {peak:9.0f} {size / 2**20:9.0f}   {stages}")
     print("\nfor scale: a whole Blender 4.5 process (USD import + Interpolate Curves) ~6 s, 1.5 GiB; "
           "target: half its time")
     print("note: peak MiB is each run's own ru_maxrss; the machine may be shared: compare forms within one run")
