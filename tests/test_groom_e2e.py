@@ -208,19 +208,23 @@ def test_curve_form_flag_same_hairs_same_bytes(tmp_path, samples_dir):
     """--curve-form pinned and the explicit default hold the same hairs; each form gives the
     same bytes run after run; a bad form is a usage error."""
     asset = os.path.join(samples_dir, "hand.usda")
-    for name, extra in (("e1.usdc", []), ("e2.usdc", ["--curve-form", "explicit"]),
-                        ("p1.usdc", ["--curve-form", "pinned"]), ("p2.usdc", ["--curve-form", "pinned"])):
-        proc = run(["groom", asset, "-o", str(tmp_path / name), "--density", "300", "-q", *extra])
+    for name, extra in (("e1", []), ("e2", ["--curve-form", "explicit"]),
+                        ("p1", ["--curve-form", "pinned"]), ("p2", ["--curve-form", "pinned"])):
+        (tmp_path / name).mkdir()  # one folder each: a fur layer names its parts folder after itself
+        proc = run(["groom", asset, "-o", str(tmp_path / name / "fur.usdc"), "--density", "300", "-q", *extra])
         assert proc.returncode == 0, proc.stderr
-    assert sha(tmp_path / "p1.usdc") == sha(tmp_path / "p2.usdc")
-    stages = [Usd.Stage.Open(str(tmp_path / f"{n}.entry.usda")) for n in ("e1", "p1")]
-    explicit, pinned = (st.GetPrimAtPath("/Hand/Fur") for st in stages)
+    for f in ("fur.usdc", "fur.parts/Fur.part0000.usdc"):
+        assert sha(tmp_path / "p1" / f) == sha(tmp_path / "p2" / f)
+    # the hairs of the default and of the form asked for: the same bytes (the provenance differs)
+    assert sha(tmp_path / "e1" / "fur.parts/Fur.part0000.usdc") == sha(tmp_path / "e2" / "fur.parts/Fur.part0000.usdc")
+    stages = [Usd.Stage.Open(str(tmp_path / n / "fur.entry.usda")) for n in ("e1", "p1")]
+    explicit, pinned = (st.GetPrimAtPath("/Hand/Fur/Part0000") for st in stages)
     assert explicit.GetAttribute("wrap").Get() == "nonperiodic" and pinned.GetAttribute("wrap").Get() == "pinned"
     a, b = read_fur_curves(explicit), read_fur_curves(pinned)
     assert (a.form, b.form) == ("explicit", "pinned")
     np.testing.assert_array_equal(a.points, b.points)
     assert len(explicit.GetAttribute("points").Get()) == len(pinned.GetAttribute("points").Get()) + 4 * b.hairs
-    params = Sdf.Layer.FindOrOpen(str(tmp_path / "p1.usdc")).customLayerData["fertility"]
+    params = Sdf.Layer.FindOrOpen(str(tmp_path / "p1" / "fur.usdc")).customLayerData["fertility"]
     assert params["parameters"]["curveForm"] == "pinned" and params["grooms"]["/Hand/Fur"]["curveForm"] == "pinned"
     proc = run(["groom", asset, "-o", str(tmp_path / "x.usdc"), "--curve-form", "bezier"])
     assert proc.returncode == 2 and "--curve-form" in proc.stderr and not os.path.exists(tmp_path / "x.usdc")
