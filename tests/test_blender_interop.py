@@ -26,7 +26,7 @@ import pytest
 
 pytest.importorskip("pxr")
 
-from pxr import Usd  # noqa: E402
+from pxr import Usd, UsdGeom  # noqa: E402
 
 from fertility_usd import pipeline  # noqa: E402
 from fertility_usd.usd.fur_curves import read_fur_curves  # noqa: E402
@@ -68,7 +68,7 @@ def Scope "Grooms"
 @dataclass(frozen=True)
 class Case:
     name: str
-    fur_paths: tuple                 # fur prims Blender must show, each as one curves object
+    fur_paths: tuple                 # grooms whose parts Blender must show, each part one curves object
     groom: dict = field(default_factory=dict)   # pipeline.groom overrides
     tapered: bool = False            # a Width GOP: vertex widths instead of one constant width
     on_skin: bool = True             # False: the form Blender is known to draw off the skin
@@ -80,6 +80,9 @@ CASES = (
     Case("cubic_tapered", ("/Hand/Tapered",), {"curve_type": "cubic"}, tapered=True),
     Case("linear_tapered", ("/Hand/Tapered",), {"curve_type": "linear"}, tapered=True),
     Case("cubic_pinned", ("/Hand/Fur",), {"curve_type": "cubic", "curve_form": "pinned"}, on_skin=False),
+    # with parts: several payloads, each its own curves object in Blender
+    Case("cubic_parts", ("/Hand/Fur",), {"curve_type": "cubic", "hairs_per_part": 3000}),
+    Case("linear_parts", ("/Hand/Fur",), {"curve_type": "linear", "hairs_per_part": 3000}),
 )
 
 
@@ -120,10 +123,21 @@ def blender(tmp_path_factory):
     return {n: (entries[n], data) for n in entries}
 
 
+def _parts(entry: Path, groom_path: str) -> list[str]:
+    """The part prims of a groom (``usd.read.fur_parts``), as the entry layer composes them."""
+    from fertility_usd.usd.read import fur_parts
+
+    stage = Usd.Stage.Open(str(entry))
+    return [str(p.GetPath()) for p in fur_parts(stage.GetPrimAtPath(groom_path))]
+
+
 def _ours(entry: Path, fur_path: str):
     """Our hair points ``(H, C, 3)`` (the prim's space, as Blender's object space) and widths."""
     stage = Usd.Stage.Open(str(entry))
-    curves = read_fur_curves(stage.GetPrimAtPath(fur_path))
+    prim = stage.GetPrimAtPath(fur_path)
+    if not prim.IsA(UsdGeom.BasisCurves):  # a groom of one part
+        prim = stage.GetPrimAtPath(_parts(entry, fur_path)[0])
+    curves = read_fur_curves(prim)
     assert curves.uniform and curves.hairs > 1000
     return curves
 
@@ -150,8 +164,10 @@ def _evaluated(data, case_name, fur_path):
 def test_blender_draws_every_hair_from_root_to_tip(blender, case):
     entry, data = blender[case.name]
     objects = sorted(str(o) for o in data[f"{case.name}/objects"])
-    assert objects == sorted(p.rsplit("/", 1)[1] for p in case.fur_paths)   # render purpose: no proxy
-    for fur_path in case.fur_paths:
+    parts = [p for g in case.fur_paths for p in _parts(entry, g)]
+    assert (len(parts) > 1) == ("hairs_per_part" in case.groom)
+    assert objects == sorted(p.rsplit("/", 1)[1] for p in parts)   # render purpose: no proxy
+    for fur_path in parts:
         ours = _ours(entry, fur_path)
         pos, off, cnt, radius, control_counts = _evaluated(data, case.name, fur_path)
         assert off.size == ours.hairs                                 # exactly our hair count
@@ -180,13 +196,13 @@ def test_blender_ignores_pinned(blender):
     """Why ``explicit`` is the default: the same hairs written ``wrap = pinned`` float off the skin
     in Blender (median ~0.2 of their length on this groom)."""
     entry, data = blender["cubic_pinned"]
-    ours = _ours(entry, "/Hand/Fur")
-    pos, off, cnt, _, _ = _evaluated(data, "cubic_pinned", "/Hand/Fur")
+    ours = _ours(entry, "/Hand/Fur/Part0000")
+    pos, off, cnt, _, _ = _evaluated(data, "cubic_pinned", "/Hand/Fur/Part0000")
     assert off.size == ours.hairs
     start, end = offsets_along((pos, off, cnt), ours)
     assert np.median(start) > 0.05 and np.median(end) > 0.05
     explicit_entry, explicit = blender["cubic"]
-    e_pos, e_off, e_cnt, _, _ = _evaluated(explicit, "cubic", "/Hand/Fur")
-    e_start, _ = offsets_along((e_pos, e_off, e_cnt), _ours(explicit_entry, "/Hand/Fur"))
+    e_pos, e_off, e_cnt, _, _ = _evaluated(explicit, "cubic", "/Hand/Fur/Part0000")
+    e_start, _ = offsets_along((e_pos, e_off, e_cnt), _ours(explicit_entry, "/Hand/Fur/Part0000"))
     print(f"\nroot offset / hair length in Blender: pinned median {np.median(start):.3g} max {start.max():.3g}; "
           f"explicit median {np.median(e_start):.3g} max {e_start.max():.3g}")
