@@ -30,6 +30,7 @@ from fertility_usd.core import curves as curves_mod
 from fertility_usd.core import parts as parts_mod
 from fertility_usd.core import sampling
 from fertility_usd.core.crosstalk import cross_talk
+from fertility_usd.core.seams import seam_share
 from fertility_usd.core.skin import corner_values, interpolate_corners, triangle_bary_to_face_uv, triangulate
 from fertility_usd.core.style_mesh import build_style_mesh
 from fertility_usd.core.topology import topology_counts, topology_note
@@ -208,22 +209,61 @@ class Binding:
     notes: list
     timings: dict
     root_points: np.ndarray = None  # (H, 3) the roots on the rest skin (the weights evaluate them)
+    guide_bases: list = None        # [core.curves.CurveBasis] of the guide prims (None: all linear)
+    guide_basis_of_curve: np.ndarray = None  # (G,) index into guide_bases
 
 
 def _guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
-    """Guide offsets resampled to the fur's point count, and the skin normal at each root."""
+    """Guide offsets resampled to the fur's point count, and the skin normal at each root.
+
+    Each guide is the curve its prim's type / basis / wrap define (``core.curves``), resampled by
+    arc length: the same evaluation at bind time and for every frame of time-sampled guides.
+    """
     style = binding.style
     counts = binding.guide_counts
     n_guides = counts.size
     C = binding.points_per_curve
     shapes = np.zeros((n_guides, C, 3))
     ok_rows = np.flatnonzero(style.used)
-    point_used = np.repeat(style.used, counts)
     safe = np.where(np.isfinite(guide_points), guide_points, 0.0)
-    shapes[ok_rows] = curves_mod.resample(curves_mod.CurveSet(safe[point_used], counts[ok_rows]), C)
+    bases = binding.guide_bases
+    if bases is None or not any(f.cubic for f in bases):
+        point_used = np.repeat(style.used, counts)  # linear guides: the same call, the same bytes
+        shapes[ok_rows] = curves_mod.resample(curves_mod.CurveSet(safe[point_used], counts[ok_rows]), C)
+    else:
+        shapes[ok_rows] = curves_mod.resample_bases(curves_mod.CurveSet(safe, counts), bases,
+                                                    binding.guide_basis_of_curve, C, rows=ok_rows)
     normals = np.zeros((n_guides, 3))
     normals[ok_rows] = skin.smooth_normals_at(style.root_tri[ok_rows], style.root_bary[ok_rows])
     return GuideShapes(offsets=shapes - shapes[:, :1, :], normals=normals)
+
+
+def _usable_guides(curves, bases, basis_of_curve):
+    """``(usable (G,), reasons)``: ``core.curves.validate_guides`` plus USD's vertex-count rules
+    for cubic guides (a bezier guide of 5 points is no curve); one reason per guide."""
+    usable, reasons = curves_mod.validate_guides(curves)
+    flagged = {i for i, _ in reasons}
+    for f, basis in enumerate(bases):
+        if not basis.cubic:
+            continue
+        rows = np.flatnonzero(basis_of_curve == f)
+        ok, why = curves_mod.cubic_count_problems(curves.counts[rows], basis)
+        usable[rows[~ok]] = False
+        reasons += [(int(rows[i]), r) for i, r in why if int(rows[i]) not in flagged]
+    reasons.sort(key=lambda r: r[0])
+    return usable, reasons
+
+
+def _guide_starts(curves, bases, basis_of_curve) -> np.ndarray:
+    """``(G, 3)`` where each guide's curve starts: its root (NaN for a guide without points)."""
+    roots = np.full((curves.n_curves, 3), np.nan)
+    has_points = curves.counts > 0
+    roots[has_points] = curves.points[curves.offsets[has_points]]
+    for f, basis in enumerate(bases):
+        rows = np.flatnonzero(basis_of_curve == f)
+        if basis.cubic and rows.size:
+            roots[rows] = curves_mod.start_points(curves_mod.subset(curves, rows), basis)
+    return roots
 
 
 @dataclass(eq=False)
@@ -250,6 +290,8 @@ class GroomSetup:
     counts: np.ndarray
     plan: object
     bald_planned: int = 0
+    guide_bases: list = None        # as Binding's
+    guide_basis_of_curve: np.ndarray = None
 
     @property
     def n_parts(self) -> int:
@@ -274,7 +316,7 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     key = (req.skin, tuple(req.guides), req.method, time, rest_primvar)
     t = clock()
     if shared is not None and key in shared:
-        src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes = shared[key]
+        src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes, bases, basis_of_curve = shared[key]
         timings["read"] = clock() - t
         timings["style_mesh"] = 0.0
     else:
@@ -286,13 +328,12 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
                            left_handed=src.world_left_handed, name=src.prim_path)
         guide_curves = curves_mod.CurveSet(gsrc.points, gsrc.counts)
-        usable, curve_reasons = curves_mod.validate_guides(guide_curves)
+        bases, basis_of_curve = gsrc.curve_bases()
+        usable, curve_reasons = _usable_guides(guide_curves, bases, basis_of_curve)
         timings["read"] = clock() - t
 
         t = clock()
-        roots = np.full((guide_curves.n_curves, 3), np.nan)
-        has_points = guide_curves.counts > 0
-        roots[has_points] = guide_curves.points[guide_curves.offsets[has_points]]
+        roots = _guide_starts(guide_curves, bases, basis_of_curve)
         roots[~usable] = np.nan
         # degenerate / duplicate / non-manifold / inconsistent-winding counts (sorts, which
         # release the GIL) beside the style mesh, whose Dijkstra holds it: ~0.1 s on 1M triangles
@@ -305,7 +346,7 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         if note:  # proceed, and say so
             log(note)
         if shared is not None:
-            shared[key] = (src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes)
+            shared[key] = (src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes, bases, basis_of_curve)
     n_guides = guide_curves.n_curves
     dropped = [{"index": i, "reason": reason} for i, reason in curve_reasons]
     curve_bad = {i for i, _ in curve_reasons}
@@ -352,7 +393,8 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     timings["roots"] = clock() - t
     return GroomSetup(request=req, src=src, guide_src=gsrc, skin=skin, style=style, guide_counts=guide_curves.counts,
                       points_per_curve=C, dropped=dropped, primvars=primvars, notes=notes, timings=timings,
-                      counts=counts, plan=plan, bald_planned=bald_planned)
+                      counts=counts, plan=plan, bald_planned=bald_planned, guide_bases=bases,
+                      guide_basis_of_curve=basis_of_curve)
 
 
 def bind_part(setup: GroomSetup, p: int, *, timings: dict | None = None) -> Binding:
@@ -380,7 +422,8 @@ def bind_part(setup: GroomSetup, p: int, *, timings: dict | None = None) -> Bind
     return Binding(request=req, src=setup.src, guide_src=setup.guide_src, skin=skin, style=style, roots=roots_s,
                    guide_indices=gi, guide_weights=gw, root_points=root_points, guide_counts=setup.guide_counts,
                    points_per_curve=setup.points_per_curve, dropped=setup.dropped, bald=bald,
-                   primvars=setup.primvars, notes=setup.notes, timings=dict(setup.timings, roots=t_roots, weights=t_weights))
+                   primvars=setup.primvars, notes=setup.notes, timings=dict(setup.timings, roots=t_roots, weights=t_weights),
+                   guide_bases=setup.guide_bases, guide_basis_of_curve=setup.guide_basis_of_curve)
 
 
 def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None) -> Binding:
@@ -498,7 +541,8 @@ def _bind_roots(setup: GroomSetup, roots) -> Binding:
     return Binding(request=setup.request, src=setup.src, guide_src=setup.guide_src, skin=setup.skin,
                    style=setup.style, roots=roots, guide_indices=gi, guide_weights=gw, root_points=root_points,
                    guide_counts=setup.guide_counts, points_per_curve=setup.points_per_curve,
-                   dropped=setup.dropped, bald=0, primvars=setup.primvars, notes=setup.notes, timings={})
+                   dropped=setup.dropped, bald=0, primvars=setup.primvars, notes=setup.notes, timings={},
+                   guide_bases=setup.guide_bases, guide_basis_of_curve=setup.guide_basis_of_curve)
 
 
 def growth_context(setup: GroomSetup, *, skin=None, guide_points=None) -> GroomContext:
@@ -578,11 +622,13 @@ def _empty_fur(setup: GroomSetup) -> Fur:
                guide_weights=np.zeros((0, 3)))
 
 
-def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0, hairs=None, bald=None, parts=None) -> dict:
-    """The per-groom part of the report (see the README for its fields).
+def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0, seams=False, hairs=None, bald=None,
+                 parts=None) -> dict:
+    """The per-groom part of the report (see the README for its fields); ``seams``: also the seam
+    check (:func:`core.seams.seam_share`) over the fur's roots.
 
     A groom written in parts passes its totals: ``hairs``, ``bald``, ``parts`` (``{"count",
-    "hairs_per_part"}``); ``fur`` then holds the hairs the cross-talk check samples.
+    "hairs_per_part"}``); ``fur`` then holds the hairs the cross-talk (and seam) checks sample.
     """
     req, skin, style, src = binding.request, binding.skin, binding.style, binding.src
     summary = style.summary()
@@ -614,6 +660,10 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0, hairs=None,
                         csr=style.skin_graph,
                         max_samples=crosstalk_samples, seed=req.seed)
         report["style_mesh"]["cross_talk"] = ct.as_dict()
+    if seams:
+        report["style_mesh"]["seams"] = seam_share(skin, fur.root_tri, fur.root_bary, fur.guide_indices,
+                                                   fur.guide_weights, guides=int(style.used.sum()),
+                                                   csr=style.skin_graph, seed=req.seed).as_dict()
     return report
 
 

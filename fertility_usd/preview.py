@@ -18,7 +18,8 @@ What the picture shows
   and the samples that pass are averaged per pixel (many hairs in a pixel blend, so a dense
   groom reads as a coat rather than noise). Hair colour goes from a dark root to a tip in its
   guide's colour. Hairs that show cross-talk (``core.crosstalk``) are drawn red;
-- the guides as white lines on top (depth tested).
+- the guides as white lines on top (depth tested): the curves their prims' type / basis / wrap
+  define (``core.curves``), not their control points.
 
 The camera is a pinhole looking at the object along a named view (``front``, ``side``,
 ``top``, ``back``, relative to the stage's up axis) or a direction ``x,y,z`` (from the object
@@ -38,7 +39,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fertility_usd import sketch
 from fertility_usd.errors import InputError, UsageError
+from fertility_usd.sketch import triangle_edges
 
 __all__ = ["Scene", "Camera", "Picture", "scene_from_asset", "scene_from_layer", "render", "compare_legacy",
            "write_png", "read_png", "draw_text", "preview_file", "VIEWS"]
@@ -81,14 +84,6 @@ class Scene:
     numbers: dict = field(default_factory=dict)   # for captions and the PNG's tEXt chunks
 
 
-def _edges_of(triangles) -> np.ndarray:
-    t = np.asarray(triangles, np.int64).reshape(-1, 3)
-    if t.size == 0:
-        return np.zeros((0, 2), np.int64)
-    e = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
-    return np.unique(e, axis=0)
-
-
 def _dominant(gi, gw) -> np.ndarray:
     gi = np.asarray(gi).reshape(-1, 3)
     gw = np.asarray(gw).reshape(-1, 3)
@@ -122,12 +117,20 @@ def scene_from_binding(binding, fur, *, up_axis="Y", crosstalk_samples=0, label=
             d = np.where(fur.guide_weights[rows] > 1e-3, np.nan_to_num(d, nan=-1), -1)
             far = g[np.arange(rows.size), np.argmax(d, axis=1)]
             links = np.stack([fur.root_position[rows], style.roots[far]], axis=1)
-    gs = binding.guide_src
+    gs = _drawn_guides(binding.guide_src)
     return Scene(skin_points=skin.points, skin_triangles=skin.triangles, vertex_cell=style.vertex_cell,
                  style_points=style.roots, style_edges=style.edges, fur_points=fur.points,
                  fur_guide=_dominant(fur.guide_indices, fur.guide_weights), guide_points=gs.points,
                  guide_counts=gs.counts, fur_flag=flag, links=links, up_axis=up_axis, label=label,
                  numbers={"hairs": int(fur.count), "method": style.method, **numbers})
+
+
+def _drawn_guides(gs):
+    """The guides as the curves their prims define (cubic ones sampled along the curve)."""
+    from fertility_usd.core.curves import CurveSet, drawn_polylines
+
+    bases, basis_of_curve = gs.curve_bases()
+    return drawn_polylines(CurveSet(gs.points, gs.counts), bases, basis_of_curve)
 
 
 def _open(path):
@@ -138,28 +141,7 @@ def _open(path):
 
 def groom_in_memory(stage, *, hairs=PREVIEW_HAIRS, density=None, method=None, groom=None, log=None):
     """``[(binding, fur)]`` for the grooms of ``stage`` at a modest density (about ``hairs`` hairs each)."""
-    from fertility_usd import pipeline
-    from fertility_usd.core.skin import triangulate
-    from fertility_usd.usd import read
-
-    reqs = pipeline._requests(stage, None, None, {"method": method})
-    if groom is not None:
-        reqs = [r for r in reqs if r.name == groom]
-        if not reqs:
-            raise UsageError(f"no groom named {groom!r} in the asset")
-    out = []
-    for r in reqs:
-        if density is None:
-            src = read.read_skin(stage, r.skin)
-            skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices, name=src.prim_path)
-            area = float(skin.triangle_areas().sum())
-            r.density = min(float(r.density), hairs / max(area, 1e-30))
-        else:
-            r.density = float(density)
-        pipeline._validate_request(r)
-        binding = pipeline.bind_groom(stage, r, log=log)
-        out.append((binding, pipeline.grow_fur(binding)))
-    return out
+    return sketch.groom_in_memory(stage, hairs=hairs, density=density, method=method, groom=groom, log=log)
 
 
 def scene_from_asset(asset, *, hairs=PREVIEW_HAIRS, density=None, method=None, crosstalk_samples=0, groom=None,
@@ -196,12 +178,12 @@ def scene_from_layer(asset, layer, *, groom=None) -> Scene:
     gpts, gcounts = np.zeros((0, 3)), np.zeros(0, np.int64)
     if cand.curves:
         try:
-            gs = read.read_guides(stage, cand.curves)
+            gs = _drawn_guides(read.read_guides(stage, cand.curves))
             gpts, gcounts = gs.points, gs.counts
         except InputError:
             pass
     return Scene(skin_points=skin.points, skin_triangles=skin.triangles, vertex_cell=cell,
-                 style_points=style_pts, style_edges=_edges_of(style_tris), fur_points=data["points"],
+                 style_points=style_pts, style_edges=triangle_edges(style_tris), fur_points=data["points"],
                  fur_guide=_dominant(data["guide_indices"], data["guide_weights"]), guide_points=gpts,
                  guide_counts=gcounts, up_axis=_up_axis(stage), label=str(furs[0].GetPath()),
                  numbers={"hairs": int(data["points"].shape[0])})
