@@ -267,9 +267,12 @@ def check_run(folder, rc, err, args):
         assert written(folder) == [], (errors, written(folder))
     else:
         assert errors == [], err
-        assert written(folder) == ["fur.entry.usda", "fur.usdc"], written(folder)
+        assert written(folder) == ["fur.entry.usda", "fur.parts", "fur.usdc"], written(folder)
         assert Sdf.Layer.FindOrOpen(os.path.join(folder, "fur.usdc")) is not None
         assert Sdf.Layer.FindOrOpen(os.path.join(folder, "fur.entry.usda")) is not None
+        parts = sorted(os.listdir(os.path.join(folder, "fur.parts")))  # whole part layers, no temporary file
+        assert parts and all(not n.startswith(".") for n in parts), parts
+        assert all(Sdf.Layer.FindOrOpen(os.path.join(folder, "fur.parts", n)) is not None for n in parts)
 
 
 def groom_in_process(folder):
