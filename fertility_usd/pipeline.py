@@ -59,6 +59,8 @@ class GroomRequest:
     curve_type: str = "cubic"
     curve_form: str = "explicit"
     density_primvar: str = ""
+    density_map: object = None                    # maps.texture.TextureSpec (fertility:density connected)
+    density_scale: float = 1.0                    # multiplies a painted density (previews thin it)
     islands: str = "bald"
     method: str = "geodesic"
     gops: list = field(default_factory=list)      # [(gop name, params dict)]
@@ -106,7 +108,8 @@ def _requests(stage, skin, guides, overrides) -> list[GroomRequest]:
             reqs.append(GroomRequest(name=name, skin=skin or s.skin,
                                      guides=list(guides) if guides else list(s.guides), density=s.density,
                                      seed=s.seed, points_per_curve=s.points_per_curve, curve_type=s.curve_type,
-                                     curve_form=s.curve_form, density_primvar=s.density_primvar, islands=s.islands_without_guides,
+                                     curve_form=s.curve_form, density_primvar=s.density_primvar,
+                                     density_map=s.density_map, islands=s.islands_without_guides,
                                      method=method, gops=gops, source="schema"))
     else:
         skin_path, guide_paths = read.resolve_sources(stage, skin, guides)
@@ -114,6 +117,8 @@ def _requests(stage, skin, guides, overrides) -> list[GroomRequest]:
                                  gops=[("MeshStyle", {})]))
     out = []
     for r in reqs:
+        if overrides.get("density") is not None and r.density_map is not None:
+            r = replace(r, density_map=None)  # the flag is a constant density: it overrides the map too
         r = replace(r, **{k: v for k, v in overrides.items() if v is not None})
         if not any(name == "MeshStyle" for name, _ in r.gops):
             r.gops.insert(0, ("MeshStyle", {}))  # a groom always starts from its guides
@@ -185,6 +190,51 @@ def _uv_name(src):
     return None
 
 
+def request_maps(req: GroomRequest) -> list:
+    """Every ``TextureSpec`` a request samples (density first, then operator parameters)."""
+    from fertility_usd.gops.registry import MapRef, _primvar_ref
+
+    specs = [req.density_map] if req.density_map is not None else []
+    for _, params in req.gops:
+        for v in params.values():
+            ref = _primvar_ref(v)
+            if isinstance(ref, MapRef) and ref.spec not in specs:
+                specs.append(ref.spec)
+    return specs
+
+
+def _skin_maps(skin, src, textures):
+    """The painted maps over this skin (``maps.field.SkinMaps``), its UV primvars converted to
+    triangle corners by the same code as every other primvar."""
+    from fertility_usd.maps.field import SkinMaps
+
+    def corners(name):
+        pv = src.primvars.get(name)
+        if pv is None or np.ndim(pv.values) != 2 or np.shape(pv.values)[1] < 2:
+            raise KeyError(name)
+        return _skin_primvar_corners(skin, src, name, 2)
+
+    uv_names = sorted(n for n, p in src.primvars.items() if np.ndim(p.values) == 2 and np.shape(p.values)[1] == 2)
+    return SkinMaps(src.prim_path, corners, uv_names, textures)
+
+
+def _open_skin_maps(req: GroomRequest, skin, src, shared):
+    """The request's maps over ``skin``, every file, channel and UV checked and the tiles under
+    the skin read (run beside the style mesh: OpenImageIO decodes without the GIL)."""
+    specs = request_maps(req)
+    if not specs:
+        return None
+    from fertility_usd.maps.texture import TextureCache
+
+    textures = shared.setdefault("textures", TextureCache()) if shared is not None else TextureCache()
+    maps = _skin_maps(skin, src, textures)
+    for spec in specs:
+        maps.field(spec)
+    for spec in specs:
+        maps.field(spec).prefetch()
+    return maps
+
+
 @dataclass(eq=False)
 class Binding:
     """Everything a groom computes once, at the pose it was read at (the rest pose).
@@ -211,6 +261,7 @@ class Binding:
     root_points: np.ndarray = None  # (H, 3) the roots on the rest skin (the weights evaluate them)
     guide_bases: list = None        # [core.curves.CurveBasis] of the guide prims (None: all linear)
     guide_basis_of_curve: np.ndarray = None  # (G,) index into guide_bases
+    maps: object = None             # maps.field.SkinMaps: the painted maps over this skin (None: none used)
 
 
 def _guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
@@ -292,6 +343,9 @@ class GroomSetup:
     bald_planned: int = 0
     guide_bases: list = None        # as Binding's
     guide_basis_of_curve: np.ndarray = None
+    maps: object = None             # as Binding's
+    painted: object = None          # under a painted density: every root, by (triangle, j)
+    painted_start: np.ndarray = None  # (T + 1,) first row of each triangle in ``painted``
 
     @property
     def n_parts(self) -> int:
@@ -315,6 +369,7 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     clock = _time.perf_counter
     key = (req.skin, tuple(req.guides), req.method, time, rest_primvar)
     t = clock()
+    opening = None
     if shared is not None and key in shared:
         src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes, bases, basis_of_curve = shared[key]
         timings["read"] = clock() - t
@@ -337,12 +392,14 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         roots[~usable] = np.nan
         # degenerate / duplicate / non-manifold / inconsistent-winding counts (sorts, which
         # release the GIL) beside the style mesh, whose Dijkstra holds it: ~0.1 s on 1M triangles
-        with ThreadPoolExecutor(max_workers=1) as pool:
+        with ThreadPoolExecutor(max_workers=2) as pool:
             counting = pool.submit(topology_note, skin)
+            opening = pool.submit(_open_skin_maps, req, skin, src, shared)
             try:
                 style = build_style_mesh(skin, roots, method=req.method)
             finally:
                 note = counting.result()
+                opening.exception()  # wait; its error, if any, is raised below
         if note:  # proceed, and say so
             log(note)
         if shared is not None:
@@ -369,8 +426,18 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     if req.density_primvar:
         name = req.density_primvar  # a missing or non-scalar one gets its InputError from the reader
         density_map = primvars[name] if name in primvars else _skin_primvar_corners(skin, src, name, 1)
-    counts = sampling.triangle_counts(skin, req.density, req.seed, density_map)
-    sampling.check_id_range(skin, counts, req.density)
+    maps = opening.result() if opening is not None else _open_skin_maps(req, skin, src, shared)
+    painted = None
+    if req.density_map is not None:
+        # a painted density: the field sets each triangle's count from its candidates, so the
+        # groom's roots are made at once (40 bytes a hair); the parts take their runs of them
+        painted = _painted_roots(skin, req, maps.field(req.density_map), density_map)
+        counts = np.bincount(painted.tri, minlength=skin.n_triangles).astype(np.int64)
+    else:
+        counts = sampling.triangle_counts(skin, req.density, req.seed, density_map)
+        sampling.check_id_range(skin, counts, req.density)
+    if maps is not None:
+        maps.forget_roots()
     bald_planned = 0
     no_cell = np.asarray(style.vertex_cell) < 0
     if req.islands == "bald" and req.method != "legacy" and no_cell.any():
@@ -381,6 +448,15 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         if bald_tri.any():
             bald_planned = int(counts[bald_tri].sum())
             counts = np.where(bald_tri, 0, counts)
+            if painted is not None:
+                keep = ~bald_tri[painted.tri]
+                painted = sampling.Roots(painted.ids[keep], painted.tri[keep], painted.bary[keep])
+    painted_start = None
+    if painted is not None:  # by (triangle, sample index): a part's (t, rank) is one row
+        o = np.lexsort((painted.ids, painted.tri))
+        painted = sampling.Roots(painted.ids[o], painted.tri[o], painted.bary[o])
+        painted_start = np.zeros(skin.n_triangles + 1, np.int64)
+        np.cumsum(counts, out=painted_start[1:])
     C = max(int(req.points_per_curve) or int(np.max(guide_curves.counts[style.used])), 2)
     n = parts_mod.default_hairs_per_part(C) if hairs_per_part is None else int(hairs_per_part)
     if n <= 0:
@@ -394,7 +470,7 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     return GroomSetup(request=req, src=src, guide_src=gsrc, skin=skin, style=style, guide_counts=guide_curves.counts,
                       points_per_curve=C, dropped=dropped, primvars=primvars, notes=notes, timings=timings,
                       counts=counts, plan=plan, bald_planned=bald_planned, guide_bases=bases,
-                      guide_basis_of_curve=basis_of_curve)
+                      guide_basis_of_curve=basis_of_curve, maps=maps, painted=painted, painted_start=painted_start)
 
 
 def bind_part(setup: GroomSetup, p: int, *, timings: dict | None = None) -> Binding:
@@ -403,7 +479,11 @@ def bind_part(setup: GroomSetup, p: int, *, timings: dict | None = None) -> Bind
     t = clock()
     req, skin, style = setup.request, setup.skin, setup.style
     tri, j = parts_mod.part_hairs(setup.plan, p)
-    roots_s = sampling.roots_at(skin, req.seed, tri, j)
+    if setup.painted is not None:  # the painted roots of those triangles, in the part's order
+        rows = setup.painted_start[tri] + j
+        roots_s = sampling.Roots(setup.painted.ids[rows], setup.painted.tri[rows], setup.painted.bary[rows])
+    else:
+        roots_s = sampling.roots_at(skin, req.seed, tri, j)
     del tri, j
     t_roots = clock() - t
     t = clock()
@@ -423,7 +503,23 @@ def bind_part(setup: GroomSetup, p: int, *, timings: dict | None = None) -> Bind
                    guide_indices=gi, guide_weights=gw, root_points=root_points, guide_counts=setup.guide_counts,
                    points_per_curve=setup.points_per_curve, dropped=setup.dropped, bald=bald,
                    primvars=setup.primvars, notes=setup.notes, timings=dict(setup.timings, roots=t_roots, weights=t_weights),
-                   guide_bases=setup.guide_bases, guide_basis_of_curve=setup.guide_basis_of_curve)
+                   guide_bases=setup.guide_bases, guide_basis_of_curve=setup.guide_basis_of_curve, maps=setup.maps)
+
+
+def _painted_roots(skin, req: GroomRequest, mf, density_map):
+    """Roots under a painted density (``fertility:density`` connected): the map's value is the
+    density, in hairs per unit area; a ``densityPrimvar`` (``(T, 3)`` corner values, checked as
+    without a map) multiplies it, interpolated at each point."""
+    if density_map is None:
+        return sampling.sample_roots_field(skin, req.density_scale, req.seed, mf.at, mf.bound())
+    corners = np.asarray(density_map, np.float64)
+    sampling._triangle_map(skin, corners)  # finite, >= 0, the right shape
+
+    def field(tri, bary):
+        return mf.at(tri, bary) * np.einsum("qk,qk->q", corners[tri], bary)
+
+    return sampling.sample_roots_field(skin, req.density_scale, req.seed, field,
+                                       mf.bound() * float(corners.max(initial=0.0)))
 
 
 def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None) -> Binding:
@@ -449,7 +545,7 @@ def groom_context(binding, *, skin=None, guide_points=None) -> GroomContext:
     # the style mesh's graph serves geodesic GOPs too (same topology at every pose: edge
     # lengths at rest, which is what hair membership should follow)
     ctx = GroomContext(skin=skin, seed=req.seed, primvars=binding.primvars, style=binding.style,
-                       graph=binding.style.skin_graph, in_place=True)
+                       graph=binding.style.skin_graph, in_place=True, maps=binding.maps)
     ctx.guides = _guide_shapes(binding, skin, guide_points)
     return ctx
 
@@ -484,6 +580,8 @@ def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list
     if op_timings is not None:
         op_timings.append(("set-up", clock() - t))
     fur = registry.run_chain(fur, ctx, binding.request.gops if steps is None else steps, timings=op_timings)
+    if binding.maps is not None:
+        binding.maps.forget_roots()
     if fur.widths.shape[1] != fur.points.shape[1]:
         fur = replace(fur, widths=np.repeat(fur.widths[:, :1].astype(np.float32), fur.points.shape[1], axis=1))
     return fur
@@ -542,7 +640,7 @@ def _bind_roots(setup: GroomSetup, roots) -> Binding:
                    style=setup.style, roots=roots, guide_indices=gi, guide_weights=gw, root_points=root_points,
                    guide_counts=setup.guide_counts, points_per_curve=setup.points_per_curve,
                    dropped=setup.dropped, bald=0, primvars=setup.primvars, notes=setup.notes, timings={},
-                   guide_bases=setup.guide_bases, guide_basis_of_curve=setup.guide_basis_of_curve)
+                   guide_bases=setup.guide_bases, guide_basis_of_curve=setup.guide_basis_of_curve, maps=setup.maps)
 
 
 def growth_context(setup: GroomSetup, *, skin=None, guide_points=None) -> GroomContext:
@@ -584,6 +682,8 @@ def _root_uvs(binding, log):
     if uv_name is None:
         return None
     try:
+        if binding.maps is not None:
+            return binding.maps.uv_corners(uv_name)
         return _skin_primvar_corners(skin, src, uv_name, 2)
     except InputError as exc:
         log(f"UVs not carried to the fur: {exc}")
@@ -654,6 +754,8 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0, seams=False
     }
     if parts is not None:
         report["fur"]["parts"] = dict(parts)
+    if binding.maps is not None:
+        report["maps"] = binding.maps.report(fur)
     if crosstalk_samples:
         # the style mesh's graph: original points first, so the skin's corner indices hold
         ct = cross_talk(skin, style, fur.root_tri, fur.root_bary, fur.guide_indices, fur.guide_weights,
@@ -674,7 +776,15 @@ def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_s
     t = _time.perf_counter()
     fur = grow_fur(binding)
     timings = dict(binding.timings, gops=_time.perf_counter() - t)
-    return layer_content(binding, fur, log=log), groom_report(binding, fur, crosstalk_samples=crosstalk_samples), timings
+    report = groom_report(binding, fur, crosstalk_samples=crosstalk_samples)
+    for m in report.get("maps", ()):
+        for tile, count in m.get("missing_tiles", {}).items():
+            (log or (lambda _: None))(f"groom {req.name!r}: {m['parameter']}: UDIM tile {tile} of {m['file']} does not "
+                                      f"exist; {count} roots on it took the fallback")
+        if m.get("outside_udim_range"):
+            (log or (lambda _: None))(f"groom {req.name!r}: {m['parameter']}: {m['outside_udim_range']} roots have UVs "
+                                      f"outside the UDIM tiles 1001-1100 of {m['file']}; they took the fallback")
+    return layer_content(binding, fur, log=log), report, timings
 
 
 def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cells_shared=False):
@@ -685,6 +795,7 @@ def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cel
     timings = {"roots": 0.0, "weights": 0.0, "gops": 0.0, "write": 0.0}
     plan = setup.plan
     first = None
+    maps_report = None
     total = bald = 0
     sample = []  # hairs for the cross-talk check: a hashed share of every part
     share = min(1.0, 4.0 * crosstalk_samples / max(plan.total, 1)) if crosstalk_samples else 0.0
@@ -700,6 +811,7 @@ def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cel
         t = clock()
         if first is None:
             uv_corners = _root_uvs(binding, log)
+            maps_report = binding.maps.report(fur) if binding.maps is not None else None
             writer.begin_groom(layer_content(binding, _empty_fur(setup), uv_corners=None),
                                share=parts_mod.proxy_share(plan.total), cells_shared=cells_shared)
             first = replace(binding, roots=None, guide_indices=None, guide_weights=None, root_points=None)
@@ -723,6 +835,15 @@ def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cel
     report = groom_report(first, fur_s, crosstalk_samples=crosstalk_samples, hairs=total,
                           bald=bald + setup.bald_planned,
                           parts={"count": plan.n_parts, "hairs_per_part": plan.hairs_per_part})
+    if maps_report is not None:  # the maps as the first part's roots read them
+        report["maps"] = maps_report
+        for m in maps_report:
+            for tile, count in m.get("missing_tiles", {}).items():
+                log(f"groom {setup.request.name!r}: {m['parameter']}: UDIM tile {tile} of {m['file']} does not "
+                    f"exist; {count} roots on it took the fallback")
+            if m.get("outside_udim_range"):
+                log(f"groom {setup.request.name!r}: {m['parameter']}: {m['outside_udim_range']} roots have UVs "
+                    f"outside the UDIM tiles 1001-1100 of {m['file']}; they took the fallback")
     timings["roots"] += setup.timings.get("roots", 0.0)
     timings["read"] = setup.timings.get("read", 0.0)
     timings["style_mesh"] = setup.timings.get("style_mesh", 0.0)
@@ -788,13 +909,14 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     for note in read.find_candidates(st).notes():
         log(note)
     requests = _requests(st, skin, guides, overrides)
+    shared = {}  # grooms on one skin and guides share the read and the style mesh
     for r in requests:
         _validate_request(r)
+    _open_maps(requests, shared, log)
     t_open = clock() - t
     log.begin(5 * len(requests) + 1, "groom")
 
     reports = []
-    shared = {}  # grooms on one skin and guides share the read and the style mesh
     totals = {"read": t_open, "style_mesh": 0.0, "roots": 0.0, "weights": 0.0, "gops": 0.0, "write": 0.0}
     metadata = read.stage_metadata(st)
     # normalised types, so a call from Python and one from the command line give the same bytes
@@ -844,6 +966,22 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     if report:
         _write_json_atomically(report, result)
     return result
+
+
+def _open_maps(requests, shared, log):
+    """Open every texture's header(s) before any work: a missing or unreadable file, or a channel
+    the image lacks, is an input error now, not after the style mesh."""
+    specs = [(r, spec) for r in requests for spec in request_maps(r)]
+    if not specs:
+        return
+    from fertility_usd.maps.texture import TextureCache
+
+    textures = shared.setdefault("textures", TextureCache())
+    for r, spec in specs:
+        textures.get(spec)
+        if spec.udim:
+            log(f"groom {r.name!r}: {spec.param}: UDIM set {spec.file}, tiles "
+                f"{', '.join(str(n) for n, _ in spec.tiles)}")
 
 
 def _output_validator(*, part=False):
