@@ -473,18 +473,21 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
                       guide_basis_of_curve=basis_of_curve, maps=maps, painted=painted, painted_start=painted_start)
 
 
+def part_roots(setup: GroomSetup, p: int) -> sampling.Roots:
+    """The roots of part ``p`` in the part's order (the painted ones under a painted density)."""
+    tri, j = parts_mod.part_hairs(setup.plan, p)
+    if setup.painted is not None:  # (triangle, rank among its hairs): one row of the painted roots
+        rows = setup.painted_start[tri] + j
+        return sampling.Roots(setup.painted.ids[rows], setup.painted.tri[rows], setup.painted.bary[rows])
+    return sampling.roots_at(setup.skin, setup.request.seed, tri, j)
+
+
 def bind_part(setup: GroomSetup, p: int, *, timings: dict | None = None) -> Binding:
     """Roots and weights of part ``p`` of ``setup``: a :class:`Binding` of that part's hairs."""
     clock = _time.perf_counter
     t = clock()
     req, skin, style = setup.request, setup.skin, setup.style
-    tri, j = parts_mod.part_hairs(setup.plan, p)
-    if setup.painted is not None:  # the painted roots of those triangles, in the part's order
-        rows = setup.painted_start[tri] + j
-        roots_s = sampling.Roots(setup.painted.ids[rows], setup.painted.tri[rows], setup.painted.bary[rows])
-    else:
-        roots_s = sampling.roots_at(skin, req.seed, tri, j)
-    del tri, j
+    roots_s = part_roots(setup, p)
     t_roots = clock() - t
     t = clock()
     root_points = np.empty((roots_s.count, 3))
@@ -607,8 +610,7 @@ def _clump_plans(setup: GroomSetup, ctx: GroomContext, skin) -> dict:
         label, cpos = clump_mod.clump_field(ctx, density)
         searches[i] = (density, label, cpos, clump_mod.CentreSearch(cpos.shape[0]))
     for p in range(setup.n_parts):
-        tri, j = parts_mod.part_hairs(setup.plan, p)
-        r = sampling.roots_at(setup.skin, setup.request.seed, tri, j)
+        r = part_roots(setup, p)
         pos = skin.evaluate(r.tri, r.bary)
         for density, label, cpos, search in searches.values():
             hc, d2 = clump_mod.hair_clumps(skin, label, cpos, r.tri, r.bary, pos)

@@ -307,3 +307,26 @@ def test_two_clumps_after_per_hair_operators_are_the_same_in_any_split(samples_d
     assert n1 == 1 and n2 > 3 and ids1.size > 3000
     assert np.array_equal(ids1, ids2) and np.array_equal(cl1, cl2) and (cl1 >= 0).all()
     assert np.array_equal(pts1, pts2)
+
+
+def test_a_painted_density_gives_the_same_hairs_in_any_split(samples_dir):
+    """creature_painted: a density map (and painted parameters) decide which candidates become
+    hairs; the parts take the same hairs, hair by hair."""
+    from fertility_usd import pipeline
+
+    stage = Usd.Stage.Open(str(samples_dir / "creature_painted.usda"))
+    reqs = [r for r in pipeline._requests(stage, None, None, {}) if r.density_map is not None]
+    assert reqs, "the sample paints a density"
+    req = reqs[0]
+
+    def grown(n):
+        setup = pipeline.bind_setup(stage, req, hairs_per_part=n)
+        got = [(b.roots.ids.copy(), f.points.copy()) for _, b, f in pipeline.grow_parts(setup)]
+        ids = np.concatenate([g[0] for g in got])
+        o = np.argsort(ids)
+        return setup.n_parts, ids[o], np.concatenate([g[1] for g in got])[o]
+
+    n1, ids1, pts1 = grown(0)
+    n2, ids2, pts2 = grown(max(ids1.size // 5, 1))
+    assert n1 == 1 and n2 >= 5 and ids1.size > 1000
+    assert np.array_equal(ids1, ids2) and np.array_equal(pts1, pts2)
