@@ -201,7 +201,10 @@ def main():
                 if rc != 0:
                     sys.exit(err)
                 rep = json.load(open(report))
-                rows.append({"asset": name, "run": k, "form": form, "triangles": n_tri, "file": os.path.getsize(out),
+                parts = out[:-len(".usdc")] + ".parts"  # the part layers hold the hairs
+                size = os.path.getsize(out) + (sum(os.path.getsize(os.path.join(parts, f)) for f in os.listdir(parts))
+                                               if os.path.isdir(parts) else 0)
+                rows.append({"asset": name, "run": k, "form": form, "triangles": n_tri, "file": size,
                              "ours": (wall, peak, rep), "blender": blender})
     print(f"\n{args.guides} guides x {args.cvs} points, target {args.hairs} hairs; machine: {os.cpu_count()} cores "
           "(shared: read the ratios, not the absolute times)")
