@@ -53,6 +53,10 @@ def add_override_options(p, suffix: str = "") -> list:
                    help="skin islands without guides: no fur (bald, default) or take the nearest guide" + suffix)
     p.add_argument("--method", choices=("geodesic", "legacy"),
                    help="style mesh: geodesic (default) or the legacy point-cloud one, for comparison" + suffix)
+    p.add_argument("--hairs-per-part", type=int, metavar="N",
+                   help="at most N hairs per part of a groom (default 1048576 = 2**20, fewer for hairs of "
+                        "more than 16 points: at most 2**24 points per part); parts are bound, grown and "
+                        "written one at a time, each a payload of its own" + suffix)
     return p._actions[before:]
 
 
@@ -137,7 +141,7 @@ def _cmd_shot(a):
     farm.run_shot(a.input, a.output, frames=a.frames, rest_time=a.rest_time, per_frame_layers=a.per_frame_layers,
                   chunk=a.chunk, dask_address=a.dask, workers=a.workers, quiet=a.quiet, skin=a.skin,
                   guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs, curve_type=a.curve_type,
-                  curve_form=a.curve_form, islands=a.islands, method=a.method)
+                  curve_form=a.curve_form, islands=a.islands, method=a.method, hairs_per_part=a.hairs_per_part)
     return 0
 
 
@@ -168,9 +172,9 @@ def _cmd_groom(a):
         raise UsageError("--rest-time, --per-frame-layers, --chunk, --dask and --workers need --frames")
 
     groom(a.input, a.output, skin=a.skin, guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs,
-          time=a.time, curve_type=a.curve_type, curve_form=a.curve_form, islands=a.islands, method=a.method, report=a.report,
-          quiet=a.quiet, crosstalk_samples=a.crosstalk, validate=not a.no_validate, log=_logger(a),
-          skel_bind=a.skel_bind)
+          time=a.time, curve_type=a.curve_type, curve_form=a.curve_form, islands=a.islands, method=a.method,
+          report=a.report, quiet=a.quiet, crosstalk_samples=a.crosstalk, validate=not a.no_validate,
+          log=_logger(a), hairs_per_part=a.hairs_per_part, skel_bind=a.skel_bind)
     _OUTPUTS_SAFE = True   # groom() returns after every layer is validated, fsynced and in place
     return 0
 

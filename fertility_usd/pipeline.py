@@ -27,6 +27,7 @@ import numpy as np
 
 from fertility_usd import __version__
 from fertility_usd.core import curves as curves_mod
+from fertility_usd.core import parts as parts_mod
 from fertility_usd.core import sampling
 from fertility_usd.core.crosstalk import cross_talk
 from fertility_usd.core.seams import seam_share
@@ -66,8 +67,11 @@ class GroomRequest:
     source: str = "flags"                         # "schema" (a FertilityGroom prim) or "flags"
 
 
-def check_overrides(*, density=None, cvs=None) -> None:
-    """Check the override values that need no asset (``--density``, ``--cvs``); UsageError."""
+def check_overrides(*, density=None, cvs=None, hairs_per_part=None) -> None:
+    """Check the override values that need no asset (``--density``, ``--cvs``,
+    ``--hairs-per-part``); UsageError."""
+    if hairs_per_part is not None and int(hairs_per_part) < 1:
+        raise UsageError(f"--hairs-per-part must be >= 1 hair; got {hairs_per_part}")
     if cvs is not None and int(cvs) < 2:
         raise UsageError(f"--cvs must be >= 2 points per curve; got {cvs}")
     if density is not None and not (np.isfinite(float(density)) and float(density) > 0):
@@ -313,15 +317,52 @@ def _guide_starts(curves, bases, basis_of_curve) -> np.ndarray:
     return roots
 
 
-def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None,
-               bind_pose=None) -> Binding:
-    """Read one groom and bind it: style mesh, roots, weights (the expensive, once-only part).
+@dataclass(eq=False)
+class GroomSetup:
+    """A groom bound except for its hairs: read, style mesh, hair counts and the part plan.
+
+    Per-hair data (roots, weights) is made part by part (:func:`bind_part`), so a groom of any
+    size holds one part's hairs at a time. ``counts (T,)``: hairs of every triangle (zero on
+    triangles of islands without guides when ``islands == "bald"``: ``bald_triangles_hairs``
+    hairs left out); ``plan``: ``core.parts.PartPlan``.
+    """
+
+    request: GroomRequest
+    src: object
+    guide_src: object
+    skin: object
+    style: object
+    guide_counts: np.ndarray
+    points_per_curve: int
+    dropped: list
+    primvars: dict
+    notes: list
+    timings: dict
+    counts: np.ndarray
+    plan: object
+    bald_planned: int = 0
+    guide_bases: list = None        # as Binding's
+    guide_basis_of_curve: np.ndarray = None
+    maps: object = None             # as Binding's
+    painted: object = None          # under a painted density: every root, by (triangle, j)
+    painted_start: np.ndarray = None  # (T + 1,) first row of each triangle in ``painted``
+
+    @property
+    def n_parts(self) -> int:
+        return self.plan.n_parts
+
+
+def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None,
+               hairs_per_part=None, bind_pose=None) -> GroomSetup:
+    """Read one groom, build its style mesh, count its hairs and plan its parts.
 
     ``rest_primvar``: bind on the skin's ``primvars:rest`` / ``primvars:pref`` when it has one.
     ``bind_pose`` (default: ``rest_primvar``): a skin and guides bound to a skeleton are read at
     their bind pose (unskinned) rather than skinned at ``time``.
     ``shared``: a dict kept across the grooms of one run; grooms on the same skin and guides
     (body fur and undercoat, say) then read them and build the style mesh once.
+    ``hairs_per_part``: at most this many hairs per part (default:
+    ``core.parts.default_hairs_per_part``; ``0``: one part).
     """
     from fertility_usd.usd import read
 
@@ -389,14 +430,68 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         name = req.density_primvar  # a missing or non-scalar one gets its InputError from the reader
         density_map = primvars[name] if name in primvars else _skin_primvar_corners(skin, src, name, 1)
     maps = opening.result() if opening is not None else _open_skin_maps(req, skin, src, shared)
+    painted = None
     if req.density_map is not None:
-        roots_s = _painted_roots(skin, req, maps.field(req.density_map), density_map)
+        # a painted density: the field sets each triangle's count from its candidates, so the
+        # groom's roots are made at once (40 bytes a hair); the parts take their runs of them
+        painted = _painted_roots(skin, req, maps.field(req.density_map), density_map)
+        counts = np.bincount(painted.tri, minlength=skin.n_triangles).astype(np.int64)
     else:
-        roots_s = sampling.sample_roots(skin, req.density, req.seed, density_map)
+        counts = sampling.triangle_counts(skin, req.density, req.seed, density_map)
+        sampling.check_id_range(skin, counts, req.density)
     if maps is not None:
         maps.forget_roots()
+    bald_planned = 0
+    no_cell = np.asarray(style.vertex_cell) < 0
+    if req.islands == "bald" and req.method != "legacy" and no_cell.any():
+        # a triangle none of whose corners is in a guide's cell is on an island without guides:
+        # its hairs would find no guide (the weights' own test), so they are never made
+        tris = skin.triangles
+        bald_tri = no_cell[tris[:, 0]] & no_cell[tris[:, 1]] & no_cell[tris[:, 2]]
+        if bald_tri.any():
+            bald_planned = int(counts[bald_tri].sum())
+            counts = np.where(bald_tri, 0, counts)
+            if painted is not None:
+                keep = ~bald_tri[painted.tri]
+                painted = sampling.Roots(painted.ids[keep], painted.tri[keep], painted.bary[keep])
+    painted_start = None
+    if painted is not None:  # by (triangle, sample index): a part's (t, rank) is one row
+        o = np.lexsort((painted.ids, painted.tri))
+        painted = sampling.Roots(painted.ids[o], painted.tri[o], painted.bary[o])
+        painted_start = np.zeros(skin.n_triangles + 1, np.int64)
+        np.cumsum(counts, out=painted_start[1:])
+    C = max(int(req.points_per_curve) or int(np.max(guide_curves.counts[style.used])), 2)
+    n = parts_mod.default_hairs_per_part(C) if hairs_per_part is None else int(hairs_per_part)
+    if n <= 0:
+        n = max(int(counts.sum()), 1)
+    # a triangle's first corner stands for it (a third of a centroid's gathers: the parts' runs
+    # are the same blocks of skin)
+    corners = skin.points[skin.triangles[:, 0]]
+    plan = parts_mod.plan_parts(corners, counts, n)
+    del corners
     timings["roots"] = clock() - t
+    return GroomSetup(request=req, src=src, guide_src=gsrc, skin=skin, style=style, guide_counts=guide_curves.counts,
+                      points_per_curve=C, dropped=dropped, primvars=primvars, notes=notes, timings=timings,
+                      counts=counts, plan=plan, bald_planned=bald_planned, guide_bases=bases,
+                      guide_basis_of_curve=basis_of_curve, maps=maps, painted=painted, painted_start=painted_start)
 
+
+def part_roots(setup: GroomSetup, p: int) -> sampling.Roots:
+    """The roots of part ``p`` in the part's order (the painted ones under a painted density)."""
+    tri, j = parts_mod.part_hairs(setup.plan, p)
+    if setup.painted is not None:  # (triangle, rank among its hairs): one row of the painted roots
+        rows = setup.painted_start[tri] + j
+        return sampling.Roots(setup.painted.ids[rows], setup.painted.tri[rows], setup.painted.bary[rows])
+    return sampling.roots_at(setup.skin, setup.request.seed, tri, j)
+
+
+def bind_part(setup: GroomSetup, p: int, *, timings: dict | None = None) -> Binding:
+    """Roots and weights of part ``p`` of ``setup``: a :class:`Binding` of that part's hairs."""
+    clock = _time.perf_counter
+    t = clock()
+    req, skin, style = setup.request, setup.skin, setup.style
+    roots_s = part_roots(setup, p)
+    t_roots = clock() - t
     t = clock()
     root_points = np.empty((roots_s.count, 3))
     gi, gw = interpolation_weights(style, skin, roots_s.tri, roots_s.bary, islands=req.islands,
@@ -406,13 +501,15 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     if bald:
         roots_s = sampling.Roots(roots_s.ids[keep], roots_s.tri[keep], roots_s.bary[keep])
         gi, gw, root_points = gi[keep], gw[keep], root_points[keep]
-    timings["weights"] = clock() - t
-
-    C = int(req.points_per_curve) or int(np.max(guide_curves.counts[style.used]))
-    return Binding(request=req, src=src, guide_src=gsrc, skin=skin, style=style, roots=roots_s, guide_indices=gi,
-                   guide_weights=gw, root_points=root_points, guide_counts=guide_curves.counts, points_per_curve=max(C, 2), dropped=dropped,
-                   bald=bald, primvars=primvars, notes=notes, timings=timings,
-                   guide_bases=bases, guide_basis_of_curve=basis_of_curve, maps=maps)
+    t_weights = clock() - t
+    if timings is not None:
+        timings["roots"] = timings.get("roots", 0.0) + t_roots
+        timings["weights"] = timings.get("weights", 0.0) + t_weights
+    return Binding(request=req, src=setup.src, guide_src=setup.guide_src, skin=skin, style=style, roots=roots_s,
+                   guide_indices=gi, guide_weights=gw, root_points=root_points, guide_counts=setup.guide_counts,
+                   points_per_curve=setup.points_per_curve, dropped=setup.dropped, bald=bald,
+                   primvars=setup.primvars, notes=setup.notes, timings=dict(setup.timings, roots=t_roots, weights=t_weights),
+                   guide_bases=setup.guide_bases, guide_basis_of_curve=setup.guide_basis_of_curve, maps=setup.maps)
 
 
 def _painted_roots(skin, req: GroomRequest, mf, density_map):
@@ -431,20 +528,52 @@ def _painted_roots(skin, req: GroomRequest, mf, density_map):
                                        mf.bound() * float(corners.max(initial=0.0)))
 
 
-def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list | None = None) -> Fur:
+def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None,
+               bind_pose=None) -> Binding:
+    """Read one groom and bind all its hairs at once: style mesh, roots, weights.
+
+    The hairs come in part order (``core.parts``) as one part. ``rest_primvar`` and ``shared``
+    as in :func:`bind_setup`. A groom of many millions of hairs is better bound part by part
+    (:func:`bind_setup` + :func:`bind_part`).
+    """
+    setup = bind_setup(stage, req, time=time, log=log, rest_primvar=rest_primvar, shared=shared, hairs_per_part=0,
+                       bind_pose=bind_pose)
+    binding = bind_part(setup, 0)
+    binding.timings["roots"] += setup.timings["roots"]
+    binding.bald += setup.bald_planned
+    return binding
+
+
+def groom_context(binding, *, skin=None, guide_points=None) -> GroomContext:
+    """The context a groom's GOP chain runs in (a :class:`Binding` or a :class:`GroomSetup`):
+    one for all the parts of a groom, so what operators cache per skin is made once."""
+    req = binding.request
+    skin = binding.skin if skin is None else skin
+    guide_points = binding.guide_src.points if guide_points is None else guide_points
+    # the style mesh's graph serves geodesic GOPs too (same topology at every pose: edge
+    # lengths at rest, which is what hair membership should follow)
+    ctx = GroomContext(skin=skin, seed=req.seed, primvars=binding.primvars, style=binding.style,
+                       graph=binding.style.skin_graph, in_place=True, maps=binding.maps)
+    ctx.guides = _guide_shapes(binding, skin, guide_points)
+    return ctx
+
+
+def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list | None = None,
+             ctx: GroomContext | None = None, steps=None) -> Fur:
     """Run the groom's GOP chain on the bound roots.
 
     ``skin`` (a ``core.skin.Skin`` with the same topology, e.g. a deformed pose) and
     ``guide_points`` (``(P, 3)`` world, same counts, e.g. simulated guides) default to the
     binding's own. Roots keep their triangles, barycentrics, guides and weights.
     ``op_timings``: a list that receives ``(stage, seconds)`` for the set-up and each operator.
+    ``ctx``: a context from :func:`groom_context` for the same skin and guides (shared by the
+    parts of a groom); ``steps``: the operators to run (default: the groom's chain).
     """
     clock = _time.perf_counter
     t = clock()
-    req = binding.request
     skin = binding.skin if skin is None else skin
-    guide_points = binding.guide_src.points if guide_points is None else guide_points
-    guides = _guide_shapes(binding, skin, guide_points)
+    if ctx is None:
+        ctx = groom_context(binding, skin=skin, guide_points=guide_points)
     r = binding.roots
     same_pose = skin is binding.skin and binding.root_points is not None
     pos = binding.root_points if same_pose else skin.evaluate(r.tri, r.bary)
@@ -456,14 +585,9 @@ def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list
               points=np.empty((H, C, 3), np.float32), widths=np.full((H, 1), width, np.float32),
               guide_indices=binding.guide_indices,
               guide_weights=binding.guide_weights)
-    # the style mesh's graph serves geodesic GOPs too (same topology at every pose: edge
-    # lengths at rest, which is what hair membership should follow)
-    ctx = GroomContext(skin=skin, seed=req.seed, primvars=binding.primvars, style=binding.style,
-                       graph=binding.style.skin_graph, in_place=True, maps=binding.maps)
-    ctx.guides = guides
     if op_timings is not None:
         op_timings.append(("set-up", clock() - t))
-    fur = registry.run_chain(fur, ctx, req.gops, timings=op_timings)
+    fur = registry.run_chain(fur, ctx, binding.request.gops if steps is None else steps, timings=op_timings)
     if binding.maps is not None:
         binding.maps.forget_roots()
     if fur.widths.shape[1] != fur.points.shape[1]:
@@ -471,21 +595,120 @@ def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list
     return fur
 
 
-def layer_content(binding: Binding, fur: Fur, *, log=None):
-    """The arrays ``usd.write`` puts on the layer for this groom."""
+def _clump_plans(setup: GroomSetup, ctx: GroomContext, skin) -> dict:
+    """The whole-groom data of every Clump step, for a groom grown in several parts.
+
+    One pass over every part's roots (no weights: islands without guides have no hairs planned)
+    finds each clump's centre hair (``gops.clump.CentreSearch``: the same min over ``(d2, id)``
+    as one whole groom); the centre hairs are then bound and grown on their own through the
+    steps before the Clump, so every part pulls towards the very points the whole groom would.
+    """
+    from fertility_usd.gops import clump as clump_mod
+
+    steps = setup.request.gops
+    where = [i for i, (name, _) in enumerate(steps) if name == "Clump"]
+    if not where or setup.n_parts <= 1:
+        return {}
+    searches = {}
+    for i in where:
+        density = registry.bind_params("Clump", steps[i][1])["density"]
+        label, cpos = clump_mod.clump_field(ctx, density)
+        searches[i] = (density, label, cpos, clump_mod.CentreSearch(cpos.shape[0]))
+    for p in range(setup.n_parts):
+        r = part_roots(setup, p)
+        pos = skin.evaluate(r.tri, r.bary)
+        for density, label, cpos, search in searches.values():
+            hc, d2 = clump_mod.hair_clumps(skin, label, cpos, r.tri, r.bary, pos)
+            search.add(hc, d2, r.ids, r.tri, r.bary)
+    plans = {}
+    ctx.plans = plans
+    for i in where:  # in chain order: a later Clump's centre hairs go through the earlier ones
+        density, _, cpos, search = searches[i]
+        used = search.used()
+        remap = np.full(cpos.shape[0], -1, np.int64)
+        remap[used] = np.arange(used.size)
+        roots = sampling.Roots(search.ids[used], search.tri[used], search.bary[used])
+        points = np.zeros((used.size, setup.points_per_curve, 3), np.float32)
+        if used.size:
+            centre = _bind_roots(setup, roots)
+            saved = ctx.step
+            points = grow_fur(centre, skin=skin, ctx=ctx, steps=steps[:i]).points
+            ctx.step = saved
+        plans[i] = clump_mod.ClumpPlan(density=density, remap=remap, centre_points=np.ascontiguousarray(points))
+    return plans
+
+
+def _bind_roots(setup: GroomSetup, roots) -> Binding:
+    """A :class:`Binding` of the given roots (their weights computed; none removed)."""
+    root_points = np.empty((roots.count, 3))
+    gi, gw = interpolation_weights(setup.style, setup.skin, roots.tri, roots.bary, islands=setup.request.islands,
+                                   points_out=root_points)
+    return Binding(request=setup.request, src=setup.src, guide_src=setup.guide_src, skin=setup.skin,
+                   style=setup.style, roots=roots, guide_indices=gi, guide_weights=gw, root_points=root_points,
+                   guide_counts=setup.guide_counts, points_per_curve=setup.points_per_curve,
+                   dropped=setup.dropped, bald=0, primvars=setup.primvars, notes=setup.notes, timings={},
+                   guide_bases=setup.guide_bases, guide_basis_of_curve=setup.guide_basis_of_curve, maps=setup.maps)
+
+
+def growth_context(setup: GroomSetup, *, skin=None, guide_points=None) -> GroomContext:
+    """The one context every part of ``setup`` grows in, with the whole-groom plans of the steps
+    that need them (:func:`_clump_plans`)."""
+    skin = setup.skin if skin is None else skin
+    ctx = groom_context(setup, skin=skin, guide_points=guide_points)
+    ctx.plans = _clump_plans(setup, ctx, skin)
+    return ctx
+
+
+def grow_parts(setup: GroomSetup, *, skin=None, guide_points=None, bindings=None, timings: dict | None = None):
+    """Bind and grow a groom part by part: yields ``(p, Binding, Fur)`` for every part in order.
+
+    Only one part's hairs are alive at a time (when the caller drops them). ``bindings``: the
+    parts' bindings made before (a shot re-blends guides every frame with them); ``timings``
+    receives ``roots``, ``weights`` and ``gops`` seconds (summed over the parts).
+    Hair by hair the fur is the one a single part gives (``_clump_plans``).
+    """
+    clock = _time.perf_counter
+    timings = {} if timings is None else timings
+    t = clock()
+    skin = setup.skin if skin is None else skin
+    ctx = growth_context(setup, skin=skin, guide_points=guide_points)
+    timings["gops"] = timings.get("gops", 0.0) + clock() - t
+    for p in range(setup.n_parts):
+        binding = bindings[p] if bindings is not None else bind_part(setup, p, timings=timings)
+        t = clock()
+        fur = grow_fur(binding, skin=skin, ctx=ctx)
+        timings["gops"] = timings.get("gops", 0.0) + clock() - t
+        yield p, binding, fur
+        del binding, fur  # before the next part is made: one part alive at a time
+
+
+def _root_uvs(binding, log):
+    """``(T, 3, 2)`` skin UVs at triangle corners, or ``None`` (no UVs, or unusable: logged)."""
+    src, skin = binding.src, binding.skin
+    uv_name = _uv_name(src)
+    if uv_name is None:
+        return None
+    try:
+        if binding.maps is not None:
+            return binding.maps.uv_corners(uv_name)
+        return _skin_primvar_corners(skin, src, uv_name, 2)
+    except InputError as exc:
+        log(f"UVs not carried to the fur: {exc}")
+        return None
+
+
+def layer_content(binding: Binding, fur: Fur, *, log=None, uv_corners=False):
+    """The arrays ``usd.write`` puts on the layer for this groom (or part).
+
+    ``uv_corners``: the skin UVs at triangle corners from :func:`_root_uvs` (``None``: no UVs),
+    made once for all the parts of a groom; by default computed here.
+    """
     from fertility_usd.usd.write import GroomLayerContent
 
     log = log or (lambda m: None)
     src, skin, style, req = binding.src, binding.skin, binding.style, binding.request
-    uv_name = _uv_name(src)
-    st = None
-    if uv_name is not None:
-        try:
-            corners = binding.maps.uv_corners(uv_name) if binding.maps is not None else \
-                _skin_primvar_corners(skin, src, uv_name, 2)
-            st = interpolate_corners(corners, fur.root_tri, fur.root_bary)
-        except InputError as exc:
-            log(f"UVs not carried to the fur: {exc}")
+    corners = _root_uvs(binding, log) if uv_corners is False else uv_corners
+    st = None if corners is None else interpolate_corners(corners, fur.root_tri, fur.root_bary)
     n_guides = binding.guide_counts.size
     return GroomLayerContent(
         name=req.name, skin_path=src.prim_path, points=fur.points, widths=fur.widths,
@@ -497,9 +720,23 @@ def layer_content(binding: Binding, fur: Fur, *, log=None):
         parent_to_world=src.parent_to_world, guide_count=n_guides, guide_paths=tuple(binding.guide_src.prim_paths))
 
 
-def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0, seams=False) -> dict:
+def _empty_fur(setup: GroomSetup) -> Fur:
+    C = setup.points_per_curve
+    z = np.zeros(0, np.int64)
+    return Fur(ids=z, root_tri=z, root_bary=np.zeros((0, 3)), root_position=np.zeros((0, 3)),
+               root_normal=np.zeros((0, 3)), points=np.zeros((0, C, 3), np.float32),
+               widths=np.zeros((0, C), np.float32), guide_indices=np.zeros((0, 3), np.int64),
+               guide_weights=np.zeros((0, 3)))
+
+
+def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0, seams=False, hairs=None, bald=None,
+                 parts=None) -> dict:
     """The per-groom part of the report (see the README for its fields); ``seams``: also the seam
-    check (:func:`core.seams.seam_share`) over the fur's roots."""
+    check (:func:`core.seams.seam_share`) over the fur's roots.
+
+    A groom written in parts passes its totals: ``hairs``, ``bald``, ``parts`` (``{"count",
+    "hairs_per_part"}``); ``fur`` then holds the hairs the cross-talk (and seam) checks sample.
+    """
     req, skin, style, src = binding.request, binding.skin, binding.style, binding.src
     summary = style.summary()
     report = {
@@ -515,11 +752,15 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0, seams=False
         "skin": {"path": src.prim_path, "points": skin.n_points, "faces": skin.n_faces,
                  "triangles": skin.n_triangles, "skipped_faces": int(skin.skipped_faces.size),
                  **topology_counts(skin), "skel": src.skel},
-        "fur": {"count": fur.count, "points_per_curve": int(fur.points.shape[1]), "curve_type": req.curve_type,
+        "fur": {"count": fur.count if hairs is None else int(hairs), "points_per_curve": int(fur.points.shape[1]),
+                "curve_type": req.curve_type,
                 "curve_form": req.curve_form if req.curve_type == "cubic" else None,
-                "bald_on_islands_without_guides": binding.bald, "density": req.density, "seed": req.seed,
+                "bald_on_islands_without_guides": binding.bald if bald is None else int(bald),
+                "density": req.density, "seed": req.seed,
                 "gops": [name for name, _ in req.gops]},
     }
+    if parts is not None:
+        report["fur"]["parts"] = dict(parts)
     if binding.maps is not None:
         report["maps"] = binding.maps.report(fur)
     if crosstalk_samples:
@@ -536,10 +777,9 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0, seams=False
 
 
 def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_samples=0, rest_primvar=False,
-                   shared=None, bind_pose=None):
-    """Bind and grow one groom; returns ``(GroomLayerContent, report dict, timings)``."""
-    binding = bind_groom(stage, req, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
-                         bind_pose=bind_pose)
+                   shared=None):
+    """Bind and grow one groom at once; returns ``(GroomLayerContent, report dict, timings)``."""
+    binding = bind_groom(stage, req, time=time, log=log, rest_primvar=rest_primvar, shared=shared)
     t = _time.perf_counter()
     fur = grow_fur(binding)
     timings = dict(binding.timings, gops=_time.perf_counter() - t)
@@ -554,18 +794,82 @@ def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_s
     return layer_content(binding, fur, log=log), report, timings
 
 
+def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cells_shared=False):
+    """Grow ``setup`` part by part into ``writer`` (a ``usd.write.FurWriter``); returns
+    ``(report dict, timings)``. One part's hairs are alive at a time."""
+    log = log or (lambda m: None)
+    clock = _time.perf_counter
+    timings = {"roots": 0.0, "weights": 0.0, "gops": 0.0, "write": 0.0}
+    plan = setup.plan
+    first = None
+    maps_report = None
+    total = bald = 0
+    sample = []  # hairs for the cross-talk check: a hashed share of every part
+    share = min(1.0, 4.0 * crosstalk_samples / max(plan.total, 1)) if crosstalk_samples else 0.0
+    uv_corners = False
+    t = clock()
+    ctx = growth_context(setup)
+    timings["gops"] += clock() - t
+    for p in range(setup.n_parts):
+        binding = bind_part(setup, p, timings=timings)
+        t = clock()
+        fur = grow_fur(binding, ctx=ctx)
+        timings["gops"] += clock() - t
+        t = clock()
+        if first is None:
+            uv_corners = _root_uvs(binding, log)
+            maps_report = binding.maps.report(fur) if binding.maps is not None else None
+            writer.begin_groom(layer_content(binding, _empty_fur(setup), uv_corners=None),
+                               share=parts_mod.proxy_share(plan.total), cells_shared=cells_shared)
+            first = replace(binding, roots=None, guide_indices=None, guide_weights=None, root_points=None)
+        total += fur.count
+        bald += binding.bald
+        if share:
+            rows = np.flatnonzero(sampling.hash_uniform(sampling.key_of("fertility.crosstalk"), fur.ids) < share)
+            sample.append(fur.subset(rows))
+        # the content is handed over: binding and fur dropped first, the writer frees the
+        # arrays once it has its Vt copies (one part's hairs, once, at the peak)
+        handover = [layer_content(binding, fur, log=log, uv_corners=uv_corners)]
+        del binding, fur
+        writer.add_part(handover, hairs_per_part=plan.hairs_per_part)
+        timings["write"] += clock() - t
+    fur_s = _empty_fur(setup)
+    if sample:
+        fs = sample
+        fur_s = replace(fs[0], **{k: np.concatenate([getattr(f, k) for f in fs])
+                                  for k in ("ids", "root_tri", "root_bary", "root_position", "root_normal",
+                                            "points", "widths", "guide_indices", "guide_weights")}, extra={})
+    report = groom_report(first, fur_s, crosstalk_samples=crosstalk_samples, hairs=total,
+                          bald=bald + setup.bald_planned,
+                          parts={"count": plan.n_parts, "hairs_per_part": plan.hairs_per_part})
+    if maps_report is not None:  # the maps as the first part's roots read them
+        report["maps"] = maps_report
+        for m in maps_report:
+            for tile, count in m.get("missing_tiles", {}).items():
+                log(f"groom {setup.request.name!r}: {m['parameter']}: UDIM tile {tile} of {m['file']} does not "
+                    f"exist; {count} roots on it took the fallback")
+            if m.get("outside_udim_range"):
+                log(f"groom {setup.request.name!r}: {m['parameter']}: {m['outside_udim_range']} roots have UVs "
+                    f"outside the UDIM tiles 1001-1100 of {m['file']}; they took the fallback")
+    timings["roots"] += setup.timings.get("roots", 0.0)
+    timings["read"] = setup.timings.get("read", 0.0)
+    timings["style_mesh"] = setup.timings.get("style_mesh", 0.0)
+    return report, timings
+
+
 def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
-          curve_type=None, curve_form=None, islands=None, method=None, report=None, log_stream=sys.stderr, quiet=False,
-          crosstalk_samples=0, validate=True, log=None, rest_primvar=False, bind_pose=None,
-          skel_bind=False) -> dict:
+          curve_type=None, curve_form=None, islands=None, method=None, report=None, log_stream=sys.stderr,
+          quiet=False, crosstalk_samples=0, validate=True, log=None, rest_primvar=False, hairs_per_part=None,
+          parts_folder=None, bind_pose=None, skel_bind=False) -> dict:
     """Groom ``input`` (a path or an open ``Usd.Stage``) and write the fur layer ``output``.
+
+    ``bind_pose`` (default: ``rest_primvar``): a skin bound to a skeleton is groomed at its bind
+    pose (unskinned) rather than skinned at ``time``. ``skel_bind``: groom at the bind pose and
+    bind every fur prim (and part) to the skin's skeleton, for the renderer to skin
+    (``fertility_usd.skelbind``); a skin that is not skinned is refused before anything is written.
 
     ``rest_primvar``: bind on the skin's ``primvars:rest`` / ``primvars:pref`` when present
     (the shot path does: the binding is made at rest, frames are evaluated from it).
-    ``bind_pose`` (default: ``rest_primvar``): a skin bound to a skeleton is groomed at its bind
-    pose (unskinned) rather than skinned at ``time``.
-    ``skel_bind``: groom at the bind pose and bind every fur prim to the skin's skeleton, for the
-    renderer to skin (``fertility_usd.skelbind``); needs a skinned skin.
 
     Parameters
     ----------
@@ -579,6 +883,10 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
         see ``usd.fur_curves``; "bald"/"nearest"; "geodesic"/"legacy").
     time : the time code to read (default: the stage's default time).
     report : optional path of a JSON report.
+    hairs_per_part : at most this many hairs per part (default ``core.parts.default_hairs_per_part``):
+        every groom is bound, grown and written part by part.
+    parts_folder : the folder of the part layers (default ``<stem>.parts`` beside ``output``;
+        a shot's binding is groomed into a temporary file whose parts go where they stay).
     log : a ``progress.Logger`` (default: one on ``log_stream``, quiet when ``quiet``): log lines
         and step progress (a bar on a terminal, timestamped lines otherwise, or JSON lines).
 
@@ -597,7 +905,7 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     clock = _time.perf_counter
     t0 = clock()
     input_path = None if not isinstance(input, (str, os.PathLike)) else os.fspath(input)
-    check_overrides(density=density, cvs=cvs)
+    check_overrides(density=density, cvs=cvs, hairs_per_part=hairs_per_part)
     if report and not os.path.isdir(os.path.dirname(os.path.abspath(os.fspath(report)))):  # before any work
         raise UsageError(f"--report: folder {os.path.dirname(os.path.abspath(os.fspath(report)))} does not exist")
     if input_path is not None:
@@ -620,36 +928,55 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     t_open = clock() - t
     log.begin(5 * len(requests) + 1, "groom")
 
-    contents, reports = [], []
-    totals = {"read": t_open, "style_mesh": 0.0, "roots": 0.0, "weights": 0.0, "gops": 0.0}
-    for r in requests:
-        log(f"groom {r.name!r}: skin {r.skin}, guides {', '.join(r.guides)}")
-        content, rep, tm = evaluate_groom(st, r, time=time, log=log, crosstalk_samples=crosstalk_samples,
-                                          rest_primvar=rest_primvar, shared=shared,
-                                          bind_pose=True if skel_bind else bind_pose)
-        log.step_done("gops", tm["gops"])
-        for k, v in tm.items():
-            totals[k] += v
-        contents.append(content)
-        reports.append(rep)
-
-    t = clock()
+    reports = []
+    totals = {"read": t_open, "style_mesh": 0.0, "roots": 0.0, "weights": 0.0, "gops": 0.0, "write": 0.0}
     metadata = read.stage_metadata(st)
     # normalised types, so a call from Python and one from the command line give the same bytes
     provenance = {"parameters": {"skin": skin, "guides": list(guides) if guides else None,
                                  "density": overrides["density"], "seed": overrides["seed"],
                                  "cvs": overrides["points_per_curve"], "time": None if time is None else float(time),
                                  "curveType": curve_type, "curveForm": curve_form, "islands": islands,
-                                 "method": method},
+                                 "method": method,
+                                 "hairsPerPart": None if hairs_per_part is None else int(hairs_per_part)},
                   "grooms": [r.name for r in requests]}
     validator = _output_validator() if validate else None
     if skel_bind:
+        from fertility_usd import skelbind
+
         provenance["parameters"]["skelBind"] = True
-        written = _write_skel_bound(output, input_path, metadata, contents, provenance, st, time, validator, log)
-    else:
-        written = write.write_groom_layers(output, input_path, metadata, contents, provenance, input_stage=st,
-                                           **({"validate": validator} if validator else {}))
-    totals["write"] = clock() - t
+        skelbind.check_skins(st, [r.skin for r in requests])
+        bind_pose = True
+    writer = write.FurWriter(output, input_path, metadata, provenance, input_stage=st, validate=validator,
+                             validate_part=_output_validator(part=True) if validate else None,
+                             parts_folder=parts_folder)
+    skins = {}
+    for r in requests:
+        skins[r.skin] = skins.get(r.skin, 0) + 1
+    try:
+        for r in requests:
+            log(f"groom {r.name!r}: skin {r.skin}, guides {', '.join(r.guides)}")
+            setup = bind_setup(st, r, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
+                               hairs_per_part=hairs_per_part, bind_pose=bind_pose)
+            if setup.n_parts > 1:
+                log(f"groom {r.name!r}: {setup.plan.total} hairs in {setup.n_parts} parts of at most "
+                    f"{setup.plan.hairs_per_part}")
+            rep, tm = write_groom(writer, setup, log=log, crosstalk_samples=crosstalk_samples,
+                                  cells_shared=skins[r.skin] > 1)
+            del setup
+            log.step_done("weights", tm["weights"])
+            log.step_done("gops", tm["gops"])
+            for k, v in tm.items():
+                totals[k] += v
+            reports.append(rep)
+        t = clock()
+        written = writer.finish()
+    except BaseException:
+        writer.abort()
+        raise
+    if skel_bind:  # in place, each layer replaced atomically (the part layers are named after the output)
+        for path, skeleton in skelbind.bind_groom_layers(st, written[0], time=time).items():
+            log(f"{path}: bound to the skeleton {skeleton} (the renderer skins it)")
+    totals["write"] += clock() - t
     totals["total"] = clock() - t0
     log.step_done("write", totals["write"])
     log.end()
@@ -660,22 +987,6 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     if report:
         _write_json_atomically(report, result)
     return result
-
-
-def _write_skel_bound(output, input_path, metadata, contents, provenance, st, time, validator, log):
-    """The groom layers, then every fur prim bound to the skin's skeleton in place (``skelbind``;
-    each layer replaced atomically). Skins that are not skinned are refused before anything is
-    written; the part layers are named after the output, so the groom is written where it stays."""
-    from fertility_usd import skelbind
-    from fertility_usd.usd import write
-
-    skelbind.check_skins(st, [c.skin_path for c in contents])
-    written = write.write_groom_layers(output, input_path, metadata, contents, provenance, input_stage=st,
-                                       **({"validate": validator} if validator else {}))
-    bound = skelbind.bind_groom_layers(st, written[0], time=time)
-    for path, skeleton in bound.items():
-        log(f"{path}: bound to the skeleton {skeleton} (the renderer skins it)")
-    return written
 
 
 def _open_maps(requests, shared, log):
@@ -694,18 +1005,27 @@ def _open_maps(requests, shared, log):
                 f"{', '.join(str(n) for n, _ in spec.tiles)}")
 
 
-def _output_validator():
-    """Our validators, run on the written layer before it replaces anything (when available)."""
+def _output_validator(*, part=False):
+    """Our validators, run on a written layer before it replaces anything (when available).
+
+    ``part``: a part layer, checked for its structure only (:data:`usd.validators.STRUCTURE_RULES`:
+    counts, topology, primvar sizes and interpolations, extent); its values (finite, int32,
+    shapes, guide range) were checked on the arrays before writing, and ``fertility-usd
+    validate`` runs every rule on the result.
+    """
     try:
         from fertility_usd.usd import validators
     except ImportError:  # pragma: no cover - validators ship with the package
         return None
     if not hasattr(validators, "raise_for_errors"):
         return None
+    rules = validators.STRUCTURE_RULES if part else None
 
     def check(layer_path):
-        issues = validators.validate_layer_file(layer_path, include_builtin=False)
-        validators.raise_for_errors(issues, f"the fur layer written for {os.path.basename(layer_path)}")
+        # a fur layer is checked before its part layers are in place: parts are checked on their own
+        issues = validators.validate_layer_file(layer_path, include_builtin=False, load_payloads=False, rules=rules)
+        validators.raise_for_errors(issues, f"the {'part' if part else 'fur'} layer written for "
+                                            f"{os.path.basename(layer_path)}")
 
     return check
 

@@ -91,6 +91,14 @@ def _world(prim, time=Usd.TimeCode.Default()):
     return p @ m[:3, :3] + m[3, :3]
 
 
+def _part_spec(fur_path, groom="Fur", index=0):
+    """``(layer, spec)`` of part ``index`` of ``groom`` in the part layers beside ``fur_path``."""
+    folder = write.parts_folder_for(fur_path)
+    ext = os.path.splitext(str(fur_path))[1]
+    layer = Sdf.Layer.FindOrOpen(os.path.join(folder, write.part_file_name(groom, index, ext)))
+    return layer, layer.GetPrimAtPath("/" + write.part_name(index))
+
+
 def _no_temp_files(folder):
     return [f for f in os.listdir(folder) if ".tmp-" in f or f.startswith(".fertility-probe")]
 
@@ -101,12 +109,21 @@ def test_written_attributes_types_interpolations_counts(setup):
     written = _write(tmp_path, stage, input_path, [g])
     assert written == [str(tmp_path / "creature_fur.usdc"), str(tmp_path / "creature_fur.entry.usda")]
     layer = Sdf.Layer.FindOrOpen(written[0])
-    fur = layer.GetPrimAtPath("/Creature/Fur")
-    assert fur.specifier == Sdf.SpecifierDef and fur.typeName == "BasisCurves"
+    groom = layer.GetPrimAtPath("/Creature/Fur")
+    assert groom.specifier == Sdf.SpecifierDef and groom.typeName == "Xform"
+    assert groom.attributes["purpose"].default == "render"
+    assert groom.customData["fertility"]["parts"] == 1 and groom.customData["fertility"]["hairs"] == H
+    assert list(groom.relationships["proxyPrim"].targetPathList.explicitItems) == [Sdf.Path("/Creature/FurProxy")]
+    part_in_fur = layer.GetPrimAtPath("/Creature/Fur/Part0000")
+    assert part_in_fur.typeName == "BasisCurves"
+    assert [p.assetPath for p in part_in_fur.payloadList.explicitItems] == ["./creature_fur.parts/Fur.part0000.usdc"]
     assert layer.GetPrimAtPath("/Creature").specifier == Sdf.SpecifierOver
+    part_layer, fur = _part_spec(written[0])
+    assert fur.specifier == Sdf.SpecifierDef and fur.typeName == "BasisCurves" and part_layer.defaultPrim == "Part0000"
+    assert list(part_in_fur.attributes["extent"].default) == list(fur.attributes["extent"].default)
     a = fur.attributes
     # the default curve form: explicit, each hair's root and tip twice more (C + 4 points)
-    for key, value in (("type", "cubic"), ("basis", "bspline"), ("wrap", "nonperiodic"), ("purpose", "render")):
+    for key, value in (("type", "cubic"), ("basis", "bspline"), ("wrap", "nonperiodic")):
         assert a[key].default == value and a[key].variability == Sdf.VariabilityUniform
     assert fur.customData["fertility"]["curveForm"] == "explicit"
     assert a["points"].typeName == Sdf.ValueTypeNames.Point3fArray and len(a["points"].default) == H * (C + 4)
@@ -174,7 +191,7 @@ def test_composed_world_points_match(setup):
     entry = Usd.Stage.Open(entry_path)
     assert entry.GetRootLayer().subLayerPaths == ["./creature_fur.usdc", "./creature.usda"]
     assert UsdGeom.GetStageUpAxis(entry) == "Z" and entry.GetTimeCodesPerSecond() == 30
-    fur = entry.GetPrimAtPath("/Creature/Fur")
+    fur = entry.GetPrimAtPath("/Creature/Fur/Part0000")
     assert fur.IsA(UsdGeom.BasisCurves) and UsdGeom.Imageable(fur).ComputePurpose() == "render"
     np.testing.assert_allclose(_world(fur), g.points.reshape(-1, 3), atol=1e-5)
     style = entry.GetPrimAtPath("/Creature/FurStyleMesh")
@@ -196,10 +213,11 @@ def test_layer_opens_alone_and_sublayered(setup):
     g = _groom(skin)
     fur_path, _ = _write(tmp_path, stage, input_path, [g])
     alone = Usd.Stage.Open(fur_path)
-    assert alone.GetPrimAtPath("/Creature/Fur").GetTypeName() == "BasisCurves"
+    assert alone.GetPrimAtPath("/Creature/Fur").GetTypeName() == "Xform"
+    assert alone.GetPrimAtPath("/Creature/Fur/Part0000").GetTypeName() == "BasisCurves"
     composed = Usd.Stage.CreateInMemory()
     composed.GetRootLayer().subLayerPaths = [fur_path, input_path]
-    fur = composed.GetPrimAtPath("/Creature/Fur")
+    fur = composed.GetPrimAtPath("/Creature/Fur/Part0000")
     np.testing.assert_allclose(_world(fur), g.points.reshape(-1, 3), atol=1e-5)
     assert composed.GetPrimAtPath("/Creature/Skin").GetTypeName() == "Mesh"
 
@@ -235,7 +253,7 @@ def test_rewrite_replaces_file_seen_by_open_layers(setup):
     g.points[:, 0] -= [0.0, 0.0, 1.0]  # roots stay on the skin
     _write(tmp_path, stage, input_path, [g])
     again = Usd.Stage.Open(entry_path)
-    np.testing.assert_allclose(_world(again.GetPrimAtPath("/Creature/Fur")), g.points.reshape(-1, 3), atol=1e-5)
+    np.testing.assert_allclose(_world(again.GetPrimAtPath("/Creature/Fur/Part0000")), g.points.reshape(-1, 3), atol=1e-5)
     assert held  # still usable
 
 
@@ -243,14 +261,14 @@ def test_widths_constant_and_per_hair_and_linear(setup):
     tmp_path, stage, input_path, skin = setup
     g = _groom(skin, widths=np.full((H, C), 0.01), curve_type="linear")
     fur_path, _ = _write(tmp_path, stage, input_path, [g], name="c.usda")
-    layer = Sdf.Layer.FindOrOpen(fur_path)  # keep the layer alive while its specs are used
-    a = layer.GetPrimAtPath("/Creature/Fur").attributes
+    layer, spec = _part_spec(fur_path)  # keep the layer alive while its specs are used
+    a = spec.attributes
     assert a["widths"].GetInfo("interpolation") == "constant" and list(a["widths"].default) == [pytest.approx(0.01)]
     assert a["type"].default == "linear" and a["basis"].default == "bspline" and a["wrap"].default == "nonperiodic"
     g2 = _groom(skin, widths=np.linspace(0.01, 0.05, H))
     fur_path, _ = _write(tmp_path, stage, input_path, [g2], name="d.usda")
-    layer2 = Sdf.Layer.FindOrOpen(fur_path)
-    w = layer2.GetPrimAtPath("/Creature/Fur").attributes["widths"]
+    layer2, spec2 = _part_spec(fur_path)
+    w = spec2.attributes["widths"]
     assert w.GetInfo("interpolation") == "vertex"
     np.testing.assert_allclose(np.asarray(w.default).reshape(H, C + 4), np.linspace(0.01, 0.05, H)[:, None].repeat(C + 4, 1),
                                rtol=1e-6)
@@ -279,7 +297,7 @@ def test_mirrored_parent_sets_left_handed_style_mesh(tmp_path):
     g = _groom(skin)
     _, entry_path = _write(tmp_path, stage, input_path, [g])
     entry = Usd.Stage.Open(entry_path)
-    np.testing.assert_allclose(_world(entry.GetPrimAtPath("/Creature/Fur")), g.points.reshape(-1, 3), atol=1e-5)
+    np.testing.assert_allclose(_world(entry.GetPrimAtPath("/Creature/Fur/Part0000")), g.points.reshape(-1, 3), atol=1e-5)
     assert UsdGeom.Mesh(entry.GetPrimAtPath("/Creature/FurStyleMesh")).GetOrientationAttr().Get() == "leftHanded"
 
 
@@ -289,7 +307,7 @@ def test_parent_to_world_computed_from_input_when_missing(setup):
     g.parent_to_world = None
     _, entry_path = write.write_groom_layers(tmp_path / "x.usdc", input_path, read.stage_metadata(stage), g, {})
     entry = Usd.Stage.Open(entry_path)
-    np.testing.assert_allclose(_world(entry.GetPrimAtPath("/Creature/Fur")), g.points.reshape(-1, 3), atol=1e-5)
+    np.testing.assert_allclose(_world(entry.GetPrimAtPath("/Creature/Fur/Part0000")), g.points.reshape(-1, 3), atol=1e-5)
 
 
 def test_output_path_refusals(setup):
@@ -419,7 +437,8 @@ def test_one_million_curves_write_and_read_back(tmp_path):
     input_path.write_text("#usda 1.0\n")
     write.write_groom_layers(tmp_path / "fur.usdc", input_path, {"up_axis": "Z"}, [g], {})
     layer = Sdf.Layer.FindOrOpen(str(tmp_path / "fur.usdc"))
-    fur = layer.GetPrimAtPath(g.fur_path)
+    assert layer.GetPrimAtPath(g.fur_path).customData["fertility"]["parts"] == 1
+    part_layer, fur = _part_spec(tmp_path / "fur.usdc")
     assert fur is not None
     counts = np.asarray(fur.attributes["curveVertexCounts"].default)
     assert counts.shape == (hairs,) and (counts == cpc + 4).all()   # explicit: 2 phantom points per end
@@ -453,21 +472,28 @@ def test_curve_forms_read_back_the_same_hairs(setup, curve_type, curve_form, wra
     g = _groom(skin, curve_type=curve_type, curve_form=curve_form)
     fur_path, entry_path = _write(tmp_path, stage, input_path, [g], name=f"{curve_type}_{curve_form}.usdc")
     layer = Sdf.Layer.FindOrOpen(fur_path)
-    spec = layer.GetPrimAtPath("/Creature/Fur")
+    part_layer, spec = _part_spec(fur_path)
     assert spec.attributes["wrap"].default == wrap
     assert list(spec.attributes["curveVertexCounts"].default) == [per_hair] * H
     recorded = (spec.customData.get("fertility") or {}).get("curveForm")
     assert recorded == (curve_form if curve_type == "cubic" else None)
     assert layer.customLayerData["fertility"]["grooms"]["/Creature/Fur"]["pointsPerCurve"] == C
     entry = Usd.Stage.Open(entry_path)
-    for fur in (spec, entry.GetPrimAtPath("/Creature/Fur")):
+    for fur in (spec, entry.GetPrimAtPath("/Creature/Fur/Part0000")):
         curves = read_fur_curves(fur)
         assert curves.form == (curve_form if curve_type == "cubic" else "linear")
         assert curves.points.shape == (H, C, 3) and curves.widths.shape == (H, C)
         np.testing.assert_allclose(curves.widths, g.widths, rtol=1e-6)
-    np.testing.assert_allclose(_world(entry.GetPrimAtPath("/Creature/Fur")), g.points.reshape(-1, 3), atol=1e-5)
-    proxy = read_fur_curves(entry.GetPrimAtPath("/Creature/FurProxy"))
-    np.testing.assert_array_equal(proxy.points, read_fur_curves(spec).points[::write.PROXY_STRIDE])
+    part = entry.GetPrimAtPath("/Creature/Fur/Part0000")
+    m = np.array(UsdGeom.Xformable(part).ComputeLocalToWorldTransform(Usd.TimeCode.Default()))
+    world = read_fur_curves(part).points.reshape(-1, 3).astype(np.float64) @ m[:3, :3] + m[3, :3]
+    np.testing.assert_allclose(world, g.points.reshape(-1, 3), atol=1e-5)
+    proxy_prim = entry.GetPrimAtPath("/Creature/FurProxy")
+    proxy = read_fur_curves(proxy_prim)
+    from fertility_usd.core.parts import proxy_mask
+    rows = proxy_mask(g.ids, proxy_prim.GetCustomDataByKey("fertility:proxyShare"))
+    rows = rows if rows.any() else np.arange(H) == 0  # the first hair when the hash picks none
+    np.testing.assert_array_equal(proxy.points, read_fur_curves(spec).points[rows])
     from fertility_usd.usd import validators
     assert validators.errors_in(validators.validate_stage(entry)) == []
 
@@ -479,15 +505,14 @@ def test_curve_form_detected_without_the_record_and_contradictions_refused(setup
     tmp_path, stage, input_path, skin = setup
     g = _groom(skin)
     fur_path, entry_path = _write(tmp_path, stage, input_path, [g])
-    layer = Sdf.Layer.FindOrOpen(fur_path)
-    spec = layer.GetPrimAtPath("/Creature/Fur")
+    layer, spec = _part_spec(fur_path)
     expected = read_fur_curves(spec).points
     spec.customData = {"fertility": {"guideCount": 3}}        # a layer without the record
     found = read_fur_curves(spec)
     assert found.form == "explicit" and found.recorded is None
     np.testing.assert_array_equal(found.points, expected)
     spec.customData = {"fertility": {"curveForm": "pinned"}}   # recorded, but wrap says otherwise
-    with pytest.raises(InputError, match=r"^/Creature/Fur: records fertility:curveForm = 'pinned' but wrap is 'nonperiodic'$"):
+    with pytest.raises(InputError, match=r"^/Part0000: records fertility:curveForm = 'pinned' but wrap is 'nonperiodic'$"):
         read_fur_curves(spec)
     spec.customData = {"fertility": {"curveForm": "explicit"}}
     pts = np.array(spec.attributes["points"].default).reshape(H, C + 4, 3)
@@ -497,7 +522,7 @@ def test_curve_form_detected_without_the_record_and_contradictions_refused(setup
         read_fur_curves(spec)
     layer.Save()
     issues = validators.errors_in(validators.validate_stage(Usd.Stage.Open(entry_path)))
-    assert [(i.rule, i.prim) for i in issues] == [("CurveForm", "/Creature/Fur")]
+    assert [(i.rule, i.prim) for i in issues] == [("CurveForm", "/Creature/Fur/Part0000")]
     assert "curve 3 of 5" in issues[0].message
     spec.customData = {"fertility": {"curveForm": "bogus"}}
     with pytest.raises(InputError, match=r"fertility:curveForm is 'bogus'; expected one of explicit, pinned"):
