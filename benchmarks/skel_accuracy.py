@@ -30,7 +30,7 @@ import fertility_usd  # noqa: E402,F401
 import skel_reference as R  # noqa: E402
 from pxr import Usd  # noqa: E402
 
-SKIN, FUR = "/root/Armature/Tail/Tail", "/root/Armature/Tail/Fur"
+SKIN, FUR = "/root/Armature/Tail/Tail", "/root/Armature/Tail/Fur/Part0000"  # the fur in one part
 
 
 def main(argv=None) -> int:

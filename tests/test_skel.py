@@ -28,6 +28,7 @@ from fertility_usd.usd import read, skel  # noqa: E402
 SAMPLE = "tail_groomed.usda"
 SKIN = "/root/Armature/Tail/Tail"
 FUR = "/root/Armature/Tail/Fur"
+PART = FUR + "/Part0000"   # the fur is written in parts (one part here)
 DENSITY = ["--density", "400"]
 
 
@@ -218,7 +219,7 @@ def test_frames_alone_take_the_animation_range(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     assert "--frames: 1-5 (the skeleton animation's range)" in r.stderr
     layer = Sdf.Layer.FindOrOpen(str(tmp_path / "fur.usdc"))
-    assert layer.ListTimeSamplesForPath("/Root/Body/Fur.points") == [1.0, 2.0, 3.0, 4.0, 5.0]
+    assert layer.ListTimeSamplesForPath("/Root/Body/Fur/Part0000.points") == [1.0, 2.0, 3.0, 4.0, 5.0]
 
 
 def test_root_influences_by_hand():
@@ -333,7 +334,7 @@ def _check_acceptance(rows):
 
 
 def test_sample_time_samples_follow_bake_skinning(shot, baked):
-    rows = R.measure(Usd.Stage.Open(str(shot / "fur.entry.usda")), baked, SKIN, FUR, range(1, 25))
+    rows = R.measure(Usd.Stage.Open(str(shot / "fur.entry.usda")), baked, SKIN, PART, range(1, 25))
     _check_acceptance(rows)
     far = R.world_points(baked, SKIN, 24) - R.world_points(baked, SKIN, 1)
     assert np.linalg.norm(far, axis=1).max() > 1.0  # the tail does bend
@@ -341,11 +342,11 @@ def test_sample_time_samples_follow_bake_skinning(shot, baked):
 
 def test_sample_clips_follow_bake_skinning_and_equal_time_samples(shot, baked):
     clips = Usd.Stage.Open(str(shot / "cache.usda"))
-    _check_acceptance(R.measure(clips, baked, SKIN, FUR, range(1, 25)))
+    _check_acceptance(R.measure(clips, baked, SKIN, PART, range(1, 25)))
     ts = Usd.Stage.Open(str(shot / "fur.entry.usda"))
     for f in (1, 12, 24):
-        a = np.asarray(UsdGeom.BasisCurves(clips.GetPrimAtPath(FUR)).GetPointsAttr().Get(f))
-        b = np.asarray(UsdGeom.BasisCurves(ts.GetPrimAtPath(FUR)).GetPointsAttr().Get(f))
+        a = np.asarray(UsdGeom.BasisCurves(clips.GetPrimAtPath(PART)).GetPointsAttr().Get(f))
+        b = np.asarray(UsdGeom.BasisCurves(ts.GetPrimAtPath(PART)).GetPointsAttr().Get(f))
         assert np.array_equal(a, b)
 
 
@@ -376,9 +377,9 @@ def test_sample_rest_time_binds_on_the_skinned_pose(samples_dir, baked, tmp_path
             + DENSITY)
     assert r.returncode == 0, r.stderr[-2000:]
     stage = Usd.Stage.Open(str(tmp_path / "fur.entry.usda"))
-    _check_acceptance(R.measure(stage, baked, SKIN, FUR, range(10, 15), rest_time=12))
-    rest = R.fur_world(stage, FUR, Usd.TimeCode.Default())
-    at12 = R.fur_world(stage, FUR, 12)
+    _check_acceptance(R.measure(stage, baked, SKIN, PART, range(10, 15), rest_time=12))
+    rest = R.fur_world(stage, PART, Usd.TimeCode.Default())
+    at12 = R.fur_world(stage, PART, 12)
     assert np.abs(rest - at12).max() < 1e-5  # the rest pose is frame 12's
 
 
@@ -392,10 +393,14 @@ def test_sample_skel_bind(samples_dir, baked, tmp_path):
     r = run(["groom", samples_dir / SAMPLE, "-o", tmp_path / "fur.usdc", "--skel-bind"] + DENSITY)
     assert r.returncode == 0, r.stderr[-2000:]
     layer = Sdf.Layer.FindOrOpen(str(tmp_path / "fur.usdc"))
-    for path in (FUR, FUR + "Proxy", FUR + "StyleMesh"):
-        spec = layer.GetPrimAtPath(path)
+    part_layer = Sdf.Layer.FindOrOpen(str(tmp_path / "fur.parts" / "Fur.part0000.usdc"))
+    specs = [(layer.GetPrimAtPath(FUR + "Proxy"), layer.GetPrimAtPath(FUR + "Proxy")),
+             (layer.GetPrimAtPath(FUR + "StyleMesh"), layer.GetPrimAtPath(FUR + "StyleMesh")),
+             # a part: influences in its own layer, skel:skeleton on the prim holding the payload
+             (part_layer.GetPrimAtPath("/" + part_layer.defaultPrim), layer.GetPrimAtPath(PART))]
+    for spec, holder in specs:
         assert "SkelBindingAPI" in spec.GetInfo("apiSchemas").prependedItems
-        assert list(spec.relationships["skel:skeleton"].targetPathList.explicitItems) == \
+        assert list(holder.relationships["skel:skeleton"].targetPathList.explicitItems) == \
             [Sdf.Path("/root/Armature/Armature")]
         idx = spec.attributes["primvars:skel:jointIndices"]
         m = idx.GetInfo("elementSize")
@@ -404,11 +409,11 @@ def test_sample_skel_bind(samples_dir, baked, tmp_path):
         assert "primvars:skel:geomBindTransform" in spec.attributes
         assert not spec.attributes["points"].GetInfo("timeSamples")  # one layer, at rest
     stage = Usd.Stage.Open(str(tmp_path / "fur.entry.usda"))
-    assert UsdSkel.Root.Find(stage.GetPrimAtPath(FUR))  # under the SkelRoot: UsdSkel skins it
+    assert UsdSkel.Root.Find(stage.GetPrimAtPath(PART))  # under the SkelRoot: UsdSkel skins it
     v = run(["validate", tmp_path / "fur.entry.usda"])  # ours and USD's validators (UsdSkel's among them)
     assert v.returncode == 0 and "0 error(s)" in v.stdout + v.stderr, v.stdout + v.stderr
     fur_baked = R.baked_stage(tmp_path / "fur.entry.usda", 1, 24)
-    rows = R.measure(fur_baked, baked, SKIN, FUR, range(1, 25))
+    rows = R.measure(fur_baked, baked, SKIN, PART, range(1, 25))
     worst = max(d for _, d, _, _ in rows)
     assert worst < 0.005, worst            # the documented bound: under 0.5% of the size
     assert worst > 1e-6                    # (it is skinned rigidly per hair, not per frame)
@@ -420,42 +425,6 @@ def test_sample_skel_bind(samples_dir, baked, tmp_path):
         tri, bary, _ = closest_points_on_mesh(skin.points, skin.triangles, sm)
         on = np.einsum("hk,hkj->hj", bary, skin.points[skin.triangles[tri]])
         assert np.linalg.norm(on - sm, axis=1).max() < 0.005 * size
-
-
-def test_skel_bind_follows_part_payloads(samples_dir, baked, tmp_path):
-    """A groom written in parts (``<P>/<groom>`` an Xform whose ``PartNNNN`` children load part
-    layers as payloads): the part prims get the influences in their own layers, and ``skel:skeleton``
-    on the prim holding the payload (a relationship inside a payload cannot reach the skeleton)."""
-    from fertility_usd import skelbind
-
-    r = run(["groom", samples_dir / SAMPLE, "-o", tmp_path / "fur.usdc", "--time", "1", "-q"] + DENSITY)
-    assert r.returncode == 0, r.stderr[-2000:]
-    # rewrite the fur prim as one part, the layout of a groom written in parts
-    main = Sdf.Layer.OpenAsAnonymous(str(tmp_path / "fur.usdc"))
-    (tmp_path / "fur.parts").mkdir()
-    part = Sdf.Layer.CreateAnonymous("part.usdc")
-    assert Sdf.CopySpec(main, FUR, part, "/Part0000")
-    part.defaultPrim = "Part0000"
-    part.Export(str(tmp_path / "fur.parts" / "Fur.part0000.usdc"))
-    parent = main.GetPrimAtPath(FUR).nameParent
-    del parent.nameChildren["Fur"]
-    xf = Sdf.PrimSpec(parent, "Fur", Sdf.SpecifierDef, "Xform")
-    holder = Sdf.PrimSpec(xf, "Part0000", Sdf.SpecifierDef, "BasisCurves")
-    holder.payloadList.prependedItems = [Sdf.Payload("./fur.parts/Fur.part0000.usdc")]
-    main.Export(str(tmp_path / "fur.usdc"))
-
-    bound = skelbind.bind_groom_layers(Usd.Stage.Open(str(samples_dir / SAMPLE)), str(tmp_path / "fur.usdc"))
-    assert FUR + "/Part0000" in bound and FUR + "Proxy" in bound
-    part = Sdf.Layer.OpenAsAnonymous(str(tmp_path / "fur.parts" / "Fur.part0000.usdc"))
-    pspec = part.GetPrimAtPath("/Part0000")
-    assert "primvars:skel:jointIndices" in pspec.attributes and "skel:skeleton" not in pspec.relationships
-    main = Sdf.Layer.OpenAsAnonymous(str(tmp_path / "fur.usdc"))
-    assert list(main.GetPrimAtPath(FUR + "/Part0000").relationships["skel:skeleton"]
-                .targetPathList.explicitItems) == [Sdf.Path("/root/Armature/Armature")]
-    fur_baked = R.baked_stage(tmp_path / "fur.entry.usda", 1, 24)
-    rows = R.measure(fur_baked, baked, SKIN, FUR + "/Part0000", range(1, 25))
-    worst = max(d for _, d, _, _ in rows)
-    assert 1e-6 < worst < 0.005, worst
 
 
 def _bpy_or_skip():
