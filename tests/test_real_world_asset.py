@@ -86,10 +86,13 @@ def test_layer_follows_the_files_conventions(groomed):
     entry = Usd.Stage.Open(str(groomed["out"]).replace(".usdc", ".entry.usda"))
     assert UsdGeom.GetStageUpAxis(entry) == "Z"
     assert UsdGeom.GetStageMetersPerUnit(entry) == 1.0
-    fur = entry.GetPrimAtPath("/root/Creature/Fur")
-    assert fur and fur.IsA(UsdGeom.BasisCurves)
-    api = UsdGeom.PrimvarsAPI(fur)
-    st = np.asarray(api.GetPrimvar("st").Get())  # from the file's faceVarying UVs
+    from fertility_usd.usd.read import fur_parts, is_groom_prim
+
+    groom = entry.GetPrimAtPath("/root/Creature/Fur")
+    assert groom and is_groom_prim(groom)
+    parts = fur_parts(groom)
+    assert parts and all(p.IsA(UsdGeom.BasisCurves) for p in parts)
+    st = np.concatenate([np.asarray(UsdGeom.PrimvarsAPI(p).GetPrimvar("st").Get()) for p in parts])  # from the file's faceVarying UVs
     assert st.shape[1] == 2 and np.isfinite(st).all() and st.min() >= -1e-6 and st.max() <= 1 + 1e-6
     proc = subprocess.run([exe(), "validate", str(groomed["out"]).replace(".usdc", ".entry.usda")],
                           capture_output=True, text=True, timeout=300)
