@@ -7,7 +7,8 @@
     fertility-usd groom shot.usda -o cache.usda --frames 1001-1100 --per-frame-layers cache/ --workers 4
 
 The groom is bound once at the rest time (``--rest-time``; default: the stage's
-``startTimeCode``, else the first frame) and stored (``DIR/bind.usdc``, see ``usd.clips``);
+``startTimeCode``, else the first frame; a skin bound to a skeleton is bound at its bind pose
+unless ``--rest-time`` is given, and skinned every frame by UsdSkel) and stored (``DIR/bind.usdc``, see ``usd.clips``);
 every frame is then evaluated from the stored binding (``animate.FrameEvaluator``). A chunk that
 finds no binding in ``DIR`` computes it (every chunk computes the same bytes, and files are
 replaced atomically under unique temporary names, so concurrent chunks are safe). A chunk or a
@@ -84,6 +85,32 @@ def parse_chunk(spec, environ=None) -> tuple[int, int]:
     return i, n
 
 
+def default_frames(input, skin=None, guides=None) -> list[int]:
+    """The frames of ``--frames`` given alone: the stage's ``startTimeCode``-``endTimeCode`` when
+    authored, else the range of the skeleton animation posing the groomed skins."""
+    from fertility_usd import pipeline
+    from fertility_usd.usd import skel
+    from fertility_usd.usd.stage import open_stage
+
+    stage, _ = open_stage(input)
+    if stage.HasAuthoredMetadata("startTimeCode") and stage.HasAuthoredMetadata("endTimeCode"):
+        a, b = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+        what = "the stage's startTimeCode-endTimeCode"
+    else:
+        requests = pipeline._requests(stage, skin, guides, _overrides({}))
+        span = skel.animation_range(stage, sorted({r.skin for r in requests}))
+        if span is None:
+            raise UsageError(f"--frames: {input} authors no startTimeCode/endTimeCode and its skins have no "
+                             f"skeleton animation; give the frames (FIRST-LAST)")
+        a, b = span
+        what = "the skeleton animation's range"
+    first, last = int(np.ceil(a - 1e-9)), int(np.floor(b + 1e-9))
+    if last < first:
+        raise UsageError(f"--frames: {what} ({a:g}-{b:g}) holds no whole frame")
+    print(f"fertility-usd: --frames: {first}-{last} ({what})", file=sys.stderr, flush=True)
+    return list(range(first, last + 1))
+
+
 def chunk_frames(frames: list[int], index: int, count: int) -> list[int]:
     """The ``index``-th of ``count`` contiguous, nearly equal slices of ``frames``."""
     n = len(frames)
@@ -101,6 +128,9 @@ class ShotJob:
     rest_time: float | None = None
     groom: dict = field(default_factory=dict)   # groom() overrides: skin, guides, density, seed, ...
     quiet: bool = False
+    #: skins (and guides) bound to a skeleton are bound at their bind pose, unskinned (no
+    #: --rest-time given); else skinned at the rest time
+    bind_pose: bool = True
 
     @property
     def bind_path(self) -> str:
@@ -112,6 +142,7 @@ class ShotJob:
         g = {k: (list(v) if isinstance(v, tuple) else v) for k, v in sorted(self.groom.items()) if v is not None}
         return {"frames": [int(f) for f in self.frames],
                 "restTime": None if self.rest_time is None else float(self.rest_time),
+                "bindPose": bool(self.bind_pose),
                 "settings": repr(sorted(g.items()))}
 
 
@@ -151,7 +182,7 @@ def _write_binding(job: ShotJob, target: str) -> None:
         # the parts go straight to the binding's own parts folder (the temporary fur layer and
         # the binding are in one folder: the payload paths hold for both)
         report = pipeline.groom(job.input, tmp, time=job.rest_time, quiet=True, rest_primvar=True,
-                                parts_folder=parts_folder_for(target), **groom_kw)
+                                parts_folder=parts_folder_for(target), bind_pose=job.bind_pose, **groom_kw)
         for rep in report["grooms"]:
             _log(job, f"bound {rep['name']}: {rep['fur']['count']} hairs x {rep['fur']['points_per_curve']} points "
                       f"on {rep['skin']['path']} at rest (time {job.rest_time:g})")
@@ -162,7 +193,7 @@ def _write_binding(job: ShotJob, target: str) -> None:
         frames, p2w_rest, skins = {}, {}, {}
         for g in stored:
             if g.skin_path not in skins:  # the parts of a groom share their skin
-                src = read.read_skin(stage, g.skin_path, job.rest_time, rest_primvar=True)
+                src = read.read_skin(stage, g.skin_path, job.rest_time, rest_primvar=True, bind_pose=job.bind_pose)
                 skins[g.skin_path] = (src, triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
                                                        left_handed=src.world_left_handed, name=src.prim_path))
             src, skin = skins[g.skin_path]
@@ -240,6 +271,7 @@ class LoadedShot:
     stage: object
     grooms: list                       # _Groom per part, the parts of a groom together and in order
     metadata: dict
+    posers: dict = field(default_factory=dict)   # skin path -> clips.SkinPoser (UsdSkel cache built once)
 
     def evaluate(self, frame: float) -> list:
         """``[(fur path, points (H*C, 3) float32 parent space, widths)]`` at ``frame``: every part,
@@ -252,7 +284,11 @@ class LoadedShot:
         for g in self.grooms:
             by_groom.setdefault(g.groom_path or g.fur_path, []).append(g)
         for parts in by_groom.values():
-            pts, p2w = clips_pose(self.stage, parts[0].skin_path, frame)
+            poser = self.posers.get(parts[0].skin_path)
+            if poser is None:
+                from fertility_usd.usd import clips
+                poser = self.posers[parts[0].skin_path] = clips.SkinPoser(self.stage, parts[0].skin_path)
+            pts, p2w = poser(frame)
             grown = None
             rb = parts[0].reblend
             if rb is not None:
@@ -303,7 +339,7 @@ def load_shot(job: ShotJob) -> LoadedShot:
         if g.rest_normal is None:
             raise InputError(f"{job.bind_path}: {g.fur_path} has no rest frames (not a shot binding)")
         if g.skin_path not in skins:  # the parts of a groom share their skin
-            src = read.read_skin(stage, g.skin_path, job.rest_time, rest_primvar=True)
+            src = read.read_skin(stage, g.skin_path, job.rest_time, rest_primvar=True, bind_pose=job.bind_pose)
             skins[g.skin_path] = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
                                              left_handed=src.world_left_handed, name=src.prim_path)
         skin = skins[g.skin_path]
@@ -330,7 +366,7 @@ def load_shot(job: ShotJob) -> LoadedShot:
             reblends[key] = None
             if req is not None and clips.points_time_sampled(stage, req.guides):
                 setup = pipeline.bind_setup(stage, req, time=job.rest_time, rest_primvar=True,
-                                            hairs_per_part=job.groom.get("hairs_per_part"))
+                                            hairs_per_part=job.groom.get("hairs_per_part"), bind_pose=job.bind_pose)
                 bindings = [pipeline.bind_part(setup, p) for p in range(setup.n_parts)]
                 reblends[key] = _Reblend(setup=setup, bindings=bindings,
                                          guide_frames=animate.GuideFrames.from_style(setup.skin, setup.style),
@@ -444,7 +480,10 @@ def run_shot(input, output, *, frames, rest_time=None, per_frame_layers=None, ch
     if not isinstance(input, (str, os.PathLike)):
         raise UsageError("a shot needs its input as a file path")
     input = os.path.abspath(os.fspath(input))
-    frame_list = parse_frames(frames)
+    if frames is None or str(frames).strip() == "":
+        frame_list = default_frames(input, groom.get("skin"), groom.get("guides"))
+    else:
+        frame_list = parse_frames(frames)
     distributed = dask_address is not None or workers is not None
     if per_frame_layers is None and (chunk is not None or distributed):
         raise UsageError("--chunk, --dask and --workers need --per-frame-layers DIR (a folder every worker can reach)")
@@ -465,7 +504,7 @@ def run_shot(input, output, *, frames, rest_time=None, per_frame_layers=None, ch
                 raise OutputError(f"--per-frame-layers: {parent} does not exist")
             os.makedirs(folder, exist_ok=True)
     job = ShotJob(input=input, frames=tuple(frame_list), folder=folder, output=out, rest_time=rest,
-                  groom=dict(groom), quiet=quiet)
+                  groom=dict(groom), quiet=quiet, bind_pose=rest_time is None)
 
     if folder is None:  # time samples on the fur layer itself
         _log(job, f"binding at rest (time {rest:g}), then {len(frame_list)} frame(s) as time samples in {out}")

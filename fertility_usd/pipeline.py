@@ -353,10 +353,12 @@ class GroomSetup:
 
 
 def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None,
-               hairs_per_part=None) -> GroomSetup:
+               hairs_per_part=None, bind_pose=None) -> GroomSetup:
     """Read one groom, build its style mesh, count its hairs and plan its parts.
 
     ``rest_primvar``: bind on the skin's ``primvars:rest`` / ``primvars:pref`` when it has one.
+    ``bind_pose`` (default: ``rest_primvar``): a skin and guides bound to a skeleton are read at
+    their bind pose (unskinned) rather than skinned at ``time``.
     ``shared``: a dict kept across the grooms of one run; grooms on the same skin and guides
     (body fur and undercoat, say) then read them and build the style mesh once.
     ``hairs_per_part``: at most this many hairs per part (default:
@@ -367,7 +369,8 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     log = log or (lambda m: None)
     timings = step_timings(log)  # a Logger hears of each finished step
     clock = _time.perf_counter
-    key = (req.skin, tuple(req.guides), req.method, time, rest_primvar)
+    bind_pose = rest_primvar if bind_pose is None else bool(bind_pose)
+    key = (req.skin, tuple(req.guides), req.method, time, rest_primvar, bind_pose)
     t = clock()
     opening = None
     if shared is not None and key in shared:
@@ -375,8 +378,8 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         timings["read"] = clock() - t
         timings["style_mesh"] = 0.0
     else:
-        src = read.read_skin(stage, req.skin, time, rest_primvar=rest_primvar)
-        gsrc = read.read_guides(stage, req.guides, time)
+        src = read.read_skin(stage, req.skin, time, rest_primvar=rest_primvar, bind_pose=bind_pose)
+        gsrc = read.read_guides(stage, req.guides, time, bind_pose=bind_pose)
         notes = [n for n in (src.time_note, gsrc.time_note) if n]
         for n in notes:
             log(n)
@@ -525,14 +528,16 @@ def _painted_roots(skin, req: GroomRequest, mf, density_map):
                                        mf.bound() * float(corners.max(initial=0.0)))
 
 
-def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None) -> Binding:
+def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None,
+               bind_pose=None) -> Binding:
     """Read one groom and bind all its hairs at once: style mesh, roots, weights.
 
     The hairs come in part order (``core.parts``) as one part. ``rest_primvar`` and ``shared``
     as in :func:`bind_setup`. A groom of many millions of hairs is better bound part by part
     (:func:`bind_setup` + :func:`bind_part`).
     """
-    setup = bind_setup(stage, req, time=time, log=log, rest_primvar=rest_primvar, shared=shared, hairs_per_part=0)
+    setup = bind_setup(stage, req, time=time, log=log, rest_primvar=rest_primvar, shared=shared, hairs_per_part=0,
+                       bind_pose=bind_pose)
     binding = bind_part(setup, 0)
     binding.timings["roots"] += setup.timings["roots"]
     binding.bald += setup.bald_planned
@@ -746,7 +751,7 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0, seams=False
                        "islands_without_guides": summary["islands_without_guides"]},
         "skin": {"path": src.prim_path, "points": skin.n_points, "faces": skin.n_faces,
                  "triangles": skin.n_triangles, "skipped_faces": int(skin.skipped_faces.size),
-                 **topology_counts(skin)},
+                 **topology_counts(skin), "skel": src.skel},
         "fur": {"count": fur.count if hairs is None else int(hairs), "points_per_curve": int(fur.points.shape[1]),
                 "curve_type": req.curve_type,
                 "curve_form": req.curve_form if req.curve_type == "cubic" else None,
@@ -855,8 +860,13 @@ def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cel
 def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
           curve_type=None, curve_form=None, islands=None, method=None, report=None, log_stream=sys.stderr,
           quiet=False, crosstalk_samples=0, validate=True, log=None, rest_primvar=False, hairs_per_part=None,
-          parts_folder=None) -> dict:
+          parts_folder=None, bind_pose=None, skel_bind=False) -> dict:
     """Groom ``input`` (a path or an open ``Usd.Stage``) and write the fur layer ``output``.
+
+    ``bind_pose`` (default: ``rest_primvar``): a skin bound to a skeleton is groomed at its bind
+    pose (unskinned) rather than skinned at ``time``. ``skel_bind``: groom at the bind pose and
+    bind every fur prim (and part) to the skin's skeleton, for the renderer to skin
+    (``fertility_usd.skelbind``); a skin that is not skinned is refused before anything is written.
 
     ``rest_primvar``: bind on the skin's ``primvars:rest`` / ``primvars:pref`` when present
     (the shot path does: the binding is made at rest, frames are evaluated from it).
@@ -930,6 +940,12 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
                                  "hairsPerPart": None if hairs_per_part is None else int(hairs_per_part)},
                   "grooms": [r.name for r in requests]}
     validator = _output_validator() if validate else None
+    if skel_bind:
+        from fertility_usd import skelbind
+
+        provenance["parameters"]["skelBind"] = True
+        skelbind.check_skins(st, [r.skin for r in requests])
+        bind_pose = True
     writer = write.FurWriter(output, input_path, metadata, provenance, input_stage=st, validate=validator,
                              validate_part=_output_validator(part=True) if validate else None,
                              parts_folder=parts_folder)
@@ -940,7 +956,7 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
         for r in requests:
             log(f"groom {r.name!r}: skin {r.skin}, guides {', '.join(r.guides)}")
             setup = bind_setup(st, r, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
-                               hairs_per_part=hairs_per_part)
+                               hairs_per_part=hairs_per_part, bind_pose=bind_pose)
             if setup.n_parts > 1:
                 log(f"groom {r.name!r}: {setup.plan.total} hairs in {setup.n_parts} parts of at most "
                     f"{setup.plan.hairs_per_part}")
@@ -957,6 +973,9 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     except BaseException:
         writer.abort()
         raise
+    if skel_bind:  # in place, each layer replaced atomically (the part layers are named after the output)
+        for path, skeleton in skelbind.bind_groom_layers(st, written[0], time=time).items():
+            log(f"{path}: bound to the skeleton {skeleton} (the renderer skins it)")
     totals["write"] += clock() - t
     totals["total"] = clock() - t0
     log.step_done("write", totals["write"])
