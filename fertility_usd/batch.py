@@ -190,7 +190,7 @@ def run_batch(list_or_dir, out_dir, *, timeout=None, jobs=1, groom_args=(), stre
 
 def groom_args_from(namespace) -> list[str]:
     """The pass-through groom flags of a parsed ``batch`` command line (those ``add_parser`` added
-    with ``cli.add_override_options``: the groom's own list, so none can be missed)."""
+    with ``options.add_override_options``: the groom's own list, so none can be missed)."""
     out = []
     for action in namespace.pass_through:
         value = getattr(namespace, action.dest, None)
@@ -208,7 +208,7 @@ def add_parser(sub):
     b.add_argument("--out-dir", required=True, help="folder for the fur layers (<stem>.usdc + entry layers)")
     b.add_argument("--timeout", type=float, metavar="S", help="seconds per asset before its process is killed")
     b.add_argument("--jobs", type=int, default=1, metavar="N", help="assets groomed at once (default 1)")
-    from fertility_usd.cli import add_override_options
+    from fertility_usd.options import add_memory_option, add_override_options
 
     actions = add_override_options(b, suffix="; passed to every groom")  # the groom's types and choices
     b.set_defaults(pass_through=actions)

@@ -11,6 +11,7 @@ import sys
 
 from fertility_usd import __version__
 from fertility_usd.errors import FertilityError
+from fertility_usd.options import add_memory_option, add_override_options
 
 
 class _Parser(argparse.ArgumentParser):
@@ -32,26 +33,6 @@ def _logger(a):
     return Logger(sys.stderr, quiet=a.quiet, verbose=a.verbose, fmt=a.log_format)
 
 
-def add_override_options(p, suffix: str = "") -> list:
-    """The flags that override a groom's own values (``groom``, and ``batch`` for every asset).
-
-    Returns the argparse actions added, so ``batch`` passes on exactly these flags.
-    """
-    before = len(p._actions)
-    p.add_argument("--skin", help="UsdGeomMesh prim path of the skin" + suffix)
-    p.add_argument("--guides", nargs="+", metavar="PRIM", help="UsdGeomBasisCurves prim path(s) of the guides" + suffix)
-    p.add_argument("--density", type=float, help="fur roots per unit of skin area (stage units)" + suffix)
-    p.add_argument("--seed", type=int, help="random seed" + suffix)
-    p.add_argument("--cvs", type=int, help="points per output curve (default: the guides' count)" + suffix)
-    p.add_argument("--time", type=float, help="time code to read (default: the stage's default time)" + suffix)
-    p.add_argument("--curve-type", choices=("cubic", "linear"), help="output curve type (default cubic)" + suffix)
-    p.add_argument("--islands", choices=("bald", "nearest"),
-                   help="skin islands without guides: no fur (bald, default) or take the nearest guide" + suffix)
-    p.add_argument("--method", choices=("geodesic", "legacy"),
-                   help="style mesh: geodesic (default) or the legacy point-cloud one, for comparison" + suffix)
-    return p._actions[before:]
-
-
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="fertility-usd", description="USD-native fur: robust Mesh Style GOP, fur layers for USD.")
     p.add_argument("--version", action="version", version=f"fertility-usd {__version__}")
@@ -66,6 +47,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="check N sample hairs for cross-talk and report the share (default 0: off)")
     g.add_argument("--no-validate", action="store_true", help="skip validating the written layer")
     g.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
+    add_memory_option(g, "the groom (each worker process, with --frames)")
+    g.add_argument("--dry-run", action="store_true",
+                   help="read the skin and guides, print the memory plan (hairs, points, estimated peak, budget) "
+                        "and stop: nothing is grown or written (but --report)")
     _log_options(g)
     _shot_options(g)
 
@@ -88,6 +73,7 @@ def _parser() -> argparse.ArgumentParser:
     i.add_argument("--json", action="store_true", help="print JSON (shape: docs/inspect.md)")
     i.add_argument("--hairs", type=int, default=20000, help="hairs to evaluate per groom on an asset (default 20000)")
     i.add_argument("--crosstalk", type=int, default=1000, metavar="N", help="hairs to check for cross-talk (default 1000)")
+    add_memory_option(i, "evaluating an asset's grooms")
 
     pv = sub.add_parser("preview", help="a headless picture of a groom (ray cast)")
     pv.add_argument("input", help="USD asset (or an entry layer)")
@@ -103,6 +89,7 @@ def _parser() -> argparse.ArgumentParser:
                     help="check N hairs for cross-talk and draw offenders red (--compare-legacy: default all)")
     pv.add_argument("--groom", help="name of the groom to show (default: the first)")
     pv.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    add_memory_option(pv, "grooming in memory and drawing")
     return p
 
 
@@ -149,10 +136,26 @@ def _cmd_groom(a):
         from fertility_usd.errors import UsageError
         raise UsageError("--rest-time, --per-frame-layers, --chunk, --dask and --workers need --frames")
 
-    groom(a.input, a.output, skin=a.skin, guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs,
-          time=a.time, curve_type=a.curve_type, islands=a.islands, method=a.method, report=a.report,
-          quiet=a.quiet, crosstalk_samples=a.crosstalk, validate=not a.no_validate, log=_logger(a))
+    result = groom(a.input, a.output, skin=a.skin, guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs,
+                   time=a.time, curve_type=a.curve_type, islands=a.islands, method=a.method, report=a.report,
+                   quiet=a.quiet, crosstalk_samples=a.crosstalk, validate=not a.no_validate, log=_logger(a),
+                   max_memory=a.max_memory, dry_run=a.dry_run)
+    if a.dry_run:
+        _print_plan(result["plan"])
     return 0
+
+
+def _print_plan(plan: dict) -> None:
+    """The plan of a ``--dry-run`` on stdout: one line a groom, then the total and the budget."""
+    from fertility_usd.plan import format_size
+
+    for g in plan["grooms"]:
+        print(f"{g['name']}: {g['hairs']} hairs x {g['points_per_curve']} points per hair on {g['triangles']} "
+              f"triangles: estimated {format_size(g['estimated_peak_bytes'])}")
+    b = plan["budget"]
+    print(f"plan: estimated peak {format_size(plan['estimated_peak_bytes'])} (with "
+          f"{format_size(plan['held_bytes'])} held when planning); budget {format_size(b['bytes'])} ({b['source']}): "
+          + ("fits" if plan["fits"] else "over the budget: the groom would be refused"))
 
 
 def _cmd_validate(a):
@@ -277,6 +280,10 @@ def main(argv=None) -> int:
         msg = " ".join(str(exc).split("\n"))
         print(f"fertility-usd: error: {msg}", file=sys.stderr)
         return exc.exit_code
+    except MemoryError:  # a stage that does not name itself: still one line, no traceback
+        print(f"fertility-usd: error: out of memory during {args.command}; nothing was written; lower --density "
+              f"or --cvs, or run where more memory is free", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("fertility-usd: interrupted", file=sys.stderr)
         return 130

@@ -31,3 +31,12 @@ class OutputError(FertilityError):
 
 class ValidationError(FertilityError):
     """A layer we wrote or were asked to check fails a validator."""
+
+
+class MemoryBudgetError(FertilityError):
+    """A run would not fit in memory: its plan is over the budget (refused before the work), or
+    an allocation failed anyway (the stage is named). ``plan``: the ``plan.RunPlan``, if any."""
+
+    def __init__(self, message: str, plan=None):
+        super().__init__(message)
+        self.plan = plan

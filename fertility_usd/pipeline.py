@@ -20,12 +20,14 @@ import re
 import sys
 import time as _time
 from collections.abc import Mapping
+from contextlib import contextmanager
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from fertility_usd import __version__
+from fertility_usd import plan as plan_mod
 from fertility_usd.core import curves as curves_mod
 from fertility_usd.core import sampling
 from fertility_usd.core.crosstalk import cross_talk
@@ -220,36 +222,93 @@ def _guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
     return GuideShapes(offsets=shapes - shapes[:, :1, :], normals=normals)
 
 
-def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None) -> Binding:
+@dataclass(eq=False)
+class GroomSources:
+    """What a groom reads before any work: the skin (triangulated) and the guides."""
+
+    src: object                 # usd.read.SkinSource
+    gsrc: object                # usd.read.GuideSource
+    skin: object                # core.skin.Skin
+    guide_curves: object        # core.curves.CurveSet
+    usable: np.ndarray          # (G,) bool: guides that pass the curve checks
+    curve_reasons: list
+    notes: list
+    seconds: float = 0.0
+
+
+def read_groom_sources(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False,
+                       shared=None) -> GroomSources:
+    """Read and triangulate one groom's skin and read its guides (cached in ``shared``)."""
+    from fertility_usd.usd import read
+
+    log = log or (lambda m: None)
+    key = ("read", req.skin, tuple(req.guides), time, rest_primvar)
+    if shared is not None and key in shared:
+        return shared[key]
+    t = _time.perf_counter()
+    src = read.read_skin(stage, req.skin, time, rest_primvar=rest_primvar)
+    gsrc = read.read_guides(stage, req.guides, time)
+    notes = [n for n in (src.time_note, gsrc.time_note) if n]
+    for n in notes:
+        log(n)
+    skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
+                       left_handed=src.world_left_handed, name=src.prim_path)
+    guide_curves = curves_mod.CurveSet(gsrc.points, gsrc.counts)
+    usable, curve_reasons = curves_mod.validate_guides(guide_curves)
+    out = GroomSources(src, gsrc, skin, guide_curves, usable, curve_reasons, notes, _time.perf_counter() - t)
+    if shared is not None:
+        shared[key] = out
+    return out
+
+
+def plan_request(req: GroomRequest, sources: GroomSources, *, threads=None) -> plan_mod.GroomPlan:
+    """The memory estimate of one groom from its read sources (no hair is placed)."""
+    from fertility_usd.core.threads import worker_count
+
+    skin, src = sources.skin, sources.src
+    area = skin.triangle_areas()
+    total = float(area.sum())
+    map_mean = 1.0
+    if req.density_primvar:
+        tm = sampling._triangle_map(skin, _skin_primvar_corners(skin, src, req.density_primvar, 1))
+        map_mean = float((area * tm).sum() / total) if total > 0 else 0.0
+    hairs = plan_mod.expected_hairs(total, req.density, map_mean)
+    counts = sources.guide_curves.counts[sources.usable]
+    C = int(req.points_per_curve) or (int(counts.max()) if counts.size else 2)
+    return plan_mod.plan_groom(req.name, hairs=hairs, points_per_curve=max(C, 2), triangles=skin.n_triangles,
+                               gops=req.gops, area=total, threads=threads or worker_count())
+
+
+def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None,
+               budget=None) -> Binding:
     """Read one groom and bind it: style mesh, roots, weights (the expensive, once-only part).
 
     ``rest_primvar``: bind on the skin's ``primvars:rest`` / ``primvars:pref`` when it has one.
     ``shared``: a dict kept across the grooms of one run; grooms on the same skin and guides
     (body fur and undercoat, say) then read them and build the style mesh once.
+    ``budget``: a ``plan.Budget``: the groom is planned once read and refused
+    (``MemoryBudgetError``) when its estimate is over it, before the style mesh and the hairs.
     """
-    from fertility_usd.usd import read
-
     log = log or (lambda m: None)
     timings = step_timings(log)  # a Logger hears of each finished step
     clock = _time.perf_counter
-    key = (req.skin, tuple(req.guides), req.method, time, rest_primvar)
+    key = ("style", req.skin, tuple(req.guides), req.method, time, rest_primvar)
     t = clock()
+    read_key = ("read", req.skin, tuple(req.guides), time, rest_primvar)
+    was_read = shared is not None and read_key in shared
+    sources = read_groom_sources(stage, req, time=time, log=log, rest_primvar=rest_primvar, shared=shared)
+    src, gsrc, skin, guide_curves = sources.src, sources.gsrc, sources.skin, sources.guide_curves
+    usable, curve_reasons, notes = sources.usable, sources.curve_reasons, sources.notes
+    if budget is not None:
+        run_plan = plan_mod.RunPlan([plan_request(req, sources)], held_bytes=plan_mod.current_rss(), budget=budget,
+                                    what=f"groom {req.name!r}")
+        run_plan.check()
     if shared is not None and key in shared:
-        src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes = shared[key]
-        timings["read"] = clock() - t
+        style = shared[key]
+        timings["read"] = 0.0 if was_read else clock() - t
         timings["style_mesh"] = 0.0
     else:
-        src = read.read_skin(stage, req.skin, time, rest_primvar=rest_primvar)
-        gsrc = read.read_guides(stage, req.guides, time)
-        notes = [n for n in (src.time_note, gsrc.time_note) if n]
-        for n in notes:
-            log(n)
-        skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
-                           left_handed=src.world_left_handed, name=src.prim_path)
-        guide_curves = curves_mod.CurveSet(gsrc.points, gsrc.counts)
-        usable, curve_reasons = curves_mod.validate_guides(guide_curves)
-        timings["read"] = clock() - t
-
+        timings["read"] = 0.0 if was_read else clock() - t
         t = clock()
         roots = np.full((guide_curves.n_curves, 3), np.nan)
         has_points = guide_curves.counts > 0
@@ -266,7 +325,7 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         if note:  # proceed, and say so
             log(note)
         if shared is not None:
-            shared[key] = (src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes)
+            shared[key] = style
     n_guides = guide_curves.n_curves
     dropped = [{"index": i, "reason": reason} for i, reason in curve_reasons]
     curve_bad = {i for i, _ in curve_reasons}
@@ -413,7 +472,8 @@ def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_s
 
 def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
           curve_type=None, islands=None, method=None, report=None, log_stream=sys.stderr, quiet=False,
-          crosstalk_samples=0, validate=True, log=None, rest_primvar=False) -> dict:
+          crosstalk_samples=0, validate=True, log=None, rest_primvar=False, max_memory=None,
+          dry_run=False) -> dict:
     """Groom ``input`` (a path or an open ``Usd.Stage``) and write the fur layer ``output``.
 
     ``rest_primvar``: bind on the skin's ``primvars:rest`` / ``primvars:pref`` when present
@@ -432,6 +492,11 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     report : optional path of a JSON report.
     log : a ``progress.Logger`` (default: one on ``log_stream``, quiet when ``quiet``): log lines
         and step progress (a bar on a terminal, timestamped lines otherwise, or JSON lines).
+    max_memory : bytes (or a size string, ``"8GiB"``) the run may use; default: the container's
+        limit or the memory available, less a margin (``plan.memory_budget``). The run is
+        planned once the skins and guides are read and refused (``MemoryBudgetError``) when its
+        estimated peak is over it, before any hair is placed.
+    dry_run : plan only: return ``{"plan": ...}`` without placing a hair or writing anything.
 
     Returns
     -------
@@ -467,15 +532,33 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     for r in requests:
         _validate_request(r)
     t_open = clock() - t
+
+    # the plan, before any large allocation: read every groom's skin and guides, estimate, check
+    shared = {}  # grooms on one skin and guides share the read and the style mesh
+    t = clock()
+    sources = [read_groom_sources(st, r, time=time, log=log, rest_primvar=rest_primvar, shared=shared)
+               for r in requests]
+    run_plan = plan_mod.RunPlan([plan_request(r, s) for r, s in zip(requests, sources)],
+                                held_bytes=plan_mod.current_rss(), budget=plan_mod.memory_budget(max_memory))
+    t_open += clock() - t
+    if run_plan.fits:
+        log(run_plan.summary())
+    if dry_run:
+        result = {"tool": "fertility-usd", "version": __version__, "input": input_path, "outputs": [],
+                  "plan": run_plan.as_dict(), "dry_run": True}
+        if report:
+            _write_json_atomically(report, result)
+        return result
+    run_plan.check()
     log.begin(5 * len(requests) + 1, "groom")
 
     contents, reports = [], []
-    shared = {}  # grooms on one skin and guides share the read and the style mesh
     totals = {"read": t_open, "style_mesh": 0.0, "roots": 0.0, "weights": 0.0, "gops": 0.0}
     for r in requests:
         log(f"groom {r.name!r}: skin {r.skin}, guides {', '.join(r.guides)}")
-        content, rep, tm = evaluate_groom(st, r, time=time, log=log, crosstalk_samples=crosstalk_samples,
-                                          rest_primvar=rest_primvar, shared=shared)
+        with _out_of_memory_as_error(f"grooming {r.name!r} (style mesh, roots, weights, operators)", run_plan):
+            content, rep, tm = evaluate_groom(st, r, time=time, log=log, crosstalk_samples=crosstalk_samples,
+                                              rest_primvar=rest_primvar, shared=shared)
         log.step_done("gops", tm["gops"])
         for k, v in tm.items():
             totals[k] += v
@@ -491,19 +574,39 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
                                  "curveType": curve_type, "islands": islands, "method": method},
                   "grooms": [r.name for r in requests]}
     validator = _output_validator() if validate else None
-    written = write.write_groom_layers(output, input_path, metadata, contents, provenance, input_stage=st,
-                                       **({"validate": validator} if validator else {}))
+    with _out_of_memory_as_error("writing the fur layer", run_plan):
+        written = write.write_groom_layers(output, input_path, metadata, contents, provenance, input_stage=st,
+                                           **({"validate": validator} if validator else {}))
     totals["write"] = clock() - t
     totals["total"] = clock() - t0
     log.step_done("write", totals["write"])
     log.end()
 
     result = _combine(reports, totals, input_path, written)
+    result["plan"] = run_plan.as_dict()
     for line in _summary_lines(result):
         log(line)
     if report:
         _write_json_atomically(report, result)
     return result
+
+
+@contextmanager
+def _out_of_memory_as_error(stage: str, run_plan=None):
+    """A ``MemoryError`` inside becomes one ``MemoryBudgetError`` line naming ``stage`` (exit 2).
+
+    The failed stage's arrays are released as the exception leaves it (the error carries no
+    traceback frames), and no output was moved into place: the writer removes its temporaries.
+    """
+    try:
+        yield
+    except MemoryError:
+        detail = ""
+        if run_plan is not None:
+            detail = (f"{sum(g.hairs for g in run_plan.grooms)} hairs x "
+                      f"{max((g.points_per_curve for g in run_plan.grooms), default=0)} points per hair, "
+                      f"estimated {plan_mod.format_size(run_plan.peak_bytes)}")
+        raise plan_mod.out_of_memory(stage, detail) from None
 
 
 def _output_validator():

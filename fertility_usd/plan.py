@@ -1,0 +1,376 @@
+"""The memory plan of a run, made before any large allocation, and the budget it must fit.
+
+A groom's memory grows with three sizes known as soon as the skin and the guides are read:
+the hairs ``H`` (``density x skin area``, times the density map's mean where one is painted),
+the points per hair ``C`` and the skin's triangles ``T``. :func:`plan_groom` turns them into
+an estimated peak (bytes above what the process holds when it plans), :func:`memory_budget`
+finds what the run may use (``--max-memory``, else the smaller of the container's limit and the
+memory available, less a margin), and :meth:`RunPlan.check` refuses a plan over its budget
+with one line that says what to change, in well under a second and without allocating it.
+
+The estimate is a sum of byte counts per hair, per hair point and per triangle, taken from the
+arrays each stage keeps and from its largest temporary (``benchmarks/bench_memory_plan.py``
+prints it against the measured peak of whole runs). Plain arithmetic, no pxr.
+
+Where the budget comes from (``memory_budget``)
+    1. ``--max-memory SIZE`` (``max_memory=``) when given: used as it is.
+    2. Otherwise the smallest of the container's limits -- cgroup v2 ``memory.max`` and cgroup
+       v1 ``memory/memory.limit_in_bytes``, each read at the cgroup root and at the process's
+       own cgroup below it (``/proc/self/cgroup``) -- and the machine's ``MemAvailable``
+       (``/proc/meminfo``) plus what this process already holds; less a margin of
+       :data:`MARGIN_SHARE` of it, at least :data:`MARGIN_MIN`.
+    The cgroup root is ``/sys/fs/cgroup`` unless ``FERTILITY_CGROUP_ROOT`` names another
+    folder (a test points it at its own files; a container that mounts the cgroup elsewhere
+    too), and ``/proc/meminfo`` is ``FERTILITY_MEMINFO`` when set. ``max`` (v2) or a v1 limit
+    of 2**62 or more means no limit. Nothing readable: no limit from that source.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from dataclasses import dataclass, field
+
+KiB, MiB, GiB = 1 << 10, 1 << 20, 1 << 30
+
+#: share of the limit kept free (the interpreter's own growth, page cache, a neighbour)
+MARGIN_SHARE = 0.10
+#: the least margin kept free
+MARGIN_MIN = 128 * MiB
+
+_UNITS = {"": 1, "b": 1, "k": 1000, "kb": 1000, "m": 1000 ** 2, "mb": 1000 ** 2, "g": 1000 ** 3, "gb": 1000 ** 3,
+          "t": 1000 ** 4, "tb": 1000 ** 4, "kib": KiB, "mib": MiB, "gib": GiB, "tib": 1 << 40}
+_SIZE = re.compile(r"^\s*([0-9]*\.?[0-9]+(?:[eE][+-]?[0-9]+)?)\s*([A-Za-z]*)\s*$")
+
+
+def parse_size(text) -> int:
+    """``"8GiB"``, ``"500MiB"``, ``"1.5G"`` (decimal: 1.5e9), ``"2000000"`` (bytes) -> bytes (int > 0).
+
+    Raises ``ValueError`` naming the value and the accepted forms.
+    """
+    m = _SIZE.match(str(text))
+    unit = m.group(2).lower() if m else None
+    if not m or unit not in _UNITS:
+        raise ValueError(f"cannot read {text!r} as a size; use e.g. 8GiB, 500MiB, 2G or a number of bytes")
+    n = float(m.group(1)) * _UNITS[unit]
+    if not (math.isfinite(n) and n >= 1):
+        raise ValueError(f"a memory size must be at least 1 byte; got {text!r}")
+    return int(n)
+
+
+def format_size(n: float) -> str:
+    """Bytes as ``"1.23 GiB"`` / ``"512 MiB"`` (binary units, as ``--max-memory`` reads them)."""
+    n = float(n)
+    if n >= GiB:
+        return f"{n / GiB:.2f} GiB"
+    if n >= MiB:
+        return f"{n / MiB:.0f} MiB"
+    return f"{n / KiB:.0f} KiB"
+
+
+# --------------------------------------------------------------------------------------------
+# the budget
+
+
+@dataclass(frozen=True)
+class Budget:
+    """What a run may use: ``bytes`` for the whole process, and where the figure comes from."""
+
+    bytes: int
+    source: str
+
+    def as_dict(self) -> dict:
+        return {"bytes": int(self.bytes), "source": self.source}
+
+
+def cgroup_root(environ=None) -> str:
+    environ = os.environ if environ is None else environ
+    return environ.get("FERTILITY_CGROUP_ROOT") or "/sys/fs/cgroup"
+
+
+def _read_text(path):
+    try:
+        with open(path, encoding="ascii", errors="replace") as fh:
+            return fh.read()
+    except OSError:
+        return None
+
+
+def _own_cgroups(proc_cgroup: str | None) -> tuple[str | None, str | None]:
+    """``(v2 path, v1 memory path)`` of this process from ``/proc/self/cgroup`` (or None)."""
+    v2 = v1 = None
+    for line in (proc_cgroup or "").splitlines():
+        parts = line.strip().split(":", 2)
+        if len(parts) != 3:
+            continue
+        if parts[0] == "0" and parts[1] == "":
+            v2 = parts[2]
+        elif "memory" in parts[1].split(","):
+            v1 = parts[2]
+    return v2, v1
+
+
+def cgroup_limit(root: str | None = None, proc_cgroup: str | None = None) -> tuple[int | None, str | None]:
+    """The tightest cgroup memory limit found under ``root``: ``(bytes, file)`` or ``(None, None)``.
+
+    Looks at v2 ``memory.max`` and v1 ``memory/memory.limit_in_bytes`` (or ``memory.limit_in_bytes``
+    when ``root`` is the v1 memory hierarchy itself), at ``root`` and at the process's own cgroup
+    below it (``proc_cgroup``: the text of ``/proc/self/cgroup``, read when None). In a container
+    the process's cgroup usually *is* the root it sees; outside one, the own path finds the limit
+    of a systemd slice or a job scheduler's cgroup.
+    """
+    root = cgroup_root() if root is None else os.fspath(root)
+    if proc_cgroup is None:
+        proc_cgroup = _read_text("/proc/self/cgroup")
+    v2, v1 = _own_cgroups(proc_cgroup)
+    candidates = [os.path.join(root, "memory.max"), os.path.join(root, "memory", "memory.limit_in_bytes"),
+                  os.path.join(root, "memory.limit_in_bytes")]
+    if v2 and v2 != "/":
+        candidates.append(os.path.join(root, v2.lstrip("/"), "memory.max"))
+    if v1 and v1 != "/":
+        candidates.append(os.path.join(root, "memory", v1.lstrip("/"), "memory.limit_in_bytes"))
+    best = (None, None)
+    for path in candidates:
+        text = _read_text(path)
+        if text is None:
+            continue
+        text = text.strip()
+        if not text or text == "max":
+            continue
+        try:
+            value = int(text)
+        except ValueError:
+            continue
+        if value <= 0 or value >= 1 << 62:  # v1 writes "no limit" as a huge page-rounded number
+            continue
+        if best[0] is None or value < best[0]:
+            best = (value, path)
+    return best
+
+
+def mem_available(meminfo: str | None = None) -> int | None:
+    """``MemAvailable`` of ``/proc/meminfo`` (or the file ``FERTILITY_MEMINFO`` names), bytes or None."""
+    path = meminfo or os.environ.get("FERTILITY_MEMINFO") or "/proc/meminfo"
+    text = _read_text(path)
+    m = re.search(r"^MemAvailable:\s+(\d+)\s*kB", text or "", re.M)
+    return int(m.group(1)) * KiB if m else None
+
+
+def current_rss() -> int:
+    """Resident bytes of this process now (``/proc/self/statm``; 0 where there is none)."""
+    text = _read_text("/proc/self/statm")
+    try:
+        return int(text.split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, IndexError, ValueError, OSError):
+        return 0
+
+
+def memory_budget(max_memory=None, *, root: str | None = None, meminfo: str | None = None,
+                  proc_cgroup: str | None = None, rss_now: int | None = None) -> Budget:
+    """The budget of this process (see the module doc for the order of the sources).
+
+    ``max_memory``: bytes (int) or a size string; ``root``: the cgroup root (default
+    ``FERTILITY_CGROUP_ROOT`` or ``/sys/fs/cgroup``); ``meminfo``: the meminfo file;
+    ``proc_cgroup``: the text of ``/proc/self/cgroup``; ``rss_now``: what this process holds
+    (added to ``MemAvailable``, which does not count it).
+    """
+    if max_memory is not None:
+        n = parse_size(max_memory) if isinstance(max_memory, str) else int(max_memory)
+        return Budget(n, "--max-memory")
+    limits = []
+    limit, path = cgroup_limit(root, proc_cgroup)
+    if limit is not None:
+        limits.append((limit, f"container limit {format_size(limit)} ({path})"))
+    avail = mem_available(meminfo)
+    if avail is not None:
+        held = current_rss() if rss_now is None else int(rss_now)
+        limits.append((avail + held, f"memory available {format_size(avail + held)}"))
+    if not limits:
+        return Budget(1 << 62, "no limit found")
+    value, source = min(limits)
+    margin = max(int(MARGIN_SHARE * value), MARGIN_MIN)
+    return Budget(max(value - margin, 0), f"{source} less a {format_size(margin)} margin")
+
+
+# --------------------------------------------------------------------------------------------
+# the estimate
+
+# Bytes per hair held by the stages (float64 roots, weights, normals; int64 ids, triangles;
+# the layer's int32/float32 copies) and per hair point (float32 points and widths, their
+# copies on the layer): counted from the arrays each stage keeps, then checked against whole
+# runs by benchmarks/bench_memory_plan.py, which keeps them at or a little above the measure.
+#: the binding: roots (ids, triangle, barycentrics), weights, root points; and sampling's scratch
+BIND_PER_HAIR = 40 + 48 + 24 + 64
+#: the fur (root normals, clump ids), the layer content (face, triangle, face uv, st) and the
+#: layer's own copies of every per-hair value (indices, weights, face uv, ids, face, triangle, st)
+GROW_WRITE_PER_HAIR = 32 + 48 + 48 + 40
+#: fur points and widths (float32) in memory, on the layer, and read back while validating
+PER_HAIR_POINT = 12 + 4 + 12 + 4 + 8
+#: the skin, its style mesh, edge graph and colouring, per triangle of the triangulated skin
+PER_TRIANGLE = 700
+#: MeshStyle's largest temporary per hair point of a block: rotated guides, gathered offsets, sums
+MESH_STYLE_BLOCK_PER_POINT = 48
+#: hairs per MeshStyle block (gops.mesh_style), blocks in flight at once (the worker threads)
+MESH_STYLE_BLOCK = 16384
+
+
+@dataclass
+class GroomPlan:
+    """One groom's estimate. ``hairs`` is ``density x area (x map mean)``, before bald islands."""
+
+    name: str
+    hairs: int
+    points_per_curve: int
+    triangles: int
+    clump_centres: int = 0
+    part_hairs: int | None = None     # hairs per part when the groom runs part by part
+    terms: dict = field(default_factory=dict)
+
+    @property
+    def peak_bytes(self) -> int:
+        return int(sum(self.terms.values()))
+
+    def as_dict(self) -> dict:
+        d = {"name": self.name, "hairs": int(self.hairs), "points_per_curve": int(self.points_per_curve),
+             "triangles": int(self.triangles), "estimated_peak_bytes": self.peak_bytes,
+             "terms": {k: int(v) for k, v in self.terms.items()}}
+        if self.clump_centres:
+            d["clump_centres"] = int(self.clump_centres)
+        if self.part_hairs:
+            d["part_hairs"] = int(self.part_hairs)
+        return d
+
+
+def expected_hairs(area: float, density: float, map_mean: float = 1.0) -> int:
+    """``density x area x map_mean``, rounded (what ``core.sampling`` places, to a few hairs)."""
+    e = float(density) * float(area) * float(map_mean)
+    if not math.isfinite(e):
+        return 1 << 62
+    return int(min(round(e), 1 << 62))
+
+
+def plan_groom(name: str, *, hairs: int, points_per_curve: int, triangles: int, gops=(), area: float = 0.0,
+               threads: int = 2, part_hairs: int | None = None) -> GroomPlan:
+    """The estimated bytes of one groom over what the process holds when the skin is read.
+
+    Parameters
+    ----------
+    hairs, points_per_curve, triangles : the groom's ``H``, ``C`` and ``T``.
+    gops : ``[(name, params)]`` the chain; Clump adds its centres (``density x area``).
+    area : skin area (for the Clump centres).
+    threads : blocks MeshStyle works on at once.
+    part_hairs : hairs per part when bind/grow/write run part by part: the per-hair terms then
+        count one part, not the groom.
+    """
+    H, C, T = int(hairs), max(int(points_per_curve), 1), int(triangles)
+    Hp = min(H, int(part_hairs)) if part_hairs else H
+    terms = {
+        "skin_and_style_mesh": PER_TRIANGLE * T,
+        "binding": BIND_PER_HAIR * Hp,
+        "fur_and_layer": GROW_WRITE_PER_HAIR * Hp,
+        "fur_points": PER_HAIR_POINT * Hp * C,
+        "mesh_style_blocks": MESH_STYLE_BLOCK_PER_POINT * C * min(Hp, MESH_STYLE_BLOCK * max(int(threads), 1)),
+    }
+    centres = 0
+    for gop, params in gops:
+        if gop != "Clump":
+            continue
+        d = (params or {}).get("density", 50.0)
+        try:
+            centres_here = expected_hairs(area, float(d))
+        except (TypeError, ValueError):  # a painted map: at most one centre per skin vertex
+            centres_here = T
+        centres_here = min(centres_here, T)  # one centre per vertex after dedup (~T/2 vertices)
+        centres = max(centres, centres_here)
+        # membership (ids, distances, labels per hair and per centre), the centre hairs' points
+        terms["clump"] = max(terms.get("clump", 0), 56 * Hp + 64 * centres_here + 12 * C * min(centres_here, Hp))
+    return GroomPlan(name=name, hairs=H, points_per_curve=C, triangles=T, clump_centres=centres,
+                     part_hairs=part_hairs, terms=terms)
+
+
+@dataclass
+class RunPlan:
+    """The plan of a run: its grooms, what the process held when it planned, and the budget."""
+
+    grooms: list
+    held_bytes: int
+    budget: Budget | None = None
+    what: str = "groom"
+    extra: dict = field(default_factory=dict)   # other terms of the run (frames, workers), name -> bytes
+    workers: int = 1                              # processes of this plan at once on this machine
+
+    @property
+    def peak_bytes(self) -> int:
+        # grooms of one run are held together until the layer is written
+        per_process = self.held_bytes + sum(g.peak_bytes for g in self.grooms) + sum(self.extra.values())
+        return int(per_process * max(self.workers, 1))
+
+    @property
+    def fits(self) -> bool:
+        return self.budget is None or self.peak_bytes <= self.budget.bytes
+
+    def as_dict(self) -> dict:
+        d = {"hairs": int(sum(g.hairs for g in self.grooms)),
+             "points_per_curve": max((int(g.points_per_curve) for g in self.grooms), default=0),
+             "estimated_peak_bytes": self.peak_bytes, "held_bytes": int(self.held_bytes),
+             "budget": None if self.budget is None else self.budget.as_dict(), "fits": self.fits,
+             "grooms": [g.as_dict() for g in self.grooms]}
+        if self.extra:
+            d["extra"] = {k: int(v) for k, v in self.extra.items()}
+        if self.workers > 1:
+            d["workers"] = int(self.workers)
+        return d
+
+    def summary(self) -> str:
+        """One line: hairs, points, estimated peak, budget."""
+        hairs = sum(g.hairs for g in self.grooms)
+        C = max((g.points_per_curve for g in self.grooms), default=0)
+        b = "no budget" if self.budget is None else f"budget {format_size(self.budget.bytes)} ({self.budget.source})"
+        w = f" over {self.workers} worker processes" if self.workers > 1 else ""
+        return (f"plan: {hairs} hairs x {C} points per hair, estimated peak {format_size(self.peak_bytes)}{w}; {b}")
+
+    def refusal(self) -> str:
+        """The one-line message of a plan over its budget: the sizes, and what to change."""
+        big = max(self.grooms, key=lambda g: g.peak_bytes) if self.grooms else None
+        hairs = sum(g.hairs for g in self.grooms)
+        C = max((g.points_per_curve for g in self.grooms), default=0)
+        budget = self.budget.bytes if self.budget else 0
+        est = self.peak_bytes
+        advice = []
+        if big is not None and big.hairs and est > budget:
+            w = max(self.workers, 1)
+            room = budget / w - self.held_bytes - sum(self.extra.values())
+            fixed = sum(g.terms.get("skin_and_style_mesh", 0) for g in self.grooms)
+            variable = max(est / w - self.held_bytes - sum(self.extra.values()) - fixed, 1)
+            scale = max(room - fixed, 0) / variable   # the hair terms scale with the hairs
+            point_terms = sum(g.terms.get("fur_points", 0) + g.terms.get("mesh_style_blocks", 0) for g in self.grooms)
+            if point_terms > 0.5 * variable and C > 2:
+                other = variable - point_terms
+                c_fit = int(C * max(room - fixed - other, 0) / point_terms)
+                advice.append(f"lower --cvs to {c_fit} or less (now {C})" if c_fit >= 2 else f"lower --cvs (now {C})")
+            advice.append(f"lower --density to {scale:.2g}x or less" if scale > 0 else "lower --density")
+        if self.workers > 1:
+            advice.append(f"use fewer workers (now {self.workers})")
+        advice.append("or raise --max-memory")
+        where = f" ({self.what})" if self.what else ""
+        return (f"memory plan{where}: {hairs} hairs x {C} points per hair need an estimated "
+                f"{est / GiB:.2f} GiB, over the budget of {budget / GiB:.2f} GiB ({self.budget.source}); "
+                + ", ".join(advice))
+
+    def check(self) -> None:
+        """Raise :class:`~fertility_usd.errors.MemoryBudgetError` when the plan is over budget."""
+        if not self.fits:
+            from fertility_usd.errors import MemoryBudgetError
+
+            raise MemoryBudgetError(self.refusal(), plan=self)
+
+
+def out_of_memory(stage: str, detail: str = "") -> "Exception":
+    """The error for an allocation that failed anyway (the plan was too low, or memory went
+    to a neighbour meanwhile): one line naming the stage."""
+    from fertility_usd.errors import MemoryBudgetError
+
+    more = f" ({detail})" if detail else ""
+    return MemoryBudgetError(f"out of memory while {stage}{more}; nothing was written; lower --density or --cvs, "
+                             f"or run where more memory is free")
