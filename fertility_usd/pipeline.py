@@ -261,7 +261,8 @@ def read_groom_sources(stage, req: GroomRequest, *, time=None, log=None, rest_pr
     return out
 
 
-def plan_request(req: GroomRequest, sources: GroomSources, *, threads=None) -> plan_mod.GroomPlan:
+def plan_request(req: GroomRequest, sources: GroomSources, *, threads=None,
+                 skin_shared=False) -> plan_mod.GroomPlan:
     """The memory estimate of one groom from its read sources (no hair is placed)."""
     from fertility_usd.core.threads import worker_count
 
@@ -276,7 +277,8 @@ def plan_request(req: GroomRequest, sources: GroomSources, *, threads=None) -> p
     counts = sources.guide_curves.counts[sources.usable]
     C = int(req.points_per_curve) or (int(counts.max()) if counts.size else 2)
     return plan_mod.plan_groom(req.name, hairs=hairs, points_per_curve=max(C, 2), triangles=skin.n_triangles,
-                               gops=req.gops, area=total, threads=threads or worker_count())
+                               gops=req.gops, area=total, threads=threads or worker_count(),
+                               skin_shared=skin_shared)
 
 
 def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None,
@@ -538,8 +540,13 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     t = clock()
     sources = [read_groom_sources(st, r, time=time, log=log, rest_primvar=rest_primvar, shared=shared)
                for r in requests]
-    run_plan = plan_mod.RunPlan([plan_request(r, s) for r, s in zip(requests, sources)],
-                                held_bytes=plan_mod.current_rss(), budget=plan_mod.memory_budget(max_memory))
+    seen = set()  # grooms on one skin and guides build one style mesh
+    plans = []
+    for r, s in zip(requests, sources):
+        key = (r.skin, tuple(r.guides), r.method)
+        plans.append(plan_request(r, s, skin_shared=key in seen))
+        seen.add(key)
+    run_plan = plan_mod.RunPlan(plans, held_bytes=plan_mod.current_rss(), budget=plan_mod.memory_budget(max_memory))
     t_open += clock() - t
     if run_plan.fits:
         log(run_plan.summary())

@@ -196,22 +196,27 @@ def memory_budget(max_memory=None, *, root: str | None = None, meminfo: str | No
 # --------------------------------------------------------------------------------------------
 # the estimate
 
-# Bytes per hair held by the stages (float64 roots, weights, normals; int64 ids, triangles;
-# the layer's int32/float32 copies) and per hair point (float32 points and widths, their
-# copies on the layer): counted from the arrays each stage keeps, then checked against whole
-# runs by benchmarks/bench_memory_plan.py, which keeps them at or a little above the measure.
-#: the binding: roots (ids, triangle, barycentrics), weights, root points; and sampling's scratch
-BIND_PER_HAIR = 40 + 48 + 24 + 64
-#: the fur (root normals, clump ids), the layer content (face, triangle, face uv, st) and the
-#: layer's own copies of every per-hair value (indices, weights, face uv, ids, face, triangle, st)
-GROW_WRITE_PER_HAIR = 32 + 48 + 48 + 40
-#: fur points and widths (float32) in memory, on the layer, and read back while validating
-PER_HAIR_POINT = 12 + 4 + 12 + 4 + 8
-#: the skin, its style mesh, edge graph and colouring, per triangle of the triangulated skin
-PER_TRIANGLE = 700
+# The coefficients: bytes per hair, per hair point and per triangle beyond what the process
+# holds when it plans (the interpreter, the libraries, the open stage, the read skin and
+# guides), counted from the arrays each stage keeps, then fitted to whole runs
+# (benchmarks/bench_memory_plan.py: 0.1M-3M hairs x 6-32 points on 120k- and 1M-triangle skins,
+# every estimate within 4% of the measured peak before rounding up).
+#: per hair: roots (int64 id and triangle, float64 barycentrics), guide indices and weights,
+#: root points and normals (float64), the layer content (face, fan triangle, face uv) and the
+#: layer's own int32/float32 copies; the measure (~190 B) is below the sum of everything made,
+#: because sampling's and the weights' scratch is freed before the fur is grown
+PER_HAIR = 200
+#: per hair point: float32 points and widths in the fur (16 B), their copies on the layer
+#: (16 B) and the proxy's tenth
+PER_HAIR_POINT = 37
+#: per triangle of the triangulated skin: the refined skin, its edge graph, the colouring and
+#: the style mesh (what is left of them once built, and their peak while building)
+PER_TRIANGLE = 320
+#: what a run loads after planning whatever its size (the writer, the validators)
+RUN_OVERHEAD = 40 * MiB
 #: MeshStyle's largest temporary per hair point of a block: rotated guides, gathered offsets, sums
 MESH_STYLE_BLOCK_PER_POINT = 48
-#: hairs per MeshStyle block (gops.mesh_style), blocks in flight at once (the worker threads)
+#: hairs per MeshStyle block (gops.mesh_style); blocks in flight at once: the worker threads
 MESH_STYLE_BLOCK = 16384
 
 
@@ -251,7 +256,7 @@ def expected_hairs(area: float, density: float, map_mean: float = 1.0) -> int:
 
 
 def plan_groom(name: str, *, hairs: int, points_per_curve: int, triangles: int, gops=(), area: float = 0.0,
-               threads: int = 2, part_hairs: int | None = None) -> GroomPlan:
+               threads: int = 2, part_hairs: int | None = None, skin_shared: bool = False) -> GroomPlan:
     """The estimated bytes of one groom over what the process holds when the skin is read.
 
     Parameters
@@ -262,14 +267,14 @@ def plan_groom(name: str, *, hairs: int, points_per_curve: int, triangles: int, 
     threads : blocks MeshStyle works on at once.
     part_hairs : hairs per part when bind/grow/write run part by part: the per-hair terms then
         count one part, not the groom.
+    skin_shared : an earlier groom of the run has the same skin and guides (one style mesh).
     """
     H, C, T = int(hairs), max(int(points_per_curve), 1), int(triangles)
     Hp = min(H, int(part_hairs)) if part_hairs else H
     terms = {
-        "skin_and_style_mesh": PER_TRIANGLE * T,
-        "binding": BIND_PER_HAIR * Hp,
-        "fur_and_layer": GROW_WRITE_PER_HAIR * Hp,
-        "fur_points": PER_HAIR_POINT * Hp * C,
+        "skin_and_style_mesh": 0 if skin_shared else PER_TRIANGLE * T,
+        "hairs": PER_HAIR * Hp,
+        "hair_points": PER_HAIR_POINT * Hp * C,
         "mesh_style_blocks": MESH_STYLE_BLOCK_PER_POINT * C * min(Hp, MESH_STYLE_BLOCK * max(int(threads), 1)),
     }
     centres = 0
@@ -303,7 +308,8 @@ class RunPlan:
     @property
     def peak_bytes(self) -> int:
         # grooms of one run are held together until the layer is written
-        per_process = self.held_bytes + sum(g.peak_bytes for g in self.grooms) + sum(self.extra.values())
+        per_process = (self.held_bytes + RUN_OVERHEAD + sum(g.peak_bytes for g in self.grooms)
+                       + sum(self.extra.values()))
         return int(per_process * max(self.workers, 1))
 
     @property
@@ -340,11 +346,11 @@ class RunPlan:
         advice = []
         if big is not None and big.hairs and est > budget:
             w = max(self.workers, 1)
-            room = budget / w - self.held_bytes - sum(self.extra.values())
+            room = budget / w - self.held_bytes - RUN_OVERHEAD - sum(self.extra.values())
             fixed = sum(g.terms.get("skin_and_style_mesh", 0) for g in self.grooms)
-            variable = max(est / w - self.held_bytes - sum(self.extra.values()) - fixed, 1)
+            variable = max(est / w - self.held_bytes - RUN_OVERHEAD - sum(self.extra.values()) - fixed, 1)
             scale = max(room - fixed, 0) / variable   # the hair terms scale with the hairs
-            point_terms = sum(g.terms.get("fur_points", 0) + g.terms.get("mesh_style_blocks", 0) for g in self.grooms)
+            point_terms = sum(g.terms.get("hair_points", 0) + g.terms.get("mesh_style_blocks", 0) for g in self.grooms)
             if point_terms > 0.5 * variable and C > 2:
                 other = variable - point_terms
                 c_fit = int(C * max(room - fixed - other, 0) / point_terms)

@@ -1,0 +1,211 @@
+"""The memory plan and the budget: sizes, cgroup limits read from files, refusals end to end."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import resource
+import subprocess
+import sys
+
+import pytest
+
+from fertility_usd import plan
+from fertility_usd.errors import MemoryBudgetError
+from installed import exe  # tests/ is on sys.path under pytest
+
+GiB, MiB = plan.GiB, plan.MiB
+
+
+# ------------------------------------------------------------------------------ sizes
+
+@pytest.mark.parametrize("text, value", [("8GiB", 8 * GiB), ("500MiB", 500 * MiB), ("1.5G", 1_500_000_000),
+                                         ("2000000", 2_000_000), ("64 kib", 64 * 1024), ("1e9", 10 ** 9)])
+def test_parse_size(text, value):
+    assert plan.parse_size(text) == value
+
+
+@pytest.mark.parametrize("text", ["", "lots", "8 GiBs", "-1GiB", "0", "nanGiB"])
+def test_parse_size_refuses(text):
+    with pytest.raises(ValueError, match="size"):
+        plan.parse_size(text)
+
+
+# ------------------------------------------------------------------------------ the budget
+
+def _cgroup(tmp_path, files: dict):
+    for rel, text in files.items():
+        p = tmp_path / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(text)
+    return str(tmp_path)
+
+
+def test_cgroup_v2_limit(tmp_path):
+    root = _cgroup(tmp_path, {"memory.max": "1073741824\n"})
+    assert plan.cgroup_limit(root, proc_cgroup="0::/\n") == (GiB, os.path.join(root, "memory.max"))
+
+
+def test_cgroup_v2_max_is_no_limit(tmp_path):
+    root = _cgroup(tmp_path, {"memory.max": "max\n"})
+    assert plan.cgroup_limit(root, proc_cgroup="0::/\n") == (None, None)
+
+
+def test_cgroup_v1_limit_and_its_no_limit_value(tmp_path):
+    root = _cgroup(tmp_path, {"memory/memory.limit_in_bytes": "536870912\n"})
+    assert plan.cgroup_limit(root, proc_cgroup="4:memory:/\n")[0] == 512 * MiB
+    root2 = _cgroup(tmp_path / "b", {"memory/memory.limit_in_bytes": "9223372036854771712\n"})
+    assert plan.cgroup_limit(root2, proc_cgroup="4:memory:/\n") == (None, None)
+
+
+def test_cgroup_own_path_below_the_root_and_the_tightest_wins(tmp_path):
+    # a job scheduler's cgroup below an unlimited root (v2) and a v1 memory cgroup of the process
+    root = _cgroup(tmp_path, {"memory.max": "max", "jobs/42/memory.max": "3221225472",
+                              "memory/slurm/7/memory.limit_in_bytes": "2147483648"})
+    limit, path = plan.cgroup_limit(root, proc_cgroup="4:memory:/slurm/7\n0::/jobs/42\n")
+    assert limit == 2 * GiB and path.endswith("slurm/7/memory.limit_in_bytes")
+
+
+def test_budget_is_the_smaller_source_less_the_margin(tmp_path):
+    root = _cgroup(tmp_path, {"memory.max": str(4 * GiB)})
+    meminfo = tmp_path / "meminfo"
+    meminfo.write_text("MemTotal:       24000000 kB\nMemAvailable:    1048576 kB\n")  # 1 GiB
+    b = plan.memory_budget(root=root, meminfo=str(meminfo), proc_cgroup="0::/\n", rss_now=0)
+    assert b.bytes == GiB - 128 * MiB and "memory available" in b.source
+    meminfo.write_text("MemAvailable:   16777216 kB\n")  # 16 GiB: the container's 4 GiB wins
+    b = plan.memory_budget(root=root, meminfo=str(meminfo), proc_cgroup="0::/\n", rss_now=0)
+    assert b.bytes == 4 * GiB - int(0.1 * 4 * GiB) and "container limit" in b.source and "memory.max" in b.source
+    assert plan.memory_budget("500MiB").bytes == 500 * MiB
+
+
+# ------------------------------------------------------------------------------ the estimate
+
+def test_estimate_grows_with_hairs_points_and_triangles():
+    base = plan.plan_groom("g", hairs=10 ** 6, points_per_curve=6, triangles=10 ** 5)
+    assert plan.plan_groom("g", hairs=2 * 10 ** 6, points_per_curve=6, triangles=10 ** 5).peak_bytes > base.peak_bytes
+    assert plan.plan_groom("g", hairs=10 ** 6, points_per_curve=16, triangles=10 ** 5).peak_bytes > base.peak_bytes
+    assert plan.plan_groom("g", hairs=10 ** 6, points_per_curve=6, triangles=10 ** 6).peak_bytes > base.peak_bytes
+    # hand-computed: every term of 1000 hairs x 10 points on 100 triangles, MeshStyle alone
+    small = plan.plan_groom("g", hairs=1000, points_per_curve=10, triangles=100, threads=2)
+    assert small.peak_bytes == (plan.PER_TRIANGLE * 100 + plan.PER_HAIR * 1000 + plan.PER_HAIR_POINT * 10000
+                                + plan.MESH_STYLE_BLOCK_PER_POINT * 10 * 1000)
+
+
+def test_part_size_bounds_the_hair_terms():
+    whole = plan.plan_groom("g", hairs=10 ** 8, points_per_curve=16, triangles=10 ** 6)
+    parts = plan.plan_groom("g", hairs=10 ** 8, points_per_curve=16, triangles=10 ** 6, part_hairs=10 ** 6)
+    one = plan.plan_groom("g", hairs=10 ** 6, points_per_curve=16, triangles=10 ** 6)
+    assert parts.peak_bytes == one.peak_bytes < whole.peak_bytes / 50
+
+
+def test_refusal_names_hairs_points_gib_budget_and_what_to_change():
+    g = plan.plan_groom("Fur", hairs=6671, points_per_curve=100000, triangles=4448)
+    rp = plan.RunPlan([g], held_bytes=180 * MiB, budget=plan.Budget(8 * GiB, "--max-memory"))
+    with pytest.raises(MemoryBudgetError) as e:
+        rp.check()
+    msg = str(e.value)
+    assert "\n" not in msg
+    assert "6671 hairs x 100000 points per hair" in msg and "GiB" in msg and "8.00 GiB" in msg
+    assert "--cvs" in msg and "--max-memory" in msg
+    assert plan.RunPlan([g], held_bytes=0, budget=plan.Budget(100 * GiB, "x")).fits
+
+
+# ------------------------------------------------------------------------------ end to end
+
+_PEAK = ("import resource, subprocess, sys; p = subprocess.run(sys.argv[1:], capture_output=True, text=True); "
+         "import json; print(json.dumps([resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, p.returncode, "
+         "p.stderr]))")
+
+
+def run_measured(args, env=None):
+    """``(peak resident KiB, exit code, stderr)`` of the installed command, in a parent of its own."""
+    out = subprocess.run([sys.executable, "-c", _PEAK, exe(), *args], capture_output=True, text=True,
+                         timeout=600, env=env)
+    return json.loads(out.stdout)
+
+
+def _sha(path):
+    return hashlib.sha256(open(path, "rb").read()).hexdigest()
+
+
+@pytest.mark.parametrize("flags", [["--density", "2000", "--cvs", "100000"],   # a typo of --cvs 10
+                                   ["--density", "2e7"]])                      # tens of millions of hairs
+def test_a_groom_too_big_is_refused_in_one_line_without_allocating(tmp_path, samples_dir, flags):
+    out = tmp_path / "out"
+    out.mkdir()
+    peak_kib, rc, err = run_measured(["groom", str(samples_dir / "hand.usda"), "-o", str(out / "fur.usdc"),
+                                      "--report", str(out / "report.json"), "--max-memory", "8GiB", *flags])
+    assert rc == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("fertility-usd: error: memory plan"), err
+    assert "hairs x" in lines[0] and "points per hair" in lines[0] and "GiB" in lines[0]
+    assert "budget of 8.00 GiB" in lines[0]
+    assert os.listdir(out) == []                      # nothing written, no temporary left
+    assert peak_kib * 1024 < 300 * MiB, peak_kib
+
+
+def test_dry_run_prints_the_plan_and_writes_nothing(tmp_path, samples_dir):
+    out = tmp_path / "fur.usdc"
+    proc = subprocess.run([exe(), "groom", str(samples_dir / "hand.usda"), "-o", str(out), "--dry-run", "-q"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert "hairs x 6 points per hair" in proc.stdout and "budget" in proc.stdout and "fits" in proc.stdout
+    assert os.listdir(tmp_path) == []
+
+
+def test_a_groom_that_fits_runs_as_before_with_a_plan_in_its_report(tmp_path, samples_dir):
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir(), b.mkdir()
+    asset = str(samples_dir / "hand.usda")
+    for folder, extra in ((a, []), (b, ["--max-memory", "1GiB"])):
+        proc = subprocess.run([exe(), "groom", asset, "-o", str(folder / "fur.usdc"), "--report",
+                               str(folder / "report.json"), "-q", *extra], capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr
+    assert _sha(a / "fur.usdc") == _sha(b / "fur.usdc")
+    rep = json.load(open(b / "report.json"))
+    p = rep["plan"]
+    assert p["budget"] == {"bytes": GiB, "source": "--max-memory"} and p["fits"]
+    assert abs(p["hairs"] - rep["fur"]["count"]) <= 0.01 * rep["fur"]["count"] + 5  # no bald island on the hand
+    assert p["points_per_curve"] == rep["fur"]["points_per_curve"]
+    assert p["held_bytes"] < p["estimated_peak_bytes"] < GiB
+
+
+def test_the_container_limit_file_is_read_through_the_same_path(tmp_path, samples_dir):
+    """FERTILITY_CGROUP_ROOT stands in for /sys/fs/cgroup: the default budget comes from its file."""
+    root = _cgroup(tmp_path / "cg", {"memory.max": str(200 * MiB)})
+    env = dict(os.environ, FERTILITY_CGROUP_ROOT=root)
+    out = tmp_path / "out"
+    out.mkdir()
+    peak_kib, rc, err = run_measured(["groom", str(samples_dir / "hand.usda"), "-o", str(out / "fur.usdc")], env=env)
+    assert rc == 2 and "container limit 200 MiB" in err and "memory.max" in err, err
+    assert len(err.strip().splitlines()) == 1 and os.listdir(out) == []
+    # a roomy limit: the same groom runs, and the report says where its budget came from
+    (tmp_path / "cg" / "memory.max").write_text(str(4 * GiB))
+    proc = subprocess.run([exe(), "groom", str(samples_dir / "hand.usda"), "-o", str(out / "fur.usdc"), "-q",
+                           "--report", str(out / "r.json")], capture_output=True, text=True, timeout=600, env=env)
+    assert proc.returncode == 0, proc.stderr
+    b = json.load(open(out / "r.json"))["plan"]["budget"]
+    assert b["bytes"] <= 4 * GiB - int(0.1 * 4 * GiB) and b["source"] != "--max-memory"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="RLIMIT_AS caps allocations on Linux")
+def test_an_allocation_that_fails_anyway_is_one_line_naming_the_stage(tmp_path, samples_dir):
+    """The plan let it through (--max-memory far too high) and the memory is not there: a real
+    MemoryError from a capped address space, reported in one line, nothing left behind."""
+    out = tmp_path / "out"
+    out.mkdir()
+    cap = 3 * GiB
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
+
+    proc = subprocess.run([exe(), "groom", str(samples_dir / "hand.usda"), "-o", str(out / "fur.usdc"),
+                           "--density", "2000", "--cvs", "100000", "--max-memory", "1000GiB"],
+                          capture_output=True, text=True, timeout=600, preexec_fn=limit,
+                          env=dict(os.environ, FERTILITY_THREADS="1"))
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert lines[-1].startswith("fertility-usd: error: out of memory while grooming 'Fur'"), proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert os.listdir(out) == []
