@@ -110,13 +110,17 @@ def _shot_options(g):
 def _cmd_shot(a):
     from fertility_usd import farm
 
+    from fertility_usd.errors import UsageError
+
     if a.time is not None:
-        from fertility_usd.errors import UsageError
         raise UsageError("--time reads one pose; with --frames use --rest-time for the binding")
+    if a.dry_run:
+        raise UsageError("--dry-run plans one groom; with --frames the shot is planned before its binding anyway "
+                         "(its plan lines go to stderr)")
     farm.run_shot(a.input, a.output, frames=a.frames, rest_time=a.rest_time, per_frame_layers=a.per_frame_layers,
                   chunk=a.chunk, dask_address=a.dask, workers=a.workers, quiet=a.quiet, skin=a.skin,
                   guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs, curve_type=a.curve_type,
-                  islands=a.islands, method=a.method)
+                  islands=a.islands, method=a.method, max_memory=a.max_memory)
     return 0
 
 

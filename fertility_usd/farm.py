@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fertility_usd.errors import InputError, OutputError, UsageError
+from fertility_usd.plan import memory_errors
 
 #: environment variables holding a job array index (0-based), first found wins
 INDEX_VARIABLES = ("FERTILITY_CHUNK_INDEX", "JOB_COMPLETION_INDEX", "AWS_BATCH_JOB_ARRAY_INDEX",
@@ -100,6 +101,7 @@ class ShotJob:
     rest_time: float | None = None
     groom: dict = field(default_factory=dict)   # groom() overrides: skin, guides, density, seed, ...
     quiet: bool = False
+    max_memory: int | None = None   # bytes a process of this shot may use (None: its machine's budget)
 
     @property
     def bind_path(self) -> str:
@@ -145,7 +147,8 @@ def _write_binding(job: ShotJob, target: str) -> None:
     tmp = os.path.join(folder, f".bind-{_token()}.usdc")
     groom_kw = {k: v for k, v in job.groom.items() if v is not None}
     try:
-        report = pipeline.groom(job.input, tmp, time=job.rest_time, quiet=True, rest_primvar=True, **groom_kw)
+        report = pipeline.groom(job.input, tmp, time=job.rest_time, quiet=True, rest_primvar=True,
+                                max_memory=job.max_memory, **groom_kw)
         for rep in report["grooms"]:
             _log(job, f"bound {rep['name']}: {rep['fur']['count']} hairs x {rep['fur']['points_per_curve']} points "
                       f"on {rep['skin']['path']} at rest (time {job.rest_time:g})")
@@ -243,15 +246,55 @@ class LoadedShot:
         return out
 
 
-def load_shot(job: ShotJob) -> LoadedShot:
-    """Open the shot and the stored binding; prepare every groom for per-frame evaluation."""
-    from fertility_usd import animate, pipeline
+def frames_plan(grooms, *, held_bytes, budget, time_samples=0, workers=1, what="evaluating frames"):
+    """The plan of a process (or ``workers`` processes) evaluating frames of these grooms.
+
+    ``grooms``: ``[(name, hairs, points per hair, triangles)]``.
+    """
+    from fertility_usd import plan
+
+    plans = [plan.GroomPlan(name=n, hairs=h, points_per_curve=c, triangles=t,
+                            terms=plan.shot_terms(h, c, t, time_samples)) for n, h, c, t in grooms]
+    return plan.RunPlan(plans, held_bytes=held_bytes, budget=budget, what=what, workers=workers)
+
+
+def plan_shot(job: ShotJob, *, time_samples=0, workers=1):
+    """``(binding plan, frames plan)`` of ``job``, before any work: the groom at rest (one
+    process) and the frames (each of ``workers`` processes), from the skin and guides alone."""
+    from fertility_usd import pipeline
+    from fertility_usd.usd.stage import open_stage
+
+    stage, _ = open_stage(job.input)
+    reqs = pipeline._requests(stage, job.groom.get("skin"), job.groom.get("guides"), _overrides(job.groom))
+    for r in reqs:
+        pipeline._validate_request(r)
+    bind = pipeline.plan_run(stage, reqs, time=job.rest_time, rest_primvar=True, shared={},
+                             max_memory=job.max_memory, what="binding the shot at rest")
+    frames = frames_plan([(g.name, g.hairs, g.points_per_curve, g.triangles) for g in bind.grooms],
+                         held_bytes=bind.held_bytes, budget=bind.budget, time_samples=time_samples,
+                         workers=workers,
+                         what=f"frames, {workers} worker processes" if workers > 1 else "evaluating frames")
+    return bind, frames
+
+
+def load_shot(job: ShotJob, *, check_memory=True) -> LoadedShot:
+    """Open the shot and the stored binding; prepare every groom for per-frame evaluation.
+
+    ``check_memory``: refuse (``MemoryBudgetError``) when this process's budget cannot hold the
+    frames of the stored hairs (a dask worker checks on its own machine); the serial run, which
+    planned the whole shot before binding it, skips it.
+    """
+    from fertility_usd import animate, pipeline, plan
     from fertility_usd.core.skin import triangulate
     from fertility_usd.usd import clips, read
     from fertility_usd.usd.stage import open_stage
 
     info, stored = clips.read_binding(job.bind_path)
     shot = info.get("shot") or {}
+    if check_memory:
+        frames_plan([(g.fur_path, g.points.shape[0], g.points.shape[1], 0) for g in stored],
+                    held_bytes=plan.current_rss(), budget=plan.memory_budget(job.max_memory),
+                    what=f"evaluating frames on {socket.gethostname()}").check()
     stage, _ = open_stage(job.input)
     requests = None
     grooms = []
@@ -378,8 +421,12 @@ def assemble(folder, output, *, quiet=False) -> dict:
 
 
 def run_shot(input, output, *, frames, rest_time=None, per_frame_layers=None, chunk=None, dask_address=None,
-             workers=None, quiet=False, retries=2, **groom) -> dict:
-    """Bind once at rest, then write ``frames`` (see the module docstring). Returns a summary."""
+             workers=None, quiet=False, retries=2, max_memory=None, **groom) -> dict:
+    """Bind once at rest, then write ``frames`` (see the module docstring). Returns a summary.
+
+    ``max_memory``: bytes each process may use (see ``pipeline.groom``); the shot is planned
+    before the binding: the groom at rest, then the frames (times ``workers`` local processes).
+    """
     from fertility_usd.usd import clips, write
     from fertility_usd.usd.stage import open_stage
 
@@ -408,17 +455,27 @@ def run_shot(input, output, *, frames, rest_time=None, per_frame_layers=None, ch
                 raise OutputError(f"--per-frame-layers: {parent} does not exist")
             os.makedirs(folder, exist_ok=True)
     job = ShotJob(input=input, frames=tuple(frame_list), folder=folder, output=out, rest_time=rest,
-                  groom=dict(groom), quiet=quiet)
+                  groom=dict(groom), quiet=quiet, max_memory=max_memory)
+    # the plan before any work: the binding at rest, then the frames in this process (or in
+    # each local worker process, all on this machine); a remote dask worker checks its own
+    local_workers = int(workers) if workers is not None and dask_address is None else 1
+    bind_plan, frame_plan = plan_shot(job, time_samples=len(frame_list) if folder is None else 0,
+                                      workers=local_workers)
+    bind_plan.check()
+    frame_plan.check()
+    _log(job, bind_plan.summary().replace("plan:", "plan of the binding:", 1))
+    _log(job, frame_plan.summary().replace("plan:", "plan of the frames:", 1))
 
     if folder is None:  # time samples on the fur layer itself
         _log(job, f"binding at rest (time {rest:g}), then {len(frame_list)} frame(s) as time samples in {out}")
         _write_binding(job, out)
-        shot = load_shot(job)
-        samples: dict = {}
-        for f in frame_list:
-            for fur_path, pts, _ in shot.evaluate(float(f)):
-                samples.setdefault(fur_path, []).append((f, pts))
-        clips.add_time_samples(out, samples, (frame_list[0], frame_list[-1]))
+        with memory_errors("evaluating the frames", frame_plan):
+            shot = load_shot(job, check_memory=False)
+            samples: dict = {}
+            for f in frame_list:
+                for fur_path, pts, _ in shot.evaluate(float(f)):
+                    samples.setdefault(fur_path, []).append((f, pts))
+            clips.add_time_samples(out, samples, (frame_list[0], frame_list[-1]))
         clips.write_entry(write.entry_path_for(out), out, input)  # the fur over the input
         return {"output": out, "frames": frame_list, "seconds": _time.perf_counter() - t0}
 
@@ -431,11 +488,12 @@ def run_shot(input, output, *, frames, rest_time=None, per_frame_layers=None, ch
     if distributed:
         written = _run_dask(job, todo, dask_address, workers, retries)
     else:
-        shot = load_shot(job) if todo else None
-        written = []
-        for f in todo:
-            written.append(write_frame(job, f, shot))
-            _log(job, f"frame {f}: {written[-1]}")
+        with memory_errors("evaluating the frames", frame_plan):
+            shot = load_shot(job, check_memory=False) if todo else None
+            written = []
+            for f in todo:
+                written.append(write_frame(job, f, shot))
+                _log(job, f"frame {f}: {written[-1]}")
     result = {"output": None, "frames": todo, "written": written, "bind": job.bind_path}
     if chunk is None or not missing_frames(folder, frame_list, [g for g in _fur_paths(job)]):
         result["output"] = assemble(folder, out, quiet=quiet)["output"]

@@ -20,7 +20,6 @@ import re
 import sys
 import time as _time
 from collections.abc import Mapping
-from contextlib import contextmanager
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 
@@ -281,6 +280,24 @@ def plan_request(req: GroomRequest, sources: GroomSources, *, threads=None,
                                skin_shared=skin_shared)
 
 
+def plan_run(stage, requests, *, time=None, log=None, rest_primvar=False, shared=None, max_memory=None,
+             what="groom") -> plan_mod.RunPlan:
+    """The memory plan of grooming ``requests`` together (they are held together until written).
+
+    Reads every groom's skin and guides (into ``shared``, for the binding to reuse); places no
+    hair. ``max_memory``: see :func:`groom`.
+    """
+    seen = set()  # grooms on one skin and guides build one style mesh
+    plans = []
+    for r in requests:
+        sources = read_groom_sources(stage, r, time=time, log=log, rest_primvar=rest_primvar, shared=shared)
+        key = (r.skin, tuple(r.guides), r.method)
+        plans.append(plan_request(r, sources, skin_shared=key in seen))
+        seen.add(key)
+    return plan_mod.RunPlan(plans, held_bytes=plan_mod.current_rss(), budget=plan_mod.memory_budget(max_memory),
+                            what=what)
+
+
 def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None,
                budget=None) -> Binding:
     """Read one groom and bind it: style mesh, roots, weights (the expensive, once-only part).
@@ -538,15 +555,8 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     # the plan, before any large allocation: read every groom's skin and guides, estimate, check
     shared = {}  # grooms on one skin and guides share the read and the style mesh
     t = clock()
-    sources = [read_groom_sources(st, r, time=time, log=log, rest_primvar=rest_primvar, shared=shared)
-               for r in requests]
-    seen = set()  # grooms on one skin and guides build one style mesh
-    plans = []
-    for r, s in zip(requests, sources):
-        key = (r.skin, tuple(r.guides), r.method)
-        plans.append(plan_request(r, s, skin_shared=key in seen))
-        seen.add(key)
-    run_plan = plan_mod.RunPlan(plans, held_bytes=plan_mod.current_rss(), budget=plan_mod.memory_budget(max_memory))
+    run_plan = plan_run(st, requests, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
+                        max_memory=max_memory)
     t_open += clock() - t
     if run_plan.fits:
         log(run_plan.summary())
@@ -563,7 +573,7 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     totals = {"read": t_open, "style_mesh": 0.0, "roots": 0.0, "weights": 0.0, "gops": 0.0}
     for r in requests:
         log(f"groom {r.name!r}: skin {r.skin}, guides {', '.join(r.guides)}")
-        with _out_of_memory_as_error(f"grooming {r.name!r} (style mesh, roots, weights, operators)", run_plan):
+        with plan_mod.memory_errors(f"grooming {r.name!r} (style mesh, roots, weights, operators)", run_plan):
             content, rep, tm = evaluate_groom(st, r, time=time, log=log, crosstalk_samples=crosstalk_samples,
                                               rest_primvar=rest_primvar, shared=shared)
         log.step_done("gops", tm["gops"])
@@ -581,7 +591,7 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
                                  "curveType": curve_type, "islands": islands, "method": method},
                   "grooms": [r.name for r in requests]}
     validator = _output_validator() if validate else None
-    with _out_of_memory_as_error("writing the fur layer", run_plan):
+    with plan_mod.memory_errors("writing the fur layer", run_plan):
         written = write.write_groom_layers(output, input_path, metadata, contents, provenance, input_stage=st,
                                            **({"validate": validator} if validator else {}))
     totals["write"] = clock() - t
@@ -596,24 +606,6 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     if report:
         _write_json_atomically(report, result)
     return result
-
-
-@contextmanager
-def _out_of_memory_as_error(stage: str, run_plan=None):
-    """A ``MemoryError`` inside becomes one ``MemoryBudgetError`` line naming ``stage`` (exit 2).
-
-    The failed stage's arrays are released as the exception leaves it (the error carries no
-    traceback frames), and no output was moved into place: the writer removes its temporaries.
-    """
-    try:
-        yield
-    except MemoryError:
-        detail = ""
-        if run_plan is not None:
-            detail = (f"{sum(g.hairs for g in run_plan.grooms)} hairs x "
-                      f"{max((g.points_per_curve for g in run_plan.grooms), default=0)} points per hair, "
-                      f"estimated {plan_mod.format_size(run_plan.peak_bytes)}")
-        raise plan_mod.out_of_memory(stage, detail) from None
 
 
 def _output_validator():

@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 import os
 import re
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 KiB, MiB, GiB = 1 << 10, 1 << 20, 1 << 30
@@ -220,6 +221,33 @@ MESH_STYLE_BLOCK_PER_POINT = 48
 MESH_STYLE_BLOCK = 16384
 
 
+#: a shot's frames, per hair: the stored binding read back (ids, face, triangle, face uv, guides,
+#: weights, rest normal and tangent), the rest frames (float64 3x3) and the evaluator's columns
+SHOT_PER_HAIR = 300
+#: per hair point: the rest points in float64 while the rest shapes are made (the largest
+#: temporary), the rest shapes (float32), one frame's points and their layer copy
+SHOT_PER_HAIR_POINT = 100
+#: per hair point of a fur layer of time samples, once: the layer read back, given its samples
+#: and written again by USD (measured: 0.8-1.1 KB per point on 0.2M-1M hairs x 6 points)
+TIME_SAMPLES_LAYER_PER_HAIR_POINT = 900
+#: per hair point and frame of it: the frame's points, kept until the layer is written, and
+#: their samples on the layer (measured: ~65 B)
+TIME_SAMPLE_PER_HAIR_POINT = 65
+
+
+def shot_terms(hairs: int, points_per_curve: int, triangles: int, time_samples: int = 0) -> dict:
+    """The terms of one process evaluating a shot's frames from a stored binding (``farm``).
+
+    ``time_samples``: frames kept in memory for one layer of time samples (0: one layer a frame).
+    """
+    H, C = int(hairs), int(points_per_curve)
+    terms = {"skin": PER_TRIANGLE * int(triangles) // 2, "frame_hairs": SHOT_PER_HAIR * H,
+             "frame_points": SHOT_PER_HAIR_POINT * H * C}
+    if time_samples:
+        terms["time_samples"] = (TIME_SAMPLES_LAYER_PER_HAIR_POINT + TIME_SAMPLE_PER_HAIR_POINT * int(time_samples)) * H * C
+    return terms
+
+
 @dataclass
 class GroomPlan:
     """One groom's estimate. ``hairs`` is ``density x area (x map mean)``, before bald islands."""
@@ -356,6 +384,8 @@ class RunPlan:
                 c_fit = int(C * max(room - fixed - other, 0) / point_terms)
                 advice.append(f"lower --cvs to {c_fit} or less (now {C})" if c_fit >= 2 else f"lower --cvs (now {C})")
             advice.append(f"lower --density to {scale:.2g}x or less" if scale > 0 else "lower --density")
+        if any("time_samples" in g.terms for g in self.grooms):
+            advice.append("write one layer a frame (--per-frame-layers DIR: far less memory than time samples)")
         if self.workers > 1:
             advice.append(f"use fewer workers (now {self.workers})")
         advice.append("or raise --max-memory")
@@ -380,3 +410,21 @@ def out_of_memory(stage: str, detail: str = "") -> "Exception":
     more = f" ({detail})" if detail else ""
     return MemoryBudgetError(f"out of memory while {stage}{more}; nothing was written; lower --density or --cvs, "
                              f"or run where more memory is free")
+
+
+@contextmanager
+def memory_errors(stage: str, run_plan: "RunPlan | None" = None):
+    """A ``MemoryError`` inside becomes one ``MemoryBudgetError`` line naming ``stage`` (exit 2).
+
+    The failed stage's arrays are released as the exception leaves it (the error keeps no
+    frames), and the writers remove their temporary files on the way out: nothing is left.
+    """
+    try:
+        yield
+    except MemoryError:
+        detail = ""
+        if run_plan is not None and run_plan.grooms:
+            detail = (f"{sum(g.hairs for g in run_plan.grooms)} hairs x "
+                      f"{max(g.points_per_curve for g in run_plan.grooms)} points per hair, "
+                      f"estimated {format_size(run_plan.peak_bytes)}")
+        raise out_of_memory(stage, detail) from None
