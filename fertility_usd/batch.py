@@ -8,6 +8,10 @@
 per line (relative to the list's folder; blank lines and ``#`` comments skipped), or one USD file.
 Asset ``<stem>.<ext>`` is groomed to ``<out-dir>/<stem>.usdc`` (and its entry layer).
 
+Every asset's groom is planned before its work and refused on its share of the memory budget
+(``--max-memory``, else the machine's, split evenly over ``--jobs``): the asset's line says so
+(``error``) and the next asset runs.
+
 Every asset runs ``python -m fertility_usd groom`` in a child process with a timeout: a crash in
 USD's text parser (a segfault on a hostile file), a hang or a run out of memory ends that child
 only. A child over its time is killed; its partial temporary files are removed by the next run
@@ -211,13 +215,31 @@ def add_parser(sub):
     from fertility_usd.options import add_memory_option, add_override_options
 
     actions = add_override_options(b, suffix="; passed to every groom")  # the groom's types and choices
+    add_memory_option(b, "the assets groomed at once (split evenly over --jobs; each asset is planned and "
+                         "refused on its share)")
     b.set_defaults(pass_through=actions)
     return b
+
+
+def memory_args(max_memory, jobs) -> list[str]:
+    """``--max-memory`` for every asset's groom: its share of the budget when ``jobs`` run at once.
+
+    With one job and no ``--max-memory`` each child finds its own budget (the same machine and
+    container), so nothing is passed.
+    """
+    from fertility_usd import plan
+
+    jobs = max(int(jobs or 1), 1)
+    if max_memory is None and jobs == 1:
+        return []
+    budget = plan.memory_budget(max_memory)
+    return ["--max-memory", str(max(budget.bytes // jobs, 1))]
 
 
 def cmd_batch(a) -> int:
     from fertility_usd.pipeline import check_overrides
 
     check_overrides(density=a.density, cvs=a.cvs)  # once, before any asset is started
-    results = run_batch(a.assets, a.out_dir, timeout=a.timeout, jobs=a.jobs, groom_args=groom_args_from(a))
+    results = run_batch(a.assets, a.out_dir, timeout=a.timeout, jobs=a.jobs,
+                        groom_args=groom_args_from(a) + memory_args(a.max_memory, a.jobs))
     return 0 if all(r.status == "ok" for r in results) else 2

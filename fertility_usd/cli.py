@@ -190,7 +190,8 @@ def _cmd_inspect(a):
     from fertility_usd import inspection
 
     try:
-        result = inspection.inspect_path(a.path, hairs=a.hairs, crosstalk_samples=a.crosstalk)
+        result = inspection.inspect_path(a.path, hairs=a.hairs, crosstalk_samples=a.crosstalk,
+                                         max_memory=a.max_memory)
     except FertilityError as exc:
         if a.json:
             print(json.dumps(inspection.error_result(a.path, exc), indent=2, sort_keys=True))
@@ -213,7 +214,7 @@ def _cmd_preview(a):
 
     r = preview.preview_file(a.input, a.output, fur_layer=a.fur_layer, view=a.view, size=tuple(a.size),
                              compare=a.compare_legacy, hairs=a.hairs, density=a.density,
-                             crosstalk_samples=a.crosstalk, groom=a.groom)
+                             crosstalk_samples=a.crosstalk, groom=a.groom, max_memory=a.max_memory)
     if not a.quiet:
         if "compare" in r:
             for m, n in r["compare"].items():

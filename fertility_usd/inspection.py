@@ -269,13 +269,13 @@ def _fur_problems(fs, problems):
 # the job
 
 
-def _inspect_grooms(stage, hairs, crosstalk_samples, log):
+def _inspect_grooms(stage, hairs, crosstalk_samples, log, max_memory=None):
     from fertility_usd import pipeline
     from fertility_usd.preview import groom_in_memory
 
     out = []
     reqs = {r.name: r.density for r in pipeline._requests(stage, None, None, {})}
-    for binding, fur in groom_in_memory(stage, hairs=hairs, log=log):
+    for binding, fur in groom_in_memory(stage, hairs=hairs, log=log, max_memory=max_memory, what="inspect"):
         rep = pipeline.groom_report(binding, fur, crosstalk_samples=crosstalk_samples)
         full = reqs.get(rep["name"], binding.request.density)
         rep["fur"]["evaluated_density"] = binding.request.density
@@ -288,7 +288,8 @@ def _inspect_grooms(stage, hairs, crosstalk_samples, log):
     return out
 
 
-def inspect_path(path, *, hairs=INSPECT_HAIRS, crosstalk_samples=CROSSTALK_SAMPLES, log=None) -> dict:
+def inspect_path(path, *, hairs=INSPECT_HAIRS, crosstalk_samples=CROSSTALK_SAMPLES, log=None,
+                 max_memory=None) -> dict:
     """Inspect an asset, a fur layer or an entry layer; returns the documented JSON dict.
 
     Raises :class:`FertilityError` when the path cannot be inspected at all (missing file,
@@ -318,7 +319,7 @@ def inspect_path(path, *, hairs=INSPECT_HAIRS, crosstalk_samples=CROSSTALK_SAMPL
     if cand.instanced:
         _problem(problems, "warning", "/", cand.notes()[0])
     if kind in ("asset", "entry_layer") and (cand.meshes or kind == "asset"):
-        result["grooms"] = _inspect_grooms(stage, hairs, crosstalk_samples, log)
+        result["grooms"] = _inspect_grooms(stage, hairs, crosstalk_samples, log, max_memory)
         for rep in result["grooms"]:
             _groom_problems(rep, problems)
     for prim in furs:

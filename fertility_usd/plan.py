@@ -248,6 +248,11 @@ def shot_terms(hairs: int, points_per_curve: int, triangles: int, time_samples: 
     return terms
 
 
+#: a preview picture, per pixel: depth, hit, normal and colour buffers, fur sample sums
+#: (counted from the renderer's buffers, not fitted)
+PER_PIXEL = 96
+
+
 @dataclass
 class GroomPlan:
     """One groom's estimate. ``hairs`` is ``density x area (x map mean)``, before bald islands."""
@@ -372,22 +377,29 @@ class RunPlan:
         budget = self.budget.bytes if self.budget else 0
         est = self.peak_bytes
         advice = []
-        if big is not None and big.hairs and est > budget:
-            w = max(self.workers, 1)
-            room = budget / w - self.held_bytes - RUN_OVERHEAD - sum(self.extra.values())
-            fixed = sum(g.terms.get("skin_and_style_mesh", 0) for g in self.grooms)
-            variable = max(est / w - self.held_bytes - RUN_OVERHEAD - sum(self.extra.values()) - fixed, 1)
+        w = max(self.workers, 1)
+        extra = sum(self.extra.values())
+        base = self.held_bytes + RUN_OVERHEAD
+        if extra > 0.5 * (est / w - base) and "picture" in self.extra:
+            advice.append("lower --size")
+        elif budget / w <= base:
+            advice.append(f"the process already holds {format_size(self.held_bytes)} before any hair")
+        elif big is not None and big.hairs:
+            room = budget / w - base - extra
+            fixed = sum(g.terms.get("skin_and_style_mesh", 0) + g.terms.get("skin", 0) for g in self.grooms)
+            variable = max(est / w - base - extra - fixed, 1)
             scale = max(room - fixed, 0) / variable   # the hair terms scale with the hairs
-            point_terms = sum(g.terms.get("hair_points", 0) + g.terms.get("mesh_style_blocks", 0) for g in self.grooms)
-            if point_terms > 0.5 * variable and C > 2:
+            point_terms = sum(g.terms.get(k, 0) for g in self.grooms
+                              for k in ("hair_points", "mesh_style_blocks", "frame_points", "time_samples"))
+            if point_terms > 0.5 * variable and C > 16:
                 other = variable - point_terms
                 c_fit = int(C * max(room - fixed - other, 0) / point_terms)
                 advice.append(f"lower --cvs to {c_fit} or less (now {C})" if c_fit >= 2 else f"lower --cvs (now {C})")
             advice.append(f"lower --density to {scale:.2g}x or less" if scale > 0 else "lower --density")
         if any("time_samples" in g.terms for g in self.grooms):
             advice.append("write one layer a frame (--per-frame-layers DIR: far less memory than time samples)")
-        if self.workers > 1:
-            advice.append(f"use fewer workers (now {self.workers})")
+        if w > 1:
+            advice.append(f"use fewer workers (now {w})")
         advice.append("or raise --max-memory")
         where = f" ({self.what})" if self.what else ""
         return (f"memory plan{where}: {hairs} hairs x {C} points per hair need an estimated "

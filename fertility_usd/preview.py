@@ -136,9 +136,14 @@ def _open(path):
     return stage_mod.open_stage(path)[0]
 
 
-def groom_in_memory(stage, *, hairs=PREVIEW_HAIRS, density=None, method=None, groom=None, log=None):
-    """``[(binding, fur)]`` for the grooms of ``stage`` at a modest density (about ``hairs`` hairs each)."""
-    from fertility_usd import pipeline
+def groom_in_memory(stage, *, hairs=PREVIEW_HAIRS, density=None, method=None, groom=None, log=None,
+                    max_memory=None, pixels=0, what="preview"):
+    """``[(binding, fur)]`` for the grooms of ``stage`` at a modest density (about ``hairs`` hairs each).
+
+    The grooms are planned first and refused (``MemoryBudgetError``) when their estimate, with
+    ``pixels`` pixels of picture, is over the budget (``max_memory`` or the machine's).
+    """
+    from fertility_usd import pipeline, plan
     from fertility_usd.core.skin import triangulate
     from fertility_usd.usd import read
 
@@ -157,16 +162,24 @@ def groom_in_memory(stage, *, hairs=PREVIEW_HAIRS, density=None, method=None, gr
         else:
             r.density = float(density)
         pipeline._validate_request(r)
-        binding = pipeline.bind_groom(stage, r, log=log)
-        out.append((binding, pipeline.grow_fur(binding)))
+    shared = {}
+    run_plan = pipeline.plan_run(stage, reqs, log=log, shared=shared, max_memory=max_memory, what=what)
+    if pixels:
+        run_plan.extra["picture"] = plan.PER_PIXEL * int(pixels)
+    run_plan.check()
+    with plan.memory_errors(f"grooming in memory for the {what}", run_plan):
+        for r in reqs:
+            binding = pipeline.bind_groom(stage, r, log=log, shared=shared)
+            out.append((binding, pipeline.grow_fur(binding)))
     return out
 
 
 def scene_from_asset(asset, *, hairs=PREVIEW_HAIRS, density=None, method=None, crosstalk_samples=0, groom=None,
-                     log=None) -> Scene:
+                     log=None, max_memory=None, pixels=0) -> Scene:
     """Groom ``asset`` (path or stage) in memory and return the scene of its first (or named) groom."""
     stage = asset if not isinstance(asset, (str, os.PathLike)) else _open(asset)
-    binding, fur = groom_in_memory(stage, hairs=hairs, density=density, method=method, groom=groom, log=log)[0]
+    binding, fur = groom_in_memory(stage, hairs=hairs, density=density, method=method, groom=groom, log=log,
+                                   max_memory=max_memory, pixels=pixels)[0]
     return scene_from_binding(binding, fur, up_axis=_up_axis(stage), crosstalk_samples=crosstalk_samples,
                               label=binding.style.method)
 
@@ -685,7 +698,7 @@ def _share_text(numbers):
 
 
 def compare_legacy(asset, *, view="front", width=640, height=560, hairs=PREVIEW_HAIRS, density=None,
-                   crosstalk_samples=2000, groom=None, log=None):
+                   crosstalk_samples=2000, groom=None, log=None, max_memory=None):
     """Legacy point-cloud style mesh (left) and the geodesic one (right) on the same asset.
 
     Returns ``(rgb, numbers)``: the side-by-side picture with captions, and per method the
@@ -695,7 +708,8 @@ def compare_legacy(asset, *, view="front", width=640, height=560, hairs=PREVIEW_
     up = _up_axis(stage)
     panels, numbers, scenes = [], {}, []
     for method in ("legacy", "geodesic"):
-        binding, fur = groom_in_memory(stage, hairs=hairs, density=density, method=method, groom=groom, log=log)[0]
+        binding, fur = groom_in_memory(stage, hairs=hairs, density=density, method=method, groom=groom, log=log,
+                                       max_memory=max_memory, pixels=2 * width * height)[0]
         sc = scene_from_binding(binding, fur, up_axis=up, crosstalk_samples=crosstalk_samples or fur.count,
                                 label=method)
         sc.numbers.update(triangles=int(binding.style.triangles.shape[0]), edges=int(binding.style.edges.shape[0]))
@@ -714,8 +728,11 @@ def compare_legacy(asset, *, view="front", width=640, height=560, hairs=PREVIEW_
 
 
 def preview_file(asset, output, *, fur_layer=None, view="front", size=(800, 600), compare=False, hairs=PREVIEW_HAIRS,
-                 density=None, crosstalk_samples=0, groom=None, log=None) -> dict:
-    """What ``fertility-usd preview`` does; returns the numbers it printed and stored in the PNG."""
+                 density=None, crosstalk_samples=0, groom=None, log=None, max_memory=None) -> dict:
+    """What ``fertility-usd preview`` does; returns the numbers it printed and stored in the PNG.
+
+    ``max_memory``: the budget of a groom made in memory (see ``pipeline.groom``).
+    """
     import time as _time
 
     t0 = _time.perf_counter()
@@ -731,7 +748,8 @@ def preview_file(asset, output, *, fur_layer=None, view="front", size=(800, 600)
         if fur_layer is not None:
             raise UsageError("--compare-legacy grooms the asset twice in memory; leave out the fur layer")
         rgb, numbers = compare_legacy(asset, view=view, width=W, height=H, hairs=hairs, density=density,
-                                      crosstalk_samples=crosstalk_samples, groom=groom, log=log)
+                                      crosstalk_samples=crosstalk_samples, groom=groom, log=log,
+                                      max_memory=max_memory)
         text = {"Software": "fertility-usd preview --compare-legacy"}
         for m, n in numbers.items():
             for k, v in n.items():
@@ -742,7 +760,7 @@ def preview_file(asset, output, *, fur_layer=None, view="front", size=(800, 600)
             scene = scene_from_layer(asset, fur_layer, groom=groom)
         else:
             scene = scene_from_asset(asset, hairs=hairs, density=density, crosstalk_samples=crosstalk_samples,
-                                     groom=groom, log=log)
+                                     groom=groom, log=log, max_memory=max_memory, pixels=W * H)
         cam = Camera.framing(scene, view, W, H)
         pic = render(scene, cam)
         text = {"Software": "fertility-usd preview", **{f"fertility:{k}": v for k, v in scene.numbers.items()}}
