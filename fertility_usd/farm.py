@@ -449,11 +449,8 @@ def run_shot(input, output, *, frames, rest_time=None, per_frame_layers=None, ch
     folder = None
     if per_frame_layers is not None:
         folder = os.path.abspath(os.fspath(per_frame_layers))
-        if not os.path.isdir(folder):
-            parent = os.path.dirname(folder)
-            if not os.path.isdir(parent):
-                raise OutputError(f"--per-frame-layers: {parent} does not exist")
-            os.makedirs(folder, exist_ok=True)
+        if not os.path.isdir(folder) and not os.path.isdir(os.path.dirname(folder)):
+            raise OutputError(f"--per-frame-layers: {os.path.dirname(folder)} does not exist")
     job = ShotJob(input=input, frames=tuple(frame_list), folder=folder, output=out, rest_time=rest,
                   groom=dict(groom), quiet=quiet, max_memory=max_memory)
     # the plan before any work: the binding at rest, then the frames in this process (or in
@@ -465,6 +462,8 @@ def run_shot(input, output, *, frames, rest_time=None, per_frame_layers=None, ch
     frame_plan.check()
     _log(job, bind_plan.summary().replace("plan:", "plan of the binding:", 1))
     _log(job, frame_plan.summary().replace("plan:", "plan of the frames:", 1))
+    if folder is not None:
+        os.makedirs(folder, exist_ok=True)  # once the plan fits: a refused shot leaves nothing
 
     if folder is None:  # time samples on the fur layer itself
         _log(job, f"binding at rest (time {rest:g}), then {len(frame_list)} frame(s) as time samples in {out}")

@@ -209,3 +209,84 @@ def test_an_allocation_that_fails_anyway_is_one_line_naming_the_stage(tmp_path, 
     assert lines[-1].startswith("fertility-usd: error: out of memory while grooming 'Fur'"), proc.stderr
     assert "Traceback" not in proc.stderr
     assert os.listdir(out) == []
+
+
+# ------------------------------------------------------------------------------ every command growing fur
+
+def test_batch_imports_no_cli():
+    """cli and batch share their flags through options: batch alone does not import cli."""
+    code = "import sys, fertility_usd.batch; sys.exit('fertility_usd.cli' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+def test_batch_splits_the_budget_over_its_jobs():
+    from fertility_usd.batch import memory_args
+
+    assert memory_args(None, 1) == []
+    assert memory_args(8 * GiB, 1) == ["--max-memory", str(8 * GiB)]
+    assert memory_args(8 * GiB, 4) == ["--max-memory", str(2 * GiB)]
+
+
+def test_batch_refuses_each_asset_too_big_for_its_share(tmp_path, samples_dir):
+    out = tmp_path / "fur"
+    out.mkdir()
+    proc = subprocess.run([exe(), "batch", str(samples_dir / "hand.usda"), "--out-dir", str(out), "--density", "2e7",
+                           "--max-memory", "8GiB", "--jobs", "2"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2
+    assert "error    hand.usda: memory plan (groom): " in proc.stdout and "budget of 4.00 GiB" in proc.stdout
+    assert os.listdir(out) == []
+
+
+@pytest.mark.parametrize("args", [["--frames", "1001-1004", "--per-frame-layers", "{out}/frames"],
+                                  ["--frames", "1001-1004"]])
+def test_a_shot_too_big_is_refused_before_its_binding(tmp_path, samples_dir, args):
+    out = tmp_path / "out"
+    out.mkdir()
+    args = [a.format(out=out) for a in args]
+    peak_kib, rc, err = run_measured(["groom", str(samples_dir / "hand_closing.usda"), "-o", str(out / "cache.usda"),
+                                      "--density", "2e7", "--max-memory", "4GiB", *args])
+    assert rc == 2, err
+    line = err.strip().splitlines()[-1]
+    assert line.startswith("fertility-usd: error: memory plan (binding the shot at rest): 66714167 hairs x 6"), err
+    assert "Traceback" not in err and os.listdir(out) == [] and peak_kib * 1024 < 300 * MiB
+
+
+def test_a_shot_whose_frames_do_not_fit_is_refused_and_says_why(tmp_path, samples_dir):
+    """1M hairs bind in ~0.6 GiB, but a layer of 8 frames of time samples needs ~9 GiB."""
+    out = tmp_path / "out"
+    out.mkdir()
+    proc = subprocess.run([exe(), "groom", str(samples_dir / "hand_closing.usda"), "-o", str(out / "cache.usda"),
+                           "--frames", "1001-1008", "--density", "3e5", "--max-memory", "4GiB"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2, proc.stderr
+    line = proc.stderr.strip().splitlines()[-1]
+    assert line.startswith("fertility-usd: error: memory plan (evaluating frames): ") and "--per-frame-layers" in line
+    assert os.listdir(out) == []
+
+
+def test_a_dask_worker_checks_its_own_budget(tmp_path, samples_dir):
+    """What a worker does when it loads the shot: the stored hairs against its own machine."""
+    from fertility_usd import farm
+
+    folder = tmp_path / "frames"
+    farm.run_shot(str(samples_dir / "hand_closing.usda"), str(tmp_path / "cache.usda"), frames="1001-1002",
+                  per_frame_layers=str(folder), density=2000, quiet=True)
+    job = farm.ShotJob(input=str(samples_dir / "hand_closing.usda"), frames=(1001, 1002), folder=str(folder),
+                       output=str(tmp_path / "cache.usda"), rest_time=1001.0, groom={"density": 2000},
+                       quiet=True, max_memory=64 * MiB)
+    with pytest.raises(MemoryBudgetError, match=r"memory plan \(evaluating frames on "):
+        farm.load_shot(job)
+    farm.load_shot(job, check_memory=False)  # the serial run planned the whole shot already
+
+
+@pytest.mark.parametrize("cmd", [["preview", "{hand}", "-o", "{out}/p.png", "--size", "100000", "100000"],
+                                 ["inspect", "{hand}", "--max-memory", "150MiB"]])
+def test_preview_and_inspect_plan_before_growing(tmp_path, samples_dir, cmd):
+    out = tmp_path / "out"
+    out.mkdir()
+    cmd = [c.format(hand=samples_dir / "hand.usda", out=out) for c in cmd]
+    proc = subprocess.run([exe(), *cmd], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("fertility-usd: error: memory plan (")
+    assert os.listdir(out) == []
