@@ -40,8 +40,30 @@ MiB = 1 << 20
 def child_peak(cmd) -> tuple[int, int]:
     """``(peak resident bytes, exit code)`` of ``cmd`` run alone in a fresh parent process."""
     out = subprocess.run([sys.executable, "-c", _PEAK, *cmd], capture_output=True, text=True)
+    if not out.stdout.split():
+        raise RuntimeError(out.stderr)
     kib, rc = out.stdout.split()[-2:]
     return int(kib) * 1024, int(rc)
+
+
+def refusals(work):
+    """The two refusals: wall time and peak resident size of the whole refused process."""
+    exe = shutil.which("fertility-usd")
+    hand = os.path.join(os.path.dirname(__file__), "..", "samples", "hand.usda")
+    out = os.path.join(work, "refused")
+    os.makedirs(out, exist_ok=True)
+    print(f"{'case':<34s} {'exit':>4s} {'best wall s':>11s} {'peak MiB':>9s}  files left")
+    for name, flags in (("--density 2000 --cvs 100000", ["--density", "2000", "--cvs", "100000"]),
+                        ("--density 2e7 (66.7M hairs)", ["--density", "2e7"]),
+                        ("(a groom that fits, for scale)", ["--dry-run"])):
+        walls, peaks = [], []
+        for _ in range(3):
+            t = time.perf_counter()
+            peak, rc = child_peak([exe, "groom", hand, "-o", os.path.join(out, "fur.usdc"), *flags])
+            walls.append(time.perf_counter() - t)
+            peaks.append(peak)
+        print(f"{name:<34s} {rc:4d} {min(walls):11.2f} {max(peaks) / MiB:9.0f}  {len(os.listdir(out))}")
+    print("(the whole process: interpreter, imports, reading the skin and guides, the plan)")
 
 
 def main():
@@ -51,8 +73,12 @@ def main():
     ap.add_argument("--runs", default="1e6:6,1e6:16,1e6:32,3e6:6,3e6:16,3e6:32,1e7:6,1e7:16",
                     help="comma-separated HAIRS:POINTS, run in this order")
     ap.add_argument("--work", default="/tmp/fertility-bench-plan")
+    ap.add_argument("--refusals", action="store_true",
+                    help="only time the two refusals of the issue on samples/hand.usda (best of 3)")
     args = ap.parse_args()
     os.makedirs(args.work, exist_ok=True)
+    if args.refusals:
+        return refusals(args.work)
     asset = os.path.join(args.work, f"sphere_{args.n}_{args.guides}_6.usdc")
     if not os.path.exists(asset):
         t = time.perf_counter()

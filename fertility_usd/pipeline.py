@@ -29,11 +29,8 @@ from fertility_usd import __version__
 from fertility_usd import plan as plan_mod
 from fertility_usd.core import curves as curves_mod
 from fertility_usd.core import sampling
-from fertility_usd.core.crosstalk import cross_talk
 from fertility_usd.core.skin import corner_values, interpolate_corners, triangle_bary_to_face_uv, triangulate
-from fertility_usd.core.style_mesh import build_style_mesh
 from fertility_usd.core.topology import topology_counts, topology_note
-from fertility_usd.core.weights import interpolation_weights
 from fertility_usd.errors import InputError, UsageError
 from fertility_usd.gops import registry
 from fertility_usd.gops.context import GroomContext
@@ -333,6 +330,8 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         has_points = guide_curves.counts > 0
         roots[has_points] = guide_curves.points[guide_curves.offsets[has_points]]
         roots[~usable] = np.nan
+        from fertility_usd.core.style_mesh import build_style_mesh  # scipy: imported once planned
+
         # degenerate / duplicate / non-manifold / inconsistent-winding counts (sorts, which
         # release the GIL) beside the style mesh, whose Dijkstra holds it: ~0.1 s on 1M triangles
         with ThreadPoolExecutor(max_workers=1) as pool:
@@ -369,6 +368,8 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         density_map = primvars[name] if name in primvars else _skin_primvar_corners(skin, src, name, 1)
     roots_s = sampling.sample_roots(skin, req.density, req.seed, density_map)
     timings["roots"] = clock() - t
+
+    from fertility_usd.core.weights import interpolation_weights
 
     t = clock()
     root_points = np.empty((roots_s.count, 3))
@@ -472,6 +473,8 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0) -> dict:
     }
     if crosstalk_samples:
         # the style mesh's graph: original points first, so the skin's corner indices hold
+        from fertility_usd.core.crosstalk import cross_talk
+
         ct = cross_talk(skin, style, fur.root_tri, fur.root_bary, fur.guide_indices, fur.guide_weights,
                         csr=style.skin_graph,
                         max_samples=crosstalk_samples, seed=req.seed)

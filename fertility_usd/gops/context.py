@@ -13,9 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fertility_usd.core import geodesic, sampling
+from fertility_usd.core import sampling
 from fertility_usd.core.threads import requested_workers, worker_count
-from fertility_usd.core import graph as graph_mod
 from fertility_usd.errors import FertilityError, UsageError
 
 
@@ -78,6 +77,8 @@ class GroomContext:
         neighbouring triangles (``core.graph``), which keep edge paths close to surface distance.
         """
         if self.graph is None:
+            from fertility_usd.core import graph as graph_mod  # scipy: not needed to plan a groom
+
             sk = self.skin
             edges = np.concatenate([graph_mod.unique_edges(sk.triangles, sk.n_points),
                                     graph_mod.opposite_vertex_edges(sk.triangles, sk.n_points)])
@@ -86,6 +87,8 @@ class GroomContext:
 
     def colour_vertices(self, seed_vertices: np.ndarray):
         """Geodesic Voronoi colouring: ``(label (V,) int64 into seeds or -1, dist (V,))``."""
+        from fertility_usd.core import geodesic
+
         return geodesic.colour_vertices(self.edge_graph(), np.asarray(seed_vertices, np.int64))
 
     # ------------------------------------------------------------------ rays
