@@ -4,10 +4,13 @@
 # USD's PXR_WORK_THREAD_LIMIT is exported only if setting it leaves stdout clean (USD prints a
 # banner when it is set: on stderr in the USD this image ships, checked here at start-up, so a
 # build that prints it on stdout never corrupts `inspect --json` or other piped output).
+# The cgroup files are read under FERTILITY_CGROUP_ROOT (default /sys/fs/cgroup): the same root
+# fertility-usd reads the memory limit from (memory.max) for its memory budget.
 set -eu
+cg="${FERTILITY_CGROUP_ROOT:-/sys/fs/cgroup}"
 cpus=""
-if [ -r /sys/fs/cgroup/cpu.max ]; then
-    read -r quota period < /sys/fs/cgroup/cpu.max || true
+if [ -r "$cg/cpu.max" ]; then
+    read -r quota period < "$cg/cpu.max" || true
     if [ "${quota:-max}" != "max" ] && [ -n "${period:-}" ]; then
         cpus=$(( (quota + period - 1) / period ))
     fi

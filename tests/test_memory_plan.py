@@ -290,3 +290,22 @@ def test_preview_and_inspect_plan_before_growing(tmp_path, samples_dir, cmd):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("fertility-usd: error: memory plan (")
     assert os.listdir(out) == []
+
+
+def test_the_container_entry_point_reads_cpu_and_memory_under_one_cgroup_root(tmp_path, samples_dir):
+    """docker/entrypoint.sh, as the image runs it, on a cgroup-like folder: 2 CPUs, 200 MiB."""
+    root = _cgroup(tmp_path / "cg", {"cpu.max": "150000 100000\n", "memory.max": f"{200 * MiB}\n"})
+    entry = os.path.join(os.path.dirname(__file__), "..", "docker", "entrypoint.sh")
+    env = dict(os.environ, FERTILITY_CGROUP_ROOT=root, PATH=os.path.dirname(exe()) + os.pathsep + os.environ["PATH"])
+    env.pop("FERTILITY_THREADS", None)
+    out = tmp_path / "out"
+    out.mkdir()
+    proc = subprocess.run(["sh", entry, "groom", str(samples_dir / "hand.usda"), "-o", str(out / "fur.usdc"),
+                           "--dry-run", "-q"], capture_output=True, text=True, timeout=600, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert f"container limit 200 MiB ({os.path.join(root, 'memory.max')})" in proc.stdout
+    assert "over the budget" in proc.stdout  # 200 MiB less the margin cannot hold the interpreter
+    code = "import os; print(os.environ['FERTILITY_THREADS'])"
+    proc = subprocess.run(["sh", "-c", f'sed "s/^exec fertility-usd.*/exec python -c \\"{code}\\"/" {entry} | sh'],
+                          capture_output=True, text=True, timeout=600, env=env)
+    assert proc.stdout.strip() == "2", proc.stderr
