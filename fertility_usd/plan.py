@@ -213,8 +213,9 @@ PER_HAIR_POINT = 37
 #: per triangle of the triangulated skin: the refined skin, its edge graph, the colouring and
 #: the style mesh (what is left of them once built, and their peak while building)
 PER_TRIANGLE = 320
-#: what a run loads after planning whatever its size (the writer, the validators)
-RUN_OVERHEAD = 40 * MiB
+#: what a run loads after planning whatever its size: scipy (the plan is made before it is
+#: imported), the writer, the validators
+RUN_OVERHEAD = 80 * MiB
 #: MeshStyle's largest temporary per hair point of a block: rotated guides, gathered offsets, sums
 MESH_STYLE_BLOCK_PER_POINT = 48
 #: hairs per MeshStyle block (gops.mesh_style); blocks in flight at once: the worker threads
