@@ -485,7 +485,8 @@ def run_shot(input, output, *, frames, rest_time=None, per_frame_layers=None, ch
         todo = chunk_frames(frame_list, i, n)
         _log(job, f"chunk {i}/{n}: {len(todo)} frame(s)" + (f" {todo[0]}-{todo[-1]}" if todo else ""))
     if distributed:
-        written = _run_dask(job, todo, dask_address, workers, retries)
+        with memory_errors("evaluating the frames on the dask workers", frame_plan):
+            written = _run_dask(job, todo, dask_address, workers, retries)
     else:
         with memory_errors("evaluating the frames", frame_plan):
             shot = load_shot(job, check_memory=False) if todo else None
