@@ -120,7 +120,7 @@ def _cmd_shot(a):
     farm.run_shot(a.input, a.output, frames=a.frames, rest_time=a.rest_time, per_frame_layers=a.per_frame_layers,
                   chunk=a.chunk, dask_address=a.dask, workers=a.workers, quiet=a.quiet, skin=a.skin,
                   guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs, curve_type=a.curve_type,
-                  islands=a.islands, method=a.method, max_memory=a.max_memory)
+                  curve_form=a.curve_form, islands=a.islands, method=a.method, max_memory=a.max_memory)
     return 0
 
 
@@ -141,9 +141,9 @@ def _cmd_groom(a):
         raise UsageError("--rest-time, --per-frame-layers, --chunk, --dask and --workers need --frames")
 
     result = groom(a.input, a.output, skin=a.skin, guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs,
-                   time=a.time, curve_type=a.curve_type, islands=a.islands, method=a.method, report=a.report,
-                   quiet=a.quiet, crosstalk_samples=a.crosstalk, validate=not a.no_validate, log=_logger(a),
-                   max_memory=a.max_memory, dry_run=a.dry_run)
+                   time=a.time, curve_type=a.curve_type, curve_form=a.curve_form, islands=a.islands, method=a.method,
+                   report=a.report, quiet=a.quiet, crosstalk_samples=a.crosstalk, validate=not a.no_validate,
+                   log=_logger(a), max_memory=a.max_memory, dry_run=a.dry_run)
     if a.dry_run:
         _print_plan(result["plan"])
     return 0

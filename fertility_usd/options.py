@@ -32,6 +32,10 @@ def add_override_options(p, suffix: str = "") -> list:
     p.add_argument("--cvs", type=int, help="points per output curve (default: the guides' count)" + suffix)
     p.add_argument("--time", type=float, help="time code to read (default: the stage's default time)" + suffix)
     p.add_argument("--curve-type", choices=("cubic", "linear"), help="output curve type (default cubic)" + suffix)
+    p.add_argument("--curve-form", choices=("explicit", "pinned"),
+                   help="how cubic curves are written: explicit (default: root and tip repeated, drawn on the skin "
+                        "by every renderer; 4 more points per hair) or pinned (wrap = pinned; fewer points, only "
+                        "for renderers that honour it, docs/renderers.md)" + suffix)
     p.add_argument("--islands", choices=("bald", "nearest"),
                    help="skin islands without guides: no fur (bald, default) or take the nearest guide" + suffix)
     p.add_argument("--method", choices=("geodesic", "legacy"),
