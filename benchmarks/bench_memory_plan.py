@@ -73,6 +73,7 @@ def main():
     ap.add_argument("--runs", default="1e6:6,1e6:16,1e6:32,3e6:6,3e6:16,3e6:32,1e7:6,1e7:16",
                     help="comma-separated HAIRS:POINTS, run in this order")
     ap.add_argument("--work", default="/tmp/fertility-bench-plan")
+    ap.add_argument("--curve-form", default="explicit", choices=("explicit", "pinned"))
     ap.add_argument("--refusals", action="store_true",
                     help="only time the two refusals of the issue on samples/hand.usda (best of 3)")
     args = ap.parse_args()
@@ -88,7 +89,8 @@ def main():
     if exe is None:
         sys.exit("fertility-usd is not installed (pip install .)")
     area = 4 * np.pi
-    print(f"asset: {12 * args.n ** 2} triangles, {args.guides} guides; machine shared: peaks are per process")
+    print(f"asset: {12 * args.n ** 2} triangles, {args.guides} guides, cubic fur, --curve-form {args.curve_form}; "
+          "machine shared: peaks are per process")
     print(f"{'hairs':>10s} {'points':>6s} {'estimate MiB':>12s} {'measured MiB':>12s} {'est/meas':>8s} "
           f"{'wall s':>7s}  verdict")
     worst = []
@@ -99,7 +101,8 @@ def main():
         out = os.path.join(args.work, "plan_fur.usdc")
         rep = os.path.join(args.work, "plan_report.json")
         base = [exe, "groom", asset, "-o", out, "--density", density, "--cvs", str(cvs), "-q",
-                "--max-memory", "1000GiB", "--report", rep]
+                "--max-memory", "1000GiB", "--report", rep,
+                "--curve-form", args.curve_form]
         subprocess.run(base + ["--dry-run"], check=True, capture_output=True)
         estimate = json.load(open(rep))["plan"]["estimated_peak_bytes"]
         t = time.perf_counter()

@@ -274,7 +274,8 @@ def plan_shot(job: ShotJob, *, time_samples=0, workers=1):
         pipeline._validate_request(r)
     bind = pipeline.plan_run(stage, reqs, time=job.rest_time, rest_primvar=True, shared={},
                              max_memory=job.max_memory, what="binding the shot at rest")
-    frames = frames_plan([(g.name, g.hairs, g.points_per_curve, g.triangles) for g in bind.grooms],
+    # the frames carry the hairs as the binding stores them (explicit cubic fur: C + 4 points)
+    frames = frames_plan([(g.name, g.hairs, g.layer_points or g.points_per_curve, g.triangles) for g in bind.grooms],
                          held_bytes=bind.held_bytes, budget=bind.budget, time_samples=time_samples,
                          workers=workers,
                          what=f"frames, {workers} worker processes" if workers > 1 else "evaluating frames")

@@ -274,9 +274,11 @@ def plan_request(req: GroomRequest, sources: GroomSources, *, threads=None,
     hairs = plan_mod.expected_hairs(total, req.density, map_mean)
     counts = sources.guide_curves.counts[sources.usable]
     C = int(req.points_per_curve) or (int(counts.max()) if counts.size else 2)
-    return plan_mod.plan_groom(req.name, hairs=hairs, points_per_curve=max(C, 2), triangles=skin.n_triangles,
+    C = max(C, 2)
+    phantoms = curves_mod.BSPLINE_PHANTOMS if req.curve_type == "cubic" and req.curve_form == "explicit" else 0
+    return plan_mod.plan_groom(req.name, hairs=hairs, points_per_curve=C, triangles=skin.n_triangles,
                                gops=req.gops, area=total, threads=threads or worker_count(),
-                               skin_shared=skin_shared)
+                               skin_shared=skin_shared, layer_points=C + 2 * phantoms)
 
 
 def plan_run(stage, requests, *, time=None, log=None, rest_primvar=False, shared=None, max_memory=None,

@@ -216,6 +216,10 @@ PER_TRIANGLE = 320
 #: what a run loads after planning whatever its size: scipy (the plan is made before it is
 #: imported), the writer, the validators
 RUN_OVERHEAD = 80 * MiB
+#: per point of a hair as the layer stores it, when that is longer than the fur (cubic fur in
+#: the explicit form: root and tip repeated, C + 4 points): the expanded copy on top of the
+#: rest (measured: 15-17 B per layer point, 1M-3M hairs x 6-16 points)
+EXPANDED_PER_LAYER_POINT = 16
 #: MeshStyle's largest temporary per hair point of a block: rotated guides, gathered offsets, sums
 MESH_STYLE_BLOCK_PER_POINT = 48
 #: hairs per MeshStyle block (gops.mesh_style); blocks in flight at once: the worker threads
@@ -225,9 +229,10 @@ MESH_STYLE_BLOCK = 16384
 #: a shot's frames, per hair: the stored binding read back (ids, face, triangle, face uv, guides,
 #: weights, rest normal and tangent), the rest frames (float64 3x3) and the evaluator's columns
 SHOT_PER_HAIR = 300
-#: per hair point: the rest points in float64 while the rest shapes are made (the largest
-#: temporary), the rest shapes (float32), one frame's points and their layer copy
-SHOT_PER_HAIR_POINT = 100
+#: per hair point as stored (explicit cubic fur: C + 4): the rest points in float64 while the
+#: rest shapes are made (the largest temporary), the rest shapes (float32), one frame's points
+#: and their layer copy (measured: 1M hairs x 6 and x 16 points, 0.96-1.02x)
+SHOT_PER_HAIR_POINT = 80
 #: per hair point of a fur layer of time samples, once: the layer read back, given its samples
 #: and written again by USD (measured: 0.8-1.1 KB per point on 0.2M-1M hairs x 6 points)
 TIME_SAMPLES_LAYER_PER_HAIR_POINT = 900
@@ -264,6 +269,7 @@ class GroomPlan:
     triangles: int
     clump_centres: int = 0
     part_hairs: int | None = None     # hairs per part when the groom runs part by part
+    layer_points: int | None = None   # points per hair on the layer, when more than points_per_curve
     terms: dict = field(default_factory=dict)
 
     @property
@@ -290,7 +296,8 @@ def expected_hairs(area: float, density: float, map_mean: float = 1.0) -> int:
 
 
 def plan_groom(name: str, *, hairs: int, points_per_curve: int, triangles: int, gops=(), area: float = 0.0,
-               threads: int = 2, part_hairs: int | None = None, skin_shared: bool = False) -> GroomPlan:
+               threads: int = 2, part_hairs: int | None = None, skin_shared: bool = False,
+               layer_points: int | None = None) -> GroomPlan:
     """The estimated bytes of one groom over what the process holds when the skin is read.
 
     Parameters
@@ -302,6 +309,8 @@ def plan_groom(name: str, *, hairs: int, points_per_curve: int, triangles: int, 
     part_hairs : hairs per part when bind/grow/write run part by part: the per-hair terms then
         count one part, not the groom.
     skin_shared : an earlier groom of the run has the same skin and guides (one style mesh).
+    layer_points : points per hair on the layer when more than ``points_per_curve`` (cubic
+        fur in the explicit form: ``C + 4``).
     """
     H, C, T = int(hairs), max(int(points_per_curve), 1), int(triangles)
     Hp = min(H, int(part_hairs)) if part_hairs else H
@@ -311,6 +320,8 @@ def plan_groom(name: str, *, hairs: int, points_per_curve: int, triangles: int, 
         "hair_points": PER_HAIR_POINT * Hp * C,
         "mesh_style_blocks": MESH_STYLE_BLOCK_PER_POINT * C * min(Hp, MESH_STYLE_BLOCK * max(int(threads), 1)),
     }
+    if layer_points and int(layer_points) > C:
+        terms["expanded_layer_points"] = EXPANDED_PER_LAYER_POINT * Hp * int(layer_points)
     centres = 0
     for gop, params in gops:
         if gop != "Clump":
@@ -325,7 +336,8 @@ def plan_groom(name: str, *, hairs: int, points_per_curve: int, triangles: int, 
         # membership (ids, distances, labels per hair and per centre), the centre hairs' points
         terms["clump"] = max(terms.get("clump", 0), 56 * Hp + 64 * centres_here + 12 * C * min(centres_here, Hp))
     return GroomPlan(name=name, hairs=H, points_per_curve=C, triangles=T, clump_centres=centres,
-                     part_hairs=part_hairs, terms=terms)
+                     part_hairs=part_hairs, terms=terms,
+                     layer_points=int(layer_points) if layer_points and int(layer_points) > C else None)
 
 
 @dataclass
@@ -391,7 +403,8 @@ class RunPlan:
             variable = max(est / w - base - extra - fixed, 1)
             scale = max(room - fixed, 0) / variable   # the hair terms scale with the hairs
             point_terms = sum(g.terms.get(k, 0) for g in self.grooms
-                              for k in ("hair_points", "mesh_style_blocks", "frame_points", "time_samples"))
+                              for k in ("hair_points", "mesh_style_blocks", "expanded_layer_points", "frame_points",
+                                        "time_samples"))
             if point_terms > 0.5 * variable and C > 16:
                 other = variable - point_terms
                 c_fit = int(C * max(room - fixed - other, 0) / point_terms)
