@@ -564,8 +564,9 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     # the plan, before any large allocation: read every groom's skin and guides, estimate, check
     shared = {}  # grooms on one skin and guides share the read and the style mesh
     t = clock()
-    run_plan = plan_run(st, requests, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
-                        max_memory=max_memory)
+    with plan_mod.memory_errors("reading the skins and guides"):
+        run_plan = plan_run(st, requests, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
+                            max_memory=max_memory)
     t_open += clock() - t
     if run_plan.fits:
         log(run_plan.summary())

@@ -309,3 +309,15 @@ def test_the_container_entry_point_reads_cpu_and_memory_under_one_cgroup_root(tm
     proc = subprocess.run(["sh", "-c", f'sed "s/^exec fertility-usd.*/exec python -c \\"{code}\\"/" {entry} | sh'],
                           capture_output=True, text=True, timeout=600, env=env)
     assert proc.stdout.strip() == "2", proc.stderr
+
+
+def test_bind_groom_with_a_budget_refuses_before_the_style_mesh(samples_dir):
+    from fertility_usd import pipeline
+    from fertility_usd.usd.stage import open_stage
+
+    stage, _ = open_stage(str(samples_dir / "hand.usda"))
+    req = pipeline._requests(stage, None, None, {"density": 2e7})[0]
+    with pytest.raises(MemoryBudgetError, match=r"memory plan \(groom 'Fur'\): 66714167 hairs x 6"):
+        pipeline.bind_groom(stage, req, budget=plan.Budget(8 * GiB, "--max-memory"))
+    req = pipeline._requests(stage, None, None, {"density": 100.0})[0]
+    assert pipeline.bind_groom(stage, req, budget=plan.Budget(8 * GiB, "--max-memory")).roots.count > 0
