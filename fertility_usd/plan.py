@@ -200,8 +200,9 @@ def memory_budget(max_memory=None, *, root: str | None = None, meminfo: str | No
 # The coefficients: bytes per hair, per hair point and per triangle beyond what the process
 # holds when it plans (the interpreter, the libraries, the open stage, the read skin and
 # guides), counted from the arrays each stage keeps, then fitted to whole runs
-# (benchmarks/bench_memory_plan.py: 0.1M-3M hairs x 6-32 points on 120k- and 1M-triangle skins,
-# every estimate within 4% of the measured peak before rounding up).
+# (0.1M-3M hairs x 6-32 points on 120k- and 1M-triangle skins; benchmarks/bench_memory_plan.py
+# then prints 1.03-1.09x the measured peak for 1M-10M hairs x 6-32 points: a little over, so
+# a plan that fits is not refused by much and a run never peaks far beyond its plan).
 #: per hair: roots (int64 id and triangle, float64 barycentrics), guide indices and weights,
 #: root points and normals (float64), the layer content (face, fan triangle, face uv) and the
 #: layer's own int32/float32 copies; the measure (~190 B) is below the sum of everything made,
