@@ -256,8 +256,8 @@ def shot_terms(hairs: int, points_per_curve: int, triangles: int, time_samples: 
 
 
 #: a preview picture, per pixel: depth, hit, normal and colour buffers, fur sample sums
-#: (counted from the renderer's buffers, not fitted)
-PER_PIXEL = 96
+#: (measured: 172 B, 800x600 against 3000x3000 on the hand)
+PER_PIXEL = 176
 
 
 @dataclass
