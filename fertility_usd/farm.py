@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fertility_usd.core.curves import pin_ends
-from fertility_usd.errors import InputError, OutputError, UsageError
+from fertility_usd.errors import InputError, MemoryBudgetError, OutputError, UsageError
 from fertility_usd.plan import memory_errors
 
 #: environment variables holding a job array index (0-based), first found wins
@@ -474,13 +474,21 @@ def run_shot(input, output, *, frames, rest_time=None, per_frame_layers=None, ch
     if folder is None:  # time samples on the fur layer itself
         _log(job, f"binding at rest (time {rest:g}), then {len(frame_list)} frame(s) as time samples in {out}")
         _write_binding(job, out)
-        with memory_errors("evaluating the frames", frame_plan):
-            shot = load_shot(job, check_memory=False)
-            samples: dict = {}
-            for f in frame_list:
-                for fur_path, pts, _ in shot.evaluate(float(f)):
-                    samples.setdefault(fur_path, []).append((f, pts))
-            clips.add_time_samples(out, samples, (frame_list[0], frame_list[-1]))
+        try:
+            with memory_errors("evaluating the frames", frame_plan):
+                shot = load_shot(job, check_memory=False)
+                samples: dict = {}
+                for f in frame_list:
+                    for fur_path, pts, _ in shot.evaluate(float(f)):
+                        samples.setdefault(fur_path, []).append((f, pts))
+                del shot
+                clips.add_time_samples(out, samples, (frame_list[0], frame_list[-1]))
+        except MemoryBudgetError:
+            # the rest layer of this run has no frames: no output rather than a still one
+            for p in (out, write.entry_path_for(out)):
+                if os.path.exists(p):
+                    os.unlink(p)
+            raise
         clips.write_entry(write.entry_path_for(out), out, input)  # the fur over the input
         return {"output": out, "frames": frame_list, "seconds": _time.perf_counter() - t0}
 

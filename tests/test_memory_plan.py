@@ -321,3 +321,25 @@ def test_bind_groom_with_a_budget_refuses_before_the_style_mesh(samples_dir):
         pipeline.bind_groom(stage, req, budget=plan.Budget(8 * GiB, "--max-memory"))
     req = pipeline._requests(stage, None, None, {"density": 100.0})[0]
     assert pipeline.bind_groom(stage, req, budget=plan.Budget(8 * GiB, "--max-memory")).roots.count > 0
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="RLIMIT_AS caps allocations on Linux")
+def test_time_samples_that_fail_anyway_leave_no_layer(tmp_path, samples_dir):
+    """The binding fits, the frames' allocation fails for real (a capped address space): one
+    line naming the stage, and the rest layer written for those frames is removed."""
+    out = tmp_path / "out"
+    out.mkdir()
+    cap = 3 * GiB
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
+
+    proc = subprocess.run([exe(), "groom", str(samples_dir / "hand_closing.usda"), "-o", str(out / "cache.usdc"),
+                           "--frames", "1001-1024", "--density", "3e4", "--cvs", "100", "--max-memory", "1000GiB"],
+                          capture_output=True, text=True, timeout=600, preexec_fn=limit,
+                          env=dict(os.environ, FERTILITY_THREADS="1"))
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    line = proc.stderr.strip().splitlines()[-1]
+    assert line.startswith("fertility-usd: error: out of memory while evaluating the frames"), proc.stderr
+    assert os.listdir(out) == []
