@@ -189,6 +189,13 @@ def test_the_container_limit_file_is_read_through_the_same_path(tmp_path, sample
     assert b["bytes"] <= 4 * GiB - int(0.1 * 4 * GiB) and b["source"] != "--max-memory"
 
 
+def _capped_env():
+    """Few threads and malloc arenas: under RLIMIT_AS every thread's stack and arena counts, so a
+    many-core machine would otherwise spend the cap before any hair."""
+    return dict(os.environ, FERTILITY_THREADS="1", PXR_WORK_THREAD_LIMIT="1", MALLOC_ARENA_MAX="2",
+                OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="RLIMIT_AS caps allocations on Linux")
 def test_an_allocation_that_fails_anyway_is_one_line_naming_the_stage(tmp_path, samples_dir):
     """The plan let it through (--max-memory far too high) and the memory is not there: a real
@@ -203,7 +210,7 @@ def test_an_allocation_that_fails_anyway_is_one_line_naming_the_stage(tmp_path, 
     proc = subprocess.run([exe(), "groom", str(samples_dir / "hand.usda"), "-o", str(out / "fur.usdc"),
                            "--density", "2000", "--cvs", "100000", "--max-memory", "1000GiB"],
                           capture_output=True, text=True, timeout=600, preexec_fn=limit,
-                          env=dict(os.environ, FERTILITY_THREADS="1"))
+                          env=_capped_env())
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert lines[-1].startswith("fertility-usd: error: out of memory while grooming 'Fur'"), proc.stderr
@@ -337,7 +344,7 @@ def test_time_samples_that_fail_anyway_leave_no_layer(tmp_path, samples_dir):
     proc = subprocess.run([exe(), "groom", str(samples_dir / "hand_closing.usda"), "-o", str(out / "cache.usdc"),
                            "--frames", "1001-1024", "--density", "3e4", "--cvs", "100", "--max-memory", "1000GiB"],
                           capture_output=True, text=True, timeout=600, preexec_fn=limit,
-                          env=dict(os.environ, FERTILITY_THREADS="1"))
+                          env=_capped_env())
     assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stderr
     line = proc.stderr.strip().splitlines()[-1]
