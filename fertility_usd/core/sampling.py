@@ -189,15 +189,24 @@ def triangle_counts(skin, density: float, seed: int, density_map=None) -> np.nda
     return np.floor(expected + u).astype(np.int64)
 
 
-def sample_points(skin, seed: int, tri: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """``(Q, 3)`` barycentrics of sample ``j`` of triangle ``tri`` (independent of the density)."""
+def sample_points(skin, seed: int, tri: np.ndarray, j: np.ndarray, counts=None) -> np.ndarray:
+    """``(Q, 3)`` barycentrics of sample ``j`` of triangle ``tri`` (independent of the density).
+
+    ``counts (T,)``, optional: ``tri`` is ``repeat(arange(T), counts)``; the per-triangle hashes
+    are then computed once per triangle instead of once per sample (same values).
+    """
     key = key_of("fertility.sample_roots", int(seed))
     tri = np.asarray(tri, dtype=np.int64)
     jf = np.asarray(j, dtype=np.float64)
-    tu = tri.astype(np.uint64)
-    r1 = hash_uniform(key, tu, stream=1)
+    if counts is not None:
+        tt = np.arange(np.asarray(counts).shape[0], dtype=np.uint64)
+        r1 = np.repeat(hash_uniform(key, tt, stream=1), counts)
+        r2 = np.repeat(hash_uniform(key, tt, stream=2), counts)
+    else:
+        tu = tri.astype(np.uint64)
+        r1 = hash_uniform(key, tu, stream=1)
+        r2 = hash_uniform(key, tu, stream=2)
     r1 += jf * _R2_A1
-    r2 = hash_uniform(key, tu, stream=2)
     r2 += jf * _R2_A2
     np.subtract(r1, np.floor(r1), out=r1)
     np.subtract(r2, np.floor(r2), out=r2)
@@ -207,6 +216,109 @@ def sample_points(skin, seed: int, tri: np.ndarray, j: np.ndarray) -> np.ndarray
     bary[:, 1] = s * (1.0 - r2)
     bary[:, 2] = s * r2
     return bary
+
+
+#: bits of the packed candidate order given to the key (the rest: triangle and candidate index)
+_MIN_KEY_BITS = 16
+
+
+def _candidates(skin, density: float, seed: int, bound: float):
+    """Per triangle ``K_t = floor(density * bound * area_t + u_t)`` candidate points (the
+    plain sampler's count at the map's bound, same offsets ``u_t``): the first ``K_t`` samples
+    of the triangle's sequence (:func:`sample_points`). ``(K (T,), tri (N,), j (N,))``."""
+    T = skin.n_triangles
+    top = float(density) * float(bound) * skin.triangle_areas()
+    too_many = ~(top < INT32_MAX)
+    if too_many.any():
+        t = int(np.flatnonzero(too_many)[0])
+        raise InputError(f"{skin.name}: face {int(skin.tri_face[t])} would get up to {float(top[t]):.3g} hairs "
+                         f"(map bound {float(bound):.3g}); hair ids are int32: lower the density or the map's scale")
+    key = key_of("fertility.sample_roots", int(seed))
+    K = np.floor(top + _triangle_offsets(key, T)).astype(np.int64)
+    total = int(K.sum())
+    tri = np.repeat(np.arange(T, dtype=np.int64), K)
+    j = np.arange(total, dtype=np.int64) - np.repeat(np.cumsum(K) - K, K)
+    return K, tri, j
+
+
+def sample_roots_field(skin, density: float, seed: int, field, bound: float) -> Roots:
+    """Scatter roots with a density that varies *inside* triangles (a painted texture).
+
+    ``field(tri (Q,), bary (Q, 3)) -> (Q,)`` multiplies ``density`` at any point of the skin
+    (finite, >= 0, at most ``bound``). The result follows the field exactly as the plain
+    sampler follows a constant density, with the same ids and positions:
+
+    - Candidates: triangle ``t`` offers the first ``K_t`` samples of its own sequence (the
+      points :func:`sample_points` gives, ids ``j * T + t``), ``K_t`` the plain sampler's count
+      at density ``density * bound`` (:func:`triangle_counts`, the same offsets).
+    - Count: ``n_t = floor(E_t + v_t)`` with ``E_t = sum(field / bound)`` over the candidates
+      (each candidate stands for ``1 / (density * bound)`` of the area) and ``v_t`` golden-ratio
+      offsets of their own: an unbiased, low-discrepancy estimate of the field's integral over
+      the triangle, so totals follow the map's integral (not a cull of a denser scatter after
+      the fact) and ``n_t`` never exceeds the candidates where the field is positive.
+    - Choice: the ``n_t`` candidates of smallest ``(j + 1/2) / field``. Where the field is
+      constant that is ``j < n_t``, as without a map; where it varies, a candidate survives
+      while its index is below a threshold proportional to the field at its position, so hairs
+      keep the sequence's even spread inside every painted region. A candidate where the field
+      is 0 is never taken (``n_t`` never exceeds the candidates with a positive value).
+
+    Every candidate's position and id depend on ``(seed, t, j)`` only: repainting a map adds or
+    removes hairs, and a hair that exists before and after sits at the same root with the same id.
+    """
+    T = skin.n_triangles
+    if not (np.isfinite(bound) and bound >= 0):
+        raise InputError(f"{skin.name}: the density map's bound is {bound!r}; it must be finite and >= 0")
+    if bound == 0 or T == 0:
+        return Roots(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3), np.float64))
+    K, tri, j = _candidates(skin, density, seed, bound)
+    max_k = int(K.max()) if T else 0
+    if max_k and (max_k - 1) * T + (T - 1) > INT32_MAX:
+        raise InputError(f"{skin.name}: hair ids would overflow int32 (up to {max_k} candidate hairs on one of "
+                         f"{T} triangles); lower the density or the map's scale")
+    bary = sample_points(skin, seed, tri, j, counts=K)
+    m = np.asarray(field(tri, bary), np.float64)
+    if m.shape != tri.shape:
+        raise ValueError(f"density field returned shape {m.shape} for {tri.shape[0]} points")
+    bad = ~np.isfinite(m) | (m < 0)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(f"{skin.name}: the density map must be finite and >= 0; it gives {m[i]!r} on face "
+                         f"{int(skin.tri_face[tri[i]])} ({int(bad.sum())} of {m.size} points)")
+    E = np.bincount(tri, weights=np.minimum(m / float(bound), 1.0), minlength=T)
+    n = np.floor(E + _triangle_offsets(key_of("fertility.sample_roots.map", int(seed)), T)).astype(np.int64)
+    np.minimum(n, K, out=n)
+    # order candidates per triangle by (j + 1/2) / m: one sort of packed (triangle, key, j)
+    t_bits = max(int(T - 1).bit_length(), 1)
+    j_bits = max(int(max_k - 1).bit_length(), 1)
+    k_bits = 63 - t_bits - j_bits
+    positive = m > 0
+    if k_bits >= _MIN_KEY_BITS:
+        qmax = (1 << k_bits) - 1
+        # log2 of the key (float32: 2**-18 of its range, finer than the 16+ bits kept) spans
+        # [-1, 63): qmax - 1 levels over 64 units, zero-valued candidates last
+        lk = np.log2(j.astype(np.float32) + np.float32(0.5))
+        lk -= np.log2(np.where(positive, m / float(bound), 1.0).astype(np.float32))
+        lk += np.float32(1.0)
+        lk *= np.float32((qmax - 1) / 64.0)
+        q = np.clip(lk, 0, qmax - 1).astype(np.uint64)
+        q[~positive] = qmax
+        packed = (tri.astype(np.uint64) << np.uint64(k_bits + j_bits)) | (q << np.uint64(j_bits)) | j.astype(np.uint64)
+        packed.sort()
+        st = (packed >> np.uint64(k_bits + j_bits)).astype(np.int64)
+        sj = (packed & np.uint64((1 << j_bits) - 1)).astype(np.int64)
+        sq_ok = ((packed >> np.uint64(j_bits)) & np.uint64(qmax)) != np.uint64(qmax)
+    else:  # astronomically many triangles x candidates: a lexsort does the same
+        with np.errstate(divide="ignore"):
+            kk = np.where(positive, (j + 0.5) / np.where(positive, m, 1.0), np.inf)
+        order = np.lexsort((j, kk, tri))
+        st, sj, sq_ok = tri[order], j[order], positive[order]
+    start = np.cumsum(K) - K
+    rank = np.arange(st.size, dtype=np.int64) - start[st]
+    take = (rank < n[st]) & sq_ok
+    ids = np.sort(sj[take] * T + st[take])
+    rtri = ids % T
+    rj = ids // T
+    return Roots(ids=ids, tri=rtri, bary=bary[start[rtri] + rj])   # candidate j of t: row start_t + j
 
 
 def sample_roots(skin, density: float, seed: int = 0, density_map=None) -> Roots:
