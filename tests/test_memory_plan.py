@@ -350,3 +350,24 @@ def test_time_samples_that_fail_anyway_leave_no_layer(tmp_path, samples_dir):
     line = proc.stderr.strip().splitlines()[-1]
     assert line.startswith("fertility-usd: error: out of memory while evaluating the frames"), proc.stderr
     assert os.listdir(out) == []
+
+
+def test_a_painted_density_is_planned_at_its_bound(tmp_path):
+    """A painted density map: the plan counts the map's brightest texel over the whole skin (an
+    upper bound: never fewer hairs than are made)."""
+    import numpy as np
+
+    pytest.importorskip("OpenImageIO")
+    from painted import plane_asset
+
+    from fertility_usd.maps.texture import write_image
+    from fertility_usd.pipeline import groom
+
+    img = np.zeros((8, 8), np.uint8)
+    img[:, :4] = 255                      # half the plane at full density, half bald
+    write_image(tmp_path / "d.png", img, "uint8")
+    asset = plane_asset(tmp_path / "plane.usda", density={"file": "./d.png", "scale": (20000.0,) * 3 + (1.0,),
+                                                          "wrapS": "clamp", "wrapT": "clamp"})
+    rep = groom(str(asset), str(tmp_path / "fur.usdc"), quiet=True, max_memory="4GiB")
+    made, planned = rep["fur"]["count"], rep["plan"]["hairs"]
+    assert 9000 < made < 11000 and made <= planned <= 20000 * 1.01
