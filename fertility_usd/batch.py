@@ -239,7 +239,7 @@ def memory_args(max_memory, jobs) -> list[str]:
 def cmd_batch(a) -> int:
     from fertility_usd.pipeline import check_overrides
 
-    check_overrides(density=a.density, cvs=a.cvs)  # once, before any asset is started
+    check_overrides(density=a.density, cvs=a.cvs, hairs_per_part=a.hairs_per_part)  # once, before any asset is started
     results = run_batch(a.assets, a.out_dir, timeout=a.timeout, jobs=a.jobs,
                         groom_args=groom_args_from(a) + memory_args(a.max_memory, a.jobs))
     return 0 if all(r.status == "ok" for r in results) else 2

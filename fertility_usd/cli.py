@@ -1,8 +1,7 @@
 """The ``fertility-usd`` command: a thin layer over :mod:`fertility_usd.pipeline` and friends.
 
 Exit codes: 0 success, 2 usage or input error (one line on stderr, no traceback), 1 internal
-error (a bug: the traceback is kept), 130 interrupted (``watch`` stops on Ctrl-C with 0: that is
-how it ends).
+error (a bug: the traceback is kept), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -54,15 +53,6 @@ def _parser() -> argparse.ArgumentParser:
                         "and stop: nothing is grown or written (but --report)")
     _log_options(g)
     _shot_options(g)
-
-    w = sub.add_parser("watch", help="groom, then rewrite the fur layer after every save of the asset's layers")
-    w.add_argument("input", help="USD asset (.usda, .usdc, .usd); its sublayers and references are watched too")
-    w.add_argument("-o", "--output", required=True, help="fur layer to keep up to date (.usdc or .usda)")
-    add_override_options(w)
-    w.add_argument("--interval", type=float, default=0.25, metavar="SECONDS",
-                   help="how often the layer files' modification times are looked at (default 0.25)")
-    w.add_argument("--no-validate", action="store_true", help="skip validating each written layer")
-    w.add_argument("--max-updates", type=int, help=argparse.SUPPRESS)
 
     asm = sub.add_parser("assemble", help="write the value-clip stitch layer over a folder of per-frame layers")
     asm.add_argument("folder", help="the --per-frame-layers folder")
@@ -130,7 +120,8 @@ def _cmd_shot(a):
     farm.run_shot(a.input, a.output, frames=a.frames, rest_time=a.rest_time, per_frame_layers=a.per_frame_layers,
                   chunk=a.chunk, dask_address=a.dask, workers=a.workers, quiet=a.quiet, skin=a.skin,
                   guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs, curve_type=a.curve_type,
-                  curve_form=a.curve_form, islands=a.islands, method=a.method, max_memory=a.max_memory)
+                  curve_form=a.curve_form, islands=a.islands, method=a.method, max_memory=a.max_memory,
+                  hairs_per_part=a.hairs_per_part)
     return 0
 
 
@@ -159,7 +150,8 @@ def _cmd_groom(a):
     result = groom(a.input, a.output, skin=a.skin, guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs,
                    time=a.time, curve_type=a.curve_type, curve_form=a.curve_form, islands=a.islands, method=a.method,
                    report=a.report, quiet=a.quiet, crosstalk_samples=a.crosstalk, validate=not a.no_validate,
-                   log=_logger(a), max_memory=a.max_memory, dry_run=a.dry_run)
+                   log=_logger(a), max_memory=a.max_memory, dry_run=a.dry_run,
+                   hairs_per_part=a.hairs_per_part)
     if a.dry_run:
         _print_plan(result["plan"])
     else:
@@ -307,8 +299,7 @@ def main(argv=None) -> int:
         parser.print_help(sys.stderr)
         return 2
     handler = {"groom": _cmd_groom, "validate": _cmd_validate, "gops": _cmd_gops, "inspect": _cmd_inspect,
-               "preview": _cmd_preview, "assemble": _cmd_assemble, "batch": _cmd_batch,
-               "watch": _cmd_watch}[args.command]
+               "preview": _cmd_preview, "assemble": _cmd_assemble, "batch": _cmd_batch}[args.command]
     try:
         return handler(args)
     except FertilityError as exc:
