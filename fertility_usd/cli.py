@@ -11,6 +11,7 @@ import sys
 
 from fertility_usd import __version__
 from fertility_usd.errors import FertilityError
+from fertility_usd.options import add_memory_option, add_override_options
 
 
 class _Parser(argparse.ArgumentParser):
@@ -32,34 +33,6 @@ def _logger(a):
     return Logger(sys.stderr, quiet=a.quiet, verbose=a.verbose, fmt=a.log_format)
 
 
-def add_override_options(p, suffix: str = "") -> list:
-    """The flags that override a groom's own values (``groom``, and ``batch`` for every asset).
-
-    Returns the argparse actions added, so ``batch`` passes on exactly these flags.
-    """
-    before = len(p._actions)
-    p.add_argument("--skin", help="UsdGeomMesh prim path of the skin" + suffix)
-    p.add_argument("--guides", nargs="+", metavar="PRIM", help="UsdGeomBasisCurves prim path(s) of the guides" + suffix)
-    p.add_argument("--density", type=float, help="fur roots per unit of skin area (stage units)" + suffix)
-    p.add_argument("--seed", type=int, help="random seed" + suffix)
-    p.add_argument("--cvs", type=int, help="points per output curve (default: the guides' count)" + suffix)
-    p.add_argument("--time", type=float, help="time code to read (default: the stage's default time)" + suffix)
-    p.add_argument("--curve-type", choices=("cubic", "linear"), help="output curve type (default cubic)" + suffix)
-    p.add_argument("--curve-form", choices=("explicit", "pinned"),
-                   help="how cubic curves are written: explicit (default: root and tip repeated, drawn on the skin "
-                        "by every renderer; 4 more points per hair) or pinned (wrap = pinned; fewer points, only "
-                        "for renderers that honour it, docs/renderers.md)" + suffix)
-    p.add_argument("--islands", choices=("bald", "nearest"),
-                   help="skin islands without guides: no fur (bald, default) or take the nearest guide" + suffix)
-    p.add_argument("--method", choices=("geodesic", "legacy"),
-                   help="style mesh: geodesic (default) or the legacy point-cloud one, for comparison" + suffix)
-    p.add_argument("--hairs-per-part", type=int, metavar="N",
-                   help="at most N hairs per part of a groom (default 1048576 = 2**20, fewer for hairs of "
-                        "more than 16 points: at most 2**24 points per part); parts are bound, grown and "
-                        "written one at a time, each a payload of its own" + suffix)
-    return p._actions[before:]
-
-
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="fertility-usd", description="USD-native fur: robust Mesh Style GOP, fur layers for USD.")
     p.add_argument("--version", action="version", version=f"fertility-usd {__version__}")
@@ -77,6 +50,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="skin bound to a skeleton (UsdSkel): write the fur once at the bind pose, bound to the "
                         "skeleton, for the renderer to skin (instead of --frames); docs/skel.md")
     g.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
+    add_memory_option(g, "the groom (each worker process, with --frames)")
+    g.add_argument("--dry-run", action="store_true",
+                   help="read the skin and guides, print the memory plan (hairs, points, estimated peak, budget) "
+                        "and stop: nothing is grown or written (but --report)")
     _log_options(g)
     _shot_options(g)
 
@@ -99,6 +76,7 @@ def _parser() -> argparse.ArgumentParser:
     i.add_argument("--json", action="store_true", help="print JSON (shape: docs/inspect.md)")
     i.add_argument("--hairs", type=int, default=20000, help="hairs to evaluate per groom on an asset (default 20000)")
     i.add_argument("--crosstalk", type=int, default=1000, metavar="N", help="hairs to check for cross-talk (default 1000)")
+    add_memory_option(i, "evaluating an asset's grooms")
 
     pv = sub.add_parser("preview", help="a headless picture of a groom (ray cast)")
     pv.add_argument("input", help="USD asset (or an entry layer)")
@@ -114,6 +92,7 @@ def _parser() -> argparse.ArgumentParser:
                     help="check N hairs for cross-talk and draw offenders red (--compare-legacy: default all)")
     pv.add_argument("--groom", help="name of the groom to show (default: the first)")
     pv.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    add_memory_option(pv, "grooming in memory and drawing")
     return p
 
 
@@ -135,13 +114,18 @@ def _shot_options(g):
 def _cmd_shot(a):
     from fertility_usd import farm
 
+    from fertility_usd.errors import UsageError
+
     if a.time is not None:
-        from fertility_usd.errors import UsageError
         raise UsageError("--time reads one pose; with --frames use --rest-time for the binding")
+    if a.dry_run:
+        raise UsageError("--dry-run plans one groom; with --frames the shot is planned before its binding anyway "
+                         "(its plan lines go to stderr)")
     farm.run_shot(a.input, a.output, frames=a.frames, rest_time=a.rest_time, per_frame_layers=a.per_frame_layers,
                   chunk=a.chunk, dask_address=a.dask, workers=a.workers, quiet=a.quiet, skin=a.skin,
                   guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs, curve_type=a.curve_type,
-                  curve_form=a.curve_form, islands=a.islands, method=a.method, hairs_per_part=a.hairs_per_part)
+                  curve_form=a.curve_form, islands=a.islands, method=a.method, max_memory=a.max_memory,
+                  hairs_per_part=a.hairs_per_part)
     return 0
 
 
@@ -171,12 +155,40 @@ def _cmd_groom(a):
         from fertility_usd.errors import UsageError
         raise UsageError("--rest-time, --per-frame-layers, --chunk, --dask and --workers need --frames")
 
-    groom(a.input, a.output, skin=a.skin, guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs,
-          time=a.time, curve_type=a.curve_type, curve_form=a.curve_form, islands=a.islands, method=a.method,
-          report=a.report, quiet=a.quiet, crosstalk_samples=a.crosstalk, validate=not a.no_validate,
-          log=_logger(a), hairs_per_part=a.hairs_per_part, skel_bind=a.skel_bind)
-    _OUTPUTS_SAFE = True   # groom() returns after every layer is validated, fsynced and in place
+    result = groom(a.input, a.output, skin=a.skin, guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs,
+                   time=a.time, curve_type=a.curve_type, curve_form=a.curve_form, islands=a.islands, method=a.method,
+                   report=a.report, quiet=a.quiet, crosstalk_samples=a.crosstalk, validate=not a.no_validate,
+                   log=_logger(a), max_memory=a.max_memory, dry_run=a.dry_run,
+                   hairs_per_part=a.hairs_per_part, skel_bind=a.skel_bind)
+    if a.dry_run:
+        _print_plan(result["plan"])
+    else:
+        _OUTPUTS_SAFE = True   # groom() returns after every layer is validated, fsynced and in place
     return 0
+
+
+def _print_plan(plan: dict) -> None:
+    """The plan of a ``--dry-run`` on stdout: one line a groom, then the total and the budget."""
+    from fertility_usd.plan import format_size
+
+    for g in plan["grooms"]:
+        print(f"{g['name']}: {g['hairs']} hairs x {g['points_per_curve']} points per hair on {g['triangles']} "
+              f"triangles: estimated {format_size(g['estimated_peak_bytes'])}")
+    b = plan["budget"]
+    print(f"plan: estimated peak {format_size(plan['estimated_peak_bytes'])} (with "
+          f"{format_size(plan['held_bytes'])} held when planning); budget {format_size(b['bytes'])} ({b['source']}): "
+          + ("fits" if plan["fits"] else "over the budget: the groom would be refused"))
+
+
+def _cmd_watch(a):
+    from fertility_usd.errors import UsageError
+    from fertility_usd.watch import watch
+
+    if not a.interval > 0:
+        raise UsageError(f"--interval must be > 0 seconds; got {a.interval}")
+    return watch(a.input, a.output, interval=a.interval, max_updates=a.max_updates, validate=not a.no_validate,
+                 skin=a.skin, guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs, time=a.time,
+                 curve_type=a.curve_type, curve_form=a.curve_form, islands=a.islands, method=a.method)
 
 
 def _cmd_validate(a):
@@ -207,7 +219,8 @@ def _cmd_inspect(a):
     from fertility_usd import inspection
 
     try:
-        result = inspection.inspect_path(a.path, hairs=a.hairs, crosstalk_samples=a.crosstalk)
+        result = inspection.inspect_path(a.path, hairs=a.hairs, crosstalk_samples=a.crosstalk,
+                                         max_memory=a.max_memory)
     except FertilityError as exc:
         if a.json:
             print(json.dumps(inspection.error_result(a.path, exc), indent=2, sort_keys=True))
@@ -230,7 +243,7 @@ def _cmd_preview(a):
 
     r = preview.preview_file(a.input, a.output, fur_layer=a.fur_layer, view=a.view, size=tuple(a.size),
                              compare=a.compare_legacy, hairs=a.hairs, density=a.density,
-                             crosstalk_samples=a.crosstalk, groom=a.groom)
+                             crosstalk_samples=a.crosstalk, groom=a.groom, max_memory=a.max_memory)
     if not a.quiet:
         if "compare" in r:
             for m, n in r["compare"].items():
@@ -301,6 +314,10 @@ def main(argv=None) -> int:
         msg = " ".join(str(exc).split("\n"))
         print(f"fertility-usd: error: {msg}", file=sys.stderr)
         return exc.exit_code
+    except MemoryError:  # a stage that does not name itself: still one line, no traceback
+        print(f"fertility-usd: error: out of memory during {args.command}; nothing was written; lower --density "
+              f"or --cvs, or run where more memory is free", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("fertility-usd: interrupted", file=sys.stderr)
         return 130

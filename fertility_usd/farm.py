@@ -33,7 +33,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fertility_usd.core.curves import pin_ends
-from fertility_usd.errors import InputError, OutputError, UsageError
+from fertility_usd.errors import InputError, MemoryBudgetError, OutputError, UsageError
+from fertility_usd.plan import memory_errors
 
 #: environment variables holding a job array index (0-based), first found wins
 INDEX_VARIABLES = ("FERTILITY_CHUNK_INDEX", "JOB_COMPLETION_INDEX", "AWS_BATCH_JOB_ARRAY_INDEX",
@@ -131,6 +132,7 @@ class ShotJob:
     #: skins (and guides) bound to a skeleton are bound at their bind pose, unskinned (no
     #: --rest-time given); else skinned at the rest time
     bind_pose: bool = True
+    max_memory: int | None = None   # bytes a process of this shot may use (None: its machine's budget)
 
     @property
     def bind_path(self) -> str:
@@ -182,7 +184,8 @@ def _write_binding(job: ShotJob, target: str) -> None:
         # the parts go straight to the binding's own parts folder (the temporary fur layer and
         # the binding are in one folder: the payload paths hold for both)
         report = pipeline.groom(job.input, tmp, time=job.rest_time, quiet=True, rest_primvar=True,
-                                parts_folder=parts_folder_for(target), bind_pose=job.bind_pose, **groom_kw)
+                                parts_folder=parts_folder_for(target), bind_pose=job.bind_pose,
+                                max_memory=job.max_memory, **groom_kw)
         for rep in report["grooms"]:
             _log(job, f"bound {rep['name']}: {rep['fur']['count']} hairs x {rep['fur']['points_per_curve']} points "
                       f"on {rep['skin']['path']} at rest (time {job.rest_time:g})")
@@ -321,15 +324,56 @@ def clips_pose(stage, skin_path, frame):
     return clips.skin_pose(stage, skin_path, frame)
 
 
-def load_shot(job: ShotJob) -> LoadedShot:
-    """Open the shot and the stored binding; prepare every groom for per-frame evaluation."""
-    from fertility_usd import animate, pipeline
+def frames_plan(grooms, *, held_bytes, budget, time_samples=0, workers=1, what="evaluating frames"):
+    """The plan of a process (or ``workers`` processes) evaluating frames of these grooms.
+
+    ``grooms``: ``[(name, hairs, points per hair, triangles)]``.
+    """
+    from fertility_usd import plan
+
+    plans = [plan.GroomPlan(name=n, hairs=h, points_per_curve=c, triangles=t,
+                            terms=plan.shot_terms(h, c, t, time_samples)) for n, h, c, t in grooms]
+    return plan.RunPlan(plans, held_bytes=held_bytes, budget=budget, what=what, workers=workers)
+
+
+def plan_shot(job: ShotJob, *, time_samples=0, workers=1):
+    """``(binding plan, frames plan)`` of ``job``, before any work: the groom at rest (one
+    process) and the frames (each of ``workers`` processes), from the skin and guides alone."""
+    from fertility_usd import pipeline
+    from fertility_usd.usd.stage import open_stage
+
+    stage, _ = open_stage(job.input)
+    reqs = pipeline._requests(stage, job.groom.get("skin"), job.groom.get("guides"), _overrides(job.groom))
+    for r in reqs:
+        pipeline._validate_request(r)
+    bind = pipeline.plan_run(stage, reqs, time=job.rest_time, rest_primvar=True, shared={},
+                             max_memory=job.max_memory, what="binding the shot at rest", bind_pose=job.bind_pose)
+    # the frames carry the hairs as the binding stores them (explicit cubic fur: C + 4 points)
+    frames = frames_plan([(g.name, g.hairs, g.layer_points or g.points_per_curve, g.triangles) for g in bind.grooms],
+                         held_bytes=bind.held_bytes, budget=bind.budget, time_samples=time_samples,
+                         workers=workers,
+                         what=f"frames, {workers} worker processes" if workers > 1 else "evaluating frames")
+    return bind, frames
+
+
+def load_shot(job: ShotJob, *, check_memory=True) -> LoadedShot:
+    """Open the shot and the stored binding; prepare every groom for per-frame evaluation.
+
+    ``check_memory``: refuse (``MemoryBudgetError``) when this process's budget cannot hold the
+    frames of the stored hairs (a dask worker checks on its own machine); the serial run, which
+    planned the whole shot before binding it, skips it.
+    """
+    from fertility_usd import animate, pipeline, plan
     from fertility_usd.core.skin import triangulate
     from fertility_usd.usd import clips, read
     from fertility_usd.usd.stage import open_stage
 
     info, stored = clips.read_binding(job.bind_path)
     shot = info.get("shot") or {}
+    if check_memory:
+        frames_plan([(g.fur_path, g.points.shape[0], g.points.shape[1], 0) for g in stored],
+                    held_bytes=plan.current_rss(), budget=plan.memory_budget(job.max_memory),
+                    what=f"evaluating frames on {socket.gethostname()}").check()
     stage, _ = open_stage(job.input)
     requests = None
     grooms = []
@@ -471,8 +515,12 @@ def assemble(folder, output, *, quiet=False) -> dict:
 
 
 def run_shot(input, output, *, frames, rest_time=None, per_frame_layers=None, chunk=None, dask_address=None,
-             workers=None, quiet=False, retries=2, **groom) -> dict:
-    """Bind once at rest, then write ``frames`` (see the module docstring). Returns a summary."""
+             workers=None, quiet=False, retries=2, max_memory=None, **groom) -> dict:
+    """Bind once at rest, then write ``frames`` (see the module docstring). Returns a summary.
+
+    ``max_memory``: bytes each process may use (see ``pipeline.groom``); the shot is planned
+    before the binding: the groom at rest, then the frames (times ``workers`` local processes).
+    """
     from fertility_usd.usd import clips, write
     from fertility_usd.usd.stage import open_stage
 
@@ -498,25 +546,43 @@ def run_shot(input, output, *, frames, rest_time=None, per_frame_layers=None, ch
     folder = None
     if per_frame_layers is not None:
         folder = os.path.abspath(os.fspath(per_frame_layers))
-        if not os.path.isdir(folder):
-            parent = os.path.dirname(folder)
-            if not os.path.isdir(parent):
-                raise OutputError(f"--per-frame-layers: {parent} does not exist")
-            os.makedirs(folder, exist_ok=True)
+        if not os.path.isdir(folder) and not os.path.isdir(os.path.dirname(folder)):
+            raise OutputError(f"--per-frame-layers: {os.path.dirname(folder)} does not exist")
     job = ShotJob(input=input, frames=tuple(frame_list), folder=folder, output=out, rest_time=rest,
-                  groom=dict(groom), quiet=quiet, bind_pose=rest_time is None)
+                  groom=dict(groom), quiet=quiet, bind_pose=rest_time is None,
+                  max_memory=max_memory)
+    # the plan before any work: the binding at rest, then the frames in this process (or in
+    # each local worker process, all on this machine); a remote dask worker checks its own
+    local_workers = int(workers) if workers is not None and dask_address is None else 1
+    bind_plan, frame_plan = plan_shot(job, time_samples=len(frame_list) if folder is None else 0,
+                                      workers=local_workers)
+    bind_plan.check()
+    frame_plan.check()
+    _log(job, bind_plan.summary().replace("plan:", "plan of the binding:", 1))
+    _log(job, frame_plan.summary().replace("plan:", "plan of the frames:", 1))
+    if folder is not None:
+        os.makedirs(folder, exist_ok=True)  # once the plan fits: a refused shot leaves nothing
 
     if folder is None:  # time samples on the fur layer itself
         _log(job, f"binding at rest (time {rest:g}), then {len(frame_list)} frame(s) as time samples in {out}")
         _write_binding(job, out)
-        shot = load_shot(job)
-        samples: dict = {}
-        widths: dict = {}
-        for f in frame_list:
-            for fur_path, pts, w in shot.evaluate(float(f)):
-                samples.setdefault(fur_path, []).append((f, pts))
-                widths[fur_path] = w
-        clips.add_time_samples(out, samples, (frame_list[0], frame_list[-1]), widths)
+        try:
+            with memory_errors("evaluating the frames", frame_plan):
+                shot = load_shot(job, check_memory=False)
+                samples: dict = {}
+                widths: dict = {}
+                for f in frame_list:
+                    for fur_path, pts, w in shot.evaluate(float(f)):
+                        samples.setdefault(fur_path, []).append((f, pts))
+                        widths[fur_path] = w
+                del shot
+                clips.add_time_samples(out, samples, (frame_list[0], frame_list[-1]), widths)
+        except MemoryBudgetError:
+            # the rest layer of this run has no frames: no output rather than a still one
+            for p in (out, write.entry_path_for(out)):
+                if os.path.exists(p):
+                    os.unlink(p)
+            raise
         clips.write_entry(write.entry_path_for(out), out, input)  # the fur over the input
         return {"output": out, "frames": frame_list, "seconds": _time.perf_counter() - t0}
 
@@ -527,13 +593,15 @@ def run_shot(input, output, *, frames, rest_time=None, per_frame_layers=None, ch
         todo = chunk_frames(frame_list, i, n)
         _log(job, f"chunk {i}/{n}: {len(todo)} frame(s)" + (f" {todo[0]}-{todo[-1]}" if todo else ""))
     if distributed:
-        written = _run_dask(job, todo, dask_address, workers, retries)
+        with memory_errors("evaluating the frames on the dask workers", frame_plan):
+            written = _run_dask(job, todo, dask_address, workers, retries)
     else:
-        shot = load_shot(job) if todo else None
-        written = []
-        for f in todo:
-            written.append(write_frame(job, f, shot))
-            _log(job, f"frame {f}: {written[-1]}")
+        with memory_errors("evaluating the frames", frame_plan):
+            shot = load_shot(job, check_memory=False) if todo else None
+            written = []
+            for f in todo:
+                written.append(write_frame(job, f, shot))
+                _log(job, f"frame {f}: {written[-1]}")
     result = {"output": None, "frames": todo, "written": written, "bind": job.bind_path}
     if chunk is None or not missing_frames(folder, frame_list, [g for g in _fur_paths(job)]):
         result["output"] = assemble(folder, out, quiet=quiet)["output"]

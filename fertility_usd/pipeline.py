@@ -26,15 +26,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from fertility_usd import __version__
+from fertility_usd import plan as plan_mod
 from fertility_usd.core import curves as curves_mod
 from fertility_usd.core import parts as parts_mod
 from fertility_usd.core import sampling
-from fertility_usd.core.crosstalk import cross_talk
-from fertility_usd.core.seams import seam_share
 from fertility_usd.core.skin import corner_values, interpolate_corners, triangle_bary_to_face_uv, triangulate
-from fertility_usd.core.style_mesh import build_style_mesh
 from fertility_usd.core.topology import topology_counts, topology_note
-from fertility_usd.core.weights import interpolation_weights
 from fertility_usd.errors import InputError, UsageError
 from fertility_usd.gops import registry
 from fertility_usd.gops.context import GroomContext
@@ -318,6 +315,102 @@ def _guide_starts(curves, bases, basis_of_curve) -> np.ndarray:
 
 
 @dataclass(eq=False)
+class GroomSources:
+    """What a groom reads before any work: the skin (triangulated) and the guides."""
+
+    src: object                 # usd.read.SkinSource
+    gsrc: object                # usd.read.GuideSource
+    skin: object                # core.skin.Skin
+    guide_curves: object        # core.curves.CurveSet
+    notes: list
+    bases: list                 # the guides' curve bases (GuideSource.curve_bases)
+    basis_of_curve: np.ndarray  # (G,) index into bases
+    usable: np.ndarray          # (G,) bool: guides that pass the curve checks
+    curve_reasons: list
+
+
+def read_groom_sources(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False,
+                       shared=None, bind_pose=None) -> GroomSources:
+    """Read and triangulate one groom's skin and read its guides, cached in ``shared`` (the
+    plan reads first, the binding reuses it). ``bind_pose``: see :func:`bind_setup`."""
+    from fertility_usd.usd import read
+
+    bind_pose = rest_primvar if bind_pose is None else bool(bind_pose)
+    key = ("read", req.skin, tuple(req.guides), time, rest_primvar, bind_pose)
+    if shared is not None and key in shared:
+        return shared[key]
+    log = log or (lambda m: None)
+    src = read.read_skin(stage, req.skin, time, rest_primvar=rest_primvar, bind_pose=bind_pose)
+    gsrc = read.read_guides(stage, req.guides, time, bind_pose=bind_pose)
+    notes = [n for n in (src.time_note, gsrc.time_note) if n]
+    for n in notes:
+        log(n)
+    skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
+                       left_handed=src.world_left_handed, name=src.prim_path)
+    guide_curves = curves_mod.CurveSet(gsrc.points, gsrc.counts)
+    bases, basis_of_curve = gsrc.curve_bases()
+    usable, curve_reasons = _usable_guides(guide_curves, bases, basis_of_curve)
+    out = GroomSources(src, gsrc, skin, guide_curves, notes, bases, basis_of_curve, usable, curve_reasons)
+    if shared is not None:
+        shared[key] = out
+    return out
+
+
+def plan_request(req: GroomRequest, sources: GroomSources, *, threads=None, skin_shared=False, shared=None,
+                 hairs_per_part=None) -> plan_mod.GroomPlan:
+    """The memory estimate of one groom from its read sources (no hair is placed).
+
+    A painted density is planned at its map's bound (the most hairs per unit area it gives):
+    an upper bound, high for a mostly dark map. The per-hair terms count one part
+    (``hairs_per_part`` as :func:`bind_setup` takes it: its default for the points per hair).
+    """
+    from fertility_usd.core.threads import worker_count
+
+    skin, src = sources.skin, sources.src
+    area = skin.triangle_areas()
+    total = float(area.sum())
+    map_mean = 1.0
+    if req.density_primvar:
+        tm = sampling._triangle_map(skin, _skin_primvar_corners(skin, src, req.density_primvar, 1))
+        map_mean = float((area * tm).sum() / total) if total > 0 else 0.0
+    density = req.density
+    if getattr(req, "density_map", None) is not None:
+        from fertility_usd.maps.texture import TextureCache
+
+        textures = shared.setdefault("textures", TextureCache()) if shared is not None else TextureCache()
+        density = req.density_scale * _skin_maps(skin, src, textures).field(req.density_map).bound()
+    hairs = plan_mod.expected_hairs(total, density, map_mean)
+    counts = sources.guide_curves.counts[sources.usable]
+    C = int(req.points_per_curve) or (int(counts.max()) if counts.size else 2)
+    C = max(C, 2)
+    phantoms = curves_mod.BSPLINE_PHANTOMS if req.curve_type == "cubic" and req.curve_form == "explicit" else 0
+    part = parts_mod.default_hairs_per_part(C) if hairs_per_part is None else int(hairs_per_part)
+    return plan_mod.plan_groom(req.name, hairs=hairs, points_per_curve=C, triangles=skin.n_triangles,
+                               gops=req.gops, area=total, threads=threads or worker_count(),
+                               skin_shared=skin_shared, layer_points=C + 2 * phantoms,
+                               part_hairs=part if part > 0 else None)
+
+
+def plan_run(stage, requests, *, time=None, log=None, rest_primvar=False, shared=None, max_memory=None,
+             what="groom", hairs_per_part=None, bind_pose=None) -> plan_mod.RunPlan:
+    """The memory plan of grooming ``requests`` (part by part, one part's hairs alive at a time).
+
+    Reads every groom's skin and guides (into ``shared``, for the binding to reuse); places no
+    hair. ``max_memory``: see :func:`groom`.
+    """
+    seen = set()  # grooms on one skin and guides build one style mesh
+    plans = []
+    for r in requests:
+        sources = read_groom_sources(stage, r, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
+                                     bind_pose=bind_pose)
+        key = (r.skin, tuple(r.guides), r.method)
+        plans.append(plan_request(r, sources, skin_shared=key in seen, shared=shared, hairs_per_part=hairs_per_part))
+        seen.add(key)
+    return plan_mod.RunPlan(plans, held_bytes=plan_mod.current_rss(), budget=plan_mod.memory_budget(max_memory),
+                            what=what)
+
+
+@dataclass(eq=False)
 class GroomSetup:
     """A groom bound except for its hairs: read, style mesh, hair counts and the part plan.
 
@@ -364,8 +457,6 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     ``hairs_per_part``: at most this many hairs per part (default:
     ``core.parts.default_hairs_per_part``; ``0``: one part).
     """
-    from fertility_usd.usd import read
-
     log = log or (lambda m: None)
     timings = step_timings(log)  # a Logger hears of each finished step
     clock = _time.perf_counter
@@ -378,17 +469,12 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         timings["read"] = clock() - t
         timings["style_mesh"] = 0.0
     else:
-        src = read.read_skin(stage, req.skin, time, rest_primvar=rest_primvar, bind_pose=bind_pose)
-        gsrc = read.read_guides(stage, req.guides, time, bind_pose=bind_pose)
-        notes = [n for n in (src.time_note, gsrc.time_note) if n]
-        for n in notes:
-            log(n)
-        skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
-                           left_handed=src.world_left_handed, name=src.prim_path)
-        guide_curves = curves_mod.CurveSet(gsrc.points, gsrc.counts)
-        bases, basis_of_curve = gsrc.curve_bases()
-        usable, curve_reasons = _usable_guides(guide_curves, bases, basis_of_curve)
-        timings["read"] = clock() - t
+        was_read = shared is not None and ("read", req.skin, tuple(req.guides), time, rest_primvar, bind_pose) in shared
+        so = read_groom_sources(stage, req, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
+                                bind_pose=bind_pose)
+        src, gsrc, skin, guide_curves, notes = so.src, so.gsrc, so.skin, so.guide_curves, so.notes
+        bases, basis_of_curve, usable, curve_reasons = so.bases, so.basis_of_curve, so.usable, so.curve_reasons
+        timings["read"] = 0.0 if was_read else clock() - t
 
         t = clock()
         roots = _guide_starts(guide_curves, bases, basis_of_curve)
@@ -399,6 +485,8 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
             counting = pool.submit(topology_note, skin)
             opening = pool.submit(_open_skin_maps, req, skin, src, shared)
             try:
+                from fertility_usd.core.style_mesh import build_style_mesh  # scipy: imported once planned
+
                 style = build_style_mesh(skin, roots, method=req.method)
             finally:
                 note = counting.result()
@@ -494,6 +582,8 @@ def bind_part(setup: GroomSetup, p: int, *, timings: dict | None = None) -> Bind
     t_roots = clock() - t
     t = clock()
     root_points = np.empty((roots_s.count, 3))
+    from fertility_usd.core.weights import interpolation_weights
+
     gi, gw = interpolation_weights(style, skin, roots_s.tri, roots_s.bary, islands=req.islands,
                                    points_out=root_points)
     keep = gi[:, 0] >= 0
@@ -641,6 +731,8 @@ def _clump_plans(setup: GroomSetup, ctx: GroomContext, skin) -> dict:
 def _bind_roots(setup: GroomSetup, roots) -> Binding:
     """A :class:`Binding` of the given roots (their weights computed; none removed)."""
     root_points = np.empty((roots.count, 3))
+    from fertility_usd.core.weights import interpolation_weights
+
     gi, gw = interpolation_weights(setup.style, setup.skin, roots.tri, roots.bary, islands=setup.request.islands,
                                    points_out=root_points)
     return Binding(request=setup.request, src=setup.src, guide_src=setup.guide_src, skin=setup.skin,
@@ -765,11 +857,15 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0, seams=False
         report["maps"] = binding.maps.report(fur)
     if crosstalk_samples:
         # the style mesh's graph: original points first, so the skin's corner indices hold
+        from fertility_usd.core.crosstalk import cross_talk
+
         ct = cross_talk(skin, style, fur.root_tri, fur.root_bary, fur.guide_indices, fur.guide_weights,
                         csr=style.skin_graph,
                         max_samples=crosstalk_samples, seed=req.seed)
         report["style_mesh"]["cross_talk"] = ct.as_dict()
     if seams:
+        from fertility_usd.core.seams import seam_share
+
         report["style_mesh"]["seams"] = seam_share(skin, fur.root_tri, fur.root_bary, fur.guide_indices,
                                                    fur.guide_weights, guides=int(style.used.sum()),
                                                    csr=style.skin_graph, seed=req.seed).as_dict()
@@ -860,7 +956,7 @@ def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cel
 def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
           curve_type=None, curve_form=None, islands=None, method=None, report=None, log_stream=sys.stderr,
           quiet=False, crosstalk_samples=0, validate=True, log=None, rest_primvar=False, hairs_per_part=None,
-          parts_folder=None, bind_pose=None, skel_bind=False) -> dict:
+          parts_folder=None, bind_pose=None, skel_bind=False, max_memory=None, dry_run=False) -> dict:
     """Groom ``input`` (a path or an open ``Usd.Stage``) and write the fur layer ``output``.
 
     ``bind_pose`` (default: ``rest_primvar``): a skin bound to a skeleton is groomed at its bind
@@ -889,6 +985,11 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
         a shot's binding is groomed into a temporary file whose parts go where they stay).
     log : a ``progress.Logger`` (default: one on ``log_stream``, quiet when ``quiet``): log lines
         and step progress (a bar on a terminal, timestamped lines otherwise, or JSON lines).
+    max_memory : bytes (or a size string, ``"8GiB"``) the run may use; default: the container's
+        limit or the memory available, less a margin (``plan.memory_budget``). The run is
+        planned once the skins and guides are read and refused (``MemoryBudgetError``) when its
+        estimated peak (one part's hairs at a time) is over it, before any hair is placed.
+    dry_run : plan only: return ``{"plan": ...}`` without placing a hair or writing anything.
 
     Returns
     -------
@@ -926,6 +1027,23 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
         _validate_request(r)
     _open_maps(requests, shared, log)
     t_open = clock() - t
+
+    # the plan, before any large allocation: read every groom's skin and guides, estimate, check
+    t = clock()
+    with plan_mod.memory_errors("reading the skins and guides"):
+        run_plan = plan_run(st, requests, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
+                            max_memory=max_memory, hairs_per_part=hairs_per_part,
+                            bind_pose=True if skel_bind else bind_pose)
+    t_open += clock() - t
+    if run_plan.fits:
+        log(run_plan.summary())
+    if dry_run:
+        result = {"tool": "fertility-usd", "version": __version__, "input": input_path, "outputs": [],
+                  "plan": run_plan.as_dict(), "dry_run": True}
+        if report:
+            _write_json_atomically(report, result)
+        return result
+    run_plan.check()
     log.begin(5 * len(requests) + 1, "groom")
 
     reports = []
@@ -955,13 +1073,14 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     try:
         for r in requests:
             log(f"groom {r.name!r}: skin {r.skin}, guides {', '.join(r.guides)}")
-            setup = bind_setup(st, r, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
-                               hairs_per_part=hairs_per_part, bind_pose=bind_pose)
-            if setup.n_parts > 1:
-                log(f"groom {r.name!r}: {setup.plan.total} hairs in {setup.n_parts} parts of at most "
-                    f"{setup.plan.hairs_per_part}")
-            rep, tm = write_groom(writer, setup, log=log, crosstalk_samples=crosstalk_samples,
-                                  cells_shared=skins[r.skin] > 1)
+            with plan_mod.memory_errors(f"grooming {r.name!r} part by part", run_plan):
+                setup = bind_setup(st, r, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
+                                   hairs_per_part=hairs_per_part, bind_pose=bind_pose)
+                if setup.n_parts > 1:
+                    log(f"groom {r.name!r}: {setup.plan.total} hairs in {setup.n_parts} parts of at most "
+                        f"{setup.plan.hairs_per_part}")
+                rep, tm = write_groom(writer, setup, log=log, crosstalk_samples=crosstalk_samples,
+                                      cells_shared=skins[r.skin] > 1)
             del setup
             log.step_done("weights", tm["weights"])
             log.step_done("gops", tm["gops"])
@@ -969,7 +1088,8 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
                 totals[k] += v
             reports.append(rep)
         t = clock()
-        written = writer.finish()
+        with plan_mod.memory_errors("writing the fur layer", run_plan):
+            written = writer.finish()
     except BaseException:
         writer.abort()
         raise
@@ -982,6 +1102,7 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     log.end()
 
     result = _combine(reports, totals, input_path, written)
+    result["plan"] = run_plan.as_dict()
     for line in _summary_lines(result):
         log(line)
     if report:

@@ -30,10 +30,15 @@ def _painted_bound(r, src, skin) -> float:
     return pipeline._skin_maps(skin, src, TextureCache()).field(r.density_map).bound()
 
 
-def groom_in_memory(stage, *, hairs, density=None, method=None, groom=None, log=None):
+def groom_in_memory(stage, *, hairs, density=None, method=None, groom=None, log=None, max_memory=None, pixels=0,
+                    what="preview"):
     """``[(binding, fur)]`` for the grooms of ``stage`` at a modest density (about ``hairs`` hairs
-    each; ``density`` overrides), or only the groom named ``groom`` (UsageError when none is)."""
-    from fertility_usd import pipeline
+    each; ``density`` overrides), or only the groom named ``groom`` (UsageError when none is).
+
+    The grooms are planned first and refused (``MemoryBudgetError``) when their estimate, with
+    ``pixels`` pixels of picture, is over the budget (``max_memory`` or the machine's).
+    """
+    from fertility_usd import pipeline, plan
     from fertility_usd.core.skin import triangulate
     from fertility_usd.usd import read
 
@@ -57,6 +62,13 @@ def groom_in_memory(stage, *, hairs, density=None, method=None, groom=None, log=
             r.density = float(density)
             r.density_map = None  # a density given replaces a painted one, as groom --density does
         pipeline._validate_request(r)
-        binding = pipeline.bind_groom(stage, r, log=log)
-        out.append((binding, pipeline.grow_fur(binding)))
+    shared = {}
+    run_plan = pipeline.plan_run(stage, reqs, log=log, shared=shared, max_memory=max_memory, what=what)
+    if pixels:
+        run_plan.extra["picture"] = plan.PER_PIXEL * int(pixels)
+    run_plan.check()
+    with plan.memory_errors(f"grooming in memory for the {what}", run_plan):
+        for r in reqs:
+            binding = pipeline.bind_groom(stage, r, log=log, shared=shared)
+            out.append((binding, pipeline.grow_fur(binding)))
     return out
