@@ -1,7 +1,8 @@
 """The ``fertility-usd`` command: a thin layer over :mod:`fertility_usd.pipeline` and friends.
 
 Exit codes: 0 success, 2 usage or input error (one line on stderr, no traceback), 1 internal
-error (a bug: the traceback is kept), 130 interrupted.
+error (a bug: the traceback is kept), 130 interrupted (``watch`` stops on Ctrl-C with 0: that is
+how it ends).
 """
 
 from __future__ import annotations
@@ -76,6 +77,15 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
     _log_options(g)
     _shot_options(g)
+
+    w = sub.add_parser("watch", help="groom, then rewrite the fur layer after every save of the asset's layers")
+    w.add_argument("input", help="USD asset (.usda, .usdc, .usd); its sublayers and references are watched too")
+    w.add_argument("-o", "--output", required=True, help="fur layer to keep up to date (.usdc or .usda)")
+    add_override_options(w)
+    w.add_argument("--interval", type=float, default=0.25, metavar="SECONDS",
+                   help="how often the layer files' modification times are looked at (default 0.25)")
+    w.add_argument("--no-validate", action="store_true", help="skip validating each written layer")
+    w.add_argument("--max-updates", type=int, help=argparse.SUPPRESS)
 
     asm = sub.add_parser("assemble", help="write the value-clip stitch layer over a folder of per-frame layers")
     asm.add_argument("folder", help="the --per-frame-layers folder")
@@ -169,6 +179,18 @@ def _cmd_groom(a):
           log=_logger(a), hairs_per_part=a.hairs_per_part)
     _OUTPUTS_SAFE = True   # groom() returns after every layer is validated, fsynced and in place
     return 0
+
+
+def _cmd_watch(a):
+    from fertility_usd.errors import UsageError
+    from fertility_usd.watch import watch
+
+    if not a.interval > 0:
+        raise UsageError(f"--interval must be > 0 seconds; got {a.interval}")
+    return watch(a.input, a.output, interval=a.interval, max_updates=a.max_updates, validate=not a.no_validate,
+                 skin=a.skin, guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs, time=a.time,
+                 curve_type=a.curve_type, curve_form=a.curve_form, islands=a.islands, method=a.method,
+                 hairs_per_part=a.hairs_per_part)
 
 
 def _cmd_validate(a):
@@ -286,7 +308,8 @@ def main(argv=None) -> int:
         parser.print_help(sys.stderr)
         return 2
     handler = {"groom": _cmd_groom, "validate": _cmd_validate, "gops": _cmd_gops, "inspect": _cmd_inspect,
-               "preview": _cmd_preview, "assemble": _cmd_assemble, "batch": _cmd_batch}[args.command]
+               "preview": _cmd_preview, "assemble": _cmd_assemble, "batch": _cmd_batch,
+               "watch": _cmd_watch}[args.command]
     try:
         return handler(args)
     except FertilityError as exc:

@@ -262,9 +262,10 @@ class Binding:
     guide_bases: list = None        # [core.curves.CurveBasis] of the guide prims (None: all linear)
     guide_basis_of_curve: np.ndarray = None  # (G,) index into guide_bases
     maps: object = None             # maps.field.SkinMaps: the painted maps over this skin (None: none used)
+    sampled_roots: sampling.Roots = None  # every root sampled, islands without guides included
 
 
-def _guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
+def guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
     """Guide offsets resampled to the fur's point count, and the skin normal at each root.
 
     Each guide is the curve its prim's type / basis / wrap define (``core.curves``), resampled by
@@ -305,7 +306,7 @@ def _usable_guides(curves, bases, basis_of_curve):
     return usable, reasons
 
 
-def _guide_starts(curves, bases, basis_of_curve) -> np.ndarray:
+def guide_starts(curves, bases, basis_of_curve) -> np.ndarray:
     """``(G, 3)`` where each guide's curve starts: its root (NaN for a guide without points)."""
     roots = np.full((curves.n_curves, 3), np.nan)
     has_points = curves.counts > 0
@@ -315,6 +316,109 @@ def _guide_starts(curves, bases, basis_of_curve) -> np.ndarray:
         if basis.cubic and rows.size:
             roots[rows] = curves_mod.start_points(curves_mod.subset(curves, rows), basis)
     return roots
+
+
+def read_sources(stage, req: GroomRequest, *, time=None, rest_primvar=False, log=None):
+    """Read one groom's skin and guides: ``(SkinSource, GuideSource, Skin, CurveSet, notes)``."""
+    from fertility_usd.usd import read
+
+    log = log or (lambda m: None)
+    src = read.read_skin(stage, req.skin, time, rest_primvar=rest_primvar)
+    gsrc = read.read_guides(stage, req.guides, time)
+    notes = [n for n in (src.time_note, gsrc.time_note) if n]
+    for n in notes:
+        log(n)
+    skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
+                       left_handed=src.world_left_handed, name=src.prim_path)
+    return src, gsrc, skin, curves_mod.CurveSet(gsrc.points, gsrc.counts), notes
+
+
+def build_groom_style(skin, guide_curves, method, bases, basis_of_curve, *, log=None, previous=None, guide_map=None,
+                      topology=True, beside=None):
+    """The style mesh of ``guide_curves`` on ``skin``: ``(StyleMesh, usable (G,), curve_reasons, beside)``.
+
+    ``bases``, ``basis_of_curve``: ``GuideSource.curve_bases()``. ``previous``, ``guide_map``:
+    see :func:`core.style_mesh.build_style_mesh` (the same result, coloured locally).
+    ``topology=False`` skips the skin's topology note (already logged). ``beside``: a function
+    run on another thread meanwhile; its finished Future is returned (None without one).
+    """
+    log = log or (lambda m: None)
+    usable, curve_reasons = _usable_guides(guide_curves, bases, basis_of_curve)
+    roots = guide_starts(guide_curves, bases, basis_of_curve)
+    roots[~usable] = np.nan
+    # degenerate / duplicate / non-manifold / inconsistent-winding counts (sorts, which
+    # release the GIL) beside the style mesh, whose Dijkstra holds it: ~0.1 s on 1M triangles
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        counting = pool.submit(topology_note, skin) if topology else None
+        other = pool.submit(beside) if beside is not None else None
+        try:
+            style = build_style_mesh(skin, roots, method=method, previous=previous, guide_map=guide_map)
+        finally:
+            note = counting.result() if counting is not None else None
+            if other is not None:
+                other.exception()  # wait; its error, if any, is the caller's to raise
+    if note:  # proceed, and say so
+        log(note)
+    return style, usable, curve_reasons, other
+
+
+def dropped_guides(req: GroomRequest, gsrc, style, curve_reasons) -> list:
+    """The report's ``dropped`` entries; InputError when no guide at all is usable."""
+    dropped = [{"index": i, "reason": reason} for i, reason in curve_reasons]
+    curve_bad = {i for i, _ in curve_reasons}
+    dropped += [{"index": d.index, "reason": f"{d.reason}: {d.detail}"} for d in style.dropped
+                if d.index not in curve_bad]
+    dropped.sort(key=lambda d: d["index"])
+    for d in dropped:
+        d["prim"] = gsrc.prim_paths[int(gsrc.prim_of_curve[d["index"]])]
+        d["curve"] = int(gsrc.curve_in_prim[d["index"]])
+    if not style.used.any():
+        first = dropped[0] if dropped else {"index": "-", "reason": "no guides"}
+        raise InputError(f"groom {req.name!r}: no usable guide among {style.used.size} on {', '.join(req.guides)} "
+                         f"(guide {first['index']}: {first['reason']})")
+    return dropped
+
+
+def bind_weights(style, skin, roots_s: sampling.Roots, islands: str):
+    """Weights of every root: ``(roots kept, guide_indices, guide_weights, root_points, bald count)``.
+
+    Roots on an island without guides are taken out (``islands="bald"``).
+    """
+    root_points = np.empty((roots_s.count, 3))
+    gi, gw = interpolation_weights(style, skin, roots_s.tri, roots_s.bary, islands=islands,
+                                   points_out=root_points)
+    keep = gi[:, 0] >= 0
+    bald = int((~keep).sum())
+    if bald:
+        roots_s = sampling.Roots(roots_s.ids[keep], roots_s.tri[keep], roots_s.bary[keep])
+        gi, gw, root_points = gi[keep], gw[keep], root_points[keep]
+    return roots_s, gi, gw, root_points, bald
+
+
+def fur_points_per_curve(req: GroomRequest, guide_counts, style) -> int:
+    """Points per hair: the request's, or the most points of any used guide (at least 2)."""
+    C = int(req.points_per_curve) or int(np.max(guide_counts[style.used]))
+    return max(C, 2)
+
+
+def _density_map(req: GroomRequest, skin, src, primvars):
+    """``(T, 3)`` corner values of the groom's ``densityPrimvar`` (None without one)."""
+    if not req.density_primvar:
+        return None
+    name = req.density_primvar  # a missing or non-scalar one gets its InputError from the reader
+    return primvars[name] if name in primvars else _skin_primvar_corners(skin, src, name, 1)
+
+
+def bald_triangles(skin, style, req: GroomRequest):
+    """``(T,)`` bool: triangles none of whose corners is in a guide's cell, on an island without
+    guides (their hairs would find no guide: the weights' own test), so never given hairs under
+    ``islands == "bald"``; None when there are none (or the method keeps them)."""
+    no_cell = np.asarray(style.vertex_cell) < 0
+    if req.islands != "bald" or req.method == "legacy" or not no_cell.any():
+        return None
+    tris = skin.triangles
+    bald_tri = no_cell[tris[:, 0]] & no_cell[tris[:, 1]] & no_cell[tris[:, 2]]
+    return bald_tri if bald_tri.any() else None
 
 
 @dataclass(eq=False)
@@ -346,6 +450,8 @@ class GroomSetup:
     maps: object = None             # as Binding's
     painted: object = None          # under a painted density: every root, by (triangle, j)
     painted_start: np.ndarray = None  # (T + 1,) first row of each triangle in ``painted``
+    counts_all: np.ndarray = None   # one part only: ``counts`` and ``painted`` with the bald
+    painted_all: object = None      # triangles' hairs kept (:func:`sampled_roots`)
 
     @property
     def n_parts(self) -> int:
@@ -362,8 +468,6 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     ``hairs_per_part``: at most this many hairs per part (default:
     ``core.parts.default_hairs_per_part``; ``0``: one part).
     """
-    from fertility_usd.usd import read
-
     log = log or (lambda m: None)
     timings = step_timings(log)  # a Logger hears of each finished step
     clock = _time.perf_counter
@@ -375,58 +479,24 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         timings["read"] = clock() - t
         timings["style_mesh"] = 0.0
     else:
-        src = read.read_skin(stage, req.skin, time, rest_primvar=rest_primvar)
-        gsrc = read.read_guides(stage, req.guides, time)
-        notes = [n for n in (src.time_note, gsrc.time_note) if n]
-        for n in notes:
-            log(n)
-        skin = triangulate(src.points, src.face_counts, src.face_indices, src.hole_indices,
-                           left_handed=src.world_left_handed, name=src.prim_path)
-        guide_curves = curves_mod.CurveSet(gsrc.points, gsrc.counts)
+        src, gsrc, skin, guide_curves, notes = read_sources(stage, req, time=time, rest_primvar=rest_primvar, log=log)
         bases, basis_of_curve = gsrc.curve_bases()
-        usable, curve_reasons = _usable_guides(guide_curves, bases, basis_of_curve)
         timings["read"] = clock() - t
-
         t = clock()
-        roots = _guide_starts(guide_curves, bases, basis_of_curve)
-        roots[~usable] = np.nan
-        # degenerate / duplicate / non-manifold / inconsistent-winding counts (sorts, which
-        # release the GIL) beside the style mesh, whose Dijkstra holds it: ~0.1 s on 1M triangles
-        with ThreadPoolExecutor(max_workers=2) as pool:
-            counting = pool.submit(topology_note, skin)
-            opening = pool.submit(_open_skin_maps, req, skin, src, shared)
-            try:
-                style = build_style_mesh(skin, roots, method=req.method)
-            finally:
-                note = counting.result()
-                opening.exception()  # wait; its error, if any, is raised below
-        if note:  # proceed, and say so
-            log(note)
+        # the maps' textures are read beside the style mesh (OpenImageIO decodes without the GIL)
+        style, usable, curve_reasons, opening = build_groom_style(
+            skin, guide_curves, req.method, bases, basis_of_curve, log=log,
+            beside=lambda: _open_skin_maps(req, skin, src, shared))
         if shared is not None:
             shared[key] = (src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes, bases, basis_of_curve)
-    n_guides = guide_curves.n_curves
-    dropped = [{"index": i, "reason": reason} for i, reason in curve_reasons]
-    curve_bad = {i for i, _ in curve_reasons}
-    dropped += [{"index": d.index, "reason": f"{d.reason}: {d.detail}"} for d in style.dropped
-                if d.index not in curve_bad]
-    dropped.sort(key=lambda d: d["index"])
-    for d in dropped:
-        d["prim"] = gsrc.prim_paths[int(gsrc.prim_of_curve[d["index"]])]
-        d["curve"] = int(gsrc.curve_in_prim[d["index"]])
+    dropped = dropped_guides(req, gsrc, style, curve_reasons)
     if "style_mesh" not in timings:
         timings["style_mesh"] = clock() - t
-    if not style.used.any():
-        first = dropped[0] if dropped else {"index": "-", "reason": "no guides"}
-        raise InputError(f"groom {req.name!r}: no usable guide among {n_guides} on {', '.join(req.guides)} "
-                         f"(guide {first['index']}: {first['reason']})")
 
     t = clock()
     primvars = _CornerPrimvars(skin, src)
-    density_map = None
-    if req.density_primvar:
-        name = req.density_primvar  # a missing or non-scalar one gets its InputError from the reader
-        density_map = primvars[name] if name in primvars else _skin_primvar_corners(skin, src, name, 1)
     maps = opening.result() if opening is not None else _open_skin_maps(req, skin, src, shared)
+    density_map = _density_map(req, skin, src, primvars)
     painted = None
     if req.density_map is not None:
         # a painted density: the field sets each triangle's count from its candidates, so the
@@ -438,23 +508,21 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         sampling.check_id_range(skin, counts, req.density)
     if maps is not None:
         maps.forget_roots()
-    bald_planned = 0
-    no_cell = np.asarray(style.vertex_cell) < 0
-    if req.islands == "bald" and req.method != "legacy" and no_cell.any():
-        # a triangle none of whose corners is in a guide's cell is on an island without guides:
-        # its hairs would find no guide (the weights' own test), so they are never made
-        tris = skin.triangles
-        bald_tri = no_cell[tris[:, 0]] & no_cell[tris[:, 1]] & no_cell[tris[:, 2]]
-        if bald_tri.any():
-            bald_planned = int(counts[bald_tri].sum())
-            counts = np.where(bald_tri, 0, counts)
-            if painted is not None:
-                keep = ~bald_tri[painted.tri]
-                painted = sampling.Roots(painted.ids[keep], painted.tri[keep], painted.bary[keep])
-    painted_start = None
     if painted is not None:  # by (triangle, sample index): a part's (t, rank) is one row
         o = np.lexsort((painted.ids, painted.tri))
         painted = sampling.Roots(painted.ids[o], painted.tri[o], painted.bary[o])
+    counts_all, painted_all = counts, painted
+    bald_planned = 0
+    bald_tri = bald_triangles(skin, style, req)
+    if bald_tri is not None:
+        # hairs on an island without guides would find no guide, so they are never made
+        bald_planned = int(counts[bald_tri].sum())
+        counts = np.where(bald_tri, 0, counts)
+        if painted is not None:
+            keep = ~bald_tri[painted.tri]
+            painted = sampling.Roots(painted.ids[keep], painted.tri[keep], painted.bary[keep])
+    painted_start = None
+    if painted is not None:
         painted_start = np.zeros(skin.n_triangles + 1, np.int64)
         np.cumsum(counts, out=painted_start[1:])
     C = max(int(req.points_per_curve) or int(np.max(guide_curves.counts[style.used])), 2)
@@ -466,11 +534,14 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     corners = skin.points[skin.triangles[:, 0]]
     plan = parts_mod.plan_parts(corners, counts, n)
     del corners
+    if plan.n_parts > 1:  # kept for a groom of one part only (a GroomSession's edits)
+        counts_all = painted_all = None
     timings["roots"] = clock() - t
     return GroomSetup(request=req, src=src, guide_src=gsrc, skin=skin, style=style, guide_counts=guide_curves.counts,
                       points_per_curve=C, dropped=dropped, primvars=primvars, notes=notes, timings=timings,
                       counts=counts, plan=plan, bald_planned=bald_planned, guide_bases=bases,
-                      guide_basis_of_curve=basis_of_curve, maps=maps, painted=painted, painted_start=painted_start)
+                      guide_basis_of_curve=basis_of_curve, maps=maps, painted=painted, painted_start=painted_start,
+                      counts_all=counts_all, painted_all=painted_all)
 
 
 def part_roots(setup: GroomSetup, p: int) -> sampling.Roots:
@@ -482,6 +553,21 @@ def part_roots(setup: GroomSetup, p: int) -> sampling.Roots:
     return sampling.roots_at(setup.skin, setup.request.seed, tri, j)
 
 
+def sampled_roots(setup: GroomSetup) -> sampling.Roots:
+    """Every root of a groom of one part in its order, bald islands' included: what the part's
+    roots are under any style mesh of the same skin (the bald triangles depend on the guides)."""
+    if setup.counts_all is None:
+        raise ValueError("sampled_roots: the groom is in several parts")
+    if setup.painted_all is not None:
+        return setup.painted_all
+    counts = setup.counts_all
+    tri = np.repeat(np.arange(counts.size, dtype=np.int64), counts)
+    start = np.zeros(counts.size + 1, np.int64)
+    np.cumsum(counts, out=start[1:])
+    j = np.arange(int(start[-1]), dtype=np.int64) - start[tri]
+    return sampling.roots_at(setup.skin, setup.request.seed, tri, j)
+
+
 def bind_part(setup: GroomSetup, p: int, *, timings: dict | None = None) -> Binding:
     """Roots and weights of part ``p`` of ``setup``: a :class:`Binding` of that part's hairs."""
     clock = _time.perf_counter
@@ -490,14 +576,7 @@ def bind_part(setup: GroomSetup, p: int, *, timings: dict | None = None) -> Bind
     roots_s = part_roots(setup, p)
     t_roots = clock() - t
     t = clock()
-    root_points = np.empty((roots_s.count, 3))
-    gi, gw = interpolation_weights(style, skin, roots_s.tri, roots_s.bary, islands=req.islands,
-                                   points_out=root_points)
-    keep = gi[:, 0] >= 0
-    bald = int((~keep).sum())
-    if bald:
-        roots_s = sampling.Roots(roots_s.ids[keep], roots_s.tri[keep], roots_s.bary[keep])
-        gi, gw, root_points = gi[keep], gw[keep], root_points[keep]
+    roots_s, gi, gw, root_points, bald = bind_weights(style, skin, roots_s, req.islands)
     t_weights = clock() - t
     if timings is not None:
         timings["roots"] = timings.get("roots", 0.0) + t_roots
@@ -539,6 +618,33 @@ def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     return binding
 
 
+def default_width(style) -> float:
+    """Width of hairs when the groom has no Width operator (a share of the median guide spacing)."""
+    return DEFAULT_WIDTH_OF_SPACING * float(np.nanmedian(style.spacing))
+
+
+def grow_start(binding: Binding, *, skin=None, guide_points=None, ctx=None):
+    """The fur and context the GOP chain starts from: ``(Fur with roots only, GroomContext)``.
+
+    See :func:`grow_fur` for ``skin``, ``guide_points`` and ``ctx``.
+    """
+    skin = binding.skin if skin is None else skin
+    if ctx is None:
+        ctx = groom_context(binding, skin=skin, guide_points=guide_points)
+    r = binding.roots
+    same_pose = skin is binding.skin and binding.root_points is not None
+    pos = binding.root_points if same_pose else skin.evaluate(r.tri, r.bary)
+    nrm = skin.smooth_normals_at(r.tri, r.bary)
+    width = default_width(binding.style)
+    H = r.count
+    C = binding.points_per_curve
+    fur = Fur(ids=r.ids, root_tri=r.tri, root_bary=r.bary, root_position=pos, root_normal=nrm,
+              points=np.empty((H, C, 3), np.float32), widths=np.full((H, 1), width, np.float32),
+              guide_indices=binding.guide_indices,
+              guide_weights=binding.guide_weights)
+    return fur, ctx
+
+
 def groom_context(binding, *, skin=None, guide_points=None) -> GroomContext:
     """The context a groom's GOP chain runs in (a :class:`Binding` or a :class:`GroomSetup`):
     one for all the parts of a groom, so what operators cache per skin is made once."""
@@ -549,8 +655,18 @@ def groom_context(binding, *, skin=None, guide_points=None) -> GroomContext:
     # lengths at rest, which is what hair membership should follow)
     ctx = GroomContext(skin=skin, seed=req.seed, primvars=binding.primvars, style=binding.style,
                        graph=binding.style.skin_graph, in_place=True, maps=binding.maps)
-    ctx.guides = _guide_shapes(binding, skin, guide_points)
+    ctx.guides = guide_shapes(binding, skin, guide_points)
     return ctx
+
+
+grow_context = groom_context
+
+
+def finish_widths(fur: Fur) -> Fur:
+    """Widths per point when the chain left one per hair."""
+    if fur.widths.shape[1] != fur.points.shape[1]:
+        fur = replace(fur, widths=np.repeat(fur.widths[:, :1].astype(np.float32), fur.points.shape[1], axis=1))
+    return fur
 
 
 def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list | None = None,
@@ -566,28 +682,13 @@ def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list
     """
     clock = _time.perf_counter
     t = clock()
-    skin = binding.skin if skin is None else skin
-    if ctx is None:
-        ctx = groom_context(binding, skin=skin, guide_points=guide_points)
-    r = binding.roots
-    same_pose = skin is binding.skin and binding.root_points is not None
-    pos = binding.root_points if same_pose else skin.evaluate(r.tri, r.bary)
-    nrm = skin.smooth_normals_at(r.tri, r.bary)
-    width = DEFAULT_WIDTH_OF_SPACING * float(np.nanmedian(binding.style.spacing))
-    H = r.count
-    C = binding.points_per_curve
-    fur = Fur(ids=r.ids, root_tri=r.tri, root_bary=r.bary, root_position=pos, root_normal=nrm,
-              points=np.empty((H, C, 3), np.float32), widths=np.full((H, 1), width, np.float32),
-              guide_indices=binding.guide_indices,
-              guide_weights=binding.guide_weights)
+    fur, ctx = grow_start(binding, skin=skin, guide_points=guide_points, ctx=ctx)
     if op_timings is not None:
         op_timings.append(("set-up", clock() - t))
     fur = registry.run_chain(fur, ctx, binding.request.gops if steps is None else steps, timings=op_timings)
     if binding.maps is not None:
         binding.maps.forget_roots()
-    if fur.widths.shape[1] != fur.points.shape[1]:
-        fur = replace(fur, widths=np.repeat(fur.widths[:, :1].astype(np.float32), fur.points.shape[1], axis=1))
-    return fur
+    return finish_widths(fur)
 
 
 def _clump_plans(setup: GroomSetup, ctx: GroomContext, skin) -> dict:
@@ -905,34 +1006,20 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     input_path = input_path or opened_path
     if input_path is not None:
         write.check_output_path(output, input_path, stage=st)
-    overrides = {"density": None if density is None else float(density), "seed": None if seed is None else int(seed),
-                 "points_per_curve": None if cvs is None else int(cvs), "curve_type": curve_type,
-                 "curve_form": curve_form, "islands": islands, "method": method}
+    overrides = groom_overrides(density=density, seed=seed, cvs=cvs, curve_type=curve_type, curve_form=curve_form,
+                                islands=islands, method=method)
     for note in read.find_candidates(st).notes():
         log(note)
-    requests = _requests(st, skin, guides, overrides)
+    requests = groom_requests(st, skin, guides, overrides)
     shared = {}  # grooms on one skin and guides share the read and the style mesh
-    for r in requests:
-        _validate_request(r)
     _open_maps(requests, shared, log)
     t_open = clock() - t
     log.begin(5 * len(requests) + 1, "groom")
 
     reports = []
     totals = {"read": t_open, "style_mesh": 0.0, "roots": 0.0, "weights": 0.0, "gops": 0.0, "write": 0.0}
-    metadata = read.stage_metadata(st)
-    # normalised types, so a call from Python and one from the command line give the same bytes
-    provenance = {"parameters": {"skin": skin, "guides": list(guides) if guides else None,
-                                 "density": overrides["density"], "seed": overrides["seed"],
-                                 "cvs": overrides["points_per_curve"], "time": None if time is None else float(time),
-                                 "curveType": curve_type, "curveForm": curve_form, "islands": islands,
-                                 "method": method,
-                                 "hairsPerPart": None if hairs_per_part is None else int(hairs_per_part)},
-                  "grooms": [r.name for r in requests]}
-    validator = _output_validator() if validate else None
-    writer = write.FurWriter(output, input_path, metadata, provenance, input_stage=st, validate=validator,
-                             validate_part=_output_validator(part=True) if validate else None,
-                             parts_folder=parts_folder)
+    writer = fur_writer(output, input_path, st, requests, overrides, skin=skin, guides=guides, time=time,
+                        hairs_per_part=hairs_per_part, validate=validate, parts_folder=parts_folder)
     skins = {}
     for r in requests:
         skins[r.skin] = skins.get(r.skin, 0) + 1
@@ -968,6 +1055,62 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     if report:
         _write_json_atomically(report, result)
     return result
+
+
+def groom_overrides(*, density=None, seed=None, cvs=None, curve_type=None, curve_form=None, islands=None,
+                    method=None) -> dict:
+    """The flags' values as :class:`GroomRequest` fields (None: the groom's own value)."""
+    return {"density": None if density is None else float(density), "seed": None if seed is None else int(seed),
+            "points_per_curve": None if cvs is None else int(cvs), "curve_type": curve_type,
+            "curve_form": curve_form, "islands": islands, "method": method}
+
+
+def groom_requests(stage, skin, guides, overrides) -> list[GroomRequest]:
+    """The grooms of ``stage`` after ``overrides`` (:func:`groom_overrides`), checked (UsageError)."""
+    requests = _requests(stage, skin, guides, overrides)
+    for r in requests:
+        _validate_request(r)
+    return requests
+
+
+def fur_writer(output, input_path, stage, requests, overrides, *, skin=None, guides=None, time=None,
+               hairs_per_part=None, validate=True, parts_folder=None):
+    """The ``usd.write.FurWriter`` of a run over ``requests`` (its provenance from the flags'
+    values: ``overrides`` from :func:`groom_overrides`, ``skin``, ``guides``, ``time``,
+    ``hairs_per_part``)."""
+    from fertility_usd.usd import read, write
+
+    metadata = read.stage_metadata(stage)
+    # normalised types, so a call from Python and one from the command line give the same bytes
+    provenance = {"parameters": {"skin": skin, "guides": list(guides) if guides else None,
+                                 "density": overrides["density"], "seed": overrides["seed"],
+                                 "cvs": overrides["points_per_curve"], "time": None if time is None else float(time),
+                                 "curveType": overrides["curve_type"], "curveForm": overrides["curve_form"],
+                                 "islands": overrides["islands"], "method": overrides["method"],
+                                 "hairsPerPart": None if hairs_per_part is None else int(hairs_per_part)},
+                  "grooms": [r.name for r in requests]}
+    validator = _output_validator() if validate else None
+    return write.FurWriter(output, input_path, metadata, provenance, input_stage=stage, validate=validator,
+                           validate_part=_output_validator(part=True) if validate else None,
+                           parts_folder=parts_folder)
+
+
+def write_grown(writer, binding: Binding, fur: Fur, *, total: int, hairs_per_part: int, cells_shared=False,
+                log=None) -> None:
+    """Write a groom of one part already grown (``binding``, ``fur``) into ``writer`` as
+    :func:`write_groom` writes it: ``total`` the hairs its plan counted (the proxy's share
+    follows it), ``hairs_per_part`` the plan's."""
+    log = log or (lambda m: None)
+    uv_corners = _root_uvs(binding, log)
+    C = fur.points.shape[1]
+    z = np.zeros(0, np.int64)
+    empty = Fur(ids=z, root_tri=z, root_bary=np.zeros((0, 3)), root_position=np.zeros((0, 3)),
+                root_normal=np.zeros((0, 3)), points=np.zeros((0, C, 3), np.float32),
+                widths=np.zeros((0, C), np.float32), guide_indices=np.zeros((0, 3), np.int64),
+                guide_weights=np.zeros((0, 3)))
+    writer.begin_groom(layer_content(binding, empty, uv_corners=None), share=parts_mod.proxy_share(total),
+                       cells_shared=cells_shared)
+    writer.add_part([layer_content(binding, fur, log=log, uv_corners=uv_corners)], hairs_per_part=hairs_per_part)
 
 
 def _open_maps(requests, shared, log):

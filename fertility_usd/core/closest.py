@@ -96,8 +96,15 @@ def closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndar
     return np.stack([u, v, w], axis=1), _dot(diff, diff)
 
 
+def point_tree(points: np.ndarray) -> cKDTree:
+    """The k-d tree :func:`closest_points_on_mesh` searches ``points`` with (build it once for
+    many calls on one mesh: the answers are the same)."""
+    # large leaves: the tree serves a few thousand queries, so building it is what costs
+    return cKDTree(np.asarray(points, np.float64), leafsize=64, balanced_tree=False, compact_nodes=False)
+
+
 def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: np.ndarray, *,
-                           near_points: int = 8, chunk: int = 2048, on_surface: float = 1e-7):
+                           near_points: int = 8, chunk: int = 2048, on_surface: float = 1e-7, tree=None):
     """Closest point on a triangle mesh for every query point.
 
     Three passes, each only for the queries the previous one could not vouch for:
@@ -123,6 +130,7 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
     points : (V, 3) float
     triangles : (T, 3) int
     queries : (Q, 3) float
+    tree : :func:`point_tree` of ``points``, optional (built here when not given)
 
     Returns
     -------
@@ -143,9 +151,8 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
         raise ValueError("closest point on a mesh without triangles")
     # a tree over all points, stray ones (in no triangle) included: finding them would cost a
     # pass over the mesh, and a query whose nearest point is stray just falls to a later pass
-    # (a closer stray point only makes the distance test stricter). Large leaves: the tree
-    # serves a few thousand queries, so building it is what costs.
-    tree = cKDTree(points, leafsize=64, balanced_tree=False, compact_nodes=False)
+    # (a closer stray point only makes the distance test stricter)
+    tree = point_tree(points) if tree is None else tree
     size = float(np.linalg.norm(tree.maxes - tree.mins))  # the tree knows the bounding box
     on_surface2 = (on_surface * size) ** 2
 

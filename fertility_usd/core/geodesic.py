@@ -39,17 +39,216 @@ def colour_vertices(graph: csr_matrix, seed_vertices: np.ndarray):
     dist : (V,) float64, graph distance to that seed (inf where unreachable)
     """
     seeds = np.asarray(seed_vertices, np.int64)
-    n = graph.shape[0]
+    source, dist, _ = colour_tree(graph, seeds)
+    return labels_of(source, seeds, graph.shape[0]), dist
+
+
+def labels_of(source: np.ndarray, seed_vertices: np.ndarray, n: int) -> np.ndarray:
+    """``(V,)`` index into ``seed_vertices`` of each vertex's ``source`` vertex (-1: none)."""
+    seeds = np.asarray(seed_vertices, np.int64)
     if seeds.size == 0:
-        return np.full(n, -1, np.int64), np.full(n, np.inf)
-    # directed=True on a graph that stores both directions: the same paths, and scipy skips
-    # scanning the transpose it would otherwise build for an undirected search (~30% faster)
-    dist, _, sources = dijkstra(graph, directed=True, indices=seeds, min_only=True,
-                                return_predecessors=True)
+        return np.full(n, -1, np.int64)
     lookup = np.full(n, -1, np.int64)
     lookup[seeds] = np.arange(seeds.size)
-    label = np.where(sources >= 0, lookup[np.maximum(sources, 0)], -1)
-    return label, dist
+    return np.where(source >= 0, lookup[np.maximum(source, 0)], -1)
+
+
+def colour_tree(graph: csr_matrix, seed_vertices: np.ndarray):
+    """The multi-source shortest-path forest: what :func:`recolour_local` starts from.
+
+    Returns
+    -------
+    source : (V,) int64, the seed *vertex* nearest each vertex (-1: unreachable)
+    dist : (V,) float64
+    pred : (V,) int64, the previous vertex on a shortest path (-1 at seeds and unreachable ones)
+    """
+    seeds = np.asarray(seed_vertices, np.int64)
+    n = graph.shape[0]
+    if seeds.size == 0:
+        return np.full(n, -1, np.int64), np.full(n, np.inf), np.full(n, -1, np.int64)
+    # directed=True on a graph that stores both directions: the same paths, and scipy skips
+    # scanning the transpose it would otherwise build for an undirected search (~30% faster)
+    dist, pred, sources = dijkstra(graph, directed=True, indices=seeds, min_only=True,
+                                   return_predecessors=True)
+    return (sources.astype(np.int64, copy=False), dist,
+            np.where(pred >= 0, pred, -1).astype(np.int64, copy=False))
+
+
+def has_exact_ties(graph: csr_matrix, source: np.ndarray, dist: np.ndarray, chunk: int = 1 << 18) -> bool:
+    """Does some vertex have two shortest-path neighbours at the same distance leading to
+    different seeds? There a whole colouring takes whichever scipy visits first, and that order
+    depends on everything else in the graph: a local recolouring can only match a whole one
+    on a colouring without such ties (one pass over the edges; check once, then every local
+    recolouring keeps the property where it recolours, :func:`recolour_local`)."""
+    n = graph.shape[0]
+    for a in range(0, n, chunk):
+        b = min(n, a + chunk)
+        rows = np.arange(a, b)
+        u, v, w = _rows_edges(graph, rows)
+        on_path = (dist[v] + w == dist[u]) & np.isfinite(dist[u]) & (dist[u] > 0) & (u != v)
+        u, v = u[on_path], v[on_path]
+        if u.size == 0:
+            continue
+        first_d = np.full(b - a, np.inf)
+        np.minimum.at(first_d, u - a, dist[v])
+        met_first = dist[v] == first_d[u - a]
+        if np.any(source[v[met_first]] != source[u[met_first]]):
+            return True
+    return False
+
+
+def carry_forest(vmap: np.ndarray, n_new: int, source, dist, pred):
+    """A colouring forest moved into another numbering of (mostly) the same graph's vertices.
+
+    ``vmap (V_old,)``: each old vertex's new id, -1 for a vertex that is gone. Returns
+    ``(source, dist, pred, lost)`` over ``n_new`` vertices (new ones: -1, inf, -1) and ``lost``,
+    the new ids of vertices whose seed or path predecessor is gone: pass them to
+    :func:`recolour_local` as dirty, with the vertices whose edges changed.
+    """
+    vmap = np.asarray(vmap, np.int64)
+    s_new = np.full(n_new, -1, np.int64)
+    d_new = np.full(n_new, np.inf)
+    p_new = np.full(n_new, -1, np.int64)
+    alive = np.flatnonzero(vmap >= 0)
+    nv = vmap[alive]
+    src = source[alive]
+    s_new[nv] = np.where(src >= 0, vmap[np.maximum(src, 0)], -1)
+    d_new[nv] = dist[alive]
+    pr = pred[alive]
+    p_new[nv] = np.where(pr >= 0, vmap[np.maximum(pr, 0)], -1)
+    lost = nv[((src >= 0) & (s_new[nv] < 0)) | ((pr >= 0) & (p_new[nv] < 0))]
+    return s_new, d_new, p_new, lost
+
+
+def _rows_edges(graph: csr_matrix, rows: np.ndarray):
+    """``(u, v, w)``: every stored edge leaving the vertices ``rows``."""
+    indptr = graph.indptr
+    start = indptr[rows].astype(np.int64)
+    count = indptr[rows + 1].astype(np.int64) - start
+    e = np.repeat(start - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
+    return np.repeat(rows, count), graph.indices[e].astype(np.int64), graph.data[e]
+
+
+def recolour_local(graph: csr_matrix, seed_vertices: np.ndarray, source: np.ndarray, dist: np.ndarray,
+                   pred: np.ndarray, dirty=(), *, max_share: float = 0.25):
+    """:func:`colour_tree` of ``graph`` and ``seed_vertices`` again, computed only where an edit
+    can reach, from the forest of an earlier colouring; None where that is not exact.
+
+    The earlier forest (``source``, ``dist``, ``pred``, in this graph's vertex numbering) may
+    belong to other seeds (some removed, some added) and to a graph that differed at the
+    ``dirty`` vertices (edges added, removed or changed at them; vertices new to the graph, with
+    ``source`` -1, ``dist`` inf). Every cell that lost its seed or holds a dirty vertex is
+    coloured again: a Dijkstra (scipy's) over that region and its neighbours, started from one
+    extra vertex joined to every vertex whose old path still stands at its old distance (so the
+    sums are the same floating-point sums the whole run makes) and to the new seeds at 0. The
+    region grows while some vertex beside it would get a shorter path through it.
+
+    Exactness: distances are the same bits as a whole run (a vertex's distance is the least of
+    ``dist(u) + w(u, v)`` over its neighbours, whichever order they are met in). A vertex's seed
+    is the whole run's too unless two of its shortest-path neighbours at the same distance lead
+    to different seeds (an exact tie, which scipy breaks by visiting order): where a tie touches
+    the recoloured region, or the region passes ``max_share`` of the vertices, the answer is
+    None and the caller colours the whole graph. Outside the region nothing changes, so the
+    answer is the whole run's when the earlier colouring had no tie anywhere
+    (:func:`has_exact_ties`; then neither has this one). ``tests/test_geodesic_local.py``
+    checks it against whole runs.
+
+    Returns
+    -------
+    (source, dist, pred) as :func:`colour_tree` gives them (``pred`` names *a* shortest-path
+    neighbour: not always the one scipy would pick, the seeds and distances are the same), and
+    the number of vertices recoloured; or None.
+    """
+    n = graph.shape[0]
+    seeds = np.asarray(seed_vertices, np.int64)
+    source = np.asarray(source, np.int64)
+    dist = np.asarray(dist, np.float64)
+    pred = np.asarray(pred, np.int64)
+    dirty = np.asarray(dirty, np.int64).reshape(-1)
+    is_seed = np.zeros(n, bool)
+    is_seed[seeds] = True
+    was_seed = (source == np.arange(n)) & (pred < 0) & (dist == 0)
+    removed = np.flatnonzero(was_seed & ~is_seed)
+    added = seeds[~was_seed[seeds]]
+    # cells to colour again: those of removed seeds and of dirty vertices (a superset of the
+    # shortest-path subtrees an edit can invalidate)
+    bad_source = np.zeros(n, bool)
+    bad_source[removed] = True
+    bad_source[source[dirty][source[dirty] >= 0]] = True
+    stale = bad_source[np.maximum(source, 0)] & (source >= 0)
+    stale[dirty] = True
+    stale[added] = True
+    limit = max_share * n
+    core = np.flatnonzero(stale)
+    fixed_dist = np.where(stale, np.inf, dist)      # distances known to stand (old paths intact)
+    while True:
+        if core.size > limit:
+            return None
+        u, v, _ = _rows_edges(graph, core)
+        mark = np.zeros(n, bool)
+        mark[core] = True
+        mark[v] = True
+        region = np.flatnonzero(mark)
+        if region.size > limit:
+            return None
+        m = region.size
+        local = np.full(n, -1, np.int64)
+        local[region] = np.arange(m)
+        ru, rv, rw = _rows_edges(graph, region)
+        inside = local[rv] >= 0
+        # the region's graph plus vertex m, joined to every vertex of known distance (and to
+        # the new seeds at 0): fl(0 + d) == d, so every sum below is the whole run's sum
+        start_d = np.where(is_seed[region], 0.0, fixed_dist[region])
+        joined = np.flatnonzero(np.isfinite(start_d))
+        rows = np.concatenate([local[ru[inside]], np.full(joined.size, m, np.int64)])
+        cols = np.concatenate([local[rv[inside]], joined])
+        vals = np.concatenate([rw[inside], start_d[joined]])
+        sub = csr_matrix((vals, (rows, cols)), shape=(m + 1, m + 1))
+        d_sub, p_sub = dijkstra(sub, directed=True, indices=m, return_predecessors=True)
+        d_new = d_sub[:m]
+        # does a vertex beside the region get a shorter path through it? then it joins the core
+        out_u, out_v, out_w = ru[~inside], rv[~inside], rw[~inside]
+        through = d_new[local[out_u]] + out_w
+        shorter = through < dist[out_v]
+        if shorter.any():
+            core = np.union1d(core, out_v[shorter])
+            continue
+        break
+    # seeds along the new paths: follow each vertex's predecessor to where it joined vertex m
+    p = p_sub[:m].astype(np.int64)
+    top = np.arange(m)
+    hop = np.where((p >= 0) & (p < m), p, top)
+    for _ in range(64):
+        nxt = hop[hop]
+        if np.array_equal(nxt, hop):
+            break
+        hop = nxt
+    else:
+        return None
+    r = region[hop]
+    new_source = np.where(np.isfinite(d_new), np.where(is_seed[r], r, source[r]), -1)
+    out_source = source.copy()
+    out_dist = dist.copy()
+    out_pred = pred.copy()
+    out_source[region] = new_source
+    out_dist[region] = d_new
+    joined_here = (p < 0) | (p >= m)
+    out_pred[region] = np.where(joined_here, np.where(is_seed[region], -1, pred[region]),
+                                 region[np.clip(p, 0, m - 1)])
+    out_pred[region[~np.isfinite(d_new)]] = -1
+    # whose seed a vertex takes in a whole run: that of its shortest-path neighbour met first,
+    # the one of least distance (scipy replaces a tentative distance only by a smaller one);
+    # two such neighbours at the very same distance with different seeds: visiting order decides
+    check = np.union1d(region, out_v)
+    cu, cv, cw = _rows_edges(graph, check)
+    on_path = (out_dist[cv] + cw == out_dist[cu]) & ~is_seed[cu] & np.isfinite(out_dist[cu]) & (cu != cv)
+    cu, cv = cu[on_path], cv[on_path]
+    first_d = np.full(n, np.inf)
+    np.minimum.at(first_d, cu, out_dist[cv])
+    met_first = out_dist[cv] == first_d[cu]
+    if np.any(out_source[cv[met_first]] != out_source[cu[met_first]]):
+        return None
+    return out_source, out_dist, out_pred, int(m)
 
 
 def crossing_edges(edges: np.ndarray, label: np.ndarray) -> np.ndarray:

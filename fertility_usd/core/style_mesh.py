@@ -80,6 +80,20 @@ class StyleMesh:
     skin_graph: object = field(repr=False, default=None)
     timings: dict = field(default_factory=dict)
     stats: dict = field(default_factory=dict)
+    #: (G,) refined vertex of each guide (-1: not inserted), and the colouring forest before the
+    #: borders were straightened (source vertex, distance, predecessor per refined vertex):
+    #: what a later build with ``previous=`` recolours locally from
+    root_vertex: np.ndarray = field(repr=False, default=None)
+    colour_state: tuple = field(repr=False, default=None)
+    #: built with ``previous=``: (old refined vertex -> new or -1, new vertices whose edges may
+    #: differ), for other colourings of the refined skin (Clump's) to carry over as well
+    carried: tuple = field(repr=False, default=None)
+    #: (G, 3) the roots as given, and each one's closest skin point before the far and duplicate
+    #: tests (tri, bary, distance; tri -1 for a root not finite): what a later build reuses
+    input_roots: np.ndarray = field(repr=False, default=None)
+    snap_raw: tuple = field(repr=False, default=None)
+    #: no exact tie in the colouring (geodesic.has_exact_ties); None: not looked at yet
+    tie_free: bool = None
 
     @property
     def guide_count(self) -> int:
@@ -140,7 +154,9 @@ def _search_tables(n_guides, triangles, loose_edges, lone):
     return prims, ptr, pid
 
 
-def _prepare_roots(skin: Skin, roots: np.ndarray, far_tolerance: float, duplicate_tolerance: float):
+def _prepare_roots(skin: Skin, roots: np.ndarray, far_tolerance: float, duplicate_tolerance: float, known=None):
+    """Snap, drop far and duplicate roots. ``known``: ``(G,)`` bool of roots whose closest point
+    is given in ``known_raw`` (tri, bary, dist per guide), as an earlier build found it."""
     g = roots.shape[0]
     dropped = []
     finite = np.isfinite(roots).all(axis=1)
@@ -150,7 +166,17 @@ def _prepare_roots(skin: Skin, roots: np.ndarray, far_tolerance: float, duplicat
     tri = np.full(g, -1, np.int64)
     bary = np.zeros((g, 3))
     snapped = np.full((g, 3), np.nan)
-    t, b, d = closest.closest_points_on_mesh(skin.points, skin.triangles, roots[live])
+    raw_tri, raw_bary, raw_d = np.full(g, -1, np.int64), np.zeros((g, 3)), np.full(g, np.inf)
+    todo = live if known is None else live[~known[0][live]]
+    if known is not None:
+        have = live[known[0][live]]
+        raw_tri[have], raw_bary[have], raw_d[have] = known[1][0][have], known[1][1][have], known[1][2][have]
+    if todo.size:
+        # one query gives the same answer alone or among others
+        raw_tri[todo], raw_bary[todo], raw_d[todo] = closest.closest_points_on_mesh(
+            skin.points, skin.triangles, roots[todo], tree=skin.__dict__.get("_point_tree"))
+    t, b, d = raw_tri[live], raw_bary[live], raw_d[live]
+    snap_raw = (raw_tri, raw_bary, raw_d)
     # tolerance relative to the local edge length (the mean edge of the triangle hit)
     pa, pb, pc = (skin.points[skin.triangles[t, k]] for k in range(3))
     local_edge = (np.linalg.norm(pa - pb, axis=1) + np.linalg.norm(pb - pc, axis=1)
@@ -183,7 +209,7 @@ def _prepare_roots(skin: Skin, roots: np.ndarray, far_tolerance: float, duplicat
             tri[gone] = -1
             snapped[gone] = np.nan
     dropped.sort(key=lambda d: d.index)
-    return snapped, tri, bary, dropped
+    return snapped, tri, bary, dropped, snap_raw
 
 
 def _islands_without_guides(csr, label, ref) -> list:
@@ -239,7 +265,8 @@ def _skin_graph_layout(skin: Skin, edges_out: Future):
 
 def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_tolerance: float = 2.0,
                      duplicate_tolerance: float = 1e-7, straighten: bool = True,
-                     opposite_edges: bool = False, legacy_edge_factor: float = 2.0) -> StyleMesh:
+                     opposite_edges: bool = False, legacy_edge_factor: float = 2.0,
+                     previous: StyleMesh | None = None, guide_map=None) -> StyleMesh:
     """Build the style mesh of ``roots (G, 3)`` on ``skin``.
 
     Parameters
@@ -256,6 +283,11 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     opposite_edges : bool
         Also give the graph an edge across every pair of neighbouring triangles (the other
         accuracy fix; slower, see the benchmark).
+    previous, guide_map : StyleMesh, (G_old,) int, optional
+        The style mesh of the same skin before an edit of the roots, and each old guide's
+        index now (-1: deleted). The colouring is then made again only where the edit can
+        reach (:func:`geodesic.recolour_local`), or whole where that would not be exact; the
+        result is the same StyleMesh either way (``stats["local_colouring"]`` says which).
     """
     if method not in ("geodesic", "legacy"):
         raise ValueError(f"unknown style mesh method {method!r}; valid: 'geodesic', 'legacy'")
@@ -268,10 +300,13 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
         # while this one snaps them, then add the inserted roots' edges (no original edge is
         # ever removed by an insertion)
         layout = skin_edges = None
-        if method == "geodesic" and not opposite_edges:
+        kept = skin.__dict__.get("_edge_graph")
+        if method == "geodesic" and not opposite_edges and kept is None:
             skin_edges = Future()
             layout = pool.submit(_skin_graph_layout, skin, skin_edges)
-        snapped, root_tri, root_bary, dropped = _prepare_roots(skin, roots, far_tolerance, duplicate_tolerance)
+        known = _known_snaps(previous, guide_map, roots) if previous is not None else None
+        snapped, root_tri, root_bary, dropped, snap_raw = _prepare_roots(skin, roots, far_tolerance,
+                                                                         duplicate_tolerance, known)
         used = root_tri >= 0
         timings["snap"] = time.perf_counter() - t0
         if method == "legacy":
@@ -283,11 +318,14 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
 
         t = time.perf_counter()
         n_ref = ref.points.shape[0]
-        if layout is not None:
-            # the edge lengths here while the other thread sorts the CSR layout
-            edges0 = skin_edges.result()
-            lengths0 = graph.edge_lengths(skin.points, edges0)
-            csr0 = graph.graph_from_layout(layout.result(), lengths0)
+        if layout is not None or (kept is not None and not opposite_edges):
+            if kept is not None:
+                edges0, csr0 = kept
+            else:
+                # the edge lengths here while the other thread sorts the CSR layout
+                edges0 = skin_edges.result()
+                lengths0 = graph.edge_lengths(skin.points, edges0)
+                csr0 = graph.graph_from_layout(layout.result(), lengths0)
             new_edges, csr = graph.add_vertex_edges(edges0, csr0, ref.points, ref.new_edges, merged=False)
             edge_lists = (edges0, new_edges)  # the refined skin's edges, in two lists (no merge copy)
         else:
@@ -300,7 +338,16 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     t = time.perf_counter()
     seeds = ref.root_vertex[used]
     guide_of_seed = np.flatnonzero(used)
-    label, dist = geodesic.colour_vertices(csr, seeds)
+    carried = _carry_colouring(previous, guide_map, ref, root_tri, root_bary, used) if previous is not None else None
+    found = None
+    if carried is not None:
+        found = geodesic.recolour_local(csr, seeds, *carried[2:], carried[1])
+    local_colouring = found is not None
+    if found is None:
+        source, dist, pred = geodesic.colour_tree(csr, seeds)
+    else:
+        source, dist, pred, _ = found
+    label = geodesic.labels_of(source, seeds, n_ref)
     timings["colour"] = time.perf_counter() - t
     t = time.perf_counter()
     border_edges = np.concatenate([e[geodesic.crossing_edges(e, label)] for e in edge_lists])
@@ -364,6 +411,7 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
 
     stats = {
         "refined_points": int(n_ref),
+        "local_colouring": bool(local_colouring),
         "inserted_roots": int(extra_rows.size),
         "border_vertices_moved": int(moved.size),
         "guides_without_triangles": int((used & ~in_tri).sum()),
@@ -375,7 +423,103 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
                      vertex_cell=cell[: ref.n_original_points], n_components=n_comp, islands_without_guides=islands,
                      prims=prims, ring_ptr=ptr, ring_prims=ring, tri_cells=tri_cells, extra_tri=extra_tri,
                      extra_cell=extra_cell, spacing=spacing, skin_graph=csr, timings=timings, stats=stats,
-                     **split_tables)
+                     root_vertex=ref.root_vertex, colour_state=(source, dist, pred), input_roots=roots.copy(),
+                     snap_raw=snap_raw, tie_free=True if local_colouring else None,
+                     carried=None if carried is None else carried[:2], **split_tables)
+
+
+def keep_for_edits(skin: Skin) -> None:
+    """Keep on ``skin`` what every style mesh build on it makes again: the k-d tree of its
+    points (snapping) and its own edge graph (the next build keeps the one it makes). Later
+    builds give the same answers, without ~0.3 s + ~0.5 s on 1M triangles; it holds ~150 MB
+    there. For interactive sessions. (``add_vertex_edges`` never changes the graph it is given.)"""
+    if "_point_tree" not in skin.__dict__:
+        skin.__dict__["_point_tree"] = closest.point_tree(skin.points)
+    if "_edge_graph" not in skin.__dict__:  # as build_style_mesh makes it (the same arrays)
+        edges0 = graph.unique_edges(skin.triangles, skin.n_points)
+        csr0 = graph.graph_from_layout(graph.csr_layout(edges0, skin.n_points),
+                                       graph.edge_lengths(skin.points, edges0))
+        # edges as int32 when they fit: the same values for every use, half the bytes kept
+        small = edges0.astype(np.int32) if skin.n_points < 2**31 else edges0
+        skin.__dict__["_edge_graph"] = (small, csr0)
+
+
+def _known_snaps(previous: StyleMesh, guide_map, roots):
+    """Closest points the previous build found for roots given again unchanged (same bits)."""
+    if previous.input_roots is None or previous.snap_raw is None or guide_map is None:
+        return None
+    gm = np.asarray(guide_map, np.int64)
+    if gm.shape[0] != previous.input_roots.shape[0]:
+        return None
+    g = roots.shape[0]
+    known = np.zeros(g, bool)
+    raw = (np.full(g, -1, np.int64), np.zeros((g, 3)), np.full(g, np.inf))
+    old = np.flatnonzero((gm >= 0) & (gm < g))
+    new = gm[old]
+    same = np.all(previous.input_roots[old] == roots[new], axis=1) & (previous.snap_raw[0][old] >= 0)
+    old, new = old[same], new[same]
+    known[new] = True
+    for k in range(3):
+        raw[k][new] = previous.snap_raw[k][old]
+    return known, raw
+
+
+def _carry_colouring(previous: StyleMesh, guide_map, ref, root_tri, root_bary, used):
+    """The previous style mesh's colouring forest in this refined skin's vertex numbering.
+
+    Returns ``(vmap (V_old,) old vertex -> new or -1, dirty (K,) new vertices whose edges may
+    differ, source, dist, pred)`` for :func:`geodesic.recolour_local`, or None when nothing
+    can be carried over. Every edge an insertion adds joins vertices of one original triangle,
+    so the graphs differ only inside the triangles that held a changed root, before or after.
+    """
+    if previous.colour_state is None or previous.root_vertex is None or guide_map is None:
+        return None
+    if previous.tie_free is None:  # once per whole colouring: local ones keep it (recolour_local)
+        previous.tie_free = not geodesic.has_exact_ties(previous.skin_graph, *previous.colour_state[:2])
+    if not previous.tie_free:
+        return None
+    n0 = ref.n_original_points
+    old_source, old_dist, old_pred = previous.colour_state
+    if previous.vertex_cell.shape[0] != n0:
+        return None
+    guide_map = np.asarray(guide_map, np.int64)
+    g_old = guide_map.shape[0]
+    if previous.root_vertex.shape[0] != g_old:
+        return None
+    g_new = root_tri.shape[0]
+    old_of_new = np.full(g_new, -1, np.int64)
+    mapped = np.flatnonzero(guide_map >= 0)
+    old_of_new[guide_map[mapped]] = mapped
+    # a guide is unchanged when its root is on the same triangle at the same barycentrics
+    o = old_of_new
+    has = o >= 0
+    same = np.zeros(g_new, bool)
+    same[has] = ((previous.root_tri[o[has]] == root_tri[has])
+                 & np.all(previous.root_bary[o[has]] == root_bary[has], axis=1)
+                 & (previous.used[o[has]] == used[has]))
+    changed_new = np.flatnonzero(~same)
+    changed_old = np.setdiff1d(np.arange(g_old), o[same])
+    hosts = np.concatenate([root_tri[changed_new], previous.root_tri[changed_old]])
+    hosts = np.unique(hosts[hosts >= 0])
+    hit = np.zeros(int(ref.tri_origin.max(initial=0)) + 1, bool)
+    hit[hosts] = True
+    # inserted vertices of untouched triangles are the same points with the same edges
+    vmap = np.full(old_source.shape[0], -1, np.int64)
+    vmap[:n0] = np.arange(n0)
+    keep = same & (ref.root_vertex >= n0)
+    keep[keep] &= ~hit[np.maximum(root_tri[keep], 0)]
+    ov = previous.root_vertex[o[keep]]
+    ok = ov >= n0
+    vmap[ov[ok]] = ref.root_vertex[keep][ok]
+    n_new = ref.points.shape[0]
+    dirty_mask = np.zeros(n_new, bool)
+    dirty_mask[ref.triangles[hit[ref.tri_origin]].ravel()] = True   # inside the touched triangles
+    dirty_mask[n0:] = True
+    dirty_mask[vmap[ov[ok]]] = False
+    dirty_mask[ref.triangles[hit[ref.tri_origin]].ravel()] = True
+    source, dist, pred, lost = geodesic.carry_forest(vmap, n_new, old_source, old_dist, old_pred)
+    dirty_mask[lost] = True
+    return vmap, np.flatnonzero(dirty_mask), source, dist, pred
 
 
 def _split_tables(skin: Skin, ref, split: np.ndarray, root_bary: np.ndarray) -> dict:

@@ -96,33 +96,46 @@ def _vertex_prims(style: StyleMesh, skin: Skin, prim_table: TrianglePrims, threa
     cached = style.__dict__.get("_vertex_prim")
     if cached is None:
         cached = np.full(skin.n_points, -1, np.int64)
-        cells = style.vertex_cell[:, None]
-        # rings as a fixed-width (G, W) table (padded by repeating a ring's first prim, which
-        # cannot change a minimum): one (n, W) block per chunk instead of ragged pair lists
-        ring_size = np.diff(style.ring_ptr)
-        # most rings fit in the 90th percentile width; the few larger ones take the ragged path
-        width = int(max(1, np.percentile(ring_size[ring_size > 0], 90))) if (ring_size > 0).any() else 1
-        j = np.minimum(np.arange(width)[None, :], np.maximum(ring_size[:, None] - 1, 0))
-        fixed = style.ring_prims[np.minimum(style.ring_ptr[:-1, None] + j, max(style.ring_prims.size - 1, 0))] \
-            if style.ring_prims.size else np.zeros((ring_size.size, width), np.int64)
-
-        def work(s):
-            cell = style.vertex_cell[s:s + chunk]
-            pts = skin.points[s:s + chunk]
-            safe = np.maximum(cell, 0)
-            easy = (cell >= 0) & (ring_size[safe] > 0) & (ring_size[safe] <= width)
-            rows = np.flatnonzero(easy)
-            if rows.size:
-                cand = fixed[cell[rows]]
-                _, d2 = prim_table.closest(pts[rows], cand)
-                cached[s + rows] = cand[np.arange(rows.size), np.argmin(d2, axis=1)]
-            hard = np.flatnonzero(~easy & (cell >= 0))
-            if hard.size:
-                cached[s + hard], _ = _best_prims(style, pts[hard], cells[s:s + chunk][hard], prim_table)
-
-        run_blocks(work, range(0, skin.n_points, chunk), threads)
+        _vertex_prims_into(cached, None, style, skin, prim_table, threads, chunk)
         style.__dict__["_vertex_prim"] = cached
     return cached
+
+
+def _vertex_prims_into(out, vertices, style, skin, prim_table, threads, chunk=VERTEX_CHUNK):
+    """:func:`_vertex_prims` for the skin points ``vertices`` (None: all), written into ``out``.
+
+    A point's answer depends on that point alone (its cell's ring, in ring order, first on
+    ties), so any subset gives the same values as the whole.
+    """
+    cells = style.vertex_cell[:, None]
+    # rings as a fixed-width (G, W) table (padded by repeating a ring's first prim, which
+    # cannot change a minimum): one (n, W) block per chunk instead of ragged pair lists
+    ring_size = np.diff(style.ring_ptr)
+    # most rings fit in the 90th percentile width; the few larger ones take the ragged path
+    width = int(max(1, np.percentile(ring_size[ring_size > 0], 90))) if (ring_size > 0).any() else 1
+    j = np.minimum(np.arange(width)[None, :], np.maximum(ring_size[:, None] - 1, 0))
+    fixed = style.ring_prims[np.minimum(style.ring_ptr[:-1, None] + j, max(style.ring_prims.size - 1, 0))] \
+        if style.ring_prims.size else np.zeros((ring_size.size, width), np.int64)
+    n = skin.n_points if vertices is None else vertices.size
+
+    def work(s):
+        at = slice(s, s + chunk) if vertices is None else vertices[s:s + chunk]
+        cell = style.vertex_cell[at]
+        pts = skin.points[at]
+        dest = np.arange(s, min(s + chunk, n)) if vertices is None else vertices[s:s + chunk]
+        safe = np.maximum(cell, 0)
+        easy = (cell >= 0) & (ring_size[safe] > 0) & (ring_size[safe] <= width)
+        rows = np.flatnonzero(easy)
+        if rows.size:
+            cand = fixed[cell[rows]]
+            _, d2 = prim_table.closest(pts[rows], cand)
+            out[dest[rows]] = cand[np.arange(rows.size), np.argmin(d2, axis=1)]
+        hard = np.flatnonzero(~easy & (cell >= 0))
+        if hard.size:
+            out[dest[hard]], _ = _best_prims(style, pts[hard], cells[at][hard], prim_table)
+        out[dest[cell < 0]] = -1
+
+    run_blocks(work, range(0, n, chunk), threads)
 
 
 def _top_three(ids: np.ndarray, w: np.ndarray):
@@ -376,3 +389,109 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
             gi[missing] = ids[near][:, None]
             gw[missing] = [1.0, 0.0, 0.0]
     return gi, gw
+
+
+def update_weights(old: StyleMesh, new: StyleMesh, skin: Skin, guide_map, tri, bary, guide_indices,
+                   guide_weights, *, islands: str = "bald", threads: int | None = None):
+    """:func:`interpolation_weights` on ``new`` for points weighted on ``old`` before a root edit,
+    recomputing only the points whose search can have changed; None when this cannot be sure.
+
+    A point's weights follow from its triangle's corners' closest prims (each found in its
+    cell's ring), its triangle's cells and inserted roots, those cells' rings and the roots of
+    their prims. Every one of these is compared between the two style meshes (guides matched
+    through ``guide_map (G_old,)``: each old guide's new index, -1 deleted; prims by their
+    guides) and a point is recomputed when any of its inputs differs. The other points keep
+    their weights, their guide numbers renumbered.
+
+    Parameters
+    ----------
+    old, new : StyleMesh of the same skin (``old`` used by :func:`interpolation_weights` already,
+        so it holds its per-point prims)
+    tri, bary : (Q,) int, (Q, 3) float, the points; guide_indices, guide_weights : their weights on ``old``
+
+    Returns
+    -------
+    (guide_indices (Q, 3), guide_weights (Q, 3), rows recomputed (R,)) or None (``islands="nearest"``,
+    the legacy method, or no per-point prims on ``old``): then call :func:`interpolation_weights`.
+    """
+    vp_old = old.__dict__.get("_vertex_prim")
+    if (vp_old is None or islands != "bald" or old.method != "geodesic" or new.method != "geodesic"
+            or old.vertex_cell.shape != new.vertex_cell.shape):
+        return None
+    gmap = np.asarray(guide_map, np.int64)
+    G = new.used.shape[0]
+    # prims matched by their guides (old numbers turned into new ones)
+    def key(p):
+        return (p[:, 0] * G + p[:, 1]) * G + p[:, 2]
+    old_p = np.where(old.prims >= 0, gmap[np.maximum(old.prims, 0)], -1)
+    old_key = np.where((old_p >= 0).all(axis=1), key(np.maximum(old_p, 0)), -1)
+    new_key = key(new.prims)
+    prim_map = np.full(old_key.size, -1, np.int64)
+    if new_key.size:
+        order = np.argsort(new_key, kind="stable")
+        pos = np.minimum(np.searchsorted(new_key[order], old_key), new_key.size - 1)
+        found = (old_key >= 0) & (new_key[order][pos] == old_key)
+        prim_map[found] = order[pos[found]]
+    # guides whose root or ring changed (rings compared entry by entry, in order)
+    old_of_new = np.full(G, -1, np.int64)
+    hit = np.flatnonzero(gmap >= 0)
+    old_of_new[gmap[hit]] = hit
+    o = old_of_new
+    has = o >= 0
+    changed = ~has
+    r_new = np.where(np.isfinite(new.roots), new.roots, 0.0)
+    r_old = np.where(np.isfinite(old.roots), old.roots, 0.0)
+    changed[has] |= np.any(r_old[o[has]] != r_new[has], axis=1) | (old.used[o[has]] != new.used[has])
+    ln_new = np.diff(new.ring_ptr)
+    ln_old = np.where(has, np.diff(old.ring_ptr)[np.maximum(o, 0)], -1)
+    ring_changed = ln_new != ln_old
+    same_len = np.flatnonzero(~ring_changed & (ln_new > 0))
+    if same_len.size:
+        cnt = ln_new[same_len]
+        k = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        a = new.ring_prims[np.repeat(new.ring_ptr[same_len], cnt) + k]
+        b = prim_map[old.ring_prims[np.repeat(old.ring_ptr[o[same_len]], cnt) + k]]
+        bad = np.bincount(np.repeat(np.arange(same_len.size), cnt), weights=(a != b), minlength=same_len.size)
+        ring_changed[same_len[bad > 0]] = True
+    # a ring holding a prim with a moved guide gives other distances
+    moved_prim = np.any(changed[new.prims], axis=1) if new.prims.size else np.zeros(0, bool)
+    if moved_prim.any():
+        owner = np.repeat(np.arange(G), ln_new)
+        ring_changed[np.unique(owner[moved_prim[new.ring_prims]])] = True
+    touched = changed | ring_changed
+    # per skin point: its closest prim again where its cell changed or its ring did
+    cell_old = np.where(old.vertex_cell >= 0, gmap[np.maximum(old.vertex_cell, 0)], -1)
+    cell_new = new.vertex_cell
+    carried = np.where(vp_old >= 0, prim_map[np.maximum(vp_old, 0)], -1)
+    redo = (cell_new != cell_old) | ((cell_new >= 0) & touched[np.maximum(cell_new, 0)]) | ((carried < 0) & (cell_new >= 0))
+    roots = r_new
+    prim_table = _prim_table(new, roots)
+    n_threads = threads or worker_count()
+    vp_new = carried.copy()
+    vertices = np.flatnonzero(redo)
+    if vertices.size:
+        _vertex_prims_into(vp_new, vertices, new, skin, prim_table, n_threads)
+    new.__dict__["_vertex_prim"] = vp_new
+    # per triangle: corners' prims, its cells (and their rings), the roots inserted in it
+    vp_changed = vp_new != carried
+    identity = gmap.shape[0] == G and np.array_equal(gmap, np.arange(G))
+    # column by column: numpy's reductions over a 3-wide last axis are slow
+    flag = np.zeros(skin.n_triangles, bool)
+    touched_or_none = np.append(touched, False)   # index -1 (no cell): not touched
+    for k in range(3):
+        tc_new = new.tri_cells[:, k]
+        tc_old = old.tri_cells[:, k] if identity else np.where(old.tri_cells[:, k] >= 0,
+                                                                 gmap[np.maximum(old.tri_cells[:, k], 0)], -1)
+        flag |= vp_changed[skin.triangles[:, k]]
+        flag |= tc_old != tc_new
+        flag |= touched_or_none[tc_new]
+    ex_old = np.where(old.extra_cell >= 0, gmap[np.maximum(old.extra_cell, 0)], -1)
+    flag[old.extra_tri[(ex_old < 0) | touched[np.maximum(ex_old, 0)]]] = True
+    flag[new.extra_tri[touched[new.extra_cell]]] = True
+    rows = np.flatnonzero(flag[np.asarray(tri, np.int64)])
+    gi = guide_indices.copy() if identity else np.where(guide_indices >= 0, gmap[np.maximum(guide_indices, 0)], -1)
+    gw = guide_weights.copy()
+    if rows.size:
+        gi[rows], gw[rows] = interpolation_weights(new, skin, np.asarray(tri)[rows], np.asarray(bary)[rows],
+                                                   islands=islands, threads=threads)
+    return gi, gw, rows

@@ -30,16 +30,8 @@ from fertility_usd.gops.context import for_chunks, output_points, rows_of
 from fertility_usd.gops.registry import MapRef, Param, PrimvarRef, register
 
 
-def clump_field(ctx, density):
-    """``(label (V,) int64 clump seed of every skin vertex or -1, cpos (S, 3) seed centres)``.
-
-    The geodesic colouring of the skin by the clump centres: one per skin and density, cached
-    on the context (a groom grown part by part colours its skin once).
-    """
-    cache_key = ("clump_field", repr(density))
-    cached = ctx._cache.get(cache_key)
-    if cached is not None:
-        return cached
+def clump_centres(ctx, density):
+    """Clump centres: ``(seeds (K,) skin vertex of each centre, distinct; cpos (K, 3) centre points)``."""
     skin = ctx.skin
     seed = ctx.key("Clump", 1) & 0x7FFFFFFFFFFFFFFF
     if isinstance(density, MapRef):  # painted: the map's value is the centres per unit area
@@ -50,11 +42,27 @@ def clump_field(ctx, density):
     else:
         centres = sample_roots(skin, float(density), seed)
     if centres.count == 0:
-        out = (np.full(skin.n_points, -1, np.int64), np.zeros((0, 3)))
+        return np.zeros(0, np.int64), np.zeros((0, 3))
+    cvert = skin.triangles[centres.tri, np.argmax(centres.bary, axis=1)]
+    seeds, first = np.unique(cvert, return_index=True)   # one centre per vertex
+    cpos = skin.evaluate(centres.tri[first], centres.bary[first])
+    return seeds, cpos
+
+
+def clump_field(ctx, density):
+    """``(label (V,) int64 clump seed of every skin vertex or -1, cpos (S, 3) seed centres)``.
+
+    The geodesic colouring of the skin by the clump centres (:func:`clump_centres`): one per
+    skin and density, cached on the context (a groom grown part by part colours its skin once).
+    """
+    cache_key = ("clump_field", repr(density))
+    cached = ctx._cache.get(cache_key)
+    if cached is not None:
+        return cached
+    seeds, cpos = clump_centres(ctx, density)
+    if seeds.size == 0:
+        out = (np.full(ctx.skin.n_points, -1, np.int64), cpos)
     else:
-        cvert = skin.triangles[centres.tri, np.argmax(centres.bary, axis=1)]
-        seeds, first = np.unique(cvert, return_index=True)   # one centre per vertex
-        cpos = skin.evaluate(centres.tri[first], centres.bary[first])
         label, _ = ctx.colour_vertices(seeds)
         out = (label, cpos)
     ctx._cache[cache_key] = out
@@ -124,12 +132,18 @@ class CentreSearch:
 
 def clump_membership(fur, ctx, density):
     """``(clump (H,) int64 index or -1, centre_hair (K,) row index of each clump's centre hair)``."""
-    skin = ctx.skin
     label, cpos = clump_field(ctx, density)
+    return clump_members(fur, ctx, None, cpos, label)
+
+
+def clump_members(fur, ctx, seeds, cpos, label):
+    """Membership from the geodesic colouring ``label`` (skin vertex -> index into the centres
+    ``cpos (S, 3)``; ``seeds`` is unused, kept for callers holding the centres' vertices);
+    see :func:`clump_membership`."""
     H = fur.count
     if cpos.shape[0] == 0 or H == 0:
         return np.full(H, -1, np.int64), np.zeros(0, np.int64)
-    hc, d2 = hair_clumps(skin, label, cpos, fur.root_tri, fur.root_bary, fur.root_position)
+    hc, d2 = hair_clumps(ctx.skin, label, cpos, fur.root_tri, fur.root_bary, fur.root_position)
     member = hc >= 0
     # nearest member per clump (scatter-min, no sort), ties broken by the lower hair id
     best = np.full(cpos.shape[0], np.inf)
@@ -169,24 +183,36 @@ class ClumpPlan:
     Param("profile", 1.0, (0.01, 100.0), "exponent of the root-to-tip ramp t**profile"),
 ], doc=__doc__)
 def clump(fur, ctx, density=50.0, amount=0.5, profile=1.0):
-    H, C = fur.count, fur.points_per_curve
+    H = fur.count
     plan = (getattr(ctx, "plans", None) or {}).get(getattr(ctx, "step", None))
     if isinstance(plan, ClumpPlan):  # one part of a groom: the clumps of the whole groom
         label, cpos = clump_field(ctx, density)
         hc, _ = hair_clumps(ctx.skin, label, cpos, fur.root_tri, fur.root_bary, fur.root_position)
         clump_id = np.where(hc >= 0, plan.remap[np.maximum(hc, 0)], -1) if plan.remap.size else np.full(H, -1, np.int64)
-        centre_all = plan.centre_points
-    else:
-        clump_id, centre_hair = clump_membership(fur, ctx, density)
-        centre_all = None if centre_hair.size == 0 else fur.points[centre_hair].copy()  # read before any write
+        return pull_to_centres(fur, ctx, clump_id, plan.centre_points, amount, profile)
+    clump_id, centre_hair = clump_membership(fur, ctx, density)
+    return pull_to_centres(fur, ctx, clump_id, fur.points[centre_hair].copy(), amount, profile)
+
+
+def pull_to_centres(fur, ctx, clump_id, centre_pts, amount=0.5, profile=1.0):
+    """Pull every hair towards its clump's centre hair (the operator once membership is known).
+
+    Parameters
+    ----------
+    fur : Fur, ``H`` hairs of ``C`` points
+    clump_id : (H,) int64, each hair's clump (-1: none)
+    centre_pts : (K, C, 3) float32, the points of every clump's centre hair *before* the pull
+        (a copy: the fur may be written in place)
+    amount, profile : scalars or (H,) arrays (the operator's parameters)
+    """
+    H, C = fur.count, fur.points_per_curve
     extra = dict(fur.extra)
     extra["clump"] = clump_id
-    if centre_all is None or centre_all.shape[0] == 0:   # no centre landed on the skin: nothing to pull
+    if centre_pts.shape[0] == 0:   # no centre landed on the skin (tiny density): nothing to pull
         out = output_points(fur, ctx)
         if out is not fur.points:
             out[...] = fur.points
         return replace(fur, points=out, extra=extra)
-    centre_pts = centre_all                               # (K, C, 3)
     out = output_points(fur, ctx)
     t = np.linspace(0.0, 1.0, C, dtype=np.float32)[None, :]
     amount = np.asarray(amount, np.float32)

@@ -18,7 +18,7 @@ from fertility_usd.gops.registry import Param, register
 
 @register("Cut", params=[
     Param("amount", 0.0, (0.0, 1.0), "fraction of the arc length trimmed from the tip"),
-], doc=__doc__)
+], doc=__doc__, local=True)
 def cut(fur, ctx, amount=0.0):
     H, C = fur.count, fur.points_per_curve
     out = output_points(fur, ctx)

@@ -55,7 +55,7 @@ def _lift_first_segment(offsets: np.ndarray, normals) -> None:
 
 @register("MeshStyle", params=[], doc="Shape every hair by blending its three guides (weights from the style "
                                       "mesh), each guide turned from its root frame into the hair's root frame; every hair leaves the skin at "
-                                      "3 degrees or more.")
+                                      "3 degrees or more.", local=True)
 def mesh_style(fur, ctx):
     guides = getattr(ctx, "guides", None)
     if guides is None:

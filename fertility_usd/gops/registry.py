@@ -71,6 +71,9 @@ class GopSpec:
     params: tuple = field(default_factory=tuple)
     doc: str = ""
     hair_pass: Callable | None = None
+    #: each hair's result depends on that hair alone (its points, root, guides, id, parameters),
+    #: so the operator may run on any subset of the hairs and give those hairs the same bits
+    local: bool = False
 
     def param(self, name: str) -> Param:
         for p in self.params:
@@ -94,11 +97,14 @@ class MapRef:
 _REGISTRY: dict[str, GopSpec] = {}
 
 
-def register(name: str, params=(), doc: str = ""):
-    """Decorator registering ``fn`` as operator ``name`` (the name used in groom descriptions)."""
+def register(name: str, params=(), doc: str = "", local: bool = False):
+    """Decorator registering ``fn`` as operator ``name`` (the name used in groom descriptions).
+
+    ``local``: the operator changes each hair from that hair alone (see :attr:`GopSpec.local`).
+    """
 
     def deco(fn):
-        spec = GopSpec(name=name, fn=fn, params=tuple(params), doc=doc or (fn.__doc__ or "").strip())
+        spec = GopSpec(name=name, fn=fn, params=tuple(params), doc=doc or (fn.__doc__ or "").strip(), local=local)
         _REGISTRY[name] = spec
         fn.gop = spec
         return fn
@@ -116,7 +122,7 @@ def register_hair_pass(name: str, params=(), doc: str = ""):
             return run_passes(fur, ctx, [make_pass(fur, ctx, **kw)])
 
         spec = GopSpec(name=name, fn=apply, params=tuple(params), doc=doc or (make_pass.__doc__ or "").strip(),
-                       hair_pass=make_pass)
+                       hair_pass=make_pass, local=True)
         _REGISTRY[name] = spec
         make_pass.gop = spec
         return make_pass
@@ -202,7 +208,8 @@ def bind_params(name: str, given: dict | None = None) -> dict:
     return out
 
 
-def _resolve(spec: GopSpec, fur, ctx, params: dict | None) -> dict:
+def resolve_params(spec: GopSpec, fur, ctx, params: dict | None) -> dict:
+    """``params`` bound and checked, primvar references resolved for ``fur`` (per hair)."""
     bound = bind_params(spec.name, params)
     resolved = {}
     for p in spec.params:
@@ -222,7 +229,7 @@ def _resolve(spec: GopSpec, fur, ctx, params: dict | None) -> dict:
 def run(name: str, fur, ctx, params: dict | None = None):
     """Bind ``params``, resolve primvar references through ``ctx`` and apply operator ``name``."""
     spec = get(name)
-    return spec.fn(fur, ctx, **_resolve(spec, fur, ctx, params))
+    return spec.fn(fur, ctx, **resolve_params(spec, fur, ctx, params))
 
 
 #: the ``run_chain`` timing entry for converting blocks of hairs in and out of per-hair passes
@@ -262,7 +269,7 @@ def run_chain(fur, ctx, steps, timings: list | None = None):
         if hasattr(ctx, "step"):
             ctx.step = index  # operators that need the whole groom find their step's plan by it
         t = clock()
-        resolved = _resolve(spec, fur, ctx, params)
+        resolved = resolve_params(spec, fur, ctx, params)
         if spec.hair_pass is not None:
             group.append((name, spec.hair_pass(fur, ctx, **resolved), clock() - t))
             continue

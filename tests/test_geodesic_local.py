@@ -1,0 +1,214 @@
+"""core.geodesic.recolour_local: the local recolouring equals a whole colouring, bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial import Delaunay
+
+from fertility_usd.core import geodesic, graph
+
+
+def _mesh(n_points, seed):
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(0, 1, (n_points, 2))
+    tri = Delaunay(xy).simplices.astype(np.int64)
+    pts = np.column_stack([xy, 0.1 * np.sin(3 * xy[:, 0]) * np.cos(2 * xy[:, 1])])
+    return pts, tri
+
+
+def _graph(pts, tri):
+    return graph.edge_graph(pts, graph.unique_edges(tri, pts.shape[0]))
+
+
+def _ring(g, v):
+    return np.unique(np.concatenate([g.indices[g.indptr[x]:g.indptr[x + 1]] for x in np.atleast_1d(v)]))
+
+
+@settings(max_examples=150, deadline=None)
+@given(n=st.integers(30, 400), n_seeds=st.integers(1, 25), mesh_seed=st.integers(0, 2**31 - 1),
+       edit_seed=st.integers(0, 2**31 - 1), removed=st.integers(0, 3), added=st.integers(0, 3),
+       moved_points=st.integers(0, 2), inserted=st.booleans())
+def test_local_recolouring_equals_the_whole_one(n, n_seeds, mesh_seed, edit_seed, removed, added, moved_points,
+                                                inserted):
+    pts, tri = _mesh(n, mesh_seed)
+    rng = np.random.default_rng(edit_seed)
+    g0 = _graph(pts, tri)
+    V = pts.shape[0]
+    seeds0 = rng.choice(V, size=min(n_seeds, V), replace=False)
+    source, dist, pred = geodesic.colour_tree(g0, seeds0)
+
+    # the edit: seeds removed and added (a root moving is both), points moved, a vertex inserted
+    keep = np.ones(seeds0.size, bool)
+    keep[rng.choice(seeds0.size, size=min(removed, seeds0.size - 1), replace=False)] = False
+    seeds = seeds0[keep]
+    dirty = []
+    for v in rng.choice(V, size=moved_points, replace=False):
+        pts = pts.copy()
+        pts[v, :2] += rng.normal(scale=0.3 / np.sqrt(n), size=2)
+        dirty.append(np.concatenate([[v], _ring(g0, v)]))  # every edge at v changed length
+    if inserted:
+        t = int(rng.integers(tri.shape[0]))
+        a, b, c = tri[t]
+        w = rng.dirichlet([1, 1, 1])
+        pts = np.concatenate([pts, (w[0] * pts[a] + w[1] * pts[b] + w[2] * pts[c])[None]])
+        new = V
+        tri = np.concatenate([np.delete(tri, t, axis=0), [[a, b, new], [b, c, new], [c, a, new]]])
+        source, dist, pred = (np.append(source, -1), np.append(dist, np.inf), np.append(pred, -1))
+        dirty.append(np.array([a, b, c, new]))
+        V += 1
+    free = np.setdiff1d(np.arange(V), seeds)
+    seeds = np.concatenate([seeds, rng.choice(free, size=min(added, free.size), replace=False)])
+    rng.shuffle(seeds)
+    g1 = _graph(pts, tri)
+    dirty = np.unique(np.concatenate(dirty)) if dirty else np.zeros(0, np.int64)
+
+    local = geodesic.recolour_local(g1, seeds, source, dist, pred, dirty, max_share=1.0)
+    whole_source, whole_dist, _ = geodesic.colour_tree(g1, seeds)
+    assert local is not None  # random points: no exact ties
+    ls, ld, lp, m = local
+    assert np.array_equal(ld.view(np.uint64), whole_dist.view(np.uint64))
+    assert np.array_equal(ls, whole_source)
+    # the predecessors form a shortest-path forest: the next edit can start from them
+    has = lp >= 0
+    w = np.asarray(g1[lp[has], np.flatnonzero(has)]).ravel()
+    assert np.array_equal(ld[lp[has]] + w, ld[has])
+    assert np.array_equal(ls[lp[has]], ls[has])
+    labels = geodesic.labels_of(ls, seeds, V)
+    assert np.array_equal(labels, geodesic.colour_vertices(g1, seeds)[0])
+
+
+def test_a_small_edit_recolours_a_small_region():
+    pts, tri = _mesh(20000, 1)
+    g = _graph(pts, tri)
+    rng = np.random.default_rng(2)
+    seeds = rng.choice(pts.shape[0], 400, replace=False)
+    source, dist, pred = geodesic.colour_tree(g, seeds)
+    moved = seeds.copy()
+    moved[17] = _ring(g, seeds[17])[0]       # one seed moves to a neighbouring vertex
+    ls, ld, lp, m = geodesic.recolour_local(g, moved, source, dist, pred)
+    assert m < 0.02 * pts.shape[0]
+    ws, wd, _ = geodesic.colour_tree(g, moved)
+    assert np.array_equal(ls, ws) and np.array_equal(ld, wd)
+
+
+def test_exact_ties_and_large_regions_give_none():
+    # a regular grid with two seeds placed symmetrically: vertices on the bisector tie exactly
+    n = 9
+    xy = np.stack(np.meshgrid(np.arange(n), np.arange(n), indexing="ij"), -1).reshape(-1, 2).astype(float)
+    pts = np.column_stack([xy, np.zeros(len(xy))])
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    tri = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    g = _graph(pts, tri)
+    seeds = np.array([idx[0, 4], idx[8, 4]])
+    source, dist, pred = geodesic.colour_tree(g, np.array([idx[0, 4]]))
+    assert geodesic.recolour_local(g, seeds, source, dist, pred, max_share=1.0) is None
+    whole = geodesic.colour_tree(g, seeds)
+    assert geodesic.has_exact_ties(g, *whole[:2])
+    pts2, tri2 = _mesh(400, 3)
+    assert not geodesic.has_exact_ties(_graph(pts2, tri2), *geodesic.colour_tree(_graph(pts2, tri2), [0, 5, 9])[:2])
+    g2 = _graph(pts2, tri2)
+    s0 = np.array([0, 1, 2])
+    src, dd, pp = geodesic.colour_tree(g2, s0)
+    assert geodesic.recolour_local(g2, s0[:2], src, dd, pp, max_share=0.01) is None
+
+
+STYLE_FIELDS = ("roots", "root_tri", "root_bary", "used", "triangles", "edges", "loose_edges", "lone_guides",
+                "vertex_cell", "prims", "ring_ptr", "ring_prims", "tri_cells", "extra_tri", "extra_cell", "spacing",
+                "root_vertex")
+
+
+def _sphere_skin(n):
+    import os
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
+    try:
+        from common import cube_sphere
+    finally:
+        sys.path.pop(0)
+    from fertility_usd.core.skin import triangulate
+
+    P, T = cube_sphere(n)
+    return triangulate(P, np.full(len(T), 3), T.ravel(), np.zeros(0, np.int64))
+
+
+@settings(max_examples=40, deadline=None)
+@given(guides=st.integers(5, 120), seed=st.integers(0, 2**31 - 1),
+       edits=st.lists(st.sampled_from(["move", "add", "delete", "dense"]), min_size=1, max_size=4))
+def test_style_mesh_built_from_the_previous_one_is_the_same(guides, seed, edits):
+    from fertility_usd.core.style_mesh import build_style_mesh
+
+    from fertility_usd.core.style_mesh import keep_for_edits
+
+    skin, other = _sphere_skin(8), _sphere_skin(8)
+    keep_for_edits(skin)  # the local builds snap with a kept tree, the whole ones build theirs
+    rng = np.random.default_rng(seed)
+    roots = rng.normal(size=(guides, 3))
+    roots /= np.linalg.norm(roots, axis=1, keepdims=True)
+    style = build_style_mesh(skin, roots)
+    for kind in edits:
+        gm = np.arange(len(roots))
+        r = roots.copy()
+        if kind == "move":
+            g = int(rng.integers(len(r)))
+            r[g] += rng.normal(scale=0.05, size=3)
+        elif kind == "delete" and len(r) > 2:
+            g = int(rng.integers(len(r)))
+            r = np.delete(r, g, axis=0)
+            gm = np.where(gm < g, gm, gm - 1)
+            gm[g] = -1
+        else:  # a new root, anywhere or right beside another (several roots in one triangle)
+            p = rng.normal(size=3) if kind == "add" else r[int(rng.integers(len(r)))] + rng.normal(scale=0.01, size=3)
+            g = int(rng.integers(len(r) + 1))
+            r = np.insert(r, g, p / np.linalg.norm(p), axis=0)
+            gm = np.where(gm < g, gm, gm + 1)
+        local = build_style_mesh(skin, r, previous=style, guide_map=gm)
+        whole = build_style_mesh(other, r)
+        for name in STYLE_FIELDS:
+            assert np.array_equal(getattr(local, name), getattr(whole, name), equal_nan=True), (kind, name)
+        for a, b in zip(local.colour_state[:2], whole.colour_state[:2]):  # seeds, distances
+            assert np.array_equal(a, b)
+        assert (local.skin_graph != whole.skin_graph).nnz == 0
+        style, roots = local, r
+
+
+@settings(max_examples=40, deadline=None)
+@given(guides=st.integers(5, 120), seed=st.integers(0, 2**31 - 1),
+       edits=st.lists(st.sampled_from(["move", "add", "delete", "dense"]), min_size=1, max_size=3))
+def test_weights_updated_after_root_edits_are_the_whole_ones(guides, seed, edits):
+    from fertility_usd.core import sampling
+    from fertility_usd.core.style_mesh import build_style_mesh
+    from fertility_usd.core.weights import interpolation_weights, update_weights
+
+    skin = _sphere_skin(8)
+    rng = np.random.default_rng(seed)
+    roots = rng.normal(size=(guides, 3))
+    roots /= np.linalg.norm(roots, axis=1, keepdims=True)
+    hairs = sampling.sample_roots(skin, 600.0, seed)
+    style = build_style_mesh(skin, roots)
+    gi, gw = interpolation_weights(style, skin, hairs.tri, hairs.bary)
+    for kind in edits:
+        gm = np.arange(len(roots))
+        r = roots.copy()
+        if kind == "move":
+            g = int(rng.integers(len(r)))
+            r[g] += rng.normal(scale=0.05, size=3)
+        elif kind == "delete" and len(r) > 2:
+            g = int(rng.integers(len(r)))
+            r = np.delete(r, g, axis=0)
+            gm = np.where(gm < g, gm, gm - 1)
+            gm[g] = -1
+        else:
+            p = rng.normal(size=3) if kind == "add" else r[int(rng.integers(len(r)))] + rng.normal(scale=0.01, size=3)
+            g = int(rng.integers(len(r) + 1))
+            r = np.insert(r, g, p / np.linalg.norm(p), axis=0)
+            gm = np.where(gm < g, gm, gm + 1)
+        new = build_style_mesh(skin, r, previous=style, guide_map=gm)
+        got = update_weights(style, new, skin, gm, hairs.tri, hairs.bary, gi, gw)
+        assert got is not None
+        wgi, wgw = interpolation_weights(build_style_mesh(skin, r), skin, hairs.tri, hairs.bary)
+        assert np.array_equal(got[0], wgi) and np.array_equal(got[1].view(np.uint64), wgw.view(np.uint64)), kind
+        style, roots, gi, gw = new, r, got[0], got[1]
