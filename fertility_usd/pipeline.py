@@ -816,7 +816,8 @@ def layer_content(binding: Binding, fur: Fur, *, log=None, uv_corners=False):
         parent_to_world=src.parent_to_world, guide_count=n_guides, guide_paths=tuple(binding.guide_src.prim_paths))
 
 
-def _empty_fur(setup: GroomSetup) -> Fur:
+def _empty_fur(setup) -> Fur:
+    """No hairs, ``setup.points_per_curve`` points each (a GroomSetup or a Binding)."""
     C = setup.points_per_curve
     z = np.zeros(0, np.int64)
     return Fur(ids=z, root_tri=z, root_bary=np.zeros((0, 3)), root_position=np.zeros((0, 3)),
@@ -1102,13 +1103,7 @@ def write_grown(writer, binding: Binding, fur: Fur, *, total: int, hairs_per_par
     follows it), ``hairs_per_part`` the plan's."""
     log = log or (lambda m: None)
     uv_corners = _root_uvs(binding, log)
-    C = fur.points.shape[1]
-    z = np.zeros(0, np.int64)
-    empty = Fur(ids=z, root_tri=z, root_bary=np.zeros((0, 3)), root_position=np.zeros((0, 3)),
-                root_normal=np.zeros((0, 3)), points=np.zeros((0, C, 3), np.float32),
-                widths=np.zeros((0, C), np.float32), guide_indices=np.zeros((0, 3), np.int64),
-                guide_weights=np.zeros((0, 3)))
-    writer.begin_groom(layer_content(binding, empty, uv_corners=None), share=parts_mod.proxy_share(total),
+    writer.begin_groom(layer_content(binding, _empty_fur(binding), uv_corners=None), share=parts_mod.proxy_share(total),
                        cells_shared=cells_shared)
     writer.add_part([layer_content(binding, fur, log=log, uv_corners=uv_corners)], hairs_per_part=hairs_per_part)
 
