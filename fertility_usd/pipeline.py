@@ -318,13 +318,15 @@ def guide_starts(curves, bases, basis_of_curve) -> np.ndarray:
     return roots
 
 
-def read_sources(stage, req: GroomRequest, *, time=None, rest_primvar=False, log=None):
-    """Read one groom's skin and guides: ``(SkinSource, GuideSource, Skin, CurveSet, notes)``."""
+def read_sources(stage, req: GroomRequest, *, time=None, rest_primvar=False, log=None, bind_pose=None):
+    """Read one groom's skin and guides: ``(SkinSource, GuideSource, Skin, CurveSet, notes)``
+    (``bind_pose``: as :func:`bind_setup` takes it)."""
     from fertility_usd.usd import read
 
     log = log or (lambda m: None)
-    src = read.read_skin(stage, req.skin, time, rest_primvar=rest_primvar)
-    gsrc = read.read_guides(stage, req.guides, time)
+    bind_pose = rest_primvar if bind_pose is None else bool(bind_pose)
+    src = read.read_skin(stage, req.skin, time, rest_primvar=rest_primvar, bind_pose=bind_pose)
+    gsrc = read.read_guides(stage, req.guides, time, bind_pose=bind_pose)
     notes = [n for n in (src.time_note, gsrc.time_note) if n]
     for n in notes:
         log(n)
@@ -459,10 +461,12 @@ class GroomSetup:
 
 
 def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None,
-               hairs_per_part=None) -> GroomSetup:
+               hairs_per_part=None, bind_pose=None) -> GroomSetup:
     """Read one groom, build its style mesh, count its hairs and plan its parts.
 
     ``rest_primvar``: bind on the skin's ``primvars:rest`` / ``primvars:pref`` when it has one.
+    ``bind_pose`` (default: ``rest_primvar``): a skin and guides bound to a skeleton are read at
+    their bind pose (unskinned) rather than skinned at ``time``.
     ``shared``: a dict kept across the grooms of one run; grooms on the same skin and guides
     (body fur and undercoat, say) then read them and build the style mesh once.
     ``hairs_per_part``: at most this many hairs per part (default:
@@ -471,7 +475,8 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     log = log or (lambda m: None)
     timings = step_timings(log)  # a Logger hears of each finished step
     clock = _time.perf_counter
-    key = (req.skin, tuple(req.guides), req.method, time, rest_primvar)
+    bind_pose = rest_primvar if bind_pose is None else bool(bind_pose)
+    key = (req.skin, tuple(req.guides), req.method, time, rest_primvar, bind_pose)
     t = clock()
     opening = None
     if shared is not None and key in shared:
@@ -479,7 +484,8 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         timings["read"] = clock() - t
         timings["style_mesh"] = 0.0
     else:
-        src, gsrc, skin, guide_curves, notes = read_sources(stage, req, time=time, rest_primvar=rest_primvar, log=log)
+        src, gsrc, skin, guide_curves, notes = read_sources(stage, req, time=time, rest_primvar=rest_primvar, log=log,
+                                                            bind_pose=bind_pose)
         bases, basis_of_curve = gsrc.curve_bases()
         timings["read"] = clock() - t
         t = clock()
@@ -604,14 +610,16 @@ def _painted_roots(skin, req: GroomRequest, mf, density_map):
                                        mf.bound() * float(corners.max(initial=0.0)))
 
 
-def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None) -> Binding:
+def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None,
+               bind_pose=None) -> Binding:
     """Read one groom and bind all its hairs at once: style mesh, roots, weights.
 
     The hairs come in part order (``core.parts``) as one part. ``rest_primvar`` and ``shared``
     as in :func:`bind_setup`. A groom of many millions of hairs is better bound part by part
     (:func:`bind_setup` + :func:`bind_part`).
     """
-    setup = bind_setup(stage, req, time=time, log=log, rest_primvar=rest_primvar, shared=shared, hairs_per_part=0)
+    setup = bind_setup(stage, req, time=time, log=log, rest_primvar=rest_primvar, shared=shared, hairs_per_part=0,
+                       bind_pose=bind_pose)
     binding = bind_part(setup, 0)
     binding.timings["roots"] += setup.timings["roots"]
     binding.bald += setup.bald_planned
@@ -848,7 +856,7 @@ def groom_report(binding: Binding, fur: Fur, *, crosstalk_samples=0, seams=False
                        "islands_without_guides": summary["islands_without_guides"]},
         "skin": {"path": src.prim_path, "points": skin.n_points, "faces": skin.n_faces,
                  "triangles": skin.n_triangles, "skipped_faces": int(skin.skipped_faces.size),
-                 **topology_counts(skin)},
+                 **topology_counts(skin), "skel": src.skel},
         "fur": {"count": fur.count if hairs is None else int(hairs), "points_per_curve": int(fur.points.shape[1]),
                 "curve_type": req.curve_type,
                 "curve_form": req.curve_form if req.curve_type == "cubic" else None,
@@ -957,8 +965,13 @@ def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cel
 def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
           curve_type=None, curve_form=None, islands=None, method=None, report=None, log_stream=sys.stderr,
           quiet=False, crosstalk_samples=0, validate=True, log=None, rest_primvar=False, hairs_per_part=None,
-          parts_folder=None) -> dict:
+          parts_folder=None, bind_pose=None, skel_bind=False) -> dict:
     """Groom ``input`` (a path or an open ``Usd.Stage``) and write the fur layer ``output``.
+
+    ``bind_pose`` (default: ``rest_primvar``): a skin bound to a skeleton is groomed at its bind
+    pose (unskinned) rather than skinned at ``time``. ``skel_bind``: groom at the bind pose and
+    bind every fur prim (and part) to the skin's skeleton, for the renderer to skin
+    (``fertility_usd.skelbind``); a skin that is not skinned is refused before anything is written.
 
     ``rest_primvar``: bind on the skin's ``primvars:rest`` / ``primvars:pref`` when present
     (the shot path does: the binding is made at rest, frames are evaluated from it).
@@ -1019,8 +1032,14 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
 
     reports = []
     totals = {"read": t_open, "style_mesh": 0.0, "roots": 0.0, "weights": 0.0, "gops": 0.0, "write": 0.0}
+    if skel_bind:
+        from fertility_usd import skelbind
+
+        skelbind.check_skins(st, [r.skin for r in requests])
+        bind_pose = True
     writer = fur_writer(output, input_path, st, requests, overrides, skin=skin, guides=guides, time=time,
-                        hairs_per_part=hairs_per_part, validate=validate, parts_folder=parts_folder)
+                        hairs_per_part=hairs_per_part, validate=validate, parts_folder=parts_folder,
+                        skel_bind=skel_bind)
     skins = {}
     for r in requests:
         skins[r.skin] = skins.get(r.skin, 0) + 1
@@ -1028,7 +1047,7 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
         for r in requests:
             log(f"groom {r.name!r}: skin {r.skin}, guides {', '.join(r.guides)}")
             setup = bind_setup(st, r, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
-                               hairs_per_part=hairs_per_part)
+                               hairs_per_part=hairs_per_part, bind_pose=bind_pose)
             if setup.n_parts > 1:
                 log(f"groom {r.name!r}: {setup.plan.total} hairs in {setup.n_parts} parts of at most "
                     f"{setup.plan.hairs_per_part}")
@@ -1045,6 +1064,9 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     except BaseException:
         writer.abort()
         raise
+    if skel_bind:  # in place, each layer replaced atomically (the part layers are named after the output)
+        for path, skeleton in skelbind.bind_groom_layers(st, written[0], time=time).items():
+            log(f"{path}: bound to the skeleton {skeleton} (the renderer skins it)")
     totals["write"] += clock() - t
     totals["total"] = clock() - t0
     log.step_done("write", totals["write"])
@@ -1075,7 +1097,7 @@ def groom_requests(stage, skin, guides, overrides) -> list[GroomRequest]:
 
 
 def fur_writer(output, input_path, stage, requests, overrides, *, skin=None, guides=None, time=None,
-               hairs_per_part=None, validate=True, parts_folder=None):
+               hairs_per_part=None, validate=True, parts_folder=None, skel_bind=False):
     """The ``usd.write.FurWriter`` of a run over ``requests`` (its provenance from the flags'
     values: ``overrides`` from :func:`groom_overrides`, ``skin``, ``guides``, ``time``,
     ``hairs_per_part``)."""
@@ -1090,6 +1112,8 @@ def fur_writer(output, input_path, stage, requests, overrides, *, skin=None, gui
                                  "islands": overrides["islands"], "method": overrides["method"],
                                  "hairsPerPart": None if hairs_per_part is None else int(hairs_per_part)},
                   "grooms": [r.name for r in requests]}
+    if skel_bind:
+        provenance["parameters"]["skelBind"] = True
     validator = _output_validator() if validate else None
     return write.FurWriter(output, input_path, metadata, provenance, input_stage=stage, validate=validator,
                            validate_part=_output_validator(part=True) if validate else None,

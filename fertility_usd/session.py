@@ -480,7 +480,7 @@ class GroomSession:
             from fertility_usd.usd import read
 
             t = clock()
-            gsrc = read.read_guides(self.stage, req.guides, self._time)
+            gsrc = read.read_guides(self.stage, req.guides, self._time, bind_pose=self._rest)  # as bind_setup reads
             seconds["read"] += clock() - t
         old = b.guide_src
         same_points = gsrc is old or (np.array_equal(gsrc.counts, old.counts)
