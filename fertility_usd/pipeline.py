@@ -262,7 +262,6 @@ class Binding:
     guide_bases: list = None        # [core.curves.CurveBasis] of the guide prims (None: all linear)
     guide_basis_of_curve: np.ndarray = None  # (G,) index into guide_bases
     maps: object = None             # maps.field.SkinMaps: the painted maps over this skin (None: none used)
-    sampled_roots: sampling.Roots = None  # every root sampled, islands without guides included
 
 
 def guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
