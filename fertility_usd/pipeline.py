@@ -442,7 +442,6 @@ def read_groom_sources(stage, req: GroomRequest, *, time=None, log=None, rest_pr
                        shared=None, bind_pose=None) -> GroomSources:
     """Read and triangulate one groom's skin and read its guides, cached in ``shared`` (the
     plan reads first, the binding reuses it). ``bind_pose``: see :func:`bind_setup`."""
-
     bind_pose = rest_primvar if bind_pose is None else bool(bind_pose)
     key = ("read", req.skin, tuple(req.guides), time, rest_primvar, bind_pose)
     if shared is not None and key in shared:
