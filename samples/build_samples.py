@@ -134,6 +134,19 @@ GROOMED = {
 }
 
 
+def _groom_layer(cfg: dict, documentation: str):
+    """``(layer, stage, root)``: an anonymous groom layer with the asset's stage metadata, its
+    default prim the asset's root and an empty ``/Grooms`` scope."""
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    layer.documentation = documentation
+    stage = Usd.Stage.Open(layer)
+    UsdGeom.SetStageUpAxis(stage, cfg["up"])
+    UsdGeom.SetStageMetersPerUnit(stage, cfg["meters_per_unit"])
+    stage.SetDefaultPrim(stage.OverridePrim(cfg["root"]))
+    stage.DefinePrim("/Grooms", "Scope")
+    return layer, stage, cfg["root"]
+
+
 def build_groomed(name: str, out_dir: Path) -> Path:
     """Write ``out_dir/<name>.usda``: the asset sublayered, plus FertilityGroom prims under /Grooms.
 
@@ -143,15 +156,8 @@ def build_groomed(name: str, out_dir: Path) -> Path:
     asset, grooms = GROOMED[name]
     cfg = ASSETS[asset]
     path = out_dir / f"{name}.usda"
-    layer = Sdf.Layer.CreateAnonymous(".usda")
-    layer.documentation = (f"Grooms for {asset}.usda in the fertility-usd schema. "
-                           "Built by samples/build_samples.py.")
-    stage = Usd.Stage.Open(layer)
-    UsdGeom.SetStageUpAxis(stage, cfg["up"])
-    UsdGeom.SetStageMetersPerUnit(stage, cfg["meters_per_unit"])
-    stage.SetDefaultPrim(stage.OverridePrim(cfg["root"]))
-    root = cfg["root"]
-    stage.DefinePrim("/Grooms", "Scope")
+    layer, stage, root = _groom_layer(cfg, f"Grooms for {asset}.usda in the fertility-usd schema. "
+                                           "Built by samples/build_samples.py.")
     for prim_name, output, settings, gops in grooms:
         groom = stage.DefinePrim(f"/Grooms/{prim_name}", "FertilityGroom")
         groom.CreateRelationship("fertility:skin").SetTargets([Sdf.Path(f"{root}/Skin")])
@@ -236,15 +242,9 @@ def build_painted(name: str, out_dir: Path) -> Path:
     cfg = ASSETS[asset]
     paint_maps(out_dir)
     path = out_dir / f"{name}.usda"
-    layer = Sdf.Layer.CreateAnonymous(".usda")
-    layer.documentation = (f"A groom painted with maps (density, length, clump) for {asset}.usda, "
-                           "its parameters connected to UsdUVTexture shaders. Built by samples/build_samples.py.")
-    stage = Usd.Stage.Open(layer)
-    UsdGeom.SetStageUpAxis(stage, cfg["up"])
-    UsdGeom.SetStageMetersPerUnit(stage, cfg["meters_per_unit"])
-    stage.SetDefaultPrim(stage.OverridePrim(cfg["root"]))
-    root = cfg["root"]
-    stage.DefinePrim("/Grooms", "Scope")
+    layer, stage, root = _groom_layer(cfg, f"A groom painted with maps (density, length, clump) for {asset}.usda, "
+                                           "its parameters connected to UsdUVTexture shaders. "
+                                           "Built by samples/build_samples.py.")
     groom = stage.DefinePrim(f"/Grooms/{prim_name}", "FertilityGroom")
     groom.CreateRelationship("fertility:skin").SetTargets([Sdf.Path(f"{root}/Skin")])
     groom.CreateRelationship("fertility:guides").SetTargets([Sdf.Path(f"{root}/Guides")])

@@ -692,12 +692,7 @@ def _part_layer(md: dict, ext: str, name: str, v: dict):
         prim = Sdf.CreatePrimInLayer(layer, "/" + name)
         prim.specifier = Sdf.SpecifierDef
         prim.typeName = "BasisCurves"
-        data = {"part": int(v["index"])}
-        if v["guide_count"] is not None:
-            data["guideCount"] = int(v["guide_count"])
-        if v["curve_form"] is not None:
-            data["curveForm"] = v["curve_form"]     # key path fertility:curveForm
-        prim.customData = {"fertility": data}
+        prim.customData = _fur_custom_data(v, part=int(v["index"]))
         _author_curves(prim, v)
     return layer
 
@@ -745,6 +740,17 @@ def _author_groom(layer, v: dict):
             _attr(guide, "purpose", T.Token, UsdGeom.Tokens.guide, uniform=True)
 
 
+def _fur_custom_data(v: dict, **first) -> dict:
+    """``customData`` of a fur curves prim (a part or the proxy): ``first``, then the guide count
+    and the curve form when known (key paths ``fertility:guideCount``, ``fertility:curveForm``)."""
+    data = dict(first)
+    if v["guide_count"] is not None:
+        data["guideCount"] = int(v["guide_count"])
+    if v["curve_form"] is not None:
+        data["curveForm"] = v["curve_form"]
+    return {"fertility": data}
+
+
 def _author_proxy(layer, v: dict):
     """``<name>Proxy``: a decimated copy of the fur in ``proxy`` purpose (see the contract)."""
     T = Sdf.ValueTypeNames
@@ -752,12 +758,7 @@ def _author_proxy(layer, v: dict):
     proxy = Sdf.CreatePrimInLayer(layer, v["proxy_path"])
     proxy.specifier = Sdf.SpecifierDef
     proxy.typeName = "BasisCurves"
-    data = {"proxyShare": float(v["proxy_share"])}
-    if v["guide_count"] is not None:
-        data["guideCount"] = int(v["guide_count"])
-    if v["curve_form"] is not None:
-        data["curveForm"] = v["curve_form"]
-    proxy.customData = {"fertility": data}
+    proxy.customData = _fur_custom_data(v, proxyShare=float(v["proxy_share"]))
     _author_curves(proxy, p, ids=False)
     _attr(proxy, "purpose", T.Token, UsdGeom.Tokens.proxy, uniform=True)
 
