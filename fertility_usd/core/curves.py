@@ -357,7 +357,6 @@ def _expand_cubic(curves: CurveSet, basis: CurveBasis, phantoms: str = "reflect"
     wrap = _effective_wrap(basis)
     if wrap == "nonperiodic":
         return p, n
-    N = n.size
     cid = curves.curve_index()
     if wrap == "periodic":
         extra = 4 - VSTEP[basis.basis]

@@ -27,6 +27,7 @@ from pxr import Sdf, Usd, UsdGeom
 from fertility_usd.core.curves import CurveBasis
 from fertility_usd.errors import InputError
 from fertility_usd.usd import skel
+from fertility_usd.usd.skel import gf_matrix as _matrix, time_code as _time_code
 
 __all__ = [
     "Candidates", "PrimvarData", "SkinSource", "GuideSource", "StageMetadata",
@@ -235,14 +236,6 @@ def _components(pv: PrimvarData) -> int:
     return 1 if pv.values.ndim == 1 else int(pv.values.shape[1])
 
 
-def _time_code(time) -> Usd.TimeCode:
-    if time is None:
-        return Usd.TimeCode.Default()
-    if isinstance(time, Usd.TimeCode):
-        return time
-    return Usd.TimeCode(float(time))
-
-
 def _time_value(tc: Usd.TimeCode) -> float | None:
     return None if tc.IsDefault() else float(tc.GetValue())
 
@@ -298,10 +291,6 @@ def _to_world(points: np.ndarray, m: np.ndarray) -> np.ndarray:
         out = points @ m[:3, :3]
         out += m[3, :3]
     return out
-
-
-def _matrix(gf) -> np.ndarray:
-    return np.array(gf, dtype=np.float64).reshape(4, 4)
 
 
 def _int_array(value) -> np.ndarray:

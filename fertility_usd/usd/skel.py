@@ -40,11 +40,13 @@ __all__ = ["SkinnedPrim", "skinned_prim", "is_skinned", "root_influences", "curv
            "animation_range"]
 
 
-def _matrix(gf) -> np.ndarray:
+def gf_matrix(gf) -> np.ndarray:
+    """A Gf matrix as a (4, 4) float64 array (USD's row-vector convention)."""
     return np.array(gf, dtype=np.float64).reshape(4, 4)
 
 
-def _tc(time) -> Usd.TimeCode:
+def time_code(time) -> Usd.TimeCode:
+    """``time`` (None: the default time, a number, or a Usd.TimeCode) as a Usd.TimeCode."""
     if time is None:
         return Usd.TimeCode.Default()
     if isinstance(time, Usd.TimeCode):
@@ -216,7 +218,7 @@ class SkinnedPrim:
 
     def rest_points_local(self, time=None) -> np.ndarray:
         """``(V, 3)`` float64: the prim's own points (its bind pose, unskinned)."""
-        raw = UsdGeom.PointBased(self.prim).GetPointsAttr().Get(_tc(time))
+        raw = UsdGeom.PointBased(self.prim).GetPointsAttr().Get(time_code(time))
         if raw is None:
             raise InputError(f"{self.path}: the {self.kind} has no points value")
         return np.asarray(raw, dtype=np.float64).reshape(-1, 3)
@@ -226,7 +228,7 @@ class SkinnedPrim:
 
         Raises ``InputError`` when UsdSkel cannot pose it (never a silent rest pose).
         """
-        tc = _tc(time)
+        tc = time_code(time)
         attr = UsdGeom.PointBased(self.prim).GetPointsAttr()
         pts = attr.Get(tc)
         if pts is None:
@@ -242,8 +244,8 @@ class SkinnedPrim:
             raise InputError(f"{self.path}: UsdSkel could not skin the {self.kind} at time {_label(tc)}")
         skel_pts = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
         cache = xform_cache or UsdGeom.XformCache(tc)
-        skel_l2w = _matrix(cache.GetLocalToWorldTransform(self._skel_query.GetPrim()))
-        prim_l2w = _matrix(cache.GetLocalToWorldTransform(self.prim))
+        skel_l2w = gf_matrix(cache.GetLocalToWorldTransform(self._skel_query.GetPrim()))
+        prim_l2w = gf_matrix(cache.GetLocalToWorldTransform(self.prim))
         m = skel_l2w @ np.linalg.inv(prim_l2w)
         if np.array_equal(m, np.eye(4)):
             return skel_pts
@@ -269,7 +271,7 @@ class SkinnedPrim:
         """``(indices (V, k) int64, weights (V, k) float64)``: per point, as UsdSkel reads them
         (constant influences expanded), in the prim's joint order (``skel:joints`` when authored, else the skeleton's)."""
         n = self.rest_points_local(time).shape[0]
-        res = self._skinning.ComputeVaryingJointInfluences(n, _tc(time))
+        res = self._skinning.ComputeVaryingJointInfluences(n, time_code(time))
         if not res or res[0] is None:
             raise InputError(f"{self.path}: UsdSkel could not read the joint influences")
         idx, w = res
@@ -388,7 +390,7 @@ def curves_geom_bind(skin: SkinnedPrim, curves_to_world, skin_local_to_world) ->
     """``(4, 4)`` ``geomBindTransform`` for curves whose points (local to ``curves_to_world`` at
     rest) sit on the skin: ``curves_to_world @ inverse(skin_local_to_world) @ skin_geom_bind``, so a
     point of the curves lands, at bind time, where the skin's point under it lands."""
-    g_skin = _matrix(skin._skinning.GetGeomBindTransform())
+    g_skin = gf_matrix(skin._skinning.GetGeomBindTransform())
     return np.asarray(curves_to_world, np.float64) @ np.linalg.inv(np.asarray(skin_local_to_world)) @ g_skin
 
 
