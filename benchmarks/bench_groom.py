@@ -134,6 +134,19 @@ def run_process(cmd, work, tag):
     return wall, usage.ru_maxrss / 1024.0, proc.returncode, open(out_path).read(), open(err_path).read()
 
 
+def compile_package():
+    """Byte-compile the installed package, as ``pip install .`` does (bpy's wheel comes compiled):
+    an editable install under ``PYTHONDONTWRITEBYTECODE`` would otherwise compile every module
+    at every start (~0.08 s of each run)."""
+    import compileall
+    import importlib.util
+
+    spec = importlib.util.find_spec("fertility_usd")
+    if spec is not None and spec.submodule_search_locations:
+        for folder in spec.submodule_search_locations:
+            compileall.compile_dir(folder, quiet=1)
+
+
 def find_blender_python(given):
     """A Python that can import bpy: ``given``, else this one, else none."""
     for py in ([given] if given else []) + [sys.executable]:
@@ -160,6 +173,7 @@ def main():
     exe = shutil.which("fertility-usd")
     if exe is None:
         sys.exit("fertility-usd is not installed (pip install .)")
+    compile_package()
     bpy_python = None if args.no_blender else find_blender_python(args.blender_python)
     if bpy_python is None and not args.no_blender:
         print("no Python with bpy found: Blender's side is skipped (--blender-python PYTHON)")

@@ -277,7 +277,12 @@ def tune_memory() -> None:
     2. glibc returns big freed blocks to the OS at once, so the next array of that size faults
        its pages in again; for a one-shot batch process keeping the freed heap is the better
        trade.
-    Linux only; elsewhere nothing changes. ``FERTILITY_MEMORY_TUNING=0`` skips both. Called by
+    3. glibc gives every thread that allocates its own arena; the worker threads' arrays then
+       come from heaps the main thread never reuses (and big ones straight from mmap, returned
+       at free), so every stage faults fresh pages. One arena for all threads (our threads
+       allocate a few large arrays, not many small ones: no lock contention worth the name)
+       measured 109k -> 80k page faults and 1.32 -> 1.04 GiB peak on the 1M-hair groom.
+    Linux only; elsewhere nothing changes. ``FERTILITY_MEMORY_TUNING=0`` skips all three. Called by
     the command line; a pipeline script calling :func:`fertility_usd.pipeline.groom` may call it
     too (it changes process-wide settings, so the library never does it by itself).
     """
@@ -296,10 +301,11 @@ def tune_memory() -> None:
         import ctypes
 
         libc = ctypes.CDLL("libc.so.6")
-        M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD = -1, -2, -3
+        M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD, M_ARENA_MAX = -1, -2, -3, -8
         libc.mallopt(M_MMAP_THRESHOLD, 1 << 30)
         libc.mallopt(M_TRIM_THRESHOLD, 1 << 31)
         libc.mallopt(M_TOP_PAD, 1 << 28)
+        libc.mallopt(M_ARENA_MAX, 1)
     except (OSError, AttributeError):  # not glibc (e.g. musl): keep the defaults
         pass
 

@@ -46,3 +46,30 @@ def test_adding_inserted_roots_equals_a_rebuild(seed, n, roots, clustered, on_ed
     np.testing.assert_array_equal(g1.indptr, g2.indptr)
     np.testing.assert_array_equal(g1.indices, g2.indices)
     np.testing.assert_array_equal(g1.data, g2.data)
+
+
+def _layout_by_full_sort(edges, n):
+    """csr_layout's meaning spelled out: both directions of every edge, sorted by (row, col, edge)."""
+    m = edges.shape[0]
+    rows = np.concatenate([edges[:, 0], edges[:, 1]])
+    cols = np.concatenate([edges[:, 1], edges[:, 0]])
+    eid = np.concatenate([np.arange(m), np.arange(m)])
+    order = np.lexsort((eid, cols, rows))
+    return np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))]), cols[order], eid[order]
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 30), t=st.integers(0, 60), sorted_input=st.booleans())
+def test_csr_layout_equals_the_full_sort(seed, n, t, sorted_input):
+    """The half-sort path (sorted unique edges, degenerate triangles' self-loops included) and the
+    general one give the matrix layout of one sort over both directions."""
+    rng = np.random.default_rng(seed)
+    tri = rng.integers(0, n, (t, 3))   # repeated corners: zero-length edges and self-loops
+    edges = graph.unique_edges(tri, n)
+    if not sorted_input and edges.shape[0] > 1:
+        edges = edges[rng.permutation(edges.shape[0])]
+    indptr, cols, entry = graph.csr_layout(edges, n)
+    want = _layout_by_full_sort(edges, n)
+    np.testing.assert_array_equal(indptr, want[0])
+    np.testing.assert_array_equal(cols, want[1])
+    np.testing.assert_array_equal(entry, want[2])
