@@ -107,7 +107,8 @@ Safety: each layer is exported to a temporary file beside its target
 ``Sdf.Layer.FindOrOpen`` to check it loads, checked by ``validate`` / ``validate_part`` (the
 groom command: every part layer on its own for its structure -- counts, topology, primvar sizes
 and interpolations, extent -- its values having been checked on the arrays before writing; the fur
-layer with every rule, without loading its payloads), fsynced, and only when every layer of the run has
+layer with every rule, without loading its payloads), fsynced (on a thread of its own while the
+run goes on; every fsync is done before the first replace), and only when every layer of the run has
 been written and checked moved into place with ``os.replace``: the parts, then the fur layer,
 the entry layer last; then part layers an earlier run left that this run no longer has are
 removed. A failed run (an exception) leaves the previous output, or none. A run killed
@@ -858,6 +859,7 @@ class FurWriter:
         self._skins: dict[str, int] = {}
         self._stage_for_xform = input_stage
         self._spent = dict(check=0.0, prepare=0.0, author=0.0, export=0.0)
+        self._syncs = _Syncs()
 
     # ------------------------------------------------------------------ grooms and parts
     def begin_groom(self, g: GroomLayerContent, *, share: float | None = None, cells_shared: bool = False):
@@ -950,7 +952,7 @@ class FurWriter:
         remove_stale_temps(target)
         tmp = temp_path(target)
         self.temps.append((tmp, target))
-        _export_checked(layer, tmp, target, ["/" + name])
+        _export_checked(layer, tmp, target, ["/" + name], self._syncs)
         del layer
         if self.validate_part is not None:
             self.validate_part(tmp)
@@ -1029,9 +1031,11 @@ class FurWriter:
             tmp = temp_path(target)
             self.temps.append((tmp, target))
             layer_temps.append(tmp)
-            _export_checked(layer, tmp, target, must_have)
+            _export_checked(layer, tmp, target, must_have, self._syncs)
             if self.validate is not None and layer is fur_layer:
                 self.validate(tmp)
+        self._syncs.wait()  # every layer of the run on disk before the first replace
+        self._syncs.close()
         t4 = self._clock()
         written_parts = set()
         for tmp, target in self.temps:  # parts first (in order), then the fur layer, the entry last
@@ -1060,6 +1064,7 @@ class FurWriter:
 
     def abort(self) -> None:
         """Remove every temporary file of this run (and the parts folder if this run made it empty)."""
+        self._syncs.close()
         for tmp, _ in self.temps:
             if os.path.exists(tmp):
                 try:
@@ -1171,7 +1176,9 @@ def _check_against_input(g: GroomLayerContent, arrays: dict, stage, default_time
         _fail(g.name, f"skin_cell has {arrays['cell'].shape[0]} values but {g.skin_path} has {n} points")
 
 
-def _export_checked(layer, tmp: str, target: str, must_have) -> None:
+def _export_checked(layer, tmp: str, target: str, must_have, syncs: "_Syncs | None" = None) -> None:
+    """Export ``layer`` to ``tmp``, reopen it, check it holds ``must_have``, fsync it (on
+    ``syncs``' thread when given: :meth:`_Syncs.wait` before anything replaces a target)."""
     if os.path.exists(tmp):
         os.unlink(tmp)
     try:
@@ -1191,11 +1198,56 @@ def _export_checked(layer, tmp: str, target: str, must_have) -> None:
         if not check.GetPrimAtPath(path):
             raise OutputError(f"{target}: the layer written lacks {path}")
     del check
-    fd = os.open(tmp, os.O_RDONLY)
+    if syncs is not None:
+        syncs.start(tmp, target)
+    else:
+        _fsync_file(tmp)
+
+
+def _fsync_file(path: str) -> None:
+    fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+class _Syncs:
+    """fsyncs of exported layers on a thread of their own (``os.fsync`` releases the GIL): the
+    disk catches up while the run goes on (the next part, the fur layer, the checks), and
+    :meth:`wait` is called before the first ``os.replace``, so no target is replaced by a file
+    whose bytes are not on disk."""
+
+    def __init__(self):
+        self._pool = None
+        self._pending = []   # (future, target)
+
+    def start(self, path: str, target: str) -> None:
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fertility-fsync")
+        self._pending.append((self._pool.submit(_fsync_file, path), target))
+
+    def wait(self) -> None:
+        """Every fsync started, done; OutputError naming the target of the first that failed."""
+        pending, self._pending = self._pending, []
+        failed = None
+        for future, target in pending:
+            exc = future.exception()
+            if exc is not None and failed is None:
+                failed = (target, exc)
+        if failed is not None:
+            raise OutputError(f"{failed[0]}: could not flush the layer written to disk ({failed[1]})")
+
+    def close(self) -> None:
+        """Wait for what is pending (errors ignored: the caller is removing the files) and stop."""
+        for future, _ in self._pending:
+            future.exception()
+        self._pending = []
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
 
 
 def _fsync_dir(folder: str) -> None:
