@@ -345,7 +345,12 @@ def build_groom_style(skin, guide_curves, method, bases, basis_of_curve, *, log=
     roots = guide_starts(guide_curves, bases, basis_of_curve)
     roots[~usable] = np.nan
     # degenerate / duplicate / non-manifold / inconsistent-winding counts (sorts, which
-    # release the GIL) beside the style mesh, whose Dijkstra holds it: ~0.1 s on 1M triangles
+    # release the GIL) beside the style mesh, whose Dijkstra holds it: ~0.1 s on 1M triangles.
+    # The counts and the style mesh's own edge graph sort the same half-edges: once, shared
+    if topology and method == "geodesic" and "_edge_graph" not in skin.__dict__ and "topology" not in skin._cache:
+        from fertility_usd.core.graph import share_half_edges
+
+        share_half_edges(skin)
     with ThreadPoolExecutor(max_workers=2) as pool:
         counting = pool.submit(topology_note, skin) if topology else None
         other = pool.submit(beside) if beside is not None else None

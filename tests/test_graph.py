@@ -73,3 +73,16 @@ def test_csr_layout_equals_the_full_sort(seed, n, t, sorted_input):
     np.testing.assert_array_equal(indptr, want[0])
     np.testing.assert_array_equal(cols, want[1])
     np.testing.assert_array_equal(entry, want[2])
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 30), t=st.integers(0, 60))
+def test_edges_from_the_shared_half_edge_sort_equal_unique_edges(seed, n, t):
+    """The style mesh takes its edges from the half-edge sort it shares with the topology
+    counts: the same array as unique_edges, self-loops of repeated corners included."""
+    tri = np.random.default_rng(seed).integers(0, n, (t, 3))
+    keys, sh = graph.sorted_half_edges(tri, n)
+    got = graph.edges_from_half_edges(keys, sh, tri)
+    want = graph.unique_edges(tri, n)
+    assert got.dtype == want.dtype
+    np.testing.assert_array_equal(got, want.reshape(-1, 2))

@@ -8,6 +8,8 @@ are packed and unpacked with shifts and masks: integer division costs several ti
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
@@ -53,6 +55,109 @@ def unique_edges(triangles: np.ndarray, n_points: int) -> np.ndarray:
         return np.stack([key >> sh, key & ((1 << sh) - 1)], axis=1)
     lo = key // n_points
     return np.stack([lo, key - lo * n_points], axis=1)
+
+
+def sorted_half_edges(triangles: np.ndarray, n_points: int):
+    """Every half-edge ``a -> b`` (corner k to corner k+1, ``a != b``) of ``(T, 3)`` triangles as
+    one sorted ``int64`` key ``((min << sh) | max) << 1 | (a < b)``: ``(keys (K,), sh)``, or
+    None when ``2 sh + 1`` bits do not fit in 63.
+
+    The keys of one undirected edge are adjacent and differ in the lowest bit at most: the
+    edge list (:func:`edges_from_half_edges`) and the topology counts (``core.topology``)
+    both come out of this one sort.
+    """
+    tri = np.asarray(triangles, dtype=np.int64)
+    sh = _bits(n_points)
+    if 2 * sh + 1 > 63:
+        return None
+    T = tri.shape[0]
+    key = np.empty(3 * T, np.int64)
+    real = np.ones(3 * T, bool)
+    for k in range(3):  # in place, column by column: few big temporaries
+        a, b = tri[:, k], tri[:, (k + 1) % 3]
+        seg = key[k * T:(k + 1) * T]
+        np.minimum(a, b, out=seg)
+        seg <<= sh
+        seg |= np.maximum(a, b)
+        seg <<= 1
+        seg |= a < b
+        np.not_equal(a, b, out=real[k * T:(k + 1) * T])
+    if not real.all():
+        key = key[real]
+    key.sort()
+    return key, sh
+
+
+def edges_from_half_edges(keys: np.ndarray, sh: int, triangles: np.ndarray) -> np.ndarray:
+    """:func:`unique_edges` of ``triangles`` from their :func:`sorted_half_edges` ``keys``
+    (the same array: a corner repeated in a triangle gives its self-loop edge ``(a, a)`` too)."""
+    e = keys >> 1
+    if e.size:
+        e = e[np.concatenate(([True], e[1:] != e[:-1]))]
+    tri = np.asarray(triangles, dtype=np.int64)
+    loops = []
+    for k in range(3):
+        a, b = tri[:, k], tri[:, (k + 1) % 3]
+        same = a == b
+        if same.any():
+            loops.append(a[same])
+    if loops:
+        loop = np.unique(np.concatenate(loops))
+        loop = (loop << sh) | loop
+        e = np.insert(e, np.searchsorted(e, loop), loop)
+    return np.stack([e >> sh, e & ((1 << sh) - 1)], axis=1)
+
+
+def share_half_edges(skin, users=("edges", "topology")) -> None:
+    """Announce that ``users`` of ``skin``'s :func:`sorted_half_edges` (the style mesh's edge
+    graph, ``"edges"``, and ``core.topology``, ``"topology"``) will ask for them, typically at
+    the same time on different threads: the first to ask sorts, the others wait for it (a lock
+    in the skin's cache) instead of sorting the same keys again, and the keys are dropped once
+    every user announced has released them. Without an announcement each user sorts its own.
+    """
+    cache = skin._cache
+    with cache.setdefault("half_edges_lock", threading.Lock()):
+        cache["half_edges_users"] = set(users)
+
+
+def skin_half_edges(skin):
+    """:func:`sorted_half_edges` of ``skin``'s triangles: shared when announced
+    (:func:`share_half_edges`), else made for this call alone."""
+    cache = skin._cache
+    lock = cache.get("half_edges_lock")
+    if lock is None:
+        return sorted_half_edges(skin.triangles, skin.n_points)
+    with lock:
+        if not cache.get("half_edges_users"):
+            return sorted_half_edges(skin.triangles, skin.n_points)
+        if "half_edges" not in cache:
+            cache["half_edges"] = sorted_half_edges(skin.triangles, skin.n_points)
+        return cache["half_edges"]
+
+
+def release_half_edges(skin, user: str) -> None:
+    """``user`` is done with :func:`skin_half_edges`; the shared keys go with the last user."""
+    cache = skin._cache
+    lock = cache.get("half_edges_lock")
+    if lock is None:
+        return
+    with lock:
+        users = cache.get("half_edges_users")
+        if users:
+            users.discard(user)
+            if not users:
+                cache.pop("half_edges", None)
+
+
+def skin_unique_edges(skin) -> np.ndarray:
+    """:func:`unique_edges` of ``skin``'s triangles, through the shared :func:`skin_half_edges`."""
+    he = skin_half_edges(skin)
+    try:
+        if he is None:
+            return unique_edges(skin.triangles, skin.n_points)
+        return edges_from_half_edges(he[0], he[1], skin.triangles)
+    finally:
+        release_half_edges(skin, "edges")
 
 
 def opposite_vertex_edges(triangles: np.ndarray, n_points: int) -> np.ndarray:

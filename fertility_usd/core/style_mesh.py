@@ -255,7 +255,7 @@ def _skin_graph_layout(skin: Skin, edges_out: Future):
     """The skin's unique edges (handed over through ``edges_out`` as soon as they exist), then
     the CSR layout of its edge graph (:func:`core.graph.csr_layout`)."""
     try:
-        edges = graph.unique_edges(skin.triangles, skin.n_points)
+        edges = graph.skin_unique_edges(skin)  # one sort with the topology counts, when shared
     except BaseException as exc:  # the waiting thread must hear of it, not wait forever
         edges_out.set_exception(exc)
         raise

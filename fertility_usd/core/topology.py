@@ -24,10 +24,39 @@ def topology_counts(skin: Skin) -> dict:
     if "topology" in skin._cache:
         return dict(skin._cache["topology"])
     # sort-based counting (np.unique with axis=0 or return_inverse costs seconds on 1M faces)
+    from fertility_usd.core import graph  # the half-edge sort is shared with the style mesh's graph
+
+    dup = _duplicate_points(skin)
+    he = graph.skin_half_edges(skin)
+    try:
+        key = he[0] if he is not None else _half_edge_keys(skin)
+        # sorted keys of one edge differ in the direction bit at most: xor <= 1
+        new_edge = np.empty(key.size, bool)
+        new_edge[:1] = True
+        step = np.bitwise_xor(key[1:], key[:-1])
+        np.greater(step, 1, out=new_edge[1:])
+        del step
+        start = np.flatnonzero(new_edge)
+        cnt = np.diff(start, append=key.size)
+        # an edge of two half-edges is consistently wound when exactly one runs forward
+        pair = start[cnt == 2]
+        inconsistent = int(((key[pair] & 1) == (key[pair + 1] & 1)).sum())
+        del key
+    finally:
+        graph.release_half_edges(skin, "topology")
+    out = {"degenerate_triangles": int((skin.triangle_areas() <= 0).sum()),
+           "duplicate_points": int(dup),
+           "non_manifold_edges": int((cnt > 2).sum()),
+           "inconsistent_winding_edges": inconsistent}
+    skin._cache["topology"] = out
+    return dict(out)
+
+
+def _half_edge_keys(skin: Skin) -> np.ndarray:
+    """Sorted half-edge keys ``(lo * n + hi) << 1 | forward`` (skins too large for
+    ``graph.sorted_half_edges``' packing)."""
     tri = skin.triangles
     n = max(skin.n_points, 1)
-    # one key per half-edge (corner k to corner k+1), its direction in the lowest bit, written
-    # in place column by column (this runs beside the style mesh: few big temporaries)
     T = tri.shape[0]
     key = np.empty(3 * T, np.int64)
     real = np.ones(3 * T, bool)
@@ -42,19 +71,12 @@ def topology_counts(skin: Skin) -> dict:
         np.not_equal(a, b, out=real[k * T:(k + 1) * T])
     if not real.all():
         key = key[real]
-    del real
     key.sort()
-    # sorted keys of one edge differ in the direction bit at most: xor <= 1
-    new_edge = np.empty(key.size, bool)
-    new_edge[:1] = True
-    step = np.bitwise_xor(key[1:], key[:-1])
-    np.greater(step, 1, out=new_edge[1:])
-    del step
-    start = np.flatnonzero(new_edge)
-    cnt = np.diff(start, append=key.size)
-    # an edge of two half-edges is consistently wound when exactly one runs forward
-    pair = start[cnt == 2]
-    inconsistent = int(((key[pair] & 1) == (key[pair + 1] & 1)).sum())
+    return key
+
+
+def _duplicate_points(skin: Skin) -> int:
+    """Points with exactly the coordinates of another point (each extra copy counted)."""
     dup = 0
     if skin.n_points > 1:
         # hash the exact coordinate bits, sort the hashes, confirm equal neighbours exactly
@@ -70,12 +92,7 @@ def topology_counts(skin: Skin) -> dict:
         same = np.flatnonzero(hs[1:] == hs[:-1])
         if same.size:
             dup = int((p[order[same]] == p[order[same + 1]]).all(axis=1).sum())
-    out = {"degenerate_triangles": int((skin.triangle_areas() <= 0).sum()),
-           "duplicate_points": int(dup),
-           "non_manifold_edges": int((cnt > 2).sum()),
-           "inconsistent_winding_edges": inconsistent}
-    skin._cache["topology"] = out
-    return dict(out)
+    return dup
 
 
 def topology_note(skin: Skin) -> str | None:
