@@ -233,6 +233,44 @@ def _open_skin_maps(req: GroomRequest, skin, src, shared):
 
 
 @dataclass(eq=False)
+class _Beside:
+    """What :func:`bind_setup` makes beside the style mesh (none of it depends on the guides)."""
+
+    maps: object = None
+    counts: np.ndarray = None      # (T,) hairs per triangle, before bald islands are taken out
+    plan: object = None            # the part plan of ``counts`` (valid when no island is bald)
+    first_roots: object = None     # part 0's roots under ``plan`` (a groom of one part)
+
+
+def _beside_style(req: GroomRequest, skin, src, shared, hairs_per_part, C) -> _Beside:
+    """The maps, and for a plain density the hair counts, the part plan and a one-part groom's
+    roots, while the style mesh is built (its Dijkstra and sorts leave the other core idle part
+    of the time); the skin's vertex and face normals are cached for the growth. Anything that
+    fails here is left to the step after the style mesh, which makes it again and raises in
+    its usual place."""
+    out = _Beside(maps=_open_skin_maps(req, skin, src, shared))
+    if req.density_map is not None or req.density_primvar:
+        return out
+    try:
+        counts = sampling.triangle_counts(skin, req.density, req.seed, None)
+        sampling.check_id_range(skin, counts, req.density)
+        n = parts_mod.default_hairs_per_part(C) if hairs_per_part is None else int(hairs_per_part)
+        if n <= 0:
+            n = max(int(counts.sum()), 1)
+        plan = parts_mod.plan_parts(skin.points[skin.triangles[:, 0]], counts, n)
+        first = None
+        if plan.n_parts == 1:
+            tri, j = parts_mod.part_hairs(plan, 0)
+            first = sampling.roots_at(skin, req.seed, tri, j)
+        skin.vertex_normals()
+        skin.face_normals()
+    except Exception:  # noqa: BLE001 - made again (and raised) after the style mesh
+        return out
+    out.counts, out.plan, out.first_roots = counts, plan, first
+    return out
+
+
+@dataclass(eq=False)
 class Binding:
     """Everything a groom computes once, at the pose it was read at (the rest pose).
 
@@ -546,6 +584,7 @@ class GroomSetup:
     painted_start: np.ndarray = None  # (T + 1,) first row of each triangle in ``painted``
     counts_all: np.ndarray = None   # one part only: ``counts`` and ``painted`` with the bald
     painted_all: object = None      # triangles' hairs kept (:func:`sampled_roots`)
+    first_roots: object = None      # part 0's roots, made beside the style mesh (taken once)
 
     @property
     def n_parts(self) -> int:
@@ -584,10 +623,13 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         bases, basis_of_curve = so.bases, so.basis_of_curve
         timings["read"] = 0.0 if was_read else clock() - t
         t = clock()
-        # the maps' textures are read beside the style mesh (OpenImageIO decodes without the GIL)
+        # the maps' textures are read beside the style mesh (OpenImageIO decodes without the GIL),
+        # and the hair counts and part plan made there
+        usable_counts = guide_curves.counts[so.usable]
+        C_guess = max(int(req.points_per_curve) or (int(usable_counts.max()) if usable_counts.size else 2), 2)
         style, usable, curve_reasons, opening = build_groom_style(
             skin, guide_curves, req.method, bases, basis_of_curve, log=log,
-            beside=lambda: _open_skin_maps(req, skin, src, shared))
+            beside=lambda: _beside_style(req, skin, src, shared, hairs_per_part, C_guess))
         if shared is not None:
             shared[key] = (src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes, bases, basis_of_curve)
     dropped = dropped_guides(req, gsrc, style, curve_reasons)
@@ -596,10 +638,13 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
 
     t = clock()
     primvars = _CornerPrimvars(skin, src)
-    maps = opening.result() if opening is not None else _open_skin_maps(req, skin, src, shared)
+    pre = opening.result() if opening is not None else _Beside(maps=_open_skin_maps(req, skin, src, shared))
+    maps = pre.maps
     density_map = _density_map(req, skin, src, primvars)
     painted = None
-    if req.density_map is not None:
+    if pre.counts is not None:
+        counts = pre.counts
+    elif req.density_map is not None:
         # a painted density: the field sets each triangle's count from its candidates, so the
         # groom's roots are made at once (40 bytes a hair); the parts take their runs of them
         painted = _painted_roots(skin, req, maps.field(req.density_map), density_map)
@@ -630,11 +675,15 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     n = parts_mod.default_hairs_per_part(C) if hairs_per_part is None else int(hairs_per_part)
     if n <= 0:
         n = max(int(counts.sum()), 1)
-    # a triangle's first corner stands for it (a third of a centroid's gathers: the parts' runs
-    # are the same blocks of skin)
-    corners = skin.points[skin.triangles[:, 0]]
-    plan = parts_mod.plan_parts(corners, counts, n)
-    del corners
+    first_roots = None
+    if pre.plan is not None and bald_tri is None and pre.plan.hairs_per_part == n:
+        plan, first_roots = pre.plan, pre.first_roots   # made beside the style mesh, for these counts
+    else:
+        # a triangle's first corner stands for it (a third of a centroid's gathers: the parts'
+        # runs are the same blocks of skin)
+        corners = skin.points[skin.triangles[:, 0]]
+        plan = parts_mod.plan_parts(corners, counts, n)
+        del corners
     if plan.n_parts > 1:  # kept for a groom of one part only (a GroomSession's edits)
         counts_all = painted_all = None
     timings["roots"] = clock() - t
@@ -642,11 +691,14 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
                       points_per_curve=C, dropped=dropped, primvars=primvars, notes=notes, timings=timings,
                       counts=counts, plan=plan, bald_planned=bald_planned, guide_bases=bases,
                       guide_basis_of_curve=basis_of_curve, maps=maps, painted=painted, painted_start=painted_start,
-                      counts_all=counts_all, painted_all=painted_all)
+                      counts_all=counts_all, painted_all=painted_all, first_roots=first_roots)
 
 
 def part_roots(setup: GroomSetup, p: int) -> sampling.Roots:
     """The roots of part ``p`` in the part's order (the painted ones under a painted density)."""
+    if p == 0 and setup.first_roots is not None:
+        roots, setup.first_roots = setup.first_roots, None   # one holder: freed with the part
+        return roots
     tri, j = parts_mod.part_hairs(setup.plan, p)
     if setup.painted is not None:  # (triangle, rank among its hairs): one row of the painted roots
         rows = setup.painted_start[tri] + j
