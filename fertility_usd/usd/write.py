@@ -124,6 +124,7 @@ refuses a missing or read-only folder, an unknown extension, and an output equal
 
 from __future__ import annotations
 
+import ctypes
 import json
 import os
 import re
@@ -430,7 +431,9 @@ def _check_hairs(g: GroomLayerContent) -> dict:
     if h and c < 2:
         _fail(name, f"every hair needs at least 2 points, found {c}")
     _finite(name, "points", pts)
-    widths = np.asarray(g.widths, dtype=np.float64)
+    widths = np.asarray(g.widths)
+    if widths.dtype != np.float32:  # float32 (the fur's own) is checked and written as it is
+        widths = widths.astype(np.float64)
     if widths.shape not in ((h, c), (h,)):
         _fail(name, f"widths must have shape ({h}, {c}) or ({h},), found {widths.shape}")
     _finite(name, "widths", widths)
@@ -514,6 +517,37 @@ def _vec3f(a) -> Vt.Vec3fArray:
     return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(a, dtype=np.float32).reshape(-1, 3))
 
 
+def _pinned_vt(vt_type, values: np.ndarray, phantoms: int):
+    """``vt_type`` (``Vt.Vec3fArray`` or ``Vt.FloatArray``) holding ``values (H, C[, 3])`` float32
+    in the layer's form, each row's first and last value repeated ``phantoms`` more times
+    (:func:`core.curves.pin_ends`), written straight into the new array's own buffer.
+
+    ``FromNumpy`` copies element by element into a fresh allocation; pinning first made one
+    more copy of the same size. Here the only array of that size is the Vt one: a fresh Vt
+    array is its buffer's one holder until it is returned, so filling the buffer through its
+    address is filling the array (measured on 1M hairs x 10 layer points: ~0.15 s and one
+    120 MB buffer less). The bytes are pin_ends' exactly.
+    """
+    h, c = values.shape[:2]
+    k = c + 2 * phantoms
+    n = h * k
+    out = vt_type(n)
+    if n == 0:
+        return out
+    ro = np.asarray(out)
+    width = 3 if ro.ndim == 2 else 1
+    if ro.dtype != np.float32 or ro.shape[0] != n or not ro.flags.c_contiguous:  # not the layout relied on
+        return vt_type.FromNumpy(pin_ends(np.ascontiguousarray(values, np.float32), phantoms).reshape(ro.shape))
+    buf = (ctypes.c_float * (n * width)).from_address(ro.__array_interface__["data"][0])
+    view = np.frombuffer(buf, np.float32).reshape((h, k) + values.shape[2:])
+    view[:, phantoms:phantoms + c] = values
+    if phantoms:
+        view[:, :phantoms] = values[:, :1]
+        view[:, phantoms + c:] = values[:, -1:]
+    del view, buf, ro
+    return out
+
+
 def _ints(a) -> Vt.IntArray:
     return Vt.IntArray.FromNumpy(np.ascontiguousarray(a, dtype=np.int32).reshape(-1))
 
@@ -524,8 +558,8 @@ def _widths_values(w: np.ndarray, hair_c: int, phantoms: int = 0):
     if w.size and (w == w.flat[0]).all():
         return Vt.FloatArray([float(w.flat[0])]), UsdGeom.Tokens.constant, float(w.flat[0])
     full = w if w.ndim == 2 else np.repeat(w[:, None], hair_c, axis=1)
-    full = pin_ends(np.ascontiguousarray(full, dtype=np.float32), phantoms)  # (H, c) as written
-    return Vt.FloatArray.FromNumpy(full.reshape(-1)), UsdGeom.Tokens.vertex, full
+    vt = _pinned_vt(Vt.FloatArray, np.asarray(full, dtype=np.float32), phantoms)
+    return vt, UsdGeom.Tokens.vertex, np.asarray(vt).reshape(full.shape[0], -1)  # (H, c) as written
 
 
 def _check_transform(g, parent_to_world) -> np.ndarray:
@@ -543,11 +577,9 @@ def _prepare_hairs(g: GroomLayerContent, arrays: dict, m: np.ndarray):
     # the one place the layer's curve form is made: every vertex array from here on (points,
     # widths, the proxy's) is in the layer's form, C + 2 * phantoms points per hair
     phantoms = phantoms_for(g.curve_type, g.curve_form)
-    if phantoms:
-        local = pin_ends(local.reshape(h, hair_c, 3), phantoms).reshape(-1, 3)
     c = hair_c + 2 * phantoms
-    vt_points = _vec3f(local)
-    local = np.asarray(vt_points)  # a view of the Vt copy: an expanded numpy copy is freed here
+    vt_points = _pinned_vt(Vt.Vec3fArray, local.reshape(h, hair_c, 3), phantoms)
+    local = np.asarray(vt_points)  # a view of the Vt array: the proxy's hairs are taken from it
     vt_widths, widths_interp, widths = _widths_values(arrays["widths"], hair_c, phantoms)
     extent = UsdGeom.Curves.ComputeExtent(vt_points, vt_widths) if h else None
     v = dict(
