@@ -1115,32 +1115,6 @@ def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cel
     return report, timings
 
 
-#: the scipy-backed modules a binding imports once the plan fits (style mesh, weights)
-_BINDING_MODULES = ("fertility_usd.core.weights",)
-
-
-def _import_beside(names):
-    """Import the modules ``names`` on a daemon thread (started here); returns the thread.
-
-    An import that fails there is ignored: the step that needs the module imports it again
-    and raises as usual. Python's per-module import locks make that step wait for a module
-    the thread is still importing.
-    """
-    import importlib
-    import threading
-
-    def work():
-        for name in names:
-            try:
-                importlib.import_module(name)
-            except Exception:  # noqa: BLE001 - raised again where the module is used
-                return
-
-    thread = threading.Thread(target=work, name="fertility-imports", daemon=True)
-    thread.start()
-    return thread
-
-
 def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
           curve_type=None, curve_form=None, islands=None, method=None, report=None, log_stream=sys.stderr,
           quiet=False, crosstalk_samples=0, validate=True, log=None, rest_primvar=False, hairs_per_part=None,
@@ -1215,20 +1189,10 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
 
     # the plan, before any large allocation: read every groom's skin and guides, estimate, check
     t = clock()
-    # scipy (~0.2 s of imports for the style mesh and the weights) loads beside the read, much
-    # of which runs in USD's and numpy's loops without the GIL; a dry run never needs it
-    importing = None if dry_run else _import_beside(_BINDING_MODULES)
-    try:
-        with plan_mod.memory_errors("reading the skins and guides"):
-            run_plan = plan_run(st, requests, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
-                                max_memory=max_memory, hairs_per_part=hairs_per_part,
-                                bind_pose=True if skel_bind else bind_pose)
-        if not dry_run:
-            run_plan.check()
-    except BaseException:
-        if importing is not None:  # a refusal or a read error: leave with no import half done
-            importing.join()
-        raise
+    with plan_mod.memory_errors("reading the skins and guides"):
+        run_plan = plan_run(st, requests, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
+                            max_memory=max_memory, hairs_per_part=hairs_per_part,
+                            bind_pose=True if skel_bind else bind_pose)
     t_open += clock() - t
     if run_plan.fits:
         log(run_plan.summary())
@@ -1238,6 +1202,7 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
         if report:
             _write_json_atomically(report, result)
         return result
+    run_plan.check()
     log.begin(5 * len(requests) + 1, "groom")
 
     reports = []
