@@ -596,7 +596,8 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     painted = None
     if req.density_map is not None:
         # a painted density: the field sets each triangle's count from its candidates, so the
-        # groom's roots are made at once (40 bytes a hair); the parts take their runs of them
+        # groom's roots are made at once (40 bytes a hair), in (triangle, sample index) order:
+        # the parts take their runs of them (a part's (t, rank) is one row)
         painted = _painted_roots(skin, req, maps.field(req.density_map), density_map)
         counts = np.bincount(painted.tri, minlength=skin.n_triangles).astype(np.int64)
     else:
@@ -604,9 +605,6 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         sampling.check_id_range(skin, counts, req.density)
     if maps is not None:
         maps.forget_roots()
-    if painted is not None:  # by (triangle, sample index): a part's (t, rank) is one row
-        o = np.lexsort((painted.ids, painted.tri))
-        painted = sampling.Roots(painted.ids[o], painted.tri[o], painted.bary[o])
     counts_all, painted_all = counts, painted
     bald_planned = 0
     bald_tri = bald_triangles(skin, style, req)
@@ -689,7 +687,7 @@ def _painted_roots(skin, req: GroomRequest, mf, density_map):
     density, in hairs per unit area; a ``densityPrimvar`` (``(T, 3)`` corner values, checked as
     without a map) multiplies it, interpolated at each point."""
     if density_map is None:
-        return sampling.sample_roots_field(skin, req.density_scale, req.seed, mf.at, mf.bound())
+        return sampling.sample_roots_field(skin, req.density_scale, req.seed, mf.at, mf.bound(), order="triangle")
     corners = np.asarray(density_map, np.float64)
     sampling._triangle_map(skin, corners)  # finite, >= 0, the right shape
 
@@ -697,7 +695,7 @@ def _painted_roots(skin, req: GroomRequest, mf, density_map):
         return mf.at(tri, bary) * np.einsum("qk,qk->q", corners[tri], bary)
 
     return sampling.sample_roots_field(skin, req.density_scale, req.seed, field,
-                                       mf.bound() * float(corners.max(initial=0.0)))
+                                       mf.bound() * float(corners.max(initial=0.0)), order="triangle")
 
 
 def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None,

@@ -153,15 +153,14 @@ _INV_PHI = 0.6180339887498949
 def _triangle_offsets(key: int, T: int) -> np.ndarray:
     """``(T,)`` rounding offsets: the golden-ratio sequence dealt to the triangles in hashed order."""
     index = np.arange(T, dtype=np.uint64)
-    # high 32 bits hashed, low 32 bits the triangle (T < 2**31: ids are int32): unique keys, so
-    # one plain sort gives the hashed order, ties broken by index, the same on every platform
-    keys = hash_u64(key, index, stream=0)
-    keys &= np.uint64(0xFFFFFFFF00000000)
-    keys |= index
-    keys.sort()
-    keys &= np.uint64(0xFFFFFFFF)
+    # the order of the high 32 bits of the hashes, ties by triangle (the same on every
+    # platform): two stable passes over 16-bit digits (numpy's radix sort), low digit first
+    high = (hash_u64(key, index, stream=0) >> np.uint64(32)).astype(np.uint32)
+    del index
+    order = np.argsort((high & np.uint32(0xFFFF)).astype(np.uint16), kind="stable")
+    order = order[np.argsort((high[order] >> np.uint32(16)).astype(np.uint16), kind="stable")]
     rank = np.empty(T, np.float64)
-    rank[keys.astype(np.int64)] = np.arange(T, dtype=np.float64)
+    rank[order] = np.arange(T, dtype=np.float64)
     shift = float(hash_uniform(key, np.zeros(1, np.uint64), stream=3)[0])
     u = rank * _INV_PHI
     u += shift
@@ -241,7 +240,7 @@ def _candidates(skin, density: float, seed: int, bound: float):
     return K, tri, j
 
 
-def sample_roots_field(skin, density: float, seed: int, field, bound: float) -> Roots:
+def sample_roots_field(skin, density: float, seed: int, field, bound: float, *, order: str = "id") -> Roots:
     """Scatter roots with a density that varies *inside* triangles (a painted texture).
 
     ``field(tri (Q,), bary (Q, 3)) -> (Q,)`` multiplies ``density`` at any point of the skin
@@ -264,7 +263,12 @@ def sample_roots_field(skin, density: float, seed: int, field, bound: float) -> 
 
     Every candidate's position and id depend on ``(seed, t, j)`` only: repainting a map adds or
     removes hairs, and a hair that exists before and after sits at the same root with the same id.
+
+    ``order``: ``"id"`` (the default, as :func:`sample_roots`) or ``"triangle"``: by triangle,
+    then by id inside a triangle (the same roots, without the sort by id).
     """
+    if order not in ("id", "triangle"):
+        raise ValueError(f"order must be 'id' or 'triangle', got {order!r}")
     T = skin.n_triangles
     if not (np.isfinite(bound) and bound >= 0):
         raise InputError(f"{skin.name}: the density map's bound is {bound!r}; it must be finite and >= 0")
@@ -287,38 +291,67 @@ def sample_roots_field(skin, density: float, seed: int, field, bound: float) -> 
     E = np.bincount(tri, weights=np.minimum(m / float(bound), 1.0), minlength=T)
     n = np.floor(E + _triangle_offsets(key_of("fertility.sample_roots.map", int(seed)), T)).astype(np.int64)
     np.minimum(n, K, out=n)
-    # order candidates per triangle by (j + 1/2) / m: one sort of packed (triangle, key, j)
+    positive = m > 0
+    take = _choose_candidates(tri, j, m, positive, K, n, float(bound), max_k)
+    sel = np.flatnonzero(take)
+    rtri, rj = tri[sel], j[sel]
+    ids = rj * T + rtri
+    if order == "triangle":   # candidates come by (triangle, j): already (triangle, id) order
+        return Roots(ids=ids, tri=rtri, bary=bary[sel])
+    ids.sort()
+    np.remainder(ids, T, out=rtri)
+    np.floor_divide(ids, T, out=rj)
+    return Roots(ids=ids, tri=rtri, bary=bary[(np.cumsum(K) - K)[rtri] + rj])   # candidate j of t: row start_t + j
+
+
+def _choose_candidates(tri, j, m, positive, K, n, bound: float, max_k: int) -> np.ndarray:
+    """``(N,)`` bool: the ``n_t`` candidates of smallest ``(j + 1/2) / m`` of every triangle
+    (candidates ``tri (N,)``, ``j (N,)`` in ``(triangle, j)`` order, ``K (T,)`` of them per
+    triangle; ``n_t`` never above the positive ones).
+
+    Only triangles that keep some but not all of their positive candidates need an order: the
+    others take all or none, so the sort sees those candidates alone (the same keys, quantised
+    as for every candidate: the choice does not depend on which triangles are sorted).
+    """
+    T = K.shape[0]
+    n_positive = np.bincount(tri, weights=positive, minlength=T).astype(np.int64)
+    take = positive & (n == n_positive)[tri]            # all positive candidates (none if n_t = 0)
+    partial = (n > 0) & (n < n_positive)
+    if not partial.any():
+        return take
+    rows = np.flatnonzero(partial[tri])
+    ct, cj, cm, cpos = tri[rows], j[rows], m[rows], positive[rows]
     t_bits = max(int(T - 1).bit_length(), 1)
     j_bits = max(int(max_k - 1).bit_length(), 1)
     k_bits = 63 - t_bits - j_bits
-    positive = m > 0
     if k_bits >= _MIN_KEY_BITS:
+        # one sort of packed (triangle, key, j)
         qmax = (1 << k_bits) - 1
         # log2 of the key (float32: 2**-18 of its range, finer than the 16+ bits kept) spans
         # [-1, 63): qmax - 1 levels over 64 units, zero-valued candidates last
-        lk = np.log2(j.astype(np.float32) + np.float32(0.5))
-        lk -= np.log2(np.where(positive, m / float(bound), 1.0).astype(np.float32))
+        lk = np.log2(cj.astype(np.float32) + np.float32(0.5))
+        lk -= np.log2(np.where(cpos, cm / bound, 1.0).astype(np.float32))
         lk += np.float32(1.0)
         lk *= np.float32((qmax - 1) / 64.0)
         q = np.clip(lk, 0, qmax - 1).astype(np.uint64)
-        q[~positive] = qmax
-        packed = (tri.astype(np.uint64) << np.uint64(k_bits + j_bits)) | (q << np.uint64(j_bits)) | j.astype(np.uint64)
+        q[~cpos] = qmax
+        packed = (ct.astype(np.uint64) << np.uint64(k_bits + j_bits)) | (q << np.uint64(j_bits)) | cj.astype(np.uint64)
         packed.sort()
         st = (packed >> np.uint64(k_bits + j_bits)).astype(np.int64)
         sj = (packed & np.uint64((1 << j_bits) - 1)).astype(np.int64)
         sq_ok = ((packed >> np.uint64(j_bits)) & np.uint64(qmax)) != np.uint64(qmax)
     else:  # astronomically many triangles x candidates: a lexsort does the same
         with np.errstate(divide="ignore"):
-            kk = np.where(positive, (j + 0.5) / np.where(positive, m, 1.0), np.inf)
-        order = np.lexsort((j, kk, tri))
-        st, sj, sq_ok = tri[order], j[order], positive[order]
+            kk = np.where(cpos, (cj + 0.5) / np.where(cpos, cm, 1.0), np.inf)
+        o = np.lexsort((cj, kk, ct))
+        st, sj, sq_ok = ct[o], cj[o], cpos[o]
+    sub_k = np.where(partial, K, 0)
+    sub_start = np.cumsum(sub_k) - sub_k
+    rank = np.arange(st.size, dtype=np.int64) - sub_start[st]
+    chosen = (rank < n[st]) & sq_ok
     start = np.cumsum(K) - K
-    rank = np.arange(st.size, dtype=np.int64) - start[st]
-    take = (rank < n[st]) & sq_ok
-    ids = np.sort(sj[take] * T + st[take])
-    rtri = ids % T
-    rj = ids // T
-    return Roots(ids=ids, tri=rtri, bary=bary[start[rtri] + rj])   # candidate j of t: row start_t + j
+    take[start[st[chosen]] + sj[chosen]] = True          # candidate j of t: row start_t + j
+    return take
 
 
 def sample_roots(skin, density: float, seed: int = 0, density_map=None) -> Roots:

@@ -90,11 +90,17 @@ class MapField:
 
 def interpolate_uv(uv_corners, tri, bary) -> np.ndarray:
     """``(Q, 2)`` float32: ``uv_corners (T, 3, 2)`` at ``(tri (Q,), bary (Q, 3))``."""
-    c = uv_corners[np.asarray(tri)]              # (Q, 3, 2)
+    T = uv_corners.shape[0]
+    # one gather of the six floats of each triangle, then one contiguous column at a time
+    # (broadcasting over the (Q, 3, 2) gather's strided slices is several times slower)
+    c = np.take(np.ascontiguousarray(uv_corners).reshape(T, 6), np.asarray(tri), axis=0)
     b = np.asarray(bary).astype(np.float32)
-    out = c[:, 0, :] * b[:, 0:1]
-    out += c[:, 1, :] * b[:, 1:2]
-    out += c[:, 2, :] * b[:, 2:3]
+    out = np.empty((c.shape[0], 2), np.float32)
+    for k in range(2):
+        col = np.multiply(c[:, k], b[:, 0])
+        col += c[:, 2 + k] * b[:, 1]
+        col += c[:, 4 + k] * b[:, 2]
+        out[:, k] = col
     return out
 
 
