@@ -215,6 +215,20 @@ def _skin_maps(skin, src, textures):
     return SkinMaps(src.prim_path, corners, uv_names, textures)
 
 
+def _shared_skin_maps(skin, src, textures, shared):
+    """The run's one ``SkinMaps`` of this skin (its UV corners converted once, whether the plan
+    or the binding asks first); a new one without ``shared``."""
+    if shared is None:
+        return _skin_maps(skin, src, textures)
+    entries = shared.setdefault("skin_maps", [])
+    for s_src, s_skin, maps in entries:
+        if s_src is src and s_skin is skin:
+            return maps
+    maps = _skin_maps(skin, src, textures)
+    entries.append((src, skin, maps))
+    return maps
+
+
 def _open_skin_maps(req: GroomRequest, skin, src, shared):
     """The request's maps over ``skin``, every file, channel and UV checked and the tiles under
     the skin read (run beside the style mesh: OpenImageIO decodes without the GIL)."""
@@ -224,7 +238,7 @@ def _open_skin_maps(req: GroomRequest, skin, src, shared):
     from fertility_usd.maps.texture import TextureCache
 
     textures = shared.setdefault("textures", TextureCache()) if shared is not None else TextureCache()
-    maps = _skin_maps(skin, src, textures)
+    maps = _shared_skin_maps(skin, src, textures, shared)
     for spec in specs:
         maps.field(spec)
     for spec in specs:
@@ -478,7 +492,11 @@ def plan_request(req: GroomRequest, sources: GroomSources, *, threads=None, skin
         from fertility_usd.maps.texture import TextureCache
 
         textures = shared.setdefault("textures", TextureCache()) if shared is not None else TextureCache()
-        density = req.density_scale * _skin_maps(skin, src, textures).field(req.density_map).bound()
+        if req.density_map.udim:   # the tiles under the skin: its UVs (converted once for the run)
+            bound = _shared_skin_maps(skin, src, textures, shared).field(req.density_map).bound()
+        else:                      # no UV needed: the texture's own bound (see Texture.bound)
+            bound = textures.get(req.density_map).bound()
+        density = req.density_scale * bound
     hairs = plan_mod.expected_hairs(total, density, map_mean)
     counts = sources.guide_curves.counts[sources.usable]
     C = int(req.points_per_curve) or (int(counts.max()) if counts.size else 2)
