@@ -212,11 +212,12 @@ def add_parser(sub):
     b.add_argument("--out-dir", required=True, help="folder for the fur layers (<stem>.usdc + entry layers)")
     b.add_argument("--timeout", type=float, metavar="S", help="seconds per asset before its process is killed")
     b.add_argument("--jobs", type=int, default=1, metavar="N", help="assets groomed at once (default 1)")
-    from fertility_usd.options import add_memory_option, add_override_options
+    from fertility_usd.options import add_memory_option, add_output_option, add_override_options
 
     actions = add_override_options(b, suffix="; passed to every groom")  # the groom's types and choices
     add_memory_option(b, "the assets groomed at once (split evenly over --jobs; each asset is planned and "
                          "refused on its share)")
+    add_output_option(b)
     b.set_defaults(pass_through=actions)
     return b
 
@@ -241,5 +242,6 @@ def cmd_batch(a) -> int:
 
     check_overrides(density=a.density, cvs=a.cvs, hairs_per_part=a.hairs_per_part)  # once, before any asset is started
     results = run_batch(a.assets, a.out_dir, timeout=a.timeout, jobs=a.jobs,
-                        groom_args=groom_args_from(a) + memory_args(a.max_memory, a.jobs))
+                        groom_args=groom_args_from(a) + memory_args(a.max_memory, a.jobs)
+                        + (["--max-output", str(a.max_output)] if a.max_output is not None else []))
     return 0 if all(r.status == "ok" for r in results) else 2

@@ -12,7 +12,7 @@ import sys
 
 from fertility_usd import __version__
 from fertility_usd.errors import FertilityError
-from fertility_usd.options import add_memory_option, add_override_options
+from fertility_usd.options import add_memory_option, add_output_option, add_override_options
 
 
 class _Parser(argparse.ArgumentParser):
@@ -52,6 +52,7 @@ def _parser() -> argparse.ArgumentParser:
                         "skeleton, for the renderer to skin (instead of --frames); docs/skel.md")
     g.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
     add_memory_option(g, "the groom (each worker process, with --frames)")
+    add_output_option(g)
     g.add_argument("--dry-run", action="store_true",
                    help="read the skin and guides, print the memory plan (hairs, points, estimated peak, budget) "
                         "and stop: nothing is grown or written (but --report)")
@@ -160,6 +161,10 @@ def _cmd_groom(a):
             from fertility_usd.errors import UsageError
             raise UsageError("--skel-bind writes one layer for the whole shot (the renderer skins it); "
                              "use either --skel-bind (one bound layer) or --frames (a per-frame cache)")
+        if a.max_output is not None:
+            from fertility_usd.errors import UsageError
+            raise UsageError("--max-output plans one fur layer; a shot's frame layers are not planned on disk "
+                             "(drop --max-output with --frames)")
         return _cmd_shot(a)
     if any(v is not None for v in (a.rest_time, a.per_frame_layers, a.chunk, a.dask, a.workers)):
         from fertility_usd.errors import UsageError
@@ -168,7 +173,7 @@ def _cmd_groom(a):
     result = groom(a.input, a.output, skin=a.skin, guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs,
                    time=a.time, curve_type=a.curve_type, curve_form=a.curve_form, islands=a.islands, method=a.method,
                    report=a.report, quiet=a.quiet, crosstalk_samples=a.crosstalk, validate=not a.no_validate,
-                   log=_logger(a), max_memory=a.max_memory, dry_run=a.dry_run,
+                   log=_logger(a), max_memory=a.max_memory, max_output=a.max_output, dry_run=a.dry_run,
                    hairs_per_part=a.hairs_per_part, skel_bind=a.skel_bind)
     if a.dry_run:
         _print_plan(result["plan"])
@@ -187,7 +192,11 @@ def _print_plan(plan: dict) -> None:
     b = plan["budget"]
     print(f"plan: estimated peak {format_size(plan['estimated_peak_bytes'])} (with "
           f"{format_size(plan['held_bytes'])} held when planning); budget {format_size(b['bytes'])} ({b['source']}): "
-          + ("fits" if plan["fits"] else "over the budget: the groom would be refused"))
+          + ("fits" if plan.get("fits_memory", plan["fits"]) else "over the budget: the groom would be refused"))
+    if "output_budget" in plan:
+        o = plan["output_budget"]
+        print(f"plan: fur layers on disk ~{format_size(plan['estimated_output_bytes'])}; room {format_size(o['bytes'])} "
+              f"({o['source']}): " + ("fits" if plan["fits_output"] else "over it: the groom would be refused"))
 
 
 def _cmd_watch(a):

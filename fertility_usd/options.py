@@ -52,3 +52,10 @@ def add_memory_option(p, what: str = "the run") -> None:
     p.add_argument("--max-memory", type=parse_size, metavar="SIZE",
                    help=f"memory {what} may use, e.g. 8GiB or 500MiB (default: the smaller of the container's "
                         "limit and the memory available, less a margin); a larger plan is refused before any work")
+
+
+def add_output_option(p) -> None:
+    """``--max-output SIZE``: what the fur layers may take on disk (default: the free space)."""
+    p.add_argument("--max-output", type=parse_size, metavar="SIZE",
+                   help="disk space the fur layers may take, e.g. 20GiB (default: the free space of the output's "
+                        "folder less a margin); a groom whose estimated layers are larger is refused before any work")

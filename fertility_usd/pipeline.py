@@ -71,6 +71,10 @@ def check_overrides(*, density=None, cvs=None, hairs_per_part=None) -> None:
         raise UsageError(f"--hairs-per-part must be >= 1 hair; got {hairs_per_part}")
     if cvs is not None and int(cvs) < 2:
         raise UsageError(f"--cvs must be >= 2 points per curve; got {cvs}")
+    if cvs is not None and int(cvs) > parts_mod.MAX_POINTS_PER_HAIR:
+        raise UsageError(f"--cvs {int(cvs)} is over the {parts_mod.MAX_POINTS_PER_HAIR} points a hair may have "
+                         f"(a part of fur holds at most {parts_mod.DEFAULT_POINTS_PER_PART} points and at least "
+                         f"{parts_mod.MIN_HAIRS_PER_PART} hairs); give fewer points per curve")
     if density is not None and not (np.isfinite(float(density)) and float(density) > 0):
         raise UsageError(f"--density must be > 0 hairs per unit area; got {density}")
 
@@ -129,6 +133,9 @@ def _validate_request(r: GroomRequest):
     if r.points_per_curve == 1 or r.points_per_curve < 0:
         raise UsageError(f"groom {r.name!r}: points per curve must be >= 2 (or 0: the guides' count); "
                          f"got {r.points_per_curve}")
+    if r.points_per_curve > parts_mod.MAX_POINTS_PER_HAIR:
+        raise UsageError(f"groom {r.name!r}: points per curve {r.points_per_curve} is over the "
+                         f"{parts_mod.MAX_POINTS_PER_HAIR} points a hair may have (see --cvs)")
     _check_choice("curve type", r.curve_type, ("cubic", "linear"))
     _check_choice("curve form", r.curve_form, ("explicit", "pinned"))
     _check_choice("islands without guides", r.islands, ("bald", "nearest"))
@@ -501,6 +508,11 @@ def plan_request(req: GroomRequest, sources: GroomSources, *, threads=None, skin
     counts = sources.guide_curves.counts[sources.usable]
     C = int(req.points_per_curve) or (int(counts.max()) if counts.size else 2)
     C = max(C, 2)
+    if C > parts_mod.MAX_POINTS_PER_HAIR:  # the guides' own count (the request's is checked already)
+        g = int(np.flatnonzero(sources.usable)[int(np.argmax(counts))])
+        raise UsageError(f"groom {req.name!r}: guide {g} of {', '.join(req.guides)} has {C} points, over the "
+                         f"{parts_mod.MAX_POINTS_PER_HAIR} points a hair may have; give the fur fewer points "
+                         f"per curve (--cvs, or fertility:pointsPerCurve on the groom)")
     phantoms = curves_mod.BSPLINE_PHANTOMS if req.curve_type == "cubic" and req.curve_form == "explicit" else 0
     part = parts_mod.default_hairs_per_part(C) if hairs_per_part is None else int(hairs_per_part)
     return plan_mod.plan_groom(req.name, hairs=hairs, points_per_curve=C, triangles=skin.n_triangles,
@@ -1077,7 +1089,8 @@ def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cel
 def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
           curve_type=None, curve_form=None, islands=None, method=None, report=None, log_stream=sys.stderr,
           quiet=False, crosstalk_samples=0, validate=True, log=None, rest_primvar=False, hairs_per_part=None,
-          parts_folder=None, bind_pose=None, skel_bind=False, max_memory=None, dry_run=False) -> dict:
+          parts_folder=None, bind_pose=None, skel_bind=False, max_memory=None, max_output=None,
+          dry_run=False) -> dict:
     """Groom ``input`` (a path or an open ``Usd.Stage``) and write the fur layer ``output``.
 
     ``bind_pose`` (default: ``rest_primvar``): a skin bound to a skeleton is groomed at its bind
@@ -1110,6 +1123,9 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
         limit or the memory available, less a margin (``plan.memory_budget``). The run is
         planned once the skins and guides are read and refused (``MemoryBudgetError``) when its
         estimated peak (one part's hairs at a time) is over it, before any hair is placed.
+    max_output : bytes (or a size string) the fur layers may take on disk; default: the free
+        space of the output's folder less a margin (``plan.output_budget``). A groom whose
+        estimated layers are larger is refused (``OutputError``) before any work.
     dry_run : plan only: return ``{"plan": ...}`` without placing a hair or writing anything.
 
     Returns
@@ -1152,6 +1168,7 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
         run_plan = plan_run(st, requests, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
                             max_memory=max_memory, hairs_per_part=hairs_per_part,
                             bind_pose=True if skel_bind else bind_pose)
+    run_plan.output_budget = plan_mod.output_budget(max_output, os.path.dirname(os.path.abspath(os.fspath(output))))
     t_open += clock() - t
     if run_plan.fits:
         log(run_plan.summary())

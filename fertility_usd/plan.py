@@ -23,6 +23,12 @@ Where the budget comes from (``memory_budget``)
     folder (a test points it at its own files; a container that mounts the cgroup elsewhere
     too), and ``/proc/meminfo`` is ``FERTILITY_MEMINFO`` when set. ``max`` (v2) or a v1 limit
     of 2**62 or more means no limit. Nothing readable: no limit from that source.
+
+The output's size on disk is planned too (:func:`layer_bytes`, :func:`output_budget`): the fur
+layers a groom writes, against ``--max-output SIZE`` or else the free space of the output's
+folder less a margin; a groom whose layers would not fit is refused before any work (no disk
+filled with a half-written groom). Memory is bounded by the part, the disk is not: a groom of
+tens of millions of hairs fits its memory and may still be refused here.
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import shutil
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
@@ -158,6 +165,40 @@ def mem_available(meminfo: str | None = None) -> int | None:
     return int(m.group(1)) * KiB if m else None
 
 
+# --------------------------------------------------------------------------------------------
+# the output on disk
+
+#: bytes on disk per point of a hair as the layer stores it (float32 points) and per hair (ids,
+#: counts, widths, the proxy's tenth): measured 150-168 B a hair at 10 layer points and 275 B
+#: at 20 (1M-67M hairs, usdc); a little over those, as a plan should be
+LAYER_PER_POINT = 12
+LAYER_PER_HAIR = 48
+#: what is kept free on the output's disk: this share of the free space, at least OUTPUT_MARGIN_MIN
+OUTPUT_MARGIN_SHARE = 0.05
+OUTPUT_MARGIN_MIN = 256 * MiB
+
+
+def layer_bytes(hairs: int, layer_points: int) -> int:
+    """Estimated bytes on disk of ``hairs`` hairs of ``layer_points`` points each."""
+    return int(hairs) * (LAYER_PER_POINT * int(layer_points) + LAYER_PER_HAIR)
+
+
+def output_budget(max_output=None, folder: str = ".", *, free: int | None = None) -> Budget:
+    """What the layers of a run may take on disk: ``max_output`` (bytes or a size string) when
+    given, else the free space of ``folder`` (``free``: that figure, for tests) less a margin."""
+    if max_output is not None:
+        n = parse_size(max_output) if isinstance(max_output, str) else int(max_output)
+        return Budget(n, "--max-output")
+    if free is None:
+        try:
+            free = shutil.disk_usage(folder).free
+        except OSError:
+            return Budget(1 << 62, f"free space of {folder} unknown")
+    margin = max(int(OUTPUT_MARGIN_SHARE * free), OUTPUT_MARGIN_MIN)
+    return Budget(max(int(free) - margin, 0), f"free space {format_size(free)} in {folder} less a "
+                                              f"{format_size(margin)} margin")
+
+
 def current_rss() -> int:
     """Resident bytes of this process now (``/proc/self/statm``; 0 where there is none)."""
     text = _read_text("/proc/self/statm")
@@ -277,9 +318,15 @@ class GroomPlan:
     def peak_bytes(self) -> int:
         return int(sum(self.terms.values()))
 
+    @property
+    def output_bytes(self) -> int:
+        """The estimated bytes of this groom's fur on disk (:func:`layer_bytes`)."""
+        return layer_bytes(self.hairs, self.layer_points or self.points_per_curve)
+
     def as_dict(self) -> dict:
         d = {"name": self.name, "hairs": int(self.hairs), "points_per_curve": int(self.points_per_curve),
              "triangles": int(self.triangles), "estimated_peak_bytes": self.peak_bytes,
+             "estimated_output_bytes": self.output_bytes,
              "terms": {k: int(v) for k, v in self.terms.items()}}
         if self.clump_centres:
             d["clump_centres"] = int(self.clump_centres)
@@ -351,6 +398,7 @@ class RunPlan:
     what: str = "groom"
     extra: dict = field(default_factory=dict)   # other terms of the run (frames, workers), name -> bytes
     workers: int = 1                              # processes of this plan at once on this machine
+    output_budget: Budget | None = None           # disk for the layers (None: not planned)
 
     @property
     def peak_bytes(self) -> int:
@@ -361,7 +409,20 @@ class RunPlan:
 
     @property
     def fits(self) -> bool:
+        """Memory and, where planned, the disk."""
+        return self.fits_memory and self.fits_output
+
+    @property
+    def fits_memory(self) -> bool:
         return self.budget is None or self.peak_bytes <= self.budget.bytes
+
+    @property
+    def output_bytes(self) -> int:
+        return int(sum(g.output_bytes for g in self.grooms))
+
+    @property
+    def fits_output(self) -> bool:
+        return self.output_budget is None or self.output_bytes <= self.output_budget.bytes
 
     def as_dict(self) -> dict:
         d = {"hairs": int(sum(g.hairs for g in self.grooms)),
@@ -369,6 +430,10 @@ class RunPlan:
              "estimated_peak_bytes": self.peak_bytes, "held_bytes": int(self.held_bytes),
              "budget": None if self.budget is None else self.budget.as_dict(), "fits": self.fits,
              "grooms": [g.as_dict() for g in self.grooms]}
+        if self.output_budget is not None:
+            d["estimated_output_bytes"] = self.output_bytes
+            d["output_budget"] = self.output_budget.as_dict()
+            d["fits_memory"], d["fits_output"] = self.fits_memory, self.fits_output
         if self.extra:
             d["extra"] = {k: int(v) for k, v in self.extra.items()}
         if self.workers > 1:
@@ -381,7 +446,23 @@ class RunPlan:
         C = max((g.points_per_curve for g in self.grooms), default=0)
         b = "no budget" if self.budget is None else f"budget {format_size(self.budget.bytes)} ({self.budget.source})"
         w = f" over {self.workers} worker processes" if self.workers > 1 else ""
-        return (f"plan: {hairs} hairs x {C} points per hair, estimated peak {format_size(self.peak_bytes)}{w}; {b}")
+        out = ""
+        if self.output_budget is not None:
+            out = (f"; fur on disk ~{format_size(self.output_bytes)}, room {format_size(self.output_budget.bytes)} "
+                   f"({self.output_budget.source})")
+        return (f"plan: {hairs} hairs x {C} points per hair, estimated peak {format_size(self.peak_bytes)}{w}; {b}"
+                + out)
+
+    def output_refusal(self) -> str:
+        """The one-line message of a plan whose layers would not fit their disk budget."""
+        hairs = sum(g.hairs for g in self.grooms)
+        C = max((g.points_per_curve for g in self.grooms), default=0)
+        b = self.output_budget
+        scale = b.bytes / max(self.output_bytes, 1)
+        advice = f"lower --density to {scale:.2g}x or less" if scale > 0 else "lower --density"
+        return (f"output plan: {hairs} hairs x {C} points per hair make an estimated {format_size(self.output_bytes)} "
+                f"of fur layers, over the {format_size(b.bytes)} they may take ({b.source}); {advice} or --cvs, "
+                f"write where there is more room, or raise --max-output")
 
     def refusal(self) -> str:
         """The one-line message of a plan over its budget: the sizes, and what to change."""
@@ -423,10 +504,14 @@ class RunPlan:
 
     def check(self) -> None:
         """Raise :class:`~fertility_usd.errors.MemoryBudgetError` when the plan is over budget."""
-        if not self.fits:
+        if not self.fits_memory:
             from fertility_usd.errors import MemoryBudgetError
 
             raise MemoryBudgetError(self.refusal(), plan=self)
+        if not self.fits_output:
+            from fertility_usd.errors import OutputError
+
+            raise OutputError(self.output_refusal())
 
 
 def out_of_memory(stage: str, detail: str = "") -> "Exception":

@@ -8,11 +8,13 @@ import os
 import resource
 import subprocess
 import sys
+import time
 
+import numpy as np
 import pytest
 
 from fertility_usd import plan
-from fertility_usd.errors import MemoryBudgetError
+from fertility_usd.errors import MemoryBudgetError, OutputError
 from installed import exe  # tests/ is on sys.path under pytest
 
 GiB, MiB = plan.GiB, plan.MiB
@@ -129,8 +131,84 @@ def _sha(path):
     return hashlib.sha256(open(path, "rb").read()).hexdigest()
 
 
-# one part: a plan that fits part by part is not refused (parts bound the per-hair terms)
-@pytest.mark.parametrize("flags", [["--density", "2000", "--cvs", "100000", "--hairs-per-part", "1000000000"],  # --cvs 10 typo
+def _refused_in_one_line(tmp_path, samples_dir, flags, starts):
+    """The installed command on the hand: exit 2, one line starting ``starts``, under 300 MiB, in
+    under 2 s (a generous bound for the interpreter and pxr on a loaded machine), nothing written."""
+    out = tmp_path / "out"
+    out.mkdir()
+    t = time.perf_counter()
+    peak_kib, rc, err = run_measured(["groom", str(samples_dir / "hand.usda"), "-o", str(out / "fur.usdc"),
+                                      "--report", str(out / "report.json"), *flags])
+    took = time.perf_counter() - t
+    assert rc == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("fertility-usd: error: " + starts), err
+    assert os.listdir(out) == []                      # nothing written, no temporary left
+    assert peak_kib * 1024 < 300 * MiB, peak_kib
+    assert took < 2.0 * (3 if os.environ.get("CI") else 1), took
+    return lines[0]
+
+
+def test_the_cvs_typo_is_refused_as_typed(tmp_path, samples_dir):
+    """The issue's first case exactly as a user types it (default parts): 100000 points per hair
+    would fit part by part (a part of 167 hairs) and write ~8 GB; it is refused before any work
+    for its points per hair."""
+    line = _refused_in_one_line(tmp_path, samples_dir, ["--density", "2000", "--cvs", "100000"], "--cvs 100000")
+    assert "4096 points a hair may have" in line
+
+
+def test_a_density_far_too_high_is_refused_for_its_size_on_disk(tmp_path, samples_dir):
+    """The issue's second case (tens of millions of hairs on the hand) fits its memory part by
+    part; its layers (~10 GiB) are planned against the disk they may take."""
+    line = _refused_in_one_line(tmp_path, samples_dir, ["--density", "2e7", "--max-output", "2GiB"], "output plan")
+    assert "66714" in line and "hairs x 6 points per hair" in line and "GiB of fur layers" in line
+    assert "2.00 GiB" in line and "--max-output" in line and "--density" in line
+
+
+def test_the_output_budget_is_the_free_space_less_a_margin(tmp_path):
+    b = plan.output_budget(None, str(tmp_path), free=100 * GiB)
+    assert b.bytes == 95 * GiB and "free space 100.00 GiB" in b.source and str(tmp_path) in b.source
+    assert plan.output_budget(None, str(tmp_path), free=100 * MiB).bytes == 0     # under the 256 MiB margin
+    assert plan.output_budget("3GiB", str(tmp_path)).bytes == 3 * GiB
+    g = plan.plan_groom("Fur", hairs=10**6, points_per_curve=6, triangles=1000, layer_points=10)
+    assert g.output_bytes == 10**6 * (12 * 10 + 48)
+    rp = plan.RunPlan([g], held_bytes=0, budget=plan.Budget(100 * GiB, "x"),
+                      output_budget=plan.output_budget(None, ".", free=GiB))
+    assert rp.fits_memory and rp.fits_output and rp.fits
+    rp.output_budget = plan.Budget(100 * MiB, "--max-output")
+    assert rp.fits_memory and not rp.fits_output and not rp.fits
+    with pytest.raises(OutputError, match=r"output plan: 1000000 hairs x 6 points per hair make an estimated "):
+        rp.check()
+
+
+def test_guides_longer_than_a_hair_may_be_are_refused_without_cvs(tmp_path):
+    from painted import plane_asset
+    from pxr import Usd, UsdGeom, Vt
+
+    asset = tmp_path / "plane.usda"
+    plane_asset(asset, n=4, guides=3)
+    stage = Usd.Stage.Open(str(asset))
+    curves = UsdGeom.BasisCurves(stage.GetPrimAtPath("/Plane/Guides"))
+    counts = list(curves.GetCurveVertexCountsAttr().Get())
+    pts = np.asarray(curves.GetPointsAttr().Get())
+    first = pts[: counts[0]]
+    long_guide = first[0] + (first[-1] - first[0]) * np.linspace(0, 1, 5000)[:, None]
+    curves.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy(np.concatenate([long_guide, pts[counts[0]:]]).astype(np.float32)))
+    curves.GetCurveVertexCountsAttr().Set([5000] + counts[1:])
+    stage.GetRootLayer().Save()
+    out = tmp_path / "fur.usdc"
+    proc = subprocess.run([exe(), "groom", str(asset), "-o", str(out)], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "fertility-usd: error: groom 'Fur': guide 0 of /Plane/Guides has 5000 points, over the 4096 points a hair "
+        "may have; give the fur fewer points per curve (--cvs, or fertility:pointsPerCurve on the groom)"]
+    proc = subprocess.run([exe(), "groom", str(asset), "-o", str(out), "--cvs", "8", "-q"], capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr
+
+
+# one part (--hairs-per-part over the hairs): the memory plan itself refuses
+@pytest.mark.parametrize("flags", [["--density", "2e5", "--cvs", "1000", "--hairs-per-part", "1000000000"],
                                    ["--density", "2e7", "--hairs-per-part", "1000000000"]])  # tens of millions of hairs
 def test_a_groom_too_big_is_refused_in_one_line_without_allocating(tmp_path, samples_dir, flags):
     out = tmp_path / "out"
@@ -209,7 +287,7 @@ def test_an_allocation_that_fails_anyway_is_one_line_naming_the_stage(tmp_path, 
         resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
 
     proc = subprocess.run([exe(), "groom", str(samples_dir / "hand.usda"), "-o", str(out / "fur.usdc"),
-                           "--density", "2000", "--cvs", "100000", "--max-memory", "1000GiB", "--hairs-per-part", "1000000000"],
+                           "--density", "20000", "--cvs", "4000", "--max-memory", "1000GiB", "--hairs-per-part", "1000000000"],
                           capture_output=True, text=True, timeout=600, preexec_fn=limit,
                           env=_capped_env())
     assert proc.returncode == 2, proc.stderr

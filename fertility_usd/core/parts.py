@@ -32,6 +32,13 @@ from fertility_usd.core.sampling import hash_uniform, key_of
 DEFAULT_HAIRS_PER_PART = 1 << 20
 #: default ceiling on the points of one part (2**24), for long hairs (64 points: 262,144 hairs)
 DEFAULT_POINTS_PER_PART = 1 << 24
+#: the fewest hairs a part is cut to by the points ceiling: with fewer, a groom of a million
+#: hairs would be hundreds of payload files, each a prim a renderer syncs on its own
+MIN_HAIRS_PER_PART = 1 << 12
+#: the most points a hair may have, DEFAULT_POINTS_PER_PART / MIN_HAIRS_PER_PART (4096): far
+#: over any groom's (6-64 points, a few hundred for long curly hair); a --cvs typo is refused
+#: before any work instead of writing gigabytes of hairs
+MAX_POINTS_PER_HAIR = DEFAULT_POINTS_PER_PART // MIN_HAIRS_PER_PART
 #: the proxy holds this share of the hairs, and at most PROXY_MAX_HAIRS of them
 PROXY_SHARE = 0.1
 PROXY_MAX_HAIRS = 100_000
