@@ -222,3 +222,56 @@ def test_totals_spread_less_than_independent_rounding():
     totals = np.array([triangle_counts(SPHERE, density, seed).sum() for seed in range(200)])
     assert abs(totals.mean() - density * area.sum()) < 0.5 * independent
     assert totals.std() < 0.6 * independent, (totals.std(), independent)
+
+
+# ------------------------------------------------------------------------------ painted scatter
+
+def _reference_choice(tri, j, m, K, n):
+    """The candidates a painted scatter takes, triangle by triangle in plain Python: the n_t of
+    smallest (j + 1/2) / m among those with m > 0, ties by j."""
+    take = np.zeros(tri.shape[0], bool)
+    start = np.cumsum(K) - K
+    for t in range(K.shape[0]):
+        rows = [start[t] + k for k in range(int(K[t])) if m[start[t] + k] > 0]
+        rows.sort(key=lambda r: ((j[r] + 0.5) / m[r], j[r]))
+        take[rows[: int(n[t])]] = True
+    return take
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 5), min_size=1, max_size=30), st.integers(0, 2**32 - 1))
+def test_painted_choice_equals_a_per_triangle_sort(K_list, seed):
+    """Only triangles that keep some but not all of their positive candidates are sorted; the
+    choice is the per-triangle sort's all the same (values far apart, so quantised keys agree)."""
+    from fertility_usd.core.sampling import _choose_candidates
+
+    rng = np.random.default_rng(seed)
+    K = np.asarray(K_list, np.int64)
+    tri = np.repeat(np.arange(K.size), K)
+    j = np.arange(tri.size) - np.repeat(np.cumsum(K) - K, K)
+    m = rng.choice([0.0, 0.125, 0.25, 0.5, 1.0], size=tri.size)
+    positive = m > 0
+    n_pos = np.bincount(tri, weights=positive, minlength=K.size).astype(np.int64)
+    n = np.floor(rng.random(K.size) * (n_pos + 1)).astype(np.int64)
+    got = _choose_candidates(tri, j, m, positive, K, n, 1.0, int(K.max()) if K.size else 0)
+    assert np.array_equal(got, _reference_choice(tri, j, m, K, n))
+
+
+@pytest.mark.parametrize("seed", [0, 7])
+def test_painted_roots_in_triangle_order_are_the_same_roots(seed):
+    from fertility_usd.core.sampling import sample_roots_field
+
+    skin = grid(12)
+
+    def field(t, bary):
+        p = skin.evaluate(t, bary)
+        return np.where(p[:, 0] > 0.7, 0.0, 0.3 + 0.7 * np.abs(np.sin(9 * p[:, 1])))
+
+    by_id = sample_roots_field(skin, 800.0, seed, field, 1.0)
+    by_tri = sample_roots_field(skin, 800.0, seed, field, 1.0, order="triangle")
+    assert np.array_equal(by_id.ids, np.sort(by_id.ids))
+    o = np.lexsort((by_id.ids, by_id.tri))
+    assert np.array_equal(by_tri.ids, by_id.ids[o]) and np.array_equal(by_tri.tri, by_id.tri[o])
+    assert np.array_equal(by_tri.bary, by_id.bary[o])
+    with pytest.raises(ValueError, match="order"):
+        sample_roots_field(skin, 800.0, seed, field, 1.0, order="random")
