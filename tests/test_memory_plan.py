@@ -323,6 +323,23 @@ def test_batch_refuses_each_asset_too_big_for_its_share(tmp_path, samples_dir):
     assert os.listdir(out) == []
 
 
+def test_batch_passes_the_output_budget_to_every_asset(tmp_path, samples_dir):
+    out = tmp_path / "fur"
+    out.mkdir()
+    proc = subprocess.run([exe(), "batch", str(samples_dir / "hand.usda"), "--out-dir", str(out), "--density", "2e7",
+                           "--max-output", "2GiB"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2
+    assert "error    hand.usda: output plan: " in proc.stdout and "2.00 GiB they may take (--max-output)" in proc.stdout
+    assert os.listdir(out) == []
+
+
+def test_a_shot_refuses_the_output_budget_it_does_not_plan(tmp_path, samples_dir):
+    proc = subprocess.run([exe(), "groom", str(samples_dir / "hand.usda"), "-o", str(tmp_path / "shot.usda"),
+                           "--frames", "1001-1002", "--max-output", "1GiB"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2 and "--max-output plans one fur layer" in proc.stderr
+    assert os.listdir(tmp_path) == []
+
+
 @pytest.mark.parametrize("args", [["--frames", "1001-1004", "--per-frame-layers", "{out}/frames"],
                                   ["--frames", "1001-1004"]])
 def test_a_shot_too_big_is_refused_before_its_binding(tmp_path, samples_dir, args):
