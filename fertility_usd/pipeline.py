@@ -1061,6 +1061,8 @@ def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cel
         handover = [layer_content(binding, fur, log=log, uv_corners=uv_corners)]
         del binding, fur
         writer.add_part(handover, hairs_per_part=plan.hairs_per_part)
+        if p + 1 < setup.n_parts:
+            plan_mod.release_free_memory()
         timings["write"] += clock() - t
     fur_s = _empty_fur(setup)
     if sample:

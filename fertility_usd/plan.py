@@ -199,6 +199,28 @@ def output_budget(max_output=None, folder: str = ".", *, free: int | None = None
                                               f"{format_size(margin)} margin")
 
 
+_LIBC = []
+
+
+def release_free_memory() -> None:
+    """Give the heap's free pages back to the OS (glibc ``malloc_trim``; elsewhere nothing).
+
+    Between the parts of a groom: the command line keeps freed heap for speed (``cli.tune_memory``),
+    and over dozens of parts its fragments added up to a third over the planned peak (66.7M hairs
+    on the hand: 1.13 GiB against 804 MiB planned). One trim a part keeps every part's peak the
+    first part's.
+    """
+    if not _LIBC:
+        try:
+            import ctypes
+
+            _LIBC.append(ctypes.CDLL("libc.so.6").malloc_trim)
+        except (OSError, AttributeError):
+            _LIBC.append(None)
+    if _LIBC[0] is not None:
+        _LIBC[0](0)
+
+
 def current_rss() -> int:
     """Resident bytes of this process now (``/proc/self/statm``; 0 where there is none)."""
     text = _read_text("/proc/self/statm")
