@@ -261,12 +261,13 @@ class _Beside:
     counts: np.ndarray = None      # (T,) hairs per triangle, before bald islands are taken out
     plan: object = None            # the part plan of ``counts`` (valid when no island is bald)
     first_roots: object = None     # part 0's roots under ``plan`` (a groom of one part)
+    first_normals: np.ndarray = None  # (H, 3) the skin's smooth normals at ``first_roots``
 
 
 def _beside_style(req: GroomRequest, skin, src, shared, hairs_per_part, C) -> _Beside:
     """The maps, and for a plain density the hair counts, the part plan and a one-part groom's
-    roots, while the style mesh is built (its Dijkstra and sorts leave the other core idle part
-    of the time); the skin's vertex and face normals are cached for the growth. Anything that
+    roots and their smooth normals, while the style mesh is built (its Dijkstra and sorts leave
+    the other core idle part of the time); the skin's face normals are cached for the growth. Anything that
     fails here is left to the step after the style mesh, which makes it again and raises in
     its usual place."""
     out = _Beside(maps=_open_skin_maps(req, skin, src, shared))
@@ -279,15 +280,15 @@ def _beside_style(req: GroomRequest, skin, src, shared, hairs_per_part, C) -> _B
         if n <= 0:
             n = max(int(counts.sum()), 1)
         plan = parts_mod.plan_parts(skin.points[skin.triangles[:, 0]], counts, n)
-        first = None
+        first = normals = None
         if plan.n_parts == 1:
             tri, j = parts_mod.part_hairs(plan, 0)
             first = sampling.roots_at(skin, req.seed, tri, j)
-        skin.vertex_normals()
+            normals = skin.smooth_normals_at(first.tri, first.bary)
         skin.face_normals()
     except Exception:  # noqa: BLE001 - made again (and raised) after the style mesh
         return out
-    out.counts, out.plan, out.first_roots = counts, plan, first
+    out.counts, out.plan, out.first_roots, out.first_normals = counts, plan, first, normals
     return out
 
 
@@ -318,6 +319,9 @@ class Binding:
     guide_bases: list = None        # [core.curves.CurveBasis] of the guide prims (None: all linear)
     guide_basis_of_curve: np.ndarray = None  # (G,) index into guide_bases
     maps: object = None             # maps.field.SkinMaps: the painted maps over this skin (None: none used)
+    #: ``(roots, (H, 3) normals)``: the rest skin's smooth normals at those very roots, made
+    #: already (beside the style mesh); used only while ``roots`` is that object
+    root_normals: tuple = None
 
 
 def guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
@@ -615,6 +619,7 @@ class GroomSetup:
     counts_all: np.ndarray = None   # one part only: ``counts`` and ``painted`` with the bald
     painted_all: object = None      # triangles' hairs kept (:func:`sampled_roots`)
     first_roots: object = None      # part 0's roots, made beside the style mesh (taken once)
+    first_normals: np.ndarray = None  # and the skin's smooth normals at them
 
     @property
     def n_parts(self) -> int:
@@ -703,9 +708,10 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     n = parts_mod.default_hairs_per_part(C) if hairs_per_part is None else int(hairs_per_part)
     if n <= 0:
         n = max(int(counts.sum()), 1)
-    first_roots = None
+    first_roots = first_normals = None
     if pre.plan is not None and bald_tri is None and pre.plan.hairs_per_part == n:
-        plan, first_roots = pre.plan, pre.first_roots   # made beside the style mesh, for these counts
+        # made beside the style mesh, for these counts
+        plan, first_roots, first_normals = pre.plan, pre.first_roots, pre.first_normals
     else:
         # a triangle's first corner stands for it (a third of a centroid's gathers: the parts'
         # runs are the same blocks of skin)
@@ -719,7 +725,8 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
                       points_per_curve=C, dropped=dropped, primvars=primvars, notes=notes, timings=timings,
                       counts=counts, plan=plan, bald_planned=bald_planned, guide_bases=bases,
                       guide_basis_of_curve=basis_of_curve, maps=maps, painted=painted, painted_start=painted_start,
-                      counts_all=counts_all, painted_all=painted_all, first_roots=first_roots)
+                      counts_all=counts_all, painted_all=painted_all, first_roots=first_roots,
+                      first_normals=first_normals)
 
 
 def part_roots(setup: GroomSetup, p: int) -> sampling.Roots:
@@ -754,10 +761,15 @@ def bind_part(setup: GroomSetup, p: int, *, timings: dict | None = None) -> Bind
     clock = _time.perf_counter
     t = clock()
     req, skin, style = setup.request, setup.skin, setup.style
+    normals = None
+    if p == 0 and setup.first_roots is not None:
+        normals, setup.first_normals = setup.first_normals, None
     roots_s = part_roots(setup, p)
     t_roots = clock() - t
     t = clock()
     roots_s, gi, gw, root_points, bald = bind_weights(style, skin, roots_s, req.islands)
+    if bald:  # roots taken out: the normals made for every root no longer line up
+        normals = None
     t_weights = clock() - t
     if timings is not None:
         timings["roots"] = timings.get("roots", 0.0) + t_roots
@@ -766,7 +778,8 @@ def bind_part(setup: GroomSetup, p: int, *, timings: dict | None = None) -> Bind
                    guide_indices=gi, guide_weights=gw, root_points=root_points, guide_counts=setup.guide_counts,
                    points_per_curve=setup.points_per_curve, dropped=setup.dropped, bald=bald,
                    primvars=setup.primvars, notes=setup.notes, timings=dict(setup.timings, roots=t_roots, weights=t_weights),
-                   guide_bases=setup.guide_bases, guide_basis_of_curve=setup.guide_basis_of_curve, maps=setup.maps)
+                   guide_bases=setup.guide_bases, guide_basis_of_curve=setup.guide_basis_of_curve, maps=setup.maps,
+                   root_normals=None if normals is None else (roots_s, normals))
 
 
 def _painted_roots(skin, req: GroomRequest, mf, density_map):
@@ -817,7 +830,11 @@ def grow_start(binding: Binding, *, skin=None, guide_points=None, ctx=None):
     r = binding.roots
     same_pose = skin is binding.skin and binding.root_points is not None
     pos = binding.root_points if same_pose else skin.evaluate(r.tri, r.bary)
-    nrm = skin.smooth_normals_at(r.tri, r.bary)
+    made = binding.root_normals
+    if same_pose and made is not None and made[0] is r:
+        nrm = made[1]
+    else:
+        nrm = skin.smooth_normals_at(r.tri, r.bary)
     width = default_width(binding.style)
     H = r.count
     C = binding.points_per_curve
@@ -1107,7 +1124,8 @@ def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cel
             maps_report = binding.maps.report(fur) if binding.maps is not None else None
             writer.begin_groom(layer_content(binding, _empty_fur(setup), uv_corners=None),
                                share=parts_mod.proxy_share(plan.total), cells_shared=cells_shared)
-            first = replace(binding, roots=None, guide_indices=None, guide_weights=None, root_points=None)
+            first = replace(binding, roots=None, guide_indices=None, guide_weights=None, root_points=None,
+                            root_normals=None)
         total += fur.count
         bald += binding.bald
         if share:
