@@ -319,6 +319,37 @@ def tune_memory() -> None:
         pass
 
 
+def single_thread_blas() -> None:
+    """Run OpenBLAS on the calling thread (unless ``OPENBLAS_NUM_THREADS`` says otherwise).
+
+    The groom's matrix products are small (3x3 frames, 65536-row chunks), and our own worker
+    threads already share the cores; after each product OpenBLAS's threads spin in
+    ``sched_yield`` for a while, measured taking most of a core (~0.26 s) beside a 1M-hair
+    groom's read and its multi-threaded stages. numpy's copy is loaded by now: its thread count
+    is set through the library; scipy's reads the variable when it loads. The results of a
+    product do not depend on OpenBLAS's thread count (it splits the output, not the sums).
+    """
+    import os
+
+    if os.environ.get("OPENBLAS_NUM_THREADS") or os.environ.get("FERTILITY_MEMORY_TUNING", "1") == "0":
+        return
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    try:
+        import ctypes
+
+        with open("/proc/self/maps") as fh:
+            libs = sorted({line.split()[-1] for line in fh if "openblas" in line and line.rstrip().endswith(".so")})
+        for path in libs:
+            lib = ctypes.CDLL(path)
+            for name in ("openblas_set_num_threads64_", "openblas_set_num_threads", "scipy_openblas_set_num_threads"):
+                setter = getattr(lib, name, None)
+                if setter is not None:
+                    setter(1)
+                    break
+    except (OSError, AttributeError):  # no /proc, no such library: nothing to do
+        pass
+
+
 def _cmd_batch(a):
     from fertility_usd import batch
 
@@ -327,6 +358,7 @@ def _cmd_batch(a):
 
 def main(argv=None) -> int:
     tune_memory()
+    single_thread_blas()
     parser = _parser()
     args = parser.parse_args(argv)
     if args.command is None:
