@@ -8,6 +8,11 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
+from fertility_usd import process as _process  # noqa: E402
+
+if _process.is_command_line():  # before USD's threads take malloc arenas of their own
+    _process.tune_malloc()
+
 from fertility_usd.errors import (  # noqa: F401  (re-exported)
     FertilityError,
     InputError,

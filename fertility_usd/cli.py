@@ -282,16 +282,12 @@ def tune_memory() -> None:
 
     1. numpy asks the kernel for transparent huge pages on big arrays; with the common
        ``defrag = madvise`` setting every such fault may stall on memory compaction (measured
-       here: 144 MB first filled in 0.46 s with it, 0.08 s without). Turned off.
-    2. glibc returns big freed blocks to the OS at once, so the next array of that size faults
-       its pages in again; for a one-shot batch process keeping the freed heap is the better
-       trade.
-    3. glibc gives every thread that allocates its own arena; the worker threads' arrays then
-       come from heaps the main thread never reuses (and big ones straight from mmap, returned
-       at free), so every stage faults fresh pages. One arena for all threads (our threads
-       allocate a few large arrays, not many small ones: no lock contention worth the name)
-       measured 109k -> 80k page faults and 1.32 -> 1.04 GiB peak on the 1M-hair groom.
-    Linux only; elsewhere nothing changes. ``FERTILITY_MEMORY_TUNING=0`` skips all three. Called by
+       here: 144 MB first filled in 0.46 s with it, 0.08 s without; on the 1M-hair groom
+       system time 0.72-0.83 -> 0.56-0.66 s). Turned off.
+    2. the malloc settings of :func:`fertility_usd.process.tune_malloc` (freed heap kept, one
+       arena); the command line has them from ``import fertility_usd`` already, before USD's
+       threads start.
+    Linux only; elsewhere nothing changes. ``FERTILITY_MEMORY_TUNING=0`` skips both. Called by
     the command line; a pipeline script calling :func:`fertility_usd.pipeline.groom` may call it
     too (it changes process-wide settings, so the library never does it by itself).
     """
@@ -303,20 +299,13 @@ def tune_memory() -> None:
     try:
         import numpy as np
 
-        np._core.multiarray._set_madvise_hugepage(False)
+        core = getattr(np, "_core", None) or np.core   # numpy 2 / numpy 1.x
+        core.multiarray._set_madvise_hugepage(False)
     except (ImportError, AttributeError):  # another numpy layout: NUMPY_MADVISE_HUGEPAGE=0 does the same
         pass
-    try:
-        import ctypes
+    from fertility_usd.process import tune_malloc
 
-        libc = ctypes.CDLL("libc.so.6")
-        M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD, M_ARENA_MAX = -1, -2, -3, -8
-        libc.mallopt(M_MMAP_THRESHOLD, 1 << 30)
-        libc.mallopt(M_TRIM_THRESHOLD, 1 << 31)
-        libc.mallopt(M_TOP_PAD, 1 << 28)
-        libc.mallopt(M_ARENA_MAX, 1)
-    except (OSError, AttributeError):  # not glibc (e.g. musl): keep the defaults
-        pass
+    tune_malloc()
 
 
 def single_thread_blas() -> None:
