@@ -15,7 +15,8 @@ whole Blender process (``benchmarks/blender_interpolate.py``: bpy imports the sa
 Interpolate Curves with the same guides and hair count, evaluates once), each from process
 start to exit, with its own peak memory (``wait4``); with several ``--curve-form`` values our
 side runs once per form in each repeat (forms alternated). The ratio of the walls in one repeat
-is what counts on a shared machine. Without a Python that has bpy, only our side runs.
+is what counts on a shared machine. Without a Python that has bpy, only our side runs. The
+installed package is byte-compiled first, as an install does (Blender's wheel comes compiled).
 """
 
 from __future__ import annotations

@@ -18,7 +18,8 @@ import sys
 def is_command_line() -> bool:
     """True in the ``fertility-usd`` command's own process (the console script, or
     ``python -m fertility_usd``)."""
-    argv0 = os.path.basename(sys.argv[0]) if sys.argv else ""
+    argv = getattr(sys, "argv", None) or [""]   # embedded interpreters may have none
+    argv0 = os.path.basename(str(argv[0]))
     if argv0 in ("fertility-usd", "fertility-usd.exe"):
         return True
     return list(getattr(sys, "orig_argv", [])[1:3]) == ["-m", "fertility_usd"]

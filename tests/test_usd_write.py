@@ -527,3 +527,22 @@ def test_curve_form_detected_without_the_record_and_contradictions_refused(setup
     spec.customData = {"fertility": {"curveForm": "bogus"}}
     with pytest.raises(InputError, match=r"fertility:curveForm is 'bogus'; expected one of explicit, pinned"):
         read_fur_curves(spec)
+
+
+def test_points_written_into_the_vt_buffer_equal_pin_ends_then_from_numpy():
+    """The layer's curve form written straight into the new Vt array: pin_ends' bytes exactly."""
+    from pxr import Vt
+
+    from fertility_usd.core.curves import pin_ends
+    from fertility_usd.usd.write import _pinned_vt
+
+    rng = np.random.default_rng(3)
+    for h, c, r in ((0, 6, 2), (1, 2, 2), (7, 6, 2), (5, 4, 0), (1000, 16, 2)):
+        pts = rng.normal(size=(h, c, 3)).astype(np.float32)
+        want = np.asarray(Vt.Vec3fArray.FromNumpy(pin_ends(pts, r).reshape(-1, 3)))
+        got = np.asarray(_pinned_vt(Vt.Vec3fArray, pts, r))
+        assert got.shape == want.shape and got.tobytes() == want.tobytes()
+        w = rng.random((h, c)).astype(np.float32)
+        want_w = np.asarray(Vt.FloatArray.FromNumpy(pin_ends(w, r).reshape(-1)))
+        got_w = np.asarray(_pinned_vt(Vt.FloatArray, w, r))
+        assert got_w.shape == want_w.shape and got_w.tobytes() == want_w.tobytes()
