@@ -212,3 +212,41 @@ def test_weights_updated_after_root_edits_are_the_whole_ones(guides, seed, edits
         wgi, wgw = interpolation_weights(build_style_mesh(skin, r), skin, hairs.tri, hairs.bary)
         assert np.array_equal(got[0], wgi) and np.array_equal(got[1].view(np.uint64), wgw.view(np.uint64)), kind
         style, roots, gi, gw = new, r, got[0], got[1]
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(300, 6000), n_seeds=st.integers(2, 60), mesh_seed=st.integers(0, 2**31 - 1),
+       edit_seed=st.integers(0, 2**31 - 1), removed=st.integers(0, 2), added=st.integers(0, 2))
+def test_local_straightening_equals_the_whole_one(n, n_seeds, mesh_seed, edit_seed, removed, added):
+    pts, tri = _mesh(n, mesh_seed)
+    rng = np.random.default_rng(edit_seed)
+    edges = graph.unique_edges(tri, pts.shape[0])
+    g = graph.edge_graph(pts, edges)
+    V = pts.shape[0]
+    seeds0 = rng.choice(V, size=min(n_seeds, V), replace=False)
+
+    def whole(seeds):
+        source, dist, _ = geodesic.colour_tree(g, seeds)
+        label = geodesic.labels_of(source, seeds, V)
+        border = edges[geodesic.crossing_edges(edges, label)]
+        final, moved = geodesic.straighten_borders(g, pts, pts[seeds], label, dist, border=border)
+        return source, dist, label, final, moved
+
+    s0, d0, l0, f0, m0 = whole(seeds0)
+    keep = np.ones(seeds0.size, bool)
+    keep[rng.choice(seeds0.size, size=min(removed, seeds0.size - 1), replace=False)] = False
+    free = np.setdiff1d(np.arange(V), seeds0)
+    seeds = np.concatenate([seeds0[keep], rng.choice(free, size=min(added, free.size), replace=False)])
+    rng.shuffle(seeds)
+    s1, d1, l1, f1, m1 = whole(seeds)
+    # the earlier run in the new seed numbering; dirty: where the straightening's inputs differ
+    idx = np.full(V, -1, np.int64)
+    idx[seeds] = np.arange(seeds.size)
+    prev = np.where(f0 >= 0, idx[seeds0[np.maximum(f0, 0)]], -1)
+    prev_moved = np.zeros(V, bool)
+    prev_moved[m0] = True
+    dirty = np.flatnonzero((s0 != s1) | (d0.view(np.uint64) != d1.view(np.uint64)))
+    got = geodesic.straighten_borders_local(g, pts, pts[seeds], l1, d1, prev, prev_moved, dirty, max_share=1.0)
+    assert got is not None
+    assert np.array_equal(got[0], f1)
+    assert np.array_equal(got[1], m1)

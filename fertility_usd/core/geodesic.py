@@ -376,3 +376,84 @@ def straighten_borders(graph: csr_matrix, points: np.ndarray, seed_points: np.nd
         v, cand, path, est = v[better], cand[better], path[better], est[better]
     moved = sorted_unique(np.concatenate(moved)) if moved else np.zeros(0, np.int64)
     return label, moved
+
+
+def hop_ball(graph: csr_matrix, start: np.ndarray, hops: int, limit: int | None = None):
+    """``(K,)`` sorted vertices within ``hops`` edges of ``start`` (None once more than ``limit``)."""
+    n = graph.shape[0]
+    mark = np.zeros(n, bool)
+    front = np.unique(np.asarray(start, np.int64))
+    mark[front] = True
+    total = front.size
+    for _ in range(hops):
+        if front.size == 0:
+            break
+        _, v, _ = _rows_edges(graph, front)
+        v = v[~mark[v]]
+        mark[v] = True
+        front = np.unique(v)
+        total += front.size
+        if limit is not None and total > limit:
+            return None
+    return np.flatnonzero(mark)
+
+
+def region_border(graph: csr_matrix, label: np.ndarray, region: np.ndarray, split: int) -> np.ndarray:
+    """The crossing edges with both ends in ``region`` (sorted vertex ids), in the order the
+    whole border list of a refined skin has them: edges whose high end is below ``split`` (the
+    skin's own, ``unique_edges`` order) first, then the others (the inserted roots' edges, in
+    ``add_vertex_edges`` order); both are ``(lo, hi)`` sorted, as the rows of the CSR are."""
+    inside = np.zeros(graph.shape[0], bool)
+    inside[region] = True
+    u, v, _ = _rows_edges(graph, region)    # rows in sorted order, columns sorted in each row
+    keep = (v > u) & inside[v] & (label[u] != label[v])
+    u, v = u[keep], v[keep]
+    low = v < split
+    return np.concatenate([np.stack([u[low], v[low]], 1), np.stack([u[~low], v[~low]], 1)])
+
+
+def straighten_borders_local(graph: csr_matrix, points: np.ndarray, seed_points: np.ndarray, label: np.ndarray,
+                             dist: np.ndarray, prev_label: np.ndarray, prev_moved: np.ndarray, dirty, *,
+                             split: int | None = None, max_stretch: float = 1.5, max_rounds: int = 12,
+                             max_share: float = 0.25):
+    """:func:`straighten_borders` of ``label``, ``dist`` over the whole border (given as
+    :func:`region_border` orders it), computed only near ``dirty``; None when the region passes
+    ``max_share`` of the vertices.
+
+    ``prev_label (V,)``, ``prev_moved (V,) bool``: the straightened labels and the moved flags
+    of an earlier run, in this graph's numbering and seed indices, whose inputs differed only at
+    the ``dirty`` vertices (a different label, distance, seed position of the label, point, or
+    edges there; vertices new to the graph are dirty). Why it is exact: a round moves a vertex
+    from its neighbours' states of the round before, so after ``max_rounds`` rounds a vertex's
+    result depends on the inputs within ``max_rounds + 1`` edges of it. The vertices within
+    ``K = max_rounds + 2`` edges of ``dirty`` are straightened again, by a whole run over the
+    border inside ``2K + 1`` edges (a vertex missing a border edge out there is wrong, and its
+    error travels one edge per round: it cannot reach the inner ball); every other vertex keeps
+    its earlier result. ``tests/test_geodesic_local.py`` checks it against whole runs.
+
+    Returns
+    -------
+    (label (V,), moved (M,) sorted) as :func:`straighten_borders` gives them, or None.
+    """
+    n = label.shape[0]
+    split = n if split is None else split
+    dirty = np.asarray(dirty, np.int64).reshape(-1)
+    limit = int(max_share * n)
+    k = max_rounds + 2
+    if dirty.size == 0:
+        return prev_label.copy(), np.flatnonzero(prev_moved)
+    inner = hop_ball(graph, dirty, k, limit)
+    outer = None if inner is None else hop_ball(graph, inner, k + 1, limit)
+    if outer is None:
+        return None
+    border = region_border(graph, label, outer, split)
+    got, moved_r = straighten_borders(graph, points, seed_points, label, dist, border=border,
+                                      max_stretch=max_stretch, max_rounds=max_rounds)
+    out = prev_label.copy()
+    out[inner] = got[inner]
+    moved = prev_moved.copy()
+    moved[inner] = False
+    mm = np.zeros(n, bool)
+    mm[moved_r] = True
+    moved[inner] |= mm[inner]
+    return out, np.flatnonzero(moved)
