@@ -43,7 +43,7 @@ import numpy as np
 from fertility_usd import pipeline
 from fertility_usd.gops import registry
 from fertility_usd.core import geodesic
-from fertility_usd.core.style_mesh import keep_for_edits
+from fertility_usd.core.style_mesh import keep_for_edits, prepare_for_edits
 from fertility_usd.core.weights import update_weights
 from fertility_usd.gops.clump import clump_centres, clump_members, pull_to_centres
 from fertility_usd.gops.fur import Fur
@@ -250,6 +250,7 @@ class GroomSession:
         self._index_guides(g)
         self._grow_all(g)
         keep_for_edits(b.skin)  # after the chain's temporaries are gone: root edits reuse it
+        prepare_for_edits(b.style)
         # whether the colourings may be made again locally (exact ties: never), looked at now
         # rather than at the first root edit
         style = b.style
@@ -506,6 +507,7 @@ class GroomSession:
                 b.skin, guide_curves, req.method, bases, basis_of_curve, log=self._log, previous=b.style,
                 guide_map=guide_map, topology=False)
             dropped = pipeline.dropped_guides(req, gsrc, style, reasons)
+            prepare_for_edits(style)  # built whole: the next edit may be local again
             seconds["style_mesh"] += clock() - t
             t = clock()
             got = None

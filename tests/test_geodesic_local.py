@@ -250,3 +250,61 @@ def test_local_straightening_equals_the_whole_one(n, n_seeds, mesh_seed, edit_se
     assert got is not None
     assert np.array_equal(got[0], f1)
     assert np.array_equal(got[1], m1)
+
+
+@settings(max_examples=25, deadline=None)
+@given(guides=st.integers(60, 400), seed=st.integers(0, 2**31 - 1),
+       edits=st.lists(st.sampled_from(["move", "add", "delete", "dense"]), min_size=1, max_size=4))
+def test_style_mesh_straightened_and_celled_locally_is_the_same(guides, seed, edits):
+    """On a skin large enough for the straightening's reach to be local: the borders, the cells,
+    the style triangles and edges made again near the edit (``prepare_for_edits``) are the whole build's."""
+    from fertility_usd.core import style_mesh
+    from fertility_usd.core.style_mesh import build_style_mesh, keep_for_edits, prepare_for_edits
+
+    share = style_mesh.LOCAL_SHARE
+    style_mesh.LOCAL_SHARE = 1.0  # the reach of a 1M-triangle skin's edit is a small share; here not
+    try:
+        _edit_locally(guides, seed, edits, build_style_mesh, keep_for_edits, prepare_for_edits)
+    finally:
+        style_mesh.LOCAL_SHARE = share
+
+
+def _edit_locally(guides, seed, edits, build_style_mesh, keep_for_edits, prepare_for_edits):
+    skin, other = _sphere_skin(24), _sphere_skin(24)
+    keep_for_edits(skin)
+    rng = np.random.default_rng(seed)
+    roots = rng.normal(size=(guides, 3))
+    roots /= np.linalg.norm(roots, axis=1, keepdims=True)
+    style = build_style_mesh(skin, roots)
+    prepare_for_edits(style)
+    local_runs = 0
+    for kind in edits:
+        gm = np.arange(len(roots))
+        r = roots.copy()
+        if kind == "move":
+            g = int(rng.integers(len(r)))
+            r[g] += rng.normal(scale=0.02, size=3)
+        elif kind == "delete" and len(r) > 2:
+            g = int(rng.integers(len(r)))
+            r = np.delete(r, g, axis=0)
+            gm = np.where(gm < g, gm, gm - 1)
+            gm[g] = -1
+        else:
+            p = rng.normal(size=3) if kind == "add" else r[int(rng.integers(len(r)))] + rng.normal(scale=0.005, size=3)
+            g = int(rng.integers(len(r) + 1))
+            r = np.insert(r, g, p / np.linalg.norm(p), axis=0)
+            gm = np.where(gm < g, gm, gm + 1)
+        local = build_style_mesh(skin, r, previous=style, guide_map=gm)
+        whole = build_style_mesh(other, r)
+        local_runs += bool(local.stats["local_borders"] and local.stats["local_cells"])
+        for name in STYLE_FIELDS:
+            assert np.array_equal(getattr(local, name), getattr(whole, name), equal_nan=True), (kind, name)
+        assert np.array_equal(local.edit_state["three"], whole.edit_state["three"])
+        assert np.array_equal(local.edit_state["moved"], whole.edit_state["moved"])
+        if local.edit_state["pairs"] is None:
+            prepare_for_edits(local)
+        prepare_for_edits(whole)
+        for a, b in zip(local.edit_state["pairs"], whole.edit_state["pairs"]):
+            assert np.array_equal(a, b)
+        style, roots = local, r
+    assert local_runs > 0

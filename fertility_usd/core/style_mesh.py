@@ -94,6 +94,11 @@ class StyleMesh:
     snap_raw: tuple = field(repr=False, default=None)
     #: no exact tie in the colouring (geodesic.has_exact_ties); None: not looked at yet
     tie_free: bool = None
+    #: what a later build with ``previous=`` straightens and cells again from, locally: the
+    #: refined vertices' cells ``cell (V',)``, the straightening's ``moved (M,)``, the refined
+    #: triangles of three cells ``three (S',)`` and, once :func:`prepare_for_edits` made them,
+    #: the style edges' counts of skin edges ``pairs`` (sorted keys ``lo * G + hi``, counts)
+    edit_state: dict = field(repr=False, default=None)
 
     @property
     def guide_count(self) -> int:
@@ -341,7 +346,7 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     carried = _carry_colouring(previous, guide_map, ref, root_tri, root_bary, used) if previous is not None else None
     found = None
     if carried is not None:
-        found = geodesic.recolour_local(csr, seeds, *carried[2:], carried[1])
+        found = geodesic.recolour_local(csr, seeds, *carried[2:5], carried[1])
     local_colouring = found is not None
     if found is None:
         source, dist, pred = geodesic.colour_tree(csr, seeds)
@@ -350,34 +355,55 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     label = geodesic.labels_of(source, seeds, n_ref)
     timings["colour"] = time.perf_counter() - t
     t = time.perf_counter()
-    border_edges = np.concatenate([e[geodesic.crossing_edges(e, label)] for e in edge_lists])
-    moved = np.zeros(0, np.int64)
-    if straighten and seeds.size:
-        label, moved = geodesic.straighten_borders(csr, ref.points, ref.points[seeds], label, dist,
-                                                   border=border_edges)
+    split = sorted_unique(root_tri[used & (ref.root_vertex >= ref.n_original_points)])
+    edit = None
+    if (found is not None and straighten and seeds.size and len(edge_lists) == 2
+            and previous.edit_state is not None and previous.edit_state.get("pairs") is not None):
+        edit = _straighten_after_edit(previous, guide_map, carried, csr, ref, seeds, guide_of_seed, label, dist)
+    if edit is not None:
+        label, moved, struct_dirty = edit
+    else:
+        border_edges = np.concatenate([e[geodesic.crossing_edges(e, label)] for e in edge_lists])
+        moved = np.zeros(0, np.int64)
+        if straighten and seeds.size:
+            label, moved = geodesic.straighten_borders(csr, ref.points, ref.points[seeds], label, dist,
+                                                       border=border_edges)
     timings["straighten"] = time.perf_counter() - t
 
     t = time.perf_counter()
     cell = (np.where(label >= 0, guide_of_seed[np.maximum(label, 0)], -1) if guide_of_seed.size
             else np.full(label.shape, -1, np.int64))  # no usable root at all (the caller reports it)
     islands = _islands_without_guides(csr, label, ref)
-    tc = cell[ref.triangles]
-    c0, c1, c2 = tc[:, 0], tc[:, 1], tc[:, 2]
-    mixed = np.flatnonzero((c0 != c1) & (c1 != c2))  # the few triangles on a border, then the full test
-    three = mixed[(c0[mixed] != c2[mixed]) & (tc[mixed] >= 0).all(axis=1)]
-    style_tris = _canonical_triangles(tc[three])
-    # edges between cells after straightening: the borders before it (some closed since) and
-    # every edge at a vertex that moved; no other edge can have changed
-    border_pairs = border_edges
-    if moved.size:
-        indptr = csr.indptr.astype(np.int64)
-        start = indptr[moved]
-        count = indptr[moved + 1] - start
-        nbr = csr.indices[np.repeat(start - np.cumsum(count) + count, count) + np.arange(int(count.sum()))]
-        border_pairs = np.concatenate([border_pairs, np.stack([np.repeat(moved, count), nbr.astype(np.int64)], 1)])
-    ca, cb = cell[border_pairs[:, 0]], cell[border_pairs[:, 1]]
-    keep = (ca != cb) & (np.minimum(ca, cb) >= 0)
-    style_edges = _unique_pairs(np.stack([ca[keep], cb[keep]], axis=1), max(g, 1))
+    cells_local = None
+    if edit is not None:
+        cells_local = _cells_after_edit(previous, guide_map, carried[0], struct_dirty, skin, ref, csr, cell, split, g)
+    if cells_local is not None:
+        three, style_tris, style_edges, tri_cells, pairs = cells_local
+    else:
+        tc = cell[ref.triangles]
+        c0, c1, c2 = tc[:, 0], tc[:, 1], tc[:, 2]
+        mixed = np.flatnonzero((c0 != c1) & (c1 != c2))  # the few triangles on a border, then the full test
+        three = mixed[(c0[mixed] != c2[mixed]) & (tc[mixed] >= 0).all(axis=1)]
+        style_tris = _canonical_triangles(tc[three])
+        # edges between cells after straightening: the borders before it (some closed since) and
+        # every edge at a vertex that moved; no other edge can have changed
+        border_pairs = border_edges if edit is None else np.concatenate(
+            [e[geodesic.crossing_edges(e, label)] for e in edge_lists])
+        if moved.size:
+            indptr = csr.indptr.astype(np.int64)
+            start = indptr[moved]
+            count = indptr[moved + 1] - start
+            nbr = csr.indices[np.repeat(start - np.cumsum(count) + count, count) + np.arange(int(count.sum()))]
+            border_pairs = np.concatenate([border_pairs, np.stack([np.repeat(moved, count), nbr.astype(np.int64)], 1)])
+        ca, cb = cell[border_pairs[:, 0]], cell[border_pairs[:, 1]]
+        keep = (ca != cb) & (np.minimum(ca, cb) >= 0)
+        style_edges = _unique_pairs(np.stack([ca[keep], cb[keep]], axis=1), max(g, 1))
+        # cells seen by each ORIGINAL skin triangle: its corners, plus roots inserted inside it
+        # the refined array starts with the original triangles; only split parents changed corner 2
+        tri_cells = tc[: skin.n_triangles].copy()
+        tri_cells[split] = cell[skin.triangles[split]]
+        del tc, c0, c1, c2
+        pairs = None
     tri_edges = _unique_pairs(np.concatenate([style_tris[:, [0, 1]], style_tris[:, [1, 2]],
                                               style_tris[:, [2, 0]]]), max(g, 1))
     m = max(g, 1)
@@ -394,11 +420,6 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     _, guide_island = connected_components(style_graph, directed=False)
     n_comp = int(np.unique(guide_island[used]).size) + len(islands)
 
-    # cells seen by each ORIGINAL skin triangle: its corners, plus roots inserted inside it
-    # the refined array starts with the original triangles; only split parents changed corner 2
-    tri_cells = tc[: skin.n_triangles].copy()
-    split = sorted_unique(root_tri[used & (ref.root_vertex >= ref.n_original_points)])
-    tri_cells[split] = cell[skin.triangles[split]]
     extra_rows = np.flatnonzero(used & (ref.root_vertex >= ref.n_original_points))
     order = np.argsort(root_tri[extra_rows], kind="stable")
     extra_tri = root_tri[extra_rows][order]
@@ -412,6 +433,8 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     stats = {
         "refined_points": int(n_ref),
         "local_colouring": bool(local_colouring),
+        "local_borders": edit is not None,
+        "local_cells": cells_local is not None,
         "inserted_roots": int(extra_rows.size),
         "border_vertices_moved": int(moved.size),
         "guides_without_triangles": int((used & ~in_tri).sum()),
@@ -425,7 +448,8 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
                      extra_cell=extra_cell, spacing=spacing, skin_graph=csr, timings=timings, stats=stats,
                      root_vertex=ref.root_vertex, colour_state=(source, dist, pred), input_roots=roots.copy(),
                      snap_raw=snap_raw, tie_free=True if local_colouring else None,
-                     carried=None if carried is None else carried[:2], **split_tables)
+                     carried=None if carried is None else carried[:2],
+                     edit_state={"cell": cell, "moved": moved, "three": three, "pairs": pairs}, **split_tables)
 
 
 def keep_for_edits(skin: Skin) -> None:
@@ -442,6 +466,12 @@ def keep_for_edits(skin: Skin) -> None:
         # edges as int32 when they fit: the same values for every use, half the bytes kept
         small = edges0.astype(np.int32) if skin.n_points < 2**31 else edges0
         skin.__dict__["_edge_graph"] = (small, csr0)
+    if "_vertex_triangles" not in skin.__dict__:  # skin point -> its triangles (CSR), for local cell updates
+        flat = skin.triangles.ravel()
+        order = np.argsort(flat, kind="stable")
+        ptr = np.searchsorted(flat[order], np.arange(skin.n_points + 1))
+        dt = np.int32 if skin.n_triangles < 2**31 else np.int64
+        skin.__dict__["_vertex_triangles"] = (ptr, (order // 3).astype(dt))
 
 
 def _known_snaps(previous: StyleMesh, guide_map, roots):
@@ -468,7 +498,7 @@ def _carry_colouring(previous: StyleMesh, guide_map, ref, root_tri, root_bary, u
     """The previous style mesh's colouring forest in this refined skin's vertex numbering.
 
     Returns ``(vmap (V_old,) old vertex -> new or -1, dirty (K,) new vertices whose edges may
-    differ, source, dist, pred)`` for :func:`geodesic.recolour_local`, or None when nothing
+    differ, source, dist, pred, changed (C,) new guides whose root is not the same)`` for :func:`geodesic.recolour_local`, or None when nothing
     can be carried over. Every edge an insertion adds joins vertices of one original triangle,
     so the graphs differ only inside the triangles that held a changed root, before or after.
     """
@@ -519,7 +549,180 @@ def _carry_colouring(previous: StyleMesh, guide_map, ref, root_tri, root_bary, u
     dirty_mask[ref.triangles[hit[ref.tri_origin]].ravel()] = True
     source, dist, pred, lost = geodesic.carry_forest(vmap, n_new, old_source, old_dist, old_pred)
     dirty_mask[lost] = True
-    return vmap, np.flatnonzero(dirty_mask), source, dist, pred
+    return vmap, np.flatnonzero(dirty_mask), source, dist, pred, changed_new
+
+
+#: a local straightening looks at no more than this share of the refined skin (else: whole)
+LOCAL_SHARE = 0.25
+
+
+def _guide_lookup(guide_map, g_new):
+    """``(G_old + 1,)`` old guide -> new (-1: gone), with index -1 (no guide) -> -1."""
+    gm = np.asarray(guide_map, np.int64)
+    return np.append(np.where(gm < g_new, gm, -1), -1)
+
+
+def _straighten_after_edit(previous, guide_map, carried, csr, ref, seeds, guide_of_seed, label, dist):
+    """Border straightening after a root edit, from ``previous``'s (same result as the whole
+    run, :func:`geodesic.straighten_borders_local`): ``(label, moved, struct_dirty)`` or None.
+
+    The straightening's inputs differ from the previous build's only at vertices whose edges or
+    point changed (``carried``'s dirty ones), whose colouring (seed, distance) changed, and in the
+    cells of seeds that changed or moved; ``struct_dirty`` (V',) bool marks the first kind.
+    """
+    st = previous.edit_state
+    vmap, dirty, c_source, c_dist, _, changed = carried
+    n = ref.points.shape[0]
+    g_new = ref.root_vertex.shape[0]
+    seed_of_guide = np.full(g_new + 1, -1, np.int64)     # index -1: no guide
+    seed_of_guide[guide_of_seed] = np.arange(guide_of_seed.size)
+    lookup = _guide_lookup(guide_map, g_new)
+    struct = np.zeros(n, bool)
+    struct[dirty] = True
+    mark = struct.copy()
+    mark |= geodesic.labels_of(c_source, seeds, n) != label
+    mark |= c_dist.view(np.uint64) != dist.view(np.uint64)
+    bad_seed = np.zeros(seeds.size + 1, bool)           # index -1: unlabelled, never bad
+    bad_seed[seed_of_guide[changed]] = True
+    bad_seed[-1] = False
+    bad_seed[:-1] |= struct[seeds]                       # a seed point in a touched triangle may move
+    mark |= bad_seed[label]
+    alive = np.flatnonzero(vmap >= 0)
+    prev_label = np.full(n, -1, np.int64)
+    old_cell = st["cell"][alive]
+    prev_label[vmap[alive]] = seed_of_guide[lookup[old_cell]]
+    prev_moved = np.zeros(n, bool)
+    if st["moved"].size:
+        was = np.zeros(vmap.shape[0], bool)
+        was[st["moved"]] = True
+        prev_moved[vmap[alive]] = was[alive]
+    got = geodesic.straighten_borders_local(csr, ref.points, ref.points[seeds], label, dist, prev_label, prev_moved,
+                                            np.flatnonzero(mark), split=ref.n_original_points,
+                                            max_share=LOCAL_SHARE)
+    if got is None or np.any((got[0] < 0) != (label < 0)):  # a carried label lost its guide: not sure
+        return None
+    return got[0], got[1], struct
+
+
+def _undirected_pairs(csr, cell, rows, in_rows):
+    """Cell pairs ``lo * m + hi`` keys' parts ``(lo, hi)`` of the edges at ``rows`` (each edge once)
+    whose ends are in different cells (both >= 0)."""
+    u, v, _ = geodesic._rows_edges(csr, rows)
+    once = ~in_rows[v] | (u < v)
+    cu, cv = cell[u[once]], cell[v[once]]
+    keep = (cu != cv) & (np.minimum(cu, cv) >= 0)
+    cu, cv = cu[keep], cv[keep]
+    return np.minimum(cu, cv), np.maximum(cu, cv)
+
+
+def _count_keys(keys, weights):
+    """Sorted unique ``keys`` and their summed ``weights``."""
+    order = np.argsort(keys, kind="stable")
+    k = keys[order]
+    first = np.flatnonzero(np.concatenate(([True], k[1:] != k[:-1]))) if k.size else np.zeros(0, np.int64)
+    return k[first], np.add.reduceat(weights[order], first) if k.size else np.zeros(0, np.int64)
+
+
+def prepare_for_edits(style: StyleMesh) -> None:
+    """Count, once, the skin edges behind every style edge (``edit_state["pairs"]``): what lets
+    later builds with ``previous=style`` update the style edges instead of going over every
+    edge of the skin. For interactive sessions (a fresh groom never needs it)."""
+    st = style.edit_state
+    if st is None or st.get("pairs") is not None or style.skin_graph is None:
+        return
+    csr, cell = style.skin_graph, st["cell"]
+    m = max(style.used.shape[0], 1)
+    n = csr.shape[0]
+    lo, hi = [], []
+    for a in range(0, n, 1 << 18):  # bounded temporaries
+        rows = np.arange(a, min(n, a + (1 << 18)))
+        u, v, _ = geodesic._rows_edges(csr, rows)
+        once = u < v
+        cu, cv = cell[u[once]], cell[v[once]]
+        keep = (cu != cv) & (np.minimum(cu, cv) >= 0)
+        lo.append(np.minimum(cu[keep], cv[keep]))
+        hi.append(np.maximum(cu[keep], cv[keep]))
+    lo, hi = np.concatenate(lo), np.concatenate(hi)
+    st["pairs"] = _count_keys(lo * m + hi, np.ones(lo.size, np.int64))
+
+
+def _cells_after_edit(previous, guide_map, vmap, struct_dirty, skin, ref, csr, cell, split, g):
+    """The style triangles and edges and the triangles' cells after a root edit, from
+    ``previous``'s, looking only at the skin near the vertices whose cell changed. Returns
+    ``(three, style_tris, style_edges, tri_cells, pairs)`` as the whole step makes them, or None.
+
+    A refined triangle's three cells change only where a corner's cell changed (or inside the
+    split triangles, looked at whole); a style edge is a cell pair some skin edge crosses, kept
+    with the count of such edges, which changes only at edges touching a changed vertex.
+    """
+    st = previous.edit_state
+    vt = skin.__dict__.get("_vertex_triangles")
+    if vt is None or st.get("pairs") is None or previous.split_parent is None:
+        return None
+    n = ref.points.shape[0]
+    n0 = ref.n_original_points
+    T0 = skin.n_triangles
+    g_old = previous.used.shape[0]
+    lookup = _guide_lookup(guide_map, g)
+    identity = g == g_old and np.array_equal(lookup[:-1], np.arange(g))
+    # vertices whose cell changed, or whose edges did (new numbering), and the old ones behind them
+    alive = np.flatnonzero(vmap >= 0)
+    prev_cell = np.full(n, -1, np.int64)
+    prev_cell[vmap[alive]] = lookup[st["cell"][alive]]
+    changed = (prev_cell != cell) | struct_dirty
+    rows_new = np.flatnonzero(changed)
+    in_new = changed
+    in_old = np.ones(vmap.shape[0], bool)
+    in_old[alive] = changed[vmap[alive]]
+    rows_old = np.flatnonzero(in_old)
+    # style edges: counts of crossing skin edges, less the old ones at changed vertices, plus the new
+    m_old, m = max(g_old, 1), max(g, 1)
+    keys, counts = st["pairs"]
+    lo, hi = _undirected_pairs(previous.skin_graph, st["cell"], rows_old, in_old)
+    keys, counts = _count_keys(np.concatenate([keys, lo * m_old + hi]),
+                               np.concatenate([counts, np.full(lo.size, -1, np.int64)]))
+    if np.any(counts < 0):
+        return None
+    keys = keys[counts > 0]
+    counts = counts[counts > 0]
+    if not identity or m != m_old:
+        a, b = lookup[keys // m_old], lookup[keys % m_old]
+        if np.any(a < 0) or np.any(b < 0):
+            return None  # an edge of a gone guide outside the changed vertices: not sure
+        keys = np.minimum(a, b) * m + np.maximum(a, b)
+    lo, hi = _undirected_pairs(csr, cell, rows_new, in_new)
+    keys, counts = _count_keys(np.concatenate([keys, lo * m + hi]),
+                               np.concatenate([counts, np.ones(lo.size, np.int64)]))
+    style_edges = np.stack([keys // m, keys % m], axis=1)
+    # refined triangles of three cells
+    vt_ptr, vt_tri = vt
+    ch0 = rows_new[rows_new < n0]
+    start = vt_ptr[ch0]
+    cnt = vt_ptr[ch0 + 1] - start
+    near = vt_tri[np.repeat(start - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))]
+    near = sorted_unique(near.astype(np.int64))
+    old_split = previous.split_parent
+    off = np.zeros(T0, bool)
+    off[near] = True
+    off[old_split] = True
+    off[split] = True
+    t3 = st["three"]
+    t3 = t3[t3 < T0]
+    kept = t3[~off[t3]]
+    again = np.flatnonzero(off)
+    is_split = np.zeros(T0, bool)
+    is_split[split] = True
+    again = np.concatenate([again[~is_split[again]], split, np.arange(T0, ref.triangles.shape[0])])
+    tc = cell[ref.triangles[again]]
+    c0, c1, c2 = tc[:, 0], tc[:, 1], tc[:, 2]
+    is3 = (c0 != c1) & (c1 != c2) & (c0 != c2) & (tc >= 0).all(axis=1)
+    three = np.sort(np.concatenate([kept, again[is3]]))
+    style_tris = _canonical_triangles(cell[ref.triangles[three]])
+    # each original triangle's corner cells (split ones: their original corners)
+    tri_cells = previous.tri_cells.copy() if identity else lookup[previous.tri_cells]
+    fix = np.concatenate([near, old_split, split])
+    tri_cells[fix] = cell[skin.triangles[fix]]
+    return three, style_tris, style_edges, tri_cells, (keys, counts)
 
 
 def _split_tables(skin: Skin, ref, split: np.ndarray, root_bary: np.ndarray) -> dict:
