@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fertility_usd.core.closest import closest_points_on_mesh
+from fertility_usd.core.closest import closest_points_on_mesh, mesh_tables
 
 
 def point_triangle_distance(p, a, b, c):
@@ -102,6 +102,10 @@ def test_distance_matches_brute_force(seed, n, jitter, lift, slivers, strays):
     at = np.einsum("qk,qkd->qd", bary, corners)
     np.testing.assert_allclose(np.linalg.norm(at - queries, axis=1), dist, rtol=1e-7, atol=1e-12)
     assert (bary >= -1e-12).all() and np.allclose(bary.sum(1), 1)
+    # with the tables made once for the mesh (the session's snapping): the very same answers
+    again = closest_points_on_mesh(pts, tri, queries, tables=mesh_tables(pts, tri))
+    for a, b in zip(again, (tid, bary, dist)):
+        assert np.array_equal(a, b)
 
 
 def test_query_exactly_on_a_vertex_and_an_edge():

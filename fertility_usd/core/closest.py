@@ -103,8 +103,23 @@ def point_tree(points: np.ndarray) -> cKDTree:
     return cKDTree(np.asarray(points, np.float64), leafsize=64, balanced_tree=False, compact_nodes=False)
 
 
+def mesh_tables(points: np.ndarray, triangles: np.ndarray) -> dict:
+    """What :func:`closest_points_on_mesh` otherwise works out over the whole mesh on every call,
+    made once (for many calls with a few queries each, on one mesh: the answers are the same):
+    each point's triangles (CSR ``vertex_triangles``: ``(V+1,)`` starts, triangle ids) and the
+    exact pass's reach (``big`` triangle ids, ``reach``)."""
+    triangles = np.asarray(triangles, np.int64)
+    flat = triangles.ravel()
+    order = np.argsort(flat, kind="stable")
+    ptr = np.searchsorted(flat[order], np.arange(points.shape[0] + 1))
+    dt = np.int32 if triangles.shape[0] < 2**31 else np.int64
+    big_ids, reach = _reach(points, triangles)
+    return {"vertex_triangles": (ptr, (order // 3).astype(dt)), "big": big_ids, "reach": reach}
+
+
 def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: np.ndarray, *,
-                           near_points: int = 8, chunk: int = 2048, on_surface: float = 1e-7, tree=None):
+                           near_points: int = 8, chunk: int = 2048, on_surface: float = 1e-7, tree=None,
+                           tables: dict | None = None):
     """Closest point on a triangle mesh for every query point.
 
     Three passes, each only for the queries the previous one could not vouch for:
@@ -131,6 +146,7 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
     triangles : (T, 3) int
     queries : (Q, 3) float
     tree : :func:`point_tree` of ``points``, optional (built here when not given)
+    tables : :func:`mesh_tables` of the mesh, optional
 
     Returns
     -------
@@ -158,7 +174,8 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
 
     nearest_dist, nearest = tree.query(queries, k=1)
     rows = np.arange(nq)
-    _fan_pass(points, triangles, queries, rows, nearest.reshape(nq, 1), out_tri, out_bary, out_d2, chunk)
+    vt = None if tables is None else tables["vertex_triangles"]
+    _fan_pass(points, triangles, queries, rows, nearest.reshape(nq, 1), out_tri, out_bary, out_d2, chunk, vt=vt)
     inside = (out_bary > 1e-9).all(axis=1)
     corner = points[triangles[out_tri]]
     longest2 = np.max(((corner - np.roll(corner, 1, axis=1)) ** 2).sum(axis=2), axis=1)
@@ -170,12 +187,12 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
     if rows.size and k > 1:
         near_dist, near = tree.query(queries[rows], k=k)
         near = near.reshape(rows.size, k)
-        _fan_pass(points, triangles, queries, rows, near, out_tri, out_bary, out_d2, chunk)
+        _fan_pass(points, triangles, queries, rows, near, out_tri, out_bary, out_d2, chunk, vt=vt)
         d2 = out_d2[rows]
         rows = rows[(d2 > on_surface2) & (d2 > (0.02 * near_dist.reshape(rows.size, k)[:, 0]) ** 2)]
     if rows.size:
         if rows.size <= FEW_EXACT:
-            _exact_pass_few(points, triangles, queries, rows, tree, out_tri, out_bary, out_d2, chunk)
+            _exact_pass_few(points, triangles, queries, rows, tree, out_tri, out_bary, out_d2, chunk, tables=tables)
         else:
             _exact_pass(points, triangles, queries, rows, out_tri, out_bary, out_d2, chunk)
     return out_tri, out_bary, np.sqrt(out_d2)
@@ -187,7 +204,20 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
 FEW_EXACT = 256
 
 
-def _exact_pass_few(points, triangles, queries, rows, tree, out_tri, out_bary, out_d2, chunk, big_factor=8.0):
+def _reach(points, triangles, big_factor=8.0):
+    """``(big triangle ids, reach)`` of :func:`_exact_pass_few`."""
+    cols = [points[triangles[:, k]] for k in range(3)]
+    longest2 = np.zeros(triangles.shape[0])
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        e = cols[i] - cols[j]
+        np.maximum(longest2, np.einsum("ij,ij->i", e, e), out=longest2)
+    del cols
+    big = longest2 > big_factor ** 2 * np.median(longest2)
+    return np.flatnonzero(big), float(np.sqrt(longest2[~big].max(initial=0.0)))
+
+
+def _exact_pass_few(points, triangles, queries, rows, tree, out_tri, out_bary, out_d2, chunk, big_factor=8.0,
+                    tables=None):
     """Exact closest point for a few ``rows``, through the k-d tree over the mesh points.
 
     A triangle with a point closer than ``d`` to the query has a corner closer than ``d`` plus
@@ -196,15 +226,10 @@ def _exact_pass_few(points, triangles, queries, rows, tree, out_tri, out_bary, o
     large ones (longest edge above ``big_factor`` times the median) are tested against every
     row, as in :func:`_exact_pass`.
     """
-    cols = [points[triangles[:, k]] for k in range(3)]
-    longest2 = np.zeros(triangles.shape[0])
-    for i, j in ((0, 1), (1, 2), (2, 0)):
-        e = cols[i] - cols[j]
-        np.maximum(longest2, np.einsum("ij,ij->i", e, e), out=longest2)
-    del cols
-    big = longest2 > big_factor ** 2 * np.median(longest2)
-    big_ids = np.flatnonzero(big)
-    reach = float(np.sqrt(longest2[~big].max(initial=0.0)))
+    if tables is not None and big_factor == 8.0:
+        big_ids, reach = tables["big"], tables["reach"]
+    else:
+        big_ids, reach = _reach(points, triangles, big_factor)
     found = tree.query_ball_point(queries[rows], np.sqrt(out_d2[rows]) + reach * (1 + 1e-12) + 1e-300)
     count = np.fromiter((len(f) for f in found), np.int64, rows.size)
     width = int(count.max(initial=0))
@@ -224,13 +249,13 @@ def _exact_pass_few(points, triangles, queries, rows, tree, out_tri, out_bary, o
     # the fan pass replaces a row's answer by the best of its candidates, which hold the best
     # so far unless that was a large triangle: those are tested after it, keeping the closer
     _fan_pass(points, triangles, queries, rows[keep], near[keep], out_tri, out_bary, out_d2, chunk,
-              dedupe=True)
+              dedupe=True, vt=None if tables is None else tables["vertex_triangles"])
     if big_ids.size:
         _keep_closer(np.repeat(rows, big_ids.size), np.tile(big_ids, rows.size), queries, points, triangles,
                      out_tri, out_bary, out_d2)
 
 
-def _fan_pass(points, triangles, queries, rows, near, out_tri, out_bary, out_d2, chunk, dedupe=False):
+def _fan_pass(points, triangles, queries, rows, near, out_tri, out_bary, out_d2, chunk, dedupe=False, vt=None):
     """Closest point of ``queries[rows]`` among the triangles touching their ``near (R, k)`` points.
 
     Overwrites the outputs of ``rows`` (each query's candidates include whatever an earlier,
@@ -239,12 +264,20 @@ def _fan_pass(points, triangles, queries, rows, near, out_tri, out_bary, out_d2,
     points it touches.
     """
     k = near.shape[1]
-    mark = np.zeros(points.shape[0], bool)
-    mark[near.ravel()] = True
-    hit = mark[triangles[:, 0]]
-    hit |= mark[triangles[:, 1]]
-    hit |= mark[triangles[:, 2]]
-    cand_tri = np.flatnonzero(hit)
+    if vt is not None:
+        # the same triangles (those with a near corner), from each point's list: no pass over the mesh
+        ptr, vtri = vt
+        pts_ = sorted_unique(near.ravel().astype(np.int64))
+        start, cnt = ptr[pts_], ptr[pts_ + 1] - ptr[pts_]
+        cand_tri = sorted_unique(vtri[np.repeat(start - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))]
+                                 .astype(np.int64))
+    else:
+        mark = np.zeros(points.shape[0], bool)
+        mark[near.ravel()] = True
+        hit = mark[triangles[:, 0]]
+        hit |= mark[triangles[:, 1]]
+        hit |= mark[triangles[:, 2]]
+        cand_tri = np.flatnonzero(hit)
     by_point = np.argsort(near.ravel(), kind="stable")
     near_sorted = near.ravel()[by_point]
     query_of = by_point // k

@@ -179,7 +179,8 @@ def _prepare_roots(skin: Skin, roots: np.ndarray, far_tolerance: float, duplicat
     if todo.size:
         # one query gives the same answer alone or among others
         raw_tri[todo], raw_bary[todo], raw_d[todo] = closest.closest_points_on_mesh(
-            skin.points, skin.triangles, roots[todo], tree=skin.__dict__.get("_point_tree"))
+            skin.points, skin.triangles, roots[todo], tree=skin.__dict__.get("_point_tree"),
+            tables=skin.__dict__.get("_closest_tables"))
     t, b, d = raw_tri[live], raw_bary[live], raw_d[live]
     snap_raw = (raw_tri, raw_bary, raw_d)
     # tolerance relative to the local edge length (the mean edge of the triangle hit)
@@ -466,12 +467,10 @@ def keep_for_edits(skin: Skin) -> None:
         # edges as int32 when they fit: the same values for every use, half the bytes kept
         small = edges0.astype(np.int32) if skin.n_points < 2**31 else edges0
         skin.__dict__["_edge_graph"] = (small, csr0)
-    if "_vertex_triangles" not in skin.__dict__:  # skin point -> its triangles (CSR), for local cell updates
-        flat = skin.triangles.ravel()
-        order = np.argsort(flat, kind="stable")
-        ptr = np.searchsorted(flat[order], np.arange(skin.n_points + 1))
-        dt = np.int32 if skin.n_triangles < 2**31 else np.int64
-        skin.__dict__["_vertex_triangles"] = (ptr, (order // 3).astype(dt))
+    if "_closest_tables" not in skin.__dict__:  # snapping a few roots without passes over the skin
+        tables = closest.mesh_tables(skin.points, skin.triangles)
+        skin.__dict__["_closest_tables"] = tables
+        skin.__dict__["_vertex_triangles"] = tables["vertex_triangles"]  # local cell updates too
 
 
 def _known_snaps(previous: StyleMesh, guide_map, roots):
