@@ -277,39 +277,35 @@ class GroomSession:
         live = gm[gm >= 0]
         if g.guide_order is None or (live.size > 1 and np.any(np.diff(live) <= 0)):
             return False
-        H = old_b.roots.count
         counts = np.diff(g.guide_start)
         G = g.binding.guide_counts.size
-        if gm.shape[0] == G and np.array_equal(gm, np.arange(G)):
-            # same numbering: move only the hairs whose guides changed, segment by segment
-            old_gi, new_gi = old_b.guide_indices[rows], g.binding.guide_indices[rows]
-            ch = rows[np.any(old_gi != new_gi, axis=1)]
-            if ch.size == 0:
-                return True
-            aff = np.unique(np.concatenate([old_b.guide_indices[ch].ravel(), g.binding.guide_indices[ch].ravel()]))
-            a, n = g.guide_start[aff], counts[aff]
-            pos = np.repeat(a - np.cumsum(n) + n, n) + np.arange(int(n.sum()))
-            rem = np.sort(pos[np.isin(g.guide_order[pos], ch)])
-            add_g = g.binding.guide_indices[ch].ravel()
-            add_r = np.repeat(ch, 3)
-            at = g.guide_start[add_g]
-            at = at - np.searchsorted(rem, at)          # positions once the old entries are gone
-            order = np.insert(np.delete(g.guide_order, rem), at, add_r.astype(g.guide_order.dtype))
-            delta = np.bincount(add_g, minlength=G) - np.bincount(np.searchsorted(g.guide_start, rem, side="right") - 1,
-                                                                  minlength=G)
-            g.guide_order = order
-            g.guide_start = np.concatenate([[0], np.cumsum(counts + delta)])
+        lookup = np.append(np.where(gm < G, gm, -1), -1)
+        # guides keep their order, so the hairs sorted by guide stay sorted by the new numbers:
+        # take out the entries of the hairs whose guides changed (and of gone guides), put the
+        # hairs back under their new guides; no pass over every entry but two copies
+        old_gi, new_gi = old_b.guide_indices[rows], g.binding.guide_indices[rows]
+        ch = rows[np.any(lookup[old_gi] != new_gi, axis=1)]
+        gone = np.flatnonzero(gm < 0)
+        identity = gm.shape[0] == G and gone.size == 0 and np.array_equal(gm, np.arange(G))
+        if ch.size == 0 and identity:
             return True
-        guide = np.repeat(gm, counts)
-        moved = np.zeros(H, bool)
-        moved[rows] = True
-        keep = (guide >= 0) & ~moved[g.guide_order]
-        kept = guide[keep] * H + g.guide_order[keep].astype(np.int64)  # sorted: guides keep their order
-        gi = g.binding.guide_indices[rows]
-        added = np.sort((gi * H + rows[:, None]).ravel())
-        keys = np.insert(kept, np.searchsorted(kept, added), added)
-        g.guide_order = (keys % H).astype(g.guide_order.dtype)
-        g.guide_start = np.searchsorted(keys // H, np.arange(g.binding.guide_counts.size + 1))
+        aff = np.unique(np.concatenate([old_b.guide_indices[ch].ravel(), gone]))
+        a, n = g.guide_start[aff], counts[aff]
+        pos = np.repeat(a - np.cumsum(n) + n, n) + np.arange(int(n.sum()))
+        in_ch = np.isin(g.guide_order[pos], ch)
+        of_gone = np.repeat(gm[aff] < 0, n)
+        if np.any(of_gone & ~in_ch):  # a hair of a gone guide not weighted again: start over
+            return False
+        rem = np.sort(pos[in_ch | of_gone])
+        left = counts - np.bincount(np.searchsorted(g.guide_start, rem, side="right") - 1, minlength=counts.size)
+        live = np.flatnonzero(gm >= 0)
+        mid = np.zeros(G, np.int64)
+        mid[gm[live]] = left[live]
+        add_g = g.binding.guide_indices[ch].ravel()
+        add_r = np.repeat(ch, 3).astype(g.guide_order.dtype)
+        at = np.concatenate([[0], np.cumsum(mid)])[add_g]
+        g.guide_order = np.insert(np.delete(g.guide_order, rem), at, add_r)
+        g.guide_start = np.concatenate([[0], np.cumsum(mid + np.bincount(add_g, minlength=G))])
         return True
 
     def _grow_all(self, g: _Groom, start: int = 0) -> int:

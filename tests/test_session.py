@@ -96,16 +96,32 @@ def _edit(stage, curves, kind, seed):
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(edits=EDITS)
 def test_random_edit_sequences_equal_fresh_grooms(asset, tmp_path_factory, edits):
+    from fertility_usd.core import style_mesh
+
     path, curves = asset
     folder = str(tmp_path_factory.mktemp("edits"))
+    share = style_mesh.LOCAL_SHARE
+    style_mesh.LOCAL_SHARE = 1.0  # a small skin: let the straightening and cells run locally too
     session = GroomSession(path)
     try:
         for k, (kind, seed) in enumerate(edits):
             curves = _edit(session.stage, curves, kind, seed)
             session.update()
             assert _same_as_fresh(session, folder, str(k)), (kind, seed)
+            _index_is_fresh(session)
     finally:
+        style_mesh.LOCAL_SHARE = share
         session.close()
+
+
+def _index_is_fresh(session):
+    """The guide -> hairs index the session keeps holds what a fresh one holds (as sets per guide)."""
+    g = session._grooms[0]
+    order, start = g.guide_order.copy(), g.guide_start.copy()
+    session._index_guides(g)
+    assert np.array_equal(start, g.guide_start)
+    for k in range(start.size - 1):
+        assert np.array_equal(np.sort(order[start[k]:start[k + 1]]), np.sort(g.guide_order[start[k]:start[k + 1]]))
 
 
 def test_shape_edit_recomputes_only_the_hairs_of_those_guides(asset, tmp_path):
