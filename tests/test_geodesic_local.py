@@ -181,9 +181,12 @@ def test_style_mesh_built_from_the_previous_one_is_the_same(guides, seed, edits)
 def test_weights_updated_after_root_edits_are_the_whole_ones(guides, seed, edits):
     from fertility_usd.core import sampling
     from fertility_usd.core.style_mesh import build_style_mesh
+    from fertility_usd.core.style_mesh import keep_for_edits
     from fertility_usd.core.weights import interpolation_weights, update_weights
 
     skin = _sphere_skin(8)
+    if seed % 2:
+        keep_for_edits(skin)  # as a session's skin: the triangles flagged through each point's list
     rng = np.random.default_rng(seed)
     roots = rng.normal(size=(guides, 3))
     roots /= np.linalg.norm(roots, axis=1, keepdims=True)

@@ -475,16 +475,27 @@ def update_weights(old: StyleMesh, new: StyleMesh, skin: Skin, guide_map, tri, b
     # per triangle: corners' prims, its cells (and their rings), the roots inserted in it
     vp_changed = vp_new != carried
     identity = gmap.shape[0] == G and np.array_equal(gmap, np.arange(G))
-    # column by column: numpy's reductions over a 3-wide last axis are slow
-    flag = np.zeros(skin.n_triangles, bool)
     touched_or_none = np.append(touched, False)   # index -1 (no cell): not touched
-    for k in range(3):
-        tc_new = new.tri_cells[:, k]
-        tc_old = old.tri_cells[:, k] if identity else np.where(old.tri_cells[:, k] >= 0,
-                                                                 gmap[np.maximum(old.tri_cells[:, k], 0)], -1)
-        flag |= vp_changed[skin.triangles[:, k]]
-        flag |= tc_old != tc_new
-        flag |= touched_or_none[tc_new]
+    vt = skin.__dict__.get("_vertex_triangles")
+    if vt is not None and new.tri_cells.shape[0] == skin.n_triangles:
+        # a triangle's cells are its corners' (tri_cells = vertex_cell at the corners), so every
+        # test below is a test of a corner: flag the triangles of the corners that fail one
+        corner = vp_changed | (cell_new != cell_old) | touched_or_none[cell_new]
+        pts = np.flatnonzero(corner)
+        ptr, vtri = vt
+        start, cnt = ptr[pts], ptr[pts + 1] - ptr[pts]
+        flag = np.zeros(skin.n_triangles, bool)
+        flag[vtri[np.repeat(start - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))]] = True
+    else:
+        # column by column: numpy's reductions over a 3-wide last axis are slow
+        flag = np.zeros(skin.n_triangles, bool)
+        for k in range(3):
+            tc_new = new.tri_cells[:, k]
+            tc_old = old.tri_cells[:, k] if identity else np.where(old.tri_cells[:, k] >= 0,
+                                                                     gmap[np.maximum(old.tri_cells[:, k], 0)], -1)
+            flag |= vp_changed[skin.triangles[:, k]]
+            flag |= tc_old != tc_new
+            flag |= touched_or_none[tc_new]
     ex_old = np.where(old.extra_cell >= 0, gmap[np.maximum(old.extra_cell, 0)], -1)
     flag[old.extra_tri[(ex_old < 0) | touched[np.maximum(ex_old, 0)]]] = True
     flag[new.extra_tri[touched[new.extra_cell]]] = True
