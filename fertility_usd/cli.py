@@ -289,7 +289,8 @@ def tune_memory() -> None:
     try:
         import numpy as np
 
-        np._core.multiarray._set_madvise_hugepage(False)
+        core = getattr(np, "_core", None) or np.core  # numpy 2 / numpy 1.x (bpy pins 1.26)
+        core.multiarray._set_madvise_hugepage(False)
     except (ImportError, AttributeError):  # another numpy layout: NUMPY_MADVISE_HUGEPAGE=0 does the same
         pass
     try:

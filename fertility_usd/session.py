@@ -661,7 +661,7 @@ class GroomSession:
         graph = ctx.edge_graph()
         n_new = graph.shape[0]
         vmap, dirty = style.carried
-        source, dist, pred, lost = geodesic.carry_forest(vmap, n_new, *old.tree)
+        source, dist, pred, lost = geodesic.carry_forest(vmap, n_new, *old.tree, prefix=ctx.skin.n_points)
         found = geodesic.recolour_local(graph, old.seeds, source, dist, pred, np.union1d(dirty, lost))
         how, tie_free = "coloured again locally", True
         if found is None:

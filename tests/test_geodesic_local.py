@@ -311,3 +311,22 @@ def _edit_locally(guides, seed, edits, build_style_mesh, keep_for_edits, prepare
             assert np.array_equal(a, b)
         style, roots = local, r
     assert local_runs > 0
+
+
+@settings(max_examples=60, deadline=None)
+@given(n0=st.integers(1, 60), extra=st.integers(0, 20), added=st.integers(0, 5), seed=st.integers(0, 2**31 - 1))
+def test_carry_forest_with_a_kept_prefix_is_the_same(n0, extra, added, seed):
+    rng = np.random.default_rng(seed)
+    n_old = n0 + extra
+    source = np.where(rng.random(n_old) < 0.2, -1, rng.integers(0, n_old, n_old))
+    pred = np.where(rng.random(n_old) < 0.3, -1, rng.integers(0, n_old, n_old))
+    dist = rng.random(n_old)
+    vmap = np.arange(n_old)
+    tail = np.arange(n0, n_old)
+    vmap[tail] = np.where(rng.random(extra) < 0.4, -1, tail + added)
+    n_new = n_old + added
+    a = geodesic.carry_forest(vmap, n_new, source, dist, pred)
+    b = geodesic.carry_forest(vmap, n_new, source, dist, pred, prefix=n0)
+    for x, y in zip(a[:3], b[:3]):
+        assert np.array_equal(x, y)
+    assert np.array_equal(np.sort(a[3]), np.sort(b[3]))

@@ -97,15 +97,39 @@ def has_exact_ties(graph: csr_matrix, source: np.ndarray, dist: np.ndarray, chun
     return False
 
 
-def carry_forest(vmap: np.ndarray, n_new: int, source, dist, pred):
+def carry_forest(vmap: np.ndarray, n_new: int, source, dist, pred, *, prefix: int = 0):
     """A colouring forest moved into another numbering of (mostly) the same graph's vertices.
 
     ``vmap (V_old,)``: each old vertex's new id, -1 for a vertex that is gone. Returns
     ``(source, dist, pred, lost)`` over ``n_new`` vertices (new ones: -1, inf, -1) and ``lost``,
     the new ids of vertices whose seed or path predecessor is gone: pass them to
-    :func:`recolour_local` as dirty, with the vertices whose edges changed.
+    :func:`recolour_local` as dirty, with the vertices whose edges changed. ``prefix``: the
+    first vertices keep their ids (``vmap[:prefix] == arange(prefix)``, a refined skin's
+    original points): the same result, in fewer passes.
     """
     vmap = np.asarray(vmap, np.int64)
+    k = int(prefix)
+    if k and vmap[0] == 0 and vmap[k - 1] == k - 1:
+        # the first k vertices keep their ids (a refined skin's original points): gathers
+        # through the map instead of scatters, one pass each
+        vm = np.append(vmap, -1)                        # index -1 (none) -> -1
+        s_new = np.empty(n_new, np.int64)
+        p_new = np.empty(n_new, np.int64)
+        d_new = np.full(n_new, np.inf)
+        s_new[:k] = vm[source[:k]]
+        p_new[:k] = vm[pred[:k]]
+        d_new[:k] = dist[:k]
+        s_new[k:] = -1
+        p_new[k:] = -1
+        lost = np.flatnonzero(((s_new[:k] < 0) & (source[:k] >= 0)) | ((p_new[:k] < 0) & (pred[:k] >= 0)))
+        alive = k + np.flatnonzero(vmap[k:] >= 0)
+        nv = vmap[alive]
+        src, pr = source[alive], pred[alive]
+        s_new[nv] = vm[src]
+        d_new[nv] = dist[alive]
+        p_new[nv] = vm[pr]
+        lost2 = nv[((src >= 0) & (s_new[nv] < 0)) | ((pr >= 0) & (p_new[nv] < 0))]
+        return s_new, d_new, p_new, np.concatenate([lost, lost2])
     s_new = np.full(n_new, -1, np.int64)
     d_new = np.full(n_new, np.inf)
     p_new = np.full(n_new, -1, np.int64)

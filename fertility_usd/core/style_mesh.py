@@ -546,7 +546,7 @@ def _carry_colouring(previous: StyleMesh, guide_map, ref, root_tri, root_bary, u
     dirty_mask[n0:] = True
     dirty_mask[vmap[ov[ok]]] = False
     dirty_mask[ref.triangles[hit[ref.tri_origin]].ravel()] = True
-    source, dist, pred, lost = geodesic.carry_forest(vmap, n_new, old_source, old_dist, old_pred)
+    source, dist, pred, lost = geodesic.carry_forest(vmap, n_new, old_source, old_dist, old_pred, prefix=n0)
     dirty_mask[lost] = True
     return vmap, np.flatnonzero(dirty_mask), source, dist, pred, changed_new
 
@@ -727,9 +727,9 @@ def _cells_after_edit(previous, guide_map, vmap, struct_dirty, skin, ref, csr, c
 def _split_tables(skin: Skin, ref, split: np.ndarray, root_bary: np.ndarray) -> dict:
     """The refined children of the split skin triangles ``split`` (sorted), see :class:`StyleMesh`."""
     n0 = ref.n_original_points
-    is_split = np.zeros(skin.n_triangles, bool)
-    is_split[split] = True
-    rows = np.flatnonzero(is_split[ref.tri_origin])
+    # the split triangles keep their own ids and every added triangle is a child of one: the
+    # rows lying in them are these (ascending), with no pass over every triangle
+    rows = np.concatenate([np.asarray(split, np.int64), np.arange(skin.n_triangles, ref.triangles.shape[0])])
     rows = rows[np.argsort(ref.tri_origin[rows], kind="stable")]
     parent = ref.tri_origin[rows]
     child = ref.triangles[rows]                                             # (M, 3) refined vertices
