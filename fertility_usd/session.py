@@ -44,7 +44,7 @@ from fertility_usd import pipeline
 from fertility_usd.gops import registry
 from fertility_usd.core import geodesic
 from fertility_usd.core.style_mesh import keep_for_edits, prepare_for_edits
-from fertility_usd.core.weights import update_weights
+from fertility_usd.core.weights import renumber_guides, update_weight_rows
 from fertility_usd.gops.clump import clump_centres, clump_members, pull_to_centres
 from fertility_usd.gops.fur import Fur
 
@@ -270,9 +270,10 @@ class GroomSession:
         g.guide_order = rows[order].astype(np.int32 if gi.shape[0] < 2**31 else np.int64)
         g.guide_start = np.searchsorted(flat[order], np.arange(G + 1))
 
-    def _reindex_guides(self, g: _Groom, old_b, guide_map, rows) -> bool:
+    def _reindex_guides(self, g: _Groom, old_gi, guide_map, rows) -> bool:
         """The guide -> hairs index after a root edit, from the old one: guides renumbered
-        (``guide_map`` keeps their order), the hairs at ``rows`` (weighted again) moved."""
+        (``guide_map`` keeps their order), the hairs at ``rows`` (weighted again; ``old_gi``
+        their guides before, old numbers) moved."""
         gm = np.asarray(guide_map, np.int64)
         live = gm[gm >= 0]
         if g.guide_order is None or (live.size > 1 and np.any(np.diff(live) <= 0)):
@@ -283,13 +284,14 @@ class GroomSession:
         # guides keep their order, so the hairs sorted by guide stay sorted by the new numbers:
         # take out the entries of the hairs whose guides changed (and of gone guides), put the
         # hairs back under their new guides; no pass over every entry but two copies
-        old_gi, new_gi = old_b.guide_indices[rows], g.binding.guide_indices[rows]
-        ch = rows[np.any(lookup[old_gi] != new_gi, axis=1)]
+        new_gi = g.binding.guide_indices[rows]
+        ch_mask = np.any(lookup[old_gi] != new_gi, axis=1)
+        ch = rows[ch_mask]
         gone = np.flatnonzero(gm < 0)
         identity = gm.shape[0] == G and gone.size == 0 and np.array_equal(gm, np.arange(G))
         if ch.size == 0 and identity:
             return True
-        aff = np.unique(np.concatenate([old_b.guide_indices[ch].ravel(), gone]))
+        aff = np.unique(np.concatenate([old_gi[ch_mask].ravel(), gone]))
         a, n = g.guide_start[aff], counts[aff]
         pos = np.repeat(a - np.cumsum(n) + n, n) + np.arange(int(n.sum()))
         in_ch = np.isin(g.guide_order[pos], ch)
@@ -303,6 +305,10 @@ class GroomSession:
         mid[gm[live]] = left[live]
         add_g = g.binding.guide_indices[ch].ravel()
         add_r = np.repeat(ch, 3).astype(g.guide_order.dtype)
+        # by guide: entries of guides whose segments start at one position (empty ones between)
+        # go in in guide order
+        by = np.argsort(add_g, kind="stable")
+        add_g, add_r = add_g[by], add_r[by]
         at = np.concatenate([[0], np.cumsum(mid)])[add_g]
         g.guide_order = np.insert(np.delete(g.guide_order, rem), at, add_r)
         g.guide_start = np.concatenate([[0], np.cumsum(mid + np.bincount(add_g, minlength=G))])
@@ -508,14 +514,21 @@ class GroomSession:
             t = clock()
             got = None
             if b.bald == 0:  # every sampled root has guides: the same roots keep them or not
-                got = update_weights(b.style, style, b.skin, guide_map, b.roots.tri, b.roots.bary,
-                                     b.guide_indices, b.guide_weights, islands=req.islands)
-            if got is not None and not (got[0][:, 0] >= 0).all():
+                got = update_weight_rows(b.style, style, b.skin, guide_map, b.roots.tri, b.roots.bary,
+                                         islands=req.islands)
+            if got is not None and not (got[1][:, 0] >= 0).all():
                 got = None
+            if got is not None and got[3] is not None:  # renumbered: no kept hair may lose its guide
+                lost = got[3][b.guide_indices[:, 0]] < 0
+                lost[got[0]] = False
+                if lost.any():
+                    got = None
+            patch = None
             if got is not None:
-                roots_s, gi, gw, root_points, bald = b.roots, got[0], got[1], b.root_points, 0
-                self._weights_note = f"weights again for {got[2].size} roots"
-                weight_rows = got[2]
+                # the same arrays, written in place when the edit is applied (no copies of them)
+                roots_s, gi, gw, root_points, bald = b.roots, b.guide_indices, b.guide_weights, b.root_points, 0
+                self._weights_note = f"weights again for {got[0].size} roots"
+                weight_rows, patch = got[0], got
             else:
                 roots_s, gi, gw, root_points, bald = pipeline.bind_weights(style, b.skin, pipeline.sampled_roots(g.setup),
                                                                            req.islands)
@@ -527,7 +540,7 @@ class GroomSession:
                             points_per_curve=pipeline.fur_points_per_curve(req, guide_curves.counts, style),
                             dropped=dropped, bald=bald)
 
-        edit = None if same_roots else (guide_map, weight_rows)
+        edit = None if same_roots else (guide_map, weight_rows, patch)
 
         def apply():
             lines = []
@@ -543,8 +556,16 @@ class GroomSession:
         local = _chain_is_local(steps)
         g.binding = nb
         if not same_roots:
-            guide_map, weight_rows = edit
-            if weight_rows is None or not self._reindex_guides(g, b, guide_map, weight_rows):
+            guide_map, weight_rows, patch = edit
+            if patch is not None:
+                rows_w, gi_r, gw_r, lookup = patch
+                old_rows = (nb.guide_indices[rows_w], nb.guide_weights[rows_w])  # copies (fancy indexing)
+                renumber_guides(nb.guide_indices, lookup)
+                nb.guide_indices[rows_w] = gi_r
+                nb.guide_weights[rows_w] = gw_r
+            else:
+                old_rows = (b.guide_indices, b.guide_weights)   # every row weighted again, new arrays
+            if weight_rows is None or not self._reindex_guides(g, old_rows[0], guide_map, weight_rows):
                 self._index_guides(g)
             how = "colouring made again locally" if nb.style.stats.get("local_colouring") else "coloured whole"
             lines.append(f"guide roots changed: style mesh built again ({how}), {self._weights_note}")
@@ -558,7 +579,7 @@ class GroomSession:
                 lines.append("whole chain regrown (hairs, default width or operators changed)")
                 g.fur, g.checkpoint, g.clumps = None, None, {}
                 return self._grow_all(g)
-            return self._regrow_changed(g, b, lines, guide_map, weight_rows)
+            return self._regrow_changed(g, b, lines, guide_map, weight_rows, old_rows)
         if not same_points:
             old_shapes = g.ctx.guides
             g.ctx.guides = pipeline.guide_shapes(nb, nb.skin, nb.guide_src.points)
@@ -582,7 +603,7 @@ class GroomSession:
         lines.append("whole chain rerun")
         return self._grow_all(g)
 
-    def _regrow_changed(self, g: _Groom, old_b, lines, guide_map, weight_rows) -> int:
+    def _regrow_changed(self, g: _Groom, old_b, lines, guide_map, weight_rows, old_rows) -> int:
         """After new weights: grow again the hairs whose inputs differ (weights, guide shapes,
         roots, clump or clump centre), and what their clumps need."""
         nb = g.binding
@@ -604,8 +625,8 @@ class GroomSession:
         # hairs naming a guide whose shape differs (or that is new), found through the guide index
         need[_csr_rows(g.guide_order, g.guide_start, np.flatnonzero(~same_shape))] = True
         rows = np.arange(nb.roots.count) if weight_rows is None else weight_rows
-        gi_o, gi_n = old_b.guide_indices[rows], nb.guide_indices[rows]
-        need[rows] |= ~(np.all(old_b.guide_weights[rows] == nb.guide_weights[rows], axis=1)
+        gi_o, gi_n = old_rows[0], nb.guide_indices[rows]
+        need[rows] |= ~(np.all(old_rows[1] == nb.guide_weights[rows], axis=1)
                         & np.all(o[gi_n] == gi_o, axis=1))
         lines.append(f"{int(need.sum())} hairs with new weights or guides")
         fur = replace(old_fur, guide_indices=nb.guide_indices, guide_weights=nb.guide_weights)

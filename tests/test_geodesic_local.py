@@ -318,7 +318,7 @@ def _edit_locally(guides, seed, edits, build_style_mesh, keep_for_edits, prepare
 def test_carry_forest_with_a_kept_prefix_is_the_same(n0, extra, added, seed):
     rng = np.random.default_rng(seed)
     n_old = n0 + extra
-    source = np.where(rng.random(n_old) < 0.2, -1, rng.integers(0, n_old, n_old))
+    source = np.where(rng.random(n_old) < 0.2, -9999, rng.integers(0, n_old, n_old))  # scipy's unreached
     pred = np.where(rng.random(n_old) < 0.3, -1, rng.integers(0, n_old, n_old))
     dist = rng.random(n_old)
     vmap = np.arange(n_old)

@@ -116,8 +116,8 @@ def carry_forest(vmap: np.ndarray, n_new: int, source, dist, pred, *, prefix: in
         s_new = np.empty(n_new, np.int64)
         p_new = np.empty(n_new, np.int64)
         d_new = np.full(n_new, np.inf)
-        s_new[:k] = vm[source[:k]]
-        p_new[:k] = vm[pred[:k]]
+        s_new[:k] = vm[np.maximum(source[:k], -1)]     # scipy marks the unreached -9999
+        p_new[:k] = vm[np.maximum(pred[:k], -1)]
         d_new[:k] = dist[:k]
         s_new[k:] = -1
         p_new[k:] = -1
@@ -125,9 +125,9 @@ def carry_forest(vmap: np.ndarray, n_new: int, source, dist, pred, *, prefix: in
         alive = k + np.flatnonzero(vmap[k:] >= 0)
         nv = vmap[alive]
         src, pr = source[alive], pred[alive]
-        s_new[nv] = vm[src]
+        s_new[nv] = vm[np.maximum(src, -1)]
         d_new[nv] = dist[alive]
-        p_new[nv] = vm[pr]
+        p_new[nv] = vm[np.maximum(pr, -1)]
         lost2 = nv[((src >= 0) & (s_new[nv] < 0)) | ((pr >= 0) & (p_new[nv] < 0))]
         return s_new, d_new, p_new, np.concatenate([lost, lost2])
     s_new = np.full(n_new, -1, np.int64)

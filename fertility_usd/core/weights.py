@@ -391,10 +391,11 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
     return gi, gw
 
 
-def update_weights(old: StyleMesh, new: StyleMesh, skin: Skin, guide_map, tri, bary, guide_indices,
-                   guide_weights, *, islands: str = "bald", threads: int | None = None):
-    """:func:`interpolation_weights` on ``new`` for points weighted on ``old`` before a root edit,
-    recomputing only the points whose search can have changed; None when this cannot be sure.
+def update_weight_rows(old: StyleMesh, new: StyleMesh, skin: Skin, guide_map, tri, bary, *,
+                       islands: str = "bald", threads: int | None = None):
+    """The points of :func:`interpolation_weights` on ``new`` that differ from their weights on
+    ``old`` (before a root edit) other than by the guides' new numbers; None when this cannot
+    be sure.
 
     A point's weights follow from its triangle's corners' closest prims (each found in its
     cell's ring), its triangle's cells and inserted roots, those cells' rings and the roots of
@@ -407,12 +408,15 @@ def update_weights(old: StyleMesh, new: StyleMesh, skin: Skin, guide_map, tri, b
     ----------
     old, new : StyleMesh of the same skin (``old`` used by :func:`interpolation_weights` already,
         so it holds its per-point prims)
-    tri, bary : (Q,) int, (Q, 3) float, the points; guide_indices, guide_weights : their weights on ``old``
+    tri, bary : (Q,) int, (Q, 3) float, the points
 
     Returns
     -------
-    (guide_indices (Q, 3), guide_weights (Q, 3), rows recomputed (R,)) or None (``islands="nearest"``,
-    the legacy method, or no per-point prims on ``old``): then call :func:`interpolation_weights`.
+    (rows (R,) recomputed, their guide_indices (R, 3) and guide_weights (R, 3), lookup): the other
+    points keep their weights, their guides renumbered through ``lookup`` (``(G_old + 1,)`` old
+    guide -> new, -1 gone, for :func:`renumber_guides`; None: the same numbers). Or None
+    (``islands="nearest"``, the legacy method, or no per-point prims on ``old``): then call
+    :func:`interpolation_weights`.
     """
     vp_old = old.__dict__.get("_vertex_prim")
     if (vp_old is None or islands != "bald" or old.method != "geodesic" or new.method != "geodesic"
@@ -500,9 +504,35 @@ def update_weights(old: StyleMesh, new: StyleMesh, skin: Skin, guide_map, tri, b
     flag[old.extra_tri[(ex_old < 0) | touched[np.maximum(ex_old, 0)]]] = True
     flag[new.extra_tri[touched[new.extra_cell]]] = True
     rows = np.flatnonzero(flag[np.asarray(tri, np.int64)])
-    gi = guide_indices.copy() if identity else np.where(guide_indices >= 0, gmap[np.maximum(guide_indices, 0)], -1)
+    gi_rows, gw_rows = interpolation_weights(new, skin, np.asarray(tri)[rows], np.asarray(bary)[rows],
+                                             islands=islands, threads=threads)
+    return rows, gi_rows, gw_rows, None if identity else np.append(np.where(gmap < G, gmap, -1), -1)
+
+
+def renumber_guides(guide_indices: np.ndarray, lookup, chunk: int = 1 << 16) -> None:
+    """``guide_indices (Q, 3)`` renumbered in place through ``lookup`` (old guide -> new, its
+    last entry for index -1), block by block (no second array of their size)."""
+    if lookup is None:
+        return
+    for s in range(0, guide_indices.shape[0], chunk):
+        block = guide_indices[s:s + chunk]
+        block[...] = lookup[block]
+
+
+def update_weights(old: StyleMesh, new: StyleMesh, skin: Skin, guide_map, tri, bary, guide_indices,
+                   guide_weights, *, islands: str = "bald", threads: int | None = None):
+    """:func:`interpolation_weights` on ``new`` for points weighted on ``old`` before a root edit,
+    recomputing only the points whose search can have changed; None when this cannot be sure.
+
+    Returns ``(guide_indices (Q, 3), guide_weights (Q, 3), rows recomputed (R,))`` (new arrays)
+    or None; :func:`update_weight_rows` says how, and gives the rows alone (to write in place).
+    """
+    got = update_weight_rows(old, new, skin, guide_map, tri, bary, islands=islands, threads=threads)
+    if got is None:
+        return None
+    rows, gi_rows, gw_rows, lookup = got
+    gi = guide_indices.copy()
+    renumber_guides(gi, lookup)
     gw = guide_weights.copy()
-    if rows.size:
-        gi[rows], gw[rows] = interpolation_weights(new, skin, np.asarray(tri)[rows], np.asarray(bary)[rows],
-                                                   islands=islands, threads=threads)
+    gi[rows], gw[rows] = gi_rows, gw_rows
     return gi, gw, rows
