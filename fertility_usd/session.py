@@ -690,10 +690,16 @@ class GroomSession:
         else:
             tree = found[:3]
         n0 = ctx.skin.n_points
-        label = geodesic.labels_of(tree[0], old.seeds, n_new)
-        old_label = geodesic.labels_of(old.tree[0], old.seeds, old.tree[0].shape[0])
-        if np.array_equal(label[:n0], old_label[:n0]):  # hairs read the labels of skin points only
+        if old.seeds.size and int(old.seeds.max()) < n0:
+            # seeds on skin points (the same ids in both): a label is its seed vertex
+            a, b = tree[0][:n0], old.tree[0][:n0]
+            same = bool(np.all((a == b) | ((a < 0) & (b < 0))))
+        else:
+            same = np.array_equal(geodesic.labels_of(tree[0], old.seeds, n_new)[:n0],
+                                  geodesic.labels_of(old.tree[0], old.seeds, old.tree[0].shape[0])[:n0])
+        if same:  # hairs read the labels of skin points only
             return old.clump_id, old.centre_hair, old.seeds, old.cpos, tree, how + ", unchanged", tie_free
+        label = geodesic.labels_of(tree[0], old.seeds, n_new)
         cid, centre = clump_members(fur, ctx, old.seeds, old.cpos, label)
         return cid, centre, old.seeds, old.cpos, tree, how, tie_free
 

@@ -257,6 +257,46 @@ def _guide_spacing(roots, used, skin, k=3):
     return spacing
 
 
+def _spacing_after_edit(previous, guide_map, roots, used, k=3):
+    """:func:`_guide_spacing` after a root edit, from ``previous``'s: a guide keeps its spacing
+    (its k-th neighbour's distance) unless it changed or a root came or went within that
+    distance of it; the others are queried again in the tree over every used root (the same
+    query as the whole run's, one guide at a time). None when the whole run is needed."""
+    if previous.spacing is None or previous.roots is None:
+        return None
+    gm = np.asarray(guide_map, np.int64)
+    g = roots.shape[0]
+    ids = np.flatnonzero(used)
+    old_ids = np.flatnonzero(previous.used)
+    if min(ids.size, old_ids.size) <= k + 1 or gm.shape[0] != previous.used.shape[0]:
+        return None
+    o = np.full(g, -1, np.int64)
+    live = np.flatnonzero((gm >= 0) & (gm < g))
+    o[gm[live]] = live
+    has = o >= 0
+    same = np.zeros(g, bool)
+    same[has] = used[has] & previous.used[o[has]] & np.all(previous.roots[o[has]] == roots[has], axis=1)
+    kept_old = np.zeros(previous.used.shape[0], bool)
+    kept_old[o[same]] = True
+    moved = np.concatenate([roots[used & ~same], previous.roots[previous.used & ~kept_old]])
+    spacing = np.full(g, np.nan)
+    spacing[same] = previous.spacing[o[same]]
+    redo = used & ~same
+    if moved.shape[0]:
+        near = np.zeros(g, bool)
+        s_ids = np.flatnonzero(same)
+        reach = spacing[s_ids] * (1 + 1e-9) + 1e-300   # a margin over the tree's own rounding
+        for p in moved:   # a few moved roots, each against every guide (no per-guide loop)
+            d = np.sqrt(((roots[s_ids] - p) ** 2).sum(axis=1))
+            near[s_ids[d <= reach]] = True
+        redo |= near
+    rows = np.flatnonzero(redo)
+    if rows.size:
+        d, _ = cKDTree(roots[ids]).query(roots[rows], k=k + 1)
+        spacing[rows] = d.reshape(rows.size, k + 1)[:, k]
+    return spacing
+
+
 def _skin_graph_layout(skin: Skin, edges_out: Future):
     """The skin's unique edges (handed over through ``edges_out`` as soon as they exist), then
     the CSR layout of its edge graph (:func:`core.graph.csr_layout`)."""
@@ -360,7 +400,8 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     edit = None
     if (found is not None and straighten and seeds.size and len(edge_lists) == 2
             and previous.edit_state is not None and previous.edit_state.get("pairs") is not None):
-        edit = _straighten_after_edit(previous, guide_map, carried, csr, ref, seeds, guide_of_seed, label, dist)
+        edit = _straighten_after_edit(previous, guide_map, carried, csr, ref, seeds, guide_of_seed, label, dist,
+                                      source)
     if edit is not None:
         label, moved, struct_dirty = edit
     else:
@@ -427,7 +468,11 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     extra_cell = extra_rows[order]
 
     split_tables = _split_tables(skin, ref, split, root_bary)
-    spacing = _guide_spacing(snapped, used, skin)
+    spacing = None
+    if previous is not None and guide_map is not None:
+        spacing = _spacing_after_edit(previous, guide_map, snapped, used)
+    if spacing is None:
+        spacing = _guide_spacing(snapped, used, skin)
     timings["cells"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
 
@@ -561,7 +606,18 @@ def _guide_lookup(guide_map, g_new):
     return np.append(np.where(gm < g_new, gm, -1), -1)
 
 
-def _straighten_after_edit(previous, guide_map, carried, csr, ref, seeds, guide_of_seed, label, dist):
+def _carried(vmap, n0, n_new, values, fill):
+    """Per-vertex ``values`` of the previous refined skin in this one's numbering (``fill`` for
+    vertices new to it): the ``n0`` original points keep their ids, so a slice and a few."""
+    out = np.empty(n_new, values.dtype)
+    out[:n0] = values[:n0]
+    out[n0:] = fill
+    tail = n0 + np.flatnonzero(vmap[n0:] >= 0)
+    out[vmap[tail]] = values[tail]
+    return out
+
+
+def _straighten_after_edit(previous, guide_map, carried, csr, ref, seeds, guide_of_seed, label, dist, source):
     """Border straightening after a root edit, from ``previous``'s (same result as the whole
     run, :func:`geodesic.straighten_borders_local`): ``(label, moved, struct_dirty)`` or None.
 
@@ -579,22 +635,19 @@ def _straighten_after_edit(previous, guide_map, carried, csr, ref, seeds, guide_
     struct = np.zeros(n, bool)
     struct[dirty] = True
     mark = struct.copy()
-    mark |= geodesic.labels_of(c_source, seeds, n) != label
+    # the seed vertex stands for the label (one seed per vertex): compare the vertices
+    mark |= (c_source != source) & ((c_source >= 0) | (source >= 0))
     mark |= c_dist.view(np.uint64) != dist.view(np.uint64)
     bad_seed = np.zeros(seeds.size + 1, bool)           # index -1: unlabelled, never bad
     bad_seed[seed_of_guide[changed]] = True
     bad_seed[-1] = False
     bad_seed[:-1] |= struct[seeds]                       # a seed point in a touched triangle may move
     mark |= bad_seed[label]
-    alive = np.flatnonzero(vmap >= 0)
-    prev_label = np.full(n, -1, np.int64)
-    old_cell = st["cell"][alive]
-    prev_label[vmap[alive]] = seed_of_guide[lookup[old_cell]]
-    prev_moved = np.zeros(n, bool)
-    if st["moved"].size:
-        was = np.zeros(vmap.shape[0], bool)
-        was[st["moved"]] = True
-        prev_moved[vmap[alive]] = was[alive]
+    n0 = ref.n_original_points
+    prev_label = _carried(vmap, n0, n, seed_of_guide[lookup[st["cell"]]], -1)
+    was = np.zeros(vmap.shape[0], bool)
+    was[st["moved"]] = True
+    prev_moved = _carried(vmap, n0, n, was, False)
     got = geodesic.straighten_borders_local(csr, ref.points, ref.points[seeds], label, dist, prev_label, prev_moved,
                                             np.flatnonzero(mark), split=ref.n_original_points,
                                             max_share=LOCAL_SHARE)
@@ -665,15 +718,17 @@ def _cells_after_edit(previous, guide_map, vmap, struct_dirty, skin, ref, csr, c
     lookup = _guide_lookup(guide_map, g)
     identity = g == g_old and np.array_equal(lookup[:-1], np.arange(g))
     # vertices whose cell changed, or whose edges did (new numbering), and the old ones behind them
-    alive = np.flatnonzero(vmap >= 0)
-    prev_cell = np.full(n, -1, np.int64)
-    prev_cell[vmap[alive]] = lookup[st["cell"][alive]]
+    prev_cell = _carried(vmap, n0, n, lookup[st["cell"]], -1)
     changed = (prev_cell != cell) | struct_dirty
     rows_new = np.flatnonzero(changed)
     in_new = changed
-    in_old = np.ones(vmap.shape[0], bool)
-    in_old[alive] = changed[vmap[alive]]
-    rows_old = np.flatnonzero(in_old)
+    # the old vertices behind them: the same ids below n0, and every later one gone or changed
+    tail = n0 + np.arange(vmap.shape[0] - n0)
+    vt_ = vmap[n0:]
+    old_tail = tail[(vt_ < 0) | changed[np.maximum(vt_, 0)]]
+    rows_old = np.concatenate([rows_new[rows_new < n0], old_tail])
+    in_old = np.zeros(vmap.shape[0], bool)
+    in_old[rows_old] = True
     # style edges: counts of crossing skin edges, less the old ones at changed vertices, plus the new
     m_old, m = max(g_old, 1), max(g, 1)
     keys, counts = st["pairs"]
