@@ -683,7 +683,8 @@ class GroomSession:
         n_new = graph.shape[0]
         vmap, dirty = style.carried
         source, dist, pred, lost = geodesic.carry_forest(vmap, n_new, *old.tree, prefix=ctx.skin.n_points)
-        found = geodesic.recolour_local(graph, old.seeds, source, dist, pred, np.union1d(dirty, lost))
+        found = geodesic.recolour_local(graph, old.seeds, source, dist, pred, np.union1d(dirty, lost),
+                                        overwrite=True)  # carry_forest's own arrays
         how, tie_free = "coloured again locally", True
         if found is None:
             tree, how, tie_free = geodesic.colour_tree(graph, old.seeds), "coloured whole (a tie or a large region)", None

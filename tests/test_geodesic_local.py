@@ -65,6 +65,15 @@ def test_local_recolouring_equals_the_whole_one(n, n_seeds, mesh_seed, edit_seed
     dirty = np.unique(np.concatenate(dirty)) if dirty else np.zeros(0, np.int64)
 
     local = geodesic.recolour_local(g1, seeds, source, dist, pred, dirty, max_share=1.0)
+    # in place, with the region reported: the same answer in the caller's arrays
+    mine = (source.copy(), dist.copy(), pred.copy())
+    rep = {}
+    again = geodesic.recolour_local(g1, seeds, *mine, dirty, max_share=1.0, overwrite=True, report=rep)
+    assert again is not None and all(a is b for a, b in zip(again[:3], mine))
+    for a, b in zip(again[:3], local[:3]):
+        assert np.array_equal(a, b)
+    outside = np.setdiff1d(np.arange(V), rep["region"])
+    assert np.array_equal(mine[0][outside], source[outside]) and np.array_equal(rep["before"][1], dist[rep["region"]])
     whole_source, whole_dist, _ = geodesic.colour_tree(g1, seeds)
     assert local is not None  # random points: no exact ties
     ls, ld, lp, m = local

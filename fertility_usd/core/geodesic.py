@@ -154,7 +154,8 @@ def _rows_edges(graph: csr_matrix, rows: np.ndarray):
 
 
 def recolour_local(graph: csr_matrix, seed_vertices: np.ndarray, source: np.ndarray, dist: np.ndarray,
-                   pred: np.ndarray, dirty=(), *, max_share: float = 0.25):
+                   pred: np.ndarray, dirty=(), *, max_share: float = 0.25, overwrite: bool = False,
+                   report: dict | None = None):
     """:func:`colour_tree` of ``graph`` and ``seed_vertices`` again, computed only where an edit
     can reach, from the forest of an earlier colouring; None where that is not exact.
 
@@ -177,6 +178,11 @@ def recolour_local(graph: csr_matrix, seed_vertices: np.ndarray, source: np.ndar
     (:func:`has_exact_ties`; then neither has this one). ``tests/test_geodesic_local.py``
     checks it against whole runs.
 
+    ``overwrite``: write the answer into ``source``, ``dist``, ``pred`` (the caller's own
+    arrays, e.g. :func:`carry_forest`'s) instead of copies; ``report``: a dict that receives
+    ``region`` (the vertices coloured again, sorted) and ``before`` (their ``source``, ``dist``,
+    ``pred`` as given). Work and memory are those of the region (and of the inputs' few passes).
+
     Returns
     -------
     (source, dist, pred) as :func:`colour_tree` gives them (``pred`` names *a* shortest-path
@@ -191,48 +197,56 @@ def recolour_local(graph: csr_matrix, seed_vertices: np.ndarray, source: np.ndar
     dirty = np.asarray(dirty, np.int64).reshape(-1)
     is_seed = np.zeros(n, bool)
     is_seed[seeds] = True
-    was_seed = (source == np.arange(n)) & (pred < 0) & (dist == 0)
-    removed = np.flatnonzero(was_seed & ~is_seed)
+    zero = np.flatnonzero(dist == 0)
+    was = zero[(source[zero] == zero) & (pred[zero] < 0)]           # the earlier seeds
+    was_seed = np.zeros(n, bool)
+    was_seed[was] = True
+    removed = was[~is_seed[was]]
     added = seeds[~was_seed[seeds]]
     # cells to colour again: those of removed seeds and of dirty vertices (a superset of the
     # shortest-path subtrees an edit can invalidate)
-    bad_source = np.zeros(n, bool)
+    bad_source = np.zeros(n + 1, bool)                               # index -1: none
     bad_source[removed] = True
-    bad_source[source[dirty][source[dirty] >= 0]] = True
-    stale = bad_source[np.maximum(source, 0)] & (source >= 0)
-    stale[dirty] = True
-    stale[added] = True
+    sd = source[dirty]
+    bad_source[sd[sd >= 0]] = True
+    stale_v = np.flatnonzero(bad_source[np.maximum(source, -1)])
+    core = np.unique(np.concatenate([stale_v, dirty, added]))
     limit = max_share * n
-    core = np.flatnonzero(stale)
-    fixed_dist = np.where(stale, np.inf, dist)      # distances known to stand (old paths intact)
+
+    def position(sorted_ids, x):
+        """Index of each ``x`` in ``sorted_ids``, -1 where absent."""
+        if sorted_ids.size == 0:
+            return np.full(x.shape, -1, np.int64)
+        pos = np.minimum(np.searchsorted(sorted_ids, x), sorted_ids.size - 1)
+        return np.where(sorted_ids[pos] == x, pos, -1)
+
+    stale_core = core   # the vertices whose old distance does not stand
     while True:
         if core.size > limit:
             return None
         u, v, _ = _rows_edges(graph, core)
-        mark = np.zeros(n, bool)
-        mark[core] = True
-        mark[v] = True
-        region = np.flatnonzero(mark)
+        region = np.unique(np.concatenate([core, v]))
         if region.size > limit:
             return None
         m = region.size
-        local = np.full(n, -1, np.int64)
-        local[region] = np.arange(m)
         ru, rv, rw = _rows_edges(graph, region)
-        inside = local[rv] >= 0
+        lv = position(region, rv)
+        inside = lv >= 0
+        lu = np.repeat(np.arange(m), (graph.indptr[region + 1] - graph.indptr[region]).astype(np.int64))
         # the region's graph plus vertex m, joined to every vertex of known distance (and to
         # the new seeds at 0): fl(0 + d) == d, so every sum below is the whole run's sum
-        start_d = np.where(is_seed[region], 0.0, fixed_dist[region])
+        stale_here = position(stale_core, region) >= 0
+        start_d = np.where(is_seed[region], 0.0, np.where(stale_here, np.inf, dist[region]))
         joined = np.flatnonzero(np.isfinite(start_d))
-        rows = np.concatenate([local[ru[inside]], np.full(joined.size, m, np.int64)])
-        cols = np.concatenate([local[rv[inside]], joined])
+        rows = np.concatenate([lu[inside], np.full(joined.size, m, np.int64)])
+        cols = np.concatenate([lv[inside], joined])
         vals = np.concatenate([rw[inside], start_d[joined]])
         sub = csr_matrix((vals, (rows, cols)), shape=(m + 1, m + 1))
         d_sub, p_sub = dijkstra(sub, directed=True, indices=m, return_predecessors=True)
         d_new = d_sub[:m]
         # does a vertex beside the region get a shorter path through it? then it joins the core
-        out_u, out_v, out_w = ru[~inside], rv[~inside], rw[~inside]
-        through = d_new[local[out_u]] + out_w
+        out_u, out_v, out_w = lu[~inside], rv[~inside], rw[~inside]
+        through = d_new[out_u] + out_w
         shorter = through < dist[out_v]
         if shorter.any():
             core = np.union1d(core, out_v[shorter])
@@ -251,15 +265,20 @@ def recolour_local(graph: csr_matrix, seed_vertices: np.ndarray, source: np.ndar
         return None
     r = region[hop]
     new_source = np.where(np.isfinite(d_new), np.where(is_seed[r], r, source[r]), -1)
-    out_source = source.copy()
-    out_dist = dist.copy()
-    out_pred = pred.copy()
+    joined_here = (p < 0) | (p >= m)
+    new_pred = np.where(joined_here, np.where(is_seed[region], -1, pred[region]), region[np.clip(p, 0, m - 1)])
+    new_pred[~np.isfinite(d_new)] = -1
+    before = (source[region], dist[region], pred[region])   # copies (fancy indexing)
+    if report is not None:
+        report["region"] = region
+        report["before"] = before
+    if overwrite:
+        out_source, out_dist, out_pred = source, dist, pred
+    else:
+        out_source, out_dist, out_pred = source.copy(), dist.copy(), pred.copy()
     out_source[region] = new_source
     out_dist[region] = d_new
-    joined_here = (p < 0) | (p >= m)
-    out_pred[region] = np.where(joined_here, np.where(is_seed[region], -1, pred[region]),
-                                 region[np.clip(p, 0, m - 1)])
-    out_pred[region[~np.isfinite(d_new)]] = -1
+    out_pred[region] = new_pred
     # whose seed a vertex takes in a whole run: that of its shortest-path neighbour met first,
     # the one of least distance (scipy replaces a tentative distance only by a smaller one);
     # two such neighbours at the very same distance with different seeds: visiting order decides
@@ -267,10 +286,13 @@ def recolour_local(graph: csr_matrix, seed_vertices: np.ndarray, source: np.ndar
     cu, cv, cw = _rows_edges(graph, check)
     on_path = (out_dist[cv] + cw == out_dist[cu]) & ~is_seed[cu] & np.isfinite(out_dist[cu]) & (cu != cv)
     cu, cv = cu[on_path], cv[on_path]
-    first_d = np.full(n, np.inf)
-    np.minimum.at(first_d, cu, out_dist[cv])
-    met_first = out_dist[cv] == first_d[cu]
+    ci = np.searchsorted(check, cu)
+    first_d = np.full(check.size, np.inf)
+    np.minimum.at(first_d, ci, out_dist[cv])
+    met_first = out_dist[cv] == first_d[ci]
     if np.any(out_source[cv[met_first]] != out_source[cu[met_first]]):
+        if overwrite:  # the caller's arrays hold the answer: put theirs back
+            out_source[region], out_dist[region], out_pred[region] = before
         return None
     return out_source, out_dist, out_pred, int(m)
 

@@ -387,7 +387,8 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     carried = _carry_colouring(previous, guide_map, ref, root_tri, root_bary, used) if previous is not None else None
     found = None
     if carried is not None:
-        found = geodesic.recolour_local(csr, seeds, *carried[2:5], carried[1])
+        recoloured = {}
+        found = geodesic.recolour_local(csr, seeds, *carried[2:5], carried[1], overwrite=True, report=recoloured)
     local_colouring = found is not None
     if found is None:
         source, dist, pred = geodesic.colour_tree(csr, seeds)
@@ -401,7 +402,7 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     if (found is not None and straighten and seeds.size and len(edge_lists) == 2
             and previous.edit_state is not None and previous.edit_state.get("pairs") is not None):
         edit = _straighten_after_edit(previous, guide_map, carried, csr, ref, seeds, guide_of_seed, label, dist,
-                                      source)
+                                      recoloured)
     if edit is not None:
         label, moved, struct_dirty = edit
     else:
@@ -617,7 +618,7 @@ def _carried(vmap, n0, n_new, values, fill):
     return out
 
 
-def _straighten_after_edit(previous, guide_map, carried, csr, ref, seeds, guide_of_seed, label, dist, source):
+def _straighten_after_edit(previous, guide_map, carried, csr, ref, seeds, guide_of_seed, label, dist, recoloured):
     """Border straightening after a root edit, from ``previous``'s (same result as the whole
     run, :func:`geodesic.straighten_borders_local`): ``(label, moved, struct_dirty)`` or None.
 
@@ -626,7 +627,7 @@ def _straighten_after_edit(previous, guide_map, carried, csr, ref, seeds, guide_
     cells of seeds that changed or moved; ``struct_dirty`` (V',) bool marks the first kind.
     """
     st = previous.edit_state
-    vmap, dirty, c_source, c_dist, _, changed = carried
+    vmap, dirty, source, _, _, changed = carried   # the forest recoloured in place (recolour_local)
     n = ref.points.shape[0]
     g_new = ref.root_vertex.shape[0]
     seed_of_guide = np.full(g_new + 1, -1, np.int64)     # index -1: no guide
@@ -635,9 +636,11 @@ def _straighten_after_edit(previous, guide_map, carried, csr, ref, seeds, guide_
     struct = np.zeros(n, bool)
     struct[dirty] = True
     mark = struct.copy()
-    # the seed vertex stands for the label (one seed per vertex): compare the vertices
-    mark |= (c_source != source) & ((c_source >= 0) | (source >= 0))
-    mark |= c_dist.view(np.uint64) != dist.view(np.uint64)
+    # colouring changed only in the recoloured region (the seed vertex stands for the label)
+    region = recoloured["region"]
+    s0, d0 = recoloured["before"][:2]
+    s1 = source[region]
+    mark[region] |= ((s0 != s1) & ((s0 >= 0) | (s1 >= 0))) | (d0.view(np.uint64) != dist[region].view(np.uint64))
     bad_seed = np.zeros(seeds.size + 1, bool)           # index -1: unlabelled, never bad
     bad_seed[seed_of_guide[changed]] = True
     bad_seed[-1] = False
