@@ -261,11 +261,14 @@ class Binding:
     maps: object = None             # maps.field.SkinMaps: the painted maps over this skin (None: none used)
 
 
-def guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
+def guide_shapes(binding: Binding, skin, guide_points, previous: GuideShapes | None = None) -> GuideShapes:
     """Guide offsets resampled to the fur's point count, and the skin normal at each root.
 
     Each guide is the curve its prim's type / basis / wrap define (``core.curves``), resampled by
     arc length: the same evaluation at bind time and for every frame of time-sampled guides.
+    ``previous``: the shapes before an edit of the guides (linear ones): the leading guides whose
+    points, and every point before them, are the same bits keep their rows (the resample sums
+    arc lengths over all the guides in order, so a guide's values depend on those before it).
     """
     style = binding.style
     counts = binding.guide_counts
@@ -275,15 +278,42 @@ def guide_shapes(binding: Binding, skin, guide_points) -> GuideShapes:
     ok_rows = np.flatnonzero(style.used)
     safe = np.where(np.isfinite(guide_points), guide_points, 0.0)
     bases = binding.guide_bases
+    source = None
     if bases is None or not any(f.cubic for f in bases):
         point_used = np.repeat(style.used, counts)  # linear guides: the same call, the same bytes
-        shapes[ok_rows] = curves_mod.resample(curves_mod.CurveSet(safe[point_used], counts[ok_rows]), C)
+        flat, flat_counts = safe[point_used], counts[ok_rows]
+        source = (flat, flat_counts, ok_rows)
+        keep = _same_leading_guides(previous, flat, flat_counts, C)
+        if keep:  # the kept rows' offsets are put in below
+            shapes[ok_rows[keep:]] = curves_mod.resample(curves_mod.CurveSet(flat, flat_counts), C,
+                                                         rows=np.arange(keep, ok_rows.size))
+        else:
+            shapes[ok_rows] = curves_mod.resample(curves_mod.CurveSet(flat, flat_counts), C)
     else:
         shapes[ok_rows] = curves_mod.resample_bases(curves_mod.CurveSet(safe, counts), bases,
                                                     binding.guide_basis_of_curve, C, rows=ok_rows)
     normals = np.zeros((n_guides, 3))
     normals[ok_rows] = skin.smooth_normals_at(style.root_tri[ok_rows], style.root_bary[ok_rows])
-    return GuideShapes(offsets=shapes - shapes[:, :1, :], normals=normals)
+    offsets = shapes - shapes[:, :1, :]
+    if source is not None and keep:
+        offsets[ok_rows[:keep]] = previous.offsets[previous.source[2][:keep]]
+    return GuideShapes(offsets=offsets, normals=normals, source=source)
+
+
+def _same_leading_guides(previous, flat, counts, C) -> int:
+    """How many leading rows of a linear guide resample may be taken from ``previous``: the
+    guides before the first point or count that differs (bitwise)."""
+    if previous is None or previous.source is None or previous.offsets.shape[1:] != (C, 3):
+        return 0
+    pf, pc, _ = previous.source
+    m = min(pf.shape[0], flat.shape[0])
+    differ = np.flatnonzero(np.any(pf[:m].view(np.uint64) != flat[:m].view(np.uint64), axis=1))
+    first_point = int(differ[0]) if differ.size else m
+    k = min(pc.size, counts.size)
+    same_count = np.flatnonzero(pc[:k] != counts[:k])
+    q = int(same_count[0]) if same_count.size else k
+    ends = np.cumsum(counts[:q])
+    return int(np.searchsorted(ends, first_point, side="right"))
 
 
 def _usable_guides(curves, bases, basis_of_curve):
@@ -743,9 +773,10 @@ def grow_start(binding: Binding, *, skin=None, guide_points=None, ctx=None):
     return fur, ctx
 
 
-def groom_context(binding, *, skin=None, guide_points=None) -> GroomContext:
+def groom_context(binding, *, skin=None, guide_points=None, previous_guides=None) -> GroomContext:
     """The context a groom's GOP chain runs in (a :class:`Binding` or a :class:`GroomSetup`):
-    one for all the parts of a groom, so what operators cache per skin is made once."""
+    one for all the parts of a groom, so what operators cache per skin is made once.
+    ``previous_guides``: :func:`guide_shapes`' ``previous`` (an interactive edit)."""
     req = binding.request
     skin = binding.skin if skin is None else skin
     guide_points = binding.guide_src.points if guide_points is None else guide_points
@@ -753,7 +784,7 @@ def groom_context(binding, *, skin=None, guide_points=None) -> GroomContext:
     # lengths at rest, which is what hair membership should follow)
     ctx = GroomContext(skin=skin, seed=req.seed, primvars=binding.primvars, style=binding.style,
                        graph=binding.style.skin_graph, in_place=True, maps=binding.maps)
-    ctx.guides = guide_shapes(binding, skin, guide_points)
+    ctx.guides = guide_shapes(binding, skin, guide_points, previous_guides)
     return ctx
 
 

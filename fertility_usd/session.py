@@ -582,7 +582,7 @@ class GroomSession:
             return self._regrow_changed(g, b, lines, guide_map, weight_rows, old_rows)
         if not same_points:
             old_shapes = g.ctx.guides
-            g.ctx.guides = pipeline.guide_shapes(nb, nb.skin, nb.guide_src.points)
+            g.ctx.guides = pipeline.guide_shapes(nb, nb.skin, nb.guide_src.points, old_shapes)
             changed = _changed_guides(old_shapes, g.ctx.guides)
             lines.append(f"{changed.size} guide shape(s) changed")
             if first_step is not None or not local:
@@ -610,7 +610,7 @@ class GroomSession:
         old_fur, old_ctx, old_clumps = g.fur, g.ctx, g.clumps
         # same roots on the same skin: root positions and normals are the same bits (grow_start
         # evaluates them from the skin, the triangle and the barycentrics alone)
-        ctx = pipeline.grow_context(nb)
+        ctx = pipeline.grow_context(nb, previous_guides=old_ctx.guides)
         G = nb.guide_counts.size
         o = np.full(G, -1, np.int64)
         hit = np.flatnonzero(guide_map >= 0)

@@ -305,3 +305,35 @@ def test_pin_ends_round_trip(pts, repeat):
     if repeat:
         np.testing.assert_array_equal(out[:, :repeat + 1], np.repeat(pts[:, :1], repeat + 1, axis=1))
         np.testing.assert_array_equal(out[:, -repeat - 1:], np.repeat(pts[:, -1:], repeat + 1, axis=1))
+
+
+@settings(max_examples=60, deadline=None)
+@given(counts=st.lists(st.integers(1, 7), min_size=1, max_size=12), seed=st.integers(0, 2**31 - 1),
+       n_points=st.integers(2, 9), edit=st.integers(0, 40))
+def test_resample_rows_and_kept_leading_guides_are_the_whole_values(counts, seed, n_points, edit):
+    """resample(rows=) gives the rows of the whole call, bit for bit; and guide shapes made again
+    after an edit of one guide's points keep the rows before it and equal a whole resample."""
+    from types import SimpleNamespace
+
+    from fertility_usd.core.curves import resample
+    from fertility_usd.pipeline import guide_shapes
+
+    rng = np.random.default_rng(seed)
+    counts = np.asarray(counts)
+    pts = rng.normal(size=(counts.sum(), 3))
+    cs = CurveSet(pts, counts)
+    whole = resample(cs, n_points)
+    rows = np.flatnonzero(rng.random(counts.size) < 0.5)
+    assert np.array_equal(resample(cs, n_points, rows=rows).view(np.uint64), whole[rows].view(np.uint64))
+
+    G = counts.size
+    used = rng.random(G) < 0.8
+    style = SimpleNamespace(used=used, root_tri=np.zeros(G, np.int64), root_bary=np.tile([1.0, 0, 0], (G, 1)))
+    skin = SimpleNamespace(smooth_normals_at=lambda t, b: np.tile([0.0, 0, 1], (t.size, 1)))
+    b = SimpleNamespace(style=style, guide_counts=counts, points_per_curve=n_points, guide_bases=None)
+    before = guide_shapes(b, skin, pts)
+    pts2 = pts.copy()
+    pts2[edit % pts.shape[0]] += rng.normal(size=3)
+    again = guide_shapes(b, skin, pts2, before)
+    fresh = guide_shapes(b, skin, pts2)
+    assert np.array_equal(again.offsets.view(np.uint64), fresh.offsets.view(np.uint64))

@@ -109,11 +109,13 @@ def validate_guides(curves: CurveSet, min_length: float = 0.0):
     return usable, reasons
 
 
-def resample(curves: CurveSet, n_points: int) -> np.ndarray:
+def resample(curves: CurveSet, n_points: int, rows=None) -> np.ndarray:
     """``(N, n_points, 3)``: each curve resampled at ``n_points`` evenly spaced arc lengths.
 
     Curves may have different counts. A 1-point or zero-length curve gives its first point
-    repeated; a curve with no points raises :class:`InputError`.
+    repeated; a curve with no points raises :class:`InputError`. ``rows``: only those curves
+    (``(len(rows), n_points, 3)``), the very values the whole call gives them (the arc lengths
+    are summed over the whole set either way).
     """
     n_points = int(n_points)
     if n_points < 2:
@@ -125,8 +127,13 @@ def resample(curves: CurveSet, n_points: int) -> np.ndarray:
         raise InputError(f"curve {int(np.flatnonzero(curves.counts == 0)[0])} has no points")
     p = curves.points
     off = curves.offsets
-    last = off + curves.counts - 1
+    counts = curves.counts
     cum = np.cumsum(_segment_lengths(curves))            # global, flat inside no curve boundary
+    if rows is not None:
+        rows = np.asarray(rows, np.int64)
+        off, counts = off[rows], counts[rows]
+        n = rows.size
+    last = off + counts - 1
     start = cum[off]
     total = cum[last] - start
     t = np.linspace(0.0, 1.0, n_points)
@@ -135,7 +142,7 @@ def resample(curves: CurveSet, n_points: int) -> np.ndarray:
     j = np.searchsorted(cum, s.ravel(), side="right").reshape(n, n_points)
     j = np.minimum(np.maximum(j, (off + 1)[:, None]), last[:, None])
     i0 = np.maximum(j - 1, 0)
-    single = curves.counts == 1
+    single = counts == 1
     c0, c1 = cum[i0], cum[j]
     d = c1 - c0
     f = np.divide(s - c0, d, out=np.zeros_like(s), where=d > 0)

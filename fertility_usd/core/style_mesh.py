@@ -721,7 +721,7 @@ def _cells_after_edit(previous, guide_map, vmap, struct_dirty, skin, ref, csr, c
     lookup = _guide_lookup(guide_map, g)
     identity = g == g_old and np.array_equal(lookup[:-1], np.arange(g))
     # vertices whose cell changed, or whose edges did (new numbering), and the old ones behind them
-    prev_cell = _carried(vmap, n0, n, lookup[st["cell"]], -1)
+    prev_cell = _carried(vmap, n0, n, st["cell"] if identity else lookup[st["cell"]], -1)
     changed = (prev_cell != cell) | struct_dirty
     rows_new = np.flatnonzero(changed)
     in_new = changed

@@ -464,7 +464,8 @@ def update_weight_rows(old: StyleMesh, new: StyleMesh, skin: Skin, guide_map, tr
         ring_changed[np.unique(owner[moved_prim[new.ring_prims]])] = True
     touched = changed | ring_changed
     # per skin point: its closest prim again where its cell changed or its ring did
-    cell_old = np.where(old.vertex_cell >= 0, gmap[np.maximum(old.vertex_cell, 0)], -1)
+    same_numbers = gmap.shape[0] == G and np.array_equal(gmap, np.arange(G))
+    cell_old = old.vertex_cell if same_numbers else np.where(old.vertex_cell >= 0, gmap[np.maximum(old.vertex_cell, 0)], -1)
     cell_new = new.vertex_cell
     carried = np.where(vp_old >= 0, prim_map[np.maximum(vp_old, 0)], -1)
     redo = (cell_new != cell_old) | ((cell_new >= 0) & touched[np.maximum(cell_new, 0)]) | ((carried < 0) & (cell_new >= 0))

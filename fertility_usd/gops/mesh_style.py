@@ -24,6 +24,9 @@ from fertility_usd.gops.registry import register
 class GuideShapes:
     offsets: np.ndarray   # (G, C, 3) guide points minus the guide's first point, world space
     normals: np.ndarray   # (G, 3) unit skin normal at each guide's snapped root (zeros if unused)
+    #: what the offsets were resampled from (linear guides: the used guides' points, counts and
+    #: rows), for a later resample after an edit to reuse the rows it cannot change
+    source: tuple = None
 
 
 #: the least angle between a hair's first segment and the skin (sine of ~3 degrees)
