@@ -14,9 +14,11 @@ re-reads only the prims an edit touched, and compares what it read with what it 
   centre hair is among them (Clump pulls a hair towards its centre hair);
 - **a guide root moved, a guide added or deleted**: the style mesh is built again from the
   previous one (``build_style_mesh(previous=...)``: only new roots are snapped, the colouring
-  is made again only in the cells the edit reaches, exactly or else whole; root insertion,
-  border straightening and the cells run whole), the weights again only for the roots whose
-  search inputs changed (``core.weights.update_weights``), Clump's colouring of the refined
+  is made again only in the cells the edit reaches, the border straightening only within its
+  reach of what the colouring changed, the style triangles, edges and spacing only around the
+  vertices whose cell changed: exactly, or else whole; root insertion and the refined graph
+  are whole-array passes), the weights again only for the roots whose search inputs changed
+  (``core.weights.update_weight_rows``, written in place), Clump's colouring of the refined
   skin (which has a vertex at every root) is carried over the same way and its membership
   kept when no skin point changed clump; then only the hairs whose weights, guides, clump or
   default width differ are grown again. The skin is not read again, the roots not scattered;
