@@ -71,6 +71,10 @@ def check_overrides(*, density=None, cvs=None, hairs_per_part=None) -> None:
         raise UsageError(f"--hairs-per-part must be >= 1 hair; got {hairs_per_part}")
     if cvs is not None and int(cvs) < 2:
         raise UsageError(f"--cvs must be >= 2 points per curve; got {cvs}")
+    if cvs is not None and int(cvs) > parts_mod.MAX_POINTS_PER_HAIR:
+        raise UsageError(f"--cvs {int(cvs)} is over the {parts_mod.MAX_POINTS_PER_HAIR} points a hair may have "
+                         f"(a part of fur holds at most {parts_mod.DEFAULT_POINTS_PER_PART} points and at least "
+                         f"{parts_mod.MIN_HAIRS_PER_PART} hairs); give fewer points per curve")
     if density is not None and not (np.isfinite(float(density)) and float(density) > 0):
         raise UsageError(f"--density must be > 0 hairs per unit area; got {density}")
 
@@ -129,6 +133,9 @@ def _validate_request(r: GroomRequest):
     if r.points_per_curve == 1 or r.points_per_curve < 0:
         raise UsageError(f"groom {r.name!r}: points per curve must be >= 2 (or 0: the guides' count); "
                          f"got {r.points_per_curve}")
+    if r.points_per_curve > parts_mod.MAX_POINTS_PER_HAIR:
+        raise UsageError(f"groom {r.name!r}: points per curve {r.points_per_curve} is over the "
+                         f"{parts_mod.MAX_POINTS_PER_HAIR} points a hair may have (see --cvs)")
     _check_choice("curve type", r.curve_type, ("cubic", "linear"))
     _check_choice("curve form", r.curve_form, ("explicit", "pinned"))
     _check_choice("islands without guides", r.islands, ("bald", "nearest"))
@@ -215,6 +222,20 @@ def _skin_maps(skin, src, textures):
     return SkinMaps(src.prim_path, corners, uv_names, textures)
 
 
+def _shared_skin_maps(skin, src, textures, shared):
+    """The run's one ``SkinMaps`` of this skin (its UV corners converted once, whether the plan
+    or the binding asks first); a new one without ``shared``."""
+    if shared is None:
+        return _skin_maps(skin, src, textures)
+    entries = shared.setdefault("skin_maps", [])
+    for s_src, s_skin, maps in entries:
+        if s_src is src and s_skin is skin:
+            return maps
+    maps = _skin_maps(skin, src, textures)
+    entries.append((src, skin, maps))
+    return maps
+
+
 def _open_skin_maps(req: GroomRequest, skin, src, shared):
     """The request's maps over ``skin``, every file, channel and UV checked and the tiles under
     the skin read (run beside the style mesh: OpenImageIO decodes without the GIL)."""
@@ -224,7 +245,7 @@ def _open_skin_maps(req: GroomRequest, skin, src, shared):
     from fertility_usd.maps.texture import TextureCache
 
     textures = shared.setdefault("textures", TextureCache()) if shared is not None else TextureCache()
-    maps = _skin_maps(skin, src, textures)
+    maps = _shared_skin_maps(skin, src, textures, shared)
     for spec in specs:
         maps.field(spec)
     for spec in specs:
@@ -508,11 +529,20 @@ def plan_request(req: GroomRequest, sources: GroomSources, *, threads=None, skin
         from fertility_usd.maps.texture import TextureCache
 
         textures = shared.setdefault("textures", TextureCache()) if shared is not None else TextureCache()
-        density = req.density_scale * _skin_maps(skin, src, textures).field(req.density_map).bound()
+        if req.density_map.udim:   # the tiles under the skin: its UVs (converted once for the run)
+            bound = _shared_skin_maps(skin, src, textures, shared).field(req.density_map).bound()
+        else:                      # no UV needed: the texture's own bound (see Texture.bound)
+            bound = textures.get(req.density_map).bound()
+        density = req.density_scale * bound
     hairs = plan_mod.expected_hairs(total, density, map_mean)
     counts = sources.guide_curves.counts[sources.usable]
     C = int(req.points_per_curve) or (int(counts.max()) if counts.size else 2)
     C = max(C, 2)
+    if C > parts_mod.MAX_POINTS_PER_HAIR:  # the guides' own count (the request's is checked already)
+        g = int(np.flatnonzero(sources.usable)[int(np.argmax(counts))])
+        raise UsageError(f"groom {req.name!r}: guide {g} of {', '.join(req.guides)} has {C} points, over the "
+                         f"{parts_mod.MAX_POINTS_PER_HAIR} points a hair may have; give the fur fewer points "
+                         f"per curve (--cvs, or fertility:pointsPerCurve on the groom)")
     phantoms = curves_mod.BSPLINE_PHANTOMS if req.curve_type == "cubic" and req.curve_form == "explicit" else 0
     part = parts_mod.default_hairs_per_part(C) if hairs_per_part is None else int(hairs_per_part)
     return plan_mod.plan_groom(req.name, hairs=hairs, points_per_curve=C, triangles=skin.n_triangles,
@@ -626,7 +656,8 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     painted = None
     if req.density_map is not None:
         # a painted density: the field sets each triangle's count from its candidates, so the
-        # groom's roots are made at once (40 bytes a hair); the parts take their runs of them
+        # groom's roots are made at once (40 bytes a hair), in (triangle, sample index) order:
+        # the parts take their runs of them (a part's (t, rank) is one row)
         painted = _painted_roots(skin, req, maps.field(req.density_map), density_map)
         counts = np.bincount(painted.tri, minlength=skin.n_triangles).astype(np.int64)
     else:
@@ -634,9 +665,6 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         sampling.check_id_range(skin, counts, req.density)
     if maps is not None:
         maps.forget_roots()
-    if painted is not None:  # by (triangle, sample index): a part's (t, rank) is one row
-        o = np.lexsort((painted.ids, painted.tri))
-        painted = sampling.Roots(painted.ids[o], painted.tri[o], painted.bary[o])
     counts_all, painted_all = counts, painted
     bald_planned = 0
     bald_tri = bald_triangles(skin, style, req)
@@ -719,7 +747,7 @@ def _painted_roots(skin, req: GroomRequest, mf, density_map):
     density, in hairs per unit area; a ``densityPrimvar`` (``(T, 3)`` corner values, checked as
     without a map) multiplies it, interpolated at each point."""
     if density_map is None:
-        return sampling.sample_roots_field(skin, req.density_scale, req.seed, mf.at, mf.bound())
+        return sampling.sample_roots_field(skin, req.density_scale, req.seed, mf.at, mf.bound(), order="triangle")
     corners = np.asarray(density_map, np.float64)
     sampling._triangle_map(skin, corners)  # finite, >= 0, the right shape
 
@@ -727,7 +755,7 @@ def _painted_roots(skin, req: GroomRequest, mf, density_map):
         return mf.at(tri, bary) * np.einsum("qk,qk->q", corners[tri], bary)
 
     return sampling.sample_roots_field(skin, req.density_scale, req.seed, field,
-                                       mf.bound() * float(corners.max(initial=0.0)))
+                                       mf.bound() * float(corners.max(initial=0.0)), order="triangle")
 
 
 def bind_groom(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None,
@@ -1064,6 +1092,8 @@ def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cel
         handover = [layer_content(binding, fur, log=log, uv_corners=uv_corners)]
         del binding, fur
         writer.add_part(handover, hairs_per_part=plan.hairs_per_part)
+        if p + 1 < setup.n_parts:
+            plan_mod.release_free_memory()
         timings["write"] += clock() - t
     fur_s = _empty_fur(setup)
     if sample:
@@ -1092,7 +1122,8 @@ def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cel
 def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs=None, time=None,
           curve_type=None, curve_form=None, islands=None, method=None, report=None, log_stream=sys.stderr,
           quiet=False, crosstalk_samples=0, validate=True, log=None, rest_primvar=False, hairs_per_part=None,
-          parts_folder=None, bind_pose=None, skel_bind=False, max_memory=None, dry_run=False) -> dict:
+          parts_folder=None, bind_pose=None, skel_bind=False, max_memory=None, max_output=None,
+          dry_run=False) -> dict:
     """Groom ``input`` (a path or an open ``Usd.Stage``) and write the fur layer ``output``.
 
     ``bind_pose`` (default: ``rest_primvar``): a skin bound to a skeleton is groomed at its bind
@@ -1125,6 +1156,9 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
         limit or the memory available, less a margin (``plan.memory_budget``). The run is
         planned once the skins and guides are read and refused (``MemoryBudgetError``) when its
         estimated peak (one part's hairs at a time) is over it, before any hair is placed.
+    max_output : bytes (or a size string) the fur layers may take on disk; default: the free
+        space of the output's folder less a margin (``plan.output_budget``). A groom whose
+        estimated layers are larger is refused (``OutputError``) before any work.
     dry_run : plan only: return ``{"plan": ...}`` without placing a hair or writing anything.
 
     Returns
@@ -1167,6 +1201,7 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
         run_plan = plan_run(st, requests, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
                             max_memory=max_memory, hairs_per_part=hairs_per_part,
                             bind_pose=True if skel_bind else bind_pose)
+    run_plan.output_budget = plan_mod.output_budget(max_output, os.path.dirname(os.path.abspath(os.fspath(output))))
     t_open += clock() - t
     if run_plan.fits:
         log(run_plan.summary())
