@@ -576,7 +576,8 @@ def _carry_colouring(previous: StyleMesh, guide_map, ref, root_tri, root_bary, u
     changed_old = np.setdiff1d(np.arange(g_old), o[same])
     hosts = np.concatenate([root_tri[changed_new], previous.root_tri[changed_old]])
     hosts = np.unique(hosts[hosts >= 0])
-    hit = np.zeros(int(ref.tri_origin.max(initial=0)) + 1, bool)
+    T0 = int(previous.tri_cells.shape[0]) if previous.tri_cells is not None else int(ref.tri_origin.max(initial=0)) + 1
+    hit = np.zeros(max(T0, int(hosts.max(initial=-1)) + 1), bool)   # refined triangles lie in skin triangles < T0
     hit[hosts] = True
     # inserted vertices of untouched triangles are the same points with the same edges
     vmap = np.full(old_source.shape[0], -1, np.int64)
@@ -588,10 +589,13 @@ def _carry_colouring(previous: StyleMesh, guide_map, ref, root_tri, root_bary, u
     vmap[ov[ok]] = ref.root_vertex[keep][ok]
     n_new = ref.points.shape[0]
     dirty_mask = np.zeros(n_new, bool)
-    dirty_mask[ref.triangles[hit[ref.tri_origin]].ravel()] = True   # inside the touched triangles
     dirty_mask[n0:] = True
     dirty_mask[vmap[ov[ok]]] = False
-    dirty_mask[ref.triangles[hit[ref.tri_origin]].ravel()] = True
+    # inside the touched triangles: the hosts themselves (their ids stay) and the children made
+    # in them (appended after the skin's own triangles): no pass over every triangle
+    inside = np.concatenate([hosts, T0 + np.flatnonzero(hit[ref.tri_origin[T0:]])]) if ref.triangles.shape[0] >= T0 \
+        else np.flatnonzero(hit[ref.tri_origin])
+    dirty_mask[ref.triangles[inside].ravel()] = True
     source, dist, pred, lost = geodesic.carry_forest(vmap, n_new, old_source, old_dist, old_pred, prefix=n0)
     dirty_mask[lost] = True
     return vmap, np.flatnonzero(dirty_mask), source, dist, pred, changed_new
@@ -791,11 +795,11 @@ def _split_tables(skin: Skin, ref, split: np.ndarray, root_bary: np.ndarray) -> 
     rows = rows[np.argsort(ref.tri_origin[rows], kind="stable")]
     parent = ref.tri_origin[rows]
     child = ref.triangles[rows]                                             # (M, 3) refined vertices
-    guide_of_vertex = np.full(ref.points.shape[0], -1, np.int64)
+    guide_of_vertex = np.full(ref.points.shape[0] - n0, -1, np.int64)   # inserted vertices only
     owned = ref.root_vertex >= n0
-    guide_of_vertex[ref.root_vertex[owned]] = np.flatnonzero(owned)
+    guide_of_vertex[ref.root_vertex[owned] - n0] = np.flatnonzero(owned)
     is_root = child >= n0
-    guide = np.where(is_root, guide_of_vertex[child], -1)
+    guide = np.where(is_root, guide_of_vertex[np.maximum(child - n0, 0)] if guide_of_vertex.size else -1, -1)
     # an original corner is one-hot in its parent; an inserted root sits at its own barycentrics
     onehot = (child[:, :, None] == skin.triangles[parent][:, None, :]).astype(np.float64)
     bary = np.where(is_root[:, :, None], root_bary[np.maximum(guide, 0)], onehot)
