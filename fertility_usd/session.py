@@ -569,7 +569,11 @@ class GroomSession:
                 old_rows = (b.guide_indices, b.guide_weights)   # every row weighted again, new arrays
             if weight_rows is None or not self._reindex_guides(g, old_rows[0], guide_map, weight_rows):
                 self._index_guides(g)
-            how = "colouring made again locally" if nb.style.stats.get("local_colouring") else "coloured whole"
+            st = nb.style.stats
+            local = [k for k in ("colouring", "borders", "cells") if st.get("local_" + k)]
+            whole = [k for k in ("colouring", "borders", "cells") if not st.get("local_" + k)]
+            how = (f"{', '.join(local)} made again locally" if local else "") + \
+                  ("; " if local and whole else "") + (f"{', '.join(whole)} whole" if whole else "")
             lines.append(f"guide roots changed: style mesh built again ({how}), {self._weights_note}")
             same_hairs = (nb.roots.count == b.roots.count and np.array_equal(nb.roots.ids, b.roots.ids)
                           and nb.points_per_curve == b.points_per_curve)

@@ -111,8 +111,8 @@ def mesh_tables(points: np.ndarray, triangles: np.ndarray) -> dict:
     triangles = np.asarray(triangles, np.int64)
     flat = triangles.ravel()
     order = np.argsort(flat, kind="stable")
-    ptr = np.searchsorted(flat[order], np.arange(points.shape[0] + 1))
-    dt = np.int32 if triangles.shape[0] < 2**31 else np.int64
+    dt = np.int32 if flat.size < 2**31 else np.int64
+    ptr = np.searchsorted(flat[order], np.arange(points.shape[0] + 1)).astype(dt)
     big_ids, reach = _reach(points, triangles)
     return {"vertex_triangles": (ptr, (order // 3).astype(dt)), "big": big_ids, "reach": reach}
 
