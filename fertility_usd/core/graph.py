@@ -154,7 +154,7 @@ def graph_from_layout(layout, length: np.ndarray) -> csr_matrix:
 
 
 def add_vertex_edges(edges: np.ndarray, graph: csr_matrix, points: np.ndarray, new_edges: np.ndarray, *,
-                     merged: bool = True):
+                     merged: bool = True, data_max: float | None = None):
     """The edge list and graph of a mesh after new vertices were added, without rebuilding.
 
     Parameters
@@ -167,6 +167,8 @@ def add_vertex_edges(edges: np.ndarray, graph: csr_matrix, points: np.ndarray, n
     merged : bool
         False: return only the new edges (deduplicated, sorted) instead of the merged list, for
         callers that can work on the two lists apart (it saves copying every old edge).
+    data_max : float, optional
+        ``graph.data.max()``, when the caller keeps it (a graph given again and again).
 
     Returns
     -------
@@ -193,7 +195,8 @@ def add_vertex_edges(edges: np.ndarray, graph: csr_matrix, points: np.ndarray, n
     length = _edge_lengths(points, lo, hi)
     # the floor edge_graph gives zero-length edges (the longest edge is an old one: a new edge
     # lies inside an old triangle)
-    tiny = max(float(max(graph.data.max(initial=0.0), length.max(initial=0.0))) * 1e-12, 1e-300)
+    old_max = graph.data.max(initial=0.0) if data_max is None else data_max
+    tiny = max(float(max(old_max, length.max(initial=0.0))) * 1e-12, 1e-300)
     np.maximum(length, tiny, out=length)
     rows = np.concatenate([lo, hi])
     cols = np.concatenate([hi, lo])

@@ -372,7 +372,8 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
                 edges0 = skin_edges.result()
                 lengths0 = graph.edge_lengths(skin.points, edges0)
                 csr0 = graph.graph_from_layout(layout.result(), lengths0)
-            new_edges, csr = graph.add_vertex_edges(edges0, csr0, ref.points, ref.new_edges, merged=False)
+            new_edges, csr = graph.add_vertex_edges(edges0, csr0, ref.points, ref.new_edges, merged=False,
+                                                    data_max=skin.__dict__.get("_edge_graph_max") if kept else None)
             edge_lists = (edges0, new_edges)  # the refined skin's edges, in two lists (no merge copy)
         else:
             edges = graph.unique_edges(ref.triangles, n_ref)
@@ -513,6 +514,7 @@ def keep_for_edits(skin: Skin) -> None:
         # edges as int32 when they fit: the same values for every use, half the bytes kept
         small = edges0.astype(np.int32) if skin.n_points < 2**31 else edges0
         skin.__dict__["_edge_graph"] = (small, csr0)
+        skin.__dict__["_edge_graph_max"] = csr0.data.max(initial=0.0)
     if "_closest_tables" not in skin.__dict__:  # snapping a few roots without passes over the skin
         tables = closest.mesh_tables(skin.points, skin.triangles)
         skin.__dict__["_closest_tables"] = tables

@@ -467,8 +467,10 @@ def update_weight_rows(old: StyleMesh, new: StyleMesh, skin: Skin, guide_map, tr
     same_numbers = gmap.shape[0] == G and np.array_equal(gmap, np.arange(G))
     cell_old = old.vertex_cell if same_numbers else np.where(old.vertex_cell >= 0, gmap[np.maximum(old.vertex_cell, 0)], -1)
     cell_new = new.vertex_cell
-    carried = np.where(vp_old >= 0, prim_map[np.maximum(vp_old, 0)], -1)
-    redo = (cell_new != cell_old) | ((cell_new >= 0) & touched[np.maximum(cell_new, 0)]) | ((carried < 0) & (cell_new >= 0))
+    # lookups with a last entry for index -1 (no prim, no cell): one gather instead of three passes
+    carried = np.append(prim_map, -1)[vp_old]
+    touched_or_none = np.append(touched, False)
+    redo = (cell_new != cell_old) | touched_or_none[cell_new] | ((carried < 0) & (cell_new >= 0))
     roots = r_new
     prim_table = _prim_table(new, roots)
     n_threads = threads or worker_count()
@@ -480,7 +482,6 @@ def update_weight_rows(old: StyleMesh, new: StyleMesh, skin: Skin, guide_map, tr
     # per triangle: corners' prims, its cells (and their rings), the roots inserted in it
     vp_changed = vp_new != carried
     identity = gmap.shape[0] == G and np.array_equal(gmap, np.arange(G))
-    touched_or_none = np.append(touched, False)   # index -1 (no cell): not touched
     vt = skin.__dict__.get("_vertex_triangles")
     if vt is not None and new.tri_cells.shape[0] == skin.n_triangles:
         # a triangle's cells are its corners' (tri_cells = vertex_cell at the corners), so every
