@@ -108,7 +108,8 @@ def timing_run(args):
         t0 = clock()
         rep = session.update()
         dt = clock() - t0
-        rows.setdefault(kind, []).append((dt, rep["hairs"], rep["seconds"], "; ".join(rep["changes"])))
+        style = session.binding().style.timings if "guide roots changed" in " ".join(rep["changes"]) else {}
+        rows.setdefault(kind, []).append((dt, rep["hairs"], rep["seconds"], "; ".join(rep["changes"]), dict(style)))
 
     for _ in range(args.repeat):
         def shape():
@@ -232,6 +233,11 @@ def main():
         steps = ", ".join(f"{k} {v:.3f}" for k, v in best[2].items() if v and k != "total")
         print(f"{kind:<28}{ts[0]:9.3f}{med:10.3f}{ts[0] / r['first']:9.3f}{ts[0] / r['full']:8.3f}{best[1]:9d}  "
               f"{'<%.0f ms' % (goal * 1000) if goal else '      '} {steps}")
+    print("\nthe style mesh's own steps in the best run of each root edit (ms):")
+    for kind, runs in r["rows"].items():
+        best = min(runs, key=lambda x: x[0])
+        if best[4]:
+            print(f"  {kind}: " + ", ".join(f"{k} {1000 * v:.1f}" for k, v in best[4].items()))
     print("\nwhat the last run of each did:")
     for kind, runs in r["rows"].items():
         print(f"  {kind}: {runs[-1][3]}")
