@@ -415,8 +415,9 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     timings["straighten"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    cell = (np.where(label >= 0, guide_of_seed[np.maximum(label, 0)], -1) if guide_of_seed.size
-            else np.full(label.shape, -1, np.int64))  # no usable root at all (the caller reports it)
+    # one gather through a table whose last entry answers label -1 (no usable root at all: -1
+    # everywhere, which the caller reports)
+    cell = np.append(guide_of_seed, -1)[label]
     islands = _islands_without_guides(csr, label, ref)
     cells_local = None
     if edit is not None:
@@ -725,7 +726,7 @@ def _cells_after_edit(previous, guide_map, vmap, struct_dirty, skin, ref, csr, c
     T0 = skin.n_triangles
     g_old = previous.used.shape[0]
     lookup = _guide_lookup(guide_map, g)
-    identity = g == g_old and np.array_equal(lookup[:-1], np.arange(g))
+    identity = np.array_equal(lookup[:-1], np.arange(g_old))   # old guides keep their numbers (adds at the end too)
     # vertices whose cell changed, or whose edges did (new numbering), and the old ones behind them
     prev_cell = _carried(vmap, n0, n, st["cell"] if identity else lookup[st["cell"]], -1)
     changed = (prev_cell != cell) | struct_dirty
