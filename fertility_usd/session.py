@@ -558,6 +558,9 @@ class GroomSession:
         local = _chain_is_local(steps)
         g.binding = nb
         if not same_roots:
+            # the setup's style mesh was the bound one: hold the new one there, not two of them
+            # (the session reads only the setup's sampled roots and counts)
+            g.setup = replace(g.setup, style=nb.style)
             guide_map, weight_rows, patch = edit
             if patch is not None:
                 rows_w, gi_r, gw_r, lookup = patch

@@ -110,11 +110,15 @@ def mesh_tables(points: np.ndarray, triangles: np.ndarray) -> dict:
     exact pass's reach (``big`` triangle ids, ``reach``)."""
     triangles = np.asarray(triangles, np.int64)
     flat = triangles.ravel()
-    order = np.argsort(flat, kind="stable")
     dt = np.int32 if flat.size < 2**31 else np.int64
-    ptr = np.searchsorted(flat[order], np.arange(points.shape[0] + 1)).astype(dt)
+    # starts from the counts, the lists from one stable sort (divided in place): no sorted copy
+    ptr = np.concatenate([[0], np.cumsum(np.bincount(flat, minlength=points.shape[0]))]).astype(dt)
+    order = np.argsort(flat, kind="stable")
+    np.floor_divide(order, 3, out=order)
+    tri_of = order.astype(dt)
+    del order
     big_ids, reach = _reach(points, triangles)
-    return {"vertex_triangles": (ptr, (order // 3).astype(dt)), "big": big_ids, "reach": reach}
+    return {"vertex_triangles": (ptr, tri_of), "big": big_ids, "reach": reach}
 
 
 def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: np.ndarray, *,
