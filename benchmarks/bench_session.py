@@ -131,7 +131,11 @@ def timing_run(args):
         def add():
             nonlocal pts, counts
             g = int(rng.integers(G))
-            new = pts[g * C:(g + 1) * C] + 0.5 * spacing * np.array([0.6, 0.8, 0.0]) / np.linalg.norm(pts[g * C])
+            # half a spacing from a guide along the skin (a step off it would drop the new root
+            # as far from the skin: no edit at all)
+            p = pts[g * C] / np.linalg.norm(pts[g * C])
+            d = np.cross(p, [0.6, 0.8, 0.0])
+            new = pts[g * C:(g + 1) * C] + 0.5 * spacing * d / np.linalg.norm(d)
             pts = np.concatenate([pts, new])
             counts = np.append(counts, C)
             _set(gc, pts, counts)
