@@ -242,6 +242,9 @@ def main():
         best = min(runs, key=lambda x: x[0])
         if best[4]:
             print(f"  {kind}: " + ", ".join(f"{k} {1000 * v:.1f}" for k, v in best[4].items()))
+    roots = [x for kind, runs in r["rows"].items() for x in runs if "guide roots changed" in x[3]]
+    whole = [x for x in roots if " whole" in x[3].split("; weights")[0] or "coloured whole" in x[3]]
+    print(f"  root edits with a step made whole (a tie, a large region): {len(whole)} of {len(roots)}")
     print("\nwhat the last run of each did:")
     for kind, runs in r["rows"].items():
         print(f"  {kind}: {runs[-1][3]}")
