@@ -65,6 +65,15 @@ def test_local_recolouring_equals_the_whole_one(n, n_seeds, mesh_seed, edit_seed
     dirty = np.unique(np.concatenate(dirty)) if dirty else np.zeros(0, np.int64)
 
     local = geodesic.recolour_local(g1, seeds, source, dist, pred, dirty, max_share=1.0)
+    # in place, with the region reported: the same answer in the caller's arrays
+    mine = (source.copy(), dist.copy(), pred.copy())
+    rep = {}
+    again = geodesic.recolour_local(g1, seeds, *mine, dirty, max_share=1.0, overwrite=True, report=rep)
+    assert again is not None and all(a is b for a, b in zip(again[:3], mine))
+    for a, b in zip(again[:3], local[:3]):
+        assert np.array_equal(a, b)
+    outside = np.setdiff1d(np.arange(V), rep["region"])
+    assert np.array_equal(mine[0][outside], source[outside]) and np.array_equal(rep["before"][1], dist[rep["region"]])
     whole_source, whole_dist, _ = geodesic.colour_tree(g1, seeds)
     assert local is not None  # random points: no exact ties
     ls, ld, lp, m = local
@@ -181,9 +190,12 @@ def test_style_mesh_built_from_the_previous_one_is_the_same(guides, seed, edits)
 def test_weights_updated_after_root_edits_are_the_whole_ones(guides, seed, edits):
     from fertility_usd.core import sampling
     from fertility_usd.core.style_mesh import build_style_mesh
+    from fertility_usd.core.style_mesh import keep_for_edits
     from fertility_usd.core.weights import interpolation_weights, update_weights
 
     skin = _sphere_skin(8)
+    if seed % 2:
+        keep_for_edits(skin)  # as a session's skin: the triangles flagged through each point's list
     rng = np.random.default_rng(seed)
     roots = rng.normal(size=(guides, 3))
     roots /= np.linalg.norm(roots, axis=1, keepdims=True)
@@ -212,3 +224,118 @@ def test_weights_updated_after_root_edits_are_the_whole_ones(guides, seed, edits
         wgi, wgw = interpolation_weights(build_style_mesh(skin, r), skin, hairs.tri, hairs.bary)
         assert np.array_equal(got[0], wgi) and np.array_equal(got[1].view(np.uint64), wgw.view(np.uint64)), kind
         style, roots, gi, gw = new, r, got[0], got[1]
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(300, 6000), n_seeds=st.integers(2, 60), mesh_seed=st.integers(0, 2**31 - 1),
+       edit_seed=st.integers(0, 2**31 - 1), removed=st.integers(0, 2), added=st.integers(0, 2))
+def test_local_straightening_equals_the_whole_one(n, n_seeds, mesh_seed, edit_seed, removed, added):
+    pts, tri = _mesh(n, mesh_seed)
+    rng = np.random.default_rng(edit_seed)
+    edges = graph.unique_edges(tri, pts.shape[0])
+    g = graph.edge_graph(pts, edges)
+    V = pts.shape[0]
+    seeds0 = rng.choice(V, size=min(n_seeds, V), replace=False)
+
+    def whole(seeds):
+        source, dist, _ = geodesic.colour_tree(g, seeds)
+        label = geodesic.labels_of(source, seeds, V)
+        border = edges[geodesic.crossing_edges(edges, label)]
+        final, moved = geodesic.straighten_borders(g, pts, pts[seeds], label, dist, border=border)
+        return source, dist, label, final, moved
+
+    s0, d0, l0, f0, m0 = whole(seeds0)
+    keep = np.ones(seeds0.size, bool)
+    keep[rng.choice(seeds0.size, size=min(removed, seeds0.size - 1), replace=False)] = False
+    free = np.setdiff1d(np.arange(V), seeds0)
+    seeds = np.concatenate([seeds0[keep], rng.choice(free, size=min(added, free.size), replace=False)])
+    rng.shuffle(seeds)
+    s1, d1, l1, f1, m1 = whole(seeds)
+    # the earlier run in the new seed numbering; dirty: where the straightening's inputs differ
+    idx = np.full(V, -1, np.int64)
+    idx[seeds] = np.arange(seeds.size)
+    prev = np.where(f0 >= 0, idx[seeds0[np.maximum(f0, 0)]], -1)
+    prev_moved = np.zeros(V, bool)
+    prev_moved[m0] = True
+    dirty = np.flatnonzero((s0 != s1) | (d0.view(np.uint64) != d1.view(np.uint64)))
+    got = geodesic.straighten_borders_local(g, pts, pts[seeds], l1, d1, prev, prev_moved, dirty, max_share=1.0)
+    assert got is not None
+    assert np.array_equal(got[0], f1)
+    assert np.array_equal(got[1], m1)
+
+
+@settings(max_examples=25, deadline=None)
+@given(guides=st.integers(60, 400), seed=st.integers(0, 2**31 - 1),
+       edits=st.lists(st.sampled_from(["move", "add", "delete", "dense"]), min_size=1, max_size=4))
+def test_style_mesh_straightened_and_celled_locally_is_the_same(guides, seed, edits):
+    """On a skin large enough for the straightening's reach to be local: the borders, the cells,
+    the style triangles and edges made again near the edit (``prepare_for_edits``) are the whole build's."""
+    from fertility_usd.core import style_mesh
+    from fertility_usd.core.style_mesh import build_style_mesh, keep_for_edits, prepare_for_edits
+
+    share = style_mesh.LOCAL_SHARE
+    style_mesh.LOCAL_SHARE = 1.0  # the reach of a 1M-triangle skin's edit is a small share; here not
+    try:
+        _edit_locally(guides, seed, edits, build_style_mesh, keep_for_edits, prepare_for_edits)
+    finally:
+        style_mesh.LOCAL_SHARE = share
+
+
+def _edit_locally(guides, seed, edits, build_style_mesh, keep_for_edits, prepare_for_edits):
+    skin, other = _sphere_skin(24), _sphere_skin(24)
+    keep_for_edits(skin)
+    rng = np.random.default_rng(seed)
+    roots = rng.normal(size=(guides, 3))
+    roots /= np.linalg.norm(roots, axis=1, keepdims=True)
+    style = build_style_mesh(skin, roots)
+    prepare_for_edits(style)
+    local_runs = 0
+    for kind in edits:
+        gm = np.arange(len(roots))
+        r = roots.copy()
+        if kind == "move":
+            g = int(rng.integers(len(r)))
+            r[g] += rng.normal(scale=0.02, size=3)
+        elif kind == "delete" and len(r) > 2:
+            g = int(rng.integers(len(r)))
+            r = np.delete(r, g, axis=0)
+            gm = np.where(gm < g, gm, gm - 1)
+            gm[g] = -1
+        else:
+            p = rng.normal(size=3) if kind == "add" else r[int(rng.integers(len(r)))] + rng.normal(scale=0.005, size=3)
+            g = int(rng.integers(len(r) + 1))
+            r = np.insert(r, g, p / np.linalg.norm(p), axis=0)
+            gm = np.where(gm < g, gm, gm + 1)
+        local = build_style_mesh(skin, r, previous=style, guide_map=gm)
+        whole = build_style_mesh(other, r)
+        local_runs += bool(local.stats["local_borders"] and local.stats["local_cells"])
+        for name in STYLE_FIELDS:
+            assert np.array_equal(getattr(local, name), getattr(whole, name), equal_nan=True), (kind, name)
+        assert np.array_equal(local.edit_state["three"], whole.edit_state["three"])
+        assert np.array_equal(local.edit_state["moved"], whole.edit_state["moved"])
+        if local.edit_state["pairs"] is None:
+            prepare_for_edits(local)
+        prepare_for_edits(whole)
+        for a, b in zip(local.edit_state["pairs"], whole.edit_state["pairs"]):
+            assert np.array_equal(a, b)
+        style, roots = local, r
+    assert local_runs > 0
+
+
+@settings(max_examples=60, deadline=None)
+@given(n0=st.integers(1, 60), extra=st.integers(0, 20), added=st.integers(0, 5), seed=st.integers(0, 2**31 - 1))
+def test_carry_forest_with_a_kept_prefix_is_the_same(n0, extra, added, seed):
+    rng = np.random.default_rng(seed)
+    n_old = n0 + extra
+    source = np.where(rng.random(n_old) < 0.2, -9999, rng.integers(0, n_old, n_old))  # scipy's unreached
+    pred = np.where(rng.random(n_old) < 0.3, -1, rng.integers(0, n_old, n_old))
+    dist = rng.random(n_old)
+    vmap = np.arange(n_old)
+    tail = np.arange(n0, n_old)
+    vmap[tail] = np.where(rng.random(extra) < 0.4, -1, tail + added)
+    n_new = n_old + added
+    a = geodesic.carry_forest(vmap, n_new, source, dist, pred)
+    b = geodesic.carry_forest(vmap, n_new, source, dist, pred, prefix=n0)
+    for x, y in zip(a[:3], b[:3]):
+        assert np.array_equal(x, y)
+    assert np.array_equal(np.sort(a[3]), np.sort(b[3]))

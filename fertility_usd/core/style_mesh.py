@@ -94,6 +94,11 @@ class StyleMesh:
     snap_raw: tuple = field(repr=False, default=None)
     #: no exact tie in the colouring (geodesic.has_exact_ties); None: not looked at yet
     tie_free: bool = None
+    #: what a later build with ``previous=`` straightens and cells again from, locally: the
+    #: refined vertices' cells ``cell (V',)``, the straightening's ``moved (M,)``, the refined
+    #: triangles of three cells ``three (S',)`` and, once :func:`prepare_for_edits` made them,
+    #: the style edges' counts of skin edges ``pairs`` (sorted keys ``lo * G + hi``, counts)
+    edit_state: dict = field(repr=False, default=None)
 
     @property
     def guide_count(self) -> int:
@@ -174,7 +179,8 @@ def _prepare_roots(skin: Skin, roots: np.ndarray, far_tolerance: float, duplicat
     if todo.size:
         # one query gives the same answer alone or among others
         raw_tri[todo], raw_bary[todo], raw_d[todo] = closest.closest_points_on_mesh(
-            skin.points, skin.triangles, roots[todo], tree=skin.__dict__.get("_point_tree"))
+            skin.points, skin.triangles, roots[todo], tree=skin.__dict__.get("_point_tree"),
+            tables=skin.__dict__.get("_closest_tables"))
     t, b, d = raw_tri[live], raw_bary[live], raw_d[live]
     snap_raw = (raw_tri, raw_bary, raw_d)
     # tolerance relative to the local edge length (the mean edge of the triangle hit)
@@ -248,6 +254,46 @@ def _guide_spacing(roots, used, skin, k=3):
         spacing[ids] = d[:, kk]
     elif ids.size == 1:
         spacing[ids] = skin.bounding_size()
+    return spacing
+
+
+def _spacing_after_edit(previous, guide_map, roots, used, k=3):
+    """:func:`_guide_spacing` after a root edit, from ``previous``'s: a guide keeps its spacing
+    (its k-th neighbour's distance) unless it changed or a root came or went within that
+    distance of it; the others are queried again in the tree over every used root (the same
+    query as the whole run's, one guide at a time). None when the whole run is needed."""
+    if previous.spacing is None or previous.roots is None:
+        return None
+    gm = np.asarray(guide_map, np.int64)
+    g = roots.shape[0]
+    ids = np.flatnonzero(used)
+    old_ids = np.flatnonzero(previous.used)
+    if min(ids.size, old_ids.size) <= k + 1 or gm.shape[0] != previous.used.shape[0]:
+        return None
+    o = np.full(g, -1, np.int64)
+    live = np.flatnonzero((gm >= 0) & (gm < g))
+    o[gm[live]] = live
+    has = o >= 0
+    same = np.zeros(g, bool)
+    same[has] = used[has] & previous.used[o[has]] & np.all(previous.roots[o[has]] == roots[has], axis=1)
+    kept_old = np.zeros(previous.used.shape[0], bool)
+    kept_old[o[same]] = True
+    moved = np.concatenate([roots[used & ~same], previous.roots[previous.used & ~kept_old]])
+    spacing = np.full(g, np.nan)
+    spacing[same] = previous.spacing[o[same]]
+    redo = used & ~same
+    if moved.shape[0]:
+        near = np.zeros(g, bool)
+        s_ids = np.flatnonzero(same)
+        reach = spacing[s_ids] * (1 + 1e-9) + 1e-300   # a margin over the tree's own rounding
+        for p in moved:   # a few moved roots, each against every guide (no per-guide loop)
+            d = np.sqrt(((roots[s_ids] - p) ** 2).sum(axis=1))
+            near[s_ids[d <= reach]] = True
+        redo |= near
+    rows = np.flatnonzero(redo)
+    if rows.size:
+        d, _ = cKDTree(roots[ids]).query(roots[rows], k=k + 1)
+        spacing[rows] = d.reshape(rows.size, k + 1)[:, k]
     return spacing
 
 
@@ -326,7 +372,8 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
                 edges0 = skin_edges.result()
                 lengths0 = graph.edge_lengths(skin.points, edges0)
                 csr0 = graph.graph_from_layout(layout.result(), lengths0)
-            new_edges, csr = graph.add_vertex_edges(edges0, csr0, ref.points, ref.new_edges, merged=False)
+            new_edges, csr = graph.add_vertex_edges(edges0, csr0, ref.points, ref.new_edges, merged=False,
+                                                    data_max=skin.__dict__.get("_edge_graph_max") if kept else None)
             edge_lists = (edges0, new_edges)  # the refined skin's edges, in two lists (no merge copy)
         else:
             edges = graph.unique_edges(ref.triangles, n_ref)
@@ -341,7 +388,8 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     carried = _carry_colouring(previous, guide_map, ref, root_tri, root_bary, used) if previous is not None else None
     found = None
     if carried is not None:
-        found = geodesic.recolour_local(csr, seeds, *carried[2:], carried[1])
+        recoloured = {}
+        found = geodesic.recolour_local(csr, seeds, *carried[2:5], carried[1], overwrite=True, report=recoloured)
     local_colouring = found is not None
     if found is None:
         source, dist, pred = geodesic.colour_tree(csr, seeds)
@@ -350,34 +398,57 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     label = geodesic.labels_of(source, seeds, n_ref)
     timings["colour"] = time.perf_counter() - t
     t = time.perf_counter()
-    border_edges = np.concatenate([e[geodesic.crossing_edges(e, label)] for e in edge_lists])
-    moved = np.zeros(0, np.int64)
-    if straighten and seeds.size:
-        label, moved = geodesic.straighten_borders(csr, ref.points, ref.points[seeds], label, dist,
-                                                   border=border_edges)
+    split = sorted_unique(root_tri[used & (ref.root_vertex >= ref.n_original_points)])
+    edit = None
+    if (found is not None and straighten and seeds.size and len(edge_lists) == 2
+            and previous.edit_state is not None and previous.edit_state.get("pairs") is not None):
+        edit = _straighten_after_edit(previous, guide_map, carried, csr, ref, seeds, guide_of_seed, label, dist,
+                                      recoloured)
+    if edit is not None:
+        label, moved, struct_dirty = edit
+    else:
+        border_edges = np.concatenate([e[geodesic.crossing_edges(e, label)] for e in edge_lists])
+        moved = np.zeros(0, np.int64)
+        if straighten and seeds.size:
+            label, moved = geodesic.straighten_borders(csr, ref.points, ref.points[seeds], label, dist,
+                                                       border=border_edges)
     timings["straighten"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    cell = (np.where(label >= 0, guide_of_seed[np.maximum(label, 0)], -1) if guide_of_seed.size
-            else np.full(label.shape, -1, np.int64))  # no usable root at all (the caller reports it)
+    # one gather through a table whose last entry answers label -1 (no usable root at all: -1
+    # everywhere, which the caller reports)
+    cell = np.append(guide_of_seed, -1)[label]
     islands = _islands_without_guides(csr, label, ref)
-    tc = cell[ref.triangles]
-    c0, c1, c2 = tc[:, 0], tc[:, 1], tc[:, 2]
-    mixed = np.flatnonzero((c0 != c1) & (c1 != c2))  # the few triangles on a border, then the full test
-    three = mixed[(c0[mixed] != c2[mixed]) & (tc[mixed] >= 0).all(axis=1)]
-    style_tris = _canonical_triangles(tc[three])
-    # edges between cells after straightening: the borders before it (some closed since) and
-    # every edge at a vertex that moved; no other edge can have changed
-    border_pairs = border_edges
-    if moved.size:
-        indptr = csr.indptr.astype(np.int64)
-        start = indptr[moved]
-        count = indptr[moved + 1] - start
-        nbr = csr.indices[np.repeat(start - np.cumsum(count) + count, count) + np.arange(int(count.sum()))]
-        border_pairs = np.concatenate([border_pairs, np.stack([np.repeat(moved, count), nbr.astype(np.int64)], 1)])
-    ca, cb = cell[border_pairs[:, 0]], cell[border_pairs[:, 1]]
-    keep = (ca != cb) & (np.minimum(ca, cb) >= 0)
-    style_edges = _unique_pairs(np.stack([ca[keep], cb[keep]], axis=1), max(g, 1))
+    cells_local = None
+    if edit is not None:
+        cells_local = _cells_after_edit(previous, guide_map, carried[0], struct_dirty, skin, ref, csr, cell, split, g)
+    if cells_local is not None:
+        three, style_tris, style_edges, tri_cells, pairs = cells_local
+    else:
+        tc = cell[ref.triangles]
+        c0, c1, c2 = tc[:, 0], tc[:, 1], tc[:, 2]
+        mixed = np.flatnonzero((c0 != c1) & (c1 != c2))  # the few triangles on a border, then the full test
+        three = mixed[(c0[mixed] != c2[mixed]) & (tc[mixed] >= 0).all(axis=1)]
+        style_tris = _canonical_triangles(tc[three])
+        # edges between cells after straightening: the borders before it (some closed since) and
+        # every edge at a vertex that moved; no other edge can have changed
+        border_pairs = border_edges if edit is None else np.concatenate(
+            [e[geodesic.crossing_edges(e, label)] for e in edge_lists])
+        if moved.size:
+            indptr = csr.indptr.astype(np.int64)
+            start = indptr[moved]
+            count = indptr[moved + 1] - start
+            nbr = csr.indices[np.repeat(start - np.cumsum(count) + count, count) + np.arange(int(count.sum()))]
+            border_pairs = np.concatenate([border_pairs, np.stack([np.repeat(moved, count), nbr.astype(np.int64)], 1)])
+        ca, cb = cell[border_pairs[:, 0]], cell[border_pairs[:, 1]]
+        keep = (ca != cb) & (np.minimum(ca, cb) >= 0)
+        style_edges = _unique_pairs(np.stack([ca[keep], cb[keep]], axis=1), max(g, 1))
+        # cells seen by each ORIGINAL skin triangle: its corners, plus roots inserted inside it
+        # the refined array starts with the original triangles; only split parents changed corner 2
+        tri_cells = tc[: skin.n_triangles].copy()
+        tri_cells[split] = cell[skin.triangles[split]]
+        del tc, c0, c1, c2
+        pairs = None
     tri_edges = _unique_pairs(np.concatenate([style_tris[:, [0, 1]], style_tris[:, [1, 2]],
                                               style_tris[:, [2, 0]]]), max(g, 1))
     m = max(g, 1)
@@ -394,24 +465,25 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     _, guide_island = connected_components(style_graph, directed=False)
     n_comp = int(np.unique(guide_island[used]).size) + len(islands)
 
-    # cells seen by each ORIGINAL skin triangle: its corners, plus roots inserted inside it
-    # the refined array starts with the original triangles; only split parents changed corner 2
-    tri_cells = tc[: skin.n_triangles].copy()
-    split = sorted_unique(root_tri[used & (ref.root_vertex >= ref.n_original_points)])
-    tri_cells[split] = cell[skin.triangles[split]]
     extra_rows = np.flatnonzero(used & (ref.root_vertex >= ref.n_original_points))
     order = np.argsort(root_tri[extra_rows], kind="stable")
     extra_tri = root_tri[extra_rows][order]
     extra_cell = extra_rows[order]
 
     split_tables = _split_tables(skin, ref, split, root_bary)
-    spacing = _guide_spacing(snapped, used, skin)
+    spacing = None
+    if previous is not None and guide_map is not None:
+        spacing = _spacing_after_edit(previous, guide_map, snapped, used)
+    if spacing is None:
+        spacing = _guide_spacing(snapped, used, skin)
     timings["cells"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
 
     stats = {
         "refined_points": int(n_ref),
         "local_colouring": bool(local_colouring),
+        "local_borders": edit is not None,
+        "local_cells": cells_local is not None,
         "inserted_roots": int(extra_rows.size),
         "border_vertices_moved": int(moved.size),
         "guides_without_triangles": int((used & ~in_tri).sum()),
@@ -425,7 +497,8 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
                      extra_cell=extra_cell, spacing=spacing, skin_graph=csr, timings=timings, stats=stats,
                      root_vertex=ref.root_vertex, colour_state=(source, dist, pred), input_roots=roots.copy(),
                      snap_raw=snap_raw, tie_free=True if local_colouring else None,
-                     carried=None if carried is None else carried[:2], **split_tables)
+                     carried=None if carried is None else carried[:2],
+                     edit_state={"cell": cell, "moved": moved, "three": three, "pairs": pairs}, **split_tables)
 
 
 def keep_for_edits(skin: Skin) -> None:
@@ -442,6 +515,11 @@ def keep_for_edits(skin: Skin) -> None:
         # edges as int32 when they fit: the same values for every use, half the bytes kept
         small = edges0.astype(np.int32) if skin.n_points < 2**31 else edges0
         skin.__dict__["_edge_graph"] = (small, csr0)
+        skin.__dict__["_edge_graph_max"] = csr0.data.max(initial=0.0)
+    if "_closest_tables" not in skin.__dict__:  # snapping a few roots without passes over the skin
+        tables = closest.mesh_tables(skin.points, skin.triangles)
+        skin.__dict__["_closest_tables"] = tables
+        skin.__dict__["_vertex_triangles"] = tables["vertex_triangles"]  # local cell updates too
 
 
 def _known_snaps(previous: StyleMesh, guide_map, roots):
@@ -468,7 +546,7 @@ def _carry_colouring(previous: StyleMesh, guide_map, ref, root_tri, root_bary, u
     """The previous style mesh's colouring forest in this refined skin's vertex numbering.
 
     Returns ``(vmap (V_old,) old vertex -> new or -1, dirty (K,) new vertices whose edges may
-    differ, source, dist, pred)`` for :func:`geodesic.recolour_local`, or None when nothing
+    differ, source, dist, pred, changed (C,) new guides whose root is not the same)`` for :func:`geodesic.recolour_local`, or None when nothing
     can be carried over. Every edge an insertion adds joins vertices of one original triangle,
     so the graphs differ only inside the triangles that held a changed root, before or after.
     """
@@ -501,7 +579,8 @@ def _carry_colouring(previous: StyleMesh, guide_map, ref, root_tri, root_bary, u
     changed_old = np.setdiff1d(np.arange(g_old), o[same])
     hosts = np.concatenate([root_tri[changed_new], previous.root_tri[changed_old]])
     hosts = np.unique(hosts[hosts >= 0])
-    hit = np.zeros(int(ref.tri_origin.max(initial=0)) + 1, bool)
+    T0 = int(previous.tri_cells.shape[0]) if previous.tri_cells is not None else int(ref.tri_origin.max(initial=0)) + 1
+    hit = np.zeros(max(T0, int(hosts.max(initial=-1)) + 1), bool)   # refined triangles lie in skin triangles < T0
     hit[hosts] = True
     # inserted vertices of untouched triangles are the same points with the same edges
     vmap = np.full(old_source.shape[0], -1, np.int64)
@@ -513,29 +592,217 @@ def _carry_colouring(previous: StyleMesh, guide_map, ref, root_tri, root_bary, u
     vmap[ov[ok]] = ref.root_vertex[keep][ok]
     n_new = ref.points.shape[0]
     dirty_mask = np.zeros(n_new, bool)
-    dirty_mask[ref.triangles[hit[ref.tri_origin]].ravel()] = True   # inside the touched triangles
     dirty_mask[n0:] = True
     dirty_mask[vmap[ov[ok]]] = False
-    dirty_mask[ref.triangles[hit[ref.tri_origin]].ravel()] = True
-    source, dist, pred, lost = geodesic.carry_forest(vmap, n_new, old_source, old_dist, old_pred)
+    # inside the touched triangles: the hosts themselves (their ids stay) and the children made
+    # in them (appended after the skin's own triangles): no pass over every triangle
+    inside = np.concatenate([hosts, T0 + np.flatnonzero(hit[ref.tri_origin[T0:]])]) if ref.triangles.shape[0] >= T0 \
+        else np.flatnonzero(hit[ref.tri_origin])
+    dirty_mask[ref.triangles[inside].ravel()] = True
+    source, dist, pred, lost = geodesic.carry_forest(vmap, n_new, old_source, old_dist, old_pred, prefix=n0)
     dirty_mask[lost] = True
-    return vmap, np.flatnonzero(dirty_mask), source, dist, pred
+    return vmap, np.flatnonzero(dirty_mask), source, dist, pred, changed_new
+
+
+#: a local straightening looks at no more than this share of the refined skin (else: whole)
+LOCAL_SHARE = 0.25
+
+
+def _guide_lookup(guide_map, g_new):
+    """``(G_old + 1,)`` old guide -> new (-1: gone), with index -1 (no guide) -> -1."""
+    gm = np.asarray(guide_map, np.int64)
+    return np.append(np.where(gm < g_new, gm, -1), -1)
+
+
+def _carried(vmap, n0, n_new, values, fill):
+    """Per-vertex ``values`` of the previous refined skin in this one's numbering (``fill`` for
+    vertices new to it): the ``n0`` original points keep their ids, so a slice and a few."""
+    out = np.empty(n_new, values.dtype)
+    out[:n0] = values[:n0]
+    out[n0:] = fill
+    tail = n0 + np.flatnonzero(vmap[n0:] >= 0)
+    out[vmap[tail]] = values[tail]
+    return out
+
+
+def _straighten_after_edit(previous, guide_map, carried, csr, ref, seeds, guide_of_seed, label, dist, recoloured):
+    """Border straightening after a root edit, from ``previous``'s (same result as the whole
+    run, :func:`geodesic.straighten_borders_local`): ``(label, moved, struct_dirty)`` or None.
+
+    The straightening's inputs differ from the previous build's only at vertices whose edges or
+    point changed (``carried``'s dirty ones), whose colouring (seed, distance) changed, and in the
+    cells of seeds that changed or moved; ``struct_dirty`` (V',) bool marks the first kind.
+    """
+    st = previous.edit_state
+    vmap, dirty, source, _, _, changed = carried   # the forest recoloured in place (recolour_local)
+    n = ref.points.shape[0]
+    g_new = ref.root_vertex.shape[0]
+    seed_of_guide = np.full(g_new + 1, -1, np.int64)     # index -1: no guide
+    seed_of_guide[guide_of_seed] = np.arange(guide_of_seed.size)
+    lookup = _guide_lookup(guide_map, g_new)
+    struct = np.zeros(n, bool)
+    struct[dirty] = True
+    mark = struct.copy()
+    # colouring changed only in the recoloured region (the seed vertex stands for the label)
+    region = recoloured["region"]
+    s0, d0 = recoloured["before"][:2]
+    s1 = source[region]
+    mark[region] |= ((s0 != s1) & ((s0 >= 0) | (s1 >= 0))) | (d0.view(np.uint64) != dist[region].view(np.uint64))
+    bad_seed = np.zeros(seeds.size + 1, bool)           # index -1: unlabelled, never bad
+    bad_seed[seed_of_guide[changed]] = True
+    bad_seed[-1] = False
+    bad_seed[:-1] |= struct[seeds]                       # a seed point in a touched triangle may move
+    mark |= bad_seed[label]
+    n0 = ref.n_original_points
+    prev_label = _carried(vmap, n0, n, seed_of_guide[lookup[st["cell"]]], -1)
+    was = np.zeros(vmap.shape[0], bool)
+    was[st["moved"]] = True
+    prev_moved = _carried(vmap, n0, n, was, False)
+    got = geodesic.straighten_borders_local(csr, ref.points, ref.points[seeds], label, dist, prev_label, prev_moved,
+                                            np.flatnonzero(mark), split=ref.n_original_points,
+                                            max_share=LOCAL_SHARE)
+    if got is None or np.any((got[0] < 0) != (label < 0)):  # a carried label lost its guide: not sure
+        return None
+    return got[0], got[1], struct
+
+
+def _undirected_pairs(csr, cell, rows, in_rows):
+    """Cell pairs ``lo * m + hi`` keys' parts ``(lo, hi)`` of the edges at ``rows`` (each edge once)
+    whose ends are in different cells (both >= 0)."""
+    u, v, _ = geodesic._rows_edges(csr, rows)
+    once = ~in_rows[v] | (u < v)
+    cu, cv = cell[u[once]], cell[v[once]]
+    keep = (cu != cv) & (np.minimum(cu, cv) >= 0)
+    cu, cv = cu[keep], cv[keep]
+    return np.minimum(cu, cv), np.maximum(cu, cv)
+
+
+def _count_keys(keys, weights):
+    """Sorted unique ``keys`` and their summed ``weights``."""
+    order = np.argsort(keys, kind="stable")
+    k = keys[order]
+    first = np.flatnonzero(np.concatenate(([True], k[1:] != k[:-1]))) if k.size else np.zeros(0, np.int64)
+    return k[first], np.add.reduceat(weights[order], first) if k.size else np.zeros(0, np.int64)
+
+
+def prepare_for_edits(style: StyleMesh) -> None:
+    """Count, once, the skin edges behind every style edge (``edit_state["pairs"]``): what lets
+    later builds with ``previous=style`` update the style edges instead of going over every
+    edge of the skin. For interactive sessions (a fresh groom never needs it)."""
+    st = style.edit_state
+    if st is None or st.get("pairs") is not None or style.skin_graph is None:
+        return
+    csr, cell = style.skin_graph, st["cell"]
+    m = max(style.used.shape[0], 1)
+    n = csr.shape[0]
+    lo, hi = [], []
+    for a in range(0, n, 1 << 18):  # bounded temporaries
+        rows = np.arange(a, min(n, a + (1 << 18)))
+        u, v, _ = geodesic._rows_edges(csr, rows)
+        once = u < v
+        cu, cv = cell[u[once]], cell[v[once]]
+        keep = (cu != cv) & (np.minimum(cu, cv) >= 0)
+        lo.append(np.minimum(cu[keep], cv[keep]))
+        hi.append(np.maximum(cu[keep], cv[keep]))
+    lo, hi = np.concatenate(lo), np.concatenate(hi)
+    st["pairs"] = _count_keys(lo * m + hi, np.ones(lo.size, np.int64))
+
+
+def _cells_after_edit(previous, guide_map, vmap, struct_dirty, skin, ref, csr, cell, split, g):
+    """The style triangles and edges and the triangles' cells after a root edit, from
+    ``previous``'s, looking only at the skin near the vertices whose cell changed. Returns
+    ``(three, style_tris, style_edges, tri_cells, pairs)`` as the whole step makes them, or None.
+
+    A refined triangle's three cells change only where a corner's cell changed (or inside the
+    split triangles, looked at whole); a style edge is a cell pair some skin edge crosses, kept
+    with the count of such edges, which changes only at edges touching a changed vertex.
+    """
+    st = previous.edit_state
+    vt = skin.__dict__.get("_vertex_triangles")
+    if vt is None or st.get("pairs") is None or previous.split_parent is None:
+        return None
+    n = ref.points.shape[0]
+    n0 = ref.n_original_points
+    T0 = skin.n_triangles
+    g_old = previous.used.shape[0]
+    lookup = _guide_lookup(guide_map, g)
+    identity = np.array_equal(lookup[:-1], np.arange(g_old))   # old guides keep their numbers (adds at the end too)
+    # vertices whose cell changed, or whose edges did (new numbering), and the old ones behind them
+    prev_cell = _carried(vmap, n0, n, st["cell"] if identity else lookup[st["cell"]], -1)
+    changed = (prev_cell != cell) | struct_dirty
+    rows_new = np.flatnonzero(changed)
+    in_new = changed
+    # the old vertices behind them: the same ids below n0, and every later one gone or changed
+    tail = n0 + np.arange(vmap.shape[0] - n0)
+    vt_ = vmap[n0:]
+    old_tail = tail[(vt_ < 0) | changed[np.maximum(vt_, 0)]]
+    rows_old = np.concatenate([rows_new[rows_new < n0], old_tail])
+    in_old = np.zeros(vmap.shape[0], bool)
+    in_old[rows_old] = True
+    # style edges: counts of crossing skin edges, less the old ones at changed vertices, plus the new
+    m_old, m = max(g_old, 1), max(g, 1)
+    keys, counts = st["pairs"]
+    lo, hi = _undirected_pairs(previous.skin_graph, st["cell"], rows_old, in_old)
+    keys, counts = _count_keys(np.concatenate([keys, lo * m_old + hi]),
+                               np.concatenate([counts, np.full(lo.size, -1, np.int64)]))
+    if np.any(counts < 0):
+        return None
+    keys = keys[counts > 0]
+    counts = counts[counts > 0]
+    if not identity or m != m_old:
+        a, b = lookup[keys // m_old], lookup[keys % m_old]
+        if np.any(a < 0) or np.any(b < 0):
+            return None  # an edge of a gone guide outside the changed vertices: not sure
+        keys = np.minimum(a, b) * m + np.maximum(a, b)
+    lo, hi = _undirected_pairs(csr, cell, rows_new, in_new)
+    keys, counts = _count_keys(np.concatenate([keys, lo * m + hi]),
+                               np.concatenate([counts, np.ones(lo.size, np.int64)]))
+    style_edges = np.stack([keys // m, keys % m], axis=1)
+    # refined triangles of three cells
+    vt_ptr, vt_tri = vt
+    ch0 = rows_new[rows_new < n0]
+    start = vt_ptr[ch0]
+    cnt = vt_ptr[ch0 + 1] - start
+    near = vt_tri[np.repeat(start - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))]
+    near = sorted_unique(near.astype(np.int64))
+    old_split = previous.split_parent
+    off = np.zeros(T0, bool)
+    off[near] = True
+    off[old_split] = True
+    off[split] = True
+    t3 = st["three"]
+    t3 = t3[t3 < T0]
+    kept = t3[~off[t3]]
+    again = np.flatnonzero(off)
+    is_split = np.zeros(T0, bool)
+    is_split[split] = True
+    again = np.concatenate([again[~is_split[again]], split, np.arange(T0, ref.triangles.shape[0])])
+    tc = cell[ref.triangles[again]]
+    c0, c1, c2 = tc[:, 0], tc[:, 1], tc[:, 2]
+    is3 = (c0 != c1) & (c1 != c2) & (c0 != c2) & (tc >= 0).all(axis=1)
+    three = np.sort(np.concatenate([kept, again[is3]]))
+    style_tris = _canonical_triangles(cell[ref.triangles[three]])
+    # each original triangle's corner cells (split ones: their original corners)
+    tri_cells = previous.tri_cells.copy() if identity else lookup[previous.tri_cells]
+    fix = np.concatenate([near, old_split, split])
+    tri_cells[fix] = cell[skin.triangles[fix]]
+    return three, style_tris, style_edges, tri_cells, (keys, counts)
 
 
 def _split_tables(skin: Skin, ref, split: np.ndarray, root_bary: np.ndarray) -> dict:
     """The refined children of the split skin triangles ``split`` (sorted), see :class:`StyleMesh`."""
     n0 = ref.n_original_points
-    is_split = np.zeros(skin.n_triangles, bool)
-    is_split[split] = True
-    rows = np.flatnonzero(is_split[ref.tri_origin])
+    # the split triangles keep their own ids and every added triangle is a child of one: the
+    # rows lying in them are these (ascending), with no pass over every triangle
+    rows = np.concatenate([np.asarray(split, np.int64), np.arange(skin.n_triangles, ref.triangles.shape[0])])
     rows = rows[np.argsort(ref.tri_origin[rows], kind="stable")]
     parent = ref.tri_origin[rows]
     child = ref.triangles[rows]                                             # (M, 3) refined vertices
-    guide_of_vertex = np.full(ref.points.shape[0], -1, np.int64)
+    guide_of_vertex = np.full(ref.points.shape[0] - n0, -1, np.int64)   # inserted vertices only
     owned = ref.root_vertex >= n0
-    guide_of_vertex[ref.root_vertex[owned]] = np.flatnonzero(owned)
+    guide_of_vertex[ref.root_vertex[owned] - n0] = np.flatnonzero(owned)
     is_root = child >= n0
-    guide = np.where(is_root, guide_of_vertex[child], -1)
+    guide = np.where(is_root, guide_of_vertex[np.maximum(child - n0, 0)] if guide_of_vertex.size else -1, -1)
     # an original corner is one-hot in its parent; an inserted root sits at its own barycentrics
     onehot = (child[:, :, None] == skin.triangles[parent][:, None, :]).astype(np.float64)
     bary = np.where(is_root[:, :, None], root_bary[np.maximum(guide, 0)], onehot)
