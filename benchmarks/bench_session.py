@@ -108,7 +108,8 @@ def timing_run(args):
         t0 = clock()
         rep = session.update()
         dt = clock() - t0
-        rows.setdefault(kind, []).append((dt, rep["hairs"], rep["seconds"], "; ".join(rep["changes"])))
+        style = session.binding().style.timings if "guide roots changed" in " ".join(rep["changes"]) else {}
+        rows.setdefault(kind, []).append((dt, rep["hairs"], rep["seconds"], "; ".join(rep["changes"]), dict(style)))
 
     for _ in range(args.repeat):
         def shape():
@@ -130,7 +131,11 @@ def timing_run(args):
         def add():
             nonlocal pts, counts
             g = int(rng.integers(G))
-            new = pts[g * C:(g + 1) * C] + 0.5 * spacing * np.array([0.6, 0.8, 0.0]) / np.linalg.norm(pts[g * C])
+            # half a spacing from a guide along the skin (a step off it would drop the new root
+            # as far from the skin: no edit at all)
+            p = pts[g * C] / np.linalg.norm(pts[g * C])
+            d = np.cross(p, [0.6, 0.8, 0.0])
+            new = pts[g * C:(g + 1) * C] + 0.5 * spacing * d / np.linalg.norm(d)
             pts = np.concatenate([pts, new])
             counts = np.append(counts, C)
             _set(gc, pts, counts)
@@ -232,6 +237,14 @@ def main():
         steps = ", ".join(f"{k} {v:.3f}" for k, v in best[2].items() if v and k != "total")
         print(f"{kind:<28}{ts[0]:9.3f}{med:10.3f}{ts[0] / r['first']:9.3f}{ts[0] / r['full']:8.3f}{best[1]:9d}  "
               f"{'<%.0f ms' % (goal * 1000) if goal else '      '} {steps}")
+    print("\nthe style mesh's own steps in the best run of each root edit (ms):")
+    for kind, runs in r["rows"].items():
+        best = min(runs, key=lambda x: x[0])
+        if best[4]:
+            print(f"  {kind}: " + ", ".join(f"{k} {1000 * v:.1f}" for k, v in best[4].items()))
+    roots = [x for kind, runs in r["rows"].items() for x in runs if "guide roots changed" in x[3]]
+    whole = [x for x in roots if " whole" in x[3].split("; weights")[0] or "coloured whole" in x[3]]
+    print(f"  root edits with a step made whole (a tie, a large region): {len(whole)} of {len(roots)}")
     print("\nwhat the last run of each did:")
     for kind, runs in r["rows"].items():
         print(f"  {kind}: {runs[-1][3]}")

@@ -14,9 +14,11 @@ re-reads only the prims an edit touched, and compares what it read with what it 
   centre hair is among them (Clump pulls a hair towards its centre hair);
 - **a guide root moved, a guide added or deleted**: the style mesh is built again from the
   previous one (``build_style_mesh(previous=...)``: only new roots are snapped, the colouring
-  is made again only in the cells the edit reaches, exactly or else whole; root insertion,
-  border straightening and the cells run whole), the weights again only for the roots whose
-  search inputs changed (``core.weights.update_weights``), Clump's colouring of the refined
+  is made again only in the cells the edit reaches, the border straightening only within its
+  reach of what the colouring changed, the style triangles, edges and spacing only around the
+  vertices whose cell changed: exactly, or else whole; root insertion and the refined graph
+  are whole-array passes), the weights again only for the roots whose search inputs changed
+  (``core.weights.update_weight_rows``, written in place), Clump's colouring of the refined
   skin (which has a vertex at every root) is carried over the same way and its membership
   kept when no skin point changed clump; then only the hairs whose weights, guides, clump or
   default width differ are grown again. The skin is not read again, the roots not scattered;
@@ -43,8 +45,8 @@ import numpy as np
 from fertility_usd import pipeline
 from fertility_usd.gops import registry
 from fertility_usd.core import geodesic
-from fertility_usd.core.style_mesh import keep_for_edits
-from fertility_usd.core.weights import update_weights
+from fertility_usd.core.style_mesh import keep_for_edits, prepare_for_edits
+from fertility_usd.core.weights import renumber_guides, update_weight_rows
 from fertility_usd.gops.clump import clump_centres, clump_members, pull_to_centres
 from fertility_usd.gops.fur import Fur
 
@@ -250,6 +252,7 @@ class GroomSession:
         self._index_guides(g)
         self._grow_all(g)
         keep_for_edits(b.skin)  # after the chain's temporaries are gone: root edits reuse it
+        prepare_for_edits(b.style)
         # whether the colourings may be made again locally (exact ties: never), looked at now
         # rather than at the first root edit
         style = b.style
@@ -269,46 +272,48 @@ class GroomSession:
         g.guide_order = rows[order].astype(np.int32 if gi.shape[0] < 2**31 else np.int64)
         g.guide_start = np.searchsorted(flat[order], np.arange(G + 1))
 
-    def _reindex_guides(self, g: _Groom, old_b, guide_map, rows) -> bool:
+    def _reindex_guides(self, g: _Groom, old_gi, guide_map, rows) -> bool:
         """The guide -> hairs index after a root edit, from the old one: guides renumbered
-        (``guide_map`` keeps their order), the hairs at ``rows`` (weighted again) moved."""
+        (``guide_map`` keeps their order), the hairs at ``rows`` (weighted again; ``old_gi``
+        their guides before, old numbers) moved."""
         gm = np.asarray(guide_map, np.int64)
         live = gm[gm >= 0]
         if g.guide_order is None or (live.size > 1 and np.any(np.diff(live) <= 0)):
             return False
-        H = old_b.roots.count
         counts = np.diff(g.guide_start)
         G = g.binding.guide_counts.size
-        if gm.shape[0] == G and np.array_equal(gm, np.arange(G)):
-            # same numbering: move only the hairs whose guides changed, segment by segment
-            old_gi, new_gi = old_b.guide_indices[rows], g.binding.guide_indices[rows]
-            ch = rows[np.any(old_gi != new_gi, axis=1)]
-            if ch.size == 0:
-                return True
-            aff = np.unique(np.concatenate([old_b.guide_indices[ch].ravel(), g.binding.guide_indices[ch].ravel()]))
-            a, n = g.guide_start[aff], counts[aff]
-            pos = np.repeat(a - np.cumsum(n) + n, n) + np.arange(int(n.sum()))
-            rem = np.sort(pos[np.isin(g.guide_order[pos], ch)])
-            add_g = g.binding.guide_indices[ch].ravel()
-            add_r = np.repeat(ch, 3)
-            at = g.guide_start[add_g]
-            at = at - np.searchsorted(rem, at)          # positions once the old entries are gone
-            order = np.insert(np.delete(g.guide_order, rem), at, add_r.astype(g.guide_order.dtype))
-            delta = np.bincount(add_g, minlength=G) - np.bincount(np.searchsorted(g.guide_start, rem, side="right") - 1,
-                                                                  minlength=G)
-            g.guide_order = order
-            g.guide_start = np.concatenate([[0], np.cumsum(counts + delta)])
+        lookup = np.append(np.where(gm < G, gm, -1), -1)
+        # guides keep their order, so the hairs sorted by guide stay sorted by the new numbers:
+        # take out the entries of the hairs whose guides changed (and of gone guides), put the
+        # hairs back under their new guides; no pass over every entry but two copies
+        new_gi = g.binding.guide_indices[rows]
+        ch_mask = np.any(lookup[old_gi] != new_gi, axis=1)
+        ch = rows[ch_mask]
+        gone = np.flatnonzero(gm < 0)
+        identity = gm.shape[0] == G and gone.size == 0 and np.array_equal(gm, np.arange(G))
+        if ch.size == 0 and identity:
             return True
-        guide = np.repeat(gm, counts)
-        moved = np.zeros(H, bool)
-        moved[rows] = True
-        keep = (guide >= 0) & ~moved[g.guide_order]
-        kept = guide[keep] * H + g.guide_order[keep].astype(np.int64)  # sorted: guides keep their order
-        gi = g.binding.guide_indices[rows]
-        added = np.sort((gi * H + rows[:, None]).ravel())
-        keys = np.insert(kept, np.searchsorted(kept, added), added)
-        g.guide_order = (keys % H).astype(g.guide_order.dtype)
-        g.guide_start = np.searchsorted(keys // H, np.arange(g.binding.guide_counts.size + 1))
+        aff = np.unique(np.concatenate([old_gi[ch_mask].ravel(), gone]))
+        a, n = g.guide_start[aff], counts[aff]
+        pos = np.repeat(a - np.cumsum(n) + n, n) + np.arange(int(n.sum()))
+        in_ch = np.isin(g.guide_order[pos], ch)
+        of_gone = np.repeat(gm[aff] < 0, n)
+        if np.any(of_gone & ~in_ch):  # a hair of a gone guide not weighted again: start over
+            return False
+        rem = np.sort(pos[in_ch | of_gone])
+        left = counts - np.bincount(np.searchsorted(g.guide_start, rem, side="right") - 1, minlength=counts.size)
+        live = np.flatnonzero(gm >= 0)
+        mid = np.zeros(G, np.int64)
+        mid[gm[live]] = left[live]
+        add_g = g.binding.guide_indices[ch].ravel()
+        add_r = np.repeat(ch, 3).astype(g.guide_order.dtype)
+        # by guide: entries of guides whose segments start at one position (empty ones between)
+        # go in in guide order
+        by = np.argsort(add_g, kind="stable")
+        add_g, add_r = add_g[by], add_r[by]
+        at = np.concatenate([[0], np.cumsum(mid)])[add_g]
+        g.guide_order = np.insert(np.delete(g.guide_order, rem), at, add_r)
+        g.guide_start = np.concatenate([[0], np.cumsum(mid + np.bincount(add_g, minlength=G))])
         return True
 
     def _grow_all(self, g: _Groom, start: int = 0) -> int:
@@ -506,18 +511,26 @@ class GroomSession:
                 b.skin, guide_curves, req.method, bases, basis_of_curve, log=self._log, previous=b.style,
                 guide_map=guide_map, topology=False)
             dropped = pipeline.dropped_guides(req, gsrc, style, reasons)
+            prepare_for_edits(style)  # built whole: the next edit may be local again
             seconds["style_mesh"] += clock() - t
             t = clock()
             got = None
             if b.bald == 0:  # every sampled root has guides: the same roots keep them or not
-                got = update_weights(b.style, style, b.skin, guide_map, b.roots.tri, b.roots.bary,
-                                     b.guide_indices, b.guide_weights, islands=req.islands)
-            if got is not None and not (got[0][:, 0] >= 0).all():
+                got = update_weight_rows(b.style, style, b.skin, guide_map, b.roots.tri, b.roots.bary,
+                                         islands=req.islands)
+            if got is not None and not (got[1][:, 0] >= 0).all():
                 got = None
+            if got is not None and got[3] is not None:  # renumbered: no kept hair may lose its guide
+                lost = got[3][b.guide_indices[:, 0]] < 0
+                lost[got[0]] = False
+                if lost.any():
+                    got = None
+            patch = None
             if got is not None:
-                roots_s, gi, gw, root_points, bald = b.roots, got[0], got[1], b.root_points, 0
-                self._weights_note = f"weights again for {got[2].size} roots"
-                weight_rows = got[2]
+                # the same arrays, written in place when the edit is applied (no copies of them)
+                roots_s, gi, gw, root_points, bald = b.roots, b.guide_indices, b.guide_weights, b.root_points, 0
+                self._weights_note = f"weights again for {got[0].size} roots"
+                weight_rows, patch = got[0], got
             else:
                 roots_s, gi, gw, root_points, bald = pipeline.bind_weights(style, b.skin, pipeline.sampled_roots(g.setup),
                                                                            req.islands)
@@ -529,7 +542,7 @@ class GroomSession:
                             points_per_curve=pipeline.fur_points_per_curve(req, guide_curves.counts, style),
                             dropped=dropped, bald=bald)
 
-        edit = None if same_roots else (guide_map, weight_rows)
+        edit = None if same_roots else (guide_map, weight_rows, patch)
 
         def apply():
             lines = []
@@ -545,10 +558,25 @@ class GroomSession:
         local = _chain_is_local(steps)
         g.binding = nb
         if not same_roots:
-            guide_map, weight_rows = edit
-            if weight_rows is None or not self._reindex_guides(g, b, guide_map, weight_rows):
+            # the setup's style mesh was the bound one: hold the new one there, not two of them
+            # (the session reads only the setup's sampled roots and counts)
+            g.setup = replace(g.setup, style=nb.style)
+            guide_map, weight_rows, patch = edit
+            if patch is not None:
+                rows_w, gi_r, gw_r, lookup = patch
+                old_rows = (nb.guide_indices[rows_w], nb.guide_weights[rows_w])  # copies (fancy indexing)
+                renumber_guides(nb.guide_indices, lookup)
+                nb.guide_indices[rows_w] = gi_r
+                nb.guide_weights[rows_w] = gw_r
+            else:
+                old_rows = (b.guide_indices, b.guide_weights)   # every row weighted again, new arrays
+            if weight_rows is None or not self._reindex_guides(g, old_rows[0], guide_map, weight_rows):
                 self._index_guides(g)
-            how = "colouring made again locally" if nb.style.stats.get("local_colouring") else "coloured whole"
+            st = nb.style.stats
+            local = [k for k in ("colouring", "borders", "cells") if st.get("local_" + k)]
+            whole = [k for k in ("colouring", "borders", "cells") if not st.get("local_" + k)]
+            how = (f"{', '.join(local)} made again locally" if local else "") + \
+                  ("; " if local and whole else "") + (f"{', '.join(whole)} whole" if whole else "")
             lines.append(f"guide roots changed: style mesh built again ({how}), {self._weights_note}")
             same_hairs = (nb.roots.count == b.roots.count and np.array_equal(nb.roots.ids, b.roots.ids)
                           and nb.points_per_curve == b.points_per_curve)
@@ -560,10 +588,10 @@ class GroomSession:
                 lines.append("whole chain regrown (hairs, default width or operators changed)")
                 g.fur, g.checkpoint, g.clumps = None, None, {}
                 return self._grow_all(g)
-            return self._regrow_changed(g, b, lines, guide_map, weight_rows)
+            return self._regrow_changed(g, b, lines, guide_map, weight_rows, old_rows)
         if not same_points:
             old_shapes = g.ctx.guides
-            g.ctx.guides = pipeline.guide_shapes(nb, nb.skin, nb.guide_src.points)
+            g.ctx.guides = pipeline.guide_shapes(nb, nb.skin, nb.guide_src.points, old_shapes)
             changed = _changed_guides(old_shapes, g.ctx.guides)
             lines.append(f"{changed.size} guide shape(s) changed")
             if first_step is not None or not local:
@@ -584,14 +612,14 @@ class GroomSession:
         lines.append("whole chain rerun")
         return self._grow_all(g)
 
-    def _regrow_changed(self, g: _Groom, old_b, lines, guide_map, weight_rows) -> int:
+    def _regrow_changed(self, g: _Groom, old_b, lines, guide_map, weight_rows, old_rows) -> int:
         """After new weights: grow again the hairs whose inputs differ (weights, guide shapes,
         roots, clump or clump centre), and what their clumps need."""
         nb = g.binding
         old_fur, old_ctx, old_clumps = g.fur, g.ctx, g.clumps
         # same roots on the same skin: root positions and normals are the same bits (grow_start
         # evaluates them from the skin, the triangle and the barycentrics alone)
-        ctx = pipeline.grow_context(nb)
+        ctx = pipeline.grow_context(nb, previous_guides=old_ctx.guides)
         G = nb.guide_counts.size
         o = np.full(G, -1, np.int64)
         hit = np.flatnonzero(guide_map >= 0)
@@ -606,8 +634,8 @@ class GroomSession:
         # hairs naming a guide whose shape differs (or that is new), found through the guide index
         need[_csr_rows(g.guide_order, g.guide_start, np.flatnonzero(~same_shape))] = True
         rows = np.arange(nb.roots.count) if weight_rows is None else weight_rows
-        gi_o, gi_n = old_b.guide_indices[rows], nb.guide_indices[rows]
-        need[rows] |= ~(np.all(old_b.guide_weights[rows] == nb.guide_weights[rows], axis=1)
+        gi_o, gi_n = old_rows[0], nb.guide_indices[rows]
+        need[rows] |= ~(np.all(old_rows[1] == nb.guide_weights[rows], axis=1)
                         & np.all(o[gi_n] == gi_o, axis=1))
         lines.append(f"{int(need.sum())} hairs with new weights or guides")
         fur = replace(old_fur, guide_indices=nb.guide_indices, guide_weights=nb.guide_weights)
@@ -663,18 +691,25 @@ class GroomSession:
         graph = ctx.edge_graph()
         n_new = graph.shape[0]
         vmap, dirty = style.carried
-        source, dist, pred, lost = geodesic.carry_forest(vmap, n_new, *old.tree)
-        found = geodesic.recolour_local(graph, old.seeds, source, dist, pred, np.union1d(dirty, lost))
+        source, dist, pred, lost = geodesic.carry_forest(vmap, n_new, *old.tree, prefix=ctx.skin.n_points)
+        found = geodesic.recolour_local(graph, old.seeds, source, dist, pred, np.union1d(dirty, lost),
+                                        overwrite=True)  # carry_forest's own arrays
         how, tie_free = "coloured again locally", True
         if found is None:
             tree, how, tie_free = geodesic.colour_tree(graph, old.seeds), "coloured whole (a tie or a large region)", None
         else:
             tree = found[:3]
         n0 = ctx.skin.n_points
-        label = geodesic.labels_of(tree[0], old.seeds, n_new)
-        old_label = geodesic.labels_of(old.tree[0], old.seeds, old.tree[0].shape[0])
-        if np.array_equal(label[:n0], old_label[:n0]):  # hairs read the labels of skin points only
+        if old.seeds.size and int(old.seeds.max()) < n0:
+            # seeds on skin points (the same ids in both): a label is its seed vertex
+            a, b = tree[0][:n0], old.tree[0][:n0]
+            same = bool(np.all((a == b) | ((a < 0) & (b < 0))))
+        else:
+            same = np.array_equal(geodesic.labels_of(tree[0], old.seeds, n_new)[:n0],
+                                  geodesic.labels_of(old.tree[0], old.seeds, old.tree[0].shape[0])[:n0])
+        if same:  # hairs read the labels of skin points only
             return old.clump_id, old.centre_hair, old.seeds, old.cpos, tree, how + ", unchanged", tie_free
+        label = geodesic.labels_of(tree[0], old.seeds, n_new)
         cid, centre = clump_members(fur, ctx, old.seeds, old.cpos, label)
         return cid, centre, old.seeds, old.cpos, tree, how, tie_free
 

@@ -97,15 +97,39 @@ def has_exact_ties(graph: csr_matrix, source: np.ndarray, dist: np.ndarray, chun
     return False
 
 
-def carry_forest(vmap: np.ndarray, n_new: int, source, dist, pred):
+def carry_forest(vmap: np.ndarray, n_new: int, source, dist, pred, *, prefix: int = 0):
     """A colouring forest moved into another numbering of (mostly) the same graph's vertices.
 
     ``vmap (V_old,)``: each old vertex's new id, -1 for a vertex that is gone. Returns
     ``(source, dist, pred, lost)`` over ``n_new`` vertices (new ones: -1, inf, -1) and ``lost``,
     the new ids of vertices whose seed or path predecessor is gone: pass them to
-    :func:`recolour_local` as dirty, with the vertices whose edges changed.
+    :func:`recolour_local` as dirty, with the vertices whose edges changed. ``prefix``: the
+    first vertices keep their ids (``vmap[:prefix] == arange(prefix)``, a refined skin's
+    original points): the same result, in fewer passes.
     """
     vmap = np.asarray(vmap, np.int64)
+    k = int(prefix)
+    if k and vmap[0] == 0 and vmap[k - 1] == k - 1:
+        # the first k vertices keep their ids (a refined skin's original points): gathers
+        # through the map instead of scatters, one pass each
+        vm = np.append(vmap, -1)                        # index -1 (none) -> -1
+        s_new = np.empty(n_new, np.int64)
+        p_new = np.empty(n_new, np.int64)
+        d_new = np.full(n_new, np.inf)
+        s_new[:k] = vm[np.maximum(source[:k], -1)]     # scipy marks the unreached -9999
+        p_new[:k] = vm[np.maximum(pred[:k], -1)]
+        d_new[:k] = dist[:k]
+        s_new[k:] = -1
+        p_new[k:] = -1
+        lost = np.flatnonzero(((s_new[:k] < 0) & (source[:k] >= 0)) | ((p_new[:k] < 0) & (pred[:k] >= 0)))
+        alive = k + np.flatnonzero(vmap[k:] >= 0)
+        nv = vmap[alive]
+        src, pr = source[alive], pred[alive]
+        s_new[nv] = vm[np.maximum(src, -1)]
+        d_new[nv] = dist[alive]
+        p_new[nv] = vm[np.maximum(pr, -1)]
+        lost2 = nv[((src >= 0) & (s_new[nv] < 0)) | ((pr >= 0) & (p_new[nv] < 0))]
+        return s_new, d_new, p_new, np.concatenate([lost, lost2])
     s_new = np.full(n_new, -1, np.int64)
     d_new = np.full(n_new, np.inf)
     p_new = np.full(n_new, -1, np.int64)
@@ -130,7 +154,8 @@ def _rows_edges(graph: csr_matrix, rows: np.ndarray):
 
 
 def recolour_local(graph: csr_matrix, seed_vertices: np.ndarray, source: np.ndarray, dist: np.ndarray,
-                   pred: np.ndarray, dirty=(), *, max_share: float = 0.25):
+                   pred: np.ndarray, dirty=(), *, max_share: float = 0.25, overwrite: bool = False,
+                   report: dict | None = None):
     """:func:`colour_tree` of ``graph`` and ``seed_vertices`` again, computed only where an edit
     can reach, from the forest of an earlier colouring; None where that is not exact.
 
@@ -153,6 +178,11 @@ def recolour_local(graph: csr_matrix, seed_vertices: np.ndarray, source: np.ndar
     (:func:`has_exact_ties`; then neither has this one). ``tests/test_geodesic_local.py``
     checks it against whole runs.
 
+    ``overwrite``: write the answer into ``source``, ``dist``, ``pred`` (the caller's own
+    arrays, e.g. :func:`carry_forest`'s) instead of copies; ``report``: a dict that receives
+    ``region`` (the vertices coloured again, sorted) and ``before`` (their ``source``, ``dist``,
+    ``pred`` as given). Work and memory are those of the region (and of the inputs' few passes).
+
     Returns
     -------
     (source, dist, pred) as :func:`colour_tree` gives them (``pred`` names *a* shortest-path
@@ -167,48 +197,56 @@ def recolour_local(graph: csr_matrix, seed_vertices: np.ndarray, source: np.ndar
     dirty = np.asarray(dirty, np.int64).reshape(-1)
     is_seed = np.zeros(n, bool)
     is_seed[seeds] = True
-    was_seed = (source == np.arange(n)) & (pred < 0) & (dist == 0)
-    removed = np.flatnonzero(was_seed & ~is_seed)
+    zero = np.flatnonzero(dist == 0)
+    was = zero[(source[zero] == zero) & (pred[zero] < 0)]           # the earlier seeds
+    was_seed = np.zeros(n, bool)
+    was_seed[was] = True
+    removed = was[~is_seed[was]]
     added = seeds[~was_seed[seeds]]
     # cells to colour again: those of removed seeds and of dirty vertices (a superset of the
     # shortest-path subtrees an edit can invalidate)
-    bad_source = np.zeros(n, bool)
+    bad_source = np.zeros(n + 1, bool)                               # index -1: none
     bad_source[removed] = True
-    bad_source[source[dirty][source[dirty] >= 0]] = True
-    stale = bad_source[np.maximum(source, 0)] & (source >= 0)
-    stale[dirty] = True
-    stale[added] = True
+    sd = source[dirty]
+    bad_source[sd[sd >= 0]] = True
+    stale_v = np.flatnonzero(bad_source[np.maximum(source, -1)])
+    core = np.unique(np.concatenate([stale_v, dirty, added]))
     limit = max_share * n
-    core = np.flatnonzero(stale)
-    fixed_dist = np.where(stale, np.inf, dist)      # distances known to stand (old paths intact)
+
+    def position(sorted_ids, x):
+        """Index of each ``x`` in ``sorted_ids``, -1 where absent."""
+        if sorted_ids.size == 0:
+            return np.full(x.shape, -1, np.int64)
+        pos = np.minimum(np.searchsorted(sorted_ids, x), sorted_ids.size - 1)
+        return np.where(sorted_ids[pos] == x, pos, -1)
+
+    stale_core = core   # the vertices whose old distance does not stand
     while True:
         if core.size > limit:
             return None
         u, v, _ = _rows_edges(graph, core)
-        mark = np.zeros(n, bool)
-        mark[core] = True
-        mark[v] = True
-        region = np.flatnonzero(mark)
+        region = np.unique(np.concatenate([core, v]))
         if region.size > limit:
             return None
         m = region.size
-        local = np.full(n, -1, np.int64)
-        local[region] = np.arange(m)
         ru, rv, rw = _rows_edges(graph, region)
-        inside = local[rv] >= 0
+        lv = position(region, rv)
+        inside = lv >= 0
+        lu = np.repeat(np.arange(m), (graph.indptr[region + 1] - graph.indptr[region]).astype(np.int64))
         # the region's graph plus vertex m, joined to every vertex of known distance (and to
         # the new seeds at 0): fl(0 + d) == d, so every sum below is the whole run's sum
-        start_d = np.where(is_seed[region], 0.0, fixed_dist[region])
+        stale_here = position(stale_core, region) >= 0
+        start_d = np.where(is_seed[region], 0.0, np.where(stale_here, np.inf, dist[region]))
         joined = np.flatnonzero(np.isfinite(start_d))
-        rows = np.concatenate([local[ru[inside]], np.full(joined.size, m, np.int64)])
-        cols = np.concatenate([local[rv[inside]], joined])
+        rows = np.concatenate([lu[inside], np.full(joined.size, m, np.int64)])
+        cols = np.concatenate([lv[inside], joined])
         vals = np.concatenate([rw[inside], start_d[joined]])
         sub = csr_matrix((vals, (rows, cols)), shape=(m + 1, m + 1))
         d_sub, p_sub = dijkstra(sub, directed=True, indices=m, return_predecessors=True)
         d_new = d_sub[:m]
         # does a vertex beside the region get a shorter path through it? then it joins the core
-        out_u, out_v, out_w = ru[~inside], rv[~inside], rw[~inside]
-        through = d_new[local[out_u]] + out_w
+        out_u, out_v, out_w = lu[~inside], rv[~inside], rw[~inside]
+        through = d_new[out_u] + out_w
         shorter = through < dist[out_v]
         if shorter.any():
             core = np.union1d(core, out_v[shorter])
@@ -227,15 +265,20 @@ def recolour_local(graph: csr_matrix, seed_vertices: np.ndarray, source: np.ndar
         return None
     r = region[hop]
     new_source = np.where(np.isfinite(d_new), np.where(is_seed[r], r, source[r]), -1)
-    out_source = source.copy()
-    out_dist = dist.copy()
-    out_pred = pred.copy()
+    joined_here = (p < 0) | (p >= m)
+    new_pred = np.where(joined_here, np.where(is_seed[region], -1, pred[region]), region[np.clip(p, 0, m - 1)])
+    new_pred[~np.isfinite(d_new)] = -1
+    before = (source[region], dist[region], pred[region])   # copies (fancy indexing)
+    if report is not None:
+        report["region"] = region
+        report["before"] = before
+    if overwrite:
+        out_source, out_dist, out_pred = source, dist, pred
+    else:
+        out_source, out_dist, out_pred = source.copy(), dist.copy(), pred.copy()
     out_source[region] = new_source
     out_dist[region] = d_new
-    joined_here = (p < 0) | (p >= m)
-    out_pred[region] = np.where(joined_here, np.where(is_seed[region], -1, pred[region]),
-                                 region[np.clip(p, 0, m - 1)])
-    out_pred[region[~np.isfinite(d_new)]] = -1
+    out_pred[region] = new_pred
     # whose seed a vertex takes in a whole run: that of its shortest-path neighbour met first,
     # the one of least distance (scipy replaces a tentative distance only by a smaller one);
     # two such neighbours at the very same distance with different seeds: visiting order decides
@@ -243,10 +286,13 @@ def recolour_local(graph: csr_matrix, seed_vertices: np.ndarray, source: np.ndar
     cu, cv, cw = _rows_edges(graph, check)
     on_path = (out_dist[cv] + cw == out_dist[cu]) & ~is_seed[cu] & np.isfinite(out_dist[cu]) & (cu != cv)
     cu, cv = cu[on_path], cv[on_path]
-    first_d = np.full(n, np.inf)
-    np.minimum.at(first_d, cu, out_dist[cv])
-    met_first = out_dist[cv] == first_d[cu]
+    ci = np.searchsorted(check, cu)
+    first_d = np.full(check.size, np.inf)
+    np.minimum.at(first_d, ci, out_dist[cv])
+    met_first = out_dist[cv] == first_d[ci]
     if np.any(out_source[cv[met_first]] != out_source[cu[met_first]]):
+        if overwrite:  # the caller's arrays hold the answer: put theirs back
+            out_source[region], out_dist[region], out_pred[region] = before
         return None
     return out_source, out_dist, out_pred, int(m)
 
@@ -376,3 +422,84 @@ def straighten_borders(graph: csr_matrix, points: np.ndarray, seed_points: np.nd
         v, cand, path, est = v[better], cand[better], path[better], est[better]
     moved = sorted_unique(np.concatenate(moved)) if moved else np.zeros(0, np.int64)
     return label, moved
+
+
+def hop_ball(graph: csr_matrix, start: np.ndarray, hops: int, limit: int | None = None):
+    """``(K,)`` sorted vertices within ``hops`` edges of ``start`` (None once more than ``limit``)."""
+    n = graph.shape[0]
+    mark = np.zeros(n, bool)
+    front = np.unique(np.asarray(start, np.int64))
+    mark[front] = True
+    total = front.size
+    for _ in range(hops):
+        if front.size == 0:
+            break
+        _, v, _ = _rows_edges(graph, front)
+        v = v[~mark[v]]
+        mark[v] = True
+        front = np.unique(v)
+        total += front.size
+        if limit is not None and total > limit:
+            return None
+    return np.flatnonzero(mark)
+
+
+def region_border(graph: csr_matrix, label: np.ndarray, region: np.ndarray, split: int) -> np.ndarray:
+    """The crossing edges with both ends in ``region`` (sorted vertex ids), in the order the
+    whole border list of a refined skin has them: edges whose high end is below ``split`` (the
+    skin's own, ``unique_edges`` order) first, then the others (the inserted roots' edges, in
+    ``add_vertex_edges`` order); both are ``(lo, hi)`` sorted, as the rows of the CSR are."""
+    inside = np.zeros(graph.shape[0], bool)
+    inside[region] = True
+    u, v, _ = _rows_edges(graph, region)    # rows in sorted order, columns sorted in each row
+    keep = (v > u) & inside[v] & (label[u] != label[v])
+    u, v = u[keep], v[keep]
+    low = v < split
+    return np.concatenate([np.stack([u[low], v[low]], 1), np.stack([u[~low], v[~low]], 1)])
+
+
+def straighten_borders_local(graph: csr_matrix, points: np.ndarray, seed_points: np.ndarray, label: np.ndarray,
+                             dist: np.ndarray, prev_label: np.ndarray, prev_moved: np.ndarray, dirty, *,
+                             split: int | None = None, max_stretch: float = 1.5, max_rounds: int = 12,
+                             max_share: float = 0.25):
+    """:func:`straighten_borders` of ``label``, ``dist`` over the whole border (given as
+    :func:`region_border` orders it), computed only near ``dirty``; None when the region passes
+    ``max_share`` of the vertices.
+
+    ``prev_label (V,)``, ``prev_moved (V,) bool``: the straightened labels and the moved flags
+    of an earlier run, in this graph's numbering and seed indices, whose inputs differed only at
+    the ``dirty`` vertices (a different label, distance, seed position of the label, point, or
+    edges there; vertices new to the graph are dirty). Why it is exact: a round moves a vertex
+    from its neighbours' states of the round before, so after ``max_rounds`` rounds a vertex's
+    result depends on the inputs within ``max_rounds + 1`` edges of it. The vertices within
+    ``K = max_rounds + 2`` edges of ``dirty`` are straightened again, by a whole run over the
+    border inside ``2K + 1`` edges (a vertex missing a border edge out there is wrong, and its
+    error travels one edge per round: it cannot reach the inner ball); every other vertex keeps
+    its earlier result. ``tests/test_geodesic_local.py`` checks it against whole runs.
+
+    Returns
+    -------
+    (label (V,), moved (M,) sorted) as :func:`straighten_borders` gives them, or None.
+    """
+    n = label.shape[0]
+    split = n if split is None else split
+    dirty = np.asarray(dirty, np.int64).reshape(-1)
+    limit = int(max_share * n)
+    k = max_rounds + 2
+    if dirty.size == 0:
+        return prev_label.copy(), np.flatnonzero(prev_moved)
+    inner = hop_ball(graph, dirty, k, limit)
+    outer = None if inner is None else hop_ball(graph, inner, k + 1, limit)
+    if outer is None:
+        return None
+    border = region_border(graph, label, outer, split)
+    got, moved_r = straighten_borders(graph, points, seed_points, label, dist, border=border,
+                                      max_stretch=max_stretch, max_rounds=max_rounds)
+    out = prev_label.copy()
+    out[inner] = got[inner]
+    moved = prev_moved.copy()
+    moved[inner] = False
+    mm = np.zeros(n, bool)
+    mm[moved_r] = True
+    moved[inner] |= mm[inner]
+    return out, np.flatnonzero(moved)
