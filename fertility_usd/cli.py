@@ -282,10 +282,11 @@ def tune_memory() -> None:
 
     1. numpy asks the kernel for transparent huge pages on big arrays; with the common
        ``defrag = madvise`` setting every such fault may stall on memory compaction (measured
-       here: 144 MB first filled in 0.46 s with it, 0.08 s without). Turned off.
-    2. glibc returns big freed blocks to the OS at once, so the next array of that size faults
-       its pages in again; for a one-shot batch process keeping the freed heap is the better
-       trade.
+       here: 144 MB first filled in 0.46 s with it, 0.08 s without; on the 1M-hair groom
+       system time 0.72-0.83 -> 0.56-0.66 s). Turned off.
+    2. the malloc settings of :func:`fertility_usd.process.tune_malloc` (freed heap kept, one
+       arena); the command line has them from ``import fertility_usd`` already, before USD's
+       threads start.
     Linux only; elsewhere nothing changes. ``FERTILITY_MEMORY_TUNING=0`` skips both. Called by
     the command line; a pipeline script calling :func:`fertility_usd.pipeline.groom` may call it
     too (it changes process-wide settings, so the library never does it by itself).
@@ -302,15 +303,39 @@ def tune_memory() -> None:
         core.multiarray._set_madvise_hugepage(False)
     except (ImportError, AttributeError):  # another numpy layout: NUMPY_MADVISE_HUGEPAGE=0 does the same
         pass
+    from fertility_usd.process import tune_malloc
+
+    tune_malloc()
+
+
+def single_thread_blas() -> None:
+    """Run OpenBLAS on the calling thread (unless ``OPENBLAS_NUM_THREADS`` says otherwise).
+
+    The groom's matrix products are small (3x3 frames, 65536-row chunks), and our own worker
+    threads already share the cores; after each product OpenBLAS's threads spin in
+    ``sched_yield`` for a while, measured taking most of a core (~0.26 s) beside a 1M-hair
+    groom's read and its multi-threaded stages. numpy's copy is loaded by now: its thread count
+    is set through the library; scipy's reads the variable when it loads. The results of a
+    product do not depend on OpenBLAS's thread count (it splits the output, not the sums).
+    """
+    import os
+
+    if os.environ.get("OPENBLAS_NUM_THREADS") or os.environ.get("FERTILITY_MEMORY_TUNING", "1") == "0":
+        return
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
     try:
         import ctypes
 
-        libc = ctypes.CDLL("libc.so.6")
-        M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD = -1, -2, -3
-        libc.mallopt(M_MMAP_THRESHOLD, 1 << 30)
-        libc.mallopt(M_TRIM_THRESHOLD, 1 << 31)
-        libc.mallopt(M_TOP_PAD, 1 << 28)
-    except (OSError, AttributeError):  # not glibc (e.g. musl): keep the defaults
+        with open("/proc/self/maps") as fh:
+            libs = sorted({line.split()[-1] for line in fh if "openblas" in line and line.rstrip().endswith(".so")})
+        for path in libs:
+            lib = ctypes.CDLL(path)
+            for name in ("openblas_set_num_threads64_", "openblas_set_num_threads", "scipy_openblas_set_num_threads"):
+                setter = getattr(lib, name, None)
+                if setter is not None:
+                    setter(1)
+                    break
+    except (OSError, AttributeError):  # no /proc, no such library: nothing to do
         pass
 
 
@@ -322,6 +347,7 @@ def _cmd_batch(a):
 
 def main(argv=None) -> int:
     tune_memory()
+    single_thread_blas()
     parser = _parser()
     args = parser.parse_args(argv)
     if args.command is None:

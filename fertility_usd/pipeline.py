@@ -254,6 +254,45 @@ def _open_skin_maps(req: GroomRequest, skin, src, shared):
 
 
 @dataclass(eq=False)
+class _Beside:
+    """What :func:`bind_setup` makes beside the style mesh (none of it depends on the guides)."""
+
+    maps: object = None
+    counts: np.ndarray = None      # (T,) hairs per triangle, before bald islands are taken out
+    plan: object = None            # the part plan of ``counts`` (valid when no island is bald)
+    first_roots: object = None     # part 0's roots under ``plan`` (a groom of one part)
+    first_normals: np.ndarray = None  # (H, 3) the skin's smooth normals at ``first_roots``
+
+
+def _beside_style(req: GroomRequest, skin, src, shared, hairs_per_part, C) -> _Beside:
+    """The maps, and for a plain density the hair counts, the part plan and a one-part groom's
+    roots and their smooth normals, while the style mesh is built (its Dijkstra and sorts leave
+    the other core idle part of the time); the skin's face normals are cached for the growth. Anything that
+    fails here is left to the step after the style mesh, which makes it again and raises in
+    its usual place."""
+    out = _Beside(maps=_open_skin_maps(req, skin, src, shared))
+    if req.density_map is not None or req.density_primvar:
+        return out
+    try:
+        counts = sampling.triangle_counts(skin, req.density, req.seed, None)
+        sampling.check_id_range(skin, counts, req.density)
+        n = parts_mod.default_hairs_per_part(C) if hairs_per_part is None else int(hairs_per_part)
+        if n <= 0:
+            n = max(int(counts.sum()), 1)
+        plan = parts_mod.plan_parts(skin.points[skin.triangles[:, 0]], counts, n)
+        first = normals = None
+        if plan.n_parts == 1:
+            tri, j = parts_mod.part_hairs(plan, 0)
+            first = sampling.roots_at(skin, req.seed, tri, j)
+            normals = skin.smooth_normals_at(first.tri, first.bary)
+        skin.face_normals()
+    except Exception:  # noqa: BLE001 - made again (and raised) after the style mesh
+        return out
+    out.counts, out.plan, out.first_roots, out.first_normals = counts, plan, first, normals
+    return out
+
+
+@dataclass(eq=False)
 class Binding:
     """Everything a groom computes once, at the pose it was read at (the rest pose).
 
@@ -280,6 +319,9 @@ class Binding:
     guide_bases: list = None        # [core.curves.CurveBasis] of the guide prims (None: all linear)
     guide_basis_of_curve: np.ndarray = None  # (G,) index into guide_bases
     maps: object = None             # maps.field.SkinMaps: the painted maps over this skin (None: none used)
+    #: ``(roots, (H, 3) normals)``: the rest skin's smooth normals at those very roots, made
+    #: already (beside the style mesh); used only while ``roots`` is that object
+    root_normals: tuple = None
 
 
 def guide_shapes(binding: Binding, skin, guide_points, previous: GuideShapes | None = None) -> GuideShapes:
@@ -396,7 +438,12 @@ def build_groom_style(skin, guide_curves, method, bases, basis_of_curve, *, log=
     roots = guide_starts(guide_curves, bases, basis_of_curve)
     roots[~usable] = np.nan
     # degenerate / duplicate / non-manifold / inconsistent-winding counts (sorts, which
-    # release the GIL) beside the style mesh, whose Dijkstra holds it: ~0.1 s on 1M triangles
+    # release the GIL) beside the style mesh, whose Dijkstra holds it: ~0.1 s on 1M triangles.
+    # The counts and the style mesh's own edge graph sort the same half-edges: once, shared
+    if topology and method == "geodesic" and "_edge_graph" not in skin.__dict__ and "topology" not in skin._cache:
+        from fertility_usd.core.graph import share_half_edges
+
+        share_half_edges(skin)
     with ThreadPoolExecutor(max_workers=2) as pool:
         counting = pool.submit(topology_note, skin) if topology else None
         other = pool.submit(beside) if beside is not None else None
@@ -601,6 +648,8 @@ class GroomSetup:
     painted_start: np.ndarray = None  # (T + 1,) first row of each triangle in ``painted``
     counts_all: np.ndarray = None   # one part only: ``counts`` and ``painted`` with the bald
     painted_all: object = None      # triangles' hairs kept (:func:`sampled_roots`)
+    first_roots: object = None      # part 0's roots, made beside the style mesh (taken once)
+    first_normals: np.ndarray = None  # and the skin's smooth normals at them
 
     @property
     def n_parts(self) -> int:
@@ -639,10 +688,13 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         bases, basis_of_curve = so.bases, so.basis_of_curve
         timings["read"] = 0.0 if was_read else clock() - t
         t = clock()
-        # the maps' textures are read beside the style mesh (OpenImageIO decodes without the GIL)
+        # the maps' textures are read beside the style mesh (OpenImageIO decodes without the GIL),
+        # and the hair counts and part plan made there
+        usable_counts = guide_curves.counts[so.usable]
+        C_guess = max(int(req.points_per_curve) or (int(usable_counts.max()) if usable_counts.size else 2), 2)
         style, usable, curve_reasons, opening = build_groom_style(
             skin, guide_curves, req.method, bases, basis_of_curve, log=log,
-            beside=lambda: _open_skin_maps(req, skin, src, shared))
+            beside=lambda: _beside_style(req, skin, src, shared, hairs_per_part, C_guess))
         if shared is not None:
             shared[key] = (src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes, bases, basis_of_curve)
     dropped = dropped_guides(req, gsrc, style, curve_reasons)
@@ -651,10 +703,13 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
 
     t = clock()
     primvars = _CornerPrimvars(skin, src)
-    maps = opening.result() if opening is not None else _open_skin_maps(req, skin, src, shared)
+    pre = opening.result() if opening is not None else _Beside(maps=_open_skin_maps(req, skin, src, shared))
+    maps = pre.maps
     density_map = _density_map(req, skin, src, primvars)
     painted = None
-    if req.density_map is not None:
+    if pre.counts is not None:
+        counts = pre.counts
+    elif req.density_map is not None:
         # a painted density: the field sets each triangle's count from its candidates, so the
         # groom's roots are made at once (40 bytes a hair), in (triangle, sample index) order:
         # the parts take their runs of them (a part's (t, rank) is one row)
@@ -683,11 +738,16 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     n = parts_mod.default_hairs_per_part(C) if hairs_per_part is None else int(hairs_per_part)
     if n <= 0:
         n = max(int(counts.sum()), 1)
-    # a triangle's first corner stands for it (a third of a centroid's gathers: the parts' runs
-    # are the same blocks of skin)
-    corners = skin.points[skin.triangles[:, 0]]
-    plan = parts_mod.plan_parts(corners, counts, n)
-    del corners
+    first_roots = first_normals = None
+    if pre.plan is not None and bald_tri is None and pre.plan.hairs_per_part == n:
+        # made beside the style mesh, for these counts
+        plan, first_roots, first_normals = pre.plan, pre.first_roots, pre.first_normals
+    else:
+        # a triangle's first corner stands for it (a third of a centroid's gathers: the parts'
+        # runs are the same blocks of skin)
+        corners = skin.points[skin.triangles[:, 0]]
+        plan = parts_mod.plan_parts(corners, counts, n)
+        del corners
     if plan.n_parts > 1:  # kept for a groom of one part only (a GroomSession's edits)
         counts_all = painted_all = None
     timings["roots"] = clock() - t
@@ -695,11 +755,15 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
                       points_per_curve=C, dropped=dropped, primvars=primvars, notes=notes, timings=timings,
                       counts=counts, plan=plan, bald_planned=bald_planned, guide_bases=bases,
                       guide_basis_of_curve=basis_of_curve, maps=maps, painted=painted, painted_start=painted_start,
-                      counts_all=counts_all, painted_all=painted_all)
+                      counts_all=counts_all, painted_all=painted_all, first_roots=first_roots,
+                      first_normals=first_normals)
 
 
 def part_roots(setup: GroomSetup, p: int) -> sampling.Roots:
     """The roots of part ``p`` in the part's order (the painted ones under a painted density)."""
+    if p == 0 and setup.first_roots is not None:
+        roots, setup.first_roots = setup.first_roots, None   # one holder: freed with the part
+        return roots
     tri, j = parts_mod.part_hairs(setup.plan, p)
     if setup.painted is not None:  # (triangle, rank among its hairs): one row of the painted roots
         rows = setup.painted_start[tri] + j
@@ -727,10 +791,15 @@ def bind_part(setup: GroomSetup, p: int, *, timings: dict | None = None) -> Bind
     clock = _time.perf_counter
     t = clock()
     req, skin, style = setup.request, setup.skin, setup.style
+    normals = None
+    if p == 0 and setup.first_roots is not None:
+        normals, setup.first_normals = setup.first_normals, None
     roots_s = part_roots(setup, p)
     t_roots = clock() - t
     t = clock()
     roots_s, gi, gw, root_points, bald = bind_weights(style, skin, roots_s, req.islands)
+    if bald:  # roots taken out: the normals made for every root no longer line up
+        normals = None
     t_weights = clock() - t
     if timings is not None:
         timings["roots"] = timings.get("roots", 0.0) + t_roots
@@ -739,7 +808,8 @@ def bind_part(setup: GroomSetup, p: int, *, timings: dict | None = None) -> Bind
                    guide_indices=gi, guide_weights=gw, root_points=root_points, guide_counts=setup.guide_counts,
                    points_per_curve=setup.points_per_curve, dropped=setup.dropped, bald=bald,
                    primvars=setup.primvars, notes=setup.notes, timings=dict(setup.timings, roots=t_roots, weights=t_weights),
-                   guide_bases=setup.guide_bases, guide_basis_of_curve=setup.guide_basis_of_curve, maps=setup.maps)
+                   guide_bases=setup.guide_bases, guide_basis_of_curve=setup.guide_basis_of_curve, maps=setup.maps,
+                   root_normals=None if normals is None else (roots_s, normals))
 
 
 def _painted_roots(skin, req: GroomRequest, mf, density_map):
@@ -790,7 +860,11 @@ def grow_start(binding: Binding, *, skin=None, guide_points=None, ctx=None):
     r = binding.roots
     same_pose = skin is binding.skin and binding.root_points is not None
     pos = binding.root_points if same_pose else skin.evaluate(r.tri, r.bary)
-    nrm = skin.smooth_normals_at(r.tri, r.bary)
+    made = binding.root_normals
+    if same_pose and made is not None and made[0] is r:
+        nrm = made[1]
+    else:
+        nrm = skin.smooth_normals_at(r.tri, r.bary)
     width = default_width(binding.style)
     H = r.count
     C = binding.points_per_curve
@@ -1081,7 +1155,8 @@ def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cel
             maps_report = binding.maps.report(fur) if binding.maps is not None else None
             writer.begin_groom(layer_content(binding, _empty_fur(setup), uv_corners=None),
                                share=parts_mod.proxy_share(plan.total), cells_shared=cells_shared)
-            first = replace(binding, roots=None, guide_indices=None, guide_weights=None, root_points=None)
+            first = replace(binding, roots=None, guide_indices=None, guide_weights=None, root_points=None,
+                            root_normals=None)
         total += fur.count
         bald += binding.bald
         if share:

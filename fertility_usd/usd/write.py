@@ -107,7 +107,8 @@ Safety: each layer is exported to a temporary file beside its target
 ``Sdf.Layer.FindOrOpen`` to check it loads, checked by ``validate`` / ``validate_part`` (the
 groom command: every part layer on its own for its structure -- counts, topology, primvar sizes
 and interpolations, extent -- its values having been checked on the arrays before writing; the fur
-layer with every rule, without loading its payloads), fsynced, and only when every layer of the run has
+layer with every rule, without loading its payloads), fsynced (on a thread of its own while the
+run goes on; every fsync is done before the first replace), and only when every layer of the run has
 been written and checked moved into place with ``os.replace``: the parts, then the fur layer,
 the entry layer last; then part layers an earlier run left that this run no longer has are
 removed. A failed run (an exception) leaves the previous output, or none. A run killed
@@ -123,6 +124,7 @@ refuses a missing or read-only folder, an unknown extension, and an output equal
 
 from __future__ import annotations
 
+import ctypes
 import json
 import os
 import re
@@ -429,7 +431,9 @@ def _check_hairs(g: GroomLayerContent) -> dict:
     if h and c < 2:
         _fail(name, f"every hair needs at least 2 points, found {c}")
     _finite(name, "points", pts)
-    widths = np.asarray(g.widths, dtype=np.float64)
+    widths = np.asarray(g.widths)
+    if widths.dtype != np.float32:  # float32 (the fur's own) is checked and written as it is
+        widths = widths.astype(np.float64)
     if widths.shape not in ((h, c), (h,)):
         _fail(name, f"widths must have shape ({h}, {c}) or ({h},), found {widths.shape}")
     _finite(name, "widths", widths)
@@ -513,6 +517,37 @@ def _vec3f(a) -> Vt.Vec3fArray:
     return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(a, dtype=np.float32).reshape(-1, 3))
 
 
+def _pinned_vt(vt_type, values: np.ndarray, phantoms: int):
+    """``vt_type`` (``Vt.Vec3fArray`` or ``Vt.FloatArray``) holding ``values (H, C[, 3])`` float32
+    in the layer's form, each row's first and last value repeated ``phantoms`` more times
+    (:func:`core.curves.pin_ends`), written straight into the new array's own buffer.
+
+    ``FromNumpy`` copies element by element into a fresh allocation; pinning first made one
+    more copy of the same size. Here the only array of that size is the Vt one: a fresh Vt
+    array is its buffer's one holder until it is returned, so filling the buffer through its
+    address is filling the array (measured on 1M hairs x 10 layer points: ~0.15 s and one
+    120 MB buffer less). The bytes are pin_ends' exactly.
+    """
+    h, c = values.shape[:2]
+    k = c + 2 * phantoms
+    n = h * k
+    out = vt_type(n)
+    if n == 0:
+        return out
+    ro = np.asarray(out)
+    width = 3 if ro.ndim == 2 else 1
+    if ro.dtype != np.float32 or ro.shape[0] != n or not ro.flags.c_contiguous:  # not the layout relied on
+        return vt_type.FromNumpy(pin_ends(np.ascontiguousarray(values, np.float32), phantoms).reshape(ro.shape))
+    buf = (ctypes.c_float * (n * width)).from_address(ro.__array_interface__["data"][0])
+    view = np.frombuffer(buf, np.float32).reshape((h, k) + values.shape[2:])
+    view[:, phantoms:phantoms + c] = values
+    if phantoms:
+        view[:, :phantoms] = values[:, :1]
+        view[:, phantoms + c:] = values[:, -1:]
+    del view, buf, ro
+    return out
+
+
 def _ints(a) -> Vt.IntArray:
     return Vt.IntArray.FromNumpy(np.ascontiguousarray(a, dtype=np.int32).reshape(-1))
 
@@ -523,8 +558,8 @@ def _widths_values(w: np.ndarray, hair_c: int, phantoms: int = 0):
     if w.size and (w == w.flat[0]).all():
         return Vt.FloatArray([float(w.flat[0])]), UsdGeom.Tokens.constant, float(w.flat[0])
     full = w if w.ndim == 2 else np.repeat(w[:, None], hair_c, axis=1)
-    full = pin_ends(np.ascontiguousarray(full, dtype=np.float32), phantoms)  # (H, c) as written
-    return Vt.FloatArray.FromNumpy(full.reshape(-1)), UsdGeom.Tokens.vertex, full
+    vt = _pinned_vt(Vt.FloatArray, np.asarray(full, dtype=np.float32), phantoms)
+    return vt, UsdGeom.Tokens.vertex, np.asarray(vt).reshape(full.shape[0], -1)  # (H, c) as written
 
 
 def _check_transform(g, parent_to_world) -> np.ndarray:
@@ -542,11 +577,9 @@ def _prepare_hairs(g: GroomLayerContent, arrays: dict, m: np.ndarray):
     # the one place the layer's curve form is made: every vertex array from here on (points,
     # widths, the proxy's) is in the layer's form, C + 2 * phantoms points per hair
     phantoms = phantoms_for(g.curve_type, g.curve_form)
-    if phantoms:
-        local = pin_ends(local.reshape(h, hair_c, 3), phantoms).reshape(-1, 3)
     c = hair_c + 2 * phantoms
-    vt_points = _vec3f(local)
-    local = np.asarray(vt_points)  # a view of the Vt copy: an expanded numpy copy is freed here
+    vt_points = _pinned_vt(Vt.Vec3fArray, local.reshape(h, hair_c, 3), phantoms)
+    local = np.asarray(vt_points)  # a view of the Vt array: the proxy's hairs are taken from it
     vt_widths, widths_interp, widths = _widths_values(arrays["widths"], hair_c, phantoms)
     extent = UsdGeom.Curves.ComputeExtent(vt_points, vt_widths) if h else None
     v = dict(
@@ -858,6 +891,7 @@ class FurWriter:
         self._skins: dict[str, int] = {}
         self._stage_for_xform = input_stage
         self._spent = dict(check=0.0, prepare=0.0, author=0.0, export=0.0)
+        self._syncs = _Syncs()
 
     # ------------------------------------------------------------------ grooms and parts
     def begin_groom(self, g: GroomLayerContent, *, share: float | None = None, cells_shared: bool = False):
@@ -950,7 +984,7 @@ class FurWriter:
         remove_stale_temps(target)
         tmp = temp_path(target)
         self.temps.append((tmp, target))
-        _export_checked(layer, tmp, target, ["/" + name])
+        _export_checked(layer, tmp, target, ["/" + name], self._syncs)
         del layer
         if self.validate_part is not None:
             self.validate_part(tmp)
@@ -1029,9 +1063,11 @@ class FurWriter:
             tmp = temp_path(target)
             self.temps.append((tmp, target))
             layer_temps.append(tmp)
-            _export_checked(layer, tmp, target, must_have)
+            _export_checked(layer, tmp, target, must_have, self._syncs)
             if self.validate is not None and layer is fur_layer:
                 self.validate(tmp)
+        self._syncs.wait()  # every layer of the run on disk before the first replace
+        self._syncs.close()
         t4 = self._clock()
         written_parts = set()
         for tmp, target in self.temps:  # parts first (in order), then the fur layer, the entry last
@@ -1060,6 +1096,7 @@ class FurWriter:
 
     def abort(self) -> None:
         """Remove every temporary file of this run (and the parts folder if this run made it empty)."""
+        self._syncs.close()
         for tmp, _ in self.temps:
             if os.path.exists(tmp):
                 try:
@@ -1171,7 +1208,9 @@ def _check_against_input(g: GroomLayerContent, arrays: dict, stage, default_time
         _fail(g.name, f"skin_cell has {arrays['cell'].shape[0]} values but {g.skin_path} has {n} points")
 
 
-def _export_checked(layer, tmp: str, target: str, must_have) -> None:
+def _export_checked(layer, tmp: str, target: str, must_have, syncs: "_Syncs | None" = None) -> None:
+    """Export ``layer`` to ``tmp``, reopen it, check it holds ``must_have``, fsync it (on
+    ``syncs``' thread when given: :meth:`_Syncs.wait` before anything replaces a target)."""
     if os.path.exists(tmp):
         os.unlink(tmp)
     try:
@@ -1191,11 +1230,56 @@ def _export_checked(layer, tmp: str, target: str, must_have) -> None:
         if not check.GetPrimAtPath(path):
             raise OutputError(f"{target}: the layer written lacks {path}")
     del check
-    fd = os.open(tmp, os.O_RDONLY)
+    if syncs is not None:
+        syncs.start(tmp, target)
+    else:
+        _fsync_file(tmp)
+
+
+def _fsync_file(path: str) -> None:
+    fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+class _Syncs:
+    """fsyncs of exported layers on a thread of their own (``os.fsync`` releases the GIL): the
+    disk catches up while the run goes on (the next part, the fur layer, the checks), and
+    :meth:`wait` is called before the first ``os.replace``, so no target is replaced by a file
+    whose bytes are not on disk."""
+
+    def __init__(self):
+        self._pool = None
+        self._pending = []   # (future, target)
+
+    def start(self, path: str, target: str) -> None:
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fertility-fsync")
+        self._pending.append((self._pool.submit(_fsync_file, path), target))
+
+    def wait(self) -> None:
+        """Every fsync started, done; OutputError naming the target of the first that failed."""
+        pending, self._pending = self._pending, []
+        failed = None
+        for future, target in pending:
+            exc = future.exception()
+            if exc is not None and failed is None:
+                failed = (target, exc)
+        if failed is not None:
+            raise OutputError(f"{failed[0]}: could not flush the layer written to disk ({failed[1]})")
+
+    def close(self) -> None:
+        """Wait for what is pending (errors ignored: the caller is removing the files) and stop."""
+        for future, _ in self._pending:
+            future.exception()
+        self._pending = []
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
 
 
 def _fsync_dir(folder: str) -> None:
