@@ -54,7 +54,8 @@ def refusals(work):
     os.makedirs(out, exist_ok=True)
     print(f"{'case':<34s} {'exit':>4s} {'best wall s':>11s} {'peak MiB':>9s}  files left")
     for name, flags in (("--density 2000 --cvs 100000", ["--density", "2000", "--cvs", "100000"]),
-                        ("--density 2e7 (66.7M hairs)", ["--density", "2e7"]),
+                        ("--density 2e7 --max-output 2GiB", ["--density", "2e7", "--max-output", "2GiB"]),
+                        ("--density 2e7, one part", ["--density", "2e7", "--hairs-per-part", "1000000000"]),
                         ("(a groom that fits, for scale)", ["--dry-run"])):
         walls, peaks = [], []
         for _ in range(3):

@@ -262,28 +262,31 @@ def memory_budget(max_memory=None, *, root: str | None = None, meminfo: str | No
 
 # The coefficients: bytes per hair, per hair point and per triangle beyond what the process
 # holds when it plans (the interpreter, the libraries, the open stage, the read skin and
-# guides), counted from the arrays each stage keeps, then fitted to whole runs
-# (0.1M-3M hairs x 6-32 points on 120k- and 1M-triangle skins; benchmarks/bench_memory_plan.py
-# then prints 1.03-1.09x the measured peak for 1M-10M hairs x 6-32 points: a little over, so
-# a plan that fits is not refused by much and a run never peaks far beyond its plan).
+# guides), counted from the arrays each stage keeps, then fitted to whole runs of the command
+# (one malloc arena, freed heap kept: ``fertility_usd.process``): 0.3M-10M hairs x 6-32 points
+# on 120k- and 1M-triangle skins and on the hand (4.4k triangles, 1M-20M hairs in 1-20 parts);
+# ``benchmarks/bench_memory_plan.py`` prints the estimate against the measured peak. Fitted a
+# little over (5-12% on the spheres, 5-11% under on the hand's many parts, whose hairs cost more
+# a hair): a plan that fits is not refused by much and a run never peaks far beyond its plan.
 #: per hair: roots (int64 id and triangle, float64 barycentrics), guide indices and weights,
 #: root points and normals (float64), the layer content (face, fan triangle, face uv) and the
-#: layer's own int32/float32 copies; the measure (~190 B) is below the sum of everything made,
-#: because sampling's and the weights' scratch is freed before the fur is grown
-PER_HAIR = 200
-#: per hair point: float32 points and widths in the fur (16 B), their copies on the layer
-#: (16 B) and the proxy's tenth
-PER_HAIR_POINT = 37
+#: layer's own int32/float32 copies; the measure (~230-320 B) is below the sum of everything
+#: made, because sampling's and the weights' scratch is freed before the fur is grown
+PER_HAIR = 280
+#: per hair point: float32 points and widths in the fur, the layer's Vt copies written in
+#: place (no numpy copy between) and the proxy's tenth (measured: 25-30 B a point with the next)
+PER_HAIR_POINT = 23
 #: per triangle of the triangulated skin: the refined skin, its edge graph, the colouring and
-#: the style mesh (what is left of them once built, and their peak while building)
-PER_TRIANGLE = 320
+#: the style mesh (what is left of them once built, and their peak while building; measured
+#: ~145 B)
+PER_TRIANGLE = 160
 #: what a run loads after planning whatever its size: scipy (the plan is made before it is
 #: imported), the writer, the validators
-RUN_OVERHEAD = 80 * MiB
+RUN_OVERHEAD = 32 * MiB
 #: per point of a hair as the layer stores it, when that is longer than the fur (cubic fur in
-#: the explicit form: root and tip repeated, C + 4 points): the expanded copy on top of the
-#: rest (measured: 15-17 B per layer point, 1M-3M hairs x 6-16 points)
-EXPANDED_PER_LAYER_POINT = 16
+#: the explicit form: root and tip repeated, C + 4 points): written straight into the layer's
+#: buffer, so only the widths' and the proxy's share of it is extra
+EXPANDED_PER_LAYER_POINT = 5
 #: MeshStyle's largest temporary per hair point of a block: rotated guides, gathered offsets, sums
 MESH_STYLE_BLOCK_PER_POINT = 48
 #: hairs per MeshStyle block (gops.mesh_style); blocks in flight at once: the worker threads
