@@ -262,15 +262,22 @@ class _Beside:
     plan: object = None            # the part plan of ``counts`` (valid when no island is bald)
     first_roots: object = None     # part 0's roots under ``plan`` (a groom of one part)
     first_normals: np.ndarray = None  # (H, 3) the skin's smooth normals at ``first_roots``
+    painted: object = None         # a painted density's roots (without a density primvar)
 
 
 def _beside_style(req: GroomRequest, skin, src, shared, hairs_per_part, C) -> _Beside:
-    """The maps, and for a plain density the hair counts, the part plan and a one-part groom's
-    roots and their smooth normals, while the style mesh is built (its Dijkstra and sorts leave
+    """The maps, a painted density's roots, and for a plain density the hair counts, the part
+    plan and a one-part groom's roots and their smooth normals, while the style mesh is built (its Dijkstra and sorts leave
     the other core idle part of the time); the skin's face normals are cached for the growth. Anything that
     fails here is left to the step after the style mesh, which makes it again and raises in
     its usual place."""
     out = _Beside(maps=_open_skin_maps(req, skin, src, shared))
+    if req.density_map is not None and not req.density_primvar:
+        try:  # the scatter needs the density map alone, not the guides
+            out.painted = _painted_roots(skin, req, out.maps.field(req.density_map), None)
+        except Exception:  # noqa: BLE001 - made again (and raised) after the style mesh
+            out.painted = None
+        return out
     if req.density_map is not None or req.density_primvar:
         return out
     try:
@@ -713,7 +720,8 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         # a painted density: the field sets each triangle's count from its candidates, so the
         # groom's roots are made at once (40 bytes a hair), in (triangle, sample index) order:
         # the parts take their runs of them (a part's (t, rank) is one row)
-        painted = _painted_roots(skin, req, maps.field(req.density_map), density_map)
+        painted = pre.painted if pre.painted is not None and density_map is None else \
+            _painted_roots(skin, req, maps.field(req.density_map), density_map)
         counts = np.bincount(painted.tri, minlength=skin.n_triangles).astype(np.int64)
     else:
         counts = sampling.triangle_counts(skin, req.density, req.seed, density_map)
