@@ -144,6 +144,28 @@ def _sphere_skin(n):
     return triangulate(P, np.full(len(T), 3), T.ravel(), np.zeros(0, np.int64))
 
 
+def _edited_roots(roots, kind, rng, *, move, near):
+    """``(roots after one edit, guide map old -> new or -1)``: ``kind`` "move" (one root by
+    ``move``), "delete" (one root, while more than two), "add" (anywhere) or else a new root
+    ``near`` another (several roots in one triangle)."""
+    gm = np.arange(len(roots))
+    r = roots.copy()
+    if kind == "move":
+        g = int(rng.integers(len(r)))
+        r[g] += rng.normal(scale=move, size=3)
+    elif kind == "delete" and len(r) > 2:
+        g = int(rng.integers(len(r)))
+        r = np.delete(r, g, axis=0)
+        gm = np.where(gm < g, gm, gm - 1)
+        gm[g] = -1
+    else:
+        p = rng.normal(size=3) if kind == "add" else r[int(rng.integers(len(r)))] + rng.normal(scale=near, size=3)
+        g = int(rng.integers(len(r) + 1))
+        r = np.insert(r, g, p / np.linalg.norm(p), axis=0)
+        gm = np.where(gm < g, gm, gm + 1)
+    return r, gm
+
+
 @settings(max_examples=40, deadline=None)
 @given(guides=st.integers(5, 120), seed=st.integers(0, 2**31 - 1),
        edits=st.lists(st.sampled_from(["move", "add", "delete", "dense"]), min_size=1, max_size=4))
@@ -159,21 +181,7 @@ def test_style_mesh_built_from_the_previous_one_is_the_same(guides, seed, edits)
     roots /= np.linalg.norm(roots, axis=1, keepdims=True)
     style = build_style_mesh(skin, roots)
     for kind in edits:
-        gm = np.arange(len(roots))
-        r = roots.copy()
-        if kind == "move":
-            g = int(rng.integers(len(r)))
-            r[g] += rng.normal(scale=0.05, size=3)
-        elif kind == "delete" and len(r) > 2:
-            g = int(rng.integers(len(r)))
-            r = np.delete(r, g, axis=0)
-            gm = np.where(gm < g, gm, gm - 1)
-            gm[g] = -1
-        else:  # a new root, anywhere or right beside another (several roots in one triangle)
-            p = rng.normal(size=3) if kind == "add" else r[int(rng.integers(len(r)))] + rng.normal(scale=0.01, size=3)
-            g = int(rng.integers(len(r) + 1))
-            r = np.insert(r, g, p / np.linalg.norm(p), axis=0)
-            gm = np.where(gm < g, gm, gm + 1)
+        r, gm = _edited_roots(roots, kind, rng, move=0.05, near=0.01)
         local = build_style_mesh(skin, r, previous=style, guide_map=gm)
         whole = build_style_mesh(other, r)
         for name in STYLE_FIELDS:
@@ -203,21 +211,7 @@ def test_weights_updated_after_root_edits_are_the_whole_ones(guides, seed, edits
     style = build_style_mesh(skin, roots)
     gi, gw = interpolation_weights(style, skin, hairs.tri, hairs.bary)
     for kind in edits:
-        gm = np.arange(len(roots))
-        r = roots.copy()
-        if kind == "move":
-            g = int(rng.integers(len(r)))
-            r[g] += rng.normal(scale=0.05, size=3)
-        elif kind == "delete" and len(r) > 2:
-            g = int(rng.integers(len(r)))
-            r = np.delete(r, g, axis=0)
-            gm = np.where(gm < g, gm, gm - 1)
-            gm[g] = -1
-        else:
-            p = rng.normal(size=3) if kind == "add" else r[int(rng.integers(len(r)))] + rng.normal(scale=0.01, size=3)
-            g = int(rng.integers(len(r) + 1))
-            r = np.insert(r, g, p / np.linalg.norm(p), axis=0)
-            gm = np.where(gm < g, gm, gm + 1)
+        r, gm = _edited_roots(roots, kind, rng, move=0.05, near=0.01)
         new = build_style_mesh(skin, r, previous=style, guide_map=gm)
         got = update_weights(style, new, skin, gm, hairs.tri, hairs.bary, gi, gw)
         assert got is not None
@@ -291,21 +285,7 @@ def _edit_locally(guides, seed, edits, build_style_mesh, keep_for_edits, prepare
     prepare_for_edits(style)
     local_runs = 0
     for kind in edits:
-        gm = np.arange(len(roots))
-        r = roots.copy()
-        if kind == "move":
-            g = int(rng.integers(len(r)))
-            r[g] += rng.normal(scale=0.02, size=3)
-        elif kind == "delete" and len(r) > 2:
-            g = int(rng.integers(len(r)))
-            r = np.delete(r, g, axis=0)
-            gm = np.where(gm < g, gm, gm - 1)
-            gm[g] = -1
-        else:
-            p = rng.normal(size=3) if kind == "add" else r[int(rng.integers(len(r)))] + rng.normal(scale=0.005, size=3)
-            g = int(rng.integers(len(r) + 1))
-            r = np.insert(r, g, p / np.linalg.norm(p), axis=0)
-            gm = np.where(gm < g, gm, gm + 1)
+        r, gm = _edited_roots(roots, kind, rng, move=0.02, near=0.005)
         local = build_style_mesh(skin, r, previous=style, guide_map=gm)
         whole = build_style_mesh(other, r)
         local_runs += bool(local.stats["local_borders"] and local.stats["local_cells"])

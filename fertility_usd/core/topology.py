@@ -29,7 +29,9 @@ def topology_counts(skin: Skin) -> dict:
     dup = _duplicate_points(skin)
     he = graph.skin_half_edges(skin)
     try:
-        key = he[0] if he is not None else _half_edge_keys(skin)
+        if he is None:  # 2**31 points and more: beyond USD's int32 face-vertex indices
+            raise ValueError(f"{skin.name}: {skin.n_points} points are too many to pack its edges in int64 keys")
+        key = he[0]
         # sorted keys of one edge differ in the direction bit at most: xor <= 1
         new_edge = np.empty(key.size, bool)
         new_edge[:1] = True
@@ -50,29 +52,6 @@ def topology_counts(skin: Skin) -> dict:
            "inconsistent_winding_edges": inconsistent}
     skin._cache["topology"] = out
     return dict(out)
-
-
-def _half_edge_keys(skin: Skin) -> np.ndarray:
-    """Sorted half-edge keys ``(lo * n + hi) << 1 | forward`` (skins too large for
-    ``graph.sorted_half_edges``' packing)."""
-    tri = skin.triangles
-    n = max(skin.n_points, 1)
-    T = tri.shape[0]
-    key = np.empty(3 * T, np.int64)
-    real = np.ones(3 * T, bool)
-    for k in range(3):
-        a, b = tri[:, k], tri[:, (k + 1) % 3]
-        seg = key[k * T:(k + 1) * T]
-        np.minimum(a, b, out=seg)
-        seg *= n
-        seg += np.maximum(a, b)
-        seg <<= 1
-        seg |= a < b
-        np.not_equal(a, b, out=real[k * T:(k + 1) * T])
-    if not real.all():
-        key = key[real]
-    key.sort()
-    return key
 
 
 def _duplicate_points(skin: Skin) -> int:
