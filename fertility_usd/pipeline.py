@@ -236,6 +236,12 @@ def _shared_skin_maps(skin, src, textures, shared):
     return maps
 
 
+def open_skin_maps(req: GroomRequest, skin, src):
+    """The request's maps over ``skin`` read anew (a cache of their own): what a session takes
+    when a map's file was saved again."""
+    return _open_skin_maps(req, skin, src, None)
+
+
 def _open_skin_maps(req: GroomRequest, skin, src, shared):
     """The request's maps over ``skin``, every file, channel and UV checked and the tiles under
     the skin read (run beside the style mesh: OpenImageIO decodes without the GIL)."""

@@ -25,6 +25,10 @@ re-reads only the prims an edit touched, and compares what it read with what it 
 - **a GOP parameter**: the chain reruns from the operator after MeshStyle on (the points after
   MeshStyle are kept), reusing Clump memberships whose density did not change; a change in
   MeshStyle itself reruns the whole chain;
+- **a painted map's file saved again** (:meth:`GroomSession.textures_changed`, which ``watch``
+  calls for the texture files it polls beside the layers): a density map rebinds the groom (its
+  roots change); a GOP parameter's map reruns the chain as for that parameter, with the maps
+  read again and the memberships of the Clump steps reading that file made again;
 - **the skin, the groom's own settings, anything else**: a full rebind of that groom.
 
 An operator not known to be *local* (``GopSpec.local``: each hair from that hair alone) and
@@ -159,6 +163,7 @@ class GroomSession:
         self._weights_note = ""
         self._listener = ChangeListener(self.stage)
         self._changed = self._listener.changed
+        self._changed_textures: set[str] = set()   # real paths of texture files saved again
         t = _time.perf_counter()
         self.requests = pipeline.groom_requests(self.stage, skin, guides, self._overrides)
         shared = {}
@@ -169,6 +174,21 @@ class GroomSession:
     def close(self) -> None:
         """Stop listening to the stage."""
         self._listener.revoke()
+
+    def texture_files(self) -> list[str]:
+        """Real paths of every texture file the grooms' painted maps read (UDIM tiles each)."""
+        files = set()
+        for g in self._grooms:
+            maps = g.binding.maps
+            if maps is not None:
+                for tex in maps.textures.textures():
+                    files.update(os.path.realpath(p) for p in tex.files())
+        return sorted(files)
+
+    def textures_changed(self, paths) -> None:
+        """Tell the session that these texture files were saved again (no stage notice says so);
+        the next :meth:`update` follows them."""
+        self._changed_textures |= {os.path.realpath(os.fspath(p)) for p in paths}
 
     # ------------------------------------------------------------------ results
     @property
@@ -435,9 +455,10 @@ class GroomSession:
         clock = _time.perf_counter
         t0 = clock()
         changed = set(self._changed)
+        textures = set(self._changed_textures)
         seconds = {"read": 0.0, "style_mesh": 0.0, "weights": 0.0, "grow": 0.0}
         out = {"changes": [], "hairs": 0, "seconds": seconds, "grooms": []}
-        if not changed:
+        if not changed and not textures:
             seconds["total"] = clock() - t0
             return out
         guide_prims = {p for g in self._grooms for p in g.request.guides}
@@ -453,7 +474,7 @@ class GroomSession:
         same_grooms = [r.name for r in requests] == [g.request.name for g in self._grooms]
         for k, req in enumerate(requests):
             old = self._grooms[k] if same_grooms else None
-            plans.append(self._plan(old, req, changed, seconds))
+            plans.append(self._plan(old, req, changed, seconds, textures))
         # nothing above changed the session: commit
         new_grooms = []
         for plan in plans:
@@ -465,19 +486,22 @@ class GroomSession:
         self._grooms = new_grooms
         self.requests = requests
         self._changed -= changed
+        self._changed_textures -= textures
         seconds["total"] = clock() - t0
         return out
 
-    def _plan(self, g: _Groom | None, req, changed, seconds):
+    def _plan(self, g: _Groom | None, req, changed, seconds, textures=frozenset()):
         """Read what an edit touched and decide the work; returns a function doing it. Every
         input error is raised here, before the session changes (a rebind runs here whole)."""
         clock = _time.perf_counter
+        repainted = _repainted_specs(g, textures) if g is not None else set()
         if (g is None or not _params_equal(dict(_request_key(g.request)), dict(_request_key(req)))
-                or any(_related(c, req.skin) for c in changed)):
+                or any(_related(c, req.skin) for c in changed) or req.density_map in repainted):
             t = clock()
             ng = self._bind(req)
             seconds["grow"] += clock() - t
-            why = "groom added" if g is None else "full rebind (skin or groom settings changed)"
+            why = ("groom added" if g is None else "density map saved again: full rebind" if req.density_map in repainted
+                   else "full rebind (skin or groom settings changed)")
             return lambda: (ng, [why], ng.fur.count)
         b = g.binding
         gsrc = b.guide_src
@@ -495,11 +519,23 @@ class GroomSession:
         if not same_meta:  # curve type or basis: how guides are read may change with them
             return self._plan(None, req, changed, seconds)
         first_step = _first_difference(g.request.gops, req.gops)
+        repainted_steps = [i for i, (_, params) in enumerate(req.gops)
+                           if any(isinstance(ref := registry._primvar_ref(v), registry.MapRef) and ref.spec in repainted
+                                  for v in params.values())]
+        fresh_maps = None
+        if repainted_steps:
+            # the maps read again from their files (a new cache: the old texels are stale)
+            t = clock()
+            fresh_maps = pipeline.open_skin_maps(req, b.skin, b.src)
+            seconds["read"] += clock() - t
+            first_step = min(repainted_steps[0], len(req.gops) if first_step is None else first_step)
         if same_points and first_step is None:
             return lambda: (g, [], 0)
         same_roots = same_points or (np.array_equal(gsrc.counts, old.counts)
                                      and np.array_equal(_roots(gsrc), _roots(old), equal_nan=True))
         new_b = replace(b, guide_src=gsrc, request=req)
+        if fresh_maps is not None:
+            new_b = replace(new_b, maps=fresh_maps)
         if not same_roots:
             from fertility_usd.core import curves as curves_mod
 
@@ -547,6 +583,12 @@ class GroomSession:
         def apply():
             lines = []
             t = clock()
+            if fresh_maps is not None:
+                lines.append(f"map(s) saved again: {', '.join(sorted({s.file for s in repainted}))}")
+                if g.ctx is not None:
+                    g.ctx.maps = fresh_maps
+                for i in repainted_steps:   # a Clump reading the file: its membership made again
+                    g.clumps.pop(i, None)
             hairs = self._apply(g, new_b, same_points, same_roots, first_step, lines, edit)
             seconds["grow"] += clock() - t
             return g, lines, hairs
@@ -726,6 +768,15 @@ def _request_key(r):
     from dataclasses import fields
 
     return [(f.name, getattr(r, f.name)) for f in fields(r) if f.name not in ("gops", "source")]
+
+
+def _repainted_specs(g: _Groom, textures) -> set:
+    """The texture specs of groom ``g``'s maps that read any of the real paths ``textures``."""
+    maps = g.binding.maps
+    if not textures or maps is None:
+        return set()
+    return {tex.spec for tex in maps.textures.textures()
+            if any(os.path.realpath(p) in textures for p in tex.files())}
 
 
 def _first_difference(old_steps, new_steps):

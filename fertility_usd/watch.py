@@ -1,7 +1,8 @@
 """``fertility-usd watch``: groom once, then follow every save of the asset's layer files.
 
 The layer files are the stage's used layers (``Usd.Stage.GetUsedLayers``: the root layer, its
-sublayers, references and payloads), polled for modification times every ``interval`` seconds
+sublayers, references and payloads), and beside them the image files of the painted maps (every
+UDIM tile read), polled for modification times every ``interval`` seconds
 (a file system watcher gains nothing at this rate and needs no extra package). A save reloads
 the layers that changed, the :class:`~fertility_usd.session.GroomSession` follows the edit
 (recomputing only what it touched) and the fur layer is written again through the atomic writer
@@ -26,8 +27,13 @@ def layer_stamps(stage) -> dict:
     """``{real path: (mtime_ns, size)}`` of every layer file the stage uses."""
     from fertility_usd.usd.changes import layer_files
 
+    return file_stamps(layer_files(stage))
+
+
+def file_stamps(paths) -> dict:
+    """``{path: (mtime_ns, size)}`` of the files that exist now."""
     stamps = {}
-    for path in layer_files(stage):
+    for path in paths:
         try:
             st = os.stat(path)
         except OSError:  # mid-save
@@ -74,9 +80,12 @@ def watch(input, output, *, interval: float = 0.25, out=None, err=None, max_upda
     t = clock()
     session.write(output, validate=validate)
     stamps = layer_stamps(session.stage)
+    textures = file_stamps(session.texture_files())
     hairs = sum(session.fur(n).count for n in session.grooms)
     say(f"{_now()} groomed {hairs} hairs ({', '.join(session.grooms)}) in {t_bind:.3f}s, wrote {output} in "
-        f"{clock() - t:.3f}s; watching {len(stamps)} layer file(s), Ctrl-C stops")
+        f"{clock() - t:.3f}s; watching {len(stamps)} layer file(s)"
+        + (f" and {len(textures)} texture file(s)" if textures else "") + ", Ctrl-C stops")
+    stamps.update(textures)
     handled = 0
     try:
         while max_updates is None or handled < max_updates:
@@ -94,7 +103,11 @@ def watch(input, output, *, interval: float = 0.25, out=None, err=None, max_upda
             names = ", ".join(os.path.basename(p) for p in paths)
             try:
                 t = clock()
-                reload_layer_files(paths)
+                texture_paths = set(session.texture_files())
+                layer_paths = [p for p in paths if p not in texture_paths]
+                if layer_paths:
+                    reload_layer_files(layer_paths)
+                session.textures_changed([p for p in paths if p in texture_paths])
                 report = session.update()
                 t_update = clock() - t
                 if not report["changes"]:
@@ -107,7 +120,8 @@ def watch(input, output, *, interval: float = 0.25, out=None, err=None, max_upda
                 msg = " ".join(str(exc).split("\n"))
                 say(f"fertility-usd: error: {names}: {msg} (the last good fur is kept)", err)
                 continue
-            for p, s in layer_stamps(session.stage).items():  # a new sublayer or reference is watched too
+            # a new sublayer, reference or texture file is watched too
+            for p, s in {**layer_stamps(session.stage), **file_stamps(session.texture_files())}.items():
                 stamps.setdefault(p, s)
             say(f"{_now()} {names}: {'; '.join(report['changes'])}; {report['hairs']} hairs grown again; "
                 f"update {t_update:.3f}s, write {t_write:.3f}s")

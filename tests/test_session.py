@@ -259,3 +259,33 @@ def _same_as_fresh_parts(session, folder, hairs_per_part):
     session.write(os.path.join(a, "fur.usdc"))
     groom(session.stage, os.path.join(b, "fur.usdc"), quiet=True, hairs_per_part=hairs_per_part)
     return _same_files(a, b)
+
+
+def test_a_map_saved_again_is_followed_byte_for_byte(samples_dir, tmp_path):
+    """Repainting a map's file (no stage edit at all): a GOP parameter's map reruns the chain
+    with the map read again, a density map rebinds; the fur equals a fresh groom each time."""
+    import shutil
+
+    from fertility_usd.maps.texture import write_image
+
+    folder = tmp_path / "asset"
+    shutil.copytree(samples_dir, folder, ignore=shutil.ignore_patterns("*.py", "suzanne*", "tail*", "hand*"))
+    session = GroomSession(str(folder / "creature_painted.usda"))
+    files = session.texture_files()
+    for name in ("clump.png", "density.1001.png", "length.1002.exr"):
+        assert str((folder / "maps" / name).resolve()) in files, files
+    assert session.update()["changes"] == []
+    rng = np.random.default_rng(5)
+    before = session.fur().points.copy()
+    for name, size, kind, expect in (("clump.png", 64, "uint8", "map(s) saved again"),
+                                     ("length.1002.exr", 128, "half", "map(s) saved again"),
+                                     ("density.1001.png", 256, "uint8", "density map saved again: full rebind")):
+        path = folder / "maps" / name
+        write_image(str(path), rng.random((size, size)).astype(np.float32), kind)
+        session.textures_changed([path])
+        report = session.update()
+        assert any(expect in line for line in report["changes"]), report["changes"]
+        assert report["hairs"] > 0
+        assert _same_as_fresh(session, str(tmp_path), name)
+        assert session.update()["changes"] == []          # followed once
+    assert not np.array_equal(before, session.fur().points)

@@ -108,3 +108,46 @@ def test_watch_follows_a_guide_layer_saved_on_disk(tmp_path):
     assert _lines(stdout)[-1].endswith("stopped")
     assert not [f for f in os.listdir(out_dir) if f not in ("fur.usdc", "fur.entry.usda", "fur.parts")]
     assert os.listdir(out_dir / "fur.parts") == ["Fur.part0000.usdc"]
+
+
+def test_watch_follows_a_map_repainted_on_disk(tmp_path, samples_dir):
+    """The painted sample: saving one of its map files again (the asset untouched) rewrites the
+    fur, equal to a fresh groom of the asset with the new map."""
+    import shutil
+
+    from fertility_usd.maps.texture import write_image
+
+    folder = tmp_path / "asset"
+    shutil.copytree(samples_dir, folder, ignore=shutil.ignore_patterns("*.py", "suzanne*", "tail*", "hand*"))
+    path = str(folder / "creature_painted.usda")
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    fur = str(out_dir / "fur.usdc")
+    stdout, stderr = str(tmp_path / "stdout"), str(tmp_path / "stderr")
+    with open(stdout, "w") as so, open(stderr, "w") as se:
+        proc = subprocess.Popen([exe(), "watch", path, "-o", fur, "--interval", "0.05"], stdout=so, stderr=se)
+    try:
+        assert _wait_for(lambda: any("watching" in l for l in _lines(stdout)), proc), _lines(stderr)
+        assert "texture file(s)" in _lines(stdout)[0]
+        first = open(fur, "rb").read()
+        parts = os.path.join(os.path.dirname(fur), "fur.parts")
+        part_name = sorted(os.listdir(parts))[0]
+        first_part = open(os.path.join(parts, part_name), "rb").read()
+        time.sleep(0.02)
+        write_image(str(folder / "maps" / "clump.png"), np.random.default_rng(3).random((64, 64)).astype(np.float32))
+        assert _wait_for(lambda: len(_lines(stdout)) >= 2, proc), _lines(stderr)
+        line = _lines(stdout)[1]
+        assert "clump.png" in line and "map(s) saved again" in line and "hairs grown again" in line, line
+        fresh = str(tmp_path / "fresh" / "fur.usdc")
+        os.makedirs(os.path.dirname(fresh))
+        groom(path, fresh, quiet=True)
+        now_part = open(os.path.join(parts, part_name), "rb").read()
+        assert now_part != first_part
+        assert open(fresh, "rb").read() == open(fur, "rb").read()
+        assert open(os.path.join(os.path.dirname(fresh), "fur.parts", part_name), "rb").read() == now_part
+        assert first is not None
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        rc = proc.wait(timeout=60)
+    assert rc == 0

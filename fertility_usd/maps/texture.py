@@ -335,6 +335,10 @@ class Texture:
                 "srgb": first.srgb, "wrap": [first.wrap_s, first.wrap_t],
                 "scale": float(self.spec.scale[self.spec.channel]), "bias": float(self.spec.bias[self.spec.channel])}
 
+    def files(self) -> list[str]:
+        """The image files this texture reads (one, or a UDIM set's existing tiles)."""
+        return [t.path for t in self._tiles.values()]
+
     @property
     def nbytes(self) -> int:
         """Bytes of texels this texture holds (tiles read so far; shared with others using them)."""
