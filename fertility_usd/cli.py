@@ -136,7 +136,7 @@ def _cmd_shot(a):
                   chunk=a.chunk, dask_address=a.dask, workers=a.workers, quiet=a.quiet, skin=a.skin,
                   guides=a.guides, density=a.density, seed=a.seed, cvs=a.cvs, curve_type=a.curve_type,
                   curve_form=a.curve_form, islands=a.islands, method=a.method, max_memory=a.max_memory,
-                  hairs_per_part=a.hairs_per_part)
+                  max_output=a.max_output, hairs_per_part=a.hairs_per_part)
     return 0
 
 
@@ -161,10 +161,6 @@ def _cmd_groom(a):
             from fertility_usd.errors import UsageError
             raise UsageError("--skel-bind writes one layer for the whole shot (the renderer skins it); "
                              "use either --skel-bind (one bound layer) or --frames (a per-frame cache)")
-        if a.max_output is not None:
-            from fertility_usd.errors import UsageError
-            raise UsageError("--max-output plans one fur layer; a shot's frame layers are not planned on disk "
-                             "(drop --max-output with --frames)")
         return _cmd_shot(a)
     if any(v is not None for v in (a.rest_time, a.per_frame_layers, a.chunk, a.dask, a.workers)):
         from fertility_usd.errors import UsageError

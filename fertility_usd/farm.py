@@ -515,12 +515,15 @@ def assemble(folder, output, *, quiet=False) -> dict:
 
 
 def run_shot(input, output, *, frames, rest_time=None, per_frame_layers=None, chunk=None, dask_address=None,
-             workers=None, quiet=False, retries=2, max_memory=None, **groom) -> dict:
+             workers=None, quiet=False, retries=2, max_memory=None, max_output=None, **groom) -> dict:
     """Bind once at rest, then write ``frames`` (see the module docstring). Returns a summary.
 
     ``max_memory``: bytes each process may use (see ``pipeline.groom``); the shot is planned
     before the binding: the groom at rest, then the frames (times ``workers`` local processes).
+    ``max_output``: what the binding and the frames this run writes may take on disk (default:
+    the free space where they go, less a margin; ``plan.output_budget``).
     """
+    from fertility_usd import plan as plan_mod
     from fertility_usd.usd import clips, write
     from fertility_usd.usd.stage import open_stage
 
@@ -558,6 +561,13 @@ def run_shot(input, output, *, frames, rest_time=None, per_frame_layers=None, ch
                                       workers=local_workers)
     bind_plan.check()
     frame_plan.check()
+    n_out = len(frame_list)
+    if chunk is not None:   # a chunk writes its own frames
+        n_out = len(chunk_frames(frame_list, *parse_chunk(chunk)))
+    disk = folder if folder is not None and os.path.isdir(folder) else (os.path.dirname(folder) if folder else
+                                                                        os.path.dirname(out))
+    need = plan_mod.check_shot_output(bind_plan, n_out, plan_mod.output_budget(max_output, disk))
+    _log(job, f"plan of the shot's layers: ~{plan_mod.format_size(need)} on disk for the binding and {n_out} frame(s)")
     _log(job, bind_plan.summary().replace("plan:", "plan of the binding:", 1))
     _log(job, frame_plan.summary().replace("plan:", "plan of the frames:", 1))
     if folder is not None:

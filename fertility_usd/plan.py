@@ -178,6 +178,32 @@ OUTPUT_MARGIN_SHARE = 0.05
 OUTPUT_MARGIN_MIN = 256 * MiB
 
 
+#: bytes on disk per stored point of one frame of a shot (float32 points; measured 13.2 B in
+#: per-frame layers, 14.2 B in a layer of time samples)
+FRAME_PER_LAYER_POINT = 15
+
+
+def shot_output_bytes(bind_plan: "RunPlan", frames: int) -> int:
+    """Estimated bytes on disk of a shot: its binding (:func:`layer_bytes`) and ``frames`` frames."""
+    per_frame = sum(FRAME_PER_LAYER_POINT * g.hairs * (g.layer_points or g.points_per_curve) for g in bind_plan.grooms)
+    return int(bind_plan.output_bytes + int(frames) * per_frame)
+
+
+def check_shot_output(bind_plan: "RunPlan", frames: int, budget: Budget) -> int:
+    """OutputError (one line) when a shot's layers would not fit ``budget``; returns the estimate."""
+    need = shot_output_bytes(bind_plan, frames)
+    if need > budget.bytes:
+        from fertility_usd.errors import OutputError
+
+        hairs = sum(g.hairs for g in bind_plan.grooms)
+        C = max((g.layer_points or g.points_per_curve for g in bind_plan.grooms), default=0)
+        raise OutputError(f"output plan (shot): {hairs} hairs x {C} stored points per hair over {int(frames)} frame(s) "
+                          f"make an estimated {format_size(need)} of fur layers, over the {format_size(budget.bytes)} "
+                          f"they may take ({budget.source}); fewer frames a job (--chunk), lower --density or --cvs, "
+                          f"write where there is more room, or raise --max-output")
+    return need
+
+
 def layer_bytes(hairs: int, layer_points: int) -> int:
     """Estimated bytes on disk of ``hairs`` hairs of ``layer_points`` points each."""
     return int(hairs) * (LAYER_PER_POINT * int(layer_points) + LAYER_PER_HAIR)

@@ -333,11 +333,27 @@ def test_batch_passes_the_output_budget_to_every_asset(tmp_path, samples_dir):
     assert os.listdir(out) == []
 
 
-def test_a_shot_refuses_the_output_budget_it_does_not_plan(tmp_path, samples_dir):
-    proc = subprocess.run([exe(), "groom", str(samples_dir / "hand.usda"), "-o", str(tmp_path / "shot.usda"),
-                           "--frames", "1001-1002", "--max-output", "1GiB"], capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 2 and "--max-output plans one fur layer" in proc.stderr
-    assert os.listdir(tmp_path) == []
+def test_a_shot_plans_its_layers_on_disk(tmp_path, samples_dir):
+    """A shot's binding and frames against --max-output: refused in one line before the binding,
+    nothing written; with room, the estimate is over what it writes, by little."""
+    hand = str(samples_dir / "hand_closing.usda")
+    out = tmp_path / "out"
+    out.mkdir()
+    args = ["groom", hand, "-o", str(out / "shot.usda"), "--frames", "1001-1004", "--per-frame-layers",
+            str(out / "frames"), "--density", "20000"]
+    proc = subprocess.run([exe(), *args, "--max-output", "20MiB"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("fertility-usd: error: output plan (shot): "), proc.stderr
+    assert "over 4 frame(s)" in lines[0] and "20 MiB they may take (--max-output)" in lines[0]
+    assert os.listdir(out) == []
+    proc = subprocess.run([exe(), *args, "--max-output", "1GiB"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    said = [line for line in proc.stderr.splitlines() if "plan of the shot's layers" in line]
+    assert said, proc.stderr
+    written = sum(os.path.getsize(os.path.join(r, f)) for r, _, fs in os.walk(out) for f in fs)
+    estimate = plan.parse_size(said[0].split("~")[1].split(" on disk")[0].replace(" ", ""))
+    assert written <= estimate <= 1.3 * written, (estimate, written)
 
 
 @pytest.mark.parametrize("args", [["--frames", "1001-1004", "--per-frame-layers", "{out}/frames"],
