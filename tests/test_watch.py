@@ -50,18 +50,27 @@ def _lines(proc_out):
         return [line for line in fh.read().splitlines() if line.strip()]
 
 
-def test_watch_follows_a_guide_layer_saved_on_disk(tmp_path):
-    folder = str(tmp_path / "asset")
-    os.makedirs(folder)
-    path, curves = ss.build(folder, n=8, guides=30, density=900.0, points=6)
+def _start_watch(tmp_path, path):
+    """The installed ``watch`` on ``path`` into ``tmp_path/out/fur.usdc``, once it watches:
+    ``(process, out folder, fur layer, stdout file, stderr file)``."""
     out_dir = tmp_path / "out"
     out_dir.mkdir()
     fur = str(out_dir / "fur.usdc")
     stdout, stderr = str(tmp_path / "stdout"), str(tmp_path / "stderr")
     with open(stdout, "w") as so, open(stderr, "w") as se:
         proc = subprocess.Popen([exe(), "watch", path, "-o", fur, "--interval", "0.05"], stdout=so, stderr=se)
+    if not _wait_for(lambda: any("watching" in l for l in _lines(stdout)), proc):
+        proc.kill()
+        raise AssertionError(_lines(stderr))
+    return proc, out_dir, fur, stdout, stderr
+
+
+def test_watch_follows_a_guide_layer_saved_on_disk(tmp_path):
+    folder = str(tmp_path / "asset")
+    os.makedirs(folder)
+    path, curves = ss.build(folder, n=8, guides=30, density=900.0, points=6)
+    proc, out_dir, fur, stdout, stderr = _start_watch(tmp_path, path)
     try:
-        assert _wait_for(lambda: any("watching" in l for l in _lines(stdout)), proc), _lines(stderr)
         assert "watching 3 layer file(s)" in _lines(stdout)[0]
         first = open(fur, "rb").read()
 
@@ -120,14 +129,8 @@ def test_watch_follows_a_map_repainted_on_disk(tmp_path, samples_dir):
     folder = tmp_path / "asset"
     shutil.copytree(samples_dir, folder, ignore=shutil.ignore_patterns("*.py", "suzanne*", "tail*", "hand*"))
     path = str(folder / "creature_painted.usda")
-    out_dir = tmp_path / "out"
-    out_dir.mkdir()
-    fur = str(out_dir / "fur.usdc")
-    stdout, stderr = str(tmp_path / "stdout"), str(tmp_path / "stderr")
-    with open(stdout, "w") as so, open(stderr, "w") as se:
-        proc = subprocess.Popen([exe(), "watch", path, "-o", fur, "--interval", "0.05"], stdout=so, stderr=se)
+    proc, _, fur, stdout, stderr = _start_watch(tmp_path, path)
     try:
-        assert _wait_for(lambda: any("watching" in l for l in _lines(stdout)), proc), _lines(stderr)
         assert "texture file(s)" in _lines(stdout)[0]
         first = open(fur, "rb").read()
         parts = os.path.join(os.path.dirname(fur), "fur.parts")
