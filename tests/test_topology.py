@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings, strategies as st
 
 from fertility_usd.core.skin import triangulate
@@ -30,3 +31,21 @@ def test_topology_counts_match_brute_force_on_round_coordinates(data):
     assert got["duplicate_points"] == dup
     assert got["non_manifold_edges"] == sum(len(v) > 2 for v in half.values())
     assert got["inconsistent_winding_edges"] == sum(len(v) == 2 and v[0] == v[1] for v in half.values())
+
+
+@pytest.mark.parametrize("k", [3, 4, 5])
+@pytest.mark.parametrize("left_handed", [False, True])
+def test_faces_of_one_size_triangulate_as_the_general_fans(k, left_handed):
+    # the regular-pattern path for meshes of one face size against the general fans (a trailing
+    # 2-corner face, skipped, sends the same faces down the general path)
+    rng = np.random.default_rng(k)
+    points = rng.random((50, 3))
+    faces = 40
+    indices = rng.integers(0, 50, faces * k)
+    fast = triangulate(points, np.full(faces, k), indices, left_handed=left_handed)
+    general = triangulate(points, np.append(np.full(faces, k), 2), np.append(indices, [0, 1]),
+                          left_handed=left_handed)
+    for name in ("triangles", "tri_face", "tri_fan", "tri_face_vertex"):
+        a, b = getattr(fast, name), getattr(general, name)
+        assert a.dtype == b.dtype and np.array_equal(a, b), name
+    assert fast.skipped_faces.size == 0 and general.skipped_faces.tolist() == [faces]

@@ -288,13 +288,22 @@ def triangulate(points, face_counts, face_indices, hole_indices=None, *, left_ha
         keep[holes] = False
     skipped = np.flatnonzero(~keep)
 
-    starts = np.zeros(n_faces, np.int64)
-    np.cumsum(counts[:-1], out=starts[1:])
-    fans = np.where(keep, counts - 2, 0)
-    tri_face = np.repeat(np.arange(n_faces, dtype=np.int64), fans)
-    first_of_face = np.repeat(np.cumsum(fans) - fans, fans)
-    tri_fan = (np.arange(tri_face.size, dtype=np.int64) - first_of_face)
-    base = starts[tri_face]
+    k = int(counts[0])
+    if skipped.size == 0 and (counts == k).all():
+        # every face has k corners (all triangles, all quads: what exporters write): the fans
+        # are a regular pattern, without the repeats and gathers of the general case
+        fan = k - 2
+        tri_face = np.repeat(np.arange(n_faces, dtype=np.int64), fan) if fan > 1 else np.arange(n_faces, dtype=np.int64)
+        tri_fan = np.tile(np.arange(fan, dtype=np.int64), n_faces) if fan > 1 else np.zeros(n_faces, np.int64)
+        base = tri_face * k
+    else:
+        starts = np.zeros(n_faces, np.int64)
+        np.cumsum(counts[:-1], out=starts[1:])
+        fans = np.where(keep, counts - 2, 0)
+        tri_face = np.repeat(np.arange(n_faces, dtype=np.int64), fans)
+        first_of_face = np.repeat(np.cumsum(fans) - fans, fans)
+        tri_fan = (np.arange(tri_face.size, dtype=np.int64) - first_of_face)
+        base = starts[tri_face]
     face_vertex = np.stack([base, base + tri_fan + 1, base + tri_fan + 2], axis=1)
     if left_handed:
         face_vertex = face_vertex[:, [0, 2, 1]]
