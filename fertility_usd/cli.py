@@ -36,7 +36,7 @@ def _logger(a):
 
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="fertility-usd", description="USD-native fur: robust Mesh Style GOP, fur layers for USD.")
-    p.add_argument("--version", action="version", version=f"fertility-usd {__version__}")
+    p.add_argument("--version", action=_VersionAction)
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     g = sub.add_parser("groom", help="grow fur on a USD asset and write it on a new layer")
@@ -339,6 +339,19 @@ def _cmd_batch(a):
     from fertility_usd import batch
 
     return batch.cmd_batch(a)
+
+
+class _VersionAction(argparse.Action):
+    """``--version``: the release and whether the compiled kernels run (looked up only when asked)."""
+
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, help="show the version and the kernels in use, and exit")
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from fertility_usd.core import native
+
+        print(f"fertility-usd {__version__} ({native.status()})")
+        parser.exit()
 
 
 def main(argv=None) -> int:

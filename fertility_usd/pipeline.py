@@ -27,6 +27,7 @@ import numpy as np
 
 from fertility_usd import __version__
 from fertility_usd import plan as plan_mod
+from fertility_usd.core import native
 from fertility_usd.core import curves as curves_mod
 from fertility_usd.core import parts as parts_mod
 from fertility_usd.core import sampling
@@ -1456,7 +1457,8 @@ def _combine(reports, totals, input_path, written):
             dropped.append({**d, "groom": rep["name"]})
     first = reports[0]
     return {
-        "tool": "fertility-usd", "version": __version__, "input": input_path, "outputs": written,
+        "tool": "fertility-usd", "version": __version__, "kernels": native.status(), "input": input_path,
+        "outputs": written,
         "timings": {k: round(float(v), 4) for k, v in totals.items()},
         "guides": {"count": sum(r["guides"]["count"] for r in reports),
                    "used": sum(r["guides"]["used"] for r in reports), "dropped": dropped},

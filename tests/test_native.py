@@ -30,3 +30,11 @@ def test_ptr_refuses_a_wrong_layout():
         native.ptr(np.zeros((4, 3))[:, :2], np.float64)
     with pytest.raises(TypeError, match="float64"):
         native.ptr(np.zeros(3, np.float32), np.float64)
+
+
+def test_version_says_which_kernels_run():
+    out = subprocess.run([sys.executable, "-m", "fertility_usd", "--version"], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().endswith(f"({native.status()})")
+    off = subprocess.run([sys.executable, "-m", "fertility_usd", "--version"], capture_output=True, text=True,
+                         check=True, env=dict(os.environ, FERTILITY_NATIVE="0"))
+    assert off.stdout.strip().endswith("(numpy (FERTILITY_NATIVE=0))")
