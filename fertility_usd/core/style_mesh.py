@@ -23,9 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import Delaunay, cKDTree
 
-from fertility_usd.core import closest, geodesic, graph, refine
+from fertility_usd.core import closest, geodesic, graph, neighbours, refine
 from fertility_usd.core.arrays import first_of_each, sorted_unique
 from fertility_usd.core.skin import Skin
 
@@ -199,7 +198,7 @@ def _prepare_roots(skin: Skin, roots: np.ndarray, far_tolerance: float, duplicat
     # duplicates: roots closer than a tiny fraction of the skin's size; the lower index wins
     if ok.size > 1:
         r = duplicate_tolerance * max(skin.bounding_size(), 1e-300)
-        pairs = cKDTree(snapped[ok]).query_pairs(r, output_type="ndarray")
+        pairs = _close_pairs(snapped[ok], r)
         if pairs.size:
             pairs = np.sort(ok[pairs], axis=1)
             pairs = pairs[np.lexsort((pairs[:, 0], pairs[:, 1]))]
@@ -216,6 +215,18 @@ def _prepare_roots(skin: Skin, roots: np.ndarray, far_tolerance: float, duplicat
             snapped[gone] = np.nan
     dropped.sort(key=lambda d: d.index)
     return snapped, tri, bary, dropped, snap_raw
+
+
+def _close_pairs(points, r: float) -> np.ndarray:
+    """``(P, 2)`` index pairs of ``points`` at most ``r`` apart, as ``cKDTree.query_pairs`` gives
+    them. Only points whose nearest other point is that close can be in a pair (nearly always
+    none), so the tree is built, and its module imported, for those alone."""
+    near = np.flatnonzero(neighbours.kth_distance(points, 1) <= r * (1.0 + 1e-6))
+    if near.size < 2:
+        return np.zeros((0, 2), np.int64)
+    from scipy.spatial import cKDTree
+
+    return near[cKDTree(points[near]).query_pairs(r, output_type="ndarray")].reshape(-1, 2)
 
 
 def _islands_without_guides(csr, label, ref) -> list:
@@ -250,8 +261,7 @@ def _guide_spacing(roots, used, skin, k=3):
     ids = np.flatnonzero(used)
     if ids.size >= 2:
         kk = min(k, ids.size - 1)
-        d, _ = cKDTree(roots[ids]).query(roots[ids], k=kk + 1)
-        spacing[ids] = d[:, kk]
+        spacing[ids] = neighbours.kth_distance(roots[ids], kk)
     elif ids.size == 1:
         spacing[ids] = skin.bounding_size()
     return spacing
@@ -292,6 +302,8 @@ def _spacing_after_edit(previous, guide_map, roots, used, k=3):
         redo |= near
     rows = np.flatnonzero(redo)
     if rows.size:
+        from scipy.spatial import cKDTree  # the same distances as neighbours.kth_distance, bit for bit
+
         d, _ = cKDTree(roots[ids]).query(roots[rows], k=k + 1)
         spacing[rows] = d.reshape(rows.size, k + 1)[:, k]
     return spacing
@@ -811,6 +823,8 @@ def _split_tables(skin: Skin, ref, split: np.ndarray, root_bary: np.ndarray) -> 
 
 
 def _build_legacy(skin, snapped, root_tri, root_bary, used, dropped, timings, edge_factor):
+    from scipy.spatial import Delaunay, cKDTree  # the baseline's alone: not imported for a groom
+
     t = time.perf_counter()
     g = snapped.shape[0]
     ids = np.flatnonzero(used)
