@@ -14,6 +14,16 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
+from fertility_usd.core import native
+
+native.declare("fu_csr_layout", native.c_int64, native.c_void_p, native.c_int64, native.c_int64, native.c_void_p,
+               native.c_void_p, native.c_int64, native.c_void_p)
+native.declare("fu_edge_lengths", native.c_double, native.c_void_p, native.c_void_p, native.c_int64, native.c_int64,
+               native.c_void_p)
+
+#: edges per block of the compiled edge lengths (two blocks run at once)
+_LENGTH_BLOCK = 1 << 18
+
 
 def _bits(n: int) -> int:
     """Bits that hold every id below ``n``."""
@@ -214,9 +224,32 @@ def edge_graph(points: np.ndarray, edges: np.ndarray, *, assume_unique: bool = F
 
 def edge_lengths(points: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """``(E,)`` length of every ``(E, 2)`` edge, zero floored to a tiny positive value (see :func:`edge_graph`)."""
-    length = _edge_lengths(points, edges[:, 0], edges[:, 1])
-    tiny = max(float(length.max(initial=0.0)) * 1e-12, 1e-300)
+    lib = native.library()
+    if lib is not None and edges.shape[0]:
+        length, top = _edge_lengths_compiled(lib, points, edges)
+    else:
+        length = _edge_lengths(points, edges[:, 0], edges[:, 1])
+        top = float(length.max(initial=0.0))
+    tiny = max(top * 1e-12, 1e-300)
     return np.maximum(length, tiny, out=length)
+
+
+def _edge_lengths_compiled(lib, points, edges):
+    """:func:`_edge_lengths` (bit for bit) and its largest value, in blocks on the worker threads."""
+    from fertility_usd.core.threads import run_blocks
+
+    p = np.ascontiguousarray(points, np.float64)
+    e = np.ascontiguousarray(edges, np.int64)
+    m = e.shape[0]
+    out = np.empty(m)
+    tops = {}
+
+    def work(s):
+        tops[s] = lib.fu_edge_lengths(native.ptr(p, np.float64), native.ptr(e, np.int64), s, min(s + _LENGTH_BLOCK, m),
+                                      native.ptr(out, np.float64))
+
+    run_blocks(work, range(0, m, _LENGTH_BLOCK))
+    return out, max(tops.values())
 
 
 def csr_layout(edges: np.ndarray, n: int):
@@ -236,6 +269,19 @@ def csr_layout(edges: np.ndarray, n: int):
     eb = max(1, int(m).bit_length())
     cb = _bits(n)
     index_dtype = np.int32 if 2 * m < 2**31 and n < 2**31 else np.int64
+    lib = native.library()
+    if lib is not None and m:
+        # one counting pass instead of the sort of the (hi, lo) keys: the same three arrays
+        e = np.ascontiguousarray(edges, np.int64)
+        indptr = np.empty(n + 1, np.int64)
+        cols = np.empty(2 * m, index_dtype)
+        entry_edge = np.empty(2 * m, np.int64)
+        status = lib.fu_csr_layout(native.ptr(e, np.int64), m, n, native.ptr(indptr, np.int64), cols.ctypes.data,
+                                   int(index_dtype == np.int32), native.ptr(entry_edge, np.int64))
+        if status < 0:
+            raise MemoryError(f"no memory for the edge graph of {m} edges")
+        if status == 0:
+            return indptr.astype(index_dtype), cols, entry_edge
     if 2 * cb + eb <= 63 and m and _sorted_pairs(lo, hi, cb):
         up = np.bincount(lo, minlength=n)             # entries (lo, hi): columns above the row
         down = np.bincount(hi, minlength=n)           # entries (hi, lo): columns below the row
