@@ -38,3 +38,33 @@ def test_version_says_which_kernels_run():
     off = subprocess.run([sys.executable, "-m", "fertility_usd", "--version"], capture_output=True, text=True,
                          check=True, env=dict(os.environ, FERTILITY_NATIVE="0"))
     assert off.stdout.strip().endswith("(numpy (FERTILITY_NATIVE=0))")
+
+
+def _layer_hashes(folder):
+    import hashlib
+    import pathlib
+
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(pathlib.Path(folder).rglob("*")) if p.is_file() and p.suffix in (".usdc", ".usda")}
+
+
+@pytest.mark.parametrize("sample, extra", [
+    ("creature_groomed.usda", []),                              # two grooms, a GOP chain, an undercoat
+    ("creature_groomed.usda", ["--hairs-per-part", "3000"]),    # several parts
+    ("hand.usda", ["--seed", "5"]),
+    ("creature_painted.usda", []),                              # painted maps: density, Clump, Length
+    ("suzanne.usdc", ["--density", "3000"]),                    # made by Blender: ears, eye islands
+])
+def test_a_groom_writes_the_same_bytes_with_and_without_the_kernels(tmp_path, samples_dir, sample, extra):
+    if native.library() is None:
+        pytest.skip(native.status())
+    from installed import exe
+
+    for name, env in (("kernels", {}), ("numpy", {"FERTILITY_NATIVE": "0"})):
+        out = tmp_path / name
+        out.mkdir()
+        proc = subprocess.run([exe(), "groom", str(samples_dir / sample), "-o", str(out / "fur.usdc"), "-q", *extra],
+                              capture_output=True, text=True, env=dict(os.environ, **env), timeout=600)
+        assert proc.returncode == 0, proc.stderr
+    kernels, numpy_ = _layer_hashes(tmp_path / "kernels"), _layer_hashes(tmp_path / "numpy")
+    assert len(kernels) >= 3 and kernels == numpy_
