@@ -49,3 +49,36 @@ def test_faces_of_one_size_triangulate_as_the_general_fans(k, left_handed):
         a, b = getattr(fast, name), getattr(general, name)
         assert a.dtype == b.dtype and np.array_equal(a, b), name
     assert fast.skipped_faces.size == 0 and general.skipped_faces.tolist() == [faces]
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**31), faces=st.integers(1, 60), left_handed=st.booleans(), holes=st.booleans())
+def test_compiled_fans_are_numpys(seed, faces, left_handed, holes):
+    from fertility_usd.core import native
+
+    if native.library() is None:
+        pytest.skip(native.status())
+    rng = np.random.default_rng(seed)
+    counts = rng.integers(0, 7, faces)            # 0-2 corners: skipped faces
+    indices = rng.integers(0, 30, int(counts.sum()))
+    points = rng.random((30, 3))
+    hole = rng.integers(0, faces, 3) if holes else None
+    if not (counts >= 3).any():
+        counts[0] = 3
+        indices = rng.integers(0, 30, int(counts.sum()))
+    mp = pytest.MonkeyPatch()
+    try:
+        mp.setenv("FERTILITY_NATIVE", "0")
+        try:
+            want = triangulate(points, counts, indices, hole, left_handed=left_handed)
+        except Exception as exc:  # noqa: BLE001 - all faces holes: the same error both ways
+            with pytest.raises(type(exc)):
+                mp.delenv("FERTILITY_NATIVE")
+                triangulate(points, counts, indices, hole, left_handed=left_handed)
+            return
+    finally:
+        mp.undo()
+    got = triangulate(points, counts, indices, hole, left_handed=left_handed)
+    for name in ("triangles", "tri_face", "tri_fan", "tri_face_vertex", "skipped_faces"):
+        a, b = getattr(got, name), getattr(want, name)
+        assert a.dtype == b.dtype and np.array_equal(a, b), name

@@ -19,8 +19,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fertility_usd.core import native
 from fertility_usd.core.threads import run_blocks
 from fertility_usd.errors import InputError
+
+native.declare("fu_triangulate", None, native.c_void_p, native.c_void_p, native.c_int64, native.c_void_p,
+               native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p)
 
 
 #: rows per block in whole-skin loops: ~1.5 MB temporaries, reused from cache instead of fresh
@@ -289,7 +293,20 @@ def triangulate(points, face_counts, face_indices, hole_indices=None, *, left_ha
     skipped = np.flatnonzero(~keep)
 
     k = int(counts[0])
-    if skipped.size == 0 and (counts == k).all():
+    lib = native.library()
+    if lib is not None:
+        # the general fans in one compiled pass (the same arrays as the numpy ways below)
+        n_tri = int(np.where(keep, counts - 2, 0).sum())
+        face_vertex = np.empty((n_tri, 3), np.int64)
+        triangles = np.empty((n_tri, 3), np.int64)
+        tri_face = np.empty(n_tri, np.int64)
+        tri_fan = np.empty(n_tri, np.int64)
+        keep8 = keep.view(np.uint8)
+        counts, indices = np.ascontiguousarray(counts), np.ascontiguousarray(indices)
+        lib.fu_triangulate(native.ptr(counts, np.int64), native.ptr(keep8, np.uint8), n_faces,
+                           native.ptr(indices, np.int64), int(bool(left_handed)), native.ptr(face_vertex, np.int64),
+                           native.ptr(triangles, np.int64), native.ptr(tri_face, np.int64), native.ptr(tri_fan, np.int64))
+    elif skipped.size == 0 and (counts == k).all():
         # every face has k corners (all triangles, all quads: what exporters write): the fans
         # are a regular pattern, without the repeats and gathers of the general case
         fan = k - 2
@@ -304,10 +321,11 @@ def triangulate(points, face_counts, face_indices, hole_indices=None, *, left_ha
         first_of_face = np.repeat(np.cumsum(fans) - fans, fans)
         tri_fan = (np.arange(tri_face.size, dtype=np.int64) - first_of_face)
         base = starts[tri_face]
-    face_vertex = np.stack([base, base + tri_fan + 1, base + tri_fan + 2], axis=1)
-    if left_handed:
-        face_vertex = face_vertex[:, [0, 2, 1]]
-    triangles = indices[face_vertex]
+    if lib is None:
+        face_vertex = np.stack([base, base + tri_fan + 1, base + tri_fan + 2], axis=1)
+        if left_handed:
+            face_vertex = face_vertex[:, [0, 2, 1]]
+        triangles = indices[face_vertex]
     if triangles.shape[0] == 0:
         raise InputError(f"{name}: the mesh has no usable faces ({n_faces} faces, all holes or with "
                          f"fewer than 3 corners)")
