@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from fertility_usd.core import native
 from fertility_usd.core.arrays import sorted_unique
 
 
@@ -378,6 +379,11 @@ def _unit_clip(x):
     return x
 
 
+# closest point on prims for (n, k) candidate blocks: TrianglePrims.closest, pair by pair
+native.declare("fu_prims_closest", None, native.c_void_p, native.c_int64, native.c_void_p, native.c_void_p,
+               native.c_int64, native.c_int64, native.c_void_p, native.c_void_p)
+
+
 class TrianglePrims:
     """Per-triangle constants for many point queries against one fixed set of triangles.
 
@@ -408,6 +414,8 @@ class TrianglePrims:
         table[:, self._I11], table[:, self._I12], table[:, self._I22] = e22 * inv, -e12 * inv, e11 * inv
         table[:, self._FLAT] = flat
         self.columns = np.ascontiguousarray(table.T)
+        #: the same table row by row, for the compiled kernels (one prim's constants together)
+        self.rows = table
 
     def closest(self, p: np.ndarray, prim: np.ndarray):
         """Barycentrics ``(N, 3)`` and squared distances ``(N,)`` for pairs ``(p[i], prim[i])``.
@@ -416,7 +424,11 @@ class TrianglePrims:
 
         Works on columns (structure of arrays): row-wise dot products over ``(N, 3)`` blocks
         cost ~10x more per element in numpy than three multiply-adds over contiguous columns.
+        The compiled kernel (when built) computes the same bits pair by pair.
         """
+        lib = native.library()
+        if lib is not None:
+            return self._closest_native(lib, p, prim)
         t = np.take(self.columns, prim, axis=1)
         ax, ay, az, e1x, e1y, e1z, e2x, e2y, e2z, e11, e12, e22, e33, i11, i12, i22, flat = t
         if prim.ndim == 2:  # (N, K) candidates per point: broadcast the point, no copies
@@ -461,3 +473,23 @@ class TrianglePrims:
         bary[..., 0] = 1.0 - v - w
         np.clip(bary, 0.0, 1.0, out=bary)
         return bary, np.maximum(best, 0.0)
+
+    def _closest_native(self, lib, p, prim):
+        """:meth:`closest` by the kernel ``fu_prims_closest`` (same shapes, same bits)."""
+        prim = np.ascontiguousarray(prim, np.int64)
+        count = self.columns.shape[1]
+        # np.take's rule: negative indices from the end, beyond the table an error (the kernel
+        # would read past it)
+        if prim.size and (int(prim.min()) < -count or int(prim.max()) >= count):
+            raise IndexError(f"prim index out of range for {count} prims")
+        p = np.ascontiguousarray(p, np.float64)
+        n = prim.shape[0]
+        k = prim.shape[1] if prim.ndim == 2 else 1
+        if p.shape != (n, 3):
+            raise ValueError(f"points must be ({n}, 3), found {p.shape}")
+        bary = np.empty(prim.shape + (3,))
+        d2 = np.empty(prim.shape)
+        lib.fu_prims_closest(native.ptr(self.rows, np.float64), count, native.ptr(p, np.float64),
+                             native.ptr(prim, np.int64), n, k, native.ptr(bary, np.float64),
+                             native.ptr(d2, np.float64))
+        return bary, d2

@@ -20,10 +20,19 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from fertility_usd.core import native
 from fertility_usd.core.closest import TrianglePrims
 from fertility_usd.core.skin import Skin
 from fertility_usd.core.style_mesh import StyleMesh
 from fertility_usd.core.threads import run_blocks, worker_count
+
+# the compiled counterparts (weights.c): the per-point closest prims of _vertex_prims_into, and
+# _weights_chunk's common rows merged as _merge_repeated does
+native.declare("fu_vertex_prims", None, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p,
+               native.c_void_p, native.c_int64, native.c_void_p, native.c_int64, native.c_int64, native.c_void_p)
+native.declare("fu_weights_rows", None, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p,
+               native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_int64, native.c_void_p,
+               native.c_void_p, native.c_void_p, native.c_void_p)
 
 
 def _query_cells(style: StyleMesh, tri: np.ndarray, points: np.ndarray, legacy_tree):
@@ -108,11 +117,16 @@ def _vertex_prims_into(out, vertices, style, skin, prim_table, threads, chunk=VE
     ties), so any subset gives the same values as the whole.
     """
     cells = style.vertex_cell[:, None]
-    # rings as a fixed-width (G, W) table (padded by repeating a ring's first prim, which
-    # cannot change a minimum): one (n, W) block per chunk instead of ragged pair lists
     ring_size = np.diff(style.ring_ptr)
     # most rings fit in the 90th percentile width; the few larger ones take the ragged path
+    # (whose tie rule on a NaN distance differs: the kernel follows both)
     width = int(max(1, np.percentile(ring_size[ring_size > 0], 90))) if (ring_size > 0).any() else 1
+    lib = native.library()
+    if lib is not None:
+        _vertex_prims_native(lib, out, vertices, style, skin, prim_table, width, threads, chunk)
+        return
+    # rings as a fixed-width (G, W) table (padded by repeating a ring's first prim, which
+    # cannot change a minimum): one (n, W) block per chunk instead of ragged pair lists
     j = np.minimum(np.arange(width)[None, :], np.maximum(ring_size[:, None] - 1, 0))
     fixed = style.ring_prims[np.minimum(style.ring_ptr[:-1, None] + j, max(style.ring_prims.size - 1, 0))] \
         if style.ring_prims.size else np.zeros((ring_size.size, width), np.int64)
@@ -134,6 +148,31 @@ def _vertex_prims_into(out, vertices, style, skin, prim_table, threads, chunk=VE
         if hard.size:
             out[dest[hard]], _ = _best_prims(style, pts[hard], cells[at][hard], prim_table)
         out[dest[cell < 0]] = -1
+
+    run_blocks(work, range(0, n, chunk), threads)
+
+
+def _vertex_prims_native(lib, out, vertices, style, skin, prim_table, width, threads, chunk):
+    """:func:`_vertex_prims_into` by the kernel ``fu_vertex_prims`` (same values), in blocks."""
+    table = prim_table.rows
+    pts = np.ascontiguousarray(skin.points, np.float64)
+    cell = np.ascontiguousarray(style.vertex_cell, np.int64)
+    ring_ptr = np.ascontiguousarray(style.ring_ptr, np.int64)
+    ring_prims = np.ascontiguousarray(style.ring_prims, np.int64)
+    verts = None if vertices is None else np.ascontiguousarray(vertices, np.int64)
+    n = skin.n_points if verts is None else verts.size
+    if out.dtype != np.int64 or not out.flags.c_contiguous or out.shape != (skin.n_points,):
+        raise TypeError("vertex prims must be written into a C-contiguous (V,) int64 array")
+    if verts is not None and verts.size and (int(verts.min()) < 0 or int(verts.max()) >= skin.n_points):
+        raise IndexError("skin point index out of range")
+
+    def work(s):
+        m = min(chunk, n - s)
+        vp = 0 if verts is None else native.ptr(verts, np.int64) + 8 * s
+        lib.fu_vertex_prims(native.ptr(table, np.float64), native.ptr(pts, np.float64),
+                            native.ptr(cell, np.int64), native.ptr(ring_ptr, np.int64),
+                            native.ptr(ring_prims, np.int64), width, vp or None, s, m,
+                            native.ptr(out, np.int64))
 
     run_blocks(work, range(0, n, chunk), threads)
 
@@ -373,6 +412,45 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
         et = style.extra_tri
         has_extra[et[(style.tri_cells[et] != style.extra_cell[:, None]).all(axis=1)]] = True
 
+    lib = native.library() if vertex_prim is not None else None
+    if lib is not None:
+        # the kernel reads these raw: C-contiguous, of its dtypes (copies only where they are not)
+        k_prims = np.ascontiguousarray(style.prims, np.int64)
+        k_tris = np.ascontiguousarray(skin.triangles, np.int64)
+        k_points = np.ascontiguousarray(skin.points, np.float64)
+        k_vp = np.ascontiguousarray(vertex_prim, np.int64)
+        k_extra = has_extra.view(np.uint8)
+        tri = np.ascontiguousarray(tri)
+        bary = np.ascontiguousarray(bary)
+        if tri.size and (int(tri.min()) < 0 or int(tri.max()) >= skin.n_triangles):
+            raise IndexError("skin triangle index out of range")
+        if points_out is not None and (points_out.dtype != np.float64 or not points_out.flags.c_contiguous
+                                       or points_out.shape != (q_count, 3)):
+            points_out_k = None                          # written from the kernel's copy below
+        else:
+            points_out_k = points_out
+
+    def work_native(s):
+        # Skin.evaluate and the common rows in C; the rest (an island's edge, split triangles)
+        # in numpy, on those rows alone (every row's weights depend on that row only)
+        t, b = tri[s:s + chunk], bary[s:s + chunk]
+        gi_b, gw_b = gi[s:s + chunk], gw[s:s + chunk]
+        pts = points_out_k[s:s + chunk] if points_out_k is not None else np.empty((t.size, 3))
+        rest = np.empty(t.size, np.uint8)
+        lib.fu_weights_rows(native.ptr(prim_table.rows, np.float64), native.ptr(k_prims, np.int64),
+                            native.ptr(k_tris, np.int64), native.ptr(k_points, np.float64),
+                            native.ptr(k_vp, np.int64), native.ptr(k_extra, np.uint8),
+                            native.ptr(t, np.int64), native.ptr(b, np.float64), t.size,
+                            native.ptr(pts, np.float64), native.ptr(gi_b, np.int64), native.ptr(gw_b, np.float64),
+                            native.ptr(rest, np.uint8))
+        if points_out is not None and points_out_k is None:
+            points_out[s:s + chunk] = pts
+        r = np.flatnonzero(rest)
+        if r.size:
+            ci, cw = _weights_chunk(style, skin, t[r], b[r], pts[r], prim_table, vertex_prim, has_extra,
+                                    legacy_tree)
+            gi_b[r], gw_b[r] = _merge_repeated(ci, cw)
+
     def work(s):
         t, b = tri[s:s + chunk], bary[s:s + chunk]
         pts = skin.evaluate(t, b)
@@ -381,7 +459,7 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
         ci, cw = _weights_chunk(style, skin, t, b, pts, prim_table, vertex_prim, has_extra, legacy_tree)
         gi[s:s + chunk], gw[s:s + chunk] = _merge_repeated(ci, cw)
 
-    run_blocks(work, range(0, q_count, chunk), n_threads)
+    run_blocks(work if lib is None else work_native, range(0, q_count, chunk), n_threads)
     if islands == "nearest":
         missing = gi[:, 0] < 0
         if missing.any():
