@@ -85,6 +85,35 @@ static void prim_closest(const double *rows, int64_t prim, const double *p, doub
     if (d2out) *d2out = np_max0(best);
 }
 
+/* prim_closest's squared distance alone, by the same steps (the per-point search needs no
+ * barycentrics) */
+static double prim_d2(const double *rows, int64_t prim, const double *p)
+{
+    const double *t = rows + 17 * prim;
+    const double ax = t[0], ay = t[1], az = t[2], e1x = t[3], e1y = t[4], e1z = t[5];
+    const double e2x = t[6], e2y = t[7], e2z = t[8], e11 = t[9], e12 = t[10], e22 = t[11];
+    const double e33 = t[12], i11 = t[13], i12 = t[14], i22 = t[15], flat = t[16];
+    const double rx = p[0] - ax, ry = p[1] - ay, rz = p[2] - az;
+    const double d1 = rx * e1x + ry * e1y + rz * e1z;
+    const double d2 = rx * e2x + ry * e2y + rz * e2z;
+    const double rr = rx * rx + ry * ry + rz * rz;
+    const double v = i11 * d1 + i12 * d2;
+    const double w = i12 * d1 + i22 * d2;
+    const int inside = (flat > 0) & (v >= 0) & (w >= 0) & (v + w <= 1);
+    double best = pick(mask(inside), rr - v * d1 - w * d2, INFINITY);
+    double s = unit_clip(d1 / e11);
+    double dist = rr - 2.0 * s * d1 + s * s * e11;
+    best = pick(mask(dist < best), dist, best);
+    s = unit_clip(d2 / e22);
+    dist = rr - 2.0 * s * d2 + s * s * e22;
+    best = pick(mask(dist < best), dist, best);
+    const double d3 = (d2 - d1) - (e12 - e11);
+    s = unit_clip(d3 / e33);
+    dist = (rr - 2.0 * d1 + e11) - 2.0 * s * d3 + s * s * e33;
+    best = pick(mask(dist < best), dist, best);
+    return np_max0(best);
+}
+
 /* TrianglePrims.closest over pairs (p[i], prim[i, j]): table (P, 17), points (n, 3), prim (n, k) (negative
  * indices count from the end, as np.take), bary (n, k, 3) and d2 (n, k), either may be NULL */
 void fu_prims_closest(const double *table, int64_t P, const double *points, const int64_t *prim, int64_t n,
@@ -95,7 +124,10 @@ void fu_prims_closest(const double *table, int64_t P, const double *points, cons
             const int64_t at = i * k + j;
             int64_t q = prim[at];
             if (q < 0) q += P;
-            prim_closest(table, q, points + 3 * i, bary ? bary + 3 * at : 0, d2 ? d2 + at : 0);
+            if (bary)
+                prim_closest(table, q, points + 3 * i, bary + 3 * at, d2 ? d2 + at : 0);
+            else if (d2)
+                d2[at] = prim_d2(table, q, points + 3 * i);
         }
 }
 
@@ -117,16 +149,14 @@ void fu_vertex_prims(const double *table, const double *points, const int64_t *v
             if (size > 0 && size <= width) {
                 double best = 0.0;
                 for (int64_t r = lo; r < hi; r++) {
-                    double d2;
-                    prim_closest(table, ring_prims[r], points + 3 * v, 0, &d2);
+                    const double d2 = prim_d2(table, ring_prims[r], points + 3 * v);
                     if (r == lo || (!isnan(best) && (d2 < best || isnan(d2)))) { best = d2; found = ring_prims[r]; }
                 }
             } else if (size > 0) {
                 double best = INFINITY;
                 int nan_seen = 0;
                 for (int64_t r = lo; r < hi; r++) {
-                    double d2;
-                    prim_closest(table, ring_prims[r], points + 3 * v, 0, &d2);
+                    const double d2 = prim_d2(table, ring_prims[r], points + 3 * v);
                     if (isnan(d2)) nan_seen = 1;
                     else if (found < 0 || d2 < best) { best = d2; found = ring_prims[r]; }
                 }
