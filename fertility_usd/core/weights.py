@@ -13,6 +13,10 @@ union of their cells' rings.
 
 Style edges that belong to no triangle are searched as degenerate triangles ``(a, b, b)``, and a
 guide alone on its island as ``(a, a, a)``: two weights, or one.
+
+The per-point search and the common per-hair rows run in compiled kernels when they are built
+(``core/native/weights.c``, the same bits); the numpy code here is their counterpart and still
+computes the rare rows (an island's edge, split triangles, the legacy method).
 """
 
 from __future__ import annotations
@@ -168,11 +172,10 @@ def _vertex_prims_native(lib, out, vertices, style, skin, prim_table, width, thr
 
     def work(s):
         m = min(chunk, n - s)
-        vp = 0 if verts is None else native.ptr(verts, np.int64) + 8 * s
+        vp = None if verts is None else native.ptr(verts, np.int64) + 8 * s      # verts[s:]
         lib.fu_vertex_prims(native.ptr(table, np.float64), native.ptr(pts, np.float64),
                             native.ptr(cell, np.int64), native.ptr(ring_ptr, np.int64),
-                            native.ptr(ring_prims, np.int64), width, vp or None, s, m,
-                            native.ptr(out, np.int64))
+                            native.ptr(ring_prims, np.int64), width, vp, s, m, native.ptr(out, np.int64))
 
     run_blocks(work, range(0, n, chunk), threads)
 
