@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import shutil
 import subprocess
 from types import SimpleNamespace
 
@@ -21,10 +20,10 @@ from hypothesis import strategies as st
 from scipy.spatial import Delaunay
 
 from fertility_usd.core import native
+from fertility_usd.core import weights as W
 from fertility_usd.core.closest import TrianglePrims
 from fertility_usd.core.skin import triangulate
 from fertility_usd.core.style_mesh import build_style_mesh
-from fertility_usd.core import weights as W
 
 pytestmark = pytest.mark.skipif(native.library() is None and os.environ.get("CI") != "true",
                                 reason=native.status())
@@ -117,8 +116,7 @@ def ring_style(rng, n_points, n_cells, n_prims):
     dup = rng.random(ring_prims.size) < 0.2
     ring_prims[1:][dup[1:]] = ring_prims[:-1][dup[1:]]
     cell = rng.integers(-1, n_cells, n_points)
-    style = SimpleNamespace(vertex_cell=cell, ring_ptr=ring_ptr, ring_prims=ring_prims)
-    return style
+    return SimpleNamespace(vertex_cell=cell, ring_ptr=ring_ptr, ring_prims=ring_prims)
 
 
 @pytest.mark.parametrize("threads", [1, 2])
