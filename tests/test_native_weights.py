@@ -188,7 +188,7 @@ def test_weights_match_numpy_on_a_sheet(monkeypatch, threads, chunk):
     skin = jittered_sheet(31, 1)
     t, b = queries(rng, skin, 60)
     roots = skin.evaluate(t, b)
-    roots[7] = roots[3] + 1e-4                               # two roots in one triangle: a split
+    roots[7] = roots[3] + 1e-4                               # two roots close together
     t2, b2 = queries(rng, skin, 4000 if chunk > 1 else 300)
     gi, gw, _, _ = weights_both(monkeypatch, build_style_mesh(skin, roots), skin, t2, b2, threads, chunk)
     assert (gi >= 0).all()
@@ -196,7 +196,7 @@ def test_weights_match_numpy_on_a_sheet(monkeypatch, threads, chunk):
 
 def test_weights_rare_rows_beside_the_kernels(monkeypatch):
     """Corners without a prim (the numpy rows of an island's edge) and bald rows, mixed in
-    every block with the kernel's; an island without guides; split triangles; one row."""
+    every block with the kernel's; an island without guides; one row; no rows."""
     rng = np.random.default_rng(8)
     a = jittered_sheet(21, 2)
     pts = np.concatenate([a.points, a.points + [0, 0, 5]])
@@ -220,6 +220,8 @@ def test_weights_rare_rows_beside_the_kernels(monkeypatch):
 
 
 def test_weights_legacy_and_many_roots_per_triangle(monkeypatch):
+    """Six roots in a triangle: split triangles (their numpy rows beside the kernel's); legacy
+    (numpy rows, the kernel's closest points)."""
     rng = np.random.default_rng(4)
     skin = jittered_sheet(9, 3)
     t = np.repeat(np.arange(5), 6)                          # six roots in each of five triangles
