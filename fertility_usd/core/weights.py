@@ -22,7 +22,6 @@ computes the rare rows (an island's edge, split triangles, the legacy method).
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from fertility_usd.core import native
 from fertility_usd.core.closest import TrianglePrims
@@ -401,7 +400,11 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
         return gi, gw
     roots = np.where(np.isfinite(style.roots), style.roots, 0.0)
     prim_table = _prim_table(style, roots)
-    legacy_tree = (ids, cKDTree(roots[ids])) if style.method == "legacy" else None
+    legacy_tree = None
+    if style.method == "legacy":
+        from scipy.spatial import cKDTree  # the baseline's alone: not imported for a groom
+
+        legacy_tree = (ids, cKDTree(roots[ids]))
     n_threads = threads or worker_count()
     vertex_prim = has_extra = None
     if style.method != "legacy":
@@ -466,6 +469,8 @@ def interpolation_weights(style: StyleMesh, skin: Skin, tri, bary, *, islands: s
     if islands == "nearest":
         missing = gi[:, 0] < 0
         if missing.any():
+            from scipy.spatial import cKDTree  # islands="nearest" on a bald island alone
+
             _, near = cKDTree(roots[ids]).query(skin.evaluate(tri[missing], bary[missing]))
             gi[missing] = ids[near][:, None]
             gw[missing] = [1.0, 0.0, 0.0]
