@@ -14,6 +14,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from fertility_usd.core import native
 from fertility_usd.core.frames import minimal_rotations
 from fertility_usd.errors import FertilityError
 from fertility_usd.gops.context import for_chunks, output_points
@@ -44,16 +45,37 @@ def _lift_first_segment(offsets: np.ndarray, normals) -> None:
     """
     d = length = None
     for n in normals:
+        n = np.asarray(n, np.float64)
         for _ in range(2):
             if d is None:  # the first segments, again only after a lift changed them
                 d = offsets[:, :, 1] - offsets[:, :, 0]
-                length = np.sqrt(np.einsum("ij,ij->i", d, d))
-            short = MIN_ELEVATION * length - np.einsum("ij,ij->i", d, n)
+                # sums written out left to right (not einsum, whose order is its own): the
+                # compiled kernel adds in this order too
+                length = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+            short = np.float32(MIN_ELEVATION) * length - (d[:, 0] * n[:, 0] + d[:, 1] * n[:, 1] + d[:, 2] * n[:, 2])
             rows = np.flatnonzero(short > 0)
             if rows.size == 0:
                 break
             offsets[rows, :, 1:] += ((1.05 * short[rows])[:, None] * n[rows])[:, :, None].astype(offsets.dtype)
             d = None
+
+
+def _styled_block(M: np.ndarray, O: np.ndarray) -> np.ndarray:
+    """``(n, 3, C)`` float32: each hair's ``(3, 9)`` rotation block ``M (n, 3, 3, 3)`` [hair, out
+    coordinate, guide, in coordinate] times its gathered guide offsets ``O (n, 3, 3, C)`` [hair,
+    guide, coordinate, point], the nine products summed in a fixed order (guide, then
+    coordinate), not BLAS's, so the compiled kernel can give the same bits."""
+    acc = M[:, :, 0, 0, None] * O[:, None, 0, 0]
+    term = np.empty_like(acc)
+    for t in range(1, 9):
+        k, j = divmod(t, 3)
+        np.multiply(M[:, :, k, j, None], O[:, None, k, j], out=term)
+        acc += term
+    return acc
+
+
+native.declare("fu_mesh_style", native.c_int64, *([native.c_int64] * 4), *([native.c_void_p] * 8), native.c_double,
+               native.c_void_p)
 
 
 @register("MeshStyle", params=[], doc="Shape every hair by blending its three guides (weights from the style "
@@ -75,7 +97,7 @@ def mesh_style(fur, ctx):
     offsets_g = np.ascontiguousarray(np.swapaxes(guides.offsets, 1, 2), np.float32)
     normals_g = guides.normals.astype(np.float32)
 
-    def block(a, b):
+    def numpy_block(a, b):
         n = b - a
         n_h = fur.root_normal[a:b]
         n_h32 = n_h.astype(np.float32)
@@ -85,14 +107,34 @@ def mesh_style(fur, ctx):
         M = np.empty((n, 3, 3, 3), np.float32)
         for k in range(3):
             minimal_rotations(normals_g[g[:, k]], n_h32, scale=w[:, k], out=M[:, :, k, :])
-        # all three guides in one batched (3, 9) @ (9, C) product per hair (an unused slot
-        # has weight 0, so whichever guide it names adds nothing)
-        acc = np.matmul(M.reshape(n, 3, 9), np.take(offsets_g, g, axis=0).reshape(n, 9, C))
+        # all three guides in one (3, 9) @ (9, C) product per hair (an unused slot has weight
+        # 0, so whichever guide it names adds nothing)
+        acc = _styled_block(M, np.take(offsets_g, g, axis=0))
         _lift_first_segment(acc, (face_normals[fur.root_tri[a:b]], n_h))
         root = fur.root_position[a:b].astype(np.float32)
         o = out[a:b]
         for k in range(3):  # per coordinate: (n, C) rows, not numpy's slow 3-wide transposed loop
             np.add(acc[:, k, :], root[:, k, None], out=o[:, :, k])
+
+    block = numpy_block
+    lib = native.library()
+    if lib is not None and C >= 2 and out.dtype == np.float32 and out.flags.c_contiguous:
+        normals_g = np.ascontiguousarray(normals_g)
+        face_normals64 = np.ascontiguousarray(face_normals, np.float64)
+
+        def block(a, b):  # noqa: F811 (the same block in one pass per hair)
+            gw32 = np.ascontiguousarray(gw[a:b], np.float32)
+            g = np.ascontiguousarray(gi[a:b], np.int64)
+            n_h = np.ascontiguousarray(fur.root_normal[a:b], np.float64)
+            root = np.ascontiguousarray(fur.root_position[a:b], np.float64)
+            tri = np.ascontiguousarray(fur.root_tri[a:b], np.int64)
+            bad = lib.fu_mesh_style(b - a, C, offsets_g.shape[0], face_normals64.shape[0],
+                                    native.ptr(offsets_g, np.float32), native.ptr(normals_g, np.float32),
+                                    native.ptr(g, np.int64), native.ptr(gw32, np.float32), native.ptr(n_h, np.float64),
+                                    native.ptr(root, np.float64), native.ptr(tri, np.int64),
+                                    native.ptr(face_normals64, np.float64), MIN_ELEVATION, native.ptr(out[a:b], np.float32))
+            if bad:  # an index out of range: numpy raises the error
+                numpy_block(a, b)
 
     for_chunks(H, block, size=16384)
     widths = fur.widths
