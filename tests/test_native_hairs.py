@@ -125,10 +125,11 @@ def test_mesh_style_bad_guide_index_raises_like_numpy(monkeypatch):
 
 def test_fixed_order_product_is_the_matrix_product():
     rng = np.random.default_rng(0)
-    M = rng.normal(size=(50, 3, 3, 3)).astype(np.float32)
-    O = rng.normal(size=(50, 3, 3, 7)).astype(np.float32)
+    M = rng.normal(size=(50, 3, 3, 3)).astype(np.float32)   # [hair, i, guide, j]
+    O = rng.normal(size=(50, 3, 3, 7)).astype(np.float32)   # [hair, guide, j, point]
     want = np.matmul(M.reshape(50, 3, 9).astype(np.float64), O.reshape(50, 9, 7).astype(np.float64))
-    np.testing.assert_allclose(_styled_block(M, O), want, rtol=1e-5, atol=1e-5)
+    got = _styled_block(np.ascontiguousarray(M.transpose(1, 2, 3, 0)), np.ascontiguousarray(O.transpose(2, 3, 1, 0)))
+    np.testing.assert_allclose(got.transpose(2, 0, 1), want, rtol=1e-5, atol=1e-5)
 
 
 def test_rotation_semantics_kept():

@@ -40,36 +40,41 @@ def _lift_first_segment(offsets: np.ndarray, normals) -> None:
     tangent plane. A guide lying almost flat on the skin would otherwise send neighbouring
     hairs, turned into slightly different frames, a little way into it.
 
-    ``offsets`` is coordinate-major ``(n, 3, C)`` (offsets from the root), changed in place;
-    ``normals`` a sequence of ``(n, 3)`` unit normals.
+    ``offsets`` is hair-minor ``(3, C, n)`` (offsets from the root), changed in place;
+    ``normals`` a sequence of ``(n, 3)`` unit normals. Per hair: for each normal, at most two
+    lifts, the second only when the first fell short (float32 rounding); the compiled kernel
+    takes the same steps.
     """
     d = length = None
     for n in normals:
         n = np.asarray(n, np.float64)
         for _ in range(2):
             if d is None:  # the first segments, again only after a lift changed them
-                d = offsets[:, :, 1] - offsets[:, :, 0]
-                # sums written out left to right (not einsum, whose order is its own): the
-                # compiled kernel adds in this order too
-                length = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
-            short = np.float32(MIN_ELEVATION) * length - (d[:, 0] * n[:, 0] + d[:, 1] * n[:, 1] + d[:, 2] * n[:, 2])
+                d = offsets[:, 1] - offsets[:, 0]
+                # sums written out left to right (not einsum, whose order is its own)
+                length = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+            short = np.float32(MIN_ELEVATION) * length - (d[0] * n[:, 0] + d[1] * n[:, 1] + d[2] * n[:, 2])
             rows = np.flatnonzero(short > 0)
             if rows.size == 0:
                 break
-            offsets[rows, :, 1:] += ((1.05 * short[rows])[:, None] * n[rows])[:, :, None].astype(offsets.dtype)
+            up = ((1.05 * short[rows]) * n[rows].T).astype(offsets.dtype)
+            offsets[:, 1:, rows] += up[:, None, :]
             d = None
 
 
 def _styled_block(M: np.ndarray, O: np.ndarray) -> np.ndarray:
-    """``(n, 3, C)`` float32: each hair's ``(3, 9)`` rotation block ``M (n, 3, 3, 3)`` [hair, out
-    coordinate, guide, in coordinate] times its gathered guide offsets ``O (n, 3, 3, C)`` [hair,
-    guide, coordinate, point], the nine products summed in a fixed order (guide, then
-    coordinate), not BLAS's, so the compiled kernel can give the same bits."""
-    acc = M[:, :, 0, 0, None] * O[:, None, 0, 0]
+    """``(3, C, n)`` float32: each hair's ``(3, 9)`` rotation block times its ``(9, C)`` guide
+    offsets, hair-minor. ``M (3, 3, 3, n)`` [out coordinate, guide, in coordinate, hair];
+    ``O (3, C, 3, n)`` [coordinate, point, guide, hair].
+
+    The nine products are summed in a fixed order (guide, then coordinate), not BLAS's, so the
+    compiled kernel gives the same bits; hair-minor, every pass runs over long rows.
+    """
+    acc = M[:, 0, 0, None, :] * O[0, :, 0][None]
     term = np.empty_like(acc)
     for t in range(1, 9):
         k, j = divmod(t, 3)
-        np.multiply(M[:, :, k, j, None], O[:, None, k, j], out=term)
+        np.multiply(M[:, k, j, None, :], O[j, :, k][None], out=term)
         acc += term
     return acc
 
@@ -92,37 +97,16 @@ def mesh_style(fur, ctx):
     gw = fur.guide_weights
     face_normals = ctx.skin.face_normals()
     # float32 like the layer: offsets are hair-sized, so float32's 6e-8 relative error is far
-    # below anything visible, and every pass moves half the bytes. Coordinate-major guide
-    # offsets (G, 3, C): gathering a hair's three guides gives a (9, C) block in place.
-    offsets_g = np.ascontiguousarray(np.swapaxes(guides.offsets, 1, 2), np.float32)
-    normals_g = guides.normals.astype(np.float32)
-
-    def numpy_block(a, b):
-        n = b - a
-        n_h = fur.root_normal[a:b]
-        n_h32 = n_h.astype(np.float32)
-        g = gi[a:b]
-        w = gw[a:b].astype(np.float32)
-        # [hair, out coordinate, guide, in coordinate]: each guide's weighted rotation
-        M = np.empty((n, 3, 3, 3), np.float32)
-        for k in range(3):
-            minimal_rotations(normals_g[g[:, k]], n_h32, scale=w[:, k], out=M[:, :, k, :])
-        # all three guides in one (3, 9) @ (9, C) product per hair (an unused slot has weight
-        # 0, so whichever guide it names adds nothing)
-        acc = _styled_block(M, np.take(offsets_g, g, axis=0))
-        _lift_first_segment(acc, (face_normals[fur.root_tri[a:b]], n_h))
-        root = fur.root_position[a:b].astype(np.float32)
-        o = out[a:b]
-        for k in range(3):  # per coordinate: (n, C) rows, not numpy's slow 3-wide transposed loop
-            np.add(acc[:, k, :], root[:, k, None], out=o[:, :, k])
-
-    block = numpy_block
+    # below anything visible, and every pass moves half the bytes
+    normals_g = np.ascontiguousarray(guides.normals, np.float32)
     lib = native.library()
     if lib is not None and C >= 2 and out.dtype == np.float32 and out.flags.c_contiguous:
-        normals_g = np.ascontiguousarray(normals_g)
+        # the compiled block: one pass per hair, the same steps as _numpy_block; guide offsets
+        # (G, 3, C), a hair's three guides read in place
+        offsets_g = np.ascontiguousarray(np.swapaxes(guides.offsets, 1, 2), np.float32)
         face_normals64 = np.ascontiguousarray(face_normals, np.float64)
 
-        def block(a, b):  # noqa: F811 (the same block in one pass per hair)
+        def block(a, b):
             gw32 = np.ascontiguousarray(gw[a:b], np.float32)
             g = np.ascontiguousarray(gi[a:b], np.int64)
             n_h = np.ascontiguousarray(fur.root_normal[a:b], np.float64)
@@ -133,11 +117,40 @@ def mesh_style(fur, ctx):
                                     native.ptr(g, np.int64), native.ptr(gw32, np.float32), native.ptr(n_h, np.float64),
                                     native.ptr(root, np.float64), native.ptr(tri, np.int64),
                                     native.ptr(face_normals64, np.float64), MIN_ELEVATION, native.ptr(out[a:b], np.float32))
-            if bad:  # an index out of range: numpy raises the error
-                numpy_block(a, b)
+            if bad:
+                raise IndexError(f"MeshStyle: a guide index beyond the {offsets_g.shape[0]} guides or a root "
+                                 f"triangle beyond the skin's {face_normals64.shape[0]}")
 
-    for_chunks(H, block, size=16384)
+        for_chunks(H, block, size=16384)
+    else:
+        # hair-minor guide offsets (3, C, G): a block's gathered guides, its rotations and its
+        # sums are long rows, one per coordinate and point
+        offsets_t = np.ascontiguousarray(np.transpose(guides.offsets, (2, 1, 0)), np.float32)
+        for_chunks(H, lambda a, b: _numpy_block(fur, offsets_t, normals_g, face_normals, out, a, b), size=16384)
     widths = fur.widths
     if widths.shape[1] != C:  # the chain starts from roots only: keep each hair's root width
         widths = np.repeat(widths[:, :1].astype(np.float32), C, axis=1)
     return replace(fur, points=out, widths=widths)
+
+
+def _numpy_block(fur, offsets_t, normals_g, face_normals, out, a, b):
+    """MeshStyle on hairs ``a:b`` into ``out[a:b]`` (the compiled kernel's reference)."""
+    gi = fur.guide_indices
+    gw = fur.guide_weights
+    n = b - a
+    n_h = fur.root_normal[a:b]
+    n_h32 = n_h.astype(np.float32)
+    g = gi[a:b]
+    w = gw[a:b].astype(np.float32)
+    # [out coordinate, guide, in coordinate, hair]: each guide's weighted rotation
+    M = np.empty((3, 3, 3, n), np.float32)
+    for k in range(3):
+        minimal_rotations(normals_g[g[:, k]], n_h32, scale=w[:, k], out=M[:, k].transpose(2, 0, 1))
+    # all three guides in one (3, 9) @ (9, C) product per hair (an unused slot has weight
+    # 0, so whichever guide it names adds nothing)
+    acc = _styled_block(M, np.take(offsets_t, g.T, axis=2))
+    _lift_first_segment(acc, (face_normals[fur.root_tri[a:b]], n_h))
+    root = fur.root_position[a:b].astype(np.float32)
+    o = out[a:b]
+    for k in range(3):
+        np.add(acc[k], root[None, :, k], out=o[:, :, k].T)

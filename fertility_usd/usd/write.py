@@ -136,8 +136,10 @@ from dataclasses import dataclass
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, Vt
 
+from fertility_usd.core import native
 from fertility_usd.core.curves import pin_ends
 from fertility_usd.core.parts import default_hairs_per_part, proxy_mask, proxy_share
+from fertility_usd.core.threads import run_blocks
 from fertility_usd.errors import OutputError
 from fertility_usd.usd.fur_curves import CURVE_FORMS, DEFAULT_CURVE_FORM, phantoms_for, topology_tokens
 
@@ -513,8 +515,66 @@ def _to_parent(points: np.ndarray, parent_to_world: np.ndarray) -> np.ndarray:
     return out
 
 
+def _vt_view(out):
+    """A writable numpy view of a fresh Vt array's own buffer, or None when its layout is not
+    the one relied on (C-contiguous rows of its scalar type) or it is empty.
+
+    ``np.asarray`` of a Vt array is a read-only view of its buffer; a fresh Vt array is its
+    buffer's one holder until it is returned, so filling the buffer through its address is
+    filling the array (``FromNumpy`` instead copies element by element: ~4x slower, measured
+    on 1M hairs' per-hair primvars).
+    """
+    ro = np.asarray(out)
+    if ro.size == 0 or not ro.flags.c_contiguous:
+        return None
+    buf = (ctypes.c_char * ro.nbytes).from_address(ro.__array_interface__["data"][0])
+    return np.frombuffer(buf, ro.dtype).reshape(ro.shape)
+
+
+def _vt_copy(vt_type, a: np.ndarray, dtype, width: int):
+    """``vt_type`` holding ``a`` as ``dtype`` rows of ``width`` (the bytes ``FromNumpy`` writes)."""
+    a = np.asarray(a).reshape((-1, width) if width > 1 else -1)
+    out = vt_type(a.shape[0])
+    view = _vt_view(out)
+    if view is None or view.dtype != np.dtype(dtype) or view.shape != a.shape:
+        return vt_type.FromNumpy(np.ascontiguousarray(a, dtype=dtype))
+    view[...] = a
+    return out
+
+
 def _vec3f(a) -> Vt.Vec3fArray:
-    return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(a, dtype=np.float32).reshape(-1, 3))
+    return _vt_copy(Vt.Vec3fArray, a, np.float32, 3)
+
+
+native.declare("fu_pin_ends_f32", None, native.c_int64, native.c_int64, native.c_int64, native.c_int64,
+               native.c_void_p, native.c_void_p)
+
+#: rows per block of the compiled pinning (two blocks or more run on two threads)
+PIN_BLOCK = 1 << 17
+
+
+def _pin_into(out: np.ndarray, values: np.ndarray, phantoms: int, threads: int | None = None) -> None:
+    """Write ``values (H, C[, w])`` into ``out (H, C + 2 * phantoms[, w])`` float32 as
+    :func:`core.curves.pin_ends` makes it: each row's first and last value repeated
+    ``phantoms`` more times."""
+    h, c = values.shape[:2]
+    lib = native.library()
+    if (lib is not None and values.dtype == np.float32 and values.flags.c_contiguous and out.flags.c_contiguous
+            and out.dtype == np.float32 and h and c):
+        width = int(np.prod(values.shape[2:], dtype=np.int64))
+        step = (c + 2 * phantoms) * width
+
+        def work(a):
+            b = min(h, a + PIN_BLOCK)
+            lib.fu_pin_ends_f32(b - a, c, width, phantoms, values.ctypes.data + a * c * width * 4,
+                                out.ctypes.data + a * step * 4)
+
+        run_blocks(work, range(0, h, PIN_BLOCK), threads)
+        return
+    out[:, phantoms:phantoms + c] = values
+    if phantoms:
+        out[:, :phantoms] = values[:, :1]
+        out[:, phantoms + c:] = values[:, -1:]
 
 
 def _pinned_vt(vt_type, values: np.ndarray, phantoms: int):
@@ -523,10 +583,9 @@ def _pinned_vt(vt_type, values: np.ndarray, phantoms: int):
     (:func:`core.curves.pin_ends`), written straight into the new array's own buffer.
 
     ``FromNumpy`` copies element by element into a fresh allocation; pinning first made one
-    more copy of the same size. Here the only array of that size is the Vt one: a fresh Vt
-    array is its buffer's one holder until it is returned, so filling the buffer through its
-    address is filling the array (measured on 1M hairs x 10 layer points: ~0.15 s and one
-    120 MB buffer less). The bytes are pin_ends' exactly.
+    more copy of the same size. Here the only array of that size is the Vt one, filled through
+    :func:`_vt_view` (measured on 1M hairs x 10 layer points: ~0.15 s and one 120 MB buffer
+    less). The bytes are pin_ends' exactly.
     """
     h, c = values.shape[:2]
     k = c + 2 * phantoms
@@ -534,22 +593,17 @@ def _pinned_vt(vt_type, values: np.ndarray, phantoms: int):
     out = vt_type(n)
     if n == 0:
         return out
-    ro = np.asarray(out)
-    width = 3 if ro.ndim == 2 else 1
-    if ro.dtype != np.float32 or ro.shape[0] != n or not ro.flags.c_contiguous:  # not the layout relied on
-        return vt_type.FromNumpy(pin_ends(np.ascontiguousarray(values, np.float32), phantoms).reshape(ro.shape))
-    buf = (ctypes.c_float * (n * width)).from_address(ro.__array_interface__["data"][0])
-    view = np.frombuffer(buf, np.float32).reshape((h, k) + values.shape[2:])
-    view[:, phantoms:phantoms + c] = values
-    if phantoms:
-        view[:, :phantoms] = values[:, :1]
-        view[:, phantoms + c:] = values[:, -1:]
-    del view, buf, ro
+    view = _vt_view(out)
+    if view is None or view.dtype != np.float32 or view.shape[0] != n:  # not the layout relied on
+        shape = np.asarray(out).shape
+        return vt_type.FromNumpy(pin_ends(np.ascontiguousarray(values, np.float32), phantoms).reshape(shape))
+    _pin_into(view.reshape((h, k) + values.shape[2:]), values, phantoms)
+    del view
     return out
 
 
 def _ints(a) -> Vt.IntArray:
-    return Vt.IntArray.FromNumpy(np.ascontiguousarray(a, dtype=np.int32).reshape(-1))
+    return _vt_copy(Vt.IntArray, a, np.int32, 1)
 
 
 def _widths_values(w: np.ndarray, hair_c: int, phantoms: int = 0):
@@ -585,13 +639,13 @@ def _prepare_hairs(g: GroomLayerContent, arrays: dict, m: np.ndarray):
     v = dict(
         curve_type=g.curve_type, curve_form=g.curve_form if g.curve_type == "cubic" else None, points=vt_points, widths=vt_widths, widths_interp=widths_interp,
         extent=extent, counts=_ints(np.full(h, c)),
-        gi=Vt.Vec3iArray.FromNumpy(np.ascontiguousarray(arrays["gi"], dtype=np.int32).reshape(-1, 3)),
+        gi=_vt_copy(Vt.Vec3iArray, arrays["gi"], np.int32, 3),
         gw=_vec3f(arrays["gw"]),
         sf=_ints(arrays["sf"]), stri=_ints(arrays["stri"]),
-        sb=Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(arrays["sb"], dtype=np.float32).reshape(-1, 2)),
+        sb=_vt_copy(Vt.Vec2fArray, arrays["sb"], np.float32, 2),
         ids=_ints(arrays["ids"]),
         uv=None if arrays["uv"] is None else
-        Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(arrays["uv"], dtype=np.float32).reshape(-1, 2)),
+        _vt_copy(Vt.Vec2fArray, arrays["uv"], np.float32, 2),
         hairs=int(h), guide_count=None if g.guide_count is None else int(g.guide_count))
     return v, local, widths
 
@@ -668,10 +722,10 @@ class _ProxyRows:
         return dict(
             points=vt_points, widths=vt_widths, widths_interp=interp, counts=_ints(np.full(pts.shape[0], c)),
             extent=UsdGeom.Curves.ComputeExtent(vt_points, vt_widths),
-            gi=Vt.Vec3iArray.FromNumpy(np.ascontiguousarray(cat("gi"), dtype=np.int32).reshape(-1, 3)),
+            gi=_vt_copy(Vt.Vec3iArray, cat("gi"), np.int32, 3),
             gw=_vec3f(cat("gw")), sf=_ints(cat("sf")), stri=_ints(cat("stri")),
-            sb=Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(cat("sb"), dtype=np.float32).reshape(-1, 2)),
-            uv=None if uv is None else Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(uv, dtype=np.float32)),
+            sb=_vt_copy(Vt.Vec2fArray, cat("sb"), np.float32, 2),
+            uv=None if uv is None else _vt_copy(Vt.Vec2fArray, uv, np.float32, 2),
             hairs=int(pts.shape[0]))
 
 

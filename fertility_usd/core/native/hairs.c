@@ -96,13 +96,21 @@ int64_t fu_mesh_style(int64_t n, int64_t C, int64_t G, int64_t T, const float *o
         float *p = out + 3 * C * h;
         /* the nine products of the (3, 9) rotation block and the (9, C) offsets, summed in the
          * order guide, then coordinate (mesh_style's numpy steps) */
+        const float *a0 = O[0], *a1 = O[0] + C, *a2 = O[0] + 2 * C;
+        const float *b0 = O[1], *b1 = O[1] + C, *b2 = O[1] + 2 * C;
+        const float *e0 = O[2], *e1 = O[2] + C, *e2 = O[2] + 2 * C;
         for (int i = 0; i < 3; i++) {
+            const float *r = R[0] + 3 * i, *s = R[1] + 3 * i, *q = R[2] + 3 * i;
             for (int64_t c = 0; c < C; c++) {
-                float acc = R[0][3 * i] * O[0][c];
-                for (int t = 1; t < 9; t++) {
-                    int k = t / 3, j = t % 3;
-                    acc = acc + R[k][3 * i + j] * O[k][j * C + c];
-                }
+                float acc = r[0] * a0[c];
+                acc = acc + r[1] * a1[c];
+                acc = acc + r[2] * a2[c];
+                acc = acc + s[0] * b0[c];
+                acc = acc + s[1] * b1[c];
+                acc = acc + s[2] * b2[c];
+                acc = acc + q[0] * e0[c];
+                acc = acc + q[1] * e1[c];
+                acc = acc + q[2] * e2[c];
                 p[3 * c + i] = acc;
             }
         }
