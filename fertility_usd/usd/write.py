@@ -560,7 +560,7 @@ def _pin_into(out: np.ndarray, values: np.ndarray, phantoms: int, threads: int |
     h, c = values.shape[:2]
     lib = native.library()
     if (lib is not None and values.dtype == np.float32 and values.flags.c_contiguous and out.flags.c_contiguous
-            and out.dtype == np.float32 and h and c):
+            and out.dtype == np.float32 and out.shape == (h, c + 2 * phantoms) + values.shape[2:] and h and c):
         width = int(np.prod(values.shape[2:], dtype=np.int64))
         step = (c + 2 * phantoms) * width
 
