@@ -14,6 +14,11 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
+from fertility_usd.core import native
+
+native.declare("fu_sorted_half_edges", native.c_int64, native.c_void_p, native.c_int64, native.c_int64,
+               native.c_int64, native.c_void_p)
+
 
 def _bits(n: int) -> int:
     """Bits that hold every id below ``n``."""
@@ -72,6 +77,14 @@ def sorted_half_edges(triangles: np.ndarray, n_points: int):
         return None
     T = tri.shape[0]
     key = np.empty(3 * T, np.int64)
+    lib = native.library()
+    if lib is not None:  # the same keys, sorted by the kernel (a sorted array of integers is one array)
+        tri = np.ascontiguousarray(tri)
+        n = lib.fu_sorted_half_edges(native.ptr(tri, np.int64), T, int(n_points), sh, key.ctypes.data)
+        if n == -1:
+            raise MemoryError(f"no memory to sort the {3 * T} half-edges of {T} triangles")
+        if n >= 0:  # else corners out of range: numpy's keys below
+            return (key if n == key.size else key[:n].copy()), sh
     real = np.ones(3 * T, bool)
     for k in range(3):  # in place, column by column: few big temporaries
         a, b = tri[:, k], tri[:, (k + 1) % 3]

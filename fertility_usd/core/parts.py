@@ -22,9 +22,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import ctypes
+
 import numpy as np
 
-from fertility_usd.core.sampling import hash_uniform, key_of
+from fertility_usd.core import native
+from fertility_usd.core.sampling import _native_values, hash_uniform, key_of, stream_key
+
+native.declare("fu_hash_below", None, ctypes.c_uint64, native.c_void_p, native.c_int64, native.c_double,
+               native.c_void_p)
+native.declare("fu_part_hairs", None, native.c_void_p, native.c_void_p, native.c_int64, native.c_int64,
+               native.c_int64, native.c_int64, native.c_void_p, native.c_void_p)
+native.declare("fu_sort_keys", native.c_int64, native.c_void_p, native.c_int64, native.c_int64)
 
 #: default hairs per part, 2**20 (1,048,576): at 16 points 16.8M points (201 MB of float3), a
 #: fifth of Storm's 1 GiB buffer cap (~89M float3 points per prim), and few enough parts for a
@@ -137,7 +146,11 @@ def plan_parts(centroids: np.ndarray, counts: np.ndarray, hairs_per_part: int) -
         # the order with ties by triangle number, the same on every platform
         packed = morton_keys(np.asarray(centroids)[has]) << np.uint64(32)
         packed |= has.astype(np.uint64)
-        packed.sort()
+        lib = native.library()
+        if lib is None:
+            packed.sort()
+        elif lib.fu_sort_keys(native.ptr(packed.view(np.int64), np.int64), packed.size, 62) < 0:
+            raise MemoryError(f"no memory to sort the keys of {packed.size} triangles")
         order = (packed & np.uint64(0xFFFFFFFF)).astype(np.int64)
         del packed
     c = counts[order]
@@ -157,6 +170,14 @@ def part_hairs(plan: PartPlan, p: int) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     first = int(np.searchsorted(plan.starts, a, side="right")) - 1
     last = int(np.searchsorted(plan.starts, b, side="left"))  # triangles first..last-1 overlap [a, b)
+    lib = native.library()
+    if lib is not None:
+        tri, j = np.empty(b - a, np.int64), np.empty(b - a, np.int64)
+        order = np.ascontiguousarray(plan.order, np.int64)
+        starts = np.ascontiguousarray(plan.starts, np.int64)
+        lib.fu_part_hairs(native.ptr(order, np.int64), native.ptr(starts, np.int64), first, last, a, b,
+                          tri.ctypes.data, j.ctypes.data)
+        return tri, j
     starts = plan.starts[first:last + 1]
     lo = np.maximum(starts[:-1], a)
     hi = np.minimum(starts[1:], b)
@@ -168,6 +189,13 @@ def part_hairs(plan: PartPlan, p: int) -> tuple[np.ndarray, np.ndarray]:
 
 def proxy_mask(ids: np.ndarray, share: float) -> np.ndarray:
     """``(H,)`` bool: the hairs the proxy holds, by a hash of the id (``share`` of them on average)."""
+    lib = native.library()
+    v = _native_values(np.asarray(ids, np.int64)) if lib is not None else None
+    if v is not None:
+        out = np.empty(v.shape, bool)
+        lib.fu_hash_below(stream_key(key_of("fertility.proxy")), native.ptr(v, np.int64), v.size, float(share),
+                          out.ctypes.data)
+        return out
     return hash_uniform(key_of("fertility.proxy"), np.asarray(ids, np.int64)) < float(share)
 
 

@@ -42,12 +42,23 @@ Ids
 
 from __future__ import annotations
 
+import ctypes
 from dataclasses import dataclass
 import zlib
 
 import numpy as np
 
+from fertility_usd.core import native
+from fertility_usd.core.threads import run_blocks
 from fertility_usd.errors import InputError, UsageError
+
+_u64 = ctypes.c_uint64
+native.declare("fu_hash_u64", None, _u64, native.c_void_p, native.c_int64, native.c_void_p)
+native.declare("fu_hash_uniform", None, _u64, native.c_void_p, native.c_int64, native.c_void_p)
+native.declare("fu_triangle_offsets", native.c_int64, _u64, native.c_int64, native.c_double, native.c_double,
+               native.c_void_p)
+native.declare("fu_sample_points", None, _u64, _u64, native.c_void_p, native.c_void_p, native.c_int64,
+               native.c_int64, native.c_double, native.c_double, native.c_int64, native.c_void_p, native.c_void_p)
 
 _M64 = np.uint64(0xFFFFFFFFFFFFFFFF)
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -100,12 +111,36 @@ def key_of(*parts) -> int:
     return int(h)
 
 
+def stream_key(key: int, stream: int = 0) -> int:
+    """The per-stream key of :func:`hash_u64`: ``splitmix64(key ^ splitmix64(stream))``."""
+    return int(splitmix64(np.uint64(int(key) & 0xFFFFFFFFFFFFFFFF) ^ splitmix64(np.uint64(int(stream)))))
+
+
+def _native_values(values):
+    """``values`` as a C-contiguous int64 array for the kernels (uint64 viewed: the same bits
+    the uint64 cast gives), or None when they are not integers."""
+    v = np.asarray(values)
+    if v.dtype.kind == "u" and v.dtype.itemsize == 8:
+        return np.ascontiguousarray(v).view(np.int64)
+    if v.dtype.kind in "iu":  # a cast to uint64 sign-extends like the cast to int64
+        return np.ascontiguousarray(v, dtype=np.int64)
+    return None
+
+
 def hash_u64(key: int, values, stream=0) -> np.ndarray:
     """uint64 hashes of integer ``values`` (any shape) under ``key`` and ``stream``.
 
     ``stream`` may be a sequence of S streams: the result is then ``(S,) + values.shape``, row
     ``i`` equal to ``hash_u64(key, values, stream[i])`` (one pass over larger arrays).
     """
+    lib = native.library()
+    v = _native_values(values) if lib is not None else None
+    if v is not None:
+        streams = np.asarray(stream).reshape(-1)
+        out = np.empty((streams.size,) + v.shape, np.uint64)
+        for i, st in enumerate(streams.tolist()):
+            lib.fu_hash_u64(stream_key(key, st), native.ptr(v, np.int64), v.size, out[i].ctypes.data)
+        return out if np.ndim(stream) else out[0]
     streams = np.asarray(stream, dtype=np.uint64)
     v = np.asarray(values).astype(np.uint64, copy=False)
     k = splitmix64(np.uint64(int(key) & 0xFFFFFFFFFFFFFFFF) ^ splitmix64(streams))
@@ -116,6 +151,12 @@ def hash_u64(key: int, values, stream=0) -> np.ndarray:
 
 def hash_uniform(key: int, values, stream: int = 0) -> np.ndarray:
     """Uniform floats in ``[0, 1)`` from :func:`hash_u64` (53 bits), same shape as ``values``."""
+    lib = native.library()
+    v = _native_values(values) if lib is not None and np.ndim(stream) == 0 else None
+    if v is not None:
+        out = np.empty(v.shape, np.float64)
+        lib.fu_hash_uniform(stream_key(key, stream), native.ptr(v, np.int64), v.size, out.ctypes.data)
+        return out
     return (hash_u64(key, values, stream) >> np.uint64(11)).astype(np.float64) * _INV_2_53
 
 
@@ -152,6 +193,15 @@ _INV_PHI = 0.6180339887498949
 
 def _triangle_offsets(key: int, T: int) -> np.ndarray:
     """``(T,)`` rounding offsets: the golden-ratio sequence dealt to the triangles in hashed order."""
+    lib = native.library()
+    if lib is not None:
+        shift = float(hash_uniform(key, np.zeros(1, np.uint64), stream=3)[0])
+        u = np.empty(T, np.float64)
+        done = lib.fu_triangle_offsets(stream_key(key, 0), T, _INV_PHI, shift, u.ctypes.data)
+        if done == -1:
+            raise MemoryError(f"no memory for the rounding offsets of {T} triangles")
+        if done == 0:  # else too many triangles to pack with their hash: numpy's two passes
+            return u
     index = np.arange(T, dtype=np.uint64)
     # the order of the high 32 bits of the hashes, ties by triangle (the same on every
     # platform): two stable passes over 16-bit digits (numpy's radix sort), low digit first
@@ -196,6 +246,10 @@ def sample_points(skin, seed: int, tri: np.ndarray, j: np.ndarray, counts=None) 
     """
     key = key_of("fertility.sample_roots", int(seed))
     tri = np.asarray(tri, dtype=np.int64)
+    lib = native.library()
+    if lib is not None and np.asarray(j).dtype.kind in "iu":
+        bary, _ = _native_points(lib, key, tri, j, 0)
+        return bary
     jf = np.asarray(j, dtype=np.float64)
     if counts is not None:
         tt = np.arange(np.asarray(counts).shape[0], dtype=np.uint64)
@@ -215,6 +269,28 @@ def sample_points(skin, seed: int, tri: np.ndarray, j: np.ndarray, counts=None) 
     bary[:, 1] = s * (1.0 - r2)
     bary[:, 2] = s * r2
     return bary
+
+
+#: rows per kernel call in the per-hair loops (blocks spread over the worker threads)
+_ROWS = 1 << 18
+
+
+def _native_points(lib, key: int, tri: np.ndarray, j, T: int, ids: bool = False):
+    """:func:`sample_points` (and the ids ``j * T + tri`` when ``ids``) by the kernel, in blocks."""
+    tri = np.ascontiguousarray(tri, dtype=np.int64)
+    j = np.ascontiguousarray(j, dtype=np.int64)
+    n = tri.shape[0]
+    bary = np.empty((n, 3), np.float64)
+    out_ids = np.empty(n, np.int64) if ids else None
+    k1, k2 = stream_key(key, 1), stream_key(key, 2)
+    pt, pj, pb = native.ptr(tri, np.int64), native.ptr(j, np.int64), bary.ctypes.data
+    pi = out_ids.ctypes.data if ids else None
+
+    def block(s):
+        lib.fu_sample_points(k1, k2, pt, pj, s, min(s + _ROWS, n), _R2_A1, _R2_A2, T, pb, pi)
+
+    run_blocks(block, range(0, n, _ROWS))
+    return bary, out_ids
 
 
 #: bits of the packed candidate order given to the key (the rest: triangle and candidate index)
@@ -413,5 +489,10 @@ def roots_at(skin, seed: int, tri: np.ndarray, j: np.ndarray) -> Roots:
     a groom: :mod:`core.parts`); the same ids and barycentrics :func:`sample_roots` gives them."""
     tri = np.asarray(tri, np.int64)
     j = np.asarray(j, np.int64)
+    lib = native.library()
+    if lib is not None:
+        bary, ids = _native_points(lib, key_of("fertility.sample_roots", int(seed)), tri, j, skin.n_triangles,
+                                   ids=True)
+        return Roots(ids=ids, tri=tri, bary=bary)
     ids = j * skin.n_triangles + tri
     return Roots(ids=ids, tri=tri, bary=sample_points(skin, seed, tri, j))

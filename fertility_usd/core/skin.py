@@ -19,8 +19,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fertility_usd.core import native
 from fertility_usd.core.threads import run_blocks
 from fertility_usd.errors import InputError
+
+native.declare("fu_vertex_normals", None, native.c_void_p, native.c_void_p, native.c_int64, native.c_int64,
+               native.c_void_p, native.c_void_p)
+native.declare("fu_smooth_normals", native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p,
+               native.c_void_p, native.c_int64, native.c_int64, native.c_void_p, native.c_void_p)
 
 
 #: rows per block in whole-skin loops: ~1.5 MB temporaries, reused from cache instead of fresh
@@ -179,7 +185,18 @@ class Skin:
         neighbouring hairs on a curved patch never jump in direction.
         """
         if "vertex_normals" not in self._cache:
-            self._cache["vertex_normals"] = vertex_normals(self.points, self.triangles, self._area_vectors())
+            lib = native.library()
+            if lib is not None:
+                w = np.ascontiguousarray(self._area_vectors(), np.float64)
+                tri = np.ascontiguousarray(self.triangles, np.int64)
+                out = np.empty((self.n_points, 3), np.float64)
+                scratch = np.empty_like(out)
+                lib.fu_vertex_normals(native.ptr(tri, np.int64), native.ptr(w, np.float64), tri.shape[0],
+                                      self.n_points, out.ctypes.data, scratch.ctypes.data)
+                del scratch
+                self._cache["vertex_normals"] = out
+            else:
+                self._cache["vertex_normals"] = vertex_normals(self.points, self.triangles, self._area_vectors())
         return self._cache["vertex_normals"]
 
     def evaluate(self, tri: np.ndarray, bary: np.ndarray, values: np.ndarray | None = None) -> np.ndarray:
@@ -205,6 +222,9 @@ class Skin:
     def smooth_normals_at(self, tri: np.ndarray, bary: np.ndarray) -> np.ndarray:
         """``(Q, 3)`` unit normals interpolated from vertex normals (face normal as fallback)."""
         normals = self.vertex_normals()
+        lib = native.library()
+        if lib is not None:
+            return self._native_smooth_normals(lib, normals, tri, bary)
         out = np.empty((tri.shape[0], 3))
         fallback = []
 
@@ -224,6 +244,27 @@ class Skin:
         run_blocks(block, range(0, tri.shape[0], _BLOCK))
         if fallback:
             rows = np.concatenate(fallback)
+            out[rows] = self.face_normals()[tri[rows]]
+        return out
+
+    def _native_smooth_normals(self, lib, normals, tri, bary) -> np.ndarray:
+        """:meth:`smooth_normals_at` by the kernel, in blocks over the worker threads."""
+        tri = np.ascontiguousarray(tri, np.int64)
+        bary = np.ascontiguousarray(bary, np.float64)
+        corners = np.ascontiguousarray(self.triangles, np.int64)
+        n = tri.shape[0]
+        out = np.empty((n, 3))
+        bad = np.empty(n, bool)
+        found = []
+        args = (native.ptr(corners, np.int64), native.ptr(normals, np.float64), native.ptr(tri, np.int64),
+                native.ptr(bary, np.float64))
+
+        def block(s):
+            found.append(lib.fu_smooth_normals(*args, s, min(s + 4 * _BLOCK, n), out.ctypes.data, bad.ctypes.data))
+
+        run_blocks(block, range(0, n, 4 * _BLOCK))
+        if sum(found):  # opposite normals cancelled: the triangle's own normal
+            rows = np.flatnonzero(bad)
             out[rows] = self.face_normals()[tri[rows]]
         return out
 
