@@ -161,6 +161,22 @@ def test_sample_points_and_roots_at_match(monkeypatch, threads):
     same(*both(monkeypatch, lambda: sampling.sample_points(sk, 5, tri.astype(np.int32), j.astype(np.int32))))
 
 
+def test_too_many_hairs_raise_the_same(monkeypatch):
+    from fertility_usd.errors import InputError
+
+    sk = grid_skin(3)
+    msgs = []
+    for mode in ("0", None):
+        if mode:
+            monkeypatch.setenv("FERTILITY_NATIVE", mode)
+        else:
+            monkeypatch.delenv("FERTILITY_NATIVE")
+        with pytest.raises(InputError) as err:
+            sampling.triangle_counts(fresh(sk), 1e12, 0)
+        msgs.append(str(err.value))
+    assert msgs[0] == msgs[1]
+
+
 def test_painted_sampler_matches(monkeypatch):
     sk = grid_skin(16)
 
@@ -193,6 +209,16 @@ def test_plan_and_part_hairs_match(counts, n, seed):
     same(out[0], out[1])
 
 
+def test_morton_keys_match(monkeypatch):
+    rng = np.random.default_rng(7)
+    for p in (rng.normal(size=(5000, 3)), np.zeros((3, 3)), rng.random((1, 3)),
+              np.stack([rng.random(100), np.full(100, 2.0), -rng.random(100)], axis=1),
+              np.array([[0.0, -0.0, 1.0], [-0.0, 0.0, 1.0], [1.0, 1.0, 1.0]])):
+        same(*both(monkeypatch, lambda: parts.morton_keys(p)))
+        same(*both(monkeypatch, lambda: parts.morton_keys(p.astype(np.float32))))
+    same(*both(monkeypatch, lambda: parts.morton_keys(np.zeros((0, 3)))))
+
+
 def test_plan_parts_large_match(monkeypatch):
     rng = np.random.default_rng(4)
     counts = rng.integers(0, 3, 200_000)
@@ -217,6 +243,12 @@ def test_vertex_and_smooth_normals_match(monkeypatch, threads):
             if n:
                 bary[0] = (1.0, 0.0, 0.0)
             same(*both(monkeypatch, lambda: fresh(sk).smooth_normals_at(tri, bary)))
+
+
+def test_face_normals_match(monkeypatch):
+    rng = np.random.default_rng(8)
+    for sk in (grid_skin(6), random_skin(rng, 50, 300)):   # repeated corners: zero-area rows
+        same(*both(monkeypatch, lambda: fresh(sk).face_normals()))
 
 
 def test_smooth_normals_fall_back_to_face_normals(monkeypatch):

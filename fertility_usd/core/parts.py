@@ -33,7 +33,9 @@ native.declare("fu_hash_below", None, ctypes.c_uint64, native.c_void_p, native.c
                native.c_void_p)
 native.declare("fu_part_hairs", None, native.c_void_p, native.c_void_p, native.c_int64, native.c_int64,
                native.c_int64, native.c_int64, native.c_void_p, native.c_void_p)
-native.declare("fu_sort_keys", native.c_int64, native.c_void_p, native.c_int64, native.c_int64)
+native.declare("fu_morton_keys", None, native.c_void_p, native.c_int64, native.c_void_p, native.c_void_p,
+               native.c_void_p)
+native.declare("fu_sort_keys", native.c_int64, native.c_void_p, native.c_int64, native.c_int64, native.c_int64)
 
 #: default hairs per part, 2**20 (1,048,576): at 16 points 16.8M points (201 MB of float3), a
 #: fifth of Storm's 1 GiB buffer cap (~89M float3 points per prim), and few enough parts for a
@@ -81,6 +83,14 @@ def morton_keys(points: np.ndarray) -> np.ndarray:
         lo = p[finite].min(axis=0) if finite.any() else np.zeros(3)
         hi = p[finite].max(axis=0) if finite.any() else np.ones(3)
     scale = float((1 << _BITS) - 1) / np.where(hi > lo, hi - lo, 1.0)
+    lib = native.library()
+    if lib is not None and finite is None:
+        p = np.ascontiguousarray(p)
+        lo, scale = np.ascontiguousarray(lo, np.float64), np.ascontiguousarray(scale, np.float64)
+        key = np.empty(p.shape[0], np.uint64)
+        lib.fu_morton_keys(native.ptr(p, np.float64), p.shape[0], native.ptr(lo, np.float64),
+                           native.ptr(scale, np.float64), key.ctypes.data)
+        return key
     q = p - lo
     q *= scale
     if finite is not None:
@@ -149,7 +159,8 @@ def plan_parts(centroids: np.ndarray, counts: np.ndarray, hairs_per_part: int) -
         lib = native.library()
         if lib is None:
             packed.sort()
-        elif lib.fu_sort_keys(native.ptr(packed.view(np.int64), np.int64), packed.size, 62) < 0:
+        # the triangle numbers (low 32 bits) ascend already: a stable sort on the keys alone
+        elif lib.fu_sort_keys(native.ptr(packed.view(np.int64), np.int64), packed.size, 32, 30) < 0:
             raise MemoryError(f"no memory to sort the keys of {packed.size} triangles")
         order = (packed & np.uint64(0xFFFFFFFF)).astype(np.int64)
         del packed

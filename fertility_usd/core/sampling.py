@@ -57,6 +57,8 @@ native.declare("fu_hash_u64", None, _u64, native.c_void_p, native.c_int64, nativ
 native.declare("fu_hash_uniform", None, _u64, native.c_void_p, native.c_int64, native.c_void_p)
 native.declare("fu_triangle_offsets", native.c_int64, _u64, native.c_int64, native.c_double, native.c_double,
                native.c_void_p)
+native.declare("fu_triangle_counts", native.c_int64, native.c_void_p, native.c_void_p, native.c_int64,
+               native.c_double, native.c_void_p)
 native.declare("fu_sample_points", None, _u64, _u64, native.c_void_p, native.c_void_p, native.c_int64,
                native.c_int64, native.c_double, native.c_double, native.c_int64, native.c_void_p, native.c_void_p)
 
@@ -223,10 +225,19 @@ def triangle_counts(skin, density: float, seed: int, density_map=None) -> np.nda
     if not np.isfinite(density) or density <= 0:
         raise UsageError(f"density must be a finite number > 0 (hairs per unit area), got {density!r}")
     T = skin.n_triangles
+    key = key_of("fertility.sample_roots", int(seed))
+    lib = native.library()
+    if lib is not None and density_map is None:
+        u = _triangle_offsets(key, T)
+        areas = np.ascontiguousarray(skin.triangle_areas(), np.float64)
+        counts = np.empty(T, np.int64)
+        bad = lib.fu_triangle_counts(native.ptr(areas, np.float64), native.ptr(u, np.float64), T, density,
+                                     counts.ctypes.data)
+        if bad == 0:
+            return counts
     expected = density * skin.triangle_areas()
     if density_map is not None:
         expected = expected * _triangle_map(skin, density_map)
-    key = key_of("fertility.sample_roots", int(seed))
     u = _triangle_offsets(key, T)
     too_many = ~(expected < INT32_MAX)  # NaN / inf / astronomically large areas too: no int64 wrap-around
     if too_many.any():

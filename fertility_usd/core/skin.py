@@ -25,6 +25,7 @@ from fertility_usd.errors import InputError
 
 native.declare("fu_vertex_normals", None, native.c_void_p, native.c_void_p, native.c_int64, native.c_int64,
                native.c_void_p, native.c_void_p)
+native.declare("fu_face_normals", None, native.c_void_p, native.c_void_p, native.c_int64, native.c_void_p)
 native.declare("fu_smooth_normals", native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p,
                native.c_void_p, native.c_int64, native.c_int64, native.c_void_p, native.c_void_p)
 
@@ -174,6 +175,15 @@ class Skin:
         """``(T, 3)`` unit triangle normals; zero rows for degenerate triangles."""
         if "face_normals" not in self._cache:
             n = self._area_vectors()
+            lib = native.library()
+            if lib is not None:
+                n = np.ascontiguousarray(n, np.float64)
+                areas = np.ascontiguousarray(self.triangle_areas(), np.float64)
+                out = np.empty_like(n)
+                lib.fu_face_normals(native.ptr(n, np.float64), native.ptr(areas, np.float64), n.shape[0],
+                                    out.ctypes.data)
+                self._cache["face_normals"] = out
+                return out
             length = (2.0 * self.triangle_areas())[:, None]
             self._cache["face_normals"] = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
         return self._cache["face_normals"]

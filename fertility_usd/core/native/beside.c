@@ -94,12 +94,13 @@ static int radix_sort_bits(int64_t *keys, int64_t n, int low, int bits)
     return 0;
 }
 
-/* non-negative keys below 2**bits, ascending */
-static int radix_sort_i64(int64_t *keys, int64_t n, int bits) { return radix_sort_bits(keys, n, 0, bits); }
-
-/* Sort n non-negative int64 keys below 2**bits in place (np.sort's result: the same values in
- * the same order, since equal keys are indistinguishable). 0, or -1 when out of memory. */
-int64_t fu_sort_keys(int64_t *keys, int64_t n, int64_t bits) { return radix_sort_i64(keys, n, (int)bits); }
+/* Sort n non-negative int64 keys below 2**(low + bits) in place, whose bits below low already
+ * ascend in the input order (np.sort's result then: a stable sort on the upper bits alone
+ * orders the whole keys, and equal keys are indistinguishable). 0, or -1 when out of memory. */
+int64_t fu_sort_keys(int64_t *keys, int64_t n, int64_t low, int64_t bits)
+{
+    return radix_sort_bits(keys, n, (int)low, (int)bits);
+}
 
 /* ------------------------------------------------------------------ sampling */
 
@@ -339,4 +340,55 @@ int64_t fu_duplicate_points(const double *points, int64_t V)
     }
     free(slot);
     return dup;
+}
+
+/* ------------------------------------------------------------------ per triangle */
+
+/* Skin.face_normals: the area vectors n (T, 3) divided by length = 2 * area, where length > 0
+ * (else a zero row). */
+void fu_face_normals(const double *n, const double *areas, int64_t T, double *out)
+{
+    for (int64_t t = 0; t < T; t++) {
+        double len = 2.0 * areas[t];
+        for (int k = 0; k < 3; k++) out[3 * t + k] = len > 0 ? n[3 * t + k] / len : 0.0;
+    }
+}
+
+/* sampling.triangle_counts after the offsets u: counts = floor(density * area + u) as int64,
+ * or -1 - t for the first triangle t whose expected count is not below 2**31 - 1 (NaN and inf
+ * too), which the caller reports. */
+int64_t fu_triangle_counts(const double *areas, const double *u, int64_t T, double density, int64_t *counts)
+{
+    for (int64_t t = 0; t < T; t++) {
+        double e = density * areas[t];
+        if (!(e < 2147483647.0)) return -1 - t;
+        counts[t] = (int64_t)floor(e + u[t]);
+    }
+    return 0;
+}
+
+/* parts.morton_keys of finite points (Q, 3) after their bounds: q = (p - lo) * scale per axis,
+ * clipped to [0, 1023] and truncated, spread to every third bit (x the most significant). */
+static uint64_t spread10(uint64_t v)
+{
+    uint64_t r = 0;
+    for (int b = 0; b < 10; b++) r |= ((v >> b) & 1) << (3 * b);
+    return r;
+}
+
+void fu_morton_keys(const double *p, int64_t Q, const double *lo, const double *scale, uint64_t *key)
+{
+    uint64_t table[1024];
+    for (int i = 0; i < 1024; i++) table[i] = spread10((uint64_t)i);
+    for (int64_t i = 0; i < Q; i++) {
+        uint64_t c[3];
+        for (int k = 0; k < 3; k++) {
+            double q = p[3 * i + k] - lo[k];
+            q = q * scale[k];
+            if (q < 0.0) q = 0.0;          /* np.clip: NaN stays NaN (never here: finite points) */
+            if (q > 1023.0) q = 1023.0;
+            c[k] = table[(int64_t)q];
+        }
+        key[i] = (c[0] << 2) | (c[1] << 1) | c[2];
+    }
 }
