@@ -311,7 +311,7 @@ def _sha(path):
 
 @pytest.mark.parametrize("sample,extra", [("creature_groomed.usda", []),
                                           ("creature_groomed.usda", ["--hairs-per-part", "3000"]),
-                                          ("hand.usda", [])])
+                                          ("hand.usda", []), ("creature_painted.usda", [])])
 def test_groom_writes_the_same_bytes(tmp_path, samples_dir, sample, extra):
     from installed import exe  # tests/ is on sys.path under pytest
 
@@ -319,9 +319,7 @@ def test_groom_writes_the_same_bytes(tmp_path, samples_dir, sample, extra):
     digests = []
     for mode in ("0", None):
         work = tmp_path / ("numpy" if mode else "native")
-        work.mkdir()
-        for name in ("creature_groomed.usda", "creature_head.usda", "hand.usda"):
-            shutil.copy(samples_dir / name, work / name)
+        shutil.copytree(samples_dir, work, ignore=shutil.ignore_patterns("*.py", "*.usdc", "README*"))
         env = {k: v for k, v in os.environ.items() if k != "FERTILITY_NATIVE"}
         if mode:
             env["FERTILITY_NATIVE"] = mode
