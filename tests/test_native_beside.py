@@ -100,6 +100,13 @@ def test_hashes_match(monkeypatch, dtype):
     for stream in (0, 9):
         same(*both(monkeypatch, lambda: sampling.hash_uniform(key, v, stream)))
     same(*both(monkeypatch, lambda: sampling.hash_uniform(key, np.zeros(0, dtype))))
+    for scalar in (dtype(5), np.array(7, dtype), 9):                         # scalars stay scalars
+        for f in (lambda: sampling.hash_u64(key, scalar), lambda: sampling.hash_uniform(key, scalar),
+                  lambda: sampling.hash_u64(key, scalar, (1, 2))):
+            with np.errstate(over="ignore"):   # numpy's scalar arithmetic warns where arrays wrap
+                ref, got = both(monkeypatch, f)
+            assert type(ref) is type(got)
+            same(ref, got)
     same(*both(monkeypatch, lambda: sampling.hash_uniform(key, np.zeros(1, dtype), stream=3)))
 
 

@@ -123,9 +123,9 @@ def _native_values(values):
     the uint64 cast gives), or None when they are not integers."""
     v = np.asarray(values)
     if v.dtype.kind == "u" and v.dtype.itemsize == 8:
-        return np.ascontiguousarray(v).view(np.int64)
+        return np.asarray(v, order="C").view(np.int64)
     if v.dtype.kind in "iu":  # a cast to uint64 sign-extends like the cast to int64
-        return np.ascontiguousarray(v, dtype=np.int64)
+        return np.asarray(v, dtype=np.int64, order="C")   # (ascontiguousarray would make a scalar 1-D)
     return None
 
 
@@ -141,7 +141,7 @@ def hash_u64(key: int, values, stream=0) -> np.ndarray:
         streams = np.asarray(stream).reshape(-1)
         out = np.empty((streams.size,) + v.shape, np.uint64)
         for i, st in enumerate(streams.tolist()):
-            lib.fu_hash_u64(stream_key(key, st), native.ptr(v, np.int64), v.size, out[i].ctypes.data)
+            lib.fu_hash_u64(stream_key(key, st), native.ptr(v, np.int64), v.size, out.ctypes.data + 8 * i * v.size)
         return out if np.ndim(stream) else out[0]
     streams = np.asarray(stream, dtype=np.uint64)
     v = np.asarray(values).astype(np.uint64, copy=False)
@@ -158,7 +158,7 @@ def hash_uniform(key: int, values, stream: int = 0) -> np.ndarray:
     if v is not None:
         out = np.empty(v.shape, np.float64)
         lib.fu_hash_uniform(stream_key(key, stream), native.ptr(v, np.int64), v.size, out.ctypes.data)
-        return out
+        return out if v.ndim else out[()]   # a scalar for a scalar, as numpy's arithmetic gives
     return (hash_u64(key, values, stream) >> np.uint64(11)).astype(np.float64) * _INV_2_53
 
 
