@@ -252,9 +252,14 @@ def test_vertex_and_smooth_normals_match(monkeypatch, threads):
             same(*both(monkeypatch, lambda: fresh(sk).smooth_normals_at(tri, bary)))
 
 
-def test_face_normals_match(monkeypatch):
+@pytest.mark.parametrize("threads", ["1", "2"])
+def test_areas_and_face_normals_match(monkeypatch, threads):
+    monkeypatch.setenv("FERTILITY_THREADS", threads)
     rng = np.random.default_rng(8)
-    for sk in (grid_skin(6), random_skin(rng, 50, 300)):   # repeated corners: zero-area rows
+    # repeated corners: zero-area rows; the large one in more than one block
+    for sk in (grid_skin(6), random_skin(rng, 50, 300), random_skin(rng, 3000, 300_000)):
+        same(*both(monkeypatch, lambda: fresh(sk)._area_vectors()))
+        same(*both(monkeypatch, lambda: fresh(sk).triangle_areas()))
         same(*both(monkeypatch, lambda: fresh(sk).face_normals()))
 
 

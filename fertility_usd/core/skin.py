@@ -25,6 +25,8 @@ from fertility_usd.errors import InputError
 
 native.declare("fu_vertex_normals", None, native.c_void_p, native.c_void_p, native.c_int64, native.c_int64,
                native.c_void_p, native.c_void_p)
+native.declare("fu_area_vectors", None, native.c_void_p, native.c_void_p, native.c_int64, native.c_int64,
+               native.c_void_p)
 native.declare("fu_face_normals", None, native.c_void_p, native.c_void_p, native.c_int64, native.c_void_p)
 native.declare("fu_smooth_normals", native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p,
                native.c_void_p, native.c_int64, native.c_int64, native.c_void_p, native.c_void_p)
@@ -161,7 +163,21 @@ class Skin:
     def _area_vectors(self) -> np.ndarray:
         """``(T, 3)`` cross products of two triangle edges (length = twice the area). Cached."""
         if "area_vectors" not in self._cache:
-            self._cache["area_vectors"] = area_vectors(self.points, self.triangles)
+            lib = native.library()
+            if lib is not None:
+                p = np.ascontiguousarray(self.points, np.float64)
+                tri = np.ascontiguousarray(self.triangles, np.int64)
+                out = np.empty((tri.shape[0], 3), np.float64)
+                rows = 4 * _BLOCK
+
+                def block(s):
+                    lib.fu_area_vectors(native.ptr(p, np.float64), native.ptr(tri, np.int64), s,
+                                        min(s + rows, tri.shape[0]), out.ctypes.data)
+
+                run_blocks(block, range(0, tri.shape[0], rows))
+                self._cache["area_vectors"] = out
+            else:
+                self._cache["area_vectors"] = area_vectors(self.points, self.triangles)
         return self._cache["area_vectors"]
 
     def triangle_areas(self) -> np.ndarray:

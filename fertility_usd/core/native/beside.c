@@ -392,3 +392,22 @@ void fu_morton_keys(const double *p, int64_t Q, const double *lo, const double *
         key[i] = (c[0] << 2) | (c[1] << 1) | c[2];
     }
 }
+
+/* skin.area_vectors for triangles [s, e): u = p1 - p0, v = p2 - p0, w_k = u_k1 v_k2 - u_k2 v_k1
+ * (k1 = k + 1, k2 = k + 2 mod 3), as the column arithmetic of skin._area_block. */
+void fu_area_vectors(const double *points, const int64_t *triangles, int64_t s, int64_t e, double *out)
+{
+    for (int64_t t = s; t < e; t++) {
+        const double *a = points + 3 * triangles[3 * t];
+        const double *b = points + 3 * triangles[3 * t + 1];
+        const double *c = points + 3 * triangles[3 * t + 2];
+        double u[3], v[3];
+        for (int k = 0; k < 3; k++) { u[k] = b[k] - a[k]; v[k] = c[k] - a[k]; }
+        for (int k = 0; k < 3; k++) {
+            int k1 = (k + 1) % 3, k2 = (k + 2) % 3;
+            double x = u[k1] * v[k2];
+            double y = u[k2] * v[k1];
+            out[3 * t + k] = x - y;
+        }
+    }
+}
