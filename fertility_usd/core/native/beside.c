@@ -102,6 +102,24 @@ int64_t fu_sort_keys(int64_t *keys, int64_t n, int64_t low, int64_t bits)
     return radix_sort_bits(keys, n, (int)low, (int)bits);
 }
 
+/* ascending int64 keys[0..n): insertion sort for the short runs of one point's edges, qsort
+ * for a point of many */
+static int cmp_i64(const void *x, const void *y)
+{
+    int64_t a = *(const int64_t *)x, b = *(const int64_t *)y;
+    return (a > b) - (a < b);
+}
+
+static void sort_short(int64_t *k, int64_t n)
+{
+    if (n > 32) { qsort(k, (size_t)n, sizeof(int64_t), cmp_i64); return; }
+    for (int64_t i = 1; i < n; i++) {
+        int64_t v = k[i], j = i;
+        while (j > 0 && k[j - 1] > v) { k[j] = k[j - 1]; j--; }
+        k[j] = v;
+    }
+}
+
 /* ------------------------------------------------------------------ sampling */
 
 /* sampling._triangle_offsets: the rank of every triangle in the order of the high 32 bits of
@@ -113,19 +131,36 @@ int64_t fu_triangle_offsets(uint64_t k0, int64_t T, double inv_phi, double shift
     int tb = 1;
     while (tb < 63 && (INT64_C(1) << tb) < T) tb++;
     if (tb + 32 > 63) return -2;
-    /* (high << tb) | t: triangles come in order, so a stable sort on the high bits alone
-     * leaves ties by triangle */
+    /* one pass by the top d bits of the hash (buckets of ~16), then each bucket in order by
+     * its whole key (high << tb) | t: the order of (high, t), the two stable passes' order */
+    int d = tb - 4;
+    if (d < 4) d = 4;
+    if (d > 20) d = 20;
+    int64_t nb = INT64_C(1) << d;
     int64_t *key = (int64_t *)malloc((size_t)T * sizeof(int64_t));
-    if (key == NULL) return -1;
-    for (int64_t t = 0; t < T; t++) key[t] = (int64_t)(((hash_k(k0, (uint64_t)t) >> 32) << tb) | (uint64_t)t);
-    if (radix_sort_bits(key, T, tb, 32) != 0) { free(key); return -1; }
+    int64_t *out = (int64_t *)malloc((size_t)T * sizeof(int64_t));
+    int64_t *at = (int64_t *)calloc((size_t)nb + 1, sizeof(int64_t));
+    if (!key || !out || !at) { free(key); free(out); free(at); return -1; }
+    int top = tb + 32 - d;
+    for (int64_t t = 0; t < T; t++) {
+        int64_t k = (int64_t)(((hash_k(k0, (uint64_t)t) >> 32) << tb) | (uint64_t)t);
+        key[t] = k;
+        at[(k >> top) + 1]++;
+    }
+    for (int64_t i = 0; i < nb; i++) at[i + 1] += at[i];
+    for (int64_t t = 0; t < T; t++) out[at[key[t] >> top]++] = key[t];
+    int64_t start = 0;
+    for (int64_t i = 0; i < nb; i++) {   /* at[i] is now bucket i's end */
+        sort_short(out + start, at[i] - start);
+        start = at[i];
+    }
     int64_t mask = (INT64_C(1) << tb) - 1;
     for (int64_t i = 0; i < T; i++) {
         double v = (double)i * inv_phi;   /* rank * _INV_PHI, then += shift, then - floor */
         v = v + shift;
-        u[key[i] & mask] = v - floor(v);
+        u[out[i] & mask] = v - floor(v);
     }
-    free(key);
+    free(key); free(out); free(at);
     return 0;
 }
 
@@ -234,24 +269,6 @@ int64_t fu_smooth_normals(const int64_t *triangles, const double *N, const int64
 }
 
 /* ------------------------------------------------------------------ topology */
-
-/* ascending int64 keys[0..n): insertion sort for the short runs of one point's edges, qsort
- * for a point of many */
-static int cmp_i64(const void *x, const void *y)
-{
-    int64_t a = *(const int64_t *)x, b = *(const int64_t *)y;
-    return (a > b) - (a < b);
-}
-
-static void sort_short(int64_t *k, int64_t n)
-{
-    if (n > 32) { qsort(k, (size_t)n, sizeof(int64_t), cmp_i64); return; }
-    for (int64_t i = 1; i < n; i++) {
-        int64_t v = k[i], j = i;
-        while (j > 0 && k[j - 1] > v) { k[j] = k[j - 1]; j--; }
-        k[j] = v;
-    }
-}
 
 /* graph.sorted_half_edges: every half-edge a -> b (corner k to k + 1, a != b) as the key
  * ((min << sh) | max) << 1 | (a < b), sorted. A counting sort by the low end (a point has a
