@@ -3,9 +3,9 @@
  * The work that runs beside the style mesh (hair counts, roots, smooth normals, the part plan,
  * the topology counts) and the hashes of core.sampling. Each function mirrors one numpy
  * counterpart in core/sampling.py, core/parts.py, core/skin.py, core/graph.py or
- * core/topology.py; the comments name it. Sorts are LSD radix sorts: on keys that are unique
- * (or where only the sorted values are used) any correct sort gives the same array, and where a
- * permutation is used the radix sort is stable and ties go by index, as numpy's stable sort. */
+ * core/topology.py; the comments name it. Sorts are counting or radix sorts of integer keys:
+ * where only the sorted values are used any correct sort gives numpy's array, and where an
+ * order is used the key carries the index (ties by index, as numpy's stable sorts give). */
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -102,8 +102,8 @@ int64_t fu_sort_keys(int64_t *keys, int64_t n, int64_t low, int64_t bits)
     return radix_sort_bits(keys, n, (int)low, (int)bits);
 }
 
-/* ascending int64 keys[0..n): insertion sort for the short runs of one point's edges, qsort
- * for a point of many */
+/* ascending int64 keys[0..n): insertion sort for the short runs a counting sort leaves (a
+ * point's edges, a bucket of hashes), qsort for a long one */
 static int cmp_i64(const void *x, const void *y)
 {
     int64_t a = *(const int64_t *)x, b = *(const int64_t *)y;
