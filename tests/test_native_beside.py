@@ -288,6 +288,13 @@ def test_half_edges_and_topology_match(monkeypatch):
     # one point in many triangles (a fan: a long run for one low end)
     fan = np.stack([np.zeros(300, np.int64), np.arange(1, 301), np.arange(2, 302)], axis=1)
     skins.append(triangulate(rng.normal(size=(302, 3)), np.full(300, 3), fan.ravel()))
+    # more than 4096 points: a coherent grid (one counting sort) and the same grid shuffled
+    # (ranges of points first), and random corners over many points
+    grid = grid_skin(70)
+    skins.append(grid)
+    order = rng.permutation(grid.n_triangles)
+    skins.append(triangulate(grid.points, np.full(grid.n_triangles, 3), grid.triangles[order].ravel()))
+    skins.append(random_skin(rng, 20_000, 30_000, dup=50))
     for sk in skins:
         same(*both(monkeypatch, lambda: graph.sorted_half_edges(sk.triangles, sk.n_points)))
         same(*both(monkeypatch, lambda: topology.topology_counts(fresh(sk))))

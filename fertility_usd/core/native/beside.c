@@ -270,42 +270,88 @@ int64_t fu_smooth_normals(const int64_t *triangles, const double *N, const int64
 
 /* ------------------------------------------------------------------ topology */
 
-/* graph.sorted_half_edges: every half-edge a -> b (corner k to k + 1, a != b) as the key
- * ((min << sh) | max) << 1 | (a < b), sorted. A counting sort by the low end (a point has a
- * handful of edges, and a mesh's triangles list nearby points together, so the scatter stays
- * in cache), then each point's few keys sorted in place: the same array as a full sort.
- * keys has room for 3T; returns how many were written (-1 when out of memory, -2 for a
- * corner outside [0, V): numpy's counterpart packs such keys anyway). */
-int64_t fu_sorted_half_edges(const int64_t *triangles, int64_t T, int64_t V, int64_t sh, int64_t *keys)
+/* One counting sort by the low end of keys[0..n) (all below V << lshift) from src into keys,
+ * then each point's few keys sorted in place. 0, or -1 when out of memory. */
+static int sort_by_point(const int64_t *src, int64_t n, int64_t V, int lshift, int64_t *keys)
 {
     int64_t *at = (int64_t *)calloc((size_t)V + 1, sizeof(int64_t));
     if (at == NULL) return -1;
+    for (int64_t i = 0; i < n; i++) at[(src[i] >> lshift) + 1]++;
+    for (int64_t v = 0; v < V; v++) at[v + 1] += at[v];
+    for (int64_t i = 0; i < n; i++) keys[at[src[i] >> lshift]++] = src[i];
+    int64_t start = 0;   /* at[v] is now point v's end */
+    for (int64_t v = 0; v < V; v++) {
+        sort_short(keys + start, at[v] - start);
+        start = at[v];
+    }
+    free(at);
+    return 0;
+}
+
+/* graph.sorted_half_edges: every half-edge a -> b (corner k to k + 1, a != b) as the key
+ * ((min << sh) | max) << 1 | (a < b), sorted: the same array as a full sort. The keys are made
+ * in triangle order; when consecutive triangles jump far between points (a shuffled mesh), a
+ * first pass into at most 4096 ranges of points (few write streams) keeps the sort by point
+ * of each range in cache. keys has room for 3T; returns how many were written (-1 when out of
+ * memory, -2 for a corner outside [0, V): numpy's counterpart packs such keys anyway). */
+int64_t fu_sorted_half_edges(const int64_t *triangles, int64_t T, int64_t V, int64_t sh, int64_t *keys)
+{
+    int64_t n = 0, jumps = 0, prev = 0;
+    for (int64_t t = 0; t < T; t++) {
+        for (int k = 0; k < 3; k++)
+            if ((uint64_t)triangles[3 * t + k] >= (uint64_t)V) return -2;
+        int64_t c = triangles[3 * t], d = c - prev;
+        jumps += d > 4096 || d < -4096;
+        prev = c;
+    }
+    /* coherent (fewer than 5% far jumps): one counting sort by point straight from the
+     * triangles; else ranges of 2**cs points first */
+    int cs = jumps * 20 < T ? 0 : (sh > 12 ? (int)sh - 12 : 0);
+    int lshift = (int)sh + 1;
+    int64_t *tmp = NULL;
+    if (cs > 0 && (tmp = (int64_t *)malloc((size_t)(3 * T) * sizeof(int64_t))) == NULL) return -1;
+    int64_t nb = ((V - 1) >> cs) + 1;
+    int64_t *at = (int64_t *)calloc((size_t)nb + 1, sizeof(int64_t));
+    if (at == NULL) { free(tmp); return -1; }   /* free(NULL) is a no-op */
     for (int k = 0; k < 3; k++) {
         int k1 = (k + 1) % 3;
         for (int64_t t = 0; t < T; t++) {
             int64_t a = triangles[3 * t + k], b = triangles[3 * t + k1];
-            if ((uint64_t)a >= (uint64_t)V || (uint64_t)b >= (uint64_t)V) { free(at); return -2; }
-            if (a != b) at[(a < b ? a : b) + 1]++;
+            if (a != b) at[((a < b ? a : b) >> cs) + 1]++;
         }
     }
-    for (int64_t v = 0; v < V; v++) at[v + 1] += at[v];
-    int64_t n = at[V];
+    for (int64_t i = 0; i < nb; i++) at[i + 1] += at[i];
+    n = at[nb];
     for (int k = 0; k < 3; k++) {
         int k1 = (k + 1) % 3;
         for (int64_t t = 0; t < T; t++) {
             int64_t a = triangles[3 * t + k], b = triangles[3 * t + k1];
             if (a == b) continue;
             int64_t lo = a < b ? a : b, hi = a < b ? b : a;
-            keys[at[lo]++] = (((lo << sh) | hi) << 1) | (int64_t)(a < b);
+            (cs ? tmp : keys)[at[lo >> cs]++] = (((lo << sh) | hi) << 1) | (int64_t)(a < b);
         }
     }
-    /* at[v] is now the end of point v's run, the start of point v + 1's */
+    if (cs == 0) {   /* at[v] is now point v's end */
+        int64_t start = 0;
+        for (int64_t v = 0; v < V; v++) {
+            sort_short(keys + start, at[v] - start);
+            start = at[v];
+        }
+        free(at);
+        return n;
+    }
+    /* at[r] is now range r's end: each range by point, its keys shifted to points from 0 */
     int64_t start = 0;
-    for (int64_t v = 0; v < V; v++) {
-        sort_short(keys + start, at[v] - start);
-        start = at[v];
+    for (int64_t r = 0; r < nb && start < n; r++) {
+        int64_t end = at[r], first = r << cs;
+        int64_t span = (first + (INT64_C(1) << cs) < V ? INT64_C(1) << cs : V - first);
+        for (int64_t i = start; i < end; i++) tmp[i] -= first << lshift;
+        if (sort_by_point(tmp + start, end - start, span, lshift, keys + start) != 0) { free(at); free(tmp); return -1; }
+        for (int64_t i = start; i < end; i++) keys[i] += first << lshift;
+        start = end;
     }
     free(at);
+    free(tmp);
     return n;
 }
 
