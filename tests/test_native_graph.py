@@ -52,3 +52,21 @@ def test_hand_case():
     assert indptr.tolist() == [0, 2, 6, 8]
     assert cols.tolist() == [1, 2, 0, 1, 1, 2, 0, 1]
     assert entry.tolist() == [0, 1, 0, 2, 2, 3, 1, 3]
+
+
+@settings(max_examples=80, deadline=None)
+@given(n=st.integers(1, 100), t=st.integers(1, 300), seed=st.integers(0, 2**31), loops=st.booleans())
+def test_edges_from_half_edges_are_numpys(n, t, seed, loops):
+    rng = np.random.default_rng(seed)
+    tri = rng.integers(0, n, (t, 3))
+    if not loops:
+        tri = tri[(tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])]
+    keys, sh = graph.sorted_half_edges(tri, n)
+    got = graph.edges_from_half_edges(keys, sh, tri)
+    mp = pytest.MonkeyPatch()
+    try:
+        want = _numpy(mp, lambda: graph.edges_from_half_edges(keys, sh, tri))
+    finally:
+        mp.undo()
+    assert got.dtype == want.dtype and np.array_equal(got, want)
+    assert np.array_equal(got, graph.unique_edges(tri, n).reshape(-1, 2))

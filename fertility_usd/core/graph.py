@@ -18,6 +18,8 @@ from fertility_usd.core import native
 
 native.declare("fu_csr_layout", native.c_int64, native.c_void_p, native.c_int64, native.c_int64, native.c_void_p,
                native.c_void_p, native.c_int64, native.c_void_p)
+native.declare("fu_edges_from_half_edges", native.c_int64, native.c_void_p, native.c_int64, native.c_int64,
+               native.c_void_p)
 native.declare("fu_edge_lengths", native.c_double, native.c_void_p, native.c_void_p, native.c_int64, native.c_int64,
                native.c_void_p)
 
@@ -111,10 +113,17 @@ def sorted_half_edges(triangles: np.ndarray, n_points: int):
 def edges_from_half_edges(keys: np.ndarray, sh: int, triangles: np.ndarray) -> np.ndarray:
     """:func:`unique_edges` of ``triangles`` from their :func:`sorted_half_edges` ``keys``
     (the same array: a corner repeated in a triangle gives its self-loop edge ``(a, a)`` too)."""
+    tri = np.asarray(triangles, dtype=np.int64)
+    lib = native.library()
+    if lib is not None and not _has_loops(tri):
+        k = np.ascontiguousarray(keys, np.int64)
+        # counted first, then written: the (E, 2) array made at its size (no copy of ~24 MB)
+        out = np.empty((lib.fu_edges_from_half_edges(native.ptr(k, np.int64), k.size, sh, None), 2), np.int64)
+        lib.fu_edges_from_half_edges(native.ptr(k, np.int64), k.size, sh, native.ptr(out, np.int64))
+        return out
     e = keys >> 1
     if e.size:
         e = e[np.concatenate(([True], e[1:] != e[:-1]))]
-    tri = np.asarray(triangles, dtype=np.int64)
     loops = []
     for k in range(3):
         a, b = tri[:, k], tri[:, (k + 1) % 3]
@@ -126,6 +135,11 @@ def edges_from_half_edges(keys: np.ndarray, sh: int, triangles: np.ndarray) -> n
         loop = (loop << sh) | loop
         e = np.insert(e, np.searchsorted(e, loop), loop)
     return np.stack([e >> sh, e & ((1 << sh) - 1)], axis=1)
+
+
+def _has_loops(tri: np.ndarray) -> bool:
+    """Whether a triangle repeats a corner (its self-loop edges need the numpy path)."""
+    return bool(((tri[:, 0] == tri[:, 1]) | (tri[:, 1] == tri[:, 2]) | (tri[:, 2] == tri[:, 0])).any())
 
 
 def share_half_edges(skin, users=("edges", "topology")) -> None:

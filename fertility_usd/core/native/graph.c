@@ -62,3 +62,21 @@ double fu_edge_lengths(const double *points, const int64_t *edges, int64_t e0, i
     }
     return top;
 }
+
+/* core.graph.edges_from_half_edges without the self-loops (the caller inserts those, rare):
+ * the undirected edges (key >> 1, adjacent repeats dropped) of sorted half-edge keys, unpacked
+ * into (E, 2) rows (lo, hi); edges NULL: only counted. Returns E. */
+int64_t fu_edges_from_half_edges(const int64_t *keys, int64_t k, int64_t sh, int64_t *edges) {
+    int64_t e = 0, mask = ((int64_t)1 << sh) - 1, prev = -1;
+    for (int64_t i = 0; i < k; i++) {
+        int64_t u = keys[i] >> 1;
+        if (i > 0 && u == prev) continue;
+        prev = u;
+        if (edges) {
+            edges[2 * e] = u >> sh;
+            edges[2 * e + 1] = u & mask;
+        }
+        e++;
+    }
+    return e;
+}
