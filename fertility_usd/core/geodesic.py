@@ -21,7 +21,59 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from fertility_usd.core import native
 from fertility_usd.core.arrays import sorted_unique
+
+native.declare("fu_dijkstra", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p, native.c_int64,
+               native.c_void_p, native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p,
+               native.c_int64, native.c_int64)
+
+#: what scipy's csgraph writes for "no vertex" in predecessors and sources
+_SCIPY_NONE = -9999
+
+
+def shortest_forest(graph, seeds: np.ndarray):
+    """``scipy.sparse.csgraph.dijkstra(graph, directed=True, indices=seeds, min_only=True,
+    return_predecessors=True)``, in C where the kernels are built (the same bits, ties included:
+    see ``native/dijkstra.c``; and without holding the GIL, so other threads run meanwhile).
+
+    Parameters
+    ----------
+    graph : (V, V) sparse matrix of edge weights (CSR read as stored)
+    seeds : (S,) int64 vertex ids
+
+    Returns
+    -------
+    dist : (V,) float64
+    pred : (V,) int64, -9999 at seeds and unreached vertices (scipy's marker)
+    source : (V,) int64, -9999 where unreached
+    """
+    seeds = np.asarray(seeds, np.int64).reshape(-1)
+    lib = native.library()
+    n = graph.shape[0]
+    csr = graph if (lib is not None and getattr(graph, "format", None) == "csr"
+                    and graph.shape[0] == graph.shape[1]) else None
+    if csr is not None:
+        indptr, indices = csr.indptr, csr.indices
+        if indptr.dtype == indices.dtype and indptr.dtype in (np.int32, np.int64):
+            indptr = np.ascontiguousarray(indptr)
+            indices = np.ascontiguousarray(indices)
+            data = np.ascontiguousarray(csr.data, np.float64)
+            seeds = np.ascontiguousarray(seeds)
+            dist = np.empty(n)
+            pred = np.empty(n, np.int64)
+            source = np.empty(n, np.int64)
+            rc = lib.fu_dijkstra(n, native.ptr(indptr, indptr.dtype), native.ptr(indices, indices.dtype),
+                                 indptr.dtype.itemsize, native.ptr(data, np.float64), seeds.size,
+                                 native.ptr(seeds, np.int64), native.ptr(dist, np.float64),
+                                 native.ptr(pred, np.int64), native.ptr(source, np.int64),
+                                 _SCIPY_NONE, _SCIPY_NONE)
+            if rc == 0:
+                return dist, pred, source
+            # otherwise (a negative weight, a seed out of range, no memory): scipy's answer,
+            # warning or error
+    dist, pred, source = dijkstra(graph, directed=True, indices=seeds, min_only=True, return_predecessors=True)
+    return dist, pred.astype(np.int64, copy=False), source.astype(np.int64, copy=False)
 
 
 def colour_vertices(graph: csr_matrix, seed_vertices: np.ndarray):
@@ -68,10 +120,8 @@ def colour_tree(graph: csr_matrix, seed_vertices: np.ndarray):
         return np.full(n, -1, np.int64), np.full(n, np.inf), np.full(n, -1, np.int64)
     # directed=True on a graph that stores both directions: the same paths, and scipy skips
     # scanning the transpose it would otherwise build for an undirected search (~30% faster)
-    dist, pred, sources = dijkstra(graph, directed=True, indices=seeds, min_only=True,
-                                   return_predecessors=True)
-    return (sources.astype(np.int64, copy=False), dist,
-            np.where(pred >= 0, pred, -1).astype(np.int64, copy=False))
+    dist, pred, sources = shortest_forest(graph, seeds)
+    return sources, dist, np.where(pred >= 0, pred, -1)
 
 
 def has_exact_ties(graph: csr_matrix, source: np.ndarray, dist: np.ndarray, chunk: int = 1 << 18) -> bool:
@@ -242,7 +292,8 @@ def recolour_local(graph: csr_matrix, seed_vertices: np.ndarray, source: np.ndar
         cols = np.concatenate([lv[inside], joined])
         vals = np.concatenate([rw[inside], start_d[joined]])
         sub = csr_matrix((vals, (rows, cols)), shape=(m + 1, m + 1))
-        d_sub, p_sub = dijkstra(sub, directed=True, indices=m, return_predecessors=True)
+        # one source: min_only's search is the same search
+        d_sub, p_sub, _ = shortest_forest(sub, np.array([m]))
         d_new = d_sub[:m]
         # does a vertex beside the region get a shorter path through it? then it joins the core
         out_u, out_v, out_w = lu[~inside], rv[~inside], rw[~inside]

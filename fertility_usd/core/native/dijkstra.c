@@ -1,2 +1,327 @@
-/* dijkstra kernels of fertility_usd.core.native (see module.c for the rules every kernel keeps). */
+/* dijkstra kernels of fertility_usd.core.native (see module.c for the rules every kernel keeps).
+ *
+ * scipy.sparse.csgraph.dijkstra (scipy >= 1.16, min_only or one source) keeps a
+ * std::priority_queue of pairs (-dist, vertex): the top is the least distance and, among equal
+ * distances, the GREATEST vertex id (pairs compare lexicographically). A vertex is pushed again
+ * on every strict improvement and stale entries are skipped when popped. That order is total on
+ * the live entries (one per vertex: an entry is live while its distance is the vertex's
+ * current one, and distances only fall), so the sequence of scanned vertices, and with it every
+ * distance, predecessor and source, is fixed by the order alone, not by how the heap is built.
+ * This file keeps the same lazy entries in a radix heap that pops in the same order.
+ *
+ * The scan is scipy's: next = dist(u) + w, kept only when next <= inf (a NaN weight is no edge)
+ * and dist(v) > next (strictly: the first vertex to reach a distance keeps it). */
+#if defined(__linux__)
+#define _DEFAULT_SOURCE /* madvise */
+#include <sys/mman.h>
+#endif
 #include <stdint.h>
+#include <stdlib.h>
+#include <math.h>
+
+/* The search reads the graph in scipy's visiting order, which jumps over the whole mesh: it
+ * is bound by cache (and TLB) misses. It runs on a copy laid out for that: one 16-byte record
+ * per vertex (distance, row start: half the lines of the CSR's and the outputs' arrays) and
+ * each row's (column, weight) pairs side by side (one miss, not two), on huge pages. The
+ * predecessors and sources, written only on an improvement, stay in the outputs. */
+typedef struct {
+    double dist;
+    int64_t start;
+} fu_vertex;
+
+typedef struct {
+    int64_t j;
+    double w;
+} fu_arc;
+
+/* The copies are read at random: on 4 kB pages nearly every read would miss the TLB too, so
+ * they ask for huge pages where the system gives them on request (Linux: madvise). */
+static void *fu_alloc_big(size_t bytes, void **block)
+{
+    size_t huge = (size_t)1 << 21;
+    char *p = (char *)malloc(bytes + huge);
+    *block = p;
+    if (!p)
+        return NULL;
+    char *at = (char *)(((uintptr_t)p + huge - 1) / huge * huge);
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    if (bytes >= huge)
+        madvise(at, bytes / huge * huge, MADV_HUGEPAGE);
+#endif
+    return at;
+}
+
+/* A radix heap (monotone queue: a Dijkstra never pushes below the distance last popped):
+ * entries live in bucket b = the highest bit where their key differs from the last popped key
+ * (0: equal to it), and a pop refills bucket 0 from the lowest non-empty bucket. Its moves are
+ * sequential passes over short arrays, where a binary heap jumps through memory at every
+ * level: the search's time is cache misses. Keys are the distances' bits (for doubles >= +0
+ * the bits order as the values do; a distance here is never -0: sums start from +0).
+ * Bucket 0, all of one distance, is a max-heap on the vertex: scipy's tie order. */
+typedef struct {
+    uint64_t k;
+    int64_t v;
+} fu_entry;
+
+typedef struct {
+    fu_entry *a;
+    int64_t size, cap;
+} fu_bucket;
+
+typedef struct {
+    fu_bucket b[65];
+    uint64_t last;
+    int64_t size;
+} fu_radix;
+
+static uint64_t fu_bits(double d)
+{
+    union {
+        double d;
+        uint64_t u;
+    } x;
+    x.d = d;
+    return x.u;
+}
+
+static double fu_value(uint64_t k)
+{
+    union {
+        double d;
+        uint64_t u;
+    } x;
+    x.u = k;
+    return x.d;
+}
+
+static int fu_bucket_of(uint64_t k, uint64_t last)
+{
+    return k == last ? 0 : 64 - __builtin_clzll(k ^ last);
+}
+
+static int fu_append(fu_bucket *b, fu_entry e)
+{
+    if (b->size == b->cap) {
+        int64_t cap = b->cap ? 2 * b->cap : 256;
+        fu_entry *a = (fu_entry *)realloc(b->a, (size_t)cap * sizeof(fu_entry));
+        if (!a)
+            return -1;
+        b->a = a;
+        b->cap = cap;
+    }
+    b->a[b->size++] = e;
+    return 0;
+}
+
+/* bucket 0 as a binary max-heap on v */
+static int fu_zero_push(fu_bucket *b, fu_entry e)
+{
+    if (fu_append(b, e))
+        return -1;
+    fu_entry *a = b->a;
+    int64_t i = b->size - 1;
+    while (i > 0) {
+        int64_t parent = (i - 1) >> 1;
+        if (a[parent].v >= e.v)
+            break;
+        a[i] = a[parent];
+        i = parent;
+    }
+    a[i] = e;
+    return 0;
+}
+
+static int64_t fu_zero_pop(fu_bucket *b)
+{
+    fu_entry *a = b->a;
+    int64_t top = a[0].v;
+    int64_t size = --b->size;
+    if (size == 0)
+        return top;
+    fu_entry e = a[size];
+    int64_t i = 0;
+    for (;;) {
+        int64_t c = 2 * i + 1;
+        if (c >= size)
+            break;
+        if (c + 1 < size && a[c + 1].v > a[c].v)
+            c++;
+        if (a[c].v <= e.v)
+            break;
+        a[i] = a[c];
+        i = c;
+    }
+    a[i] = e;
+    return top;
+}
+
+static int fu_radix_push(fu_radix *h, uint64_t k, int64_t v)
+{
+    fu_entry e;
+    e.k = k;
+    e.v = v;
+    int b = fu_bucket_of(k, h->last);
+    h->size++;
+    return b == 0 ? fu_zero_push(&h->b[0], e) : fu_append(&h->b[b], e);
+}
+
+/* the next vertex in scipy's order (h->last: its key); the heap must not be empty. Entries
+ * whose vertex has since got a smaller distance are dropped on the way (scipy skips them). */
+static int fu_radix_pop(fu_radix *h, const fu_vertex *vs, int64_t *v)
+{
+    for (;;) {
+        if (h->b[0].size == 0) {
+            int i = 1;
+            while (h->b[i].size == 0)
+                i++;
+            fu_bucket *src = &h->b[i];
+            uint64_t m = UINT64_MAX;
+            for (int64_t t = 0; t < src->size; t++) {
+                /* the stale test below reads these records: ask for all of them at once */
+                __builtin_prefetch(vs + src->a[t].v);
+                if (src->a[t].k < m)
+                    m = src->a[t].k;
+            }
+            h->last = m;
+            int64_t count = src->size;
+            src->size = 0;
+            for (int64_t t = 0; t < count; t++) {
+                fu_entry e = src->a[t];
+                if (vs[e.v].dist < fu_value(e.k)) {
+                    h->size--;
+                    continue;
+                }
+                int b = fu_bucket_of(e.k, m);
+                if ((b == 0 ? fu_zero_push(&h->b[0], e) : fu_append(&h->b[b], e)))
+                    return -1;
+            }
+            if (h->b[0].size == 0) {
+                if (h->size == 0)
+                    return 1;
+                continue;
+            }
+        }
+        h->size--;
+        *v = fu_zero_pop(&h->b[0]);
+        return 0;
+    }
+}
+
+#define FU_PACK(NAME, IDX)                                                                      \
+    static int NAME(int64_t n, const void *indptr_, const void *indices_, const double *data, \
+                    fu_vertex *vs, fu_arc *arcs)                                               \
+    {                                                                                           \
+        const IDX *indptr = (const IDX *)indptr_;                                               \
+        const IDX *indices = (const IDX *)indices_;                                             \
+        int negative = 0;                                                                       \
+        for (int64_t i = 0; i <= n; i++) {                                                      \
+            vs[i].dist = INFINITY;                                                              \
+            vs[i].start = (int64_t)indptr[i];                                                   \
+        }                                                                                       \
+        int64_t m = (int64_t)indptr[n] - (int64_t)indptr[0];                                    \
+        const IDX *col = indices + indptr[0];                                                   \
+        const double *w = data + indptr[0];                                                     \
+        fu_arc *out = arcs + indptr[0];                                                         \
+        for (int64_t e = 0; e < m; e++) {                                                       \
+            out[e].j = (int64_t)col[e];                                                         \
+            out[e].w = w[e];                                                                    \
+            negative |= w[e] < 0.0;                                                             \
+        }                                                                                       \
+        return negative;                                                                        \
+    }
+
+FU_PACK(fu_pack_i32, int32_t)
+FU_PACK(fu_pack_i64, int64_t)
+
+/* Multi-source shortest-path forest over a CSR graph of n vertices: scipy's dijkstra(graph,
+ * directed=True, indices=seeds, min_only=True, return_predecessors=True), the same distances,
+ * predecessors and sources bit for bit (with one seed, also its min_only=False answer).
+ * index_bytes: 4 or 8, the width of indptr and indices. Unreached vertices get dist inf,
+ * pred_none, source_none (seeds: pred_none). Returns 0, or with the outputs undefined: -1 out
+ * of memory; -2 a negative weight (scipy warns, and its search may scan a vertex twice: the
+ * caller runs scipy); -3 a seed out of range; -4 another index width. */
+int64_t fu_dijkstra(int64_t n, const void *indptr, const void *indices, int64_t index_bytes, const double *data,
+                    int64_t n_seeds, const int64_t *seeds, double *dist, int64_t *pred, int64_t *source,
+                    int64_t pred_none, int64_t source_none)
+{
+    if (index_bytes != 4 && index_bytes != 8)
+        return -4;
+    for (int64_t k = 0; k < n_seeds; k++)
+        if (seeds[k] < 0 || seeds[k] >= n)
+            return -3;
+    int64_t first = index_bytes == 4 ? (int64_t)((const int32_t *)indptr)[0] : ((const int64_t *)indptr)[0];
+    int64_t stop = index_bytes == 4 ? (int64_t)((const int32_t *)indptr)[n] : ((const int64_t *)indptr)[n];
+    void *vs_block, *arcs_block;
+    fu_vertex *vs = (fu_vertex *)fu_alloc_big((size_t)(n + 1) * sizeof(fu_vertex), &vs_block);
+    fu_arc *arcs = (fu_arc *)fu_alloc_big((size_t)(stop > 0 ? stop : 1) * sizeof(fu_arc), &arcs_block);
+    fu_radix h;
+    for (int b = 0; b < 65; b++) {
+        h.b[b].a = NULL;
+        h.b[b].size = h.b[b].cap = 0;
+    }
+    h.last = 0;
+    h.size = 0;
+    int64_t rc = 0;
+    if (!vs || !arcs || first < 0) {
+        rc = -1;
+        goto done;
+    }
+    if (index_bytes == 4 ? fu_pack_i32(n, indptr, indices, data, vs, arcs)
+                         : fu_pack_i64(n, indptr, indices, data, vs, arcs)) {
+        rc = -2;
+        goto done;
+    }
+    for (int64_t i = 0; i < n; i++) {
+        pred[i] = pred_none;
+        source[i] = source_none;
+    }
+    /* a repeated seed: scipy pushes it twice and its second scan changes nothing */
+    for (int64_t k = 0; k < n_seeds; k++) {
+        int64_t s = seeds[k];
+        vs[s].dist = 0.0;
+        source[s] = s;
+        if (fu_radix_push(&h, 0, s)) {
+            rc = -1;
+            goto done;
+        }
+    }
+    while (h.size > 0) {
+        int64_t u;
+        int got = fu_radix_pop(&h, vs, &u);
+        if (got < 0) {
+            rc = -1;
+            goto done;
+        }
+        if (got > 0)
+            break;
+        double du = fu_value(h.last);
+        if (vs[u].dist < du)
+            continue; /* stale: u was scanned at its better distance */
+        int64_t end = vs[u + 1].start;
+        int64_t su = source[u];
+        /* the neighbours' records, all asked for before the first unpredictable test */
+        for (const fu_arc *a = arcs + vs[u].start; a < arcs + end; a++)
+            __builtin_prefetch(vs + a->j);
+        for (const fu_arc *a = arcs + vs[u].start; a < arcs + end; a++) {
+            double next = du + a->w;
+            fu_vertex *t = vs + a->j;
+            if (next <= INFINITY && t->dist > next) {
+                t->dist = next;
+                pred[a->j] = u;
+                source[a->j] = su;
+                if (fu_radix_push(&h, fu_bits(next), a->j)) {
+                    rc = -1;
+                    goto done;
+                }
+            }
+        }
+    }
+    for (int64_t i = 0; i < n; i++)
+        dist[i] = vs[i].dist;
+done:
+    for (int b = 0; b < 65; b++)
+        free(h.b[b].a);
+    free(vs_block);
+    free(arcs_block);
+    return rc;
+}
