@@ -192,3 +192,114 @@ def test_groom_same_bytes_with_and_without_kernels(tmp_path, samples_dir):
                            if p.is_file())
     for f in files:
         assert _sha(tmp_path / "numpy" / f) == _sha(tmp_path / "native" / f), f
+
+
+# --- the snap's nearest mesh points (native/dijkstra.c fu_grid_knn) and closest_points_on_mesh
+
+
+def tree_query(points, queries, k):
+    from fertility_usd.core.closest import point_tree  # noqa: PLC0415
+
+    return point_tree(points).query(queries, k=k)
+
+
+def assert_grid_is_the_tree(points, queries, k):
+    from fertility_usd.core.closest import _NearestPoints  # noqa: PLC0415
+
+    search = _NearestPoints(np.ascontiguousarray(points, np.float64))
+    assert search._grid is not None
+    got = search.query(queries, k)
+    want = tree_query(points, queries, k)
+    assert got[0].tobytes() == np.asarray(want[0]).tobytes()
+    assert np.array_equal(got[1], want[1])
+    # unordered: the same distances and the same set of points in every row
+    d, i = search.query(queries, k, ordered=False)
+    assert d.tobytes() == np.asarray(want[0]).tobytes()
+    assert np.array_equal(np.sort(i.reshape(len(queries), k), axis=1),
+                          np.sort(np.asarray(want[1]).reshape(len(queries), k), axis=1))
+    tree = search.tree()
+    assert np.array_equal(search.mins, tree.mins) and np.array_equal(search.maxes, tree.maxes)
+
+
+@settings(max_examples=150, deadline=None)
+@given(n=st.integers(1, 3000), nq=st.integers(0, 200), k=st.sampled_from([1, 2, 8]), lattice=st.booleans(),
+       flat=st.booleans(), spread=st.sampled_from([1e-3, 1.0, 1e3]), seed=st.integers(0, 2**31 - 1))
+def test_grid_nearest_points_are_the_trees(n, nq, k, lattice, flat, spread, seed):
+    # lattice points (exact ties everywhere), duplicates, flat sets, queries off the set
+    rng = np.random.default_rng(seed)
+    if lattice:
+        pts = rng.integers(0, 6, (n, 3)).astype(float) * spread
+        q = rng.integers(-2, 8, (nq, 3)) * spread * 0.5
+    else:
+        pts = rng.normal(size=(n, 3)) * spread
+        q = rng.normal(size=(nq, 3)) * spread * rng.choice([0.5, 1.0, 5.0])
+    if flat:
+        pts[:, 2] = 0.0
+    if nq and rng.random() < 0.3:
+        q[: nq // 2] = pts[rng.integers(0, n, nq // 2)]  # on points
+    assert_grid_is_the_tree(pts, q, min(k, n))
+
+
+def test_grid_awkward_sets():
+    assert_grid_is_the_tree(np.zeros((1, 3)), np.array([[1.0, 2, 3], [0, 0, 0]]), 1)
+    assert_grid_is_the_tree(np.ones((50, 3)), np.array([[1.0, 2, 3], [1, 1, 1]]), 8)  # all one point
+    pts = np.random.default_rng(0).normal(size=(2000, 3))
+    assert_grid_is_the_tree(pts, np.array([[1e6, 0, 0], [0, 0, 0]]), 8)  # far: the tree answers
+    from fertility_usd.core.closest import _NearestPoints  # noqa: PLC0415
+
+    with pytest.raises(ValueError, match="finite"):  # as the tree refuses them
+        _NearestPoints(pts).query(np.array([[np.nan, 0, 0]]), 1)
+
+
+def sphere_mesh(k, seed):
+    # a cube sphere: every query's nearest points and fans as on the bench skin
+    rng = np.random.default_rng(seed)
+    u = np.linspace(-1, 1, k + 1)
+    faces, pts = [], []
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            a, b = np.meshgrid(u, u, indexing="ij")
+            p = np.zeros(a.shape + (3,))
+            p[..., axis] = sign
+            p[..., (axis + 1) % 3] = a
+            p[..., (axis + 2) % 3] = b
+            base = sum(x.shape[0] for x in pts)
+            pts.append(p.reshape(-1, 3))
+            i = np.arange((k + 1) ** 2).reshape(k + 1, k + 1) + base
+            q = np.stack([i[:-1, :-1], i[1:, :-1], i[1:, 1:], i[:-1, 1:]], -1).reshape(-1, 4)
+            faces.append(np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]]))
+    pts = np.concatenate(pts)
+    pts /= np.linalg.norm(pts, axis=1, keepdims=True)
+    tri = np.concatenate(faces)
+    return pts + rng.normal(scale=1e-4, size=pts.shape), tri  # seams keep duplicate points nearby
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_closest_points_on_mesh_same_bits_with_and_without_kernels(seed, monkeypatch):
+    from fertility_usd.core.closest import closest_points_on_mesh  # noqa: PLC0415
+
+    pts, tri = sphere_mesh(40, seed)
+    rng = np.random.default_rng(seed)
+    t = rng.integers(0, tri.shape[0], 600)
+    w = rng.dirichlet([1, 1, 1], 600)
+    on = np.einsum("ij,ijk->ik", w, pts[tri[t]])
+    queries = np.concatenate([on, on * rng.uniform(0.9, 1.1, (600, 1)), pts[rng.integers(0, len(pts), 50)],
+                              rng.normal(size=(50, 3)) * 3, [[0.0, 0.0, 0.0]]])
+    got = closest_points_on_mesh(pts, tri, queries)
+    monkeypatch.setenv("FERTILITY_NATIVE", "0")
+    want = closest_points_on_mesh(pts, tri, queries)
+    for a, b in zip(got, want):
+        assert a.tobytes() == b.tobytes()
+
+
+def test_marked_triangles_is_flatnonzero():
+    lib = native.library()
+    rng = np.random.default_rng(6)
+    for n_tri in (0, 1, 1000):
+        tri = rng.integers(0, 300, (n_tri, 3)).astype(np.int64)
+        mark = rng.random(300) < 0.05
+        out = np.empty(n_tri, np.int64)
+        m = lib.fu_marked_triangles(n_tri, native.ptr(tri, np.int64), native.ptr(mark.view(np.uint8), np.uint8),
+                                    native.ptr(out, np.int64))
+        want = np.flatnonzero(mark[tri[:, 0]] | mark[tri[:, 1]] | mark[tri[:, 2]]) if n_tri else np.zeros(0, int)
+        assert np.array_equal(out[:m], want)

@@ -10,7 +10,17 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from fertility_usd.core import native
 from fertility_usd.core.arrays import sorted_unique
+
+native.declare("fu_bbox", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p)
+native.declare("fu_grid_build", None, native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p,
+               native.c_void_p, native.c_void_p, native.c_void_p)
+native.declare("fu_grid_knn", None, native.c_int64, native.c_int64, native.c_void_p, native.c_int64, native.c_int64,
+               native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_int64,
+               native.c_void_p, native.c_void_p, native.c_void_p)
+native.declare("fu_marked_triangles", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p,
+               native.c_void_p)
 
 
 def _dot(x, y):
@@ -169,14 +179,14 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
         return out_tri, out_bary, np.sqrt(out_d2)
     if triangles.shape[0] == 0:
         raise ValueError("closest point on a mesh without triangles")
-    # a tree over all points, stray ones (in no triangle) included: finding them would cost a
-    # pass over the mesh, and a query whose nearest point is stray just falls to a later pass
+    # a search over all points, stray ones (in no triangle) included: finding them would cost
+    # a pass over the mesh, and a query whose nearest point is stray just falls to a later pass
     # (a closer stray point only makes the distance test stricter)
-    tree = point_tree(points) if tree is None else tree
-    size = float(np.linalg.norm(tree.maxes - tree.mins))  # the tree knows the bounding box
+    search = _NearestPoints(points, tree)
+    size = float(np.linalg.norm(search.maxes - search.mins))  # the search knows the bounding box
     on_surface2 = (on_surface * size) ** 2
 
-    nearest_dist, nearest = tree.query(queries, k=1)
+    nearest_dist, nearest = search.query(queries, 1)
     rows = np.arange(nq)
     vt = None if tables is None else tables["vertex_triangles"]
     _fan_pass(points, triangles, queries, rows, nearest.reshape(nq, 1), out_tri, out_bary, out_d2, chunk, vt=vt)
@@ -189,17 +199,102 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
 
     k = int(min(near_points, points.shape[0]))
     if rows.size and k > 1:
-        near_dist, near = tree.query(queries[rows], k=k)
+        # read as a set (the fan pass dedupes it) and its nearest distance
+        near_dist, near = search.query(queries[rows], k, ordered=False)
         near = near.reshape(rows.size, k)
         _fan_pass(points, triangles, queries, rows, near, out_tri, out_bary, out_d2, chunk, vt=vt)
         d2 = out_d2[rows]
         rows = rows[(d2 > on_surface2) & (d2 > (0.02 * near_dist.reshape(rows.size, k)[:, 0]) ** 2)]
     if rows.size:
         if rows.size <= FEW_EXACT:
-            _exact_pass_few(points, triangles, queries, rows, tree, out_tri, out_bary, out_d2, chunk, tables=tables)
+            _exact_pass_few(points, triangles, queries, rows, search.tree(), out_tri, out_bary, out_d2, chunk,
+                            tables=tables)
         else:
             _exact_pass(points, triangles, queries, rows, out_tri, out_bary, out_d2, chunk)
     return out_tri, out_bary, np.sqrt(out_d2)
+
+
+class _NearestPoints:
+    """The nearest mesh points of queries, as :func:`point_tree`'s ``query`` gives them.
+
+    With the compiled kernels, a uniform grid over the points (a counting sort: ~10x cheaper to
+    set up than the k-d tree, which serves only a few thousand queries here) answers with the
+    tree's distances, bit for bit; a query whose k-th nearest point is tied, or nearly, with the
+    next one (which of them the tree returns depends on its traversal), or that is far from
+    every point, is asked of the tree, built then. Without the kernels, or given ``tree``: the
+    tree alone.
+    """
+
+    #: the grid search gives up beyond this many rings of cells around a query
+    MAX_RING = 24
+
+    def __init__(self, points, tree=None):
+        self.points = points
+        self._tree = tree
+        self._grid = None
+        lib = native.library() if tree is None else None
+        box = np.empty(6)
+        if lib is not None and points.flags.c_contiguous and points.shape[0] > 0 \
+                and lib.fu_bbox(points.shape[0], native.ptr(points, np.float64), native.ptr(box, np.float64)) == 0:
+            self.mins, self.maxes = box[:3], box[3:]
+            self._grid = self._build(lib, points, self.mins, self.maxes)
+        else:
+            t = self.tree()
+            self.mins, self.maxes = t.mins, t.maxes
+
+    @staticmethod
+    def _build(lib, points, mins, maxes):
+        n = points.shape[0]
+        ext = maxes - mins
+        floor = max(float(ext.max()) * 1e-3, 1e-300)
+        # about two points a cell were the points spread through the box; on a surface, more
+        # in the cells it crosses
+        h = float(np.cbrt(np.prod(np.maximum(ext, floor)) / max(1, n // 2))) if ext.max() > 0 else 1.0
+        dims = np.maximum(1, np.ceil(ext / h)).astype(np.int64)
+        while int(np.prod(dims)) > 4 * n + 64:  # far from cubic boxes: cap the table
+            h *= 1.25
+            dims = np.maximum(1, np.ceil(ext / h)).astype(np.int64)
+        geom = np.array([mins[0], mins[1], mins[2], h])
+        cell_start = np.empty(int(np.prod(dims)) + 1, np.int64)
+        order = np.empty(n, np.int64)
+        cell_of = np.empty(n, np.int64)
+        lib.fu_grid_build(n, native.ptr(points, np.float64), native.ptr(geom, np.float64), native.ptr(dims, np.int64),
+                          native.ptr(cell_start, np.int64), native.ptr(order, np.int64), native.ptr(cell_of, np.int64))
+        return lib, geom, dims, cell_start, order
+
+    def tree(self):
+        """The k-d tree (:func:`point_tree`), built on first use."""
+        if self._tree is None:
+            self._tree = point_tree(self.points)
+        return self._tree
+
+    def query(self, queries, k: int, ordered: bool = True):
+        """``tree.query(queries, k=k)``: ``(Q,)`` distances and ids for ``k == 1``, else ``(Q, k)``.
+
+        ``ordered=False``: the same distances and the same *set* of ids in each row, not
+        always in the tree's order where two of them are at one distance (fewer queries left
+        to the tree, for callers that read the set and the nearest distance alone)."""
+        queries = np.ascontiguousarray(queries, np.float64)
+        if self._grid is None or k > 16:
+            return self.tree().query(queries, k=k)
+        lib, geom, dims, cell_start, order = self._grid
+        nq = queries.shape[0]
+        idx = np.empty((nq, k), np.int64)
+        d2 = np.empty((nq, k))
+        flag = np.empty(nq, np.uint8)
+        lib.fu_grid_knn(0, nq, native.ptr(queries, np.float64), k, int(ordered), native.ptr(self.points, np.float64),
+                        native.ptr(geom, np.float64), native.ptr(dims, np.int64), native.ptr(cell_start, np.int64),
+                        native.ptr(order, np.int64), self.MAX_RING, native.ptr(idx, np.int64),
+                        native.ptr(d2, np.float64), native.ptr(flag, np.uint8))
+        dist = np.sqrt(d2)
+        ask = np.flatnonzero(flag)
+        if ask.size:
+            td, ti = self.tree().query(queries[ask], k=k)
+            dist[ask] = np.asarray(td).reshape(ask.size, k)
+            idx[ask] = np.asarray(ti).reshape(ask.size, k)
+        if k == 1:
+            return dist[:, 0], idx[:, 0]
+        return dist, idx
 
 
 #: at most this many queries left for the exact pass take :func:`_exact_pass_few` (the point
@@ -278,10 +373,17 @@ def _fan_pass(points, triangles, queries, rows, near, out_tri, out_bary, out_d2,
     else:
         mark = np.zeros(points.shape[0], bool)
         mark[near.ravel()] = True
-        hit = mark[triangles[:, 0]]
-        hit |= mark[triangles[:, 1]]
-        hit |= mark[triangles[:, 2]]
-        cand_tri = np.flatnonzero(hit)
+        lib = native.library()
+        if lib is not None and triangles.dtype == np.int64 and triangles.flags.c_contiguous:
+            cand_tri = np.empty(triangles.shape[0], np.int64)  # one pass, no (T,) temporaries
+            m = lib.fu_marked_triangles(triangles.shape[0], native.ptr(triangles, np.int64),
+                                        native.ptr(mark.view(np.uint8), np.uint8), native.ptr(cand_tri, np.int64))
+            cand_tri = cand_tri[:m]
+        else:
+            hit = mark[triangles[:, 0]]
+            hit |= mark[triangles[:, 1]]
+            hit |= mark[triangles[:, 2]]
+            cand_tri = np.flatnonzero(hit)
     by_point = np.argsort(near.ravel(), kind="stable")
     near_sorted = near.ravel()[by_point]
     query_of = by_point // k

@@ -325,3 +325,195 @@ done:
     free(arcs_block);
     return rc;
 }
+
+/* ---------------------------------------------------------------------------------------------
+ * Nearest mesh points for core.closest (the snap of guide roots): a uniform grid instead of a
+ * k-d tree over every skin point, which costs more to build than the few thousand queries it
+ * serves. Distances are computed as scipy's cKDTree computes them (((dx*dx) + dy*dy) + dz*dz,
+ * point minus query), so a nearest distance has its bits. Which of two points at the same
+ * distance cKDTree returns depends on its tree: a query whose k-th and (k+1)-th nearest are
+ * that close (or that is far from every point) is flagged, and the caller asks cKDTree. */
+
+/* The bounding box (min x, y, z, max x, y, z) of n points; -1 if one is not finite. */
+int64_t fu_bbox(int64_t n, const double *p, double *box)
+{
+    for (int d = 0; d < 3; d++) {
+        box[d] = INFINITY;
+        box[3 + d] = -INFINITY;
+    }
+    for (int64_t i = 0; i < n; i++)
+        for (int d = 0; d < 3; d++) {
+            double x = p[3 * i + d];
+            if (!(x - x == 0.0))
+                return -1;
+            if (x < box[d])
+                box[d] = x;
+            if (x > box[3 + d])
+                box[3 + d] = x;
+        }
+    return 0;
+}
+
+static int64_t fu_cell_1d(double x, double origin, double inv_h, int64_t dim)
+{
+    double c = (x - origin) * inv_h;
+    if (!(c >= 0.0))
+        return 0;
+    if (c >= (double)dim)
+        return dim - 1;
+    return (int64_t)c;
+}
+
+/* Points sorted by grid cell (counting sort): cell_start (ncells + 1), order (n); geom: origin
+ * x, y, z, cell size h. Cells are numbered x fastest. */
+void fu_grid_build(int64_t n, const double *p, const double *geom, const int64_t *dims, int64_t *cell_start,
+                   int64_t *order, int64_t *cell_of)
+{
+    double inv_h = 1.0 / geom[3];
+    int64_t ncells = dims[0] * dims[1] * dims[2];
+    for (int64_t c = 0; c <= ncells; c++)
+        cell_start[c] = 0;
+    for (int64_t i = 0; i < n; i++) {
+        int64_t cx = fu_cell_1d(p[3 * i], geom[0], inv_h, dims[0]);
+        int64_t cy = fu_cell_1d(p[3 * i + 1], geom[1], inv_h, dims[1]);
+        int64_t cz = fu_cell_1d(p[3 * i + 2], geom[2], inv_h, dims[2]);
+        int64_t c = cx + dims[0] * (cy + dims[1] * cz);
+        cell_of[i] = c;
+        cell_start[c + 1]++;
+    }
+    for (int64_t c = 0; c < ncells; c++)
+        cell_start[c + 1] += cell_start[c];
+    /* stable: points of a cell in increasing id */
+    for (int64_t i = 0; i < n; i++)
+        order[cell_start[cell_of[i]]++] = i;
+    for (int64_t c = ncells; c > 0; c--)
+        cell_start[c] = cell_start[c - 1];
+    cell_start[0] = 0;
+}
+
+/* keep the kk nearest of one cell's points in best (ascending; equal distances: lower id) */
+static int64_t fu_scan_cell(int64_t t0, int64_t t1, const int64_t *order, const double *p, const double *x,
+                            int64_t kk, int64_t have, int64_t *best_i, double *best_d)
+{
+    for (int64_t t = t0; t < t1; t++) {
+        int64_t i = order[t];
+        double dx = p[3 * i] - x[0];
+        double dy = p[3 * i + 1] - x[1];
+        double dz = p[3 * i + 2] - x[2];
+        double s = dx * dx;
+        s += dy * dy;
+        s += dz * dz;
+        if (have == kk && !(s < best_d[kk - 1]))
+            continue;
+        int64_t at = have < kk ? have++ : kk - 1;
+        while (at > 0 && (best_d[at - 1] > s || (best_d[at - 1] == s && best_i[at - 1] > i))) {
+            best_d[at] = best_d[at - 1];
+            best_i[at] = best_i[at - 1];
+            at--;
+        }
+        best_d[at] = s;
+        best_i[at] = i;
+    }
+    return have;
+}
+
+/* The k nearest points (k <= 16) of each query, nearest first: out_idx, out_d2 (nq, k).
+ * flag[q] = 1 where the answer may not be cKDTree's: the k-th and (k+1)-th distances within
+ * a relative 1e-9 (a tie, or a near one that cKDTree's pruning arithmetic could decide either
+ * way; with ordered, any two of the k: their order is then the tree's too), a query that is
+ * not finite, or one farther than max_ring cells from its k+1 nearest points (the search
+ * would sweep most of the grid). Writes only rows [q0, q1). */
+void fu_grid_knn(int64_t q0, int64_t q1, const double *queries, int64_t k, int64_t ordered, const double *p,
+                 const double *geom, const int64_t *dims, const int64_t *cell_start, const int64_t *order,
+                 int64_t max_ring, int64_t *out_idx, double *out_d2, uint8_t *flag)
+{
+    double h = geom[3], inv_h = 1.0 / h;
+    int64_t kk = k + 1; /* the (k+1)-th tells whether the k-th is clear of ties */
+    for (int64_t q = q0; q < q1; q++) {
+        const double *x = queries + 3 * q;
+        int64_t best_i[17];
+        double best_d[17];
+        int64_t have = 0;
+        flag[q] = 0;
+        for (int64_t j = 0; j < k; j++) {
+            out_idx[q * k + j] = -1;
+            out_d2[q * k + j] = INFINITY;
+        }
+        if (!(x[0] - x[0] == 0.0 && x[1] - x[1] == 0.0 && x[2] - x[2] == 0.0)) {
+            flag[q] = 1;
+            continue;
+        }
+        int64_t c[3];
+        for (int d = 0; d < 3; d++)
+            c[d] = fu_cell_1d(x[d], geom[d], inv_h, dims[d]);
+        for (int64_t r = 0;; r++) {
+            if (r > max_ring) {
+                flag[q] = 1;
+                break;
+            }
+            int64_t lo[3], hi[3];
+            for (int d = 0; d < 3; d++) {
+                lo[d] = c[d] - r < 0 ? 0 : c[d] - r;
+                hi[d] = c[d] + r >= dims[d] ? dims[d] - 1 : c[d] + r;
+            }
+            /* the cells at Chebyshev distance r from the query's cell */
+            for (int64_t iz = lo[2]; iz <= hi[2]; iz++)
+                for (int64_t iy = lo[1]; iy <= hi[1]; iy++) {
+                    int64_t row = dims[0] * (iy + dims[1] * iz);
+                    if (iz == c[2] - r || iz == c[2] + r || iy == c[1] - r || iy == c[1] + r) {
+                        have = fu_scan_cell(cell_start[row + lo[0]], cell_start[row + hi[0] + 1], order, p, x, kk,
+                                            have, best_i, best_d);
+                    } else {
+                        if (c[0] - r >= 0)
+                            have = fu_scan_cell(cell_start[row + c[0] - r], cell_start[row + c[0] - r + 1], order,
+                                                p, x, kk, have, best_i, best_d);
+                        if (c[0] + r < dims[0])
+                            have = fu_scan_cell(cell_start[row + c[0] + r], cell_start[row + c[0] + r + 1], order,
+                                                p, x, kk, have, best_i, best_d);
+                    }
+                }
+            /* every point outside the searched cells is at least this far (less a margin for
+             * the rounding of the cell assignment) */
+            double bound = INFINITY;
+            for (int d = 0; d < 3; d++) {
+                if (c[d] - r > 0) {
+                    double g = x[d] - (geom[d] + (double)(c[d] - r) * h);
+                    if (g < bound)
+                        bound = g;
+                }
+                if (c[d] + r < dims[d] - 1) {
+                    double g = (geom[d] + (double)(c[d] + r + 1) * h) - x[d];
+                    if (g < bound)
+                        bound = g;
+                }
+            }
+            if (bound == INFINITY)
+                break; /* the whole grid searched */
+            bound -= 1e-6 * h;
+            if (have == kk && bound > 0.0 && bound * bound > best_d[kk - 1] * (1.0 + 1e-9))
+                break;
+        }
+        if (flag[q])
+            continue;
+        for (int64_t j = 0; j < k && j < have; j++) {
+            out_idx[q * k + j] = best_i[j];
+            out_d2[q * k + j] = best_d[j];
+        }
+        if (have == kk && !(best_d[k] > best_d[k - 1] * (1.0 + 1e-9)))
+            flag[q] = 1;
+        for (int64_t j = 1; ordered && j < have && j < kk; j++)
+            if (!(best_d[j] > best_d[j - 1] * (1.0 + 1e-9)))
+                flag[q] = 1;
+    }
+}
+
+/* The ids of the triangles with a marked corner, ascending (np.flatnonzero of the test): the
+ * count. */
+int64_t fu_marked_triangles(int64_t n_tri, const int64_t *tri, const uint8_t *mark, int64_t *out)
+{
+    int64_t m = 0;
+    for (int64_t t = 0; t < n_tri; t++)
+        if (mark[tri[3 * t]] | mark[tri[3 * t + 1]] | mark[tri[3 * t + 2]])
+            out[m++] = t;
+    return m;
+}
