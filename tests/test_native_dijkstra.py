@@ -303,3 +303,26 @@ def test_marked_triangles_is_flatnonzero():
                                     native.ptr(out, np.int64))
         want = np.flatnonzero(mark[tri[:, 0]] | mark[tri[:, 1]] | mark[tri[:, 2]]) if n_tri else np.zeros(0, int)
         assert np.array_equal(out[:m], want)
+
+
+@pytest.mark.parametrize("kind", ["normal", "zeros", "signed_zeros", "one"])
+def test_skin_bounding_size_same_bits(kind, monkeypatch):
+    from fertility_usd.core.skin import triangulate  # noqa: PLC0415
+
+    rng = np.random.default_rng(8)
+    pts = rng.normal(size=(500, 3)) * 7.3
+    if kind == "zeros":
+        pts[:, 1] = 0.0
+    if kind == "signed_zeros":
+        pts[:, 2] = np.where(rng.random(500) < 0.5, 0.0, -0.0)
+    if kind == "one":
+        pts = pts[:3]
+    tri = rng.integers(0, pts.shape[0], (200, 3))
+    tri = tri[(tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])]
+    if kind == "one":
+        tri = np.array([[0, 1, 2]])
+    counts = np.full(tri.shape[0], 3)
+    got = triangulate(pts, counts, tri.ravel()).bounding_size()
+    monkeypatch.setenv("FERTILITY_NATIVE", "0")
+    want = triangulate(pts, counts, tri.ravel()).bounding_size()
+    assert np.float64(got).tobytes() == np.float64(want).tobytes()

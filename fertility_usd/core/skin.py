@@ -19,8 +19,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fertility_usd.core import native
 from fertility_usd.core.threads import run_blocks
 from fertility_usd.errors import InputError
+
+native.declare("fu_bbox", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p)
 
 
 #: rows per block in whole-skin loops: ~1.5 MB temporaries, reused from cache instead of fresh
@@ -230,8 +233,18 @@ class Skin:
     def bounding_size(self) -> float:
         """Length of the bounding box diagonal: the scale that tolerances are relative to."""
         if "size" not in self._cache:
-            self._cache["size"] = 0.0 if self.n_points == 0 else \
-                float(np.linalg.norm(self.points.max(axis=0) - self.points.min(axis=0)))
+            if self.n_points == 0:
+                self._cache["size"] = 0.0
+            else:
+                # one pass in C where the kernels are built (the same extremes as numpy's
+                # max/min along axis 0, which take ~30 ms each on a 500k-point skin)
+                lib = native.library()
+                box = np.empty(6)
+                if not (lib is not None and self.points.dtype == np.float64 and self.points.flags.c_contiguous
+                        and lib.fu_bbox(self.n_points, native.ptr(self.points, np.float64),
+                                        native.ptr(box, np.float64)) == 0):
+                    box = np.concatenate([self.points.min(axis=0), self.points.max(axis=0)])
+                self._cache["size"] = float(np.linalg.norm(box[3:] - box[:3]))
         return self._cache["size"]
 
 
