@@ -249,6 +249,10 @@ def test_grid_awkward_sets():
 
     with pytest.raises(ValueError, match="finite"):  # as the tree refuses them
         _NearestPoints(pts).query(np.array([[np.nan, 0, 0]]), 1)
+    # a dense cluster and one far outlier: the cluster fills a cell or two, so the search meets
+    # too many points and leaves the queries to the tree
+    crowded = np.concatenate([np.random.default_rng(1).normal(size=(20000, 3)) * 1e-3, [[1e3, 1e3, 1e3]]])
+    assert_grid_is_the_tree(crowded, crowded[:50] + 1e-4, 8)
 
 
 def sphere_mesh(k, seed):

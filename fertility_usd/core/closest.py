@@ -18,7 +18,7 @@ native.declare("fu_grid_build", None, native.c_int64, native.c_void_p, native.c_
                native.c_void_p, native.c_void_p, native.c_void_p)
 native.declare("fu_grid_knn", None, native.c_int64, native.c_int64, native.c_void_p, native.c_int64, native.c_int64,
                native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_int64,
-               native.c_void_p, native.c_void_p, native.c_void_p)
+               native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p)
 native.declare("fu_marked_triangles", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p,
                native.c_void_p)
 
@@ -151,15 +151,17 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
        pole fans and slivers, can hold the closest point while none of their corners is among
        the nearest points); see :func:`_exact_pass`.
 
-    One k-d tree over the points is all the set-up for passes 1 and 2; pass 3 builds its own
-    and runs only for queries off the surface that the distance tests could not settle.
+    One search structure over the points is all the set-up for passes 1 and 2 (a k-d tree, or
+    with the compiled kernels a uniform grid that finds the tree's nearest points: see
+    :class:`_NearestPoints`); pass 3 builds its own and runs only for queries off the surface
+    that the distance tests could not settle.
 
     Parameters
     ----------
     points : (V, 3) float
     triangles : (T, 3) int
     queries : (Q, 3) float
-    tree : :func:`point_tree` of ``points``, optional (built here when not given)
+    tree : :func:`point_tree` of ``points``, optional (built here when not given and needed)
     tables : :func:`mesh_tables` of the mesh, optional
 
     Returns
@@ -217,16 +219,18 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
 class _NearestPoints:
     """The nearest mesh points of queries, as :func:`point_tree`'s ``query`` gives them.
 
-    With the compiled kernels, a uniform grid over the points (a counting sort: ~10x cheaper to
-    set up than the k-d tree, which serves only a few thousand queries here) answers with the
-    tree's distances, bit for bit; a query whose k-th nearest point is tied, or nearly, with the
-    next one (which of them the tree returns depends on its traversal), or that is far from
-    every point, is asked of the tree, built then. Without the kernels, or given ``tree``: the
-    tree alone.
+    With the compiled kernels, a uniform grid over the points (a counting sort: a few times
+    cheaper to set up than the k-d tree, which serves only a few thousand queries here) answers
+    with the tree's distances and points, bit for bit; a query whose k-th nearest point is tied,
+    or nearly, with the next one (which of them the tree returns depends on its traversal), or
+    whose search the grid does not bound well (far from every point, crowded cells), is asked
+    of the tree, built then. Without the kernels, or given ``tree``: the tree alone.
     """
 
-    #: the grid search gives up beyond this many rings of cells around a query
+    #: the grid search leaves a query to the tree beyond this many rings of cells around it,
+    #: or after meeting this many points (a bounded cost where the grid fits the points badly)
     MAX_RING = 24
+    MAX_POINTS = 4096
 
     def __init__(self, points, tree=None):
         self.points = points
@@ -284,7 +288,7 @@ class _NearestPoints:
         flag = np.empty(nq, np.uint8)
         lib.fu_grid_knn(0, nq, native.ptr(queries, np.float64), k, int(ordered), native.ptr(self.points, np.float64),
                         native.ptr(geom, np.float64), native.ptr(dims, np.int64), native.ptr(cell_start, np.int64),
-                        native.ptr(order, np.int64), self.MAX_RING, native.ptr(idx, np.int64),
+                        native.ptr(order, np.int64), self.MAX_RING, self.MAX_POINTS, native.ptr(idx, np.int64),
                         native.ptr(d2, np.float64), native.ptr(flag, np.uint8))
         dist = np.sqrt(d2)
         ask = np.flatnonzero(flag)

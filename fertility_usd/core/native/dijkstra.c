@@ -421,11 +421,13 @@ static int64_t fu_scan_cell(int64_t t0, int64_t t1, const int64_t *order, const 
  * flag[q] = 1 where the answer may not be cKDTree's: the k-th and (k+1)-th distances within
  * a relative 1e-9 (a tie, or a near one that cKDTree's pruning arithmetic could decide either
  * way; with ordered, any two of the k: their order is then the tree's too), a query that is
- * not finite, or one farther than max_ring cells from its k+1 nearest points (the search
- * would sweep most of the grid). Writes only rows [q0, q1). */
+ * not finite, or one farther than max_ring cells from its k+1 nearest points, or whose search
+ * met more than max_points points (a query far from the surface, or points bunched in a few
+ * cells of a box stretched by outliers: the tree's answer is then the cheaper one). Writes
+ * only rows [q0, q1). */
 void fu_grid_knn(int64_t q0, int64_t q1, const double *queries, int64_t k, int64_t ordered, const double *p,
                  const double *geom, const int64_t *dims, const int64_t *cell_start, const int64_t *order,
-                 int64_t max_ring, int64_t *out_idx, double *out_d2, uint8_t *flag)
+                 int64_t max_ring, int64_t max_points, int64_t *out_idx, double *out_d2, uint8_t *flag)
 {
     double h = geom[3], inv_h = 1.0 / h;
     int64_t kk = k + 1; /* the (k+1)-th tells whether the k-th is clear of ties */
@@ -433,7 +435,7 @@ void fu_grid_knn(int64_t q0, int64_t q1, const double *queries, int64_t k, int64
         const double *x = queries + 3 * q;
         int64_t best_i[17];
         double best_d[17];
-        int64_t have = 0;
+        int64_t have = 0, met = 0;
         flag[q] = 0;
         for (int64_t j = 0; j < k; j++) {
             out_idx[q * k + j] = -1;
@@ -447,7 +449,7 @@ void fu_grid_knn(int64_t q0, int64_t q1, const double *queries, int64_t k, int64
         for (int d = 0; d < 3; d++)
             c[d] = fu_cell_1d(x[d], geom[d], inv_h, dims[d]);
         for (int64_t r = 0;; r++) {
-            if (r > max_ring) {
+            if (r > max_ring || met > max_points) {
                 flag[q] = 1;
                 break;
             }
@@ -463,13 +465,18 @@ void fu_grid_knn(int64_t q0, int64_t q1, const double *queries, int64_t k, int64
                     if (iz == c[2] - r || iz == c[2] + r || iy == c[1] - r || iy == c[1] + r) {
                         have = fu_scan_cell(cell_start[row + lo[0]], cell_start[row + hi[0] + 1], order, p, x, kk,
                                             have, best_i, best_d);
+                        met += cell_start[row + hi[0] + 1] - cell_start[row + lo[0]];
                     } else {
-                        if (c[0] - r >= 0)
-                            have = fu_scan_cell(cell_start[row + c[0] - r], cell_start[row + c[0] - r + 1], order,
-                                                p, x, kk, have, best_i, best_d);
-                        if (c[0] + r < dims[0])
-                            have = fu_scan_cell(cell_start[row + c[0] + r], cell_start[row + c[0] + r + 1], order,
-                                                p, x, kk, have, best_i, best_d);
+                        if (c[0] - r >= 0) {
+                            int64_t a = cell_start[row + c[0] - r], b = cell_start[row + c[0] - r + 1];
+                            have = fu_scan_cell(a, b, order, p, x, kk, have, best_i, best_d);
+                            met += b - a;
+                        }
+                        if (c[0] + r < dims[0]) {
+                            int64_t a = cell_start[row + c[0] + r], b = cell_start[row + c[0] + r + 1];
+                            have = fu_scan_cell(a, b, order, p, x, kk, have, best_i, best_d);
+                            met += b - a;
+                        }
                     }
                 }
             /* every point outside the searched cells is at least this far (less a margin for
