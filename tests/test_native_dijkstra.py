@@ -56,8 +56,9 @@ def random_graph(rng, n, m, weights, symmetric, wide):
 
 
 @settings(max_examples=400, deadline=None)
-@given(n=st.integers(1, 80), density=st.floats(0, 5), levels=st.integers(1, 4), scale=st.sampled_from([1.0, 0.1, 1e-3]),
-       symmetric=st.booleans(), wide=st.booleans(), n_seeds=st.integers(1, 8), seed=st.integers(0, 2**31 - 1))
+@given(n=st.integers(1, 80), density=st.floats(0, 5), levels=st.integers(1, 4),
+       scale=st.sampled_from([1.0, 0.1, 1e-3]), symmetric=st.booleans(), wide=st.booleans(),
+       n_seeds=st.integers(1, 8), seed=st.integers(0, 2**31 - 1))
 def test_small_integer_weights_many_ties(n, density, levels, scale, symmetric, wide, n_seeds, seed):
     # weights from {0, 1, ..., levels-1} x scale: equal distances everywhere, zero-weight
     # edges, self loops, several parts, repeated seeds
@@ -330,3 +331,35 @@ def test_skin_bounding_size_same_bits(kind, monkeypatch):
     monkeypatch.setenv("FERTILITY_NATIVE", "0")
     want = triangulate(pts, counts, tri.ravel()).bounding_size()
     assert np.float64(got).tobytes() == np.float64(want).tobytes()
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(3, 300), seed=st.integers(0, 2**31 - 1), with_tables=st.booleans(),
+       lift=st.sampled_from([0.0, 0.05, 1.0]))
+def test_closest_points_on_mesh_awkward_meshes_same_bits(n, seed, with_tables, lift):
+    # degenerate triangles (repeated corners, zero area), stray points, queries on vertices and
+    # edges (ties between the triangles of a fan), lifted off the surface (the later passes)
+    from fertility_usd.core.closest import closest_points_on_mesh, mesh_tables  # noqa: PLC0415
+
+    rng = np.random.default_rng(seed)
+    pts = np.column_stack([rng.integers(0, 5, (n, 2)).astype(float), np.zeros(n)])
+    pts[:, 2] = rng.choice([0.0, 0.5], n)
+    tri = rng.integers(0, n, (max(1, n), 3))
+    if n > 3:
+        tri[: n // 10, 2] = tri[: n // 10, 1]  # segments
+    q = np.concatenate([pts[rng.integers(0, n, 20)], (pts[tri[:10, 0]] + pts[tri[:10, 1]]) / 2,
+                        rng.uniform(-1, 6, (20, 3))])
+    q[:, 2] += lift * rng.random(q.shape[0])
+    tables = mesh_tables(pts, tri) if with_tables else None
+    got = closest_points_on_mesh(pts, tri, q, tables=tables)
+    before = os.environ.get("FERTILITY_NATIVE")
+    os.environ["FERTILITY_NATIVE"] = "0"
+    try:
+        want = closest_points_on_mesh(pts, tri, q, tables=tables)
+    finally:
+        if before is None:
+            del os.environ["FERTILITY_NATIVE"]
+        else:
+            os.environ["FERTILITY_NATIVE"] = before
+    for a, b in zip(got, want):
+        assert a.tobytes() == b.tobytes()

@@ -21,6 +21,10 @@ native.declare("fu_grid_knn", None, native.c_int64, native.c_int64, native.c_voi
                native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p)
 native.declare("fu_marked_triangles", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p,
                native.c_void_p)
+native.declare("fu_fan_pairs", native.c_int64, native.c_int64, native.c_int64, native.c_void_p, native.c_int64,
+               native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_int64,
+               native.c_void_p, native.c_void_p)
+native.declare("fu_fan_best", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p)
 
 
 def _dot(x, y):
@@ -388,23 +392,29 @@ def _fan_pass(points, triangles, queries, rows, near, out_tri, out_bary, out_d2,
             hit |= mark[triangles[:, 1]]
             hit |= mark[triangles[:, 2]]
             cand_tri = np.flatnonzero(hit)
-    by_point = np.argsort(near.ravel(), kind="stable")
-    near_sorted = near.ravel()[by_point]
-    query_of = by_point // k
-    corner_pts = triangles[cand_tri].ravel()
-    lo = np.searchsorted(near_sorted, corner_pts, side="left")
-    hi = np.searchsorted(near_sorted, corner_pts, side="right")
-    count = hi - lo
-    total = int(count.sum())
-    owner_all = query_of[np.repeat(lo - np.cumsum(count) + count, count) + np.arange(total)]
-    tri_all = np.repeat(np.repeat(cand_tri, 3), count)
-    n_tri = triangles.shape[0]
-    pair = owner_all * n_tri + tri_all
-    if k > 1 or dedupe:  # a triangle touching two near points of one query is tested once
-        pair = sorted_unique(pair)
+    lib = native.library()
+    if lib is not None and not (triangles.dtype == np.int64 and triangles.flags.c_contiguous):
+        lib = None
+    if lib is not None:
+        owner_all, tri_all = _fan_pairs_native(lib, near, points.shape[0], cand_tri, triangles)
     else:
-        pair.sort()
-    owner_all, tri_all = pair // n_tri, pair % n_tri
+        by_point = np.argsort(near.ravel(), kind="stable")
+        near_sorted = near.ravel()[by_point]
+        query_of = by_point // k
+        corner_pts = triangles[cand_tri].ravel()
+        lo = np.searchsorted(near_sorted, corner_pts, side="left")
+        hi = np.searchsorted(near_sorted, corner_pts, side="right")
+        count = hi - lo
+        total = int(count.sum())
+        owner_all = query_of[np.repeat(lo - np.cumsum(count) + count, count) + np.arange(total)]
+        tri_all = np.repeat(np.repeat(cand_tri, 3), count)
+        n_tri = triangles.shape[0]
+        pair = owner_all * n_tri + tri_all
+        if k > 1 or dedupe:  # a triangle touching two near points of one query is tested once
+            pair = sorted_unique(pair)
+        else:
+            pair.sort()
+        owner_all, tri_all = pair // n_tri, pair % n_tri
     bounds = np.searchsorted(owner_all, np.arange(0, rows.size + chunk, chunk))
     for ci in range(bounds.size - 1):
         sl = slice(bounds[ci], bounds[ci + 1])
@@ -413,12 +423,40 @@ def _fan_pass(points, triangles, queries, rows, near, out_tri, out_bary, out_d2,
             continue
         a, b, c = points[triangles[cand, 0]], points[triangles[cand, 1]], points[triangles[cand, 2]]
         bary, d2 = closest_on_triangles(queries[rows[owner]], a, b, c)
-        best = np.lexsort((cand, d2, owner))
-        first = best[np.concatenate(([True], owner[best][1:] != owner[best][:-1]))]
+        if lib is not None:  # the least d2 of each owner, ties: the first (least triangle)
+            first = np.empty(owner.size, np.int64)
+            first = first[:lib.fu_fan_best(owner.size, native.ptr(owner, np.int64),
+                                           native.ptr(np.ascontiguousarray(d2), np.float64),
+                                           native.ptr(first, np.int64))]
+        else:
+            best = np.lexsort((cand, d2, owner))
+            first = best[np.concatenate(([True], owner[best][1:] != owner[best][:-1]))]
         r = rows[owner[first]]
         out_tri[r] = cand[first]
         out_bary[r] = bary[first]
         out_d2[r] = d2[first]
+
+
+def _fan_pairs_native(lib, near, n_points, cand_tri, triangles):
+    """``(owner (P,), tri (P,))``: the fan pass's (row, triangle) pairs, sorted, each once (a
+    repeat, from a triangle touching two near points of one row, gives the same answer twice
+    in the numpy pass, so dropping it everywhere changes nothing)."""
+    near = np.ascontiguousarray(near, np.int64)
+    cand_tri = np.ascontiguousarray(cand_tri, np.int64)
+    n_rows, k = near.shape
+    start = np.empty(n_points + 1, np.int64)
+    scratch = np.empty(3 * cand_tri.size, np.int64)
+    cap = 8 * n_rows * k
+    while True:
+        owner = np.empty(cap, np.int64)
+        tri = np.empty(cap, np.int64)
+        m = lib.fu_fan_pairs(n_rows, k, native.ptr(near, np.int64), n_points, cand_tri.size,
+                             native.ptr(cand_tri, np.int64), native.ptr(triangles, np.int64),
+                             native.ptr(start, np.int64), native.ptr(scratch, np.int64), cap,
+                             native.ptr(owner, np.int64), native.ptr(tri, np.int64))
+        if m >= 0:
+            return owner[:m], tri[:m]
+        cap = -m - 1
 
 
 def _keep_closer(rows, cand, queries, points, triangles, out_tri, out_bary, out_d2):

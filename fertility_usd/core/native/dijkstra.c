@@ -524,3 +524,79 @@ int64_t fu_marked_triangles(int64_t n_tri, const int64_t *tri, const uint8_t *ma
             out[m++] = t;
     return m;
 }
+
+/* The (query row, triangle) pairs of closest._fan_pass: every candidate triangle with a corner
+ * among the row's k near points, sorted by (row, triangle), each pair once (what sorting the
+ * packed keys row * T + triangle and dropping repeats gives). start (n_points + 1) and list
+ * (3 n_cand) are scratch. Returns the pair count, or -(count) - 1 when that is above cap
+ * (nothing written: call again with room). */
+int64_t fu_fan_pairs(int64_t n_rows, int64_t k, const int64_t *near, int64_t n_points, int64_t n_cand,
+                     const int64_t *cand_tri, const int64_t *tri, int64_t *start, int64_t *list, int64_t cap,
+                     int64_t *out_owner, int64_t *out_tri)
+{
+    for (int64_t v = 0; v <= n_points; v++)
+        start[v] = 0;
+    for (int64_t c = 0; c < n_cand; c++)
+        for (int j = 0; j < 3; j++)
+            start[tri[3 * cand_tri[c] + j] + 1]++;
+    for (int64_t v = 0; v < n_points; v++)
+        start[v + 1] += start[v];
+    int64_t need = 0;
+    for (int64_t i = 0; i < n_rows * k; i++)
+        need += start[near[i] + 1] - start[near[i]];
+    if (need > cap)
+        return -need - 1;
+    /* each point's triangles, ascending (candidates come ascending) */
+    for (int64_t c = 0; c < n_cand; c++)
+        for (int j = 0; j < 3; j++)
+            list[start[tri[3 * cand_tri[c] + j]]++] = cand_tri[c];
+    for (int64_t v = n_points; v > 0; v--)
+        start[v] = start[v - 1];
+    start[0] = 0;
+    int64_t m = 0;
+    for (int64_t i = 0; i < n_rows; i++) {
+        int64_t first = m;
+        for (int64_t j = 0; j < k; j++) {
+            int64_t v = near[i * k + j];
+            for (int64_t t = start[v]; t < start[v + 1]; t++)
+                out_tri[m++] = list[t];
+        }
+        /* sort the row's triangles (a few dozen: insertion sort) and drop repeats */
+        for (int64_t a = first + 1; a < m; a++) {
+            int64_t x = out_tri[a], b = a;
+            while (b > first && out_tri[b - 1] > x) {
+                out_tri[b] = out_tri[b - 1];
+                b--;
+            }
+            out_tri[b] = x;
+        }
+        int64_t w = first;
+        for (int64_t a = first; a < m; a++)
+            if (a == first || out_tri[a] != out_tri[w - 1])
+                out_tri[w++] = out_tri[a];
+        for (int64_t a = first; a < w; a++)
+            out_owner[a] = i;
+        m = w;
+    }
+    return m;
+}
+
+/* For pairs sorted by (owner, candidate): the index of each owner's best pair, least d2 first
+ * (NaN after every number), then the earlier pair (np.lexsort((cand, d2, owner)) and the
+ * first of each owner). Returns the number of owners. */
+int64_t fu_fan_best(int64_t n_pairs, const int64_t *owner, const double *d2, int64_t *first)
+{
+    int64_t m = 0;
+    for (int64_t a = 0; a < n_pairs;) {
+        int64_t best = a;
+        int64_t b = a + 1;
+        for (; b < n_pairs && owner[b] == owner[a]; b++) {
+            double x = d2[b], y = d2[best];
+            if (x < y || (y != y && x == x))
+                best = b;
+        }
+        first[m++] = best;
+        a = b;
+    }
+    return m;
+}
