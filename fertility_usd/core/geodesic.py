@@ -1,8 +1,9 @@
 """Colour every skin vertex with its nearest seed over the surface (the cells of the style mesh).
 
-One multi-source Dijkstra (``scipy.sparse.csgraph.dijkstra(min_only=True)``) gives, for every
-vertex, the seed that reaches it first: the talk's flood fill that stops at vertices already
-claimed by a closer guide, in one call.
+One multi-source Dijkstra (``scipy.sparse.csgraph.dijkstra(min_only=True)``, or its C twin
+with the same bits, :func:`shortest_forest`) gives, for every vertex, the seed that reaches it
+first: the talk's flood fill that stops at vertices already claimed by a closer guide, in one
+call.
 
 Edge-length paths zig-zag, so graph distance overestimates distance over the surface by a
 direction-dependent factor (up to ~41% along a badly aligned diagonal) and cell borders move.
