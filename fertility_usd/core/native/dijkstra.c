@@ -61,6 +61,7 @@ static void *fu_alloc_big(size_t bytes, void **block)
 typedef struct {
     uint64_t k;
     int64_t v;
+    int64_t start, end; /* v's row: known with the entry, not only after v's record */
 } fu_entry;
 
 typedef struct {
@@ -99,7 +100,7 @@ static int fu_bucket_of(uint64_t k, uint64_t last)
     return k == last ? 0 : 64 - __builtin_clzll(k ^ last);
 }
 
-static int fu_append(fu_bucket *b, fu_entry e)
+static inline int fu_append(fu_bucket *b, fu_entry e)
 {
     if (b->size == b->cap) {
         int64_t cap = b->cap ? 2 * b->cap : 256;
@@ -131,10 +132,10 @@ static int fu_zero_push(fu_bucket *b, fu_entry e)
     return 0;
 }
 
-static int64_t fu_zero_pop(fu_bucket *b)
+static fu_entry fu_zero_pop(fu_bucket *b)
 {
     fu_entry *a = b->a;
-    int64_t top = a[0].v;
+    fu_entry top = a[0];
     int64_t size = --b->size;
     if (size == 0)
         return top;
@@ -155,56 +156,50 @@ static int64_t fu_zero_pop(fu_bucket *b)
     return top;
 }
 
-static int fu_radix_push(fu_radix *h, uint64_t k, int64_t v)
+static inline int fu_radix_push(fu_radix *h, uint64_t k, int64_t v, int64_t start, int64_t end)
 {
     fu_entry e;
     e.k = k;
     e.v = v;
+    e.start = start;
+    e.end = end;
     int b = fu_bucket_of(k, h->last);
     h->size++;
     return b == 0 ? fu_zero_push(&h->b[0], e) : fu_append(&h->b[b], e);
 }
 
-/* the next vertex in scipy's order (h->last: its key); the heap must not be empty. Entries
- * whose vertex has since got a smaller distance are dropped on the way (scipy skips them). */
-static int fu_radix_pop(fu_radix *h, const fu_vertex *vs, int64_t *v)
+/* the next entry in scipy's order (h->last: its key); the heap must not be empty. Stale
+ * entries come out too, and the caller skips them as scipy does (testing them here would read
+ * a vertex record at every move of an entry between buckets). Returns 0, or -1 out of memory. */
+static int fu_radix_pop(fu_radix *h, fu_entry *v, const fu_vertex *vs, const fu_arc *arcs)
 {
-    for (;;) {
-        if (h->b[0].size == 0) {
-            int i = 1;
-            while (h->b[i].size == 0)
-                i++;
-            fu_bucket *src = &h->b[i];
-            uint64_t m = UINT64_MAX;
-            for (int64_t t = 0; t < src->size; t++) {
-                /* the stale test below reads these records: ask for all of them at once */
-                __builtin_prefetch(vs + src->a[t].v);
-                if (src->a[t].k < m)
-                    m = src->a[t].k;
-            }
-            h->last = m;
-            int64_t count = src->size;
-            src->size = 0;
-            for (int64_t t = 0; t < count; t++) {
-                fu_entry e = src->a[t];
-                if (vs[e.v].dist < fu_value(e.k)) {
-                    h->size--;
-                    continue;
-                }
-                int b = fu_bucket_of(e.k, m);
-                if ((b == 0 ? fu_zero_push(&h->b[0], e) : fu_append(&h->b[b], e)))
-                    return -1;
-            }
-            if (h->b[0].size == 0) {
-                if (h->size == 0)
-                    return 1;
-                continue;
-            }
+    if (h->b[0].size == 0) {
+        int i = 1;
+        while (h->b[i].size == 0)
+            i++;
+        fu_bucket *src = &h->b[i];
+        uint64_t m = UINT64_MAX;
+        for (int64_t t = 0; t < src->size; t++)
+            if (src->a[t].k < m)
+                m = src->a[t].k;
+        h->last = m;
+        int64_t count = src->size;
+        src->size = 0;
+        for (int64_t t = 0; t < count; t++) {
+            fu_entry e = src->a[t];
+            int b = fu_bucket_of(e.k, m);
+            /* it is among the next to be popped: its record and row, asked for now, come in
+             * while the vertices before it are scanned */
+            __builtin_prefetch(vs + e.v);
+            __builtin_prefetch(arcs + e.start);
+            if ((b == 0 ? fu_zero_push(&h->b[0], e) : fu_append(&h->b[b], e)))
+                return -1;
         }
-        h->size--;
-        *v = fu_zero_pop(&h->b[0]);
-        return 0;
     }
+    /* bucket 0 holds the least key now (the entries of bucket i that had it, at least one) */
+    h->size--;
+    *v = fu_zero_pop(&h->b[0]);
+    return 0;
 }
 
 #define FU_PACK(NAME, IDX)                                                                      \
@@ -280,36 +275,35 @@ int64_t fu_dijkstra(int64_t n, const void *indptr, const void *indices, int64_t 
         int64_t s = seeds[k];
         vs[s].dist = 0.0;
         source[s] = s;
-        if (fu_radix_push(&h, 0, s)) {
+        if (fu_radix_push(&h, 0, s, vs[s].start, vs[s + 1].start)) {
             rc = -1;
             goto done;
         }
     }
     while (h.size > 0) {
-        int64_t u;
-        int got = fu_radix_pop(&h, vs, &u);
-        if (got < 0) {
+        fu_entry top;
+        if (fu_radix_pop(&h, &top, vs, arcs)) {
             rc = -1;
             goto done;
         }
-        if (got > 0)
-            break;
+        int64_t u = top.v;
         double du = fu_value(h.last);
+        const fu_arc *row = arcs + top.start, *row_end = arcs + top.end;
+        __builtin_prefetch(row); /* meanwhile, u's record: the two misses overlap */
         if (vs[u].dist < du)
             continue; /* stale: u was scanned at its better distance */
-        int64_t end = vs[u + 1].start;
         int64_t su = source[u];
         /* the neighbours' records, all asked for before the first unpredictable test */
-        for (const fu_arc *a = arcs + vs[u].start; a < arcs + end; a++)
+        for (const fu_arc *a = row; a < row_end; a++)
             __builtin_prefetch(vs + a->j);
-        for (const fu_arc *a = arcs + vs[u].start; a < arcs + end; a++) {
+        for (const fu_arc *a = row; a < row_end; a++) {
             double next = du + a->w;
             fu_vertex *t = vs + a->j;
             if (next <= INFINITY && t->dist > next) {
                 t->dist = next;
                 pred[a->j] = u;
                 source[a->j] = su;
-                if (fu_radix_push(&h, fu_bits(next), a->j)) {
+                if (fu_radix_push(&h, fu_bits(next), a->j, t->start, t[1].start)) {
                     rc = -1;
                     goto done;
                 }
