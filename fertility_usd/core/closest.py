@@ -13,6 +13,19 @@ from scipy.spatial import cKDTree
 from fertility_usd.core import native
 from fertility_usd.core.arrays import sorted_unique
 
+native.declare("fu_bbox", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p)
+native.declare("fu_grid_build", None, native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p,
+               native.c_void_p, native.c_void_p, native.c_void_p)
+native.declare("fu_grid_knn", None, native.c_int64, native.c_int64, native.c_void_p, native.c_int64, native.c_int64,
+               native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_int64,
+               native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p)
+native.declare("fu_marked_triangles", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p,
+               native.c_void_p)
+native.declare("fu_fan_pairs", native.c_int64, native.c_int64, native.c_int64, native.c_void_p, native.c_int64,
+               native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_int64,
+               native.c_void_p, native.c_void_p)
+native.declare("fu_fan_best", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p)
+
 
 def _dot(x, y):
     return np.einsum("ij,ij->i", x, y)
@@ -142,15 +155,17 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
        pole fans and slivers, can hold the closest point while none of their corners is among
        the nearest points); see :func:`_exact_pass`.
 
-    One k-d tree over the points is all the set-up for passes 1 and 2; pass 3 builds its own
-    and runs only for queries off the surface that the distance tests could not settle.
+    One search structure over the points is all the set-up for passes 1 and 2 (a k-d tree, or
+    with the compiled kernels a uniform grid that finds the tree's nearest points: see
+    :class:`_NearestPoints`); pass 3 builds its own and runs only for queries off the surface
+    that the distance tests could not settle.
 
     Parameters
     ----------
     points : (V, 3) float
     triangles : (T, 3) int
     queries : (Q, 3) float
-    tree : :func:`point_tree` of ``points``, optional (built here when not given)
+    tree : :func:`point_tree` of ``points``, optional (built here when not given and needed)
     tables : :func:`mesh_tables` of the mesh, optional
 
     Returns
@@ -170,14 +185,14 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
         return out_tri, out_bary, np.sqrt(out_d2)
     if triangles.shape[0] == 0:
         raise ValueError("closest point on a mesh without triangles")
-    # a tree over all points, stray ones (in no triangle) included: finding them would cost a
-    # pass over the mesh, and a query whose nearest point is stray just falls to a later pass
+    # a search over all points, stray ones (in no triangle) included: finding them would cost
+    # a pass over the mesh, and a query whose nearest point is stray just falls to a later pass
     # (a closer stray point only makes the distance test stricter)
-    tree = point_tree(points) if tree is None else tree
-    size = float(np.linalg.norm(tree.maxes - tree.mins))  # the tree knows the bounding box
+    search = _NearestPoints(points, tree)
+    size = float(np.linalg.norm(search.maxes - search.mins))  # the search knows the bounding box
     on_surface2 = (on_surface * size) ** 2
 
-    nearest_dist, nearest = tree.query(queries, k=1)
+    nearest_dist, nearest = search.query(queries, 1)
     rows = np.arange(nq)
     vt = None if tables is None else tables["vertex_triangles"]
     _fan_pass(points, triangles, queries, rows, nearest.reshape(nq, 1), out_tri, out_bary, out_d2, chunk, vt=vt)
@@ -190,17 +205,104 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
 
     k = int(min(near_points, points.shape[0]))
     if rows.size and k > 1:
-        near_dist, near = tree.query(queries[rows], k=k)
+        # read as a set (the fan pass dedupes it) and its nearest distance
+        near_dist, near = search.query(queries[rows], k, ordered=False)
         near = near.reshape(rows.size, k)
         _fan_pass(points, triangles, queries, rows, near, out_tri, out_bary, out_d2, chunk, vt=vt)
         d2 = out_d2[rows]
         rows = rows[(d2 > on_surface2) & (d2 > (0.02 * near_dist.reshape(rows.size, k)[:, 0]) ** 2)]
     if rows.size:
         if rows.size <= FEW_EXACT:
-            _exact_pass_few(points, triangles, queries, rows, tree, out_tri, out_bary, out_d2, chunk, tables=tables)
+            _exact_pass_few(points, triangles, queries, rows, search.tree(), out_tri, out_bary, out_d2, chunk,
+                            tables=tables)
         else:
             _exact_pass(points, triangles, queries, rows, out_tri, out_bary, out_d2, chunk)
     return out_tri, out_bary, np.sqrt(out_d2)
+
+
+class _NearestPoints:
+    """The nearest mesh points of queries, as :func:`point_tree`'s ``query`` gives them.
+
+    With the compiled kernels, a uniform grid over the points (a counting sort: a few times
+    cheaper to set up than the k-d tree, which serves only a few thousand queries here) answers
+    with the tree's distances and points, bit for bit; a query whose k-th nearest point is tied,
+    or nearly, with the next one (which of them the tree returns depends on its traversal), or
+    whose search the grid does not bound well (far from every point, crowded cells), is asked
+    of the tree, built then. Without the kernels, or given ``tree``: the tree alone.
+    """
+
+    #: the grid search leaves a query to the tree beyond this many rings of cells around it,
+    #: or after meeting this many points (a bounded cost where the grid fits the points badly)
+    MAX_RING = 24
+    MAX_POINTS = 4096
+
+    def __init__(self, points, tree=None):
+        self.points = points
+        self._tree = tree
+        self._grid = None
+        lib = native.library() if tree is None else None
+        box = np.empty(6)
+        if lib is not None and points.flags.c_contiguous and points.shape[0] > 0 \
+                and lib.fu_bbox(points.shape[0], native.ptr(points, np.float64), native.ptr(box, np.float64)) == 0:
+            self.mins, self.maxes = box[:3], box[3:]
+            self._grid = self._build(lib, points, self.mins, self.maxes)
+        else:
+            t = self.tree()
+            self.mins, self.maxes = t.mins, t.maxes
+
+    @staticmethod
+    def _build(lib, points, mins, maxes):
+        n = points.shape[0]
+        ext = maxes - mins
+        floor = max(float(ext.max()) * 1e-3, 1e-300)
+        # about two points a cell were the points spread through the box; on a surface, more
+        # in the cells it crosses
+        h = float(np.cbrt(np.prod(np.maximum(ext, floor)) / max(1, n // 2))) if ext.max() > 0 else 1.0
+        dims = np.maximum(1, np.ceil(ext / h)).astype(np.int64)
+        while int(np.prod(dims)) > 4 * n + 64:  # far from cubic boxes: cap the table
+            h *= 1.25
+            dims = np.maximum(1, np.ceil(ext / h)).astype(np.int64)
+        geom = np.array([mins[0], mins[1], mins[2], h])
+        cell_start = np.empty(int(np.prod(dims)) + 1, np.int64)
+        order = np.empty(n, np.int64)
+        cell_of = np.empty(n, np.int64)
+        lib.fu_grid_build(n, native.ptr(points, np.float64), native.ptr(geom, np.float64), native.ptr(dims, np.int64),
+                          native.ptr(cell_start, np.int64), native.ptr(order, np.int64), native.ptr(cell_of, np.int64))
+        return lib, geom, dims, cell_start, order
+
+    def tree(self):
+        """The k-d tree (:func:`point_tree`), built on first use."""
+        if self._tree is None:
+            self._tree = point_tree(self.points)
+        return self._tree
+
+    def query(self, queries, k: int, ordered: bool = True):
+        """``tree.query(queries, k=k)``: ``(Q,)`` distances and ids for ``k == 1``, else ``(Q, k)``.
+
+        ``ordered=False``: the same distances and the same *set* of ids in each row, not
+        always in the tree's order where two of them are at one distance (fewer queries left
+        to the tree, for callers that read the set and the nearest distance alone)."""
+        queries = np.ascontiguousarray(queries, np.float64)
+        if self._grid is None or k > 16:
+            return self.tree().query(queries, k=k)
+        lib, geom, dims, cell_start, order = self._grid
+        nq = queries.shape[0]
+        idx = np.empty((nq, k), np.int64)
+        d2 = np.empty((nq, k))
+        flag = np.empty(nq, np.uint8)
+        lib.fu_grid_knn(0, nq, native.ptr(queries, np.float64), k, int(ordered), native.ptr(self.points, np.float64),
+                        native.ptr(geom, np.float64), native.ptr(dims, np.int64), native.ptr(cell_start, np.int64),
+                        native.ptr(order, np.int64), self.MAX_RING, self.MAX_POINTS, native.ptr(idx, np.int64),
+                        native.ptr(d2, np.float64), native.ptr(flag, np.uint8))
+        dist = np.sqrt(d2)
+        ask = np.flatnonzero(flag)
+        if ask.size:
+            td, ti = self.tree().query(queries[ask], k=k)
+            dist[ask] = np.asarray(td).reshape(ask.size, k)
+            idx[ask] = np.asarray(ti).reshape(ask.size, k)
+        if k == 1:
+            return dist[:, 0], idx[:, 0]
+        return dist, idx
 
 
 #: at most this many queries left for the exact pass take :func:`_exact_pass_few` (the point
@@ -279,27 +381,40 @@ def _fan_pass(points, triangles, queries, rows, near, out_tri, out_bary, out_d2,
     else:
         mark = np.zeros(points.shape[0], bool)
         mark[near.ravel()] = True
-        hit = mark[triangles[:, 0]]
-        hit |= mark[triangles[:, 1]]
-        hit |= mark[triangles[:, 2]]
-        cand_tri = np.flatnonzero(hit)
-    by_point = np.argsort(near.ravel(), kind="stable")
-    near_sorted = near.ravel()[by_point]
-    query_of = by_point // k
-    corner_pts = triangles[cand_tri].ravel()
-    lo = np.searchsorted(near_sorted, corner_pts, side="left")
-    hi = np.searchsorted(near_sorted, corner_pts, side="right")
-    count = hi - lo
-    total = int(count.sum())
-    owner_all = query_of[np.repeat(lo - np.cumsum(count) + count, count) + np.arange(total)]
-    tri_all = np.repeat(np.repeat(cand_tri, 3), count)
-    n_tri = triangles.shape[0]
-    pair = owner_all * n_tri + tri_all
-    if k > 1 or dedupe:  # a triangle touching two near points of one query is tested once
-        pair = sorted_unique(pair)
+        lib = native.library()
+        if lib is not None and triangles.dtype == np.int64 and triangles.flags.c_contiguous:
+            cand_tri = np.empty(triangles.shape[0], np.int64)  # one pass, no (T,) temporaries
+            m = lib.fu_marked_triangles(triangles.shape[0], native.ptr(triangles, np.int64),
+                                        native.ptr(mark.view(np.uint8), np.uint8), native.ptr(cand_tri, np.int64))
+            cand_tri = cand_tri[:m]
+        else:
+            hit = mark[triangles[:, 0]]
+            hit |= mark[triangles[:, 1]]
+            hit |= mark[triangles[:, 2]]
+            cand_tri = np.flatnonzero(hit)
+    lib = native.library()
+    if lib is not None and not (triangles.dtype == np.int64 and triangles.flags.c_contiguous):
+        lib = None
+    if lib is not None:
+        owner_all, tri_all = _fan_pairs_native(lib, near, points.shape[0], cand_tri, triangles)
     else:
-        pair.sort()
-    owner_all, tri_all = pair // n_tri, pair % n_tri
+        by_point = np.argsort(near.ravel(), kind="stable")
+        near_sorted = near.ravel()[by_point]
+        query_of = by_point // k
+        corner_pts = triangles[cand_tri].ravel()
+        lo = np.searchsorted(near_sorted, corner_pts, side="left")
+        hi = np.searchsorted(near_sorted, corner_pts, side="right")
+        count = hi - lo
+        total = int(count.sum())
+        owner_all = query_of[np.repeat(lo - np.cumsum(count) + count, count) + np.arange(total)]
+        tri_all = np.repeat(np.repeat(cand_tri, 3), count)
+        n_tri = triangles.shape[0]
+        pair = owner_all * n_tri + tri_all
+        if k > 1 or dedupe:  # a triangle touching two near points of one query is tested once
+            pair = sorted_unique(pair)
+        else:
+            pair.sort()
+        owner_all, tri_all = pair // n_tri, pair % n_tri
     bounds = np.searchsorted(owner_all, np.arange(0, rows.size + chunk, chunk))
     for ci in range(bounds.size - 1):
         sl = slice(bounds[ci], bounds[ci + 1])
@@ -308,12 +423,40 @@ def _fan_pass(points, triangles, queries, rows, near, out_tri, out_bary, out_d2,
             continue
         a, b, c = points[triangles[cand, 0]], points[triangles[cand, 1]], points[triangles[cand, 2]]
         bary, d2 = closest_on_triangles(queries[rows[owner]], a, b, c)
-        best = np.lexsort((cand, d2, owner))
-        first = best[np.concatenate(([True], owner[best][1:] != owner[best][:-1]))]
+        if lib is not None:  # the least d2 of each owner, ties: the first (least triangle)
+            first = np.empty(owner.size, np.int64)
+            first = first[:lib.fu_fan_best(owner.size, native.ptr(owner, np.int64),
+                                           native.ptr(np.ascontiguousarray(d2), np.float64),
+                                           native.ptr(first, np.int64))]
+        else:
+            best = np.lexsort((cand, d2, owner))
+            first = best[np.concatenate(([True], owner[best][1:] != owner[best][:-1]))]
         r = rows[owner[first]]
         out_tri[r] = cand[first]
         out_bary[r] = bary[first]
         out_d2[r] = d2[first]
+
+
+def _fan_pairs_native(lib, near, n_points, cand_tri, triangles):
+    """``(owner (P,), tri (P,))``: the fan pass's (row, triangle) pairs, sorted, each once (a
+    repeat, from a triangle touching two near points of one row, gives the same answer twice
+    in the numpy pass, so dropping it everywhere changes nothing)."""
+    near = np.ascontiguousarray(near, np.int64)
+    cand_tri = np.ascontiguousarray(cand_tri, np.int64)
+    n_rows, k = near.shape
+    start = np.empty(n_points + 1, np.int64)
+    scratch = np.empty(3 * cand_tri.size, np.int64)
+    cap = 8 * n_rows * k
+    while True:
+        owner = np.empty(cap, np.int64)
+        tri = np.empty(cap, np.int64)
+        m = lib.fu_fan_pairs(n_rows, k, native.ptr(near, np.int64), n_points, cand_tri.size,
+                             native.ptr(cand_tri, np.int64), native.ptr(triangles, np.int64),
+                             native.ptr(start, np.int64), native.ptr(scratch, np.int64), cap,
+                             native.ptr(owner, np.int64), native.ptr(tri, np.int64))
+        if m >= 0:
+            return owner[:m], tri[:m]
+        cap = -m - 1
 
 
 def _keep_closer(rows, cand, queries, points, triangles, out_tri, out_bary, out_d2):
