@@ -7,11 +7,15 @@ style mesh's loose edges and lone guides share one code path with its triangles.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from scipy.spatial import cKDTree
 
 from fertility_usd.core import native
 from fertility_usd.core.arrays import sorted_unique
+
+if TYPE_CHECKING:  # imported where a tree is built: not at every start of a groom
+    from scipy.spatial import cKDTree
 
 native.declare("fu_bbox", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p)
 native.declare("fu_grid_build", None, native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p,
@@ -114,6 +118,8 @@ def point_tree(points: np.ndarray) -> cKDTree:
     """The k-d tree :func:`closest_points_on_mesh` searches ``points`` with (build it once for
     many calls on one mesh: the answers are the same)."""
     # large leaves: the tree serves a few thousand queries, so building it is what costs
+    from scipy.spatial import cKDTree  # only where the grid cannot vouch (ties) or no kernels: not at import
+
     return cKDTree(np.asarray(points, np.float64), leafsize=64, balanced_tree=False, compact_nodes=False)
 
 
@@ -497,6 +503,8 @@ def _exact_pass(points, triangles, queries, rows, out_tri, out_bary, out_d2, chu
                          out_tri, out_bary, out_d2)
     if small_ids.size == 0:
         return
+    from scipy.spatial import cKDTree  # the exact pass, for the few roots the fans cannot vouch for
+
     tree = cKDTree(centroid[small_ids], balanced_tree=False, compact_nodes=False)
     unbounded = rows[~np.isfinite(out_d2[rows])]
     if unbounded.size:  # a first bound: the triangle with the nearest centroid
