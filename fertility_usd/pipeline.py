@@ -439,13 +439,17 @@ def read_sources(stage, req: GroomRequest, *, time=None, rest_primvar=False, log
 
 
 def build_groom_style(skin, guide_curves, method, bases, basis_of_curve, *, log=None, previous=None, guide_map=None,
-                      topology=True, beside=None):
+                      topology=True, beside=None, beside_early=True):
     """The style mesh of ``guide_curves`` on ``skin``: ``(StyleMesh, usable (G,), curve_reasons, beside)``.
 
     ``bases``, ``basis_of_curve``: ``GuideSource.curve_bases()``. ``previous``, ``guide_map``:
     see :func:`core.style_mesh.build_style_mesh` (the same result, coloured locally).
     ``topology=False`` skips the skin's topology note (already logged). ``beside``: a function
     run on another thread meanwhile; its finished Future is returned (None without one).
+    ``beside_early=False``: ``beside`` and the topology note start when the colouring does, one
+    after the other on one thread (the colouring holds one core and no GIL; started with the
+    style mesh they would slow the edge graph the colouring waits for). True: at once (a
+    painted map's texture decode is long: it should start first).
     """
     log = log or (lambda m: None)
     usable, curve_reasons = _usable_guides(guide_curves, bases, basis_of_curve)
@@ -458,14 +462,23 @@ def build_groom_style(skin, guide_curves, method, bases, basis_of_curve, *, log=
         from fertility_usd.core.graph import share_half_edges
 
         share_half_edges(skin)
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        counting = pool.submit(topology_note, skin) if topology else None
-        other = pool.submit(beside) if beside is not None else None
+    started = {}
+    with ThreadPoolExecutor(max_workers=2 if beside_early else 1) as pool:
+        def start():
+            if not started:
+                started["other"] = pool.submit(beside) if beside is not None else None
+                started["counting"] = pool.submit(topology_note, skin) if topology else None
+
+        if beside_early:
+            start()
         try:
             from fertility_usd.core.style_mesh import build_style_mesh  # scipy: imported once the plan fits
 
-            style = build_style_mesh(skin, roots, method=method, previous=previous, guide_map=guide_map)
+            style = build_style_mesh(skin, roots, method=method, previous=previous, guide_map=guide_map,
+                                     before_colour=start)
+            start()  # a build that ended before its colouring
         finally:
+            counting, other = started.get("counting"), started.get("other")
             note = counting.result() if counting is not None else None
             if other is not None:
                 other.exception()  # wait; its error, if any, is the caller's to raise
@@ -708,7 +721,8 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         C_guess = max(int(req.points_per_curve) or (int(usable_counts.max()) if usable_counts.size else 2), 2)
         style, usable, curve_reasons, opening = build_groom_style(
             skin, guide_curves, req.method, bases, basis_of_curve, log=log,
-            beside=lambda: _beside_style(req, skin, src, shared, hairs_per_part, C_guess))
+            beside=lambda: _beside_style(req, skin, src, shared, hairs_per_part, C_guess),
+            beside_early=bool(request_maps(req)))
         if shared is not None:
             shared[key] = (src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes, bases, basis_of_curve)
     dropped = dropped_guides(req, gsrc, style, curve_reasons)

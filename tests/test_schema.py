@@ -259,19 +259,20 @@ def test_groom_round_trips_through_a_file(tmp_path):
 # a non-editable install
 # ------------------------------------------------------------------------------------------
 
-def _can_build_wheels_offline() -> bool:
-    try:
-        import setuptools
-    except ImportError:
-        return False
-    major, minor = (int(x) for x in setuptools.__version__.split(".")[:2])
-    if (major, minor) >= (70, 1):  # bdist_wheel ships inside setuptools from 70.1 on
-        return True
-    try:
-        import wheel  # noqa: F401
-    except ImportError:
-        return False
-    return True
+def _can_build_wheels_offline(python) -> bool:
+    """Whether ``python``'s own setuptools can build a wheel without fetching anything (asked of
+    the venv that builds: its setuptools comes before the test environment's on its path)."""
+    code = textwrap.dedent("""
+        import importlib.util, sys
+        try:
+            import setuptools
+        except ImportError:
+            sys.exit(1)
+        major, minor = (int(x) for x in setuptools.__version__.split(".")[:2])
+        # bdist_wheel ships inside setuptools from 70.1 on; before, the wheel package adds it
+        sys.exit(0 if (major, minor) >= (70, 1) or importlib.util.find_spec("wheel") else 1)
+    """)
+    return subprocess.run([str(python), "-c", code]).returncode == 0
 
 
 @pytest.mark.slow
@@ -296,7 +297,7 @@ def test_schema_registers_from_a_non_editable_install(tmp_path):
     (Path(venv_site) / "_test_environment.pth").write_text("".join(f"{p}\n" for p in ours))
     # Build with the setuptools already installed when it can make wheels (no network needed);
     # otherwise let pip set up its usual isolated build environment.
-    isolation = ["--no-build-isolation"] if _can_build_wheels_offline() else []
+    isolation = ["--no-build-isolation"] if _can_build_wheels_offline(py) else []
     proc = subprocess.run([str(py), "-m", "pip", "install", "--no-deps", "--quiet", *isolation,
                            str(src)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
@@ -317,6 +318,8 @@ def test_schema_registers_from_a_non_editable_install(tmp_path):
         from fertility_usd.usd import validators
         how = validators.register_validators()
         assert set(how.values()) <= {"plugin", "already"}, how
+        from fertility_usd.core import native
+        print("KERNELS", native.status())
         print("OK", d)
     """)
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PXR_PLUGINPATH_NAME")}
@@ -324,3 +327,5 @@ def test_schema_registers_from_a_non_editable_install(tmp_path):
                           env=env, cwd=str(tmp_path))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "OK" in proc.stdout
+    if shutil.which("gcc") or shutil.which("cc"):  # a wheel built with a compiler carries the kernels
+        assert "KERNELS compiled kernels" in proc.stdout, proc.stdout

@@ -324,7 +324,7 @@ def _skin_graph_layout(skin: Skin, edges_out: Future):
 def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_tolerance: float = 2.0,
                      duplicate_tolerance: float = 1e-7, straighten: bool = True,
                      opposite_edges: bool = False, legacy_edge_factor: float = 2.0,
-                     previous: StyleMesh | None = None, guide_map=None) -> StyleMesh:
+                     previous: StyleMesh | None = None, guide_map=None, before_colour=None) -> StyleMesh:
     """Build the style mesh of ``roots (G, 3)`` on ``skin``.
 
     Parameters
@@ -346,6 +346,11 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
         index now (-1: deleted). The colouring is then made again only where the edit can
         reach (:func:`geodesic.recolour_local`), or whole where that would not be exact; the
         result is the same StyleMesh either way (``stats["local_colouring"]`` says which).
+    before_colour : callable, optional
+        Called once, with no arguments, just before the colouring (for the legacy method:
+        before its build). The compiled search runs without the GIL on one core: a caller's
+        own work started here has the other cores to itself, where started earlier it would
+        slow the edge graph the search waits for.
     """
     if method not in ("geodesic", "legacy"):
         raise ValueError(f"unknown style mesh method {method!r}; valid: 'geodesic', 'legacy'")
@@ -368,6 +373,8 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
         used = root_tri >= 0
         timings["snap"] = time.perf_counter() - t0
         if method == "legacy":
+            if before_colour is not None:
+                before_colour()
             return _build_legacy(skin, snapped, root_tri, root_bary, used, dropped, timings, legacy_edge_factor)
 
         t = time.perf_counter()
@@ -394,6 +401,8 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
             edge_lists = (edges,)
         timings["graph"] = time.perf_counter() - t  # with the thread: the wait for it, plus the insertions
 
+    if before_colour is not None:
+        before_colour()
     t = time.perf_counter()
     seeds = ref.root_vertex[used]
     guide_of_seed = np.flatnonzero(used)
