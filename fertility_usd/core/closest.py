@@ -13,6 +13,7 @@ import numpy as np
 
 from fertility_usd.core import native
 from fertility_usd.core.arrays import sorted_unique
+from fertility_usd.core.threads import run_blocks
 
 if TYPE_CHECKING:  # imported where a tree is built: not at every start of a groom
     from scipy.spatial import cKDTree
@@ -27,6 +28,11 @@ native.declare("fu_marked_triangles", native.c_int64, native.c_int64, native.c_v
                native.c_void_p)
 native.declare("fu_fan_pairs", native.c_int64, native.c_int64, native.c_int64, native.c_void_p, native.c_int64,
                native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_int64,
+               native.c_void_p, native.c_void_p)
+native.declare("fu_longest_edge2", None, native.c_int64, native.c_int64, native.c_void_p, native.c_void_p,
+               native.c_void_p)
+native.declare("fu_grid_ball", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p,
+               native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_int64, native.c_void_p,
                native.c_void_p, native.c_void_p)
 native.declare("fu_fan_best", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p)
 
@@ -219,7 +225,7 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
         rows = rows[(d2 > on_surface2) & (d2 > (0.02 * near_dist.reshape(rows.size, k)[:, 0]) ** 2)]
     if rows.size:
         if rows.size <= FEW_EXACT:
-            _exact_pass_few(points, triangles, queries, rows, search.tree(), out_tri, out_bary, out_d2, chunk,
+            _exact_pass_few(points, triangles, queries, rows, search, out_tri, out_bary, out_d2, chunk,
                             tables=tables)
         else:
             _exact_pass(points, triangles, queries, rows, out_tri, out_bary, out_d2, chunk)
@@ -310,6 +316,50 @@ class _NearestPoints:
             return dist[:, 0], idx[:, 0]
         return dist, idx
 
+    def ball(self, queries, radius):
+        """``tree.query_ball_point(queries, radius)`` for a few ``(Q, 3)`` queries, as CSR:
+        ``(Q + 1,)`` starts and the ids, each row's ascending (the tree sorts the lists of a
+        multi-point query).
+
+        With the grid: the same sets, the tree's test (squared distance ``<= radius**2``) on
+        the same sums; a row with a point within a relative 1e-9 of its radius (where the
+        tree's rounded rectangle bounds may take or leave it), or not finite, is asked of the
+        tree."""
+        queries = np.ascontiguousarray(queries, np.float64)
+        radius = np.ascontiguousarray(np.broadcast_to(radius, queries.shape[:1]), np.float64)
+        nq = queries.shape[0]
+        if self._grid is None:
+            return self._ball_csr(self.tree().query_ball_point(queries, radius), nq)
+        lib, geom, dims, cell_start, order = self._grid
+        start = np.empty(nq + 1, np.int64)
+        flag = np.empty(nq, np.uint8)
+        cap = 64 * nq + 64
+        while True:
+            idx = np.empty(cap, np.int64)
+            m = lib.fu_grid_ball(nq, native.ptr(queries, np.float64), native.ptr(radius, np.float64),
+                                 native.ptr(self.points, np.float64), native.ptr(geom, np.float64),
+                                 native.ptr(dims, np.int64), native.ptr(cell_start, np.int64),
+                                 native.ptr(order, np.int64), cap, native.ptr(start, np.int64),
+                                 native.ptr(idx, np.int64), native.ptr(flag, np.uint8))
+            if m >= 0:
+                break
+            cap = -m - 1
+        idx = idx[:m]
+        ask = np.flatnonzero(flag)
+        if ask.size == 0:
+            return start, idx
+        lists = [idx[start[i]:start[i + 1]] for i in range(nq)]  # a few rows (the exact pass)
+        for i, f in zip(ask, self.tree().query_ball_point(queries[ask], radius[ask])):
+            lists[i] = f
+        return self._ball_csr(lists, nq)
+
+    @staticmethod
+    def _ball_csr(found, nq):
+        count = np.fromiter((len(f) for f in found), np.int64, nq)
+        start = np.concatenate([[0], np.cumsum(count)]).astype(np.int64)
+        ids = np.concatenate([np.asarray(f, np.int64) for f in found]) if nq else np.empty(0, np.int64)
+        return start, ids
+
 
 #: at most this many queries left for the exact pass take :func:`_exact_pass_few` (the point
 #: tree already built) instead of a tree over every triangle's centroid: on a 1M-triangle skin
@@ -317,21 +367,44 @@ class _NearestPoints:
 FEW_EXACT = 256
 
 
-def _reach(points, triangles, big_factor=8.0):
-    """``(big triangle ids, reach)`` of :func:`_exact_pass_few`."""
+def _longest_edge2(points, triangles):
+    """``(T,)`` each triangle's longest squared edge: edges 01, 12, 20, each summed
+    ``(x^2 + y^2) + z^2`` (a fixed order, which the compiled kernel keeps: einsum's is not
+    defined), folded by ``np.maximum`` from 0."""
+    n = triangles.shape[0]
+    lib = native.library()
+    if lib is not None and triangles.dtype == np.int64 and triangles.flags.c_contiguous \
+            and points.dtype == np.float64 and points.flags.c_contiguous:
+        out = np.empty(n)
+        pp, tp, op = native.ptr(points, np.float64), native.ptr(triangles, np.int64), native.ptr(out, np.float64)
+        run_blocks(lambda s: lib.fu_longest_edge2(s, min(s + _EDGE_BLOCK, n), pp, tp, op), range(0, n, _EDGE_BLOCK))
+        return out
     cols = [points[triangles[:, k]] for k in range(3)]
-    longest2 = np.zeros(triangles.shape[0])
+    longest2 = np.zeros(n)
     for i, j in ((0, 1), (1, 2), (2, 0)):
         e = cols[i] - cols[j]
-        np.maximum(longest2, np.einsum("ij,ij->i", e, e), out=longest2)
-    del cols
+        s = e[:, 0] * e[:, 0]
+        s += e[:, 1] * e[:, 1]
+        s += e[:, 2] * e[:, 2]
+        np.maximum(longest2, s, out=longest2)
+    return longest2
+
+
+#: triangles per block of the compiled longest-edge pass (two workers on a 1M-triangle skin)
+_EDGE_BLOCK = 1 << 18
+
+
+def _reach(points, triangles, big_factor=8.0):
+    """``(big triangle ids, reach)`` of :func:`_exact_pass_few`."""
+    longest2 = _longest_edge2(points, triangles)
     big = longest2 > big_factor ** 2 * np.median(longest2)
     return np.flatnonzero(big), float(np.sqrt(longest2[~big].max(initial=0.0)))
 
 
-def _exact_pass_few(points, triangles, queries, rows, tree, out_tri, out_bary, out_d2, chunk, big_factor=8.0,
+def _exact_pass_few(points, triangles, queries, rows, search, out_tri, out_bary, out_d2, chunk, big_factor=8.0,
                     tables=None):
-    """Exact closest point for a few ``rows``, through the k-d tree over the mesh points.
+    """Exact closest point for a few ``rows``, through the search over the mesh points
+    (``search``: :class:`_NearestPoints`, whose ball query is the k-d tree's).
 
     A triangle with a point closer than ``d`` to the query has a corner closer than ``d`` plus
     its longest edge, so the triangles around the points within ``d + L`` (``L``: the longest
@@ -343,8 +416,8 @@ def _exact_pass_few(points, triangles, queries, rows, tree, out_tri, out_bary, o
         big_ids, reach = tables["big"], tables["reach"]
     else:
         big_ids, reach = _reach(points, triangles, big_factor)
-    found = tree.query_ball_point(queries[rows], np.sqrt(out_d2[rows]) + reach * (1 + 1e-12) + 1e-300)
-    count = np.fromiter((len(f) for f in found), np.int64, rows.size)
+    start, found = search.ball(queries[rows], np.sqrt(out_d2[rows]) + reach * (1 + 1e-12) + 1e-300)
+    count = np.diff(start)
     width = int(count.max(initial=0))
     if width == 0:
         if big_ids.size:
@@ -354,11 +427,10 @@ def _exact_pass_few(points, triangles, queries, rows, tree, out_tri, out_bary, o
     # a (R, width) table of near points, short lists padded with their own first point (a
     # repeated point adds no candidate); the fan pass keeps the best of all (the best so far
     # is among them: its triangle has a corner within d + L)
-    near = np.empty((rows.size, width), np.int64)
-    for i, f in enumerate(found):   # a loop over the few rows (<= FEW_EXACT), not over hairs
-        near[i, :len(f)] = f
-        near[i, len(f):] = f[0] if len(f) else 0
     keep = count > 0
+    col = np.arange(width)
+    at = start[:-1, None] + np.where(col < count[:, None], col, 0)
+    near = np.where(keep[:, None], found[np.minimum(at, max(found.size - 1, 0))], 0)
     # the fan pass replaces a row's answer by the best of its candidates, which hold the best
     # so far unless that was a large triangle: those are tested after it, keeping the closer
     _fan_pass(points, triangles, queries, rows[keep], near[keep], out_tri, out_bary, out_d2, chunk,
