@@ -208,12 +208,17 @@ def test_grid_ball_border_and_awkward_rows():
 @settings(max_examples=40, deadline=None)
 @given(segments=st.integers(3, 120), rings=st.integers(2, 12), seed=st.integers(0, 2**31 - 1),
        jitter=st.sampled_from([0.0, 1e-4]), with_tables=st.booleans(),
-       lift=st.sampled_from([(1e-4, 0.05), (0.0, 1e-6), (0.05, 0.5)]))
-def test_exact_pass_on_pole_fans_same_bits(segments, rings, seed, jitter, with_tables, lift):
+       lift=st.sampled_from([(1e-4, 0.05), (0.0, 1e-6), (0.05, 0.5)]), many=st.booleans())
+def test_exact_pass_on_pole_fans_same_bits(segments, rings, seed, jitter, with_tables, lift, many):
     pts, tri = uv_sphere(segments, rings, seed, jitter)
     q = pole_queries(pts, tri, 40, seed, lift)
     tables = closest.mesh_tables(pts, tri) if with_tables else None
-    assert_same_snap(pts, tri, q, tables)
+    few = closest.FEW_EXACT
+    closest.FEW_EXACT = -1 if many else few  # many: every exact row through _exact_pass
+    try:
+        assert_same_snap(pts, tri, q, tables)
+    finally:
+        closest.FEW_EXACT = few
 
 
 @settings(max_examples=40, deadline=None)
@@ -247,6 +252,20 @@ def test_bench_like_uv_sphere_reaches_the_exact_pass_without_a_tree(monkeypatch)
         assert a.tobytes() == b.tobytes()
     tables = closest.mesh_tables(pts, tri)
     for a, b in zip(closest.closest_points_on_mesh(pts, tri, q, tables=tables), want):
+        assert a.tobytes() == b.tobytes()
+
+
+def test_many_exact_rows_without_a_tree(monkeypatch):
+    # more rows than FEW_EXACT: _exact_pass, its centroids searched on a grid
+    pts, tri = uv_sphere(256, 64, jitter=1e-6)
+    q = pole_queries(pts, tri, 3000, 12)
+    rows = count_exact_rows(monkeypatch)
+    want = numpy_path(closest.closest_points_on_mesh, pts, tri, q)
+    assert rows and rows[-1] > closest.FEW_EXACT
+    monkeypatch.setattr(closest, "_centroid_tree", lambda c: pytest.fail("a k-d tree was built"))
+    monkeypatch.setattr(closest, "point_tree", lambda p: pytest.fail("a k-d tree was built"))
+    got = closest.closest_points_on_mesh(pts, tri, q)
+    for a, b in zip(got, want):
         assert a.tobytes() == b.tobytes()
 
 

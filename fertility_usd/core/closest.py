@@ -240,7 +240,9 @@ class _NearestPoints:
     with the tree's distances and points, bit for bit; a query whose k-th nearest point is tied,
     or nearly, with the next one (which of them the tree returns depends on its traversal), or
     whose search the grid does not bound well (far from every point, crowded cells), is asked
-    of the tree, built then. Without the kernels, or given ``tree``: the tree alone.
+    of the tree, built then (``make_tree(points)``, by default :func:`point_tree`). Without the
+    kernels, or given ``tree``: the tree alone. :meth:`ball` answers the tree's ball queries
+    the same way.
     """
 
     #: the grid search leaves a query to the tree beyond this many rings of cells around it,
@@ -248,9 +250,10 @@ class _NearestPoints:
     MAX_RING = 24
     MAX_POINTS = 4096
 
-    def __init__(self, points, tree=None):
+    def __init__(self, points, tree=None, make_tree=None):
         self.points = points
         self._tree = tree
+        self._make_tree = point_tree if make_tree is None else make_tree
         self._grid = None
         lib = native.library() if tree is None else None
         box = np.empty(6)
@@ -283,9 +286,9 @@ class _NearestPoints:
         return lib, geom, dims, cell_start, order
 
     def tree(self):
-        """The k-d tree (:func:`point_tree`), built on first use."""
+        """The k-d tree (``make_tree``, by default :func:`point_tree`), built on first use."""
         if self._tree is None:
-            self._tree = point_tree(self.points)
+            self._tree = self._make_tree(self.points)
         return self._tree
 
     def query(self, queries, k: int, ordered: bool = True):
@@ -575,23 +578,29 @@ def _exact_pass(points, triangles, queries, rows, out_tri, out_bary, out_d2, chu
                          out_tri, out_bary, out_d2)
     if small_ids.size == 0:
         return
-    from scipy.spatial import cKDTree  # the exact pass, for the few roots the fans cannot vouch for
-
-    tree = cKDTree(centroid[small_ids], balanced_tree=False, compact_nodes=False)
+    # the centroids' search: with the kernels a grid, which answers as a k-d tree over them would
+    # (see _NearestPoints), without one's set-up
+    search = _NearestPoints(np.ascontiguousarray(centroid[small_ids]), make_tree=_centroid_tree)
     unbounded = rows[~np.isfinite(out_d2[rows])]
     if unbounded.size:  # a first bound: the triangle with the nearest centroid
-        _, near = tree.query(queries[unbounded], k=1)
+        _, near = search.query(queries[unbounded], 1)
         _keep_closer(unbounded, small_ids[np.asarray(near).reshape(-1)], queries, points, triangles,
                      out_tri, out_bary, out_d2)
     radius = np.sqrt(out_d2[rows]) + reach[small_ids].max() * (1 + 1e-12)
     for s in range(0, rows.size, chunk):
         r = rows[s:s + chunk]
-        found = tree.query_ball_point(queries[r], radius[s:s + chunk])
-        count = np.fromiter((len(f) for f in found), np.int64, r.size)
-        if count.sum() == 0:
+        start, found = search.ball(queries[r], radius[s:s + chunk])
+        if found.size == 0:
             continue
-        cand = small_ids[np.concatenate([np.asarray(f, np.int64) for f in found])]
-        _keep_closer(np.repeat(r, count), cand, queries, points, triangles, out_tri, out_bary, out_d2)
+        _keep_closer(np.repeat(r, np.diff(start)), small_ids[found], queries, points, triangles, out_tri, out_bary,
+                     out_d2)
+
+
+def _centroid_tree(centroids):
+    """The k-d tree of :func:`_exact_pass` (where the grid leaves a query to a tree, or no kernels)."""
+    from scipy.spatial import cKDTree  # the exact pass, for the roots the fans cannot vouch for
+
+    return cKDTree(centroids, balanced_tree=False, compact_nodes=False)
 
 
 def _unit_clip(x):
