@@ -91,12 +91,12 @@ def assert_same_snap(pts, tri, q, tables=None):
     return got
 
 
-# --- the longest edges (fu_longest_edge2) ---------------------------------------------------
+# --- the longest edges and reaches (fu_longest_edge2, fu_centroid_reach) ----------------------
 
 @settings(max_examples=150, deadline=None)
 @given(n=st.integers(0, 60), t=st.integers(0, 200), seed=st.integers(0, 2**31 - 1),
        scale=st.sampled_from([1.0, 1e-6, 1e6]), lattice=st.booleans(), threads=st.sampled_from(["1", "2"]))
-def test_longest_edge2_is_numpys(n, t, seed, scale, lattice, threads):
+def test_longest_edge2_and_centroid_reach_are_numpys(n, t, seed, scale, lattice, threads):
     rng = np.random.default_rng(seed)
     n = max(n, 1)
     pts = (rng.integers(-3, 4, (n, 3)).astype(float) if lattice else rng.normal(size=(n, 3))) * scale
@@ -108,6 +108,7 @@ def test_longest_edge2_is_numpys(n, t, seed, scale, lattice, threads):
     os.environ["FERTILITY_THREADS"] = threads
     try:
         got = closest._longest_edge2(pts, tri)
+        got_c = closest._centroid_reach(pts, tri)
     finally:
         if before is None:
             del os.environ["FERTILITY_THREADS"]
@@ -115,6 +116,9 @@ def test_longest_edge2_is_numpys(n, t, seed, scale, lattice, threads):
             os.environ["FERTILITY_THREADS"] = before
     want = numpy_path(closest._longest_edge2, pts, tri)
     assert got.shape == (t,) and got.tobytes() == want.tobytes()
+    want_c = numpy_path(closest._centroid_reach, pts, tri)
+    assert got_c[0].shape == (t, 3) and got_c[1].shape == (t,)
+    assert got_c[0].tobytes() == want_c[0].tobytes() and got_c[1].tobytes() == want_c[1].tobytes()
     if t:  # (the median of no triangles is numpy's warning)
         got, want = closest._reach(pts, tri), numpy_path(closest._reach, pts, tri)
         assert np.array_equal(got[0], want[0]) and np.float64(got[1]).tobytes() == np.float64(want[1]).tobytes()
@@ -133,6 +137,8 @@ def test_longest_edge2_blocks_and_not_finite(monkeypatch):
         want = numpy_path(closest._longest_edge2, pts, tri)
         assert got.tobytes() == want.tobytes()
         assert np.isnan(got).any()
+        got_c, want_c = closest._centroid_reach(pts, tri), numpy_path(closest._centroid_reach, pts, tri)
+        assert got_c[0].tobytes() == want_c[0].tobytes() and got_c[1].tobytes() == want_c[1].tobytes()
     big, reach = closest._reach(pts, tri)
     want = numpy_path(closest._reach, pts, tri)
     assert np.array_equal(big, want[0]) and np.float64(reach).tobytes() == np.float64(want[1]).tobytes()

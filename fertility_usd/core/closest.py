@@ -34,6 +34,8 @@ native.declare("fu_longest_edge2", None, native.c_int64, native.c_int64, native.
 native.declare("fu_grid_ball", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p,
                native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_int64, native.c_void_p,
                native.c_void_p, native.c_void_p)
+native.declare("fu_centroid_reach", None, native.c_int64, native.c_int64, native.c_void_p, native.c_void_p,
+               native.c_void_p, native.c_void_p)
 native.declare("fu_fan_best", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p)
 
 
@@ -393,7 +395,33 @@ def _longest_edge2(points, triangles):
     return longest2
 
 
-#: triangles per block of the compiled longest-edge pass (two workers on a 1M-triangle skin)
+def _centroid_reach(points, triangles):
+    """``(T, 3)`` centroids ``((a + b) + c) / 3`` and ``(T,)`` reaches (largest centroid-to-corner
+    distance) of :func:`_exact_pass`, each square summed ``(x^2 + y^2) + z^2`` (the order the
+    compiled kernel keeps)."""
+    n = triangles.shape[0]
+    lib = native.library()
+    if lib is not None and triangles.dtype == np.int64 and triangles.flags.c_contiguous \
+            and points.dtype == np.float64 and points.flags.c_contiguous:
+        centroid, reach = np.empty((n, 3)), np.empty(n)
+        pp, tp = native.ptr(points, np.float64), native.ptr(triangles, np.int64)
+        cp, rp = native.ptr(centroid, np.float64), native.ptr(reach, np.float64)
+        run_blocks(lambda s: lib.fu_centroid_reach(s, min(s + _EDGE_BLOCK, n), pp, tp, cp, rp),
+                   range(0, n, _EDGE_BLOCK))
+        return centroid, reach
+    a, b, c = points[triangles[:, 0]], points[triangles[:, 1]], points[triangles[:, 2]]
+    centroid = (a + b + c) / 3.0
+    reach2 = None
+    for x in (a, b, c):
+        e = x - centroid
+        s = e[:, 0] * e[:, 0]
+        s += e[:, 1] * e[:, 1]
+        s += e[:, 2] * e[:, 2]
+        reach2 = s if reach2 is None else np.maximum(reach2, s, out=reach2)
+    return centroid, np.sqrt(reach2)
+
+
+#: triangles per block of the compiled longest-edge and reach passes (two workers on a 1M-triangle skin)
 _EDGE_BLOCK = 1 << 18
 
 
@@ -564,10 +592,7 @@ def _exact_pass(points, triangles, queries, rows, out_tri, out_bary, out_d2, chu
     the rest (reach above ``big_factor`` times the median) would blow that radius up for every
     query, so they are left out of the tree and tested against every row instead.
     """
-    a, b, c = points[triangles[:, 0]], points[triangles[:, 1]], points[triangles[:, 2]]
-    centroid = (a + b + c) / 3.0
-    reach = np.sqrt(np.max(np.stack([((x - centroid) ** 2).sum(axis=1) for x in (a, b, c)]), axis=0))
-    del a, b, c
+    centroid, reach = _centroid_reach(points, triangles)
     big = reach > big_factor * np.median(reach)
     big_ids = np.flatnonzero(big)
     small_ids = np.flatnonzero(~big)

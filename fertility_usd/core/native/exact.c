@@ -109,3 +109,27 @@ int64_t fu_grid_ball(int64_t nq, const double *queries, const double *radius, co
     out_start[nq] = total;
     return total <= cap ? total : -total - 1;
 }
+
+/* Centroids ((a + b) + c) / 3 and reaches (the largest centroid-to-corner distance: squared as
+ * (x^2 + y^2) + z^2, corners a, b, c folded by np.maximum, then the root) of triangles
+ * [t0, t1): closest._centroid_reach's numpy steps. centroid (T, 3), reach (T,). */
+void fu_centroid_reach(int64_t t0, int64_t t1, const double *p, const int64_t *tri, double *centroid,
+                       double *reach)
+{
+    for (int64_t t = t0; t < t1; t++) {
+        const double *c[3] = {p + 3 * tri[3 * t], p + 3 * tri[3 * t + 1], p + 3 * tri[3 * t + 2]};
+        double g[3];
+        for (int d = 0; d < 3; d++) {
+            g[d] = (c[0][d] + c[1][d] + c[2][d]) / 3.0;
+            centroid[3 * t + d] = g[d];
+        }
+        double m = 0.0;
+        for (int k = 0; k < 3; k++) {
+            double x = c[k][0] - g[0], y = c[k][1] - g[1], z = c[k][2] - g[2];
+            double s = x * x + y * y;
+            s += z * z;
+            m = k == 0 ? s : fu_nan_max(m, s);
+        }
+        reach[t] = sqrt(m);
+    }
+}
