@@ -137,7 +137,8 @@ def test_longest_edge2_blocks_and_not_finite(monkeypatch):
         want = numpy_path(closest._longest_edge2, pts, tri)
         assert got.tobytes() == want.tobytes()
         assert np.isnan(got).any()
-        got_c, want_c = closest._centroid_reach(pts, tri), numpy_path(closest._centroid_reach, pts, tri)
+        with np.errstate(invalid="ignore"):  # inf - inf: numpy's warning
+            got_c, want_c = closest._centroid_reach(pts, tri), numpy_path(closest._centroid_reach, pts, tri)
         assert got_c[0].tobytes() == want_c[0].tobytes() and got_c[1].tobytes() == want_c[1].tobytes()
     big, reach = closest._reach(pts, tri)
     want = numpy_path(closest._reach, pts, tri)
