@@ -13,6 +13,7 @@ import numpy as np
 
 from fertility_usd.core import native
 from fertility_usd.core.arrays import sorted_unique
+from fertility_usd.core.threads import run_blocks
 
 if TYPE_CHECKING:  # imported where a tree is built: not at every start of a groom
     from scipy.spatial import cKDTree
@@ -27,6 +28,13 @@ native.declare("fu_marked_triangles", native.c_int64, native.c_int64, native.c_v
                native.c_void_p)
 native.declare("fu_fan_pairs", native.c_int64, native.c_int64, native.c_int64, native.c_void_p, native.c_int64,
                native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_int64,
+               native.c_void_p, native.c_void_p)
+native.declare("fu_longest_edge2", None, native.c_int64, native.c_int64, native.c_void_p, native.c_void_p,
+               native.c_void_p)
+native.declare("fu_grid_ball", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p,
+               native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_int64, native.c_void_p,
+               native.c_void_p, native.c_void_p)
+native.declare("fu_centroid_reach", None, native.c_int64, native.c_int64, native.c_void_p, native.c_void_p,
                native.c_void_p, native.c_void_p)
 native.declare("fu_fan_best", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p)
 
@@ -219,7 +227,7 @@ def closest_points_on_mesh(points: np.ndarray, triangles: np.ndarray, queries: n
         rows = rows[(d2 > on_surface2) & (d2 > (0.02 * near_dist.reshape(rows.size, k)[:, 0]) ** 2)]
     if rows.size:
         if rows.size <= FEW_EXACT:
-            _exact_pass_few(points, triangles, queries, rows, search.tree(), out_tri, out_bary, out_d2, chunk,
+            _exact_pass_few(points, triangles, queries, rows, search, out_tri, out_bary, out_d2, chunk,
                             tables=tables)
         else:
             _exact_pass(points, triangles, queries, rows, out_tri, out_bary, out_d2, chunk)
@@ -234,7 +242,9 @@ class _NearestPoints:
     with the tree's distances and points, bit for bit; a query whose k-th nearest point is tied,
     or nearly, with the next one (which of them the tree returns depends on its traversal), or
     whose search the grid does not bound well (far from every point, crowded cells), is asked
-    of the tree, built then. Without the kernels, or given ``tree``: the tree alone.
+    of the tree, built then (``make_tree(points)``, by default :func:`point_tree`). Without the
+    kernels, or given ``tree``: the tree alone. :meth:`ball` answers the tree's ball queries
+    the same way.
     """
 
     #: the grid search leaves a query to the tree beyond this many rings of cells around it,
@@ -242,9 +252,10 @@ class _NearestPoints:
     MAX_RING = 24
     MAX_POINTS = 4096
 
-    def __init__(self, points, tree=None):
+    def __init__(self, points, tree=None, make_tree=None):
         self.points = points
         self._tree = tree
+        self._make_tree = point_tree if make_tree is None else make_tree
         self._grid = None
         lib = native.library() if tree is None else None
         box = np.empty(6)
@@ -277,9 +288,9 @@ class _NearestPoints:
         return lib, geom, dims, cell_start, order
 
     def tree(self):
-        """The k-d tree (:func:`point_tree`), built on first use."""
+        """The k-d tree (``make_tree``, by default :func:`point_tree`), built on first use."""
         if self._tree is None:
-            self._tree = point_tree(self.points)
+            self._tree = self._make_tree(self.points)
         return self._tree
 
     def query(self, queries, k: int, ordered: bool = True):
@@ -310,6 +321,50 @@ class _NearestPoints:
             return dist[:, 0], idx[:, 0]
         return dist, idx
 
+    def ball(self, queries, radius):
+        """``tree.query_ball_point(queries, radius)`` for a few ``(Q, 3)`` queries, as CSR:
+        ``(Q + 1,)`` starts and the ids, each row's ascending (the tree sorts the lists of a
+        multi-point query).
+
+        With the grid: the same sets, the tree's test (squared distance ``<= radius**2``) on
+        the same sums; a row with a point within a relative 1e-9 of its radius (where the
+        tree's rounded rectangle bounds may take or leave it), or not finite, is asked of the
+        tree."""
+        queries = np.ascontiguousarray(queries, np.float64)
+        radius = np.ascontiguousarray(np.broadcast_to(radius, queries.shape[:1]), np.float64)
+        nq = queries.shape[0]
+        if self._grid is None:
+            return self._ball_csr(self.tree().query_ball_point(queries, radius), nq)
+        lib, geom, dims, cell_start, order = self._grid
+        start = np.empty(nq + 1, np.int64)
+        flag = np.empty(nq, np.uint8)
+        cap = 64 * nq + 64
+        while True:
+            idx = np.empty(cap, np.int64)
+            m = lib.fu_grid_ball(nq, native.ptr(queries, np.float64), native.ptr(radius, np.float64),
+                                 native.ptr(self.points, np.float64), native.ptr(geom, np.float64),
+                                 native.ptr(dims, np.int64), native.ptr(cell_start, np.int64),
+                                 native.ptr(order, np.int64), cap, native.ptr(start, np.int64),
+                                 native.ptr(idx, np.int64), native.ptr(flag, np.uint8))
+            if m >= 0:
+                break
+            cap = -m - 1
+        idx = idx[:m]
+        ask = np.flatnonzero(flag)
+        if ask.size == 0:
+            return start, idx
+        lists = [idx[start[i]:start[i + 1]] for i in range(nq)]  # a few rows (the exact pass)
+        for i, f in zip(ask, self.tree().query_ball_point(queries[ask], radius[ask])):
+            lists[i] = f
+        return self._ball_csr(lists, nq)
+
+    @staticmethod
+    def _ball_csr(found, nq):
+        count = np.fromiter((len(f) for f in found), np.int64, nq)
+        start = np.concatenate([[0], np.cumsum(count)]).astype(np.int64)
+        ids = np.concatenate([np.asarray(f, np.int64) for f in found]) if nq else np.empty(0, np.int64)
+        return start, ids
+
 
 #: at most this many queries left for the exact pass take :func:`_exact_pass_few` (the point
 #: tree already built) instead of a tree over every triangle's centroid: on a 1M-triangle skin
@@ -317,21 +372,70 @@ class _NearestPoints:
 FEW_EXACT = 256
 
 
-def _reach(points, triangles, big_factor=8.0):
-    """``(big triangle ids, reach)`` of :func:`_exact_pass_few`."""
+def _longest_edge2(points, triangles):
+    """``(T,)`` each triangle's longest squared edge: edges 01, 12, 20, each summed
+    ``(x^2 + y^2) + z^2`` (a fixed order, which the compiled kernel keeps: einsum's is not
+    defined), folded by ``np.maximum`` from 0."""
+    n = triangles.shape[0]
+    lib = native.library()
+    if lib is not None and triangles.dtype == np.int64 and triangles.flags.c_contiguous \
+            and points.dtype == np.float64 and points.flags.c_contiguous:
+        out = np.empty(n)
+        pp, tp, op = native.ptr(points, np.float64), native.ptr(triangles, np.int64), native.ptr(out, np.float64)
+        run_blocks(lambda s: lib.fu_longest_edge2(s, min(s + _EDGE_BLOCK, n), pp, tp, op), range(0, n, _EDGE_BLOCK))
+        return out
     cols = [points[triangles[:, k]] for k in range(3)]
-    longest2 = np.zeros(triangles.shape[0])
+    longest2 = np.zeros(n)
     for i, j in ((0, 1), (1, 2), (2, 0)):
         e = cols[i] - cols[j]
-        np.maximum(longest2, np.einsum("ij,ij->i", e, e), out=longest2)
-    del cols
+        s = e[:, 0] * e[:, 0]
+        s += e[:, 1] * e[:, 1]
+        s += e[:, 2] * e[:, 2]
+        np.maximum(longest2, s, out=longest2)
+    return longest2
+
+
+def _centroid_reach(points, triangles):
+    """``(T, 3)`` centroids ``((a + b) + c) / 3`` and ``(T,)`` reaches (largest centroid-to-corner
+    distance) of :func:`_exact_pass`, each square summed ``(x^2 + y^2) + z^2`` (the order the
+    compiled kernel keeps)."""
+    n = triangles.shape[0]
+    lib = native.library()
+    if lib is not None and triangles.dtype == np.int64 and triangles.flags.c_contiguous \
+            and points.dtype == np.float64 and points.flags.c_contiguous:
+        centroid, reach = np.empty((n, 3)), np.empty(n)
+        pp, tp = native.ptr(points, np.float64), native.ptr(triangles, np.int64)
+        cp, rp = native.ptr(centroid, np.float64), native.ptr(reach, np.float64)
+        run_blocks(lambda s: lib.fu_centroid_reach(s, min(s + _EDGE_BLOCK, n), pp, tp, cp, rp),
+                   range(0, n, _EDGE_BLOCK))
+        return centroid, reach
+    a, b, c = points[triangles[:, 0]], points[triangles[:, 1]], points[triangles[:, 2]]
+    centroid = (a + b + c) / 3.0
+    reach2 = None
+    for x in (a, b, c):
+        e = x - centroid
+        s = e[:, 0] * e[:, 0]
+        s += e[:, 1] * e[:, 1]
+        s += e[:, 2] * e[:, 2]
+        reach2 = s if reach2 is None else np.maximum(reach2, s, out=reach2)
+    return centroid, np.sqrt(reach2)
+
+
+#: triangles per block of the compiled longest-edge and reach passes (two workers on a 1M-triangle skin)
+_EDGE_BLOCK = 1 << 18
+
+
+def _reach(points, triangles, big_factor=8.0):
+    """``(big triangle ids, reach)`` of :func:`_exact_pass_few`."""
+    longest2 = _longest_edge2(points, triangles)
     big = longest2 > big_factor ** 2 * np.median(longest2)
     return np.flatnonzero(big), float(np.sqrt(longest2[~big].max(initial=0.0)))
 
 
-def _exact_pass_few(points, triangles, queries, rows, tree, out_tri, out_bary, out_d2, chunk, big_factor=8.0,
+def _exact_pass_few(points, triangles, queries, rows, search, out_tri, out_bary, out_d2, chunk, big_factor=8.0,
                     tables=None):
-    """Exact closest point for a few ``rows``, through the k-d tree over the mesh points.
+    """Exact closest point for a few ``rows``, through the search over the mesh points
+    (``search``: :class:`_NearestPoints`, whose ball query is the k-d tree's).
 
     A triangle with a point closer than ``d`` to the query has a corner closer than ``d`` plus
     its longest edge, so the triangles around the points within ``d + L`` (``L``: the longest
@@ -343,8 +447,8 @@ def _exact_pass_few(points, triangles, queries, rows, tree, out_tri, out_bary, o
         big_ids, reach = tables["big"], tables["reach"]
     else:
         big_ids, reach = _reach(points, triangles, big_factor)
-    found = tree.query_ball_point(queries[rows], np.sqrt(out_d2[rows]) + reach * (1 + 1e-12) + 1e-300)
-    count = np.fromiter((len(f) for f in found), np.int64, rows.size)
+    start, found = search.ball(queries[rows], np.sqrt(out_d2[rows]) + reach * (1 + 1e-12) + 1e-300)
+    count = np.diff(start)
     width = int(count.max(initial=0))
     if width == 0:
         if big_ids.size:
@@ -354,11 +458,10 @@ def _exact_pass_few(points, triangles, queries, rows, tree, out_tri, out_bary, o
     # a (R, width) table of near points, short lists padded with their own first point (a
     # repeated point adds no candidate); the fan pass keeps the best of all (the best so far
     # is among them: its triangle has a corner within d + L)
-    near = np.empty((rows.size, width), np.int64)
-    for i, f in enumerate(found):   # a loop over the few rows (<= FEW_EXACT), not over hairs
-        near[i, :len(f)] = f
-        near[i, len(f):] = f[0] if len(f) else 0
     keep = count > 0
+    col = np.arange(width)
+    at = start[:-1, None] + np.where(col < count[:, None], col, 0)
+    near = np.where(keep[:, None], found[np.minimum(at, max(found.size - 1, 0))], 0)
     # the fan pass replaces a row's answer by the best of its candidates, which hold the best
     # so far unless that was a large triangle: those are tested after it, keeping the closer
     _fan_pass(points, triangles, queries, rows[keep], near[keep], out_tri, out_bary, out_d2, chunk,
@@ -489,10 +592,7 @@ def _exact_pass(points, triangles, queries, rows, out_tri, out_bary, out_d2, chu
     the rest (reach above ``big_factor`` times the median) would blow that radius up for every
     query, so they are left out of the tree and tested against every row instead.
     """
-    a, b, c = points[triangles[:, 0]], points[triangles[:, 1]], points[triangles[:, 2]]
-    centroid = (a + b + c) / 3.0
-    reach = np.sqrt(np.max(np.stack([((x - centroid) ** 2).sum(axis=1) for x in (a, b, c)]), axis=0))
-    del a, b, c
+    centroid, reach = _centroid_reach(points, triangles)
     big = reach > big_factor * np.median(reach)
     big_ids = np.flatnonzero(big)
     small_ids = np.flatnonzero(~big)
@@ -503,23 +603,29 @@ def _exact_pass(points, triangles, queries, rows, out_tri, out_bary, out_d2, chu
                          out_tri, out_bary, out_d2)
     if small_ids.size == 0:
         return
-    from scipy.spatial import cKDTree  # the exact pass, for the few roots the fans cannot vouch for
-
-    tree = cKDTree(centroid[small_ids], balanced_tree=False, compact_nodes=False)
+    # the centroids' search: with the kernels a grid, which answers as a k-d tree over them would
+    # (see _NearestPoints), without one's set-up
+    search = _NearestPoints(np.ascontiguousarray(centroid[small_ids]), make_tree=_centroid_tree)
     unbounded = rows[~np.isfinite(out_d2[rows])]
     if unbounded.size:  # a first bound: the triangle with the nearest centroid
-        _, near = tree.query(queries[unbounded], k=1)
+        _, near = search.query(queries[unbounded], 1)
         _keep_closer(unbounded, small_ids[np.asarray(near).reshape(-1)], queries, points, triangles,
                      out_tri, out_bary, out_d2)
     radius = np.sqrt(out_d2[rows]) + reach[small_ids].max() * (1 + 1e-12)
     for s in range(0, rows.size, chunk):
         r = rows[s:s + chunk]
-        found = tree.query_ball_point(queries[r], radius[s:s + chunk])
-        count = np.fromiter((len(f) for f in found), np.int64, r.size)
-        if count.sum() == 0:
+        start, found = search.ball(queries[r], radius[s:s + chunk])
+        if found.size == 0:
             continue
-        cand = small_ids[np.concatenate([np.asarray(f, np.int64) for f in found])]
-        _keep_closer(np.repeat(r, count), cand, queries, points, triangles, out_tri, out_bary, out_d2)
+        _keep_closer(np.repeat(r, np.diff(start)), small_ids[found], queries, points, triangles, out_tri, out_bary,
+                     out_d2)
+
+
+def _centroid_tree(centroids):
+    """The k-d tree of :func:`_exact_pass` (where the grid leaves a query to a tree, or no kernels)."""
+    from scipy.spatial import cKDTree  # the exact pass, for the roots the fans cannot vouch for
+
+    return cKDTree(centroids, balanced_tree=False, compact_nodes=False)
 
 
 def _unit_clip(x):
