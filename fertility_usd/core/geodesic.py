@@ -28,6 +28,11 @@ from fertility_usd.core.arrays import sorted_unique
 native.declare("fu_dijkstra", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p, native.c_int64,
                native.c_void_p, native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p,
                native.c_int64, native.c_int64)
+native.declare("fu_crossing_rows", native.c_int64, native.c_void_p, native.c_int64, native.c_int64, native.c_void_p,
+               native.c_void_p)
+native.declare("fu_straighten", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p, native.c_int64,
+               native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p,
+               native.c_int64, native.c_double, native.c_int64, native.c_double, native.c_void_p)
 
 #: what scipy's csgraph writes for "no vertex" in predecessors and sources
 _SCIPY_NONE = -9999
@@ -354,6 +359,47 @@ def crossing_edges(edges: np.ndarray, label: np.ndarray) -> np.ndarray:
     return np.flatnonzero(label[edges[:, 0]] != label[edges[:, 1]])
 
 
+def crossing_rows(edges: np.ndarray, label: np.ndarray) -> np.ndarray:
+    """``edges[crossing_edges(edges, label)]``: the ``(K, 2)`` crossing edges themselves, of the
+    edges' dtype (one compiled pass where the kernels are built)."""
+    lib = native.library()
+    if (lib is not None and edges.ndim == 2 and edges.shape[1] == 2 and edges.dtype in (np.int32, np.int64)
+            and label.dtype == np.int64 and edges.flags.c_contiguous and label.flags.c_contiguous):
+        out = np.empty(edges.shape, edges.dtype)   # pages are touched only as far as it is written
+        k = lib.fu_crossing_rows(native.ptr(edges, edges.dtype), edges.dtype.itemsize, edges.shape[0],
+                                 native.ptr(label, np.int64), out.ctypes.data)
+        return out[:k].copy()
+    return edges[crossing_edges(edges, label)]
+
+
+def _straighten_compiled(lib, graph, points, seed_points, label, dist, border, max_stretch, max_rounds, keep_margin):
+    """:func:`straighten_borders` in one compiled call (the same labels and moved vertices, bit
+    for bit: see ``native/rest.c``), or None where the inputs do not fit the kernel."""
+    indptr, indices = graph.indptr, graph.indices
+    if (label.dtype != np.int64 or indptr.dtype != indices.dtype or indptr.dtype not in (np.int32, np.int64)
+            or getattr(graph, "format", None) != "csr"):
+        return None
+    n = label.shape[0]
+    indptr = np.ascontiguousarray(indptr)
+    indices = np.ascontiguousarray(indices)
+    data = np.ascontiguousarray(graph.data, np.float64)
+    pts = np.ascontiguousarray(points, np.float64)
+    seeds = np.ascontiguousarray(seed_points, np.float64)
+    border = np.ascontiguousarray(border, np.int64).reshape(-1, 2)
+    # the caller's own copies (straighten_borders made them): the kernel updates them in place
+    label = np.ascontiguousarray(label)
+    dist = np.ascontiguousarray(dist, np.float64)
+    moved = np.zeros(n, np.uint8)
+    rc = lib.fu_straighten(n, native.ptr(indptr, indptr.dtype), native.ptr(indices, indices.dtype),
+                           indptr.dtype.itemsize, native.ptr(data, np.float64), native.ptr(pts, np.float64),
+                           native.ptr(seeds, np.float64), native.ptr(label, np.int64), native.ptr(dist, np.float64),
+                           native.ptr(border, np.int64), border.shape[0], float(max_stretch), int(max_rounds),
+                           float(keep_margin), native.ptr(moved, np.uint8))
+    if rc != 0:
+        return None
+    return label, np.flatnonzero(moved)
+
+
 def straighten_borders(graph: csr_matrix, points: np.ndarray, seed_points: np.ndarray, label: np.ndarray,
                        dist: np.ndarray, *, border: np.ndarray | None = None, max_stretch: float = 1.5,
                        max_rounds: int = 12):
@@ -380,9 +426,20 @@ def straighten_borders(graph: csr_matrix, points: np.ndarray, seed_points: np.nd
     """
     label = label.copy()
     dist = dist.copy()
-    indptr = graph.indptr.astype(np.int64)
     n = label.shape[0]
     keep_margin = 1.0 - 1e-9
+    if border is None:
+        rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(graph.indptr.astype(np.int64)))
+        cross = label[rows] != label[graph.indices]
+        border = np.stack([rows[cross], graph.indices[cross].astype(np.int64)], axis=1)
+        border = border[border[:, 0] < border[:, 1]]
+    lib = native.library()
+    if lib is not None:
+        got = _straighten_compiled(lib, graph, points, seed_points, label, dist, border, max_stretch, max_rounds,
+                                   keep_margin)
+        if got is not None:
+            return got
+    indptr = graph.indptr.astype(np.int64)
 
     # coordinates as columns: gathering and combining 1-D columns is ~3x faster in numpy than
     # row gathers of (N, 3) blocks and a row-wise dot product
@@ -421,11 +478,6 @@ def straighten_borders(graph: csr_matrix, points: np.ndarray, seed_points: np.nd
         return own[v]
 
     # round 1: every edge between two cells, both ways (u offers its cell to v)
-    if border is None:
-        rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
-        cross = label[rows] != label[graph.indices]
-        border = np.stack([rows[cross], graph.indices[cross].astype(np.int64)], axis=1)
-        border = border[border[:, 0] < border[:, 1]]
     a, b = border[:, 0], border[:, 1]
     la, lb = label[a], label[b]
     live = (la != lb) & (np.minimum(la, lb) >= 0)

@@ -24,9 +24,14 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from fertility_usd.core import closest, geodesic, graph, neighbours, refine
+from fertility_usd.core import closest, geodesic, graph, native, neighbours, refine
 from fertility_usd.core.arrays import first_of_each, sorted_unique
 from fertility_usd.core.skin import Skin
+
+native.declare("fu_three_cells", native.c_int64, native.c_void_p, native.c_void_p, native.c_int64, native.c_int64,
+               native.c_int64, native.c_void_p, native.c_void_p)
+native.declare("fu_cell_pairs", native.c_int64, native.c_void_p, native.c_int64, native.c_void_p, native.c_int64,
+               native.c_void_p)
 
 
 @dataclass
@@ -142,6 +147,52 @@ def _unique_pairs(pairs: np.ndarray, m: int) -> np.ndarray:
     hi = np.maximum(pairs[:, 0], pairs[:, 1])
     key = sorted_unique(lo * m + hi)
     return np.stack([key // m, key % m], axis=1)
+
+
+def _three_cells(cell: np.ndarray, triangles: np.ndarray, t0: int):
+    """The refined triangles whose corners lie in three cells, ascending ``three (S',)``, and the
+    corners' cells of the first ``t0`` triangles ``(t0, 3)`` (the skin's own, split ones not yet
+    fixed): one pass, compiled in two blocks where the kernels are built."""
+    lib = native.library()
+    tris = triangles
+    if (lib is not None and cell.dtype == np.int64 and tris.dtype == np.int64 and tris.flags.c_contiguous
+            and cell.flags.c_contiguous and tris.shape[0] >= t0):
+        from fertility_usd.core.threads import run_blocks
+
+        n = tris.shape[0]
+        tri_cells = np.empty((t0, 3), np.int64)
+        three = np.empty(n, np.int64)   # each block writes from its own start on; touched as written
+        step = max(1, -(-n // 2))
+        found = {}
+
+        def work(r0):
+            found[r0] = lib.fu_three_cells(native.ptr(cell, np.int64), native.ptr(tris, np.int64), r0,
+                                           min(n, r0 + step), t0, native.ptr(tri_cells, np.int64),
+                                           native.ptr(three, np.int64))
+
+        run_blocks(work, range(0, n, step))
+        return np.concatenate([three[r0:r0 + found[r0]] for r0 in sorted(found)] or [three[:0]]), tri_cells
+    tc = cell[tris]
+    c0, c1, c2 = tc[:, 0], tc[:, 1], tc[:, 2]
+    mixed = np.flatnonzero((c0 != c1) & (c1 != c2))  # the few triangles on a border, then the full test
+    three = mixed[(c0[mixed] != c2[mixed]) & (tc[mixed] >= 0).all(axis=1)]
+    return three, tc[:t0].copy()
+
+
+def _cell_pairs(pairs: np.ndarray, cell: np.ndarray, m: int) -> np.ndarray:
+    """``(E, 2)`` the style edges: :func:`_unique_pairs` of the cells of the ``(K, 2)`` vertex
+    pairs whose cells differ (both >= 0); compiled as a counting sort over the ``m`` cells."""
+    lib = native.library()
+    if lib is not None and cell.dtype == np.int64 and cell.flags.c_contiguous:
+        p = np.ascontiguousarray(pairs, np.int64).reshape(-1, 2)
+        out = np.empty((p.shape[0], 2), np.int64)
+        k = lib.fu_cell_pairs(native.ptr(p, np.int64), p.shape[0], native.ptr(cell, np.int64), int(m),
+                              native.ptr(out, np.int64))
+        if k >= 0:
+            return out[:k].copy()
+    ca, cb = cell[pairs[:, 0]], cell[pairs[:, 1]]
+    keep = (ca != cb) & (np.minimum(ca, cb) >= 0)
+    return _unique_pairs(np.stack([ca[keep], cb[keep]], axis=1), m)
 
 
 def _search_tables(n_guides, triangles, loose_edges, lone):
@@ -419,7 +470,7 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     if edit is not None:
         label, moved, struct_dirty = edit
     else:
-        border_edges = np.concatenate([e[geodesic.crossing_edges(e, label)] for e in edge_lists])
+        border_edges = np.concatenate([geodesic.crossing_rows(e, label) for e in edge_lists])
         moved = np.zeros(0, np.int64)
         if straighten and seeds.size:
             label, moved = geodesic.straighten_borders(csr, ref.points, ref.points[seeds], label, dist,
@@ -437,29 +488,22 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     if cells_local is not None:
         three, style_tris, style_edges, tri_cells, pairs = cells_local
     else:
-        tc = cell[ref.triangles]
-        c0, c1, c2 = tc[:, 0], tc[:, 1], tc[:, 2]
-        mixed = np.flatnonzero((c0 != c1) & (c1 != c2))  # the few triangles on a border, then the full test
-        three = mixed[(c0[mixed] != c2[mixed]) & (tc[mixed] >= 0).all(axis=1)]
-        style_tris = _canonical_triangles(tc[three])
+        three, tri_cells = _three_cells(cell, ref.triangles, skin.n_triangles)
+        style_tris = _canonical_triangles(cell[ref.triangles[three]])
         # edges between cells after straightening: the borders before it (some closed since) and
         # every edge at a vertex that moved; no other edge can have changed
         border_pairs = border_edges if edit is None else np.concatenate(
-            [e[geodesic.crossing_edges(e, label)] for e in edge_lists])
+            [geodesic.crossing_rows(e, label) for e in edge_lists])
         if moved.size:
             indptr = csr.indptr.astype(np.int64)
             start = indptr[moved]
             count = indptr[moved + 1] - start
             nbr = csr.indices[np.repeat(start - np.cumsum(count) + count, count) + np.arange(int(count.sum()))]
             border_pairs = np.concatenate([border_pairs, np.stack([np.repeat(moved, count), nbr.astype(np.int64)], 1)])
-        ca, cb = cell[border_pairs[:, 0]], cell[border_pairs[:, 1]]
-        keep = (ca != cb) & (np.minimum(ca, cb) >= 0)
-        style_edges = _unique_pairs(np.stack([ca[keep], cb[keep]], axis=1), max(g, 1))
+        style_edges = _cell_pairs(border_pairs, cell, max(g, 1))
         # cells seen by each ORIGINAL skin triangle: its corners, plus roots inserted inside it
         # the refined array starts with the original triangles; only split parents changed corner 2
-        tri_cells = tc[: skin.n_triangles].copy()
         tri_cells[split] = cell[skin.triangles[split]]
-        del tc, c0, c1, c2
         pairs = None
     tri_edges = _unique_pairs(np.concatenate([style_tris[:, [0, 1]], style_tris[:, [1, 2]],
                                               style_tris[:, [2, 0]]]), max(g, 1))

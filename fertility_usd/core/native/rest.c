@@ -1,2 +1,278 @@
-/* rest kernels of fertility_usd.core.native (see module.c for the rules every kernel keeps). */
+/* rest kernels of fertility_usd.core.native (see module.c for the rules every kernel keeps):
+ * the style mesh's border straightening, its cell tables and the refined graph's insertions,
+ * each the same integers (and the same float operations, in numpy's order) as its numpy twin. */
+#include <math.h>
 #include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* an index array of 4- or 8-byte integers */
+static inline int64_t fu_ix(const void *a, int64_t isz, int64_t i)
+{
+    return isz == 4 ? (int64_t)((const int32_t *)a)[i] : ((const int64_t *)a)[i];
+}
+
+static inline void fu_setix(void *a, int64_t isz, int64_t i, int64_t v)
+{
+    if (isz == 4) ((int32_t *)a)[i] = (int32_t)v;
+    else ((int64_t *)a)[i] = v;
+}
+
+/* core.geodesic.crossing_edges, gathered: the rows (lo, hi) of the (m, 2) edges whose ends have
+ * different labels, in list order, into out (same integer size as the edges). Returns the count. */
+int64_t fu_crossing_rows(const void *edges, int64_t isz, int64_t m, const int64_t *label, void *out)
+{
+    int64_t k = 0;
+    for (int64_t e = 0; e < m; e++) {
+        int64_t a = fu_ix(edges, isz, 2 * e), b = fu_ix(edges, isz, 2 * e + 1);
+        if (label[a] != label[b]) {
+            fu_setix(out, isz, 2 * k, a);
+            fu_setix(out, isz, 2 * k + 1, b);
+            k++;
+        }
+    }
+    return k;
+}
+
+/* geodesic.straighten_borders' estimate_at: the straight line to the cell's seed,
+ * ((dx*dx + dy*dy) + dz*dz) as numpy adds the columns, unless the path is more than
+ * max_stretch times longer */
+static inline double fu_estimate(const double *p, const double *s, double path, double max_stretch)
+{
+    double dx = p[0] - s[0], dy = p[1] - s[1], dz = p[2] - s[2];
+    dx *= dx;
+    dy *= dy;
+    dz *= dz;
+    dx += dy;
+    dx += dz;
+    double straight = sqrt(dx);
+    return path <= max_stretch * straight ? straight : path;
+}
+
+typedef struct {
+    int64_t *v, *cand;
+    double *path, *est;
+    int64_t size, cap;
+} fu_offers;
+
+static int fu_offer(fu_offers *o, int64_t v, int64_t cand, double path, double est)
+{
+    if (o->size == o->cap) {
+        int64_t cap = o->cap ? 2 * o->cap : 1024;
+        int64_t *nv = (int64_t *)realloc(o->v, (size_t)cap * sizeof(int64_t));
+        if (!nv) return -1;
+        o->v = nv;
+        int64_t *nc = (int64_t *)realloc(o->cand, (size_t)cap * sizeof(int64_t));
+        if (!nc) return -1;
+        o->cand = nc;
+        double *np_ = (double *)realloc(o->path, (size_t)cap * sizeof(double));
+        if (!np_) return -1;
+        o->path = np_;
+        double *ne = (double *)realloc(o->est, (size_t)cap * sizeof(double));
+        if (!ne) return -1;
+        o->est = ne;
+        o->cap = cap;
+    }
+    o->v[o->size] = v;
+    o->cand[o->size] = cand;
+    o->path[o->size] = path;
+    o->est[o->size] = est;
+    o->size++;
+    return 0;
+}
+
+static int fu_cmp_i64(const void *a, const void *b)
+{
+    int64_t x = *(const int64_t *)a, y = *(const int64_t *)b;
+    return (x > y) - (x < y);
+}
+
+/* lexsort((est, v)) then the first of each v: the least estimate, the first offer in list order
+ * among equal ones; NaN sorts last */
+static inline int fu_better_offer(double est, double best)
+{
+    return est < best || (isnan(best) && !isnan(est));
+}
+
+/* core.geodesic.straighten_borders with the border given: label (n,) int64 and dist (n,)
+ * float64 are updated in place (the caller's copies), moved (n,) uint8 marks every vertex that
+ * changed cell. Rows of the CSR (indptr/indices of isz bytes, data float64) are read as stored.
+ * Returns 0, or -1 (out of memory: the caller runs numpy). */
+int64_t fu_straighten(int64_t n, const void *indptr, const void *indices, int64_t isz, const double *data,
+                      const double *points, const double *seeds, int64_t *label, double *dist, const int64_t *border,
+                      int64_t k, double max_stretch, int64_t max_rounds, double keep_margin, uint8_t *moved)
+{
+    int64_t rc = -1;
+    double *own = (double *)malloc((size_t)(n > 0 ? n : 1) * sizeof(double));
+    int64_t *slot = (int64_t *)malloc((size_t)(n > 0 ? n : 1) * sizeof(int64_t));
+    int64_t *vnew = NULL;
+    fu_offers o = {0};
+    if (!own || !slot) goto done;
+    for (int64_t i = 0; i < n; i++) { own[i] = NAN; slot[i] = -1; }
+    /* round 1: each live border edge's ends get their own estimate, then the offers, both ways:
+     * first every b-side offer (edge order), then every a-side one, as numpy concatenates them */
+    for (int64_t e = 0; e < k; e++) {
+        int64_t a = border[2 * e], b = border[2 * e + 1];
+        int64_t la = label[a], lb = label[b];
+        if (la == lb || (la < lb ? la : lb) < 0) continue;
+        own[a] = fu_estimate(points + 3 * a, seeds + 3 * la, dist[a], max_stretch);
+        own[b] = fu_estimate(points + 3 * b, seeds + 3 * lb, dist[b], max_stretch);
+    }
+    for (int side = 0; side < 2; side++) {
+        for (int64_t e = 0; e < k; e++) {
+            int64_t a = border[2 * e], b = border[2 * e + 1];
+            int64_t la = label[a], lb = label[b];
+            if (la == lb || (la < lb ? la : lb) < 0) continue;
+            const double *pa = points + 3 * a, *pb = points + 3 * b;
+            double d0 = pa[0] - pb[0], d1 = pa[1] - pb[1], d2 = pa[2] - pb[2];
+            d0 = d0 * d0;
+            d1 = d1 * d1;
+            d2 = d2 * d2;
+            double w = sqrt((d0 + d1) + d2);
+            if (side == 0) {
+                double path = dist[a] + w, est = fu_estimate(pb, seeds + 3 * la, path, max_stretch);
+                if (est < own[b] * keep_margin && fu_offer(&o, b, la, path, est)) goto done;
+            } else {
+                double path = dist[b] + w, est = fu_estimate(pa, seeds + 3 * lb, path, max_stretch);
+                if (est < own[a] * keep_margin && fu_offer(&o, a, lb, path, est)) goto done;
+            }
+        }
+    }
+    int64_t vcap = 0;
+    for (int64_t round = 0; round < max_rounds; round++) {
+        if (o.size == 0) break;
+        /* the best offer per vertex, then the vertices ascending */
+        int64_t nv = 0;
+        if (vcap < o.size) {
+            free(vnew);
+            vcap = o.size;
+            vnew = (int64_t *)malloc((size_t)vcap * sizeof(int64_t));
+            if (!vnew) goto done;
+        }
+        for (int64_t i = 0; i < o.size; i++) {
+            int64_t v = o.v[i], s = slot[v];
+            if (s < 0) { slot[v] = i; vnew[nv++] = v; }
+            else if (fu_better_offer(o.est[i], o.est[s])) slot[v] = i;
+        }
+        qsort(vnew, (size_t)nv, sizeof(int64_t), fu_cmp_i64);
+        for (int64_t j = 0; j < nv; j++) {
+            int64_t v = vnew[j], s = slot[v];
+            label[v] = o.cand[s];
+            own[v] = o.est[s];
+            dist[v] = o.path[s];
+            moved[v] = 1;
+            slot[v] = -1;
+        }
+        /* the next offers: the edges leaving the changed vertices, ascending, in CSR row order */
+        o.size = 0;
+        for (int64_t j = 0; j < nv; j++) {
+            int64_t u = vnew[j], cu = label[u];
+            int64_t e1 = fu_ix(indptr, isz, u + 1);
+            for (int64_t e = fu_ix(indptr, isz, u); e < e1; e++) {
+                int64_t v = fu_ix(indices, isz, e), lv = label[v];
+                if (cu == lv || cu < 0 || lv < 0) continue;
+                double path = dist[u] + data[e];
+                double est = fu_estimate(points + 3 * v, seeds + 3 * cu, path, max_stretch);
+                if (isnan(own[v])) own[v] = fu_estimate(points + 3 * v, seeds + 3 * lv, dist[v], max_stretch);
+                if (est < own[v] * keep_margin && fu_offer(&o, v, cu, path, est)) goto done;
+            }
+        }
+    }
+    rc = 0;
+done:
+    free(own);
+    free(slot);
+    free(vnew);
+    free(o.v);
+    free(o.cand);
+    free(o.path);
+    free(o.est);
+    return rc;
+}
+
+/* The style mesh's "cells" pass over the refined triangles (T', 3) int64: tri_cells (t0, 3) the
+ * cells of the first t0 triangles' corners, and three (T',) the triangles, ascending, whose
+ * three corners lie in three different cells (none -1). Rows [r0, r1) only (tri_cells for
+ * those below t0); three's entries of the block start at three + r0. Returns their count. */
+int64_t fu_three_cells(const int64_t *cell, const int64_t *tris, int64_t r0, int64_t r1, int64_t t0,
+                       int64_t *tri_cells, int64_t *three)
+{
+    int64_t k = 0;
+    int64_t *out = three + r0;
+    for (int64_t t = r0; t < r1; t++) {
+        int64_t c0 = cell[tris[3 * t]], c1 = cell[tris[3 * t + 1]], c2 = cell[tris[3 * t + 2]];
+        if (t < t0) { tri_cells[3 * t] = c0; tri_cells[3 * t + 1] = c1; tri_cells[3 * t + 2] = c2; }
+        if (c0 != c1 && c1 != c2 && c0 != c2 && c0 >= 0 && c1 >= 0 && c2 >= 0) out[k++] = t;
+    }
+    return k;
+}
+
+/* The style edges: the cell pairs (min, max) of the (K, 2) int64 vertex pairs whose cells differ
+ * (both >= 0), sorted by (lo, hi), no repeats (style_mesh._unique_pairs of them): a counting sort
+ * on lo over the m cells, then each lo's his sorted and deduplicated. out (K, 2) int64.
+ * Returns the count, or -1 (out of memory). */
+int64_t fu_cell_pairs(const int64_t *pairs, int64_t k, const int64_t *cell, int64_t m, int64_t *out)
+{
+    int64_t *start = (int64_t *)calloc((size_t)(m + 1), sizeof(int64_t));
+    int64_t *his = (int64_t *)malloc((size_t)(k > 0 ? k : 1) * sizeof(int64_t));
+    if (!start || !his) { free(start); free(his); return -1; }
+    for (int64_t i = 0; i < k; i++) {
+        int64_t a = cell[pairs[2 * i]], b = cell[pairs[2 * i + 1]];
+        if (a == b || (a < b ? a : b) < 0) continue;
+        start[(a < b ? a : b) + 1]++;
+    }
+    for (int64_t c = 0; c < m; c++) start[c + 1] += start[c];
+    for (int64_t i = 0; i < k; i++) {
+        int64_t a = cell[pairs[2 * i]], b = cell[pairs[2 * i + 1]];
+        if (a == b || (a < b ? a : b) < 0) continue;
+        int64_t lo = a < b ? a : b;
+        his[start[lo]++] = a < b ? b : a;
+    }
+    /* start[c] is now the end of c's run (the start of c + 1's) */
+    int64_t u = 0, s = 0;
+    for (int64_t c = 0; c < m; c++) {
+        int64_t e = start[c], len = e - s;
+        int64_t *h = his + s;
+        if (len > 24) qsort(h, (size_t)len, sizeof(int64_t), fu_cmp_i64);
+        else
+            for (int64_t i = 1; i < len; i++) {
+                int64_t x = h[i], j = i - 1;
+                while (j >= 0 && h[j] > x) { h[j + 1] = h[j]; j--; }
+                h[j + 1] = x;
+            }
+        for (int64_t i = 0; i < len; i++) {
+            if (i > 0 && h[i] == h[i - 1]) continue;
+            out[2 * u] = c;
+            out[2 * u + 1] = h[i];
+            u++;
+        }
+        s = e;
+    }
+    free(start);
+    free(his);
+    return u;
+}
+
+/* core.graph.add_vertex_edges' CSR: entries (rows[i], cols[i], w[i]) (sorted by row, then col)
+ * inserted at the end of their rows of the old (n_old, n_old) matrix, which grows to n rows:
+ * np.insert's merge at indptr_old[row + 1], the values in order at equal positions. Old arrays
+ * of isz bytes, new ones of osz. */
+void fu_csr_insert(int64_t n_old, int64_t n, const void *indptr, const void *indices, int64_t isz, const double *data,
+                   int64_t k, const int64_t *rows, const int64_t *cols, const double *w, void *out_indptr,
+                   void *out_indices, int64_t osz, double *out_data)
+{
+    int64_t i = 0, at = 0, nnz = n_old > 0 ? fu_ix(indptr, isz, n_old) : 0;
+    fu_setix(out_indptr, osz, 0, 0);
+    for (int64_t r = 0; r < n; r++) {
+        int64_t s = r < n_old ? fu_ix(indptr, isz, r) : nnz, e = r < n_old ? fu_ix(indptr, isz, r + 1) : nnz;
+        for (int64_t j = s; j < e; j++, at++) {
+            fu_setix(out_indices, osz, at, fu_ix(indices, isz, j));
+            out_data[at] = data[j];
+        }
+        for (; i < k && rows[i] == r; i++, at++) {
+            fu_setix(out_indices, osz, at, cols[i]);
+            out_data[at] = w[i];
+        }
+        fu_setix(out_indptr, osz, r + 1, at);
+    }
+}
