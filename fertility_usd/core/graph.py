@@ -25,6 +25,10 @@ native.declare("fu_edge_lengths", native.c_double, native.c_void_p, native.c_voi
 
 #: edges per block of the compiled edge lengths (two blocks run at once)
 _LENGTH_BLOCK = 1 << 18
+native.declare("fu_csr_insert", None, native.c_int64, native.c_int64, native.c_void_p, native.c_void_p, native.c_int64,
+               native.c_void_p, native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p,
+               native.c_void_p, native.c_int64, native.c_void_p)
+native.declare("fu_take_f64", None, native.c_void_p, native.c_void_p, native.c_int64, native.c_int64, native.c_void_p)
 native.declare("fu_sorted_half_edges", native.c_int64, native.c_void_p, native.c_int64, native.c_int64,
                native.c_int64, native.c_void_p)
 
@@ -363,6 +367,21 @@ def graph_from_layout(layout, length: np.ndarray) -> csr_matrix:
     """The CSR matrix of :func:`csr_layout` with the edges' ``(E,)`` lengths filled in."""
     indptr, cols, entry_edge = layout
     n = indptr.shape[0] - 1
+    lib = native.library()
+    if (lib is not None and entry_edge.size >= 2 * _LENGTH_BLOCK and length.dtype == np.float64
+            and entry_edge.dtype == np.int64 and length.flags.c_contiguous and entry_edge.flags.c_contiguous):
+        # the gather of 2E lengths, in blocks on the worker threads (the constructor itself is cheap)
+        from fertility_usd.core.threads import run_blocks
+
+        data = np.empty(entry_edge.size)
+        m = entry_edge.size
+
+        def work(s):
+            lib.fu_take_f64(native.ptr(length, np.float64), native.ptr(entry_edge, np.int64), s,
+                            min(s + 2 * _LENGTH_BLOCK, m), native.ptr(data, np.float64))
+
+        run_blocks(work, range(0, m, 2 * _LENGTH_BLOCK))
+        return csr_matrix((data, cols, indptr), shape=(n, n))
     return csr_matrix((length[entry_edge], cols, indptr), shape=(n, n))
 
 
@@ -416,10 +435,25 @@ def add_vertex_edges(edges: np.ndarray, graph: csr_matrix, points: np.ndarray, n
     order = np.argsort(rows * n + cols, kind="stable")
     rows, cols, w = rows[order], cols[order], np.concatenate([length, length])[order]
     nnz = graph.indptr[-1]
+    index_dtype = np.int32 if nnz + rows.size < 2**31 and n < 2**31 else np.int64
+    lib = native.library()
+    if (lib is not None and graph.indptr.dtype == graph.indices.dtype and graph.indptr.dtype in (np.int32, np.int64)
+            and graph.format == "csr"):
+        # the same merge in one pass: each row's old entries, then its new ones
+        old_ptr, old_ind = np.ascontiguousarray(graph.indptr), np.ascontiguousarray(graph.indices)
+        old_data = np.ascontiguousarray(graph.data, np.float64)
+        rows, cols, w = (np.ascontiguousarray(x, t) for x, t in ((rows, np.int64), (cols, np.int64), (w, np.float64)))
+        indptr = np.empty(n + 1, index_dtype)
+        indices = np.empty(int(nnz) + rows.size, index_dtype)
+        data = np.empty(int(nnz) + rows.size, np.float64)
+        lib.fu_csr_insert(n_old, n, native.ptr(old_ptr, old_ptr.dtype), native.ptr(old_ind, old_ind.dtype),
+                          old_ptr.dtype.itemsize, native.ptr(old_data, np.float64), rows.size,
+                          native.ptr(rows, np.int64), native.ptr(cols, np.int64), native.ptr(w, np.float64),
+                          indptr.ctypes.data, indices.ctypes.data, indptr.dtype.itemsize, native.ptr(data, np.float64))
+        return edges, csr_matrix((data, indices, indptr), shape=(n, n))
     indptr_old = np.concatenate([graph.indptr.astype(np.int64), np.full(n - n_old, nnz, np.int64)])
     # an old row's new neighbours are new vertices (larger ids): appended at its end keeps it sorted
     at = indptr_old[rows + 1]
-    index_dtype = np.int32 if nnz + rows.size < 2**31 and n < 2**31 else np.int64
     indices = np.insert(graph.indices.astype(index_dtype, copy=False), at, cols.astype(index_dtype))
     data = np.insert(graph.data, at, w)
     indptr = indptr_old + np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])

@@ -276,3 +276,9 @@ void fu_csr_insert(int64_t n_old, int64_t n, const void *indptr, const void *ind
         fu_setix(out_indptr, osz, r + 1, at);
     }
 }
+
+/* out[i] = src[idx[i]] for i in [i0, i1) (numpy's take of a float64 array by int64 indices) */
+void fu_take_f64(const double *src, const int64_t *idx, int64_t i0, int64_t i1, double *out)
+{
+    for (int64_t i = i0; i < i1; i++) out[i] = src[idx[i]];
+}
