@@ -25,9 +25,11 @@ native.declare("fu_edge_lengths", native.c_double, native.c_void_p, native.c_voi
 
 #: edges per block of the compiled edge lengths (two blocks run at once)
 _LENGTH_BLOCK = 1 << 18
-native.declare("fu_csr_insert", None, native.c_int64, native.c_int64, native.c_void_p, native.c_void_p, native.c_int64,
+native.declare("fu_csr_insert_indptr", None, native.c_int64, native.c_int64, native.c_void_p, native.c_int64,
+               native.c_int64, native.c_void_p, native.c_void_p, native.c_int64)
+native.declare("fu_csr_insert_rows", None, native.c_int64, native.c_void_p, native.c_void_p, native.c_int64,
                native.c_void_p, native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p,
-               native.c_void_p, native.c_int64, native.c_void_p)
+               native.c_void_p, native.c_int64, native.c_void_p, native.c_int64, native.c_int64)
 native.declare("fu_take_f64", None, native.c_void_p, native.c_void_p, native.c_int64, native.c_int64, native.c_void_p)
 native.declare("fu_sorted_half_edges", native.c_int64, native.c_void_p, native.c_int64, native.c_int64,
                native.c_int64, native.c_void_p)
@@ -446,10 +448,21 @@ def add_vertex_edges(edges: np.ndarray, graph: csr_matrix, points: np.ndarray, n
         indptr = np.empty(n + 1, index_dtype)
         indices = np.empty(int(nnz) + rows.size, index_dtype)
         data = np.empty(int(nnz) + rows.size, np.float64)
-        lib.fu_csr_insert(n_old, n, native.ptr(old_ptr, old_ptr.dtype), native.ptr(old_ind, old_ind.dtype),
-                          old_ptr.dtype.itemsize, native.ptr(old_data, np.float64), rows.size,
-                          native.ptr(rows, np.int64), native.ptr(cols, np.int64), native.ptr(w, np.float64),
-                          indptr.ctypes.data, indices.ctypes.data, indptr.dtype.itemsize, native.ptr(data, np.float64))
+        isz, osz = old_ptr.dtype.itemsize, indptr.dtype.itemsize
+        lib.fu_csr_insert_indptr(n_old, n, native.ptr(old_ptr, old_ptr.dtype), isz, rows.size,
+                                 native.ptr(rows, np.int64), indptr.ctypes.data, osz)
+        from fertility_usd.core.threads import run_blocks
+
+        # two blocks of rows on the worker threads, each writing its own entries (one when small)
+        step = max(1, -(-n // 2)) if int(nnz) + rows.size >= 1 << 16 else max(n, 1)
+
+        def work(r0):
+            lib.fu_csr_insert_rows(n_old, native.ptr(old_ptr, old_ptr.dtype), native.ptr(old_ind, old_ind.dtype), isz,
+                                   native.ptr(old_data, np.float64), rows.size, native.ptr(rows, np.int64),
+                                   native.ptr(cols, np.int64), native.ptr(w, np.float64), indptr.ctypes.data,
+                                   indices.ctypes.data, osz, native.ptr(data, np.float64), r0, min(n, r0 + step))
+
+        run_blocks(work, range(0, n, step))
         return edges, csr_matrix((data, indices, indptr), shape=(n, n))
     indptr_old = np.concatenate([graph.indptr.astype(np.int64), np.full(n - n_old, nnz, np.int64)])
     # an old row's new neighbours are new vertices (larger ids): appended at its end keeps it sorted

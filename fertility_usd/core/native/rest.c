@@ -256,25 +256,55 @@ int64_t fu_cell_pairs(const int64_t *pairs, int64_t k, const int64_t *cell, int6
 /* core.graph.add_vertex_edges' CSR: entries (rows[i], cols[i], w[i]) (sorted by row, then col)
  * inserted at the end of their rows of the old (n_old, n_old) matrix, which grows to n rows:
  * np.insert's merge at indptr_old[row + 1], the values in order at equal positions. Old arrays
- * of isz bytes, new ones of osz. */
-void fu_csr_insert(int64_t n_old, int64_t n, const void *indptr, const void *indices, int64_t isz, const double *data,
-                   int64_t k, const int64_t *rows, const int64_t *cols, const double *w, void *out_indptr,
-                   void *out_indices, int64_t osz, double *out_data)
+ * of isz bytes, new ones of osz. fu_csr_insert_indptr writes the (n + 1) new row pointers;
+ * fu_csr_insert_rows then the entries of rows [r0, r1) (blocks of rows run side by side). */
+void fu_csr_insert_indptr(int64_t n_old, int64_t n, const void *indptr, int64_t isz, int64_t k, const int64_t *rows,
+                          void *out_indptr, int64_t osz)
 {
-    int64_t i = 0, at = 0, nnz = n_old > 0 ? fu_ix(indptr, isz, n_old) : 0;
+    int64_t i = 0, nnz = fu_ix(indptr, isz, n_old);
     fu_setix(out_indptr, osz, 0, 0);
     for (int64_t r = 0; r < n; r++) {
-        int64_t s = r < n_old ? fu_ix(indptr, isz, r) : nnz, e = r < n_old ? fu_ix(indptr, isz, r + 1) : nnz;
-        for (int64_t j = s; j < e; j++, at++) {
-            fu_setix(out_indices, osz, at, fu_ix(indices, isz, j));
-            out_data[at] = data[j];
-        }
-        for (; i < k && rows[i] == r; i++, at++) {
-            fu_setix(out_indices, osz, at, cols[i]);
-            out_data[at] = w[i];
-        }
-        fu_setix(out_indptr, osz, r + 1, at);
+        while (i < k && rows[i] == r) i++;
+        fu_setix(out_indptr, osz, r + 1, (r < n_old ? fu_ix(indptr, isz, r + 1) : nnz) + i);
     }
+}
+
+static void fu_copy_ix(const void *src, int64_t isz, int64_t s, void *dst, int64_t osz, int64_t d, int64_t len)
+{
+    if (len <= 0) return;
+    if (isz == osz) memcpy((char *)dst + d * osz, (const char *)src + s * isz, (size_t)(len * isz));
+    else
+        for (int64_t j = 0; j < len; j++) fu_setix(dst, osz, d + j, fu_ix(src, isz, s + j));
+}
+
+void fu_csr_insert_rows(int64_t n_old, const void *indptr, const void *indices, int64_t isz, const double *data,
+                        int64_t k, const int64_t *rows, const int64_t *cols, const double *w, const void *out_indptr,
+                        void *out_indices, int64_t osz, double *out_data, int64_t r0, int64_t r1)
+{
+    int64_t nnz = fu_ix(indptr, isz, n_old);
+#define FU_OLD_START(r) ((r) < n_old ? fu_ix(indptr, isz, (r)) : nnz)
+    int64_t lo = 0, hi = k; /* the first insertion at a row >= r0 */
+    while (lo < hi) {
+        int64_t mid = lo + (hi - lo) / 2;
+        if (rows[mid] < r0) lo = mid + 1;
+        else hi = mid;
+    }
+    int64_t i = lo, src = FU_OLD_START(r0), dst = fu_ix(out_indptr, osz, r0);
+    while (i < k && rows[i] < r1) {
+        int64_t r = rows[i], end = FU_OLD_START(r + 1);
+        fu_copy_ix(indices, isz, src, out_indices, osz, dst, end - src);
+        if (end > src) memcpy(out_data + dst, data + src, (size_t)(end - src) * sizeof(double));
+        dst += end - src;
+        src = end;
+        for (; i < k && rows[i] == r; i++, dst++) {
+            fu_setix(out_indices, osz, dst, cols[i]);
+            out_data[dst] = w[i];
+        }
+    }
+    int64_t end = FU_OLD_START(r1);
+    fu_copy_ix(indices, isz, src, out_indices, osz, dst, end - src);
+    if (end > src) memcpy(out_data + dst, data + src, (size_t)(end - src) * sizeof(double));
+#undef FU_OLD_START
 }
 
 /* out[i] = src[idx[i]] for i in [i0, i1) (numpy's take of a float64 array by int64 indices) */
