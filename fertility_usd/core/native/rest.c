@@ -103,41 +103,37 @@ int64_t fu_straighten(int64_t n, const void *indptr, const void *indices, int64_
                       int64_t k, double max_stretch, int64_t max_rounds, double keep_margin, uint8_t *moved)
 {
     int64_t rc = -1;
+    /* numpy's own estimates start as NaN, filled when first needed (and again while NaN):
+     * here "known" says which are filled, so nothing is written at the vertices never looked
+     * at; slot holds 1 + the best offer's index this round (0: none); both calloc'd (lazy) */
     double *own = (double *)malloc((size_t)(n > 0 ? n : 1) * sizeof(double));
-    int64_t *slot = (int64_t *)malloc((size_t)(n > 0 ? n : 1) * sizeof(int64_t));
+    uint8_t *known = (uint8_t *)calloc((size_t)(n > 0 ? n : 1), 1);
+    int64_t *slot = (int64_t *)calloc((size_t)(n > 0 ? n : 1), sizeof(int64_t));
     int64_t *vnew = NULL;
-    fu_offers o = {0};
-    if (!own || !slot) goto done;
-    for (int64_t i = 0; i < n; i++) { own[i] = NAN; slot[i] = -1; }
-    /* round 1: each live border edge's ends get their own estimate, then the offers, both ways:
-     * first every b-side offer (edge order), then every a-side one, as numpy concatenates them */
+    fu_offers o = {0}, o2 = {0};
+    if (!own || !slot || !known) goto done;
+    /* round 1: the offers both ways over each live border edge; numpy lists every b-side offer
+     * (edge order), then every a-side one: the a-side ones wait in o2. The ends' own estimates
+     * are numpy's, made at first need (the state does not change before the first round ends) */
     for (int64_t e = 0; e < k; e++) {
         int64_t a = border[2 * e], b = border[2 * e + 1];
         int64_t la = label[a], lb = label[b];
         if (la == lb || (la < lb ? la : lb) < 0) continue;
-        own[a] = fu_estimate(points + 3 * a, seeds + 3 * la, dist[a], max_stretch);
-        own[b] = fu_estimate(points + 3 * b, seeds + 3 * lb, dist[b], max_stretch);
+        const double *pa = points + 3 * a, *pb = points + 3 * b;
+        if (!known[a]) { own[a] = fu_estimate(pa, seeds + 3 * la, dist[a], max_stretch); known[a] = 1; }
+        if (!known[b]) { own[b] = fu_estimate(pb, seeds + 3 * lb, dist[b], max_stretch); known[b] = 1; }
+        double d0 = pa[0] - pb[0], d1 = pa[1] - pb[1], d2 = pa[2] - pb[2];
+        d0 = d0 * d0;
+        d1 = d1 * d1;
+        d2 = d2 * d2;
+        double w = sqrt((d0 + d1) + d2);
+        double path_b = dist[a] + w, est_b = fu_estimate(pb, seeds + 3 * la, path_b, max_stretch);
+        if (est_b < own[b] * keep_margin && fu_offer(&o, b, la, path_b, est_b)) goto done;
+        double path_a = dist[b] + w, est_a = fu_estimate(pa, seeds + 3 * lb, path_a, max_stretch);
+        if (est_a < own[a] * keep_margin && fu_offer(&o2, a, lb, path_a, est_a)) goto done;
     }
-    for (int side = 0; side < 2; side++) {
-        for (int64_t e = 0; e < k; e++) {
-            int64_t a = border[2 * e], b = border[2 * e + 1];
-            int64_t la = label[a], lb = label[b];
-            if (la == lb || (la < lb ? la : lb) < 0) continue;
-            const double *pa = points + 3 * a, *pb = points + 3 * b;
-            double d0 = pa[0] - pb[0], d1 = pa[1] - pb[1], d2 = pa[2] - pb[2];
-            d0 = d0 * d0;
-            d1 = d1 * d1;
-            d2 = d2 * d2;
-            double w = sqrt((d0 + d1) + d2);
-            if (side == 0) {
-                double path = dist[a] + w, est = fu_estimate(pb, seeds + 3 * la, path, max_stretch);
-                if (est < own[b] * keep_margin && fu_offer(&o, b, la, path, est)) goto done;
-            } else {
-                double path = dist[b] + w, est = fu_estimate(pa, seeds + 3 * lb, path, max_stretch);
-                if (est < own[a] * keep_margin && fu_offer(&o, a, lb, path, est)) goto done;
-            }
-        }
-    }
+    for (int64_t i = 0; i < o2.size; i++)
+        if (fu_offer(&o, o2.v[i], o2.cand[i], o2.path[i], o2.est[i])) goto done;
     int64_t vcap = 0;
     for (int64_t round = 0; round < max_rounds; round++) {
         if (o.size == 0) break;
@@ -150,18 +146,19 @@ int64_t fu_straighten(int64_t n, const void *indptr, const void *indices, int64_
             if (!vnew) goto done;
         }
         for (int64_t i = 0; i < o.size; i++) {
-            int64_t v = o.v[i], s = slot[v];
-            if (s < 0) { slot[v] = i; vnew[nv++] = v; }
-            else if (fu_better_offer(o.est[i], o.est[s])) slot[v] = i;
+            int64_t v = o.v[i], s = slot[v] - 1;
+            if (s < 0) { slot[v] = i + 1; vnew[nv++] = v; }
+            else if (fu_better_offer(o.est[i], o.est[s])) slot[v] = i + 1;
         }
         qsort(vnew, (size_t)nv, sizeof(int64_t), fu_cmp_i64);
         for (int64_t j = 0; j < nv; j++) {
-            int64_t v = vnew[j], s = slot[v];
+            int64_t v = vnew[j], s = slot[v] - 1;
             label[v] = o.cand[s];
             own[v] = o.est[s];
+            known[v] = 1;
             dist[v] = o.path[s];
             moved[v] = 1;
-            slot[v] = -1;
+            slot[v] = 0;
         }
         /* the next offers: the edges leaving the changed vertices, ascending, in CSR row order */
         o.size = 0;
@@ -173,7 +170,10 @@ int64_t fu_straighten(int64_t n, const void *indptr, const void *indices, int64_
                 if (cu == lv || cu < 0 || lv < 0) continue;
                 double path = dist[u] + data[e];
                 double est = fu_estimate(points + 3 * v, seeds + 3 * cu, path, max_stretch);
-                if (isnan(own[v])) own[v] = fu_estimate(points + 3 * v, seeds + 3 * lv, dist[v], max_stretch);
+                if (!known[v] || isnan(own[v])) {
+                    own[v] = fu_estimate(points + 3 * v, seeds + 3 * lv, dist[v], max_stretch);
+                    known[v] = 1;
+                }
                 if (est < own[v] * keep_margin && fu_offer(&o, v, cu, path, est)) goto done;
             }
         }
@@ -181,12 +181,17 @@ int64_t fu_straighten(int64_t n, const void *indptr, const void *indices, int64_
     rc = 0;
 done:
     free(own);
+    free(known);
     free(slot);
     free(vnew);
     free(o.v);
     free(o.cand);
     free(o.path);
     free(o.est);
+    free(o2.v);
+    free(o2.cand);
+    free(o2.path);
+    free(o2.est);
     return rc;
 }
 
@@ -209,31 +214,37 @@ int64_t fu_three_cells(const int64_t *cell, const int64_t *tris, int64_t r0, int
 
 /* The style edges: the cell pairs (min, max) of the (K, 2) int64 vertex pairs whose cells differ
  * (both >= 0), sorted by (lo, hi), no repeats (style_mesh._unique_pairs of them): a counting sort
- * on lo over the m cells, then each lo's his sorted and deduplicated. out (K, 2) int64.
+ * on lo over the m cells; within a lo, repeats are dropped by marking (a style edge is crossed by
+ * many skin edges) and the few distinct his sorted. out (K, 2) int64.
  * Returns the count, or -1 (out of memory). */
 int64_t fu_cell_pairs(const int64_t *pairs, int64_t k, const int64_t *cell, int64_t m, int64_t *out)
 {
     int64_t *start = (int64_t *)calloc((size_t)(m + 1), sizeof(int64_t));
+    int64_t *seen = (int64_t *)malloc((size_t)(m > 0 ? m : 1) * sizeof(int64_t));
     int64_t *his = (int64_t *)malloc((size_t)(k > 0 ? k : 1) * sizeof(int64_t));
-    if (!start || !his) { free(start); free(his); return -1; }
-    for (int64_t i = 0; i < k; i++) {
-        int64_t a = cell[pairs[2 * i]], b = cell[pairs[2 * i + 1]];
-        if (a == b || (a < b ? a : b) < 0) continue;
-        start[(a < b ? a : b) + 1]++;
-    }
-    for (int64_t c = 0; c < m; c++) start[c + 1] += start[c];
+    if (!start || !his || !seen) { free(start); free(his); free(seen); return -1; }
+    for (int64_t c = 0; c < m; c++) seen[c] = -1;
+    /* pass 1: the pairs kept, (lo, hi) packed in out (read back in pass 2: no second gather) */
+    int64_t kept = 0;
     for (int64_t i = 0; i < k; i++) {
         int64_t a = cell[pairs[2 * i]], b = cell[pairs[2 * i + 1]];
         if (a == b || (a < b ? a : b) < 0) continue;
         int64_t lo = a < b ? a : b;
-        his[start[lo]++] = a < b ? b : a;
+        start[lo + 1]++;
+        out[2 * kept] = lo;
+        out[2 * kept + 1] = a < b ? b : a;
+        kept++;
     }
+    for (int64_t c = 0; c < m; c++) start[c + 1] += start[c];
+    for (int64_t i = 0; i < kept; i++) his[start[out[2 * i]]++] = out[2 * i + 1];
     /* start[c] is now the end of c's run (the start of c + 1's) */
     int64_t u = 0, s = 0;
     for (int64_t c = 0; c < m; c++) {
-        int64_t e = start[c], len = e - s;
+        int64_t e = start[c], len = 0;
         int64_t *h = his + s;
-        if (len > 24) qsort(h, (size_t)len, sizeof(int64_t), fu_cmp_i64);
+        for (int64_t i = 0; i < e - s; i++)
+            if (seen[h[i]] != c) { seen[h[i]] = c; h[len++] = h[i]; }
+        if (len > 32) qsort(h, (size_t)len, sizeof(int64_t), fu_cmp_i64);
         else
             for (int64_t i = 1; i < len; i++) {
                 int64_t x = h[i], j = i - 1;
@@ -241,7 +252,6 @@ int64_t fu_cell_pairs(const int64_t *pairs, int64_t k, const int64_t *cell, int6
                 h[j + 1] = x;
             }
         for (int64_t i = 0; i < len; i++) {
-            if (i > 0 && h[i] == h[i - 1]) continue;
             out[2 * u] = c;
             out[2 * u + 1] = h[i];
             u++;
@@ -249,6 +259,7 @@ int64_t fu_cell_pairs(const int64_t *pairs, int64_t k, const int64_t *cell, int6
         s = e;
     }
     free(start);
+    free(seen);
     free(his);
     return u;
 }
