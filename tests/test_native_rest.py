@@ -204,6 +204,10 @@ def test_add_vertex_edges_is_numpys(n_old, extra, m, k, seed, threads):
     try:
         for merged in (True, False):
             _same(*_both(mp, lambda: graph.add_vertex_edges(e, csr, pts, new, merged=merged), threads))
+        layout, lengths = graph.csr_layout(e, n_old), graph.edge_lengths(pts[:n_old], e)
+        want, got = _both(mp, lambda: graph.add_vertex_edges_to_layout(e, layout, lengths, pts, new), threads)
+        _same(want, got)
+        _same(want, graph.add_vertex_edges(e, csr, pts, new, merged=False))
     finally:
         mp.undo()
 
@@ -218,8 +222,10 @@ def test_big_csr_paths(monkeypatch):
     new = np.stack([rng.integers(0, n_old + 500, 1500), rng.integers(n_old, n_old + 500, 1500)], 1)
     for threads in (1, 2):
         def f():
-            csr0 = graph.graph_from_layout(graph.csr_layout(edges, n_old), graph.edge_lengths(pts, edges))
-            return csr0, graph.add_vertex_edges(edges, csr0, new_pts, new, merged=False)
+            layout, lengths = graph.csr_layout(edges, n_old), graph.edge_lengths(pts, edges)
+            csr0 = graph.graph_from_layout(layout, lengths)
+            return (csr0, graph.add_vertex_edges(edges, csr0, new_pts, new, merged=False),
+                    graph.add_vertex_edges_to_layout(edges, layout, lengths, new_pts, new))
         _same(*_both(monkeypatch, f, threads))
 
 

@@ -28,7 +28,7 @@ _LENGTH_BLOCK = 1 << 18
 native.declare("fu_csr_insert_indptr", None, native.c_int64, native.c_int64, native.c_void_p, native.c_int64,
                native.c_int64, native.c_void_p, native.c_void_p, native.c_int64)
 native.declare("fu_csr_insert_rows", None, native.c_int64, native.c_void_p, native.c_void_p, native.c_int64,
-               native.c_void_p, native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p,
+               native.c_void_p, native.c_void_p, native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p,
                native.c_void_p, native.c_int64, native.c_void_p, native.c_int64, native.c_int64)
 native.declare("fu_take_f64", None, native.c_void_p, native.c_void_p, native.c_int64, native.c_int64, native.c_void_p)
 native.declare("fu_sorted_half_edges", native.c_int64, native.c_void_p, native.c_int64, native.c_int64,
@@ -415,6 +415,47 @@ def add_vertex_edges(edges: np.ndarray, graph: csr_matrix, points: np.ndarray, n
     not sorts, which is what makes this cheaper than building the refined graph anew.
     """
     n_old = graph.shape[0]
+    old_max = graph.data.max(initial=0.0) if data_max is None else data_max
+    edges, rows, cols, w = _new_entries(edges, n_old, points, new_edges, merged, old_max)
+    n = points.shape[0]
+    nnz = graph.indptr[-1]
+    index_dtype = np.int32 if nnz + rows.size < 2**31 and n < 2**31 else np.int64
+    lib = native.library()
+    if (lib is not None and graph.indptr.dtype == graph.indices.dtype and graph.indptr.dtype in (np.int32, np.int64)
+            and graph.format == "csr"):
+        return edges, _grow_compiled(lib, n_old, n, graph.indptr, graph.indices, graph.data, None, rows, cols, w,
+                                     index_dtype)
+    indptr_old = np.concatenate([graph.indptr.astype(np.int64), np.full(n - n_old, nnz, np.int64)])
+    # an old row's new neighbours are new vertices (larger ids): appended at its end keeps it sorted
+    at = indptr_old[rows + 1]
+    indices = np.insert(graph.indices.astype(index_dtype, copy=False), at, cols.astype(index_dtype))
+    data = np.insert(graph.data, at, w)
+    indptr = indptr_old + np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])
+    return edges, csr_matrix((data, indices, indptr.astype(index_dtype)), shape=(n, n))
+
+
+def add_vertex_edges_to_layout(edges: np.ndarray, layout, lengths: np.ndarray, points: np.ndarray,
+                               new_edges: np.ndarray):
+    """``add_vertex_edges(edges, graph_from_layout(layout, lengths), points, new_edges, merged=False)``:
+    the same new edges and matrix; compiled, without the matrix in between (the old entries'
+    lengths go straight from ``lengths (E,)`` into the grown matrix, one pass instead of two)."""
+    lib = native.library()
+    indptr0, cols0, entry = layout
+    if (lib is None or indptr0.dtype != cols0.dtype or indptr0.dtype not in (np.int32, np.int64)
+            or entry.dtype != np.int64 or lengths.dtype != np.float64):
+        return add_vertex_edges(edges, graph_from_layout(layout, lengths), points, new_edges, merged=False)
+    n_old = indptr0.shape[0] - 1
+    # graph_from_layout's data are these lengths, each edge twice: the same largest value
+    new, rows, cols, w = _new_entries(edges, n_old, points, new_edges, False, lengths.max(initial=0.0))
+    n = points.shape[0]
+    nnz = int(indptr0[-1])
+    index_dtype = np.int32 if nnz + rows.size < 2**31 and n < 2**31 else np.int64
+    return new, _grow_compiled(lib, n_old, n, indptr0, cols0, lengths, entry, rows, cols, w, index_dtype)
+
+
+def _new_entries(edges, n_old, points, new_edges, merged, old_max):
+    """:func:`add_vertex_edges`' edge list and its new CSR entries ``(rows, cols, w)``, sorted by
+    ``(row, col)``."""
     n = points.shape[0]
     ne = np.asarray(new_edges, np.int64).reshape(-1, 2)
     ne = _dedupe_pairs(ne, n) if ne.size else ne
@@ -429,48 +470,43 @@ def add_vertex_edges(edges: np.ndarray, graph: csr_matrix, points: np.ndarray, n
     length = _edge_lengths(points, lo, hi)
     # the floor edge_graph gives zero-length edges (the longest edge is an old one: a new edge
     # lies inside an old triangle)
-    old_max = graph.data.max(initial=0.0) if data_max is None else data_max
     tiny = max(float(max(old_max, length.max(initial=0.0))) * 1e-12, 1e-300)
     np.maximum(length, tiny, out=length)
     rows = np.concatenate([lo, hi])
     cols = np.concatenate([hi, lo])
     order = np.argsort(rows * n + cols, kind="stable")
-    rows, cols, w = rows[order], cols[order], np.concatenate([length, length])[order]
-    nnz = graph.indptr[-1]
-    index_dtype = np.int32 if nnz + rows.size < 2**31 and n < 2**31 else np.int64
-    lib = native.library()
-    if (lib is not None and graph.indptr.dtype == graph.indices.dtype and graph.indptr.dtype in (np.int32, np.int64)
-            and graph.format == "csr"):
-        # the same merge in one pass: each row's old entries, then its new ones
-        old_ptr, old_ind = np.ascontiguousarray(graph.indptr), np.ascontiguousarray(graph.indices)
-        old_data = np.ascontiguousarray(graph.data, np.float64)
-        rows, cols, w = (np.ascontiguousarray(x, t) for x, t in ((rows, np.int64), (cols, np.int64), (w, np.float64)))
-        indptr = np.empty(n + 1, index_dtype)
-        indices = np.empty(int(nnz) + rows.size, index_dtype)
-        data = np.empty(int(nnz) + rows.size, np.float64)
-        isz, osz = old_ptr.dtype.itemsize, indptr.dtype.itemsize
-        lib.fu_csr_insert_indptr(n_old, n, native.ptr(old_ptr, old_ptr.dtype), isz, rows.size,
-                                 native.ptr(rows, np.int64), indptr.ctypes.data, osz)
-        from fertility_usd.core.threads import run_blocks
+    return edges, rows[order], cols[order], np.concatenate([length, length])[order]
 
-        # two blocks of rows on the worker threads, each writing its own entries (one when small)
-        step = max(1, -(-n // 2)) if int(nnz) + rows.size >= 1 << 16 else max(n, 1)
 
-        def work(r0):
-            lib.fu_csr_insert_rows(n_old, native.ptr(old_ptr, old_ptr.dtype), native.ptr(old_ind, old_ind.dtype), isz,
-                                   native.ptr(old_data, np.float64), rows.size, native.ptr(rows, np.int64),
-                                   native.ptr(cols, np.int64), native.ptr(w, np.float64), indptr.ctypes.data,
-                                   indices.ctypes.data, osz, native.ptr(data, np.float64), r0, min(n, r0 + step))
+def _grow_compiled(lib, n_old, n, old_ptr, old_ind, old_data, entry, rows, cols, w, index_dtype) -> csr_matrix:
+    """The old CSR with the sorted entries ``(rows, cols, w)`` at the ends of their rows, as
+    :func:`add_vertex_edges`' ``np.insert`` places them; old entry ``j``'s value is
+    ``old_data[entry[j]]`` when ``entry`` is given, else ``old_data[j]``."""
+    from fertility_usd.core.threads import run_blocks
 
-        run_blocks(work, range(0, n, step))
-        return edges, csr_matrix((data, indices, indptr), shape=(n, n))
-    indptr_old = np.concatenate([graph.indptr.astype(np.int64), np.full(n - n_old, nnz, np.int64)])
-    # an old row's new neighbours are new vertices (larger ids): appended at its end keeps it sorted
-    at = indptr_old[rows + 1]
-    indices = np.insert(graph.indices.astype(index_dtype, copy=False), at, cols.astype(index_dtype))
-    data = np.insert(graph.data, at, w)
-    indptr = indptr_old + np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])
-    return edges, csr_matrix((data, indices, indptr.astype(index_dtype)), shape=(n, n))
+    old_ptr, old_ind = np.ascontiguousarray(old_ptr), np.ascontiguousarray(old_ind)
+    old_data = np.ascontiguousarray(old_data, np.float64)
+    entry = None if entry is None else np.ascontiguousarray(entry, np.int64)
+    rows, cols, w = (np.ascontiguousarray(x, t) for x, t in ((rows, np.int64), (cols, np.int64), (w, np.float64)))
+    nnz = int(old_ptr[-1])
+    indptr = np.empty(n + 1, index_dtype)
+    indices = np.empty(nnz + rows.size, index_dtype)
+    data = np.empty(nnz + rows.size, np.float64)
+    isz, osz = old_ptr.dtype.itemsize, indptr.dtype.itemsize
+    lib.fu_csr_insert_indptr(n_old, n, native.ptr(old_ptr, old_ptr.dtype), isz, rows.size,
+                             native.ptr(rows, np.int64), indptr.ctypes.data, osz)
+    entry_ptr = None if entry is None else native.ptr(entry, np.int64)
+    # two blocks of rows on the worker threads, each writing its own entries (one when small)
+    step = max(1, -(-n // 2)) if nnz + rows.size >= 1 << 16 else max(n, 1)
+
+    def work(r0):
+        lib.fu_csr_insert_rows(n_old, native.ptr(old_ptr, old_ptr.dtype), native.ptr(old_ind, old_ind.dtype), isz,
+                               native.ptr(old_data, np.float64), entry_ptr, rows.size, native.ptr(rows, np.int64),
+                               native.ptr(cols, np.int64), native.ptr(w, np.float64), indptr.ctypes.data,
+                               indices.ctypes.data, osz, native.ptr(data, np.float64), r0, min(n, r0 + step))
+
+    run_blocks(work, range(0, n, step))
+    return csr_matrix((data, indices, indptr), shape=(n, n))
 
 
 def components(graph: csr_matrix) -> tuple[int, np.ndarray]:

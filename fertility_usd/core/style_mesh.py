@@ -430,13 +430,15 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
         if layout is not None or (kept is not None and not opposite_edges):
             if kept is not None:
                 edges0, csr0 = kept
+                new_edges, csr = graph.add_vertex_edges(edges0, csr0, ref.points, ref.new_edges, merged=False,
+                                                        data_max=skin.__dict__.get("_edge_graph_max"))
             else:
-                # the edge lengths here while the other thread sorts the CSR layout
+                # the edge lengths here while the other thread sorts the CSR layout; the skin's own
+                # matrix is never needed, only the refined one grown from it
                 edges0 = skin_edges.result()
                 lengths0 = graph.edge_lengths(skin.points, edges0)
-                csr0 = graph.graph_from_layout(layout.result(), lengths0)
-            new_edges, csr = graph.add_vertex_edges(edges0, csr0, ref.points, ref.new_edges, merged=False,
-                                                    data_max=skin.__dict__.get("_edge_graph_max") if kept else None)
+                new_edges, csr = graph.add_vertex_edges_to_layout(edges0, layout.result(), lengths0, ref.points,
+                                                                  ref.new_edges)
             edge_lists = (edges0, new_edges)  # the refined skin's edges, in two lists (no merge copy)
         else:
             edges = graph.unique_edges(ref.triangles, n_ref)

@@ -288,8 +288,17 @@ static void fu_copy_ix(const void *src, int64_t isz, int64_t s, void *dst, int64
         for (int64_t j = 0; j < len; j++) fu_setix(dst, osz, d + j, fu_ix(src, isz, s + j));
 }
 
+static void fu_copy_data(const double *data, const int64_t *entry, int64_t s, double *dst, int64_t d, int64_t len)
+{
+    if (len <= 0) return;
+    if (!entry) memcpy(dst + d, data + s, (size_t)len * sizeof(double));
+    else
+        for (int64_t j = 0; j < len; j++) dst[d + j] = data[entry[s + j]];
+}
+
+/* entry: NULL, or the old matrix is graph_from_layout's and its entry j is data[entry[j]] */
 void fu_csr_insert_rows(int64_t n_old, const void *indptr, const void *indices, int64_t isz, const double *data,
-                        int64_t k, const int64_t *rows, const int64_t *cols, const double *w, const void *out_indptr,
+                        const int64_t *entry, int64_t k, const int64_t *rows, const int64_t *cols, const double *w, const void *out_indptr,
                         void *out_indices, int64_t osz, double *out_data, int64_t r0, int64_t r1)
 {
     int64_t nnz = fu_ix(indptr, isz, n_old);
@@ -304,7 +313,7 @@ void fu_csr_insert_rows(int64_t n_old, const void *indptr, const void *indices, 
     while (i < k && rows[i] < r1) {
         int64_t r = rows[i], end = FU_OLD_START(r + 1);
         fu_copy_ix(indices, isz, src, out_indices, osz, dst, end - src);
-        if (end > src) memcpy(out_data + dst, data + src, (size_t)(end - src) * sizeof(double));
+        fu_copy_data(data, entry, src, out_data, dst, end - src);
         dst += end - src;
         src = end;
         for (; i < k && rows[i] == r; i++, dst++) {
@@ -314,7 +323,7 @@ void fu_csr_insert_rows(int64_t n_old, const void *indptr, const void *indices, 
     }
     int64_t end = FU_OLD_START(r1);
     fu_copy_ix(indices, isz, src, out_indices, osz, dst, end - src);
-    if (end > src) memcpy(out_data + dst, data + src, (size_t)(end - src) * sizeof(double));
+    fu_copy_data(data, entry, src, out_data, dst, end - src);
 #undef FU_OLD_START
 }
 
