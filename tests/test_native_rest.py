@@ -227,6 +227,9 @@ def test_big_csr_paths(monkeypatch):
             return (csr0, graph.add_vertex_edges(edges, csr0, new_pts, new, merged=False),
                     graph.add_vertex_edges_to_layout(edges, layout, lengths, new_pts, new))
         _same(*_both(monkeypatch, f, threads))
+        label = rng.integers(-1, 40, n_old)
+        for e in (edges, edges.astype(np.int32)):
+            _same(*_both(monkeypatch, lambda: geodesic.crossing_rows(e, label), threads))
 
 
 def test_hand_cases():

@@ -365,10 +365,20 @@ def crossing_rows(edges: np.ndarray, label: np.ndarray) -> np.ndarray:
     lib = native.library()
     if (lib is not None and edges.ndim == 2 and edges.shape[1] == 2 and edges.dtype in (np.int32, np.int64)
             and label.dtype == np.int64 and edges.flags.c_contiguous and label.flags.c_contiguous):
-        out = np.empty(edges.shape, edges.dtype)   # pages are touched only as far as it is written
-        k = lib.fu_crossing_rows(native.ptr(edges, edges.dtype), edges.dtype.itemsize, edges.shape[0],
-                                 native.ptr(label, np.int64), out.ctypes.data)
-        return out[:k].copy()
+        from fertility_usd.core.threads import run_blocks
+
+        m = edges.shape[0]
+        out = np.empty(edges.shape, edges.dtype)   # each block writes from its own first row on
+        step = max(1, -(-m // 2)) if m >= 1 << 18 else max(m, 1)
+        found = {}
+        isz = edges.dtype.itemsize
+
+        def work(e0):
+            found[e0] = lib.fu_crossing_rows(edges.ctypes.data + e0 * 2 * isz, isz, min(m, e0 + step) - e0,
+                                             native.ptr(label, np.int64), out.ctypes.data + e0 * 2 * isz)
+
+        run_blocks(work, range(0, m, step))
+        return np.concatenate([out[e0:e0 + found[e0]] for e0 in sorted(found)] or [out[:0]])
     return edges[crossing_edges(edges, label)]
 
 

@@ -448,6 +448,13 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
         timings["graph"] = time.perf_counter() - t  # with the thread: the wait for it, plus the insertions
 
     t = time.perf_counter()
+    split = sorted_unique(root_tri[used & (ref.root_vertex >= ref.n_original_points)])
+    # tables that do not depend on the colouring: made on the second core while this one colours
+    # (the compiled Dijkstra runs without the GIL)
+    side = ThreadPoolExecutor(max_workers=1)
+    split_future = side.submit(_split_tables, skin, ref, split, root_bary)
+    spacing_future = side.submit(_guide_spacing, snapped, used, skin) if previous is None else None
+    side.shutdown(wait=False)
     seeds = ref.root_vertex[used]
     guide_of_seed = np.flatnonzero(used)
     carried = _carry_colouring(previous, guide_map, ref, root_tri, root_bary, used) if previous is not None else None
@@ -463,7 +470,6 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     label = geodesic.labels_of(source, seeds, n_ref)
     timings["colour"] = time.perf_counter() - t
     t = time.perf_counter()
-    split = sorted_unique(root_tri[used & (ref.root_vertex >= ref.n_original_points)])
     edit = None
     if (found is not None and straighten and seeds.size and len(edge_lists) == 2
             and previous.edit_state is not None and previous.edit_state.get("pairs") is not None):
@@ -528,9 +534,9 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     extra_tri = root_tri[extra_rows][order]
     extra_cell = extra_rows[order]
 
-    split_tables = _split_tables(skin, ref, split, root_bary)
-    spacing = None
-    if previous is not None and guide_map is not None:
+    split_tables = split_future.result()
+    spacing = None if spacing_future is None else spacing_future.result()
+    if spacing is None and previous is not None and guide_map is not None:
         spacing = _spacing_after_edit(previous, guide_map, snapped, used)
     if spacing is None:
         spacing = _guide_spacing(snapped, used, skin)
