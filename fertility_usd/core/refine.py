@@ -96,9 +96,13 @@ def insert_roots(points: np.ndarray, triangles: np.ndarray, root_tri: np.ndarray
         keep[taken] = False
         live, bary = live[keep], bary[keep]
 
-    triangles_all = np.concatenate([tris[0], np.zeros((2 * live.size, 3), np.int64)])
-    tri_origin = np.concatenate([np.arange(n_tri, dtype=np.int64), np.zeros(2 * live.size, np.int64)])
-    all_points = np.concatenate([points, np.zeros((live.size, 3))])
+    # every row past the skin's own is written by the rounds below (each root inserted makes one
+    # point and two children), so the tails need no zeros; one pass per array, not two
+    triangles_all = np.empty((n_tri + 2 * live.size, 3), np.int64)
+    triangles_all[:n_tri] = tris[0]
+    tri_origin = np.arange(n_tri + 2 * live.size, dtype=np.int64)
+    all_points = np.empty((n0 + live.size, 3))
+    all_points[:n0] = points
     cur_tri = root_tri[live].astype(np.int64)
     next_tri = n_tri
     next_point = 0
