@@ -230,6 +230,17 @@ def test_big_csr_paths(monkeypatch):
         label = rng.integers(-1, 40, n_old)
         for e in (edges, edges.astype(np.int32)):
             _same(*_both(monkeypatch, lambda: geodesic.crossing_rows(e, label), threads))
+    # a border past the straightening's block size: round 1 in two blocks
+    csr = graph.edge_graph(pts, edges, assume_unique=True)
+    seeds = rng.choice(n_old, 6000, replace=False)
+    label, dist = geodesic.colour_vertices(csr, seeds)
+    border = edges[geodesic.crossing_edges(edges, label)]
+    assert border.shape[0] >= 1 << 16
+    for threads in (1, 2):
+        want, got = _both(monkeypatch, lambda: geodesic.straighten_borders(csr, pts, pts[seeds], label, dist,
+                                                                           border=border), threads)
+        _same(want, got)
+        assert got[1].size > 100
 
 
 def test_hand_cases():

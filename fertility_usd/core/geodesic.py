@@ -30,9 +30,13 @@ native.declare("fu_dijkstra", native.c_int64, native.c_int64, native.c_void_p, n
                native.c_int64, native.c_int64)
 native.declare("fu_crossing_rows", native.c_int64, native.c_void_p, native.c_int64, native.c_int64, native.c_void_p,
                native.c_void_p)
-native.declare("fu_straighten", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p, native.c_int64,
-               native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p,
-               native.c_int64, native.c_double, native.c_int64, native.c_double, native.c_void_p)
+native.declare("fu_straighten_offers", None, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p,
+               native.c_void_p, native.c_int64, native.c_int64, native.c_int64, native.c_double, native.c_double,
+               native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p)
+native.declare("fu_straighten_rounds", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p,
+               native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p,
+               native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_int64, native.c_double,
+               native.c_int64, native.c_double, native.c_void_p)
 
 #: what scipy's csgraph writes for "no vertex" in predecessors and sources
 _SCIPY_NONE = -9999
@@ -399,12 +403,34 @@ def _straighten_compiled(lib, graph, points, seed_points, label, dist, border, m
     # the caller's own copies (straighten_borders made them): the kernel updates them in place
     label = np.ascontiguousarray(label)
     dist = np.ascontiguousarray(dist, np.float64)
+    from fertility_usd.core.threads import run_blocks
+
+    # round 1's offers in blocks of the border on the worker threads, then numpy's order: every
+    # b-side offer (edge order), then every a-side one
+    k = border.shape[0]
+    ov, oc = np.empty(2 * k, np.int64), np.empty(2 * k, np.int64)
+    op, oe = np.empty(2 * k), np.empty(2 * k)
+    step = max(1, -(-k // 2)) if k >= 1 << 16 else max(k, 1)
+    counts = np.zeros((max(1, -(-k // step)), 2), np.int64)
+    ptrs = [native.ptr(x, x.dtype) for x in (ov, oc, op, oe)]
+
+    def work(e0):
+        lib.fu_straighten_offers(native.ptr(pts, np.float64), native.ptr(seeds, np.float64), native.ptr(label, np.int64),
+                                 native.ptr(dist, np.float64), native.ptr(border, np.int64), k, e0, min(k, e0 + step),
+                                 float(max_stretch), float(keep_margin), *ptrs, counts[e0 // step:].ctypes.data)
+
+    run_blocks(work, range(0, k, step))
+    keep = [np.arange(e0, e0 + counts[i, 0]) for i, e0 in enumerate(range(0, k, step))]
+    keep += [k + np.arange(e0, e0 + counts[i, 1]) for i, e0 in enumerate(range(0, k, step))]
+    sel = np.concatenate(keep) if keep else np.zeros(0, np.int64)
+    ov, oc, op, oe = ov[sel], oc[sel], op[sel], oe[sel]
     moved = np.zeros(n, np.uint8)
-    rc = lib.fu_straighten(n, native.ptr(indptr, indptr.dtype), native.ptr(indices, indices.dtype),
-                           indptr.dtype.itemsize, native.ptr(data, np.float64), native.ptr(pts, np.float64),
-                           native.ptr(seeds, np.float64), native.ptr(label, np.int64), native.ptr(dist, np.float64),
-                           native.ptr(border, np.int64), border.shape[0], float(max_stretch), int(max_rounds),
-                           float(keep_margin), native.ptr(moved, np.uint8))
+    rc = lib.fu_straighten_rounds(n, native.ptr(indptr, indptr.dtype), native.ptr(indices, indices.dtype),
+                                  indptr.dtype.itemsize, native.ptr(data, np.float64), native.ptr(pts, np.float64),
+                                  native.ptr(seeds, np.float64), native.ptr(label, np.int64),
+                                  native.ptr(dist, np.float64), native.ptr(ov, np.int64), native.ptr(oc, np.int64),
+                                  native.ptr(op, np.float64), native.ptr(oe, np.float64), ov.size,
+                                  float(max_stretch), int(max_rounds), float(keep_margin), native.ptr(moved, np.uint8))
     if rc != 0:
         return None
     return label, np.flatnonzero(moved)

@@ -94,46 +94,61 @@ static inline int fu_better_offer(double est, double best)
     return est < best || (isnan(best) && !isnan(est));
 }
 
-/* core.geodesic.straighten_borders with the border given: label (n,) int64 and dist (n,)
- * float64 are updated in place (the caller's copies), moved (n,) uint8 marks every vertex that
- * changed cell. Rows of the CSR (indptr/indices of isz bytes, data float64) are read as stored.
- * Returns 0, or -1 (out of memory: the caller runs numpy). */
-int64_t fu_straighten(int64_t n, const void *indptr, const void *indices, int64_t isz, const double *data,
-                      const double *points, const double *seeds, int64_t *label, double *dist, const int64_t *border,
-                      int64_t k, double max_stretch, int64_t max_rounds, double keep_margin, uint8_t *moved)
+/* round 1's offers of border edges [e0, e1): the b-side ones (edge order) at ov[e0..], the
+ * a-side ones at ov[k + e0..] (k: the border's length), with their cells oc, paths op and
+ * estimates oe; counts[0], counts[1] get how many of each. The ends' own estimates are made
+ * per edge, not kept: they are numpy's round-1 values (the state does not change in round 1),
+ * and a block writes nothing shared (blocks run side by side). */
+void fu_straighten_offers(const double *points, const double *seeds, const int64_t *label, const double *dist,
+                          const int64_t *border, int64_t k, int64_t e0, int64_t e1, double max_stretch,
+                          double keep_margin, int64_t *ov, int64_t *oc, double *op, double *oe, int64_t *counts)
 {
-    int64_t rc = -1;
-    /* numpy's own estimates start as NaN, filled when first needed (and again while NaN):
-     * here "known" says which are filled, so nothing is written at the vertices never looked
-     * at; slot holds 1 + the best offer's index this round (0: none); both calloc'd (lazy) */
-    double *own = (double *)malloc((size_t)(n > 0 ? n : 1) * sizeof(double));
-    uint8_t *known = (uint8_t *)calloc((size_t)(n > 0 ? n : 1), 1);
-    int64_t *slot = (int64_t *)calloc((size_t)(n > 0 ? n : 1), sizeof(int64_t));
-    int64_t *vnew = NULL;
-    fu_offers o = {0}, o2 = {0};
-    if (!own || !slot || !known) goto done;
-    /* round 1: the offers both ways over each live border edge; numpy lists every b-side offer
-     * (edge order), then every a-side one: the a-side ones wait in o2. The ends' own estimates
-     * are numpy's, made at first need (the state does not change before the first round ends) */
-    for (int64_t e = 0; e < k; e++) {
+    int64_t nb = e0, na = k + e0;
+    for (int64_t e = e0; e < e1; e++) {
         int64_t a = border[2 * e], b = border[2 * e + 1];
         int64_t la = label[a], lb = label[b];
         if (la == lb || (la < lb ? la : lb) < 0) continue;
         const double *pa = points + 3 * a, *pb = points + 3 * b;
-        if (!known[a]) { own[a] = fu_estimate(pa, seeds + 3 * la, dist[a], max_stretch); known[a] = 1; }
-        if (!known[b]) { own[b] = fu_estimate(pb, seeds + 3 * lb, dist[b], max_stretch); known[b] = 1; }
+        double own_a = fu_estimate(pa, seeds + 3 * la, dist[a], max_stretch);
+        double own_b = fu_estimate(pb, seeds + 3 * lb, dist[b], max_stretch);
         double d0 = pa[0] - pb[0], d1 = pa[1] - pb[1], d2 = pa[2] - pb[2];
         d0 = d0 * d0;
         d1 = d1 * d1;
         d2 = d2 * d2;
         double w = sqrt((d0 + d1) + d2);
         double path_b = dist[a] + w, est_b = fu_estimate(pb, seeds + 3 * la, path_b, max_stretch);
-        if (est_b < own[b] * keep_margin && fu_offer(&o, b, la, path_b, est_b)) goto done;
+        if (est_b < own_b * keep_margin) { ov[nb] = b; oc[nb] = la; op[nb] = path_b; oe[nb] = est_b; nb++; }
         double path_a = dist[b] + w, est_a = fu_estimate(pa, seeds + 3 * lb, path_a, max_stretch);
-        if (est_a < own[a] * keep_margin && fu_offer(&o2, a, lb, path_a, est_a)) goto done;
+        if (est_a < own_a * keep_margin) { ov[na] = a; oc[na] = lb; op[na] = path_a; oe[na] = est_a; na++; }
     }
-    for (int64_t i = 0; i < o2.size; i++)
-        if (fu_offer(&o, o2.v[i], o2.cand[i], o2.path[i], o2.est[i])) goto done;
+    counts[0] = nb - e0;
+    counts[1] = na - k - e0;
+}
+
+/* core.geodesic.straighten_borders from round 1's offers (m of them, in numpy's order:
+ * fu_straighten_offers'): label (n,) int64 and dist (n,) float64 are updated in place (the
+ * caller's copies), moved (n,) uint8 marks every vertex that changed cell. Rows of the CSR
+ * (indptr/indices of isz bytes, data float64) are read as stored. Returns 0, or -1 (out of
+ * memory: the caller runs numpy). */
+int64_t fu_straighten_rounds(int64_t n, const void *indptr, const void *indices, int64_t isz, const double *data,
+                             const double *points, const double *seeds, int64_t *label, double *dist,
+                             const int64_t *ov, const int64_t *oc, const double *op, const double *oe, int64_t m,
+                             double max_stretch, int64_t max_rounds, double keep_margin, uint8_t *moved)
+{
+    int64_t rc = -1;
+    /* numpy's own estimates start as NaN, filled when first needed (and again while NaN):
+     * here "known" says which are filled, so nothing is written at the vertices never looked
+     * at; slot holds 1 + the best offer's index this round (0: none); both calloc'd (lazy).
+     * Round 1's own estimates need no keeping: a vertex's stands until it moves, and a move
+     * sets it, so made again at first need it is the same value */
+    double *own = (double *)malloc((size_t)(n > 0 ? n : 1) * sizeof(double));
+    uint8_t *known = (uint8_t *)calloc((size_t)(n > 0 ? n : 1), 1);
+    int64_t *slot = (int64_t *)calloc((size_t)(n > 0 ? n : 1), sizeof(int64_t));
+    int64_t *vnew = NULL;
+    fu_offers o = {0};
+    if (!own || !slot || !known) goto done;
+    for (int64_t i = 0; i < m; i++)
+        if (fu_offer(&o, ov[i], oc[i], op[i], oe[i])) goto done;
     int64_t vcap = 0;
     for (int64_t round = 0; round < max_rounds; round++) {
         if (o.size == 0) break;
@@ -188,10 +203,6 @@ done:
     free(o.cand);
     free(o.path);
     free(o.est);
-    free(o2.v);
-    free(o2.cand);
-    free(o2.path);
-    free(o2.est);
     return rc;
 }
 
