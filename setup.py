@@ -9,6 +9,7 @@ round as numpy does.
 """
 
 import glob
+import hashlib
 import os
 
 from setuptools import Extension, setup
@@ -16,6 +17,21 @@ from setuptools import Extension, setup
 HERE = os.path.dirname(os.path.abspath(__file__))
 SOURCES = sorted(os.path.relpath(p, HERE) for p in glob.glob(os.path.join(HERE, "fertility_usd", "core", "native", "*.c")))
 
+
+
+def source_hash(paths) -> str:
+    """sha256 over the sources' names and bytes: built into the library, and checked by the
+    loader against the sources beside it (a checkout pulled without a rebuild must not call a
+    library whose kernels have other signatures: it would crash, not fail)."""
+    h = hashlib.sha256()
+    for p in paths:
+        h.update(os.path.basename(p).encode() + b"\0")
+        with open(os.path.join(HERE, p), "rb") as f:
+            h.update(f.read())
+    return h.hexdigest()
+
+
 setup(ext_modules=[Extension("fertility_usd.core.native._kernels", sources=SOURCES, optional=True,
+                             define_macros=[("FU_SOURCE_HASH", '"' + source_hash(SOURCES) + '"')],
                              extra_compile_args=["-O2", "-ffp-contract=off", "-fno-fast-math", "-fno-math-errno",
                                                  "-std=c99"])])

@@ -68,3 +68,21 @@ def test_a_groom_writes_the_same_bytes_with_and_without_the_kernels(tmp_path, sa
         assert proc.returncode == 0, proc.stderr
     kernels, numpy_ = _layer_hashes(tmp_path / "kernels"), _layer_hashes(tmp_path / "numpy")
     assert len(kernels) >= 3 and kernels == numpy_
+
+
+def test_a_library_built_from_other_sources_is_not_loaded(tmp_path):
+    # a checkout updated without a rebuild: the library's kernels may have other signatures,
+    # which would crash rather than fail; the loader sees it and runs numpy
+    import shutil
+
+    if native.library() is None:
+        pytest.skip(native.status())
+    pkg = tmp_path / "fertility_usd"
+    import pathlib
+
+    shutil.copytree(pathlib.Path(native.__file__).parents[2], pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    (pkg / "core" / "native" / "mesh.c").write_text((pkg / "core" / "native" / "mesh.c").read_text() + "/* changed */\n")
+    code = "from fertility_usd.core import native; print(native.status())"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, check=True,
+                         env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"})
+    assert "built from other sources" in out.stdout, out.stdout

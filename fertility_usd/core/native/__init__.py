@@ -44,11 +44,34 @@ def _load():
     if found != ABI_VERSION:
         return None, (f"the compiled kernels at {spec.origin} are version {found}, this package needs "
                       f"{ABI_VERSION}: reinstall the package")
+    lib.fu_source_hash.restype = ctypes.c_char_p
+    lib.fu_source_hash.argtypes = []
+    built = lib.fu_source_hash().decode("ascii")
+    here = source_hash()
+    if here is not None and built != here:
+        return None, ("the compiled kernels were built from other sources than the ones beside them "
+                      "(updated without a rebuild): reinstall the package (pip install -e . in a checkout)")
     for name, (restype, argtypes) in _SIGNATURES.items():
         fn = getattr(lib, name)
         fn.restype = restype
         fn.argtypes = argtypes
     return lib, None
+
+
+def source_hash() -> str | None:
+    """sha256 of the C sources beside this file, as setup.py computes it (None: none shipped)."""
+    import hashlib
+
+    folder = os.path.dirname(os.path.abspath(__file__))
+    names = sorted(n for n in os.listdir(folder) if n.endswith(".c"))
+    if not names:
+        return None
+    h = hashlib.sha256()
+    for n in names:
+        h.update(n.encode() + b"\0")
+        with open(os.path.join(folder, n), "rb") as f:
+            h.update(f.read())
+    return h.hexdigest()
 
 
 #: every kernel's C signature: name -> (restype, argtypes); pointers are ``c_void_p``

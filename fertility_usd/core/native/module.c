@@ -11,6 +11,14 @@
 /* raised whenever a kernel's signature or meaning changes: the loader refuses a stale build */
 int64_t fu_abi_version(void) { return 1; }
 
+#ifndef FU_SOURCE_HASH
+#define FU_SOURCE_HASH ""
+#endif
+/* the sha256 of the sources this library was built from (setup.py): the loader compares it with
+ * the sources beside it, so a checkout updated without a rebuild runs numpy instead of calling
+ * kernels whose signatures changed */
+const char *fu_source_hash(void) { return FU_SOURCE_HASH; }
+
 static struct PyModuleDef kernels_module = {PyModuleDef_HEAD_INIT, "_kernels",
     "Compiled kernels of fertility_usd (called through ctypes: see fertility_usd.core.native).", -1, NULL};
 
