@@ -1267,10 +1267,13 @@ def _export_checked(layer, tmp: str, target: str, must_have, syncs: "_Syncs | No
     ``syncs``' thread when given: :meth:`_Syncs.wait` before anything replaces a target)."""
     if os.path.exists(tmp):
         os.unlink(tmp)
+    flusher = _start_flushing(tmp)
     try:
         ok = layer.Export(tmp)
     except Exception as exc:  # noqa: BLE001 - Tf.ErrorException and OS errors alike
         raise OutputError(f"{target}: could not write the layer ({str(exc).strip().splitlines()[-1]})") from None
+    finally:
+        _stop_flushing(flusher)
     if not ok or not os.path.exists(tmp):
         raise OutputError(f"{target}: could not write the layer (export failed)")
     try:
@@ -1288,6 +1291,39 @@ def _export_checked(layer, tmp: str, target: str, must_have, syncs: "_Syncs | No
         syncs.start(tmp, target)
     else:
         _fsync_file(tmp)
+
+
+native.declare("fu_flush_start", native.c_void_p, ctypes.c_char_p, ctypes.c_char_p, native.c_int64)
+native.declare("fu_flush_stop", native.c_int64, native.c_void_p)
+
+#: how often the flushing thread of :func:`_start_flushing` asks the kernel to write the
+#: export's dirty pages out (microseconds)
+FLUSH_INTERVAL_US = 5000
+#: layers are flushed while exported (see :func:`_start_flushing`); False: only fsynced after
+FLUSH_WHILE_EXPORTING = True
+
+
+def _start_flushing(tmp: str):
+    """A native thread (needs no GIL: USD's ``Export`` holds it) that starts the writeback of
+    the file USD is exporting ``tmp`` through, as soon as that file exists and every
+    :data:`FLUSH_INTERVAL_US` while it grows, so the disk works during the export and the fsync
+    after it has less left (the fsync stays: it is what makes the bytes durable). USD writes
+    ``<stem of tmp>.XXXXXX`` and renames it to ``tmp``: the thread looks for that prefix.
+    Returns a handle for :func:`_stop_flushing`, or None (not Linux, no kernels)."""
+    lib = native.library()
+    if lib is None or not FLUSH_WHILE_EXPORTING:
+        return None
+    folder, base = os.path.split(os.path.abspath(tmp))
+    prefix = os.path.splitext(base)[0] + "."
+    return lib.fu_flush_start(os.fsencode(folder), os.fsencode(prefix), FLUSH_INTERVAL_US) or None
+
+
+def _stop_flushing(handle) -> int:
+    """Stop the thread of :func:`_start_flushing` and wait for it: it holds no file after this.
+    Returns how many flushes it made."""
+    if handle is None:
+        return 0
+    return int(native.library().fu_flush_stop(handle))
 
 
 def _fsync_file(path: str) -> None:
