@@ -1293,7 +1293,7 @@ def _export_checked(layer, tmp: str, target: str, must_have, syncs: "_Syncs | No
         _fsync_file(tmp)
 
 
-native.declare("fu_flush_start", native.c_void_p, ctypes.c_char_p, ctypes.c_char_p, native.c_int64)
+native.declare("fu_flush_start", native.c_void_p, ctypes.c_char_p, ctypes.c_char_p, native.c_int64, native.c_int64)
 native.declare("fu_flush_stop", native.c_int64, native.c_void_p)
 
 #: how often the flushing thread of :func:`_start_flushing` asks the kernel to write the
@@ -1301,6 +1301,7 @@ native.declare("fu_flush_stop", native.c_int64, native.c_void_p)
 FLUSH_INTERVAL_US = 5000
 #: layers are flushed while exported (see :func:`_start_flushing`); False: only fsynced after
 FLUSH_WHILE_EXPORTING = True
+FLUSH_LAG = 8 << 20
 
 
 def _start_flushing(tmp: str):
@@ -1315,7 +1316,7 @@ def _start_flushing(tmp: str):
         return None
     folder, base = os.path.split(os.path.abspath(tmp))
     prefix = os.path.splitext(base)[0] + "."
-    return lib.fu_flush_start(os.fsencode(folder), os.fsencode(prefix), FLUSH_INTERVAL_US) or None
+    return lib.fu_flush_start(os.fsencode(folder), os.fsencode(prefix), FLUSH_INTERVAL_US, FLUSH_LAG) or None
 
 
 def _stop_flushing(handle) -> int:

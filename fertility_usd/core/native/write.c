@@ -19,6 +19,7 @@
 #include <pthread.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -28,6 +29,7 @@ struct flusher {
     pthread_cond_t wake;
     int stop;
     int64_t interval_ns;
+    int64_t lag;
     int64_t flushes; /* sync_file_range calls made on the file found: for the caller's tests */
     char *dir;
     char *prefix;
@@ -52,17 +54,40 @@ static int find_file(struct flusher *f)
     return fd;
 }
 
+#define CHUNK ((int64_t)4 << 20)
+
+static int stopping(struct flusher *f)
+{
+    pthread_mutex_lock(&f->lock);
+    int stop = f->stop;
+    pthread_mutex_unlock(&f->lock);
+    return stop;
+}
+
 static void *run(void *arg)
 {
     struct flusher *f = arg;
     int fd = -1;
+    int64_t done = 0;
     pthread_mutex_lock(&f->lock);
     while (!f->stop) {
         pthread_mutex_unlock(&f->lock);
         if (fd < 0)
             fd = find_file(f);
-        if (fd >= 0 && sync_file_range(fd, 0, 0, SYNC_FILE_RANGE_WRITE) == 0)
-            f->flushes++;
+        struct stat st;
+        if (fd >= 0 && fstat(fd, &st) == 0) {
+            /* the pages well behind the writer only: those near its end may still be written */
+            int64_t end = ((int64_t)st.st_size - f->lag) & ~(int64_t)4095;
+            /* in steps of CHUNK: a call blocks while the device's queue is full, and a stop
+             * waits for the call under way */
+            while (end > done && !stopping(f)) {
+                int64_t n = end - done < CHUNK ? end - done : CHUNK;
+                if (sync_file_range(fd, done, n, SYNC_FILE_RANGE_WRITE) != 0)
+                    break;
+                done += n;
+                f->flushes++;
+            }
+        }
         struct timespec until;
         clock_gettime(CLOCK_MONOTONIC, &until);
         until.tv_nsec += f->interval_ns % 1000000000;
@@ -88,11 +113,12 @@ static void release(struct flusher *f)
 /* Start flushing the file of folder dir whose name begins with prefix, every interval_us
  * microseconds, until fu_flush_stop. Returns the handle for fu_flush_stop, or NULL (nothing
  * started: out of memory or no thread). */
-void *fu_flush_start(const char *dir, const char *prefix, int64_t interval_us)
+void *fu_flush_start(const char *dir, const char *prefix, int64_t interval_us, int64_t lag)
 {
     struct flusher *f = calloc(1, sizeof *f);
     if (f == NULL)
         return NULL;
+    f->lag = lag > 0 ? lag : 0;
     f->dir = strdup(dir);
     f->prefix = strdup(prefix);
     if (f->dir == NULL || f->prefix == NULL) {
@@ -144,8 +170,9 @@ int64_t fu_flush_stop(void *handle)
 
 #else
 
-void *fu_flush_start(const char *dir, const char *prefix, int64_t interval_us)
+void *fu_flush_start(const char *dir, const char *prefix, int64_t interval_us, int64_t lag)
 {
+    (void)lag;
     (void)dir;
     (void)prefix;
     (void)interval_us;
