@@ -32,6 +32,7 @@ from fertility_usd.core import curves as curves_mod
 from fertility_usd.core import parts as parts_mod
 from fertility_usd.core import sampling
 from fertility_usd.core.skin import corner_values, interpolate_corners, triangle_bary_to_face_uv, triangulate
+from fertility_usd.core.threads import run_blocks
 from fertility_usd.core.topology import topology_counts, topology_note
 from fertility_usd.errors import InputError, UsageError
 from fertility_usd.gops import registry
@@ -145,6 +146,11 @@ def _validate_request(r: GroomRequest):
         registry.bind_params(name, params)  # unknown operator / parameter / range -> UsageError
 
 
+def _raw(pv):
+    """A primvar's values as read, not converted (``usd.read.PrimvarData.raw``)."""
+    return getattr(pv, "raw", pv.values)
+
+
 def _skin_primvar_corners(skin, src, name, components):
     pv = src.primvars.get(name)
     if pv is None:
@@ -152,7 +158,9 @@ def _skin_primvar_corners(skin, src, name, components):
         raise InputError(f"{src.prim_path}: no primvar {name!r}; the skin has: {have}")
     if getattr(pv, "problem", None):
         raise InputError(f"{src.prim_path}: primvar {name!r}: {pv.problem}")
-    values = np.asarray(pv.values, np.float64).reshape(len(pv.values), -1) if np.ndim(pv.values) else pv.values
+    # the values as read (float32 mostly): corner_values converts them, or its kernel reads them
+    raw = _raw(pv)
+    values = np.asarray(raw).reshape(len(raw), -1) if np.ndim(raw) else raw
     if components == 1:
         values = values[:, 0]
     else:
@@ -170,7 +178,7 @@ class _CornerPrimvars(Mapping):
     def __init__(self, skin, src):
         self._skin, self._src, self._done = skin, src, {}
         self._names = sorted(name for name, pv in src.primvars.items()
-                             if np.ndim(pv.values) == 1 or (np.ndim(pv.values) == 2 and np.shape(pv.values)[1] == 1))
+                             if np.ndim(_raw(pv)) == 1 or (np.ndim(_raw(pv)) == 2 and np.shape(_raw(pv))[1] == 1))
 
     def __getitem__(self, name):
         if name not in self._done:
@@ -215,11 +223,11 @@ def _skin_maps(skin, src, textures):
 
     def corners(name):
         pv = src.primvars.get(name)
-        if pv is None or np.ndim(pv.values) != 2 or np.shape(pv.values)[1] < 2:
+        if pv is None or np.ndim(_raw(pv)) != 2 or np.shape(_raw(pv))[1] < 2:
             raise KeyError(name)
         return _skin_primvar_corners(skin, src, name, 2)
 
-    uv_names = sorted(n for n, p in src.primvars.items() if np.ndim(p.values) == 2 and np.shape(p.values)[1] == 2)
+    uv_names = sorted(n for n, p in src.primvars.items() if np.ndim(_raw(p)) == 2 and np.shape(_raw(p))[1] == 2)
     return SkinMaps(src.prim_path, corners, uv_names, textures)
 
 
@@ -1041,6 +1049,50 @@ def _root_uvs(binding, log):
         return None
 
 
+native.declare("fu_root_content", native.c_int64, native.c_int64, native.c_int64, native.c_void_p, native.c_void_p,
+               native.c_int64, native.c_void_p, native.c_void_p, native.c_int64, native.c_void_p, native.c_void_p,
+               native.c_void_p, native.c_void_p, native.c_void_p)
+
+#: hairs per block of the compiled per-root arrays
+_ROOT_BLOCK = 1 << 17
+
+
+def _native_root_arrays(skin, tri, bary, corners):
+    """``(surface_face, surface_triangle, surface_bary, st)`` of :func:`layer_content` in one
+    compiled pass over the hairs (numpy's ``tri_face[tri]``, ``tri_fan[tri]``,
+    ``triangle_bary_to_face_uv`` and ``interpolate_corners``, the same bits), in blocks over the
+    workers; None where it does not apply (the numpy lines then run, and raise what they raise)."""
+    lib = native.library()
+    if lib is None:
+        return None
+    tri, bary = np.asarray(tri), np.asarray(bary)
+    if (tri.dtype != np.int64 or tri.ndim != 1 or bary.dtype != np.float64 or bary.shape != (tri.shape[0], 3)
+            or skin.tri_face.dtype != np.int64 or skin.tri_fan.dtype != np.int32):
+        return None
+    T = skin.n_triangles
+    if corners is not None:
+        corners = np.asarray(corners)
+        if corners.dtype != np.float64 or corners.shape != (T, 3, 2):
+            return None
+        corners = np.ascontiguousarray(corners)
+    tri, bary = np.ascontiguousarray(tri), np.ascontiguousarray(bary)
+    tri_face, tri_fan = np.ascontiguousarray(skin.tri_face), np.ascontiguousarray(skin.tri_fan)
+    h = tri.shape[0]
+    sf, stri = np.empty(h, np.int64), np.empty(h, np.int32)
+    sb = np.empty((h, 2), np.float64)
+    st = None if corners is None else np.empty((h, 2), np.float64)
+    args = (tri.ctypes.data, bary.ctypes.data, T, tri_face.ctypes.data, tri_fan.ctypes.data, int(bool(skin.left_handed)),
+            None if corners is None else corners.ctypes.data, sf.ctypes.data, stri.ctypes.data, sb.ctypes.data,
+            None if st is None else st.ctypes.data)
+    failed = []
+
+    def block(s):
+        failed.append(lib.fu_root_content(s, min(s + _ROOT_BLOCK, h), *args))
+
+    run_blocks(block, range(0, h, _ROOT_BLOCK))
+    return None if any(failed) else (sf, stri, sb, st)
+
+
 def layer_content(binding: Binding, fur: Fur, *, log=None, uv_corners=False):
     """The arrays ``usd.write`` puts on the layer for this groom (or part).
 
@@ -1052,13 +1104,18 @@ def layer_content(binding: Binding, fur: Fur, *, log=None, uv_corners=False):
     log = log or (lambda m: None)
     src, skin, style, req = binding.src, binding.skin, binding.style, binding.request
     corners = _root_uvs(binding, log) if uv_corners is False else uv_corners
-    st = None if corners is None else interpolate_corners(corners, fur.root_tri, fur.root_bary)
+    roots = _native_root_arrays(skin, fur.root_tri, fur.root_bary, corners)
+    if roots is None:
+        st = None if corners is None else interpolate_corners(corners, fur.root_tri, fur.root_bary)
+        roots = (skin.tri_face[fur.root_tri], skin.tri_fan[fur.root_tri],
+                 triangle_bary_to_face_uv(skin, fur.root_tri, fur.root_bary), st)
+    surface_face, surface_triangle, surface_bary, st = roots
     n_guides = binding.guide_counts.size
     return GroomLayerContent(
         name=req.name, skin_path=src.prim_path, points=fur.points, widths=fur.widths,
         guide_indices=fur.guide_indices, guide_weights=fur.guide_weights,
-        surface_face=skin.tri_face[fur.root_tri], surface_triangle=skin.tri_fan[fur.root_tri],
-        surface_bary=triangle_bary_to_face_uv(skin, fur.root_tri, fur.root_bary), ids=fur.ids,
+        surface_face=surface_face, surface_triangle=surface_triangle,
+        surface_bary=surface_bary, ids=fur.ids,
         style_points=style.roots, style_triangles=style.triangles, style_guide_index=np.arange(n_guides),
         skin_cell=style.vertex_cell, curve_type=req.curve_type, curve_form=req.curve_form, st=st, skin_local_to_world=src.local_to_world,
         parent_to_world=src.parent_to_world, guide_count=n_guides, guide_paths=tuple(binding.guide_src.prim_paths))

@@ -33,6 +33,9 @@ native.declare("fu_face_normals", None, native.c_void_p, native.c_void_p, native
 native.declare("fu_smooth_normals", native.c_int64, native.c_void_p, native.c_void_p, native.c_void_p,
                native.c_void_p, native.c_int64, native.c_int64, native.c_void_p, native.c_void_p)
 native.declare("fu_bbox", native.c_int64, native.c_int64, native.c_void_p, native.c_void_p)
+native.declare("fu_corner_gather", native.c_int64, native.c_int64, native.c_int64, native.c_void_p, native.c_int64,
+               native.c_void_p, native.c_int64, native.c_void_p, native.c_int64, native.c_int64, native.c_int64,
+               native.c_int64, native.c_void_p)
 
 
 #: rows per block in whole-skin loops: ~1.5 MB temporaries, reused from cache instead of fresh
@@ -416,7 +419,11 @@ def corner_values(skin: Skin, values, interpolation: str, indices=None) -> np.nd
     ``interpolation`` is ``constant``, ``uniform`` (per face), ``vertex``/``varying`` (per point)
     or ``faceVarying`` (per face-vertex); ``indices`` (for indexed primvars) maps elements to
     ``values`` rows. Raises ``InputError`` when the element count does not fit the mesh.
+    Float64 out; ``values`` float32 or float64 (any other type is converted first).
     """
+    out = _native_corner_values(skin, values, interpolation, indices)
+    if out is not None:
+        return out
     values = np.asarray(values, np.float64)
     if indices is not None and len(indices):
         idx = np.asarray(indices, np.int64)
@@ -443,6 +450,51 @@ def corner_values(skin: Skin, values, interpolation: str, indices=None) -> np.nd
     if interpolation == "uniform":
         return np.repeat(values[skin.tri_face][:, None], 3, axis=1)
     return values[skin.triangles]
+
+
+def _native_corner_values(skin: Skin, values, interpolation: str, indices):
+    """:func:`corner_values` by the compiled gather (float32 values read as they are, no float64
+    copy first), in blocks over the workers; None where it does not apply or numpy must raise."""
+    lib = native.library()
+    if lib is None or interpolation not in ("faceVarying", "vertex", "varying", "uniform"):
+        return None
+    v = np.asarray(values)
+    if v.ndim not in (1, 2) or v.dtype not in (np.float32, np.float64) or 0 in v.shape:
+        return None
+    item = v.itemsize
+    if v.strides[0] < 0 or v.strides[0] % item or (v.ndim == 2 and v.strides[1] != item):
+        return None  # rows of contiguous values, any row step (a view of some columns)
+    idx = None
+    if indices is not None and len(indices):
+        idx = np.ascontiguousarray(indices, np.int64)
+        if (idx < 0).any() or (idx >= v.shape[0]).any():
+            return None
+    n = v.shape[0] if idx is None else idx.shape[0]
+    if interpolation == "faceVarying":
+        rows, per_corner = skin.tri_face_vertex, 1
+    elif interpolation == "uniform":
+        rows, per_corner = skin.tri_face, 0
+        if n != skin.n_faces:
+            return None
+    else:
+        rows, per_corner = skin.triangles, 1
+        if n != skin.n_points:
+            return None
+    rows = np.ascontiguousarray(rows, np.int64)
+    T = skin.n_triangles
+    width = 1 if v.ndim == 1 else v.shape[1]
+    out = np.empty((T, 3) + v.shape[1:], np.float64)
+    step = 4 * _BLOCK
+    failed = []
+    args = (native.ptr(rows, np.int64), per_corner, 0 if idx is None else idx.ctypes.data,
+            0 if idx is None else idx.shape[0], v.ctypes.data, int(v.dtype == np.float32), v.shape[0],
+            v.strides[0] // item, width, out.ctypes.data)
+
+    def block(s):
+        failed.append(lib.fu_corner_gather(s, min(s + step, T), *args))
+
+    run_blocks(block, range(0, T, step))
+    return None if any(failed) else out
 
 
 def interpolate_corners(corner: np.ndarray, tri: np.ndarray, bary: np.ndarray) -> np.ndarray:

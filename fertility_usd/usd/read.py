@@ -114,16 +114,31 @@ class Candidates:
         return out
 
 
-@dataclass(eq=False)
 class PrimvarData:
-    """One primvar as read: ``values (n,)`` or ``(n, k)`` float64, ``indices (m,)`` int64 or None."""
+    """One primvar as read: ``values (n,)`` or ``(n, k)`` float64, ``indices (m,)`` int64 or None.
 
-    values: np.ndarray
-    interpolation: str
-    indices: np.ndarray | None
-    type_name: str
-    #: why the sizes do not fit the mesh (``None`` when they do); only the UV set is enforced
-    problem: str | None = None
+    ``raw`` holds the values as USD gave them (a read-only view of the Vt array: float32 for the
+    usual ``texCoord2f``/``float`` primvars); ``values`` is their float64 copy, made on first use
+    (exact: every float32 and half is a float64), so that the primvars nobody reads, or that a
+    compiled kernel reads as float32 (``core.skin.corner_values``), cost no conversion pass.
+    """
+
+    __slots__ = ("raw", "_values", "interpolation", "indices", "type_name", "problem")
+
+    def __init__(self, values, interpolation: str, indices, type_name: str, problem: str | None = None):
+        self.raw = values
+        self._values = values if isinstance(values, np.ndarray) and values.dtype == np.float64 else None
+        self.interpolation = interpolation
+        self.indices = indices
+        self.type_name = type_name
+        #: why the sizes do not fit the mesh (``None`` when they do); only the UV set is enforced
+        self.problem = problem
+
+    @property
+    def values(self) -> np.ndarray:
+        if self._values is None:
+            self._values = np.asarray(self.raw, np.float64)
+        return self._values
 
     def expanded(self) -> np.ndarray:
         """Values with the indices applied (one row per element of its interpolation)."""
@@ -233,7 +248,7 @@ class StageMetadata:
 
 
 def _components(pv: PrimvarData) -> int:
-    return 1 if pv.values.ndim == 1 else int(pv.values.shape[1])
+    return 1 if pv.raw.ndim == 1 else int(pv.raw.shape[1])
 
 
 def _time_value(tc: Usd.TimeCode) -> float | None:
@@ -504,7 +519,9 @@ def read_skin(stage, path, time=None, *, rest_primvar=False, bind_pose=None) -> 
         value = pv.Get(tc)
         if value is None:
             continue
-        values = np.asarray(value, dtype=np.float64)
+        values = np.asarray(value)  # a view of the Vt array (converted by PrimvarData.values)
+        if values.dtype.kind != "f":
+            values = np.asarray(value, dtype=np.float64)
         values = values.reshape(-1) if k == 1 else values.reshape(-1, k)
         indices = _int_array(pv.GetIndices(tc)) if pv.IsIndexed() else None
         interp = str(pv.GetInterpolation())

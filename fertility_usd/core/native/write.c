@@ -186,3 +186,70 @@ int64_t fu_flush_stop(void *handle)
 }
 
 #endif
+
+/* Triangles [s, e) of core.skin.corner_values' gather: out (T, 3, width) float64 gets, for each
+ * corner, row r of values (float32 when f32, else float64; rows row_stride apart, width values
+ * each): r = map[3t + k] (per_corner) or map[t], through idx (n_idx entries) when idx is not
+ * NULL. float32 -> float64 is exact, so the bits are those of numpy's conversion then gather.
+ * Returns 0, or 1 when an element or a row is out of range (the caller runs numpy, which
+ * raises). */
+int64_t fu_corner_gather(int64_t s, int64_t e, const int64_t *map, int64_t per_corner, const int64_t *idx,
+                         int64_t n_idx, const void *values, int64_t f32, int64_t n_values, int64_t row_stride,
+                         int64_t width, double *out)
+{
+    const float *vf = values;
+    const double *vd = values;
+    for (int64_t t = s; t < e; t++) {
+        for (int64_t k = 0; k < 3; k++) {
+            int64_t r = per_corner ? map[3 * t + k] : map[t];
+            if (idx != NULL) {
+                if (r < 0 || r >= n_idx)
+                    return 1;
+                r = idx[r];
+            }
+            if (r < 0 || r >= n_values)
+                return 1;
+            double *o = out + (3 * t + k) * width;
+            if (f32)
+                for (int64_t j = 0; j < width; j++)
+                    o[j] = (double)vf[r * row_stride + j];
+            else
+                for (int64_t j = 0; j < width; j++)
+                    o[j] = vd[r * row_stride + j];
+        }
+    }
+    return 0;
+}
+
+/* Hairs [s, e) of pipeline.layer_content's per-root arrays, from tri (H,) into the T
+ * triangles and bary (H, 3) float64: sf = tri_face[tri] (int64), stri = tri_fan[tri] (int32),
+ * sb = bary's weights of fan corners j+1, j+2 (swapped for a left-handed skin), and, when
+ * corners (T, 3, 2) float64 is not NULL, st = the corners interpolated at bary as np.einsum
+ * sums them (from 0, corner 0 first). Returns 0, or 1 when a triangle is out of range. */
+int64_t fu_root_content(int64_t s, int64_t e, const int64_t *tri, const double *bary, int64_t T,
+                        const int64_t *tri_face, const int32_t *tri_fan, int64_t left_handed,
+                        const double *corners, int64_t *sf, int32_t *stri, double *sb, double *st)
+{
+    for (int64_t h = s; h < e; h++)
+        if (tri[h] < 0 || tri[h] >= T)
+            return 1;
+    for (int64_t h = s; h < e; h++) {
+        int64_t t = tri[h];
+        const double *b = bary + 3 * h;
+        sf[h] = tri_face[t];
+        stri[h] = tri_fan[t];
+        sb[2 * h] = left_handed ? b[2] : b[1];
+        sb[2 * h + 1] = left_handed ? b[1] : b[2];
+        if (corners != NULL) {
+            const double *c = corners + 6 * t;
+            for (int j = 0; j < 2; j++) {
+                double acc = 0.0;
+                acc = acc + b[0] * c[j];
+                acc = acc + b[1] * c[2 + j];
+                acc = acc + b[2] * c[4 + j];
+                st[2 * h + j] = acc;
+            }
+        }
+    }
+    return 0;
+}
