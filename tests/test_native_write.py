@@ -1,0 +1,264 @@
+"""The write-side kernels (core/native/write.c): the skin's primvars at triangle corners, the
+per-root arrays of a layer, bit for bit against numpy; the flushing thread of an export; and a
+groom writing the same bytes with and without them."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fertility_usd import pipeline
+from fertility_usd.core import native
+from fertility_usd.core.skin import corner_values, interpolate_corners, triangle_bary_to_face_uv, triangulate
+from fertility_usd.errors import InputError
+from fertility_usd.usd import write
+from fertility_usd.usd.read import PrimvarData
+
+pytestmark = pytest.mark.skipif(native.library() is None and os.environ.get("CI") != "true",
+                                reason=native.status())
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def same(a, b):
+    if a is None or b is None:
+        return a is None and b is None
+    return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+def mesh(seed, faces=40, left_handed=False, holes=False):
+    """A random polygon soup: triangles, quads and n-gons, some degenerate faces and holes."""
+    rng = np.random.default_rng(seed)
+    counts = rng.choice([1, 3, 3, 4, 4, 5, 7], faces)
+    points = rng.normal(size=(faces * 2 + 5, 3))
+    indices = rng.integers(0, points.shape[0], int(counts.sum()))
+    hole = rng.choice(faces, 3, replace=False) if holes else None
+    return triangulate(points, counts, indices, hole, left_handed=left_handed), counts, rng
+
+
+def numpy_corner_values(monkeypatch, *args):
+    monkeypatch.setenv("FERTILITY_NATIVE", "0")
+    try:
+        return corner_values(*args)
+    finally:
+        monkeypatch.setenv("FERTILITY_NATIVE", "1")
+
+
+def raised(fn, *args):
+    try:
+        return fn(*args)
+    except InputError as exc:
+        return ("raised", str(exc))
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), interp=st.sampled_from(["faceVarying", "vertex", "varying", "uniform"]),
+       dtype=st.sampled_from([np.float32, np.float64]), width=st.sampled_from([0, 1, 2, 3]),
+       indexed=st.booleans(), columns=st.booleans(), threads=st.sampled_from([1, 2]),
+       left_handed=st.booleans())
+def test_corner_values_kernel_gives_numpy_bits(seed, interp, dtype, width, indexed, columns, threads, left_handed):
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("FERTILITY_THREADS", str(threads))
+        skin, counts, rng = mesh(seed, left_handed=left_handed, holes=bool(seed % 2))
+        n = {"faceVarying": int(counts.sum()), "uniform": counts.size}.get(interp, skin.n_points)
+        rows = rng.integers(1, 2 * n + 1) if indexed else n
+        shape = (rows,) if width == 0 else (rows, width + (1 if columns else 0))
+        values = (rng.normal(size=shape) * 10.0 ** rng.integers(-3, 3, shape)).astype(dtype)
+        values[rng.random(shape) < 0.1] = -0.0
+        if columns and width:
+            values = values[:, :width]  # a view of some columns, as _skin_primvar_corners passes them
+        idx = rng.integers(0, rows, n) if indexed else None
+        ref = numpy_corner_values(mp, skin, values, interp, idx)
+        got = corner_values(skin, values, interp, idx)
+        assert same(got, ref)
+
+
+def test_corner_values_kernel_refuses_what_numpy_refuses(monkeypatch):
+    skin, counts, rng = mesh(3)
+    fv = int(counts.sum())
+    cases = [
+        (np.ones((fv - 1, 2), np.float32), "faceVarying", None),          # too few values
+        (np.ones((5, 2), np.float32), "faceVarying", np.full(fv - 1, 2)),  # too few indices
+        (np.ones((5, 2), np.float32), "faceVarying", np.full(fv, 5)),      # an index out of range
+        (np.ones((5, 2), np.float32), "faceVarying", np.full(fv, -1)),
+        (np.ones(skin.n_points + 1), "vertex", None),
+        (np.ones(counts.size - 1, np.float32), "uniform", None),
+        (np.ones(3), "bogus", None),
+    ]
+    for values, interp, idx in cases:
+        monkeypatch.setenv("FERTILITY_NATIVE", "0")
+        ref = raised(corner_values, skin, values, interp, idx)
+        monkeypatch.setenv("FERTILITY_NATIVE", "1")
+        got = raised(corner_values, skin, values, interp, idx)
+        assert isinstance(ref, tuple) and got == ref
+    # more values than faceVarying needs, and types the kernel does not read: numpy's answer
+    for values in (np.arange(2 * fv + 8, dtype=np.float32).reshape(-1, 2), np.arange(fv, dtype=np.int32),
+                   np.arange(fv, dtype=np.float16), np.ones(1), np.ones((fv, 2))[::-1]):
+        monkeypatch.setenv("FERTILITY_NATIVE", "0")
+        ref = raised(corner_values, skin, values, "faceVarying", None)
+        monkeypatch.setenv("FERTILITY_NATIVE", "1")
+        got = raised(corner_values, skin, values, "faceVarying", None)
+        assert got == ref if isinstance(ref, tuple) else same(got, ref)
+    for interp in ("constant",):
+        ref = numpy_corner_values(monkeypatch, skin, np.ones(2, np.float32), interp, None)
+        assert same(corner_values(skin, np.ones(2, np.float32), interp, None), ref)
+
+
+class _Skin:
+    """The fields of a Skin the per-root arrays read."""
+
+    def __init__(self, T, left_handed, rng):
+        self.n_triangles = T
+        self.tri_face = rng.integers(0, 10**9, T)
+        self.tri_fan = rng.integers(0, 9, T).astype(np.int32)
+        self.left_handed = left_handed
+
+
+def numpy_roots(skin, tri, bary, corners):
+    st_ = None if corners is None else interpolate_corners(corners, tri, bary)
+    return (skin.tri_face[tri], skin.tri_fan[tri], triangle_bary_to_face_uv(skin, tri, bary), st_)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), H=st.sampled_from([0, 1, 7, 1000, 300_000]), T=st.sampled_from([1, 5, 5000]),
+       left_handed=st.booleans(), uv=st.booleans(), zeros=st.booleans(), threads=st.sampled_from([1, 2]))
+def test_root_arrays_kernel_gives_numpy_bits(seed, H, T, left_handed, uv, zeros, threads):
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("FERTILITY_THREADS", str(threads))
+        rng = np.random.default_rng(seed)
+        skin = _Skin(T, left_handed, rng)
+        tri = rng.integers(0, T, H)
+        bary = rng.dirichlet(np.ones(3), H)
+        corners = rng.normal(size=(T, 3, 2)) * 10.0 ** rng.integers(-4, 4, (T, 3, 2)) if uv else None
+        if zeros:  # signed zeros: np.einsum sums from +0.0
+            bary[rng.random((H, 3)) < 0.3] = 0.0
+            bary[rng.random((H, 3)) < 0.2] = -0.0
+            if corners is not None:
+                corners[rng.random((T, 3, 2)) < 0.3] = -0.0
+        got = pipeline._native_root_arrays(skin, tri, bary, corners)
+        ref = numpy_roots(skin, tri, bary, corners)
+        assert got is not None
+        for a, b in zip(got, ref):
+            assert same(a, b)
+
+
+def test_root_arrays_kernel_leaves_the_odd_cases_to_numpy():
+    rng = np.random.default_rng(0)
+    skin = _Skin(10, False, rng)
+    bary = rng.dirichlet(np.ones(3), 4)
+    assert pipeline._native_root_arrays(skin, np.array([0, 10, 2, 3]), bary, None) is None   # out of range
+    assert pipeline._native_root_arrays(skin, np.array([0, -1, 2, 3]), bary, None) is None   # numpy wraps
+    assert pipeline._native_root_arrays(skin, np.arange(4, dtype=np.int32), bary, None) is None
+    assert pipeline._native_root_arrays(skin, np.arange(4), bary.astype(np.float32), None) is None
+    assert pipeline._native_root_arrays(skin, np.arange(4), bary, np.zeros((10, 3, 3))) is None
+    got = pipeline._native_root_arrays(skin, np.arange(4), np.asfortranarray(bary), None)  # not contiguous
+    for a, b in zip(got, numpy_roots(skin, np.arange(4), bary, None)):
+        assert same(a, b)
+
+
+def test_primvar_data_converts_on_first_use():
+    raw = np.arange(12, dtype=np.float32).reshape(6, 2) / 7
+    pv = PrimvarData(values=raw, interpolation="vertex", indices=None, type_name="texCoord2f[]")
+    assert pv.raw is raw and pv._values is None
+    assert same(pv.values, raw.astype(np.float64)) and pv.values is pv.values
+    d = np.ones(3)
+    assert PrimvarData(d, "vertex", None, "double[]").values is d
+
+
+# ---------------------------------------------------------------------- the flushing thread
+
+def _open_fds_to(path: Path) -> int:
+    n = 0
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            n += os.readlink(f"/proc/self/fd/{fd}") == str(path)
+        except OSError:
+            pass
+    return n
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/fd"), reason="needs Linux")
+def test_flusher_finds_the_export_file_and_lets_it_go(tmp_path):
+    tmp = tmp_path / ".Fur.part0000.tmp-host-1.usdc"
+    handle = write._start_flushing(str(tmp))
+    assert handle is not None
+    usd_temp = tmp_path / ".Fur.part0000.tmp-host-1.AbC123"   # what USD writes, then renames
+    (tmp_path / ".Fur.part0001.tmp-host-1.XyZ789").write_bytes(b"not this one")
+    with open(usd_temp, "wb") as f:
+        for _ in range(24):
+            f.write(os.urandom(1 << 20))
+            f.flush()
+            import time
+
+            time.sleep(0.005)
+    os.rename(usd_temp, tmp)
+    import time
+
+    time.sleep(0.05)
+    flushes = write._stop_flushing(handle)
+    assert flushes > 0
+    assert _open_fds_to(tmp) == 0
+    write._fsync_file(str(tmp))
+
+
+def test_flusher_without_a_file_stops_at_once(tmp_path):
+    import time
+
+    for folder in (tmp_path, tmp_path / "missing"):
+        handle = write._start_flushing(str(folder / ".x.tmp-h-1.usdc"))
+        time.sleep(0.02)
+        t = time.perf_counter()
+        assert write._stop_flushing(handle) == 0
+        assert time.perf_counter() - t < 0.5
+    assert write._stop_flushing(None) == 0
+
+
+def test_flusher_off_without_kernels(monkeypatch, tmp_path):
+    monkeypatch.setenv("FERTILITY_NATIVE", "0")
+    assert write._start_flushing(str(tmp_path / "x.usdc")) is None
+
+
+def test_export_checked_with_the_flusher_writes_the_layer(tmp_path):
+    from pxr import Sdf, Vt
+
+    layer = Sdf.Layer.CreateAnonymous("x.usdc")
+    prim = Sdf.CreatePrimInLayer(layer, "/X")
+    prim.specifier = Sdf.SpecifierDef
+    a = Sdf.AttributeSpec(prim, "points", Sdf.ValueTypeNames.Point3fArray)
+    a.default = Vt.Vec3fArray.FromNumpy(np.random.default_rng(0).random((400_000, 3), dtype=np.float32))
+    target = tmp_path / "x.usdc"
+    tmp = write.temp_path(str(target))
+    write._export_checked(layer, tmp, str(target), ["/X"])
+    assert _open_fds_to(Path(tmp)) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == [os.path.basename(tmp)]
+    back = Sdf.Layer.FindOrOpen(tmp)
+    assert np.array_equal(np.asarray(back.GetAttributeAtPath("/X.points").default), np.asarray(a.default))
+
+
+# ---------------------------------------------------------------------- end to end
+
+def digests(folder: Path) -> dict:
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize("out", ["fur.usdc", "fur.usda"])
+def test_groom_writes_the_same_bytes_with_and_without_kernels(tmp_path, out):
+    from installed import exe  # tests/ is on sys.path under pytest
+
+    found = {}
+    for flag in ("0", "1"):
+        folder = tmp_path / f"native{flag}"
+        folder.mkdir()
+        env = dict(os.environ, FERTILITY_NATIVE=flag)
+        subprocess.run([exe(), "groom", str(REPO / "samples" / "hand.usda"), "-o", str(folder / out), "-q"],
+                       env=env, check=True, cwd=tmp_path, capture_output=True)
+        found[flag] = digests(folder)
+    assert found["0"] and found["0"] == found["1"]
