@@ -185,7 +185,8 @@ def _open_fds_to(path: Path) -> int:
 
 
 @pytest.mark.skipif(not os.path.isdir("/proc/self/fd"), reason="needs Linux")
-def test_flusher_finds_the_export_file_and_lets_it_go(tmp_path):
+def test_flusher_finds_the_export_file_and_lets_it_go(tmp_path, monkeypatch):
+    monkeypatch.setattr(write, "FLUSH_WHILE_EXPORTING", True)
     tmp = tmp_path / ".Fur.part0000.tmp-host-1.usdc"
     handle = write._start_flushing(str(tmp))
     assert handle is not None
@@ -208,7 +209,8 @@ def test_flusher_finds_the_export_file_and_lets_it_go(tmp_path):
     write._fsync_file(str(tmp))
 
 
-def test_flusher_without_a_file_stops_at_once(tmp_path):
+def test_flusher_without_a_file_stops_at_once(tmp_path, monkeypatch):
+    monkeypatch.setattr(write, "FLUSH_WHILE_EXPORTING", True)
     import time
 
     for folder in (tmp_path, tmp_path / "missing"):
@@ -220,14 +222,19 @@ def test_flusher_without_a_file_stops_at_once(tmp_path):
     assert write._stop_flushing(None) == 0
 
 
-def test_flusher_off_without_kernels(monkeypatch, tmp_path):
+def test_flusher_off_without_kernels_or_when_not_asked(monkeypatch, tmp_path):
+    monkeypatch.setattr(write, "FLUSH_WHILE_EXPORTING", True)
     monkeypatch.setenv("FERTILITY_NATIVE", "0")
+    assert write._start_flushing(str(tmp_path / "x.usdc")) is None
+    monkeypatch.setenv("FERTILITY_NATIVE", "1")
+    monkeypatch.setattr(write, "FLUSH_WHILE_EXPORTING", False)
     assert write._start_flushing(str(tmp_path / "x.usdc")) is None
 
 
-def test_export_checked_with_the_flusher_writes_the_layer(tmp_path):
+def test_export_checked_with_the_flusher_writes_the_layer(tmp_path, monkeypatch):
     from pxr import Sdf, Vt
 
+    monkeypatch.setattr(write, "FLUSH_WHILE_EXPORTING", True)
     layer = Sdf.Layer.CreateAnonymous("x.usdc")
     prim = Sdf.CreatePrimInLayer(layer, "/X")
     prim.specifier = Sdf.SpecifierDef
