@@ -1300,10 +1300,11 @@ native.declare("fu_flush_stop", native.c_int64, native.c_void_p)
 #: export's dirty pages out (microseconds)
 FLUSH_INTERVAL_US = 5000
 #: flush layers while they are exported (see :func:`_start_flushing`). Off: measured on the
-#: 1M-hair bench part (160 MB, 2 busy cores), the fsync after the export was ~0.09 s shorter
-#: but the export itself ~0.05 s longer (the writeback's work moved into it), for no gain on
-#: the groom's end; kept for disks or hosts where that balance differs
+#: 1M-hair bench part (160 MB, 2 cores shared with other jobs), the fsync after the export was
+#: ~0.07-0.09 s shorter but the export ~0.03-0.05 s longer (the writeback's CPU work moved into
+#: it): the end of the groom 0.04 s sooner on a quiet machine, no sooner on a busy one
 FLUSH_WHILE_EXPORTING = False
+#: bytes behind the end of the file that the flushing leaves alone (USD may still be writing them)
 FLUSH_LAG = 8 << 20
 
 
@@ -1319,15 +1320,17 @@ def _start_flushing(tmp: str):
         return None
     folder, base = os.path.split(os.path.abspath(tmp))
     prefix = os.path.splitext(base)[0] + "."
-    return lib.fu_flush_start(os.fsencode(folder), os.fsencode(prefix), FLUSH_INTERVAL_US, FLUSH_LAG) or None
+    handle = lib.fu_flush_start(os.fsencode(folder), os.fsencode(prefix), FLUSH_INTERVAL_US, FLUSH_LAG)
+    return (lib, handle) if handle else None
 
 
-def _stop_flushing(handle) -> int:
+def _stop_flushing(flusher) -> int:
     """Stop the thread of :func:`_start_flushing` and wait for it: it holds no file after this.
     Returns how many flushes it made."""
-    if handle is None:
+    if flusher is None:
         return 0
-    return int(native.library().fu_flush_stop(handle))
+    lib, handle = flusher
+    return int(lib.fu_flush_stop(handle))
 
 
 def _fsync_file(path: str) -> None:
