@@ -1267,10 +1267,13 @@ def _export_checked(layer, tmp: str, target: str, must_have, syncs: "_Syncs | No
     ``syncs``' thread when given: :meth:`_Syncs.wait` before anything replaces a target)."""
     if os.path.exists(tmp):
         os.unlink(tmp)
+    flusher = _start_flushing(tmp)
     try:
         ok = layer.Export(tmp)
     except Exception as exc:  # noqa: BLE001 - Tf.ErrorException and OS errors alike
         raise OutputError(f"{target}: could not write the layer ({str(exc).strip().splitlines()[-1]})") from None
+    finally:
+        _stop_flushing(flusher)
     if not ok or not os.path.exists(tmp):
         raise OutputError(f"{target}: could not write the layer (export failed)")
     try:
@@ -1288,6 +1291,46 @@ def _export_checked(layer, tmp: str, target: str, must_have, syncs: "_Syncs | No
         syncs.start(tmp, target)
     else:
         _fsync_file(tmp)
+
+
+native.declare("fu_flush_start", native.c_void_p, ctypes.c_char_p, ctypes.c_char_p, native.c_int64, native.c_int64)
+native.declare("fu_flush_stop", native.c_int64, native.c_void_p)
+
+#: how often the flushing thread of :func:`_start_flushing` asks the kernel to write the
+#: export's dirty pages out (microseconds)
+FLUSH_INTERVAL_US = 5000
+#: flush layers while they are exported (see :func:`_start_flushing`). Off: measured on the
+#: 1M-hair bench part (160 MB, 2 cores shared with other jobs), the fsync after the export was
+#: ~0.07-0.09 s shorter but the export ~0.03-0.05 s longer (the writeback's CPU work moved into
+#: it): the end of the groom 0.04 s sooner on a quiet machine, no sooner on a busy one
+FLUSH_WHILE_EXPORTING = False
+#: bytes behind the end of the file that the flushing leaves alone (USD may still be writing them)
+FLUSH_LAG = 8 << 20
+
+
+def _start_flushing(tmp: str):
+    """A native thread (needs no GIL: USD's ``Export`` holds it) that starts the writeback of
+    the file USD is exporting ``tmp`` through, as soon as that file exists and every
+    :data:`FLUSH_INTERVAL_US` while it grows, so the disk works during the export and the fsync
+    after it has less left (the fsync stays: it is what makes the bytes durable). USD writes
+    ``<stem of tmp>.XXXXXX`` and renames it to ``tmp``: the thread looks for that prefix.
+    Returns a handle for :func:`_stop_flushing`, or None (not Linux, no kernels)."""
+    lib = native.library()
+    if lib is None or not FLUSH_WHILE_EXPORTING:
+        return None
+    folder, base = os.path.split(os.path.abspath(tmp))
+    prefix = os.path.splitext(base)[0] + "."
+    handle = lib.fu_flush_start(os.fsencode(folder), os.fsencode(prefix), FLUSH_INTERVAL_US, FLUSH_LAG)
+    return (lib, handle) if handle else None
+
+
+def _stop_flushing(flusher) -> int:
+    """Stop the thread of :func:`_start_flushing` and wait for it: it holds no file after this.
+    Returns how many flushes it made."""
+    if flusher is None:
+        return 0
+    lib, handle = flusher
+    return int(lib.fu_flush_stop(handle))
 
 
 def _fsync_file(path: str) -> None:
