@@ -86,3 +86,22 @@ def test_edges_from_the_shared_half_edge_sort_equal_unique_edges(seed, n, t):
     want = graph.unique_edges(tri, n)
     assert got.dtype == want.dtype
     np.testing.assert_array_equal(got, want.reshape(-1, 2))
+
+
+def test_component_roots_agree_with_scipy():
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from fertility_usd.core.graph import component_roots
+
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        n = int(rng.integers(1, 200))
+        e = rng.integers(0, n, (int(rng.integers(0, 300)), 2))
+        roots = component_roots(n, e)
+        count, label = connected_components(coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)),
+                                            directed=False)
+        assert len(set(zip(roots.tolist(), label.tolist()))) == count == np.unique(roots).size
+        assert all(r == np.flatnonzero(roots == r).min() for r in np.unique(roots))
+    assert component_roots(3, np.zeros((0, 2), np.int64)).tolist() == [0, 1, 2]
+    assert component_roots(4, np.array([[3, 2], [2, 1]])).tolist() == [0, 1, 1, 1]

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
 
 from fertility_usd.core import native
 from fertility_usd.core.arrays import sorted_unique
@@ -82,6 +81,8 @@ def shortest_forest(graph, seeds: np.ndarray):
                 return dist, pred, source
             # otherwise (a negative weight, a seed out of range, no memory): scipy's answer,
             # warning or error
+    from scipy.sparse.csgraph import dijkstra  # the kernels' stand-in: not imported for a groom with them
+
     dist, pred, source = dijkstra(graph, directed=True, indices=seeds, min_only=True, return_predecessors=True)
     return dist, pred.astype(np.int64, copy=False), source.astype(np.int64, copy=False)
 

@@ -12,7 +12,6 @@ import threading
 
 import numpy as np
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components
 
 from fertility_usd.core import native
 
@@ -509,7 +508,37 @@ def _grow_compiled(lib, n_old, n, old_ptr, old_ind, old_data, entry, rows, cols,
     return csr_matrix((data, indices, indptr), shape=(n, n))
 
 
+def component_roots(n: int, edges: np.ndarray) -> np.ndarray:
+    """``(n,)`` for every node of the undirected graph ``edges (E, 2)``, the least node of its
+    connected component (so two nodes share a component exactly when their values agree).
+
+    Hooking on least roots, then pointer jumping, until every edge joins equal roots: a few
+    whole-array passes, for the small graphs (guides) where scipy's csgraph module would cost
+    more to import than the search.
+    """
+    root = np.arange(int(n), dtype=np.int64)
+    e = np.asarray(edges, np.int64).reshape(-1, 2)
+    if e.size == 0 or n == 0:
+        return root
+    a, b = e[:, 0], e[:, 1]
+    while True:
+        ra, rb = root[a], root[b]
+        differ = ra != rb
+        if not differ.any():
+            return root
+        lo = np.minimum(ra[differ], rb[differ])
+        np.minimum.at(root, ra[differ], lo)
+        np.minimum.at(root, rb[differ], lo)
+        while True:  # every node to its root's root, until each points at a root
+            jumped = root[root]
+            if np.array_equal(jumped, root):
+                break
+            root = jumped
+
+
 def components(graph: csr_matrix) -> tuple[int, np.ndarray]:
     """Connected components (islands): ``(count, label (V,))``."""
+    from scipy.sparse.csgraph import connected_components  # (its module costs ~0.06 s to import)
+
     count, label = connected_components(graph, directed=False)
     return int(count), label.astype(np.int64)

@@ -21,8 +21,6 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from fertility_usd.core import closest, geodesic, graph, native, neighbours, refine
 from fertility_usd.core.arrays import first_of_each, sorted_unique
@@ -294,6 +292,8 @@ def _islands_without_guides(csr, label, ref) -> list:
     lost = lost[in_face[lost]]
     if lost.size == 0:
         return []
+    from scipy.sparse.csgraph import connected_components  # islands without guides: rare
+
     n_sub, sub = connected_components(csr[lost][:, lost], directed=False)
     out = []
     for c in range(n_sub):
@@ -534,8 +534,7 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     prims, ptr, ring = _search_tables(g, style_tris, loose, lone)
     # cells of one island always share borders, so islands with guides are the components of
     # the style edge graph: no pass over the whole skin graph needed
-    style_graph = coo_matrix((np.ones(style_edges.shape[0]), (style_edges[:, 0], style_edges[:, 1])), shape=(g, g))
-    _, guide_island = connected_components(style_graph, directed=False)
+    guide_island = graph.component_roots(g, style_edges)
     n_comp = int(np.unique(guide_island[used]).size) + len(islands)
 
     extra_rows = np.flatnonzero(used & (ref.root_vertex >= ref.n_original_points))
