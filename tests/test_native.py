@@ -48,14 +48,16 @@ def _layer_hashes(folder):
             for p in sorted(pathlib.Path(folder).rglob("*")) if p.is_file() and p.suffix in (".usdc", ".usda")}
 
 
-@pytest.mark.parametrize("sample, extra", [
-    ("creature_groomed.usda", []),                              # two grooms, a GOP chain, an undercoat
-    ("creature_groomed.usda", ["--hairs-per-part", "3000"]),    # several parts
-    ("hand.usda", ["--seed", "5"]),
-    ("creature_painted.usda", []),                              # painted maps: density, Clump, Length
-    ("suzanne.usdc", ["--density", "3000"]),                    # made by Blender: ears, eye islands
+@pytest.mark.parametrize("sample, extra, layer", [
+    ("creature_groomed.usda", [], "fur.usdc"),                   # two grooms, a GOP chain, an undercoat
+    ("creature_groomed.usda", ["--hairs-per-part", "3000"], "fur.usdc"),   # several parts
+    ("hand.usda", ["--seed", "5"], "fur.usdc"),
+    ("hand.usda", ["--curve-type", "linear"], "fur.usda"),       # linear fur, text layers
+    ("creature_painted.usda", [], "fur.usdc"),                   # painted maps: density, Clump, Length
+    ("suzanne.usdc", ["--density", "3000"], "fur.usdc"),         # made by Blender: ears, eye islands
+    ("tail_groomed.usda", ["--curve-form", "pinned"], "fur.usdc"),
 ])
-def test_a_groom_writes_the_same_bytes_with_and_without_the_kernels(tmp_path, samples_dir, sample, extra):
+def test_a_groom_writes_the_same_bytes_with_and_without_the_kernels(tmp_path, samples_dir, sample, extra, layer):
     if native.library() is None:
         pytest.skip(native.status())
     from installed import exe
@@ -63,7 +65,7 @@ def test_a_groom_writes_the_same_bytes_with_and_without_the_kernels(tmp_path, sa
     for name, env in (("kernels", {}), ("numpy", {"FERTILITY_NATIVE": "0"})):
         out = tmp_path / name
         out.mkdir()
-        proc = subprocess.run([exe(), "groom", str(samples_dir / sample), "-o", str(out / "fur.usdc"), "-q", *extra],
+        proc = subprocess.run([exe(), "groom", str(samples_dir / sample), "-o", str(out / layer), "-q", *extra],
                               capture_output=True, text=True, env=dict(os.environ, **env), timeout=600)
         assert proc.returncode == 0, proc.stderr
     kernels, numpy_ = _layer_hashes(tmp_path / "kernels"), _layer_hashes(tmp_path / "numpy")

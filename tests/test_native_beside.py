@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import shutil
-import subprocess
 
 import numpy as np
 import pytest
@@ -326,26 +324,3 @@ def test_topology_random(V, T, seed):
 
 def _sha(path):
     return hashlib.sha256(open(path, "rb").read()).hexdigest()
-
-
-@pytest.mark.parametrize("sample,extra", [("creature_groomed.usda", []),
-                                          ("creature_groomed.usda", ["--hairs-per-part", "3000"]),
-                                          ("hand.usda", []), ("creature_painted.usda", [])])
-def test_groom_writes_the_same_bytes(tmp_path, samples_dir, sample, extra):
-    from installed import exe  # tests/ is on sys.path under pytest
-
-    pytest.importorskip("pxr")
-    digests = []
-    for mode in ("0", None):
-        work = tmp_path / ("numpy" if mode else "native")
-        shutil.copytree(samples_dir, work, ignore=shutil.ignore_patterns("*.py", "*.usdc", "README*"))
-        env = {k: v for k, v in os.environ.items() if k != "FERTILITY_NATIVE"}
-        if mode:
-            env["FERTILITY_NATIVE"] = mode
-        (work / "out").mkdir()
-        proc = subprocess.run([exe(), "groom", str(work / sample), "-o", str(work / "out" / "fur.usdc"), "-q"]
-                              + extra, capture_output=True, text=True, timeout=600, env=env, cwd=str(work))
-        assert proc.returncode == 0, proc.stderr
-        digests.append({str(p.relative_to(work / "out")): _sha(p) for p in sorted((work / "out").rglob("*"))
-                        if p.is_file()})
-    assert digests[0] and digests[0] == digests[1]

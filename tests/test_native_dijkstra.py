@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import shutil
-import subprocess
 import warnings
 
 import numpy as np
@@ -174,25 +172,6 @@ def test_colour_tree_and_local_recolouring_unchanged(monkeypatch):
 
 def _sha(path):
     return hashlib.sha256(open(path, "rb").read()).hexdigest()
-
-
-def test_groom_same_bytes_with_and_without_kernels(tmp_path, samples_dir):
-    pytest.importorskip("pxr")
-    from installed import exe  # noqa: PLC0415
-
-    asset = os.path.join(samples_dir, "hand.usda")
-    for name, env in (("numpy", "0"), ("native", "1")):
-        (tmp_path / name).mkdir()
-        shutil.copy(asset, tmp_path / name / "hand.usda")
-        proc = subprocess.run([exe(), "groom", str(tmp_path / name / "hand.usda"), "-o",
-                               str(tmp_path / name / "fur.usdc"), "-q"], capture_output=True, text=True,
-                              timeout=600, env=dict(os.environ, FERTILITY_NATIVE=env))
-        assert proc.returncode == 0, proc.stderr
-    files = sorted(p.relative_to(tmp_path / "numpy") for p in (tmp_path / "numpy").rglob("*") if p.is_file())
-    assert files == sorted(p.relative_to(tmp_path / "native") for p in (tmp_path / "native").rglob("*")
-                           if p.is_file())
-    for f in files:
-        assert _sha(tmp_path / "numpy" / f) == _sha(tmp_path / "native" / f), f
 
 
 # --- the snap's nearest mesh points (native/dijkstra.c fu_grid_knn) and closest_points_on_mesh

@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import shutil
-import subprocess
 
 import numpy as np
 import pytest
@@ -289,22 +287,3 @@ def test_exact_pass_with_a_given_tree_is_the_same(monkeypatch):
 
 def _sha(path):
     return hashlib.sha256(open(path, "rb").read()).hexdigest()
-
-
-def test_groom_same_bytes_with_and_without_kernels(tmp_path, samples_dir):
-    pytest.importorskip("pxr")
-    from installed import exe  # noqa: PLC0415
-
-    for name, env in (("numpy", "0"), ("native", "1")):
-        (tmp_path / name).mkdir()
-        for f in ("creature_groomed.usda", "creature_head.usda"):  # the groom and its skin's sublayer
-            shutil.copy(os.path.join(samples_dir, f), tmp_path / name / f)
-        proc = subprocess.run([exe(), "groom", str(tmp_path / name / "creature_groomed.usda"), "-o",
-                               str(tmp_path / name / "fur.usdc"), "-q"], capture_output=True, text=True,
-                              timeout=600, env=dict(os.environ, FERTILITY_NATIVE=env))
-        assert proc.returncode == 0, proc.stderr
-    files = sorted(p.relative_to(tmp_path / "numpy") for p in (tmp_path / "numpy").rglob("*") if p.is_file())
-    assert files == sorted(p.relative_to(tmp_path / "native") for p in (tmp_path / "native").rglob("*")
-                           if p.is_file())
-    for f in files:
-        assert _sha(tmp_path / "numpy" / f) == _sha(tmp_path / "native" / f), f

@@ -3,11 +3,8 @@ bit against their numpy counterparts, and a groom writing the same bytes with an
 
 from __future__ import annotations
 
-import hashlib
 import os
-import subprocess
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,7 +23,6 @@ from fertility_usd.gops.mesh_style import MIN_ELEVATION, GuideShapes, _styled_bl
 pytestmark = pytest.mark.skipif(native.library() is None and os.environ.get("CI") != "true",
                                 reason=native.status())
 
-REPO = Path(__file__).resolve().parents[1]
 SKIN = triangulate(*shapes.uv_sphere(24, 12, 1.0))
 
 
@@ -174,22 +170,3 @@ def test_pinned_vt_same_bytes_with_and_without(monkeypatch):
 
 
 # ---------------------------------------------------------------------- end to end
-
-def digests(folder: Path) -> dict:
-    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
-@pytest.mark.parametrize("sample", ["creature_groomed.usda", "hand.usda"])
-def test_groom_writes_the_same_bytes_with_and_without_kernels(tmp_path, sample):
-    from installed import exe  # tests/ is on sys.path under pytest
-
-    found = {}
-    for flag in ("0", "1"):
-        folder = tmp_path / f"native{flag}"
-        folder.mkdir()
-        env = dict(os.environ, FERTILITY_NATIVE=flag)
-        subprocess.run([exe(), "groom", str(REPO / "samples" / sample), "-o", str(folder / "fur.usda"), "-q"],
-                       env=env, check=True, cwd=tmp_path, capture_output=True)
-        found[flag] = digests(folder)
-    assert found["0"] and found["0"] == found["1"]

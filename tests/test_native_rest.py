@@ -7,13 +7,11 @@ import dataclasses
 import hashlib
 import os
 import pathlib
-import subprocess
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from scipy.sparse import csr_matrix
 
 from fertility_usd.core import geodesic, graph, native
 from fertility_usd.core import style_mesh as sm
@@ -261,17 +259,3 @@ def test_hand_cases():
 def _hashes(folder):
     return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
             for p in sorted(pathlib.Path(folder).rglob("*")) if p.is_file()}
-
-
-@pytest.mark.parametrize("sample, extra", [("creature_groomed.usda", []), ("hand.usda", ["--seed", "5"])])
-def test_groom_writes_the_same_bytes(tmp_path, samples_dir, sample, extra):
-    if native.library() is None:
-        pytest.skip(native.status())
-    from installed import exe
-
-    for name, env in (("numpy", {"FERTILITY_NATIVE": "0"}), ("native", {})):
-        out = tmp_path / name
-        out.mkdir()
-        subprocess.run([exe(), "groom", str(samples_dir / sample), "-o", str(out / "fur.usdc"), "-q",
-                        *extra], check=True, env=dict(os.environ, **env), cwd=tmp_path)
-    assert _hashes(tmp_path / "numpy") == _hashes(tmp_path / "native")

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import subprocess
 from types import SimpleNamespace
 
 import numpy as np
@@ -253,21 +252,3 @@ def test_property_random_meshes_match_numpy(monkeypatch, n_points, n_guides, see
 
 def sha(path):
     return hashlib.sha256(open(path, "rb").read()).hexdigest()
-
-
-@pytest.mark.parametrize("sample", ["creature_groomed.usda", "hand.usda"])
-def test_groom_bytes_identical_without_kernels(tmp_path, samples_dir, sample):
-    pytest.importorskip("pxr")
-    from installed import exe  # tests/ is on sys.path under pytest
-
-    digests = []
-    for mode in ("0", "1"):
-        work = tmp_path / mode
-        work.mkdir()
-        env = dict(os.environ, FERTILITY_NATIVE=mode)
-        proc = subprocess.run([exe(), "groom", str(samples_dir / sample), "-o", str(work / "fur.usdc")],
-                              capture_output=True, text=True, timeout=600, env=env)
-        assert proc.returncode == 0, proc.stderr
-        files = sorted(p.relative_to(work) for p in work.rglob("*") if p.is_file())
-        digests.append({str(f): sha(work / f) for f in files})
-    assert len(digests[0]) > 1 and digests[0] == digests[1]

@@ -4,9 +4,7 @@ groom writing the same bytes with and without them."""
 
 from __future__ import annotations
 
-import hashlib
 import os
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +22,6 @@ from fertility_usd.usd.read import PrimvarData
 pytestmark = pytest.mark.skipif(native.library() is None and os.environ.get("CI") != "true",
                                 reason=native.status())
 
-REPO = Path(__file__).resolve().parents[1]
 
 
 def same(a, b):
@@ -250,22 +247,3 @@ def test_export_checked_with_the_flusher_writes_the_layer(tmp_path, monkeypatch)
 
 
 # ---------------------------------------------------------------------- end to end
-
-def digests(folder: Path) -> dict:
-    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
-@pytest.mark.parametrize("out", ["fur.usdc", "fur.usda"])
-def test_groom_writes_the_same_bytes_with_and_without_kernels(tmp_path, out):
-    from installed import exe  # tests/ is on sys.path under pytest
-
-    found = {}
-    for flag in ("0", "1"):
-        folder = tmp_path / f"native{flag}"
-        folder.mkdir()
-        env = dict(os.environ, FERTILITY_NATIVE=flag)
-        subprocess.run([exe(), "groom", str(REPO / "samples" / "hand.usda"), "-o", str(folder / out), "-q"],
-                       env=env, check=True, cwd=tmp_path, capture_output=True)
-        found[flag] = digests(folder)
-    assert found["0"] and found["0"] == found["1"]
