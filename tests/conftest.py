@@ -24,3 +24,17 @@ def repo_root() -> Path:
 def samples_dir(repo_root: Path) -> Path:
     """``samples/``: build_samples.py and the committed .usda assets."""
     return repo_root / "samples"
+
+
+@pytest.fixture
+def kernels():
+    """The compiled kernels (fertility_usd.core.native): a test comparing them with numpy
+    skips where they are not built, and fails under CI, which always builds them."""
+    import os
+
+    from fertility_usd.core import native
+
+    if native.library() is None:
+        if os.environ.get("CI") == "true":
+            pytest.fail(native.status())
+        pytest.skip(native.status())

@@ -17,12 +17,7 @@ from scipy.spatial import Delaunay
 from fertility_usd.core import geodesic, graph, native
 
 
-@pytest.fixture(autouse=True)
-def kernels():
-    if native.library() is None:
-        if os.environ.get("CI") == "true":
-            pytest.fail(native.status())
-        pytest.skip(native.status())
+pytestmark = pytest.mark.usefixtures("kernels")  # tests/conftest.py: skip, or fail under CI, without them
 
 
 def scipy_forest(g, seeds):

@@ -12,15 +12,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fertility_usd.core import closest, native
+from fertility_usd.core import closest
 
 
-@pytest.fixture(autouse=True)
-def kernels():
-    if native.library() is None:
-        if os.environ.get("CI") == "true":
-            pytest.fail(native.status())
-        pytest.skip(native.status())
+pytestmark = pytest.mark.usefixtures("kernels")  # tests/conftest.py: skip, or fail under CI, without them
 
 
 def numpy_path(fn, *args, **kwargs):

@@ -59,11 +59,12 @@ def _load():
 
 
 def source_hash() -> str | None:
-    """sha256 of the C sources beside this file, as setup.py computes it (None: none shipped)."""
+    """sha256 of the C sources and headers beside this file, as setup.py computes it (None:
+    none shipped)."""
     import hashlib
 
     folder = os.path.dirname(os.path.abspath(__file__))
-    names = sorted(n for n in os.listdir(folder) if n.endswith(".c"))
+    names = sorted(n for n in os.listdir(folder) if n.endswith((".c", ".h")))
     if not names:
         return None
     h = hashlib.sha256()

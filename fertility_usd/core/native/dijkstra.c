@@ -16,6 +16,8 @@
 #include <sys/mman.h>
 #endif
 #include <stdint.h>
+
+#include "grid.h"
 #include <stdlib.h>
 #include <math.h>
 
@@ -348,16 +350,6 @@ int64_t fu_bbox(int64_t n, const double *p, double *box)
     return 0;
 }
 
-static int64_t fu_cell_1d(double x, double origin, double inv_h, int64_t dim)
-{
-    double c = (x - origin) * inv_h;
-    if (!(c >= 0.0))
-        return 0;
-    if (c >= (double)dim)
-        return dim - 1;
-    return (int64_t)c;
-}
-
 /* Points sorted by grid cell (counting sort): cell_start (ncells + 1), order (n); geom: origin
  * x, y, z, cell size h. Cells are numbered x fastest. */
 void fu_grid_build(int64_t n, const double *p, const double *geom, const int64_t *dims, int64_t *cell_start,
@@ -368,9 +360,9 @@ void fu_grid_build(int64_t n, const double *p, const double *geom, const int64_t
     for (int64_t c = 0; c <= ncells; c++)
         cell_start[c] = 0;
     for (int64_t i = 0; i < n; i++) {
-        int64_t cx = fu_cell_1d(p[3 * i], geom[0], inv_h, dims[0]);
-        int64_t cy = fu_cell_1d(p[3 * i + 1], geom[1], inv_h, dims[1]);
-        int64_t cz = fu_cell_1d(p[3 * i + 2], geom[2], inv_h, dims[2]);
+        int64_t cx = fu_grid_cell(p[3 * i], geom[0], inv_h, dims[0]);
+        int64_t cy = fu_grid_cell(p[3 * i + 1], geom[1], inv_h, dims[1]);
+        int64_t cz = fu_grid_cell(p[3 * i + 2], geom[2], inv_h, dims[2]);
         int64_t c = cx + dims[0] * (cy + dims[1] * cz);
         cell_of[i] = c;
         cell_start[c + 1]++;
@@ -441,7 +433,7 @@ void fu_grid_knn(int64_t q0, int64_t q1, const double *queries, int64_t k, int64
         }
         int64_t c[3];
         for (int d = 0; d < 3; d++)
-            c[d] = fu_cell_1d(x[d], geom[d], inv_h, dims[d]);
+            c[d] = fu_grid_cell(x[d], geom[d], inv_h, dims[d]);
         for (int64_t r = 0;; r++) {
             if (r > max_ring || met > max_points) {
                 flag[q] = 1;

@@ -2,6 +2,8 @@
  * the last pass of closest.closest_points_on_mesh, for the few queries the fans cannot vouch for. */
 #include <math.h>
 #include <stdint.h>
+
+#include "grid.h"
 #include <stdlib.h>
 
 /* np.maximum: a NaN on either side wins */
@@ -30,16 +32,6 @@ void fu_longest_edge2(int64_t t0, int64_t t1, const double *p, const int64_t *tr
         }
         out[t] = m;
     }
-}
-
-static int64_t fu_cell_clamp(double x, double origin, double inv_h, int64_t dim)
-{
-    double c = (x - origin) * inv_h;
-    if (!(c >= 0.0))
-        return 0;
-    if (c >= (double)dim)
-        return dim - 1;
-    return (int64_t)c;
 }
 
 static int fu_cmp_i64(const void *a, const void *b)
@@ -76,8 +68,8 @@ int64_t fu_grid_ball(int64_t nq, const double *queries, const double *radius, co
         int64_t lo[3], hi[3];
         /* one more cell each side: the cells of x -/+ r, rounded, might miss a point on the border */
         for (int d = 0; d < 3; d++) {
-            lo[d] = fu_cell_clamp(x[d] - r, geom[d], inv_h, dims[d]) - 1;
-            hi[d] = fu_cell_clamp(x[d] + r, geom[d], inv_h, dims[d]) + 1;
+            lo[d] = fu_grid_cell(x[d] - r, geom[d], inv_h, dims[d]) - 1;
+            hi[d] = fu_grid_cell(x[d] + r, geom[d], inv_h, dims[d]) + 1;
             if (lo[d] < 0)
                 lo[d] = 0;
             if (hi[d] > dims[d] - 1)
