@@ -282,8 +282,9 @@ class _Beside:
 
 def _beside_style(req: GroomRequest, skin, src, shared, hairs_per_part, C) -> _Beside:
     """The maps, a painted density's roots, and for a plain density the hair counts, the part
-    plan and a one-part groom's roots and their smooth normals, while the style mesh is built (its Dijkstra and sorts leave
-    the other core idle part of the time); the skin's face normals are cached for the growth. Anything that
+    plan and a one-part groom's roots and their smooth normals, on another thread while the style mesh's colouring
+    runs (its Dijkstra holds one core and no GIL; :func:`build_groom_style` starts this then, or at once when
+    painted maps must be decoded); the skin's face normals are cached for the growth. Anything that
     fails here is left to the step after the style mesh, which makes it again and raises in
     its usual place."""
     out = _Beside(maps=_open_skin_maps(req, skin, src, shared))
