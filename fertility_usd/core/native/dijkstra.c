@@ -383,12 +383,7 @@ static int64_t fu_scan_cell(int64_t t0, int64_t t1, const int64_t *order, const 
 {
     for (int64_t t = t0; t < t1; t++) {
         int64_t i = order[t];
-        double dx = p[3 * i] - x[0];
-        double dy = p[3 * i + 1] - x[1];
-        double dz = p[3 * i + 2] - x[2];
-        double s = dx * dx;
-        s += dy * dy;
-        s += dz * dz;
+        double s = fu_grid_d2(p, i, x);
         if (have == kk && !(s < best_d[kk - 1]))
             continue;
         int64_t at = have < kk ? have++ : kk - 1;

@@ -80,12 +80,7 @@ int64_t fu_grid_ball(int64_t nq, const double *queries, const double *radius, co
                 int64_t row = dims[0] * (iy + dims[1] * iz);
                 for (int64_t t = cell_start[row + lo[0]]; t < cell_start[row + hi[0] + 1]; t++) {
                     int64_t i = order[t];
-                    double dx = p[3 * i] - x[0];
-                    double dy = p[3 * i + 1] - x[1];
-                    double dz = p[3 * i + 2] - x[2];
-                    double s = dx * dx;
-                    s += dy * dy;
-                    s += dz * dz;
+                    double s = fu_grid_d2(p, i, x);
                     if (s >= lo2 && s <= hi2)
                         flag[q] = 1;
                     if (s <= r2) {

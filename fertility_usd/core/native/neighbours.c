@@ -4,16 +4,15 @@
 #include <stdint.h>
 #include <stdlib.h>
 
+#include "grid.h"
+
 /* The k smallest squared distances from q to the points of one grid cell, merged into best[k]
- * (ascending). (dx*dx + dy*dy) + dz*dz: the k-d tree's own order of the sum, so that the
- * distances are bitwise the ones it returns. */
+ * (ascending), by the k-d tree's own sum (fu_grid_d2), so that the distances are bitwise the
+ * ones it returns. */
 static void scan_cell(const double *p, const int64_t *order, int64_t lo, int64_t hi, const double *q,
                       double *best, int64_t k) {
     for (int64_t s = lo; s < hi; s++) {
-        const double *x = p + 3 * order[s];
-        double dx = q[0] - x[0], dy = q[1] - x[1], dz = q[2] - x[2];
-        double d2 = dx * dx + dy * dy;
-        d2 = d2 + dz * dz;
+        double d2 = fu_grid_d2(p, order[s], q);
         if (d2 >= best[k - 1]) continue;
         int64_t j = k - 1;
         while (j > 0 && best[j - 1] > d2) { best[j] = best[j - 1]; j--; }

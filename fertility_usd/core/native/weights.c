@@ -7,6 +7,12 @@
  * operand wins, so max(-0.0, 0.0) is +0.0), which decides the sign of zero weights. */
 #include <math.h>
 #include <stdint.h>
+
+#if defined(__GNUC__)
+#define FU_ALWAYS_INLINE static inline __attribute__((always_inline))
+#else
+#define FU_ALWAYS_INLINE static inline
+#endif
 #include <string.h>
 
 /* The helpers below are written to compile without branches (maxsd / minsd and mask selects):
@@ -46,7 +52,7 @@ static inline double unit_clip(double x)
 
 /* TrianglePrims.closest for one pair: `rows` (P, 17) is the prims' table row by row
  * (TrianglePrims.rows: one prim's constants side by side, a cache line or three) */
-static void prim_closest(const double *rows, int64_t prim, const double *p, double *bary, double *d2out)
+FU_ALWAYS_INLINE void prim_closest(const double *rows, int64_t prim, const double *p, double *bary, double *d2out)
 {
     const double *t = rows + 17 * prim;
     const double ax = t[0], ay = t[1], az = t[2], e1x = t[3], e1y = t[4], e1z = t[5];
@@ -85,33 +91,13 @@ static void prim_closest(const double *rows, int64_t prim, const double *p, doub
     if (d2out) *d2out = np_max0(best);
 }
 
-/* prim_closest's squared distance alone, by the same steps (the per-point search needs no
- * barycentrics) */
+/* prim_closest's squared distance alone: inlined with no barycentrics to write, the compiler
+ * drops the steps that only they need (the same speed as a copy without them) */
 static double prim_d2(const double *rows, int64_t prim, const double *p)
 {
-    const double *t = rows + 17 * prim;
-    const double ax = t[0], ay = t[1], az = t[2], e1x = t[3], e1y = t[4], e1z = t[5];
-    const double e2x = t[6], e2y = t[7], e2z = t[8], e11 = t[9], e12 = t[10], e22 = t[11];
-    const double e33 = t[12], i11 = t[13], i12 = t[14], i22 = t[15], flat = t[16];
-    const double rx = p[0] - ax, ry = p[1] - ay, rz = p[2] - az;
-    const double d1 = rx * e1x + ry * e1y + rz * e1z;
-    const double d2 = rx * e2x + ry * e2y + rz * e2z;
-    const double rr = rx * rx + ry * ry + rz * rz;
-    const double v = i11 * d1 + i12 * d2;
-    const double w = i12 * d1 + i22 * d2;
-    const int inside = (flat > 0) & (v >= 0) & (w >= 0) & (v + w <= 1);
-    double best = pick(mask(inside), rr - v * d1 - w * d2, INFINITY);
-    double s = unit_clip(d1 / e11);
-    double dist = rr - 2.0 * s * d1 + s * s * e11;
-    best = pick(mask(dist < best), dist, best);
-    s = unit_clip(d2 / e22);
-    dist = rr - 2.0 * s * d2 + s * s * e22;
-    best = pick(mask(dist < best), dist, best);
-    const double d3 = (d2 - d1) - (e12 - e11);
-    s = unit_clip(d3 / e33);
-    dist = (rr - 2.0 * d1 + e11) - 2.0 * s * d3 + s * s * e33;
-    best = pick(mask(dist < best), dist, best);
-    return np_max0(best);
+    double d2;
+    prim_closest(rows, prim, p, 0, &d2);
+    return d2;
 }
 
 /* TrianglePrims.closest over pairs (p[i], prim[i, j]): table (P, 17), points (n, 3), prim (n, k) (negative
