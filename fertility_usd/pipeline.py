@@ -302,7 +302,7 @@ def _beside_style(req: GroomRequest, skin, src, shared, hairs_per_part, C) -> _B
         n = parts_mod.default_hairs_per_part(C) if hairs_per_part is None else int(hairs_per_part)
         if n <= 0:
             n = max(int(counts.sum()), 1)
-        plan = parts_mod.plan_parts(skin.points[skin.triangles[:, 0]], counts, n)
+        plan = parts_mod.plan_parts(lambda: skin.points[skin.triangles[:, 0]], counts, n)
         first = normals = None
         if plan.n_parts == 1:
             tri, j = parts_mod.part_hairs(plan, 0)
@@ -782,10 +782,8 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         plan, first_roots, first_normals = pre.plan, pre.first_roots, pre.first_normals
     else:
         # a triangle's first corner stands for it (a third of a centroid's gathers: the parts'
-        # runs are the same blocks of skin)
-        corners = skin.points[skin.triangles[:, 0]]
-        plan = parts_mod.plan_parts(corners, counts, n)
-        del corners
+        # runs are the same blocks of skin); gathered only for a groom of several parts
+        plan = parts_mod.plan_parts(lambda: skin.points[skin.triangles[:, 0]], counts, n)
     if plan.n_parts > 1:  # kept for a groom of one part only (a GroomSession's edits)
         counts_all = painted_all = None
     timings["roots"] = clock() - t

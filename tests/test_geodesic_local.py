@@ -81,7 +81,7 @@ def test_local_recolouring_equals_the_whole_one(n, n_seeds, mesh_seed, edit_seed
     assert np.array_equal(ls, whole_source)
     # the predecessors form a shortest-path forest: the next edit can start from them
     has = lp >= 0
-    w = np.asarray(g1[lp[has], np.flatnonzero(has)]).ravel()
+    w = np.asarray(graph.as_scipy(g1)[lp[has], np.flatnonzero(has)]).ravel()
     assert np.array_equal(ld[lp[has]] + w, ld[has])
     assert np.array_equal(ls[lp[has]], ls[has])
     labels = geodesic.labels_of(ls, seeds, V)
@@ -188,7 +188,7 @@ def test_style_mesh_built_from_the_previous_one_is_the_same(guides, seed, edits)
             assert np.array_equal(getattr(local, name), getattr(whole, name), equal_nan=True), (kind, name)
         for a, b in zip(local.colour_state[:2], whole.colour_state[:2]):  # seeds, distances
             assert np.array_equal(a, b)
-        assert (local.skin_graph != whole.skin_graph).nnz == 0
+        assert (graph.as_scipy(local.skin_graph) != graph.as_scipy(whole.skin_graph)).nnz == 0
         style, roots = local, r
 
 

@@ -14,7 +14,7 @@ def test_two_triangles_by_hand():
     tri = np.array([[0, 1, 2], [1, 3, 2]])
     e = graph.unique_edges(tri, 4)
     np.testing.assert_array_equal(e, [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3]])
-    g = graph.edge_graph(pts, e, assume_unique=True)
+    g = graph.as_scipy(graph.edge_graph(pts, e, assume_unique=True))
     assert (g != g.T).nnz == 0
     assert g[1, 2] == 5.0 and g[0, 1] == 3.0 and g[2, 3] == 3.0 and g[0, 3] == 0.0
     np.testing.assert_array_equal(g.indptr, [0, 2, 5, 8, 10])
@@ -105,3 +105,53 @@ def test_component_roots_agree_with_scipy():
         assert all(r == np.flatnonzero(roots == r).min() for r in np.unique(roots))
     assert component_roots(3, np.zeros((0, 2), np.int64)).tolist() == [0, 1, 2]
     assert component_roots(4, np.array([[3, 2], [2, 1]])).tolist() == [0, 1, 1, 1]
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(1, 40), m=st.integers(0, 120), wide=st.booleans(), seed=st.integers(0, 2**32 - 1))
+def test_edge_graph_type_holds_what_scipys_matrix_holds(n, m, wide, seed):
+    """The light CSR type keeps scipy's index type and shares its arrays with as_scipy()."""
+    from scipy.sparse import csr_matrix
+
+    rng = np.random.default_rng(seed)
+    rows = np.sort(rng.integers(0, n, m))
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])
+    indices = rng.integers(0, n, m)
+    data = rng.random(m)
+    dt = np.int64 if wide else np.int32
+    ours = graph.EdgeGraph(data, indices.astype(dt), indptr.astype(dt), (n, n))
+    theirs = csr_matrix((data, indices.astype(dt), indptr.astype(dt)), shape=(n, n))
+    for k in ("indptr", "indices", "data"):
+        a, b = getattr(ours, k), getattr(theirs, k)
+        assert a.dtype == b.dtype and np.array_equal(a, b), k
+    assert ours.shape == theirs.shape and ours.nnz == theirs.nnz
+    again = graph.as_scipy(ours)
+    for k in ("indptr", "indices", "data"):
+        a, b = getattr(again, k), getattr(ours, k)
+        assert a.dtype == b.dtype and np.array_equal(a, b), k
+        assert b.size == 0 or np.shares_memory(a, b), k  # no copy
+    assert graph.as_scipy(theirs) is theirs
+
+
+def test_edge_graph_type_refuses_what_is_no_csr_matrix():
+    import pytest
+
+    with pytest.raises(ValueError, match="square"):
+        graph.EdgeGraph(np.zeros(0), np.zeros(0, np.int32), np.zeros(3, np.int32), (2, 3))
+    with pytest.raises(ValueError, match="do not make a CSR matrix of 2 rows"):
+        graph.EdgeGraph(np.zeros(1), np.zeros(2, np.int32), np.zeros(3, np.int32), (2, 2))
+
+
+def test_a_groom_imports_no_scipy_sparse(tmp_path):
+    """scipy.sparse costs ~0.07 s at import and runs a subprocess (lscpu): a groom does without."""
+    import os
+    import subprocess
+    import sys
+
+    # the creature has an island without guides (its report names it: found without scipy too)
+    sample = os.path.join(os.path.dirname(__file__), "..", "samples", "creature_groomed.usda")
+    code = ("import sys; from fertility_usd import pipeline; "
+            f"pipeline.groom({sample!r}, {str(tmp_path / 'fur.usdc')!r}, quiet=True); "
+            "print(sorted(m for m in sys.modules if m.startswith('scipy')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]"

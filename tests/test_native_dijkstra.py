@@ -21,7 +21,7 @@ pytestmark = pytest.mark.usefixtures("kernels")  # tests/conftest.py: skip, or f
 
 
 def scipy_forest(g, seeds):
-    d, p, s = dijkstra(g, directed=True, indices=np.asarray(seeds, np.int64), min_only=True,
+    d, p, s = dijkstra(graph.as_scipy(g), directed=True, indices=np.asarray(seeds, np.int64), min_only=True,
                        return_predecessors=True)
     return d, p.astype(np.int64), s.astype(np.int64)
 

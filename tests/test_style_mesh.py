@@ -247,3 +247,37 @@ def test_sample_assets_no_cross_talk_new_clearly_some_old(asset, legacy_at_least
     assert shares["geodesic"] == 0.0, shares
     # on the head only the ears (a small share of the skin) are thin: fewer hairs to cross
     assert shares["legacy"] > legacy_at_least, shares
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(3, 9), keep=st.floats(0.0, 1.0))
+def test_islands_without_guides_are_scipys_components(seed, n, keep):
+    """The unreached islands, found by our union-find, numbered and sized as scipy's
+    connected_components numbers them (by least point)."""
+    from types import SimpleNamespace
+
+    from scipy.sparse.csgraph import connected_components
+
+    from fertility_usd.core import graph as graph_mod
+    from fertility_usd.core.style_mesh import _islands_without_guides
+
+    rng = np.random.default_rng(seed)
+    u, v = np.meshgrid(np.arange(n, dtype=float), np.arange(n, dtype=float), indexing="ij")
+    pts = np.stack([u, v, rng.random((n, n))], -1).reshape(-1, 3)
+    i = np.arange(n - 1)
+    a = (i[:, None] * n + i[None, :]).ravel()
+    tri = np.concatenate([np.stack([a, a + n, a + 1], 1), np.stack([a + 1, a + n, a + n + 1], 1)])
+    tri = tri[rng.random(len(tri)) < keep]  # holes cut the grid into islands
+    csr = graph_mod.edge_graph(pts, graph_mod.unique_edges(tri, len(pts)) if len(tri) else np.zeros((0, 2), np.int64))
+    label = np.where(rng.random(len(pts)) < 0.3, 0, -1)
+    ref = SimpleNamespace(n_original_points=len(pts), triangles=tri)
+    got = _islands_without_guides(csr, label, ref)
+    lost = np.flatnonzero(label < 0)
+    lost = lost[np.isin(lost, tri.ravel())]
+    want = []
+    if lost.size:
+        count, sub = connected_components(graph_mod.as_scipy(csr)[lost][:, lost], directed=False)
+        for c in range(count):
+            members = lost[sub == c]
+            want.append({"component": c, "points": int(members.size), "first_point": int(members[0])})
+    assert got == want

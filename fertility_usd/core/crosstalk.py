@@ -58,6 +58,7 @@ def cross_talk(skin: Skin, style: StyleMesh, tri, bary, guide_indices, guide_wei
         return CrossTalk(0.0, 0, 0, multiple, rows)
     if csr is None:
         csr = graph_mod.edge_graph(skin.points, graph_mod.unique_edges(skin.triangles, skin.n_points))
+    csr = graph_mod.as_scipy(csr)
     q_pts = skin.evaluate(tri[rows], bary[rows])
     weighted = gw[rows] > weight_floor
     spacing = np.where(weighted, style.spacing[gi[rows]], 0.0)

@@ -19,7 +19,6 @@ the measured accuracy and cost of this and of the extra-edges alternative.
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import csr_matrix
 
 from fertility_usd.core import native
 from fertility_usd.core.arrays import sorted_unique
@@ -83,17 +82,20 @@ def shortest_forest(graph, seeds: np.ndarray):
             # warning or error
     from scipy.sparse.csgraph import dijkstra  # the kernels' stand-in: not imported for a groom with them
 
-    dist, pred, source = dijkstra(graph, directed=True, indices=seeds, min_only=True, return_predecessors=True)
+    from fertility_usd.core.graph import as_scipy
+
+    dist, pred, source = dijkstra(as_scipy(graph), directed=True, indices=seeds, min_only=True,
+                                  return_predecessors=True)
     return dist, pred.astype(np.int64, copy=False), source.astype(np.int64, copy=False)
 
 
-def colour_vertices(graph: csr_matrix, seed_vertices: np.ndarray):
+def colour_vertices(graph, seed_vertices: np.ndarray):
     """Nearest seed over the graph for every vertex.
 
     Parameters
     ----------
-    graph : (V, V) csr_matrix of edge lengths, symmetric (both directions stored, as
-        :func:`core.graph.edge_graph` builds it)
+    graph : (V, V) ``core.graph.EdgeGraph`` (or a scipy CSR matrix) of edge lengths, symmetric
+        (both directions stored, as :func:`core.graph.edge_graph` builds it)
     seed_vertices : (S,) int, distinct vertex ids
 
     Returns
@@ -116,7 +118,7 @@ def labels_of(source: np.ndarray, seed_vertices: np.ndarray, n: int) -> np.ndarr
     return np.where(source >= 0, lookup[np.maximum(source, 0)], -1)
 
 
-def colour_tree(graph: csr_matrix, seed_vertices: np.ndarray):
+def colour_tree(graph, seed_vertices: np.ndarray):
     """The multi-source shortest-path forest: what :func:`recolour_local` starts from.
 
     Returns
@@ -135,7 +137,7 @@ def colour_tree(graph: csr_matrix, seed_vertices: np.ndarray):
     return sources, dist, np.where(pred >= 0, pred, -1)
 
 
-def has_exact_ties(graph: csr_matrix, source: np.ndarray, dist: np.ndarray, chunk: int = 1 << 18) -> bool:
+def has_exact_ties(graph, source: np.ndarray, dist: np.ndarray, chunk: int = 1 << 18) -> bool:
     """Does some vertex have two shortest-path neighbours at the same distance leading to
     different seeds? There a whole colouring takes whichever scipy visits first, and that order
     depends on everything else in the graph: a local recolouring can only match a whole one
@@ -205,7 +207,7 @@ def carry_forest(vmap: np.ndarray, n_new: int, source, dist, pred, *, prefix: in
     return s_new, d_new, p_new, lost
 
 
-def _rows_edges(graph: csr_matrix, rows: np.ndarray):
+def _rows_edges(graph, rows: np.ndarray):
     """``(u, v, w)``: every stored edge leaving the vertices ``rows``."""
     indptr = graph.indptr
     start = indptr[rows].astype(np.int64)
@@ -214,7 +216,7 @@ def _rows_edges(graph: csr_matrix, rows: np.ndarray):
     return np.repeat(rows, count), graph.indices[e].astype(np.int64), graph.data[e]
 
 
-def recolour_local(graph: csr_matrix, seed_vertices: np.ndarray, source: np.ndarray, dist: np.ndarray,
+def recolour_local(graph, seed_vertices: np.ndarray, source: np.ndarray, dist: np.ndarray,
                    pred: np.ndarray, dirty=(), *, max_share: float = 0.25, overwrite: bool = False,
                    report: dict | None = None):
     """:func:`colour_tree` of ``graph`` and ``seed_vertices`` again, computed only where an edit
@@ -302,6 +304,8 @@ def recolour_local(graph: csr_matrix, seed_vertices: np.ndarray, source: np.ndar
         rows = np.concatenate([lu[inside], np.full(joined.size, m, np.int64)])
         cols = np.concatenate([lv[inside], joined])
         vals = np.concatenate([rw[inside], start_d[joined]])
+        from scipy.sparse import csr_matrix  # a session's local recolouring: not imported for a groom
+
         sub = csr_matrix((vals, (rows, cols)), shape=(m + 1, m + 1))
         # one source: min_only's search is the same search
         d_sub, p_sub, _ = shortest_forest(sub, np.array([m]))
@@ -437,14 +441,14 @@ def _straighten_compiled(lib, graph, points, seed_points, label, dist, border, m
     return label, np.flatnonzero(moved)
 
 
-def straighten_borders(graph: csr_matrix, points: np.ndarray, seed_points: np.ndarray, label: np.ndarray,
+def straighten_borders(graph, points: np.ndarray, seed_points: np.ndarray, label: np.ndarray,
                        dist: np.ndarray, *, border: np.ndarray | None = None, max_stretch: float = 1.5,
                        max_rounds: int = 12):
     """Move border vertices to the neighbouring cell whose seed is truly nearest.
 
     Parameters
     ----------
-    graph : (V, V) csr_matrix of edge lengths
+    graph : (V, V) ``core.graph.EdgeGraph`` (or a scipy CSR matrix) of edge lengths
     points : (V, 3) vertex positions
     seed_points : (S, 3) seed positions
     label, dist : the output of :func:`colour_vertices`
@@ -565,7 +569,7 @@ def straighten_borders(graph: csr_matrix, points: np.ndarray, seed_points: np.nd
     return label, moved
 
 
-def hop_ball(graph: csr_matrix, start: np.ndarray, hops: int, limit: int | None = None):
+def hop_ball(graph, start: np.ndarray, hops: int, limit: int | None = None):
     """``(K,)`` sorted vertices within ``hops`` edges of ``start`` (None once more than ``limit``)."""
     n = graph.shape[0]
     mark = np.zeros(n, bool)
@@ -585,7 +589,7 @@ def hop_ball(graph: csr_matrix, start: np.ndarray, hops: int, limit: int | None 
     return np.flatnonzero(mark)
 
 
-def region_border(graph: csr_matrix, label: np.ndarray, region: np.ndarray, split: int) -> np.ndarray:
+def region_border(graph, label: np.ndarray, region: np.ndarray, split: int) -> np.ndarray:
     """The crossing edges with both ends in ``region`` (sorted vertex ids), in the order the
     whole border list of a refined skin has them: edges whose high end is below ``split`` (the
     skin's own, ``unique_edges`` order) first, then the others (the inserted roots' edges, in
@@ -599,7 +603,7 @@ def region_border(graph: csr_matrix, label: np.ndarray, region: np.ndarray, spli
     return np.concatenate([np.stack([u[low], v[low]], 1), np.stack([u[~low], v[~low]], 1)])
 
 
-def straighten_borders_local(graph: csr_matrix, points: np.ndarray, seed_points: np.ndarray, label: np.ndarray,
+def straighten_borders_local(graph, points: np.ndarray, seed_points: np.ndarray, label: np.ndarray,
                              dist: np.ndarray, prev_label: np.ndarray, prev_moved: np.ndarray, dirty, *,
                              split: int | None = None, max_stretch: float = 1.5, max_rounds: int = 12,
                              max_share: float = 0.25):

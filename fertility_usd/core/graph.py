@@ -1,5 +1,10 @@
 """The skin's edge graph: a symmetric CSR matrix of edge lengths, and its islands.
 
+The matrix is an :class:`EdgeGraph`: the three arrays of a ``scipy.sparse.csr_matrix`` and
+nothing else, since the kernels only read them; :func:`as_scipy` gives scipy's matrix (no copy)
+to the code that calls scipy. A groom so never imports ``scipy.sparse``, whose import costs
+~0.07 s of a run's start and starts a subprocess (numpy.testing runs ``lscpu`` on import).
+
 Built by sorting packed ``int64`` keys (``row << b | col``) instead of ``np.unique(axis=0)`` or a
 COO->CSR conversion: the packed sort is ~50x faster on millions of edges, and it removes
 duplicate edges instead of *summing* their lengths the way a COO->CSR conversion would. Keys
@@ -11,7 +16,6 @@ from __future__ import annotations
 import threading
 
 import numpy as np
-from scipy.sparse import csr_matrix
 
 from fertility_usd.core import native
 
@@ -32,6 +36,69 @@ native.declare("fu_csr_insert_rows", None, native.c_int64, native.c_void_p, nati
 native.declare("fu_take_f64", None, native.c_void_p, native.c_void_p, native.c_int64, native.c_int64, native.c_void_p)
 native.declare("fu_sorted_half_edges", native.c_int64, native.c_void_p, native.c_int64, native.c_int64,
                native.c_int64, native.c_void_p)
+
+
+_INT32_MAX = np.iinfo(np.int32).max
+
+
+def _index_dtype(n: int, *arrays) -> np.dtype:
+    """scipy's choice of index type for a CSR matrix of ``n`` rows and columns built from
+    ``arrays`` (``get_index_dtype(..., check_contents=True)``): int32 when every value fits."""
+    if n > _INT32_MAX:
+        return np.dtype(np.int64)
+    for a in arrays:
+        if np.can_cast(a.dtype, np.int32) or a.size == 0:
+            continue
+        if np.issubdtype(a.dtype, np.integer) and a.min() >= -_INT32_MAX - 1 and a.max() <= _INT32_MAX:
+            continue
+        return np.dtype(np.int64)
+    return np.dtype(np.int32)
+
+
+class EdgeGraph:
+    """A square sparse matrix in compressed rows, as ``scipy.sparse.csr_matrix((data, indices,
+    indptr), shape)`` holds it (the same index type, arrays not copied when already of it).
+
+    Attributes
+    ----------
+    indptr : (V + 1,) int32 or int64, row ``i``'s entries are ``indptr[i]:indptr[i + 1]``
+    indices : (nnz,) same type, the column of each entry
+    data : (nnz,) float64, the edge lengths
+    shape : (V, V)
+    """
+
+    format = "csr"
+    __slots__ = ("indptr", "indices", "data", "shape")
+
+    def __init__(self, data, indices, indptr, shape):
+        n = int(shape[0])
+        if int(shape[1]) != n:
+            raise ValueError(f"EdgeGraph: the matrix must be square, found shape {tuple(shape)}")
+        indices, indptr = np.asarray(indices), np.asarray(indptr)
+        dt = _index_dtype(n, indices, indptr)
+        self.indices = indices.astype(dt, copy=False)
+        self.indptr = indptr.astype(dt, copy=False)
+        self.data = np.asarray(data)
+        self.shape = (n, n)
+        if self.indptr.shape != (n + 1,) or self.indices.shape != self.data.shape or self.indices.ndim != 1:
+            raise ValueError(f"EdgeGraph: indptr {self.indptr.shape}, indices {self.indices.shape} and data "
+                             f"{self.data.shape} do not make a CSR matrix of {n} rows")
+
+    @property
+    def nnz(self) -> int:
+        return int(self.indptr[-1])
+
+    def __repr__(self) -> str:
+        return f"EdgeGraph(shape={self.shape}, nnz={self.nnz})"
+
+
+def as_scipy(graph):
+    """``graph`` as a ``scipy.sparse.csr_matrix`` sharing its arrays (a scipy matrix as it is)."""
+    if not isinstance(graph, EdgeGraph):
+        return graph
+    from scipy.sparse import csr_matrix
+
+    return csr_matrix((graph.data, graph.indices, graph.indptr), shape=graph.shape, copy=False)
 
 
 def _bits(n: int) -> int:
@@ -235,7 +302,7 @@ def _dedupe_pairs(edges: np.ndarray, n: int) -> np.ndarray:
     return np.stack([lo, key - lo * n], axis=1)
 
 
-def edge_graph(points: np.ndarray, edges: np.ndarray, *, assume_unique: bool = False) -> csr_matrix:
+def edge_graph(points: np.ndarray, edges: np.ndarray, *, assume_unique: bool = False) -> EdgeGraph:
     """Symmetric ``(V, V)`` CSR matrix with the Euclidean length of every edge.
 
     ``edges`` is ``(E, 2)``; repeated edges are kept once (``assume_unique``: the caller passes
@@ -364,7 +431,7 @@ def _sorted_pairs(lo: np.ndarray, hi: np.ndarray, cb: int) -> bool:
     return bool((key[1:] > key[:-1]).all())
 
 
-def graph_from_layout(layout, length: np.ndarray) -> csr_matrix:
+def graph_from_layout(layout, length: np.ndarray) -> EdgeGraph:
     """The CSR matrix of :func:`csr_layout` with the edges' ``(E,)`` lengths filled in."""
     indptr, cols, entry_edge = layout
     n = indptr.shape[0] - 1
@@ -382,18 +449,18 @@ def graph_from_layout(layout, length: np.ndarray) -> csr_matrix:
                             min(s + 2 * _LENGTH_BLOCK, m), native.ptr(data, np.float64))
 
         run_blocks(work, range(0, m, 2 * _LENGTH_BLOCK))
-        return csr_matrix((data, cols, indptr), shape=(n, n))
-    return csr_matrix((length[entry_edge], cols, indptr), shape=(n, n))
+        return EdgeGraph(data, cols, indptr, (n, n))
+    return EdgeGraph(length[entry_edge], cols, indptr, (n, n))
 
 
-def add_vertex_edges(edges: np.ndarray, graph: csr_matrix, points: np.ndarray, new_edges: np.ndarray, *,
+def add_vertex_edges(edges: np.ndarray, graph, points: np.ndarray, new_edges: np.ndarray, *,
                      merged: bool = True, data_max: float | None = None):
     """The edge list and graph of a mesh after new vertices were added, without rebuilding.
 
     Parameters
     ----------
     edges : (E, 2) int64, :func:`unique_edges` of the mesh before (sorted ``(lo, hi)``)
-    graph : (V, V) csr_matrix, :func:`edge_graph` of those edges
+    graph : (V, V) EdgeGraph (or scipy CSR matrix), :func:`edge_graph` of those edges
     points : (V + R, 3) float, the points after: the old ones first, then the new
     new_edges : (K, 2) int, edges that touch at least one new vertex (id >= V); repeats allowed
 
@@ -407,7 +474,7 @@ def add_vertex_edges(edges: np.ndarray, graph: csr_matrix, points: np.ndarray, n
     -------
     edges : (E + K', 2) int64, sorted like :func:`unique_edges` of the new mesh (``merged``), or
         the ``(K', 2)`` new edges alone
-    graph : (V + R, V + R) csr_matrix, equal to :func:`edge_graph` of all the edges
+    graph : (V + R, V + R) EdgeGraph, equal to :func:`edge_graph` of all the edges
 
     A new edge's high end is a new vertex, greater than every old id, so it sorts after the old
     edges of its low end, and in the CSR it goes at the end of its rows: both are insertions,
@@ -430,7 +497,7 @@ def add_vertex_edges(edges: np.ndarray, graph: csr_matrix, points: np.ndarray, n
     indices = np.insert(graph.indices.astype(index_dtype, copy=False), at, cols.astype(index_dtype))
     data = np.insert(graph.data, at, w)
     indptr = indptr_old + np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])
-    return edges, csr_matrix((data, indices, indptr.astype(index_dtype)), shape=(n, n))
+    return edges, EdgeGraph(data, indices, indptr.astype(index_dtype), (n, n))
 
 
 def add_vertex_edges_to_layout(edges: np.ndarray, layout, lengths: np.ndarray, points: np.ndarray,
@@ -477,7 +544,7 @@ def _new_entries(edges, n_old, points, new_edges, merged, old_max):
     return edges, rows[order], cols[order], np.concatenate([length, length])[order]
 
 
-def _grow_compiled(lib, n_old, n, old_ptr, old_ind, old_data, entry, rows, cols, w, index_dtype) -> csr_matrix:
+def _grow_compiled(lib, n_old, n, old_ptr, old_ind, old_data, entry, rows, cols, w, index_dtype) -> EdgeGraph:
     """The old CSR with the sorted entries ``(rows, cols, w)`` at the ends of their rows, as
     :func:`add_vertex_edges`' ``np.insert`` places them; old entry ``j``'s value is
     ``old_data[entry[j]]`` when ``entry`` is given, else ``old_data[j]``."""
@@ -505,7 +572,7 @@ def _grow_compiled(lib, n_old, n, old_ptr, old_ind, old_data, entry, rows, cols,
                                indices.ctypes.data, osz, native.ptr(data, np.float64), r0, min(n, r0 + step))
 
     run_blocks(work, range(0, n, step))
-    return csr_matrix((data, indices, indptr), shape=(n, n))
+    return EdgeGraph(data, indices, indptr, (n, n))
 
 
 def component_roots(n: int, edges: np.ndarray) -> np.ndarray:
@@ -536,9 +603,9 @@ def component_roots(n: int, edges: np.ndarray) -> np.ndarray:
             root = jumped
 
 
-def components(graph: csr_matrix) -> tuple[int, np.ndarray]:
-    """Connected components (islands): ``(count, label (V,))``."""
+def components(graph) -> tuple[int, np.ndarray]:
+    """Connected components (islands) of an EdgeGraph or scipy matrix: ``(count, label (V,))``."""
     from scipy.sparse.csgraph import connected_components  # (its module costs ~0.06 s to import)
 
-    count, label = connected_components(graph, directed=False)
+    count, label = connected_components(as_scipy(graph), directed=False)
     return int(count), label.astype(np.int64)

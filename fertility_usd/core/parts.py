@@ -131,12 +131,14 @@ class PartPlan:
         return int(self.bounds[p + 1] - self.bounds[p])
 
 
-def plan_parts(centroids: np.ndarray, counts: np.ndarray, hairs_per_part: int) -> PartPlan:
+def plan_parts(centroids, counts: np.ndarray, hairs_per_part: int) -> PartPlan:
     """Cut the hairs of triangles with ``counts (T,)`` hairs at ``centroids (T, 3)`` into parts.
 
     Parameters
     ----------
-    centroids : (T, 3) float, one point per triangle (the pipeline gives its first corner)
+    centroids : (T, 3) float, one point per triangle (the pipeline gives its first corner), or a
+        function of no arguments that returns them: called only when there are several parts
+        (a groom of one part keeps the triangle order and needs no points)
     counts : (T,) int, hairs of each triangle
     hairs_per_part : int >= 1
 
@@ -154,7 +156,9 @@ def plan_parts(centroids: np.ndarray, counts: np.ndarray, hairs_per_part: int) -
     else:
         # (key, triangle) packed in one uint64 (30 + 32 bits): unique, so one plain sort gives
         # the order with ties by triangle number, the same on every platform
-        packed = morton_keys(np.asarray(centroids)[has]) << np.uint64(32)
+        points = centroids() if callable(centroids) else centroids
+        packed = morton_keys(np.asarray(points)[has]) << np.uint64(32)
+        del points
         packed |= has.astype(np.uint64)
         lib = native.library()
         if lib is None:

@@ -97,7 +97,7 @@ def seam_share(skin: Skin, tri, bary, guide_indices, guide_weights, *, guides: i
         pairs = pairs[pick]
     if csr is None:
         csr = graph_mod.edge_graph(skin.points, graph_mod.unique_edges(skin.triangles, skin.n_points))
-    _, island = connected_components(csr, directed=False)
+    _, island = connected_components(graph_mod.as_scipy(csr), directed=False)
     root_island = island[skin.triangles[tri[rows], 0]]
     normals = skin.smooth_normals_at(tri[rows], bary[rows])
     a, b = pairs[:, 0], pairs[:, 1]

@@ -292,14 +292,17 @@ def _islands_without_guides(csr, label, ref) -> list:
     lost = lost[in_face[lost]]
     if lost.size == 0:
         return []
-    from scipy.sparse.csgraph import connected_components  # islands without guides: rare
-
-    n_sub, sub = connected_components(csr[lost][:, lost], directed=False)
-    out = []
-    for c in range(n_sub):
-        members = lost[sub == c]
-        out.append({"component": int(c), "points": int(members.size), "first_point": int(members[0])})
-    return out
+    # the lost points' own edges, in local numbers; components numbered by their least point,
+    # as scipy's connected_components numbers them
+    local = np.full(csr.shape[0], -1, np.int64)
+    local[lost] = np.arange(lost.size)
+    u, v, _ = geodesic._rows_edges(csr, lost)
+    lu, lv = local[u], local[v]
+    inside = lv >= 0
+    root = graph.component_roots(lost.size, np.stack([lu[inside], lv[inside]], axis=1))
+    firsts, sub, sizes = np.unique(root, return_inverse=True, return_counts=True)
+    return [{"component": int(c), "points": int(sizes[c]), "first_point": int(lost[firsts[c]])}
+            for c in range(firsts.size)]
 
 
 def _guide_spacing(roots, used, skin, k=3):
