@@ -1299,11 +1299,12 @@ native.declare("fu_flush_stop", native.c_int64, native.c_void_p)
 #: how often the flushing thread of :func:`_start_flushing` asks the kernel to write the
 #: export's dirty pages out (microseconds)
 FLUSH_INTERVAL_US = 5000
-#: flush layers while they are exported (see :func:`_start_flushing`). Off: measured on the
-#: 1M-hair bench part (160 MB, 2 cores shared with other jobs), the fsync after the export was
-#: ~0.07-0.09 s shorter but the export ~0.03-0.05 s longer (the writeback's CPU work moved into
-#: it): the end of the groom 0.04 s sooner on a quiet machine, no sooner on a busy one
-FLUSH_WHILE_EXPORTING = False
+#: flush layers while they are exported (see :func:`_start_flushing`). On: measured on the
+#: 1M-hair bench groom (a 153 MB part), 6 runs alternated with it off, the whole process
+#: 2.44-2.57 s against 2.62-2.71 s (median 0.21 s sooner): the disk writes while USD packs the
+#: file, so the fsync after the export has little left. (An earlier stop, on a machine shared
+#: with other jobs, saw 0.04 s on a quiet machine and none on a busy one.)
+FLUSH_WHILE_EXPORTING = True
 #: bytes behind the end of the file that the flushing leaves alone (USD may still be writing them)
 FLUSH_LAG = 8 << 20
 
