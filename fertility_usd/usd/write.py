@@ -675,6 +675,15 @@ def _prepare_static(g: GroomLayerContent, arrays: dict, m: np.ndarray, cell_name
         guide_paths=sorted({str(Sdf.Path(p)) for p in (g.guide_paths or ())}))
 
 
+def _written_rows(hv: dict, local: np.ndarray, h: int) -> dict:
+    """Numpy views of a part's per-hair Vt values, keyed as :func:`_check_hairs` keys its arrays."""
+    def view(key):
+        return None if hv.get(key) is None else np.asarray(hv[key])
+
+    return dict(points=local.reshape(h, -1, 3) if h else local.reshape(0, 0, 3), ids=view("ids"), gi=view("gi"),
+                gw=view("gw"), sf=view("sf"), stri=view("stri"), sb=view("sb"), uv=view("uv"))
+
+
 class _ProxyRows:
     """The proxy's hairs gathered part by part (a hash of the id picks them: ``core.parts``)."""
 
@@ -1019,13 +1028,11 @@ class FurWriter:
         hv, local, widths = _prepare_hairs(g, arrays, v["matrix"])
         index = len(v["parts"])
         hv["index"] = index
-        v["proxy_rows"].add(arrays, local, widths, int(local.shape[0] // max(h, 1)) if h else int(c))
         name_of_groom = g.name
-        del local, arrays, g, widths
+        del arrays, g  # the Vt values hold what is written (the proxy's rows are taken from them)
         name = part_name(index)
         layer = _part_layer(self.md, self.ext, name, hv)
         extent = hv["extent"]
-        del hv  # the layer holds the Vt values: freed with it, after the export
         t2 = self._clock()
         if not os.path.isdir(self.parts_dir):
             os.makedirs(self.parts_dir, exist_ok=True)
@@ -1039,7 +1046,10 @@ class FurWriter:
         tmp = temp_path(target)
         self.temps.append((tmp, target))
         _export_checked(layer, tmp, target, ["/" + name], self._syncs)
-        del layer
+        # the proxy's hairs once the part is on its way to disk (the fsync runs meanwhile), taken
+        # from the values written: the same bytes as from the arrays given
+        v["proxy_rows"].add(_written_rows(hv, local, h), local, widths, int(local.shape[0] // max(h, 1)) if h else int(c))
+        del layer, hv, local, widths  # the layer held the Vt values: freed with it
         if self.validate_part is not None:
             self.validate_part(tmp)
         v["parts"].append(dict(name=name, asset=f"./{os.path.basename(self.parts_dir)}/{file_name}",
