@@ -467,7 +467,8 @@ def build_groom_style(skin, guide_curves, method, bases, basis_of_curve, *, log=
     # degenerate / duplicate / non-manifold / inconsistent-winding counts (sorts, which
     # release the GIL) beside the style mesh, whose Dijkstra holds it: ~0.1 s on 1M triangles.
     # The counts and the style mesh's own edge graph sort the same half-edges: once, shared
-    if topology and method == "geodesic" and "_edge_graph" not in skin.__dict__ and "topology" not in skin._cache:
+    if (topology and method == "geodesic" and "_edge_graph" not in skin.__dict__ and "topology" not in skin._cache
+            and "_graph_started" not in skin.__dict__):  # start_skin_graph announced it already
         from fertility_usd.core.graph import share_half_edges
 
         share_half_edges(skin)
@@ -573,15 +574,23 @@ class GroomSources:
 
 
 def read_groom_sources(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False,
-                       shared=None, bind_pose=None) -> GroomSources:
+                       shared=None, bind_pose=None, start_graph=False) -> GroomSources:
     """Read and triangulate one groom's skin and read its guides, cached in ``shared`` (the
-    plan reads first, the binding reuses it). ``bind_pose``: see :func:`bind_setup`."""
+    plan reads first, the binding reuses it). ``bind_pose``: see :func:`bind_setup`.
+    ``start_graph``: start the skin's edge graph for a geodesic style mesh at once, on another
+    thread (:func:`core.style_mesh.start_skin_graph`), for a caller that builds one next."""
     bind_pose = rest_primvar if bind_pose is None else bool(bind_pose)
     key = ("read", req.skin, tuple(req.guides), time, rest_primvar, bind_pose)
     if shared is not None and key in shared:
         return shared[key]
     src, gsrc, skin, guide_curves, notes = read_sources(stage, req, time=time, rest_primvar=rest_primvar, log=log,
                                                         bind_pose=bind_pose)
+    if start_graph and req.method == "geodesic":
+        # it depends on the triangles alone and takes ~0.2 s on a 1M-triangle skin: begun here it
+        # runs while the guides are checked and the run planned, and the style mesh finds it made
+        from fertility_usd.core.style_mesh import start_skin_graph
+
+        start_skin_graph(skin, share_with_topology=True)
     bases, basis_of_curve = gsrc.curve_bases()
     usable, curve_reasons = _usable_guides(guide_curves, bases, basis_of_curve)
     out = GroomSources(src, gsrc, skin, guide_curves, notes, bases, basis_of_curve, usable, curve_reasons)
@@ -635,17 +644,19 @@ def plan_request(req: GroomRequest, sources: GroomSources, *, threads=None, skin
 
 
 def plan_run(stage, requests, *, time=None, log=None, rest_primvar=False, shared=None, max_memory=None,
-             what="groom", hairs_per_part=None, bind_pose=None) -> plan_mod.RunPlan:
+             what="groom", hairs_per_part=None, bind_pose=None, start_graphs=False) -> plan_mod.RunPlan:
     """The memory plan of grooming ``requests`` (part by part, one part's hairs alive at a time).
 
     Reads every groom's skin and guides (into ``shared``, for the binding to reuse); places no
-    hair. ``max_memory``: see :func:`groom`.
+    hair. ``max_memory``: see :func:`groom`. ``start_graphs``: a caller about to build the
+    style meshes starts each skin's edge graph as soon as it is read (see
+    :func:`read_groom_sources`); it is the skin's size, not the groom's, that it allocates.
     """
     seen = set()  # grooms on one skin and guides build one style mesh
     plans = []
     for r in requests:
         sources = read_groom_sources(stage, r, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
-                                     bind_pose=bind_pose)
+                                     bind_pose=bind_pose, start_graph=start_graphs)
         key = (r.skin, tuple(r.guides), r.method)
         plans.append(plan_request(r, sources, skin_shared=key in seen, shared=shared, hairs_per_part=hairs_per_part))
         seen.add(key)
@@ -1360,7 +1371,7 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
     with plan_mod.memory_errors("reading the skins and guides"):
         run_plan = plan_run(st, requests, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
                             max_memory=max_memory, hairs_per_part=hairs_per_part,
-                            bind_pose=True if skel_bind else bind_pose)
+                            bind_pose=True if skel_bind else bind_pose, start_graphs=not dry_run)
     run_plan.output_budget = plan_mod.output_budget(max_output, os.path.dirname(os.path.abspath(os.fspath(output))))
     t_open += clock() - t
     if run_plan.fits:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import Delaunay
@@ -319,3 +320,25 @@ def test_carry_forest_with_a_kept_prefix_is_the_same(n0, extra, added, seed):
     for x, y in zip(a[:3], b[:3]):
         assert np.array_equal(x, y)
     assert np.array_equal(np.sort(a[3]), np.sort(b[3]))
+
+
+@pytest.mark.parametrize("share", [False, True])
+def test_a_skin_graph_started_early_gives_the_same_style_mesh(share):
+    """start_skin_graph (a groom begins the skin's edge graph as soon as the skin is read): the
+    style mesh that takes it is the one built without it, and the shared half-edge keys are
+    dropped once the topology counts are made too."""
+    from fertility_usd.core.style_mesh import build_style_mesh, start_skin_graph
+    from fertility_usd.core.topology import topology_note
+
+    rng = np.random.default_rng(3)
+    roots = rng.normal(size=(40, 3))
+    roots /= np.linalg.norm(roots, axis=1, keepdims=True)
+    early, plain = _sphere_skin(12), _sphere_skin(12)
+    assert start_skin_graph(early, share_with_topology=share)
+    assert not start_skin_graph(early)  # once
+    a, b = build_style_mesh(early, roots), build_style_mesh(plain, roots)
+    for name in STYLE_FIELDS:
+        assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
+    assert "_graph_started" not in early.__dict__
+    assert topology_note(early) == topology_note(plain)
+    assert "half_edges" not in early._cache

@@ -363,6 +363,26 @@ def _spacing_after_edit(previous, guide_map, roots, used, k=3):
     return spacing
 
 
+def start_skin_graph(skin: Skin, *, share_with_topology: bool = False) -> bool:
+    """Start the skin's own edge graph (its unique edges and CSR layout) on a thread of its
+    own now; the next :func:`build_style_mesh` (geodesic) of ``skin`` takes it instead of
+    starting it itself. It depends on the triangles only: a caller that read the skin starts
+    it at once, so it runs on the other core while the rest is read and planned (a groom does:
+    the style mesh then need not wait for it). ``share_with_topology``: the topology counts
+    will sort the same half-edges (:func:`core.graph.share_half_edges`). Returns whether it
+    was started (not when the skin's graph exists or was started already)."""
+    if "_edge_graph" in skin.__dict__ or "_graph_started" in skin.__dict__:
+        return False
+    if share_with_topology and "topology" not in skin._cache:
+        graph.share_half_edges(skin)
+    edges = Future()
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fertility-skin-graph")
+    layout = pool.submit(_skin_graph_layout, skin, edges)
+    pool.shutdown(wait=False)
+    skin.__dict__["_graph_started"] = (edges, layout)
+    return True
+
+
 def _skin_graph_layout(skin: Skin, edges_out: Future):
     """The skin's unique edges (handed over through ``edges_out`` as soon as they exist), then
     the CSR layout of its edge graph (:func:`core.graph.csr_layout`)."""
@@ -418,9 +438,13 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
         # ever removed by an insertion)
         layout = skin_edges = None
         kept = skin.__dict__.get("_edge_graph")
+        started = skin.__dict__.pop("_graph_started", None)  # start_skin_graph's, when called
         if method == "geodesic" and not opposite_edges and kept is None:
-            skin_edges = Future()
-            layout = pool.submit(_skin_graph_layout, skin, skin_edges)
+            if started is not None:
+                skin_edges, layout = started
+            else:
+                skin_edges = Future()
+                layout = pool.submit(_skin_graph_layout, skin, skin_edges)
         known = _known_snaps(previous, guide_map, roots) if previous is not None else None
         snapped, root_tri, root_bary, dropped, snap_raw = _prepare_roots(skin, roots, far_tolerance,
                                                                          duplicate_tolerance, known)
