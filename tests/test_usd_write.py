@@ -546,3 +546,26 @@ def test_points_written_into_the_vt_buffer_equal_pin_ends_then_from_numpy():
         want_w = np.asarray(Vt.FloatArray.FromNumpy(pin_ends(w, r).reshape(-1)))
         got_w = np.asarray(_pinned_vt(Vt.FloatArray, w, r))
         assert got_w.shape == want_w.shape and got_w.tobytes() == want_w.tobytes()
+
+
+def test_floats_checked_on_the_values_written_leave_the_output_as_it_was(setup):
+    """Points, weights and barycentrics are checked as written (after a part's export): a bad
+    value in a later part still fails the whole run, names the field and the hair, and leaves
+    the previous output and no temporary file behind."""
+    import hashlib
+
+    tmp_path, stage, input_path, skin = setup
+    _write(tmp_path, stage, input_path, [_groom(skin)])
+    before = {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(tmp_path.rglob("creature_fur*")) if p.is_file()}
+    for field, row, message in (("guide_weights", 3, r"guide_weights has 1 non-finite hair\(s\), first at hair 1"),
+                                ("surface_bary", 4, r"surface_bary has 1 non-finite hair\(s\), first at hair 0"),
+                                ("points", 2, r"points has 1 non-finite hair\(s\), first at hair 0")):
+        g = _groom(skin)
+        value = getattr(g, field).astype(np.float64 if field != "points" else getattr(g, field).dtype, copy=True)
+        value.reshape(value.shape[0], -1)[row, 0] = np.inf
+        setattr(g, field, value)
+        with pytest.raises(OutputError, match=message):
+            _write(tmp_path, stage, input_path, [g], hairs_per_part=2)  # the bad hair is in part 1 or 2
+        after = {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(tmp_path.rglob("creature_fur*")) if p.is_file()}
+        assert after == before, field
+        assert _no_temp_files(tmp_path) == []

@@ -360,7 +360,9 @@ def _fail(groom: str, msg: str):
 
 
 def _finite(groom, field_name, a, unit="hair"):
-    if a.size == 0 or np.isfinite(np.sum(a, dtype=np.float64)):
+    with np.errstate(invalid="ignore", over="ignore"):  # inf - inf in the sum: the slow path says which
+        total = np.sum(a, dtype=np.float64) if a.size else 0.0
+    if np.isfinite(total):
         return  # fast path: a NaN or inf anywhere makes the sum non-finite
     bad = ~np.isfinite(a.reshape(a.shape[0], -1)).all(axis=1) if a.shape[0] else np.zeros(0, bool)
     if bad.any():
@@ -423,8 +425,13 @@ def _check_static(g: GroomLayerContent) -> dict:
     return dict(sp=sp, tris=tris, sgi=sgi, colors=colors, cell=cell, keep=keep)
 
 
-def _check_hairs(g: GroomLayerContent) -> dict:
-    """The per-hair fields of ``g`` checked (shapes, finiteness, int32 ranges, guide count)."""
+def _check_hairs(g: GroomLayerContent, *, floats_later: bool = False) -> dict:
+    """The per-hair fields of ``g`` checked (shapes, finiteness, int32 ranges, guide count).
+
+    ``floats_later``: the finiteness of points, guide weights, surface barycentrics and UVs is
+    left to :func:`_check_written_floats`, run on the values as written (float32: a value that
+    is not finite there is not finite here, or overflowed float32) once the export is under
+    way; the integers are checked here, before they are narrowed to int32."""
     name = g.name
     pts = np.asarray(g.points)
     if pts.ndim != 3 or pts.shape[2] != 3:
@@ -432,7 +439,8 @@ def _check_hairs(g: GroomLayerContent) -> dict:
     h, c = pts.shape[:2]
     if h and c < 2:
         _fail(name, f"every hair needs at least 2 points, found {c}")
-    _finite(name, "points", pts)
+    if not floats_later:
+        _finite(name, "points", pts)
     widths = np.asarray(g.widths)
     if widths.dtype != np.float32:  # float32 (the fur's own) is checked and written as it is
         widths = widths.astype(np.float64)
@@ -443,19 +451,30 @@ def _check_hairs(g: GroomLayerContent) -> dict:
         _fail(name, f"widths must be >= 0, found {widths.min():g}")
     gi = _shaped(name, "guide_indices", g.guide_indices, (h, 3), np.int32)
     gw = _shaped(name, "guide_weights", g.guide_weights, (h, 3), np.float32)
-    _finite(name, "guide_weights", gw)
     sf = _shaped(name, "surface_face", g.surface_face, (h,), np.int32)
     st_ = _shaped(name, "surface_triangle", g.surface_triangle, (h,), np.int32)
     sb = _shaped(name, "surface_bary", g.surface_bary, (h, 2), np.float32)
-    _finite(name, "surface_bary", sb)
     ids = _shaped(name, "ids", g.ids, (h,), np.int32)
     uv = None
     if g.st is not None:
         uv = _shaped(name, "st", g.st, (h, 2), np.float32)
-        _finite(name, "st", uv)
+    if not floats_later:
+        _finite(name, "guide_weights", gw)
+        _finite(name, "surface_bary", sb)
+        if uv is not None:
+            _finite(name, "st", uv)
     if g.guide_count is not None and h and int(g.guide_count) <= int(gi.max()):
         _fail(name, f"guide_indices use guide {int(gi.max())}, but guide_count is {int(g.guide_count)}")
     return dict(points=pts, widths=widths, gi=gi, gw=gw, sf=sf, stri=st_, sb=sb, ids=ids, uv=uv)
+
+
+def _check_written_floats(name: str, rows: dict) -> None:
+    """:func:`_check_hairs`' finiteness checks left for later, on :func:`_written_rows` views."""
+    _finite(name, "points", rows["points"])
+    _finite(name, "guide_weights", rows["gw"])
+    _finite(name, "surface_bary", rows["sb"])
+    if rows["uv"] is not None:
+        _finite(name, "st", rows["uv"])
 
 
 def _check(g: GroomLayerContent) -> dict:
@@ -1018,7 +1037,7 @@ class FurWriter:
         if g.name != v["name"]:
             raise OutputError(f"groom {g.name!r}: a part given while groom {v['name']!r} is being written")
         t = self._clock()
-        arrays = _check_hairs(g)
+        arrays = _check_hairs(g, floats_later=True)
         h, c = arrays["points"].shape[:2]
         if v["points_per_curve"] is None:
             v["points_per_curve"] = int(c)
@@ -1046,9 +1065,13 @@ class FurWriter:
         tmp = temp_path(target)
         self.temps.append((tmp, target))
         _export_checked(layer, tmp, target, ["/" + name], self._syncs)
-        # the proxy's hairs once the part is on its way to disk (the fsync runs meanwhile), taken
-        # from the values written: the same bytes as from the arrays given
-        v["proxy_rows"].add(_written_rows(hv, local, h), local, widths, int(local.shape[0] // max(h, 1)) if h else int(c))
+        # the floats' checks and the proxy's hairs once the part is on its way to disk (its fsync
+        # runs meanwhile; a check that fails leaves nothing: the writer's temporary files go),
+        # both on the values written: the proxy's bytes are the ones the arrays given would make
+        rows = _written_rows(hv, local, h)
+        _check_written_floats(name_of_groom, rows)
+        v["proxy_rows"].add(rows, local, widths, int(local.shape[0] // max(h, 1)) if h else int(c))
+        del rows
         del layer, hv, local, widths  # the layer held the Vt values: freed with it
         if self.validate_part is not None:
             self.validate_part(tmp)
