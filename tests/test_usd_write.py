@@ -569,3 +569,26 @@ def test_floats_checked_on_the_values_written_leave_the_output_as_it_was(setup):
         after = {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(tmp_path.rglob("creature_fur*")) if p.is_file()}
         assert after == before, field
         assert _no_temp_files(tmp_path) == []
+
+
+def test_while_flushing_runs_once_every_layer_is_exported_and_before_any_replace(setup):
+    """FurWriter's while_flushing: the caller's work beside the last fsyncs (the command trims
+    its heap there): called once, when every layer is a temporary file and no target exists."""
+    tmp_path, stage, input_path, skin = setup
+    seen = []
+
+    def during():
+        seen.append((sorted(p.name for p in tmp_path.rglob("*.tmp-*")),
+                     (tmp_path / "creature_fur.usdc").exists(), (tmp_path / "creature_fur.entry.usda").exists()))
+
+    w = write.FurWriter(tmp_path / "creature_fur.usdc", input_path, read.stage_metadata(stage),
+                        {"parameters": {"density": 100.0, "seed": 1, "method": "geodesic"}}, input_stage=stage,
+                        while_flushing=during)
+    g = _groom(skin)
+    w.begin_groom(g)
+    w.add_part(g)
+    w.finish()
+    assert len(seen) == 1
+    temps, fur_there, entry_there = seen[0]
+    assert len(temps) == 3 and not fur_there and not entry_there  # a part, the fur layer, the entry
+    assert (tmp_path / "creature_fur.usdc").exists() and _no_temp_files(tmp_path) == []

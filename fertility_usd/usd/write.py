@@ -951,7 +951,13 @@ class FurWriter:
     """
 
     def __init__(self, output_path, input_path, metadata, provenance=None, *, input_stage=None,
-                 validate=None, validate_part=None, timings: dict | None = None, parts_folder=None):
+                 validate=None, validate_part=None, timings: dict | None = None, parts_folder=None,
+                 while_flushing=None):
+        """``while_flushing``: a function of no arguments that :meth:`finish` calls once every
+        layer is exported and checked, just before it waits for their fsyncs: the caller's own
+        work beside the disk's (the command gives its heap's free pages back to the OS there,
+        which its exit would otherwise do while the caller waits)."""
+        self._while_flushing = while_flushing
         self._clock = time.perf_counter
         self._t0 = self._clock()
         self.fur_target, self.entry_target = check_output_path(output_path, input_path, stage=input_stage)
@@ -1153,6 +1159,8 @@ class FurWriter:
             _export_checked(layer, tmp, target, must_have, self._syncs)
             if self.validate is not None and layer is fur_layer:
                 self.validate(tmp)
+        if self._while_flushing is not None:
+            self._while_flushing()
         self._syncs.wait()  # every layer of the run on disk before the first replace
         self._syncs.close()
         t4 = self._clock()
