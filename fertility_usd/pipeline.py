@@ -1476,9 +1476,9 @@ def fur_writer(output, input_path, stage, requests, overrides, *, skin=None, gui
     if skel_bind:
         provenance["parameters"]["skelBind"] = True
     validator = _output_validator() if validate else None
-    # the heap's free pages go back to the OS while the last fsyncs run (~0.4 GB after a 1M-hair
-    # groom, in ~0.02 s): left for the exit, the kernel freed them after the layers were in place,
-    # ~0.08 s that the caller waited for
+    # the heap's free pages go back to the OS while the parts' fsyncs run (~0.4-0.6 GB after a
+    # 1M-hair groom, in 0.02-0.08 s): left for the exit, the kernel freed them after the layers
+    # were in place, ~0.08 s that the caller waited for
     return write.FurWriter(output, input_path, metadata, provenance, input_stage=stage, validate=validator,
                            validate_part=_output_validator(part=True) if validate else None,
                            parts_folder=parts_folder, while_flushing=plan_mod.release_free_memory)

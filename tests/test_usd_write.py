@@ -571,9 +571,9 @@ def test_floats_checked_on_the_values_written_leave_the_output_as_it_was(setup):
         assert _no_temp_files(tmp_path) == []
 
 
-def test_while_flushing_runs_once_every_layer_is_exported_and_before_any_replace(setup):
-    """FurWriter's while_flushing: the caller's work beside the last fsyncs (the command trims
-    its heap there): called once, when every layer is a temporary file and no target exists."""
+def test_while_flushing_runs_once_the_parts_are_exported_and_before_any_replace(setup):
+    """FurWriter's while_flushing: the caller's work beside the parts' fsyncs (the command trims
+    its heap there): called once, when the parts are temporary files and no target exists."""
     tmp_path, stage, input_path, skin = setup
     seen = []
 
@@ -590,5 +590,5 @@ def test_while_flushing_runs_once_every_layer_is_exported_and_before_any_replace
     w.finish()
     assert len(seen) == 1
     temps, fur_there, entry_there = seen[0]
-    assert len(temps) == 3 and not fur_there and not entry_there  # a part, the fur layer, the entry
+    assert len(temps) == 1 and temps[0].startswith(".Fur.part0000") and not fur_there and not entry_there
     assert (tmp_path / "creature_fur.usdc").exists() and _no_temp_files(tmp_path) == []

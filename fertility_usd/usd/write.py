@@ -953,10 +953,10 @@ class FurWriter:
     def __init__(self, output_path, input_path, metadata, provenance=None, *, input_stage=None,
                  validate=None, validate_part=None, timings: dict | None = None, parts_folder=None,
                  while_flushing=None):
-        """``while_flushing``: a function of no arguments that :meth:`finish` calls once every
-        layer is exported and checked, just before it waits for their fsyncs: the caller's own
-        work beside the disk's (the command gives its heap's free pages back to the OS there,
-        which its exit would otherwise do while the caller waits)."""
+        """``while_flushing``: a function of no arguments that :meth:`finish` calls first, when
+        every part is exported and its fsync under way: the caller's own work beside the disk's
+        (the command gives its heap's free pages back to the OS there, which its exit would
+        otherwise do while the caller waits)."""
         self._while_flushing = while_flushing
         self._clock = time.perf_counter
         self._t0 = self._clock()
@@ -1107,6 +1107,8 @@ class FurWriter:
     def _finish(self) -> list[str]:
         if not self.grooms:
             raise OutputError("no groom to write")
+        if self._while_flushing is not None:
+            self._while_flushing()
         t = self._clock()
         from fertility_usd import __version__
         md, fur_target = self.md, self.fur_target
@@ -1159,8 +1161,6 @@ class FurWriter:
             _export_checked(layer, tmp, target, must_have, self._syncs)
             if self.validate is not None and layer is fur_layer:
                 self.validate(tmp)
-        if self._while_flushing is not None:
-            self._while_flushing()
         self._syncs.wait()  # every layer of the run on disk before the first replace
         self._syncs.close()
         t4 = self._clock()
