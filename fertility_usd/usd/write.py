@@ -128,7 +128,6 @@ import ctypes
 import json
 import os
 import re
-import socket
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -275,7 +274,15 @@ def _can_create_in(folder: str) -> bool:
 
 
 def _host() -> str:
-    return re.sub(r"[^A-Za-z0-9_.]", "_", socket.gethostname()) or "host"
+    # os.uname's node name is gethostname's (the socket module costs ~3 ms to import)
+    uname = getattr(os, "uname", None)
+    if uname is not None:
+        name = uname().nodename
+    else:  # Windows
+        import socket
+
+        name = socket.gethostname()
+    return re.sub(r"[^A-Za-z0-9_.]", "_", name) or "host"
 
 
 def temp_path(target: str) -> str:
