@@ -896,10 +896,10 @@ def default_width(style) -> float:
     return DEFAULT_WIDTH_OF_SPACING * float(np.nanmedian(style.spacing))
 
 
-def grow_start(binding: Binding, *, skin=None, guide_points=None, ctx=None):
+def grow_start(binding: Binding, *, skin=None, guide_points=None, ctx=None, points_out=None):
     """The fur and context the GOP chain starts from: ``(Fur with roots only, GroomContext)``.
 
-    See :func:`grow_fur` for ``skin``, ``guide_points`` and ``ctx``.
+    See :func:`grow_fur` for ``skin``, ``guide_points``, ``ctx`` and ``points_out``.
     """
     skin = binding.skin if skin is None else skin
     if ctx is None:
@@ -916,7 +916,8 @@ def grow_start(binding: Binding, *, skin=None, guide_points=None, ctx=None):
     H = r.count
     C = binding.points_per_curve
     fur = Fur(ids=r.ids, root_tri=r.tri, root_bary=r.bary, root_position=pos, root_normal=nrm,
-              points=np.empty((H, C, 3), np.float32), widths=np.full((H, 1), width, np.float32),
+              points=np.empty((H, C, 3), np.float32) if points_out is None else points_out,
+              widths=np.full((H, 1), width, np.float32),
               guide_indices=binding.guide_indices,
               guide_weights=binding.guide_weights)
     return fur, ctx
@@ -948,7 +949,7 @@ def finish_widths(fur: Fur) -> Fur:
 
 
 def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list | None = None,
-             ctx: GroomContext | None = None, steps=None) -> Fur:
+             ctx: GroomContext | None = None, steps=None, points_out=None) -> Fur:
     """Run the groom's GOP chain on the bound roots.
 
     ``skin`` (a ``core.skin.Skin`` with the same topology, e.g. a deformed pose) and
@@ -957,10 +958,12 @@ def grow_fur(binding: Binding, *, skin=None, guide_points=None, op_timings: list
     ``op_timings``: a list that receives ``(stage, seconds)`` for the set-up and each operator.
     ``ctx``: a context from :func:`groom_context` for the same skin and guides (shared by the
     parts of a groom); ``steps``: the operators to run (default: the groom's chain).
+    ``points_out``: ``(H, C, 3)`` float32, C-contiguous, the array the fur's points start in
+    (the operators write in place there when the context says so; see ``write_groom``).
     """
     clock = _time.perf_counter
     t = clock()
-    fur, ctx = grow_start(binding, skin=skin, guide_points=guide_points, ctx=ctx)
+    fur, ctx = grow_start(binding, skin=skin, guide_points=guide_points, ctx=ctx, points_out=points_out)
     if op_timings is not None:
         op_timings.append(("set-up", clock() - t))
     fur = registry.run_chain(fur, ctx, binding.request.gops if steps is None else steps, timings=op_timings)
@@ -1224,6 +1227,16 @@ def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_s
     return layer_content(binding, fur, log=log), report, timings
 
 
+def _layer_points_buffer(writer, h: int, c: int, req: GroomRequest):
+    """``usd.write.layer_points_buffer`` for a part written by ``writer`` (a FurWriter: one
+    that makes the layer's curve form from it), else None."""
+    from fertility_usd.usd import write
+
+    if not isinstance(writer, write.FurWriter) or h == 0:
+        return None
+    return write.layer_points_buffer(h, c, req.curve_type, req.curve_form)
+
+
 def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cells_shared=False):
     """Grow ``setup`` part by part into ``writer`` (a ``usd.write.FurWriter``); returns
     ``(report dict, timings)``. One part's hairs are alive at a time."""
@@ -1240,10 +1253,14 @@ def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cel
     t = clock()
     ctx = growth_context(setup)
     timings["gops"] += clock() - t
+    req = setup.request
     for p in range(setup.n_parts):
         binding = bind_part(setup, p, timings=timings)
         t = clock()
-        fur = grow_fur(binding, ctx=ctx)
+        # the hairs grow in the front of the layer's own points buffer: the writer makes the
+        # curve form inside it (one array of the layer's size, not two, and a copy less)
+        buffer = _layer_points_buffer(writer, binding.roots.count, setup.points_per_curve, req)
+        fur = grow_fur(binding, ctx=ctx, points_out=None if buffer is None else buffer[1])
         timings["gops"] += clock() - t
         t = clock()
         if first is None:
@@ -1261,7 +1278,9 @@ def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cel
         # the content is handed over: binding and fur dropped first, the writer frees the
         # arrays once it has its Vt copies (one part's hairs, once, at the peak)
         handover = [layer_content(binding, fur, log=log, uv_corners=uv_corners)]
-        del binding, fur
+        if buffer is not None and fur.points is buffer[1]:  # the chain kept the points where they grew
+            handover[0].points_buffer = buffer[0]
+        del binding, fur, buffer
         writer.add_part(handover, hairs_per_part=plan.hairs_per_part)
         if p + 1 < setup.n_parts:
             plan_mod.release_free_memory()

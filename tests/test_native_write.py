@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from fertility_usd import pipeline
@@ -18,6 +18,8 @@ from fertility_usd.core.skin import corner_values, interpolate_corners, triangle
 from fertility_usd.errors import InputError
 from fertility_usd.usd import write
 from fertility_usd.usd.read import PrimvarData
+
+_LIBRARY = native.library  # as imported: a test that swaps it out puts this one back
 
 pytestmark = pytest.mark.skipif(native.library() is None and os.environ.get("CI") != "true",
                                 reason=native.status())
@@ -247,3 +249,54 @@ def test_export_checked_with_the_flusher_writes_the_layer(tmp_path, monkeypatch)
 
 
 # ---------------------------------------------------------------------- end to end
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(h=st.integers(1, 300), c=st.integers(2, 9), curve=st.sampled_from([("cubic", "explicit"), ("cubic", "pinned"),
+                                                                         ("linear", "explicit")]),
+       seed=st.integers(0, 2**32 - 1), compiled=st.booleans())
+def test_curve_form_made_in_place_is_the_copy_s(monkeypatch, h, c, curve, seed, compiled):
+    """layer_points_buffer + _pin_in_place (the hairs grown in the front of the layer's buffer,
+    the form made inside it, compiled or numpy) write the bytes _pinned_vt makes from a copy."""
+    from fertility_usd.usd.fur_curves import phantoms_for
+
+    monkeypatch.setattr(native, "library", _LIBRARY if compiled else (lambda: None))
+    rng = np.random.default_rng(seed)
+    values = rng.normal(size=(h, c, 3)).astype(np.float32)
+    values[rng.random((h, c)) < 0.05] = np.float32(-0.0)
+    buffer, front = write.layer_points_buffer(h, c, *curve)
+    assert front.shape == (h, c, 3) and front.flags.c_contiguous and front.dtype == np.float32
+    front[...] = values
+    phantoms = phantoms_for(*curve)
+    assert len(buffer) == h * (c + 2 * phantoms)
+    write._pin_in_place(buffer, h, c, phantoms)
+    want = write._pinned_vt(type(buffer), values, phantoms)
+    assert np.asarray(buffer).tobytes() == np.asarray(want).tobytes()
+
+
+def test_a_groom_grows_in_the_layer_buffer_and_writes_the_same_bytes(tmp_path, monkeypatch):
+    """The one-shot groom's points go straight into the layer's buffer; a groom whose chain
+    gives its points in another array (here: the buffer refused) writes the same files."""
+    import hashlib
+
+    sample = Path(__file__).resolve().parents[1] / "samples" / "creature_groomed.usda"
+    used = []
+    made = write.layer_points_buffer
+
+    def spy(*a):
+        out = made(*a)
+        used.append(out is not None)
+        return out
+
+    def digest(folder):
+        return {p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+                for p in sorted(folder.rglob("*")) if p.is_file()}
+
+    monkeypatch.setattr(write, "layer_points_buffer", spy)
+    (tmp_path / "a").mkdir()
+    pipeline.groom(str(sample), str(tmp_path / "a" / "fur.usdc"), quiet=True)
+    assert used and all(used)
+    monkeypatch.setattr(write, "layer_points_buffer", lambda *a: None)
+    (tmp_path / "b").mkdir()
+    pipeline.groom(str(sample), str(tmp_path / "b" / "fur.usdc"), quiet=True)
+    assert digest(tmp_path / "a") == digest(tmp_path / "b")

@@ -181,6 +181,9 @@ class GroomLayerContent:
     parent_to_world: np.ndarray | None = None     # (4, 4) see above
     guide_count: int | None = None  # number of guides (global numbering); written for validators
     guide_paths: tuple = ()         # guide prims of the input: given ``guide`` purpose on the layer
+    #: the ``Vt.Vec3fArray`` of :func:`layer_points_buffer` whose front ``points`` is, when it is:
+    #: the writer then makes the layer's curve form inside it (no copy); its front is spent then
+    points_buffer: object = None
 
     def rows(self, rows) -> "GroomLayerContent":
         """The same groom with only the hairs at ``rows`` (a slice or index array): one part."""
@@ -192,7 +195,7 @@ class GroomLayerContent:
         return replace(self, points=cut(self.points), widths=cut(self.widths), guide_indices=cut(self.guide_indices),
                        guide_weights=cut(self.guide_weights), surface_face=cut(self.surface_face),
                        surface_triangle=cut(self.surface_triangle), surface_bary=cut(self.surface_bary),
-                       ids=cut(self.ids), st=cut(self.st))
+                       ids=cut(self.ids), st=cut(self.st), points_buffer=None)
 
     @property
     def fur_path(self) -> str:
@@ -628,6 +631,46 @@ def _pinned_vt(vt_type, values: np.ndarray, phantoms: int):
     return out
 
 
+native.declare("fu_pin_ends_in_place_f32", None, native.c_int64, native.c_int64, native.c_int64, native.c_int64,
+               native.c_void_p)
+
+
+def layer_points_buffer(h: int, c: int, curve_type: str, curve_form: str):
+    """``(buffer, front)``: a ``Vt.Vec3fArray`` as long as the layer's points of ``h`` hairs of
+    ``c`` points in the curve form of ``curve_type`` / ``curve_form``, and ``front (h, c, 3)``
+    float32, a writable C-contiguous view of its first ``h * c`` points. Grow the hairs into
+    ``front`` and give the buffer as :attr:`GroomLayerContent.points_buffer`: the writer makes
+    the curve form in place (:func:`_pin_in_place`) instead of copying every point into a new
+    Vt array (one array of the layer's size instead of two, and a copy less). ``None`` when
+    the Vt array's layout is not the one relied on (see :func:`_vt_view`) or it is empty."""
+    phantoms = phantoms_for(curve_type, curve_form)
+    n = int(h) * (int(c) + 2 * phantoms)
+    if n == 0:
+        return None
+    buffer = Vt.Vec3fArray(n)
+    view = _vt_view(buffer)
+    if view is None or view.dtype != np.float32 or view.shape != (n, 3):
+        return None
+    return buffer, view[: int(h) * int(c)].reshape(int(h), int(c), 3)
+
+
+def _pin_in_place(buffer, h: int, c: int, phantoms: int) -> None:
+    """The layer's curve form made inside ``buffer``, whose front holds ``(h, c, 3)`` points:
+    what :func:`_pin_into` writes from a separate array, the same bytes."""
+    if phantoms == 0 or h == 0:
+        return
+    view = _vt_view(buffer)
+    lib = native.library()
+    if lib is not None:
+        lib.fu_pin_ends_in_place_f32(h, c, 3, phantoms, view.ctypes.data)
+        return
+    flat, k, step = view.reshape(-1), c + 2 * phantoms, 1 << 16
+    for a in range(((h - 1) // step) * step, -1, -step):  # the last block first (see the kernel)
+        b = min(h, a + step)
+        rows = flat[a * c * 3: b * c * 3].reshape(b - a, c, 3).copy()
+        _pin_into(flat[a * k * 3: b * k * 3].reshape(b - a, k, 3), rows, phantoms, threads=1)
+
+
 def _ints(a) -> Vt.IntArray:
     return _vt_copy(Vt.IntArray, a, np.int32, 1)
 
@@ -649,16 +692,31 @@ def _check_transform(g, parent_to_world) -> np.ndarray:
     return m
 
 
+def _fronts(buffer, points: np.ndarray, n: int) -> bool:
+    """``points`` is the front of ``buffer`` (:func:`layer_points_buffer`), which holds ``n``
+    points: the same address, float32, C-contiguous."""
+    if buffer is None or len(buffer) != n or points.dtype != np.float32 or not points.flags.c_contiguous:
+        return False
+    front = np.asarray(buffer)
+    return bool(front.size) and points.__array_interface__["data"][0] == front.__array_interface__["data"][0]
+
+
 def _prepare_hairs(g: GroomLayerContent, arrays: dict, m: np.ndarray):
     """The Vt values of one part's hairs, and for the proxy their points in P's space and widths,
     both in the layer's curve form: ``(values, points (H*c, 3), widths (H, c) or a float)``."""
     h, hair_c = arrays["points"].shape[:2]
-    local = _to_parent(arrays["points"].reshape(-1, 3), m)
     # the one place the layer's curve form is made: every vertex array from here on (points,
     # widths, the proxy's) is in the layer's form, C + 2 * phantoms points per hair
     phantoms = phantoms_for(g.curve_type, g.curve_form)
     c = hair_c + 2 * phantoms
-    vt_points = _pinned_vt(Vt.Vec3fArray, local.reshape(h, hair_c, 3), phantoms)
+    if _fronts(g.points_buffer, arrays["points"], h * c) and np.array_equal(np.linalg.inv(m), np.eye(4)):
+        # grown into the front of the layer's own buffer (layer_points_buffer), in world space
+        # that is the parent's: the form made in place
+        vt_points = g.points_buffer
+        _pin_in_place(vt_points, h, hair_c, phantoms)
+    else:
+        local = _to_parent(arrays["points"].reshape(-1, 3), m)
+        vt_points = _pinned_vt(Vt.Vec3fArray, local.reshape(h, hair_c, 3), phantoms)
     local = np.asarray(vt_points)  # a view of the Vt array: the proxy's hairs are taken from it
     vt_widths, widths_interp, widths = _widths_values(arrays["widths"], hair_c, phantoms)
     extent = UsdGeom.Curves.ComputeExtent(vt_points, vt_widths) if h else None

@@ -2,7 +2,8 @@
  *
  * fu_mesh_style: the MeshStyle GOP per hair (gops/mesh_style.py, its numpy block is the
  * reference, step for step). fu_pin_ends_f32: the layer's curve form written into a buffer
- * (usd/write.py _pinned_vt; core/curves.py pin_ends). */
+ * (usd/write.py _pinned_vt; core/curves.py pin_ends); fu_pin_ends_in_place_f32: the same form
+ * made inside the buffer whose front holds the values (usd/write.py layer_points_buffer). */
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
@@ -140,5 +141,26 @@ void fu_pin_ends_f32(int64_t h, int64_t c, int64_t width, int64_t phantoms, cons
         memcpy(o + phantoms * width, v, (size_t)row * sizeof(float));
         for (int64_t p = 0; p < phantoms; p++)
             memcpy(o + (phantoms + c + p) * width, v + (c - 1) * width, (size_t)width * sizeof(float));
+    }
+}
+
+/* fu_pin_ends_f32 inside one buffer: its front holds h rows of c values (width floats each);
+ * each row moves to its place among rows of c + 2 * phantoms values, its first and last value
+ * repeated phantoms more times. Rows go from the last to the first: row i's new place starts
+ * at i * (c + 2 phantoms) * width, at or after the end of row i - 1's old one, so no row is
+ * overwritten before it has moved. Copies only: the bits are pin_ends'. */
+void fu_pin_ends_in_place_f32(int64_t h, int64_t c, int64_t width, int64_t phantoms, float *buf)
+{
+    int64_t row = c * width, k = (c + 2 * phantoms) * width;
+    if (phantoms == 0 || c == 0)
+        return;
+    for (int64_t i = h - 1; i >= 0; i--) {
+        float *o = buf + i * k;
+        memmove(o + phantoms * width, buf + i * row, (size_t)row * sizeof(float));
+        const float *first = o + phantoms * width, *last = o + phantoms * width + (c - 1) * width;
+        for (int64_t p = 0; p < phantoms; p++) {
+            memcpy(o + p * width, first, (size_t)width * sizeof(float));
+            memcpy(o + (phantoms + c + p) * width, last, (size_t)width * sizeof(float));
+        }
     }
 }
