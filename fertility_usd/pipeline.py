@@ -1258,8 +1258,11 @@ def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cel
         binding = bind_part(setup, p, timings=timings)
         t = clock()
         # the hairs grow in the front of the layer's own points buffer: the writer makes the
-        # curve form inside it (one array of the layer's size, not two, and a copy less)
+        # curve form inside it (one array of the layer's size, not two, and a copy less); the
+        # buffer is the write's (its zero-fill is timed there)
         buffer = _layer_points_buffer(writer, binding.roots.count, setup.points_per_curve, req)
+        timings["write"] += clock() - t
+        t = clock()
         fur = grow_fur(binding, ctx=ctx, points_out=None if buffer is None else buffer[1])
         timings["gops"] += clock() - t
         t = clock()
