@@ -32,7 +32,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
+from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
 from fertility_usd.errors import InputError
 
@@ -96,6 +96,8 @@ def _skeleton_rel(prim):
 
 def _check(prim, kind: str):
     """``(UsdSkel.Root, UsdSkel.Skeleton, UsdSkel.Animation | None, joint names)`` or an InputError."""
+    from pxr import UsdSkel  # for a prim bound to a skeleton only: not imported by every read
+
     name = str(prim.GetPath())
     target, holder = _skeleton_rel(prim)
     has_influences = any(pv is not None for pv in _influence_primvars(prim))
@@ -288,6 +290,8 @@ def skinned_prim(stage, path, kind: str = "skin") -> SkinnedPrim | None:
 
     Raises ``InputError`` for a binding UsdSkel would not pose (see the module docstring).
     """
+    from pxr import UsdSkel  # for a prim bound to a skeleton only: not imported by every read
+
     prim = stage.GetPrimAtPath(str(path))
     if not is_skinned(prim):
         return None
@@ -417,6 +421,8 @@ def bind_curve_prim(spec, skin: SkinnedPrim, indices, weights, points_per_curve:
     :func:`curves_geom_bind`) and the ``SkelBindingAPI`` schema. ``skeleton_rel=False``: no
     ``skel:skeleton`` here (a prim inside a payload: the prim holding the payload gets it).
     """
+    from pxr import UsdSkel
+
     T = Sdf.ValueTypeNames
     api = UsdSkel.BindingAPI(skin.prim)
     joints_attr, method_attr = api.GetJointsAttr(), api.GetSkinningMethodAttr()
