@@ -254,8 +254,8 @@ def test_export_checked_with_the_flusher_writes_the_layer(tmp_path, monkeypatch)
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(h=st.integers(1, 300), c=st.integers(2, 9), curve=st.sampled_from([("cubic", "explicit"), ("cubic", "pinned"),
                                                                          ("linear", "explicit")]),
-       seed=st.integers(0, 2**32 - 1), compiled=st.booleans())
-def test_curve_form_made_in_place_is_the_copy_s(monkeypatch, h, c, curve, seed, compiled):
+       seed=st.integers(0, 2**32 - 1), compiled=st.booleans(), block=st.integers(1, 70))
+def test_curve_form_made_in_place_is_the_copy_s(monkeypatch, h, c, curve, seed, compiled, block):
     """layer_points_buffer + _pin_in_place (the hairs grown in the front of the layer's buffer,
     the form made inside it, compiled or numpy) write the bytes _pinned_vt makes from a copy."""
     from fertility_usd.usd.fur_curves import phantoms_for
@@ -269,7 +269,7 @@ def test_curve_form_made_in_place_is_the_copy_s(monkeypatch, h, c, curve, seed, 
     front[...] = values
     phantoms = phantoms_for(*curve)
     assert len(buffer) == h * (c + 2 * phantoms)
-    write._pin_in_place(buffer, h, c, phantoms)
+    write._pin_in_place(buffer, h, c, phantoms, block=block)  # numpy: several blocks, the last first
     want = write._pinned_vt(type(buffer), values, phantoms)
     assert np.asarray(buffer).tobytes() == np.asarray(want).tobytes()
 

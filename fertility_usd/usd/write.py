@@ -525,12 +525,17 @@ def _attr(prim_spec, name, type_name, value, *, uniform=False, interpolation=Non
     return spec
 
 
+def _parent_is_world(parent_to_world: np.ndarray) -> bool:
+    """World points are the parent's as they are (:func:`_to_parent` then copies nothing)."""
+    return bool(np.array_equal(np.linalg.inv(parent_to_world), np.eye(4)))
+
+
 def _to_parent(points: np.ndarray, parent_to_world: np.ndarray) -> np.ndarray:
     """``(P, 3)`` float32: world points in the parent's space, in chunks (no big temporaries)."""
     points = np.asarray(points).reshape(-1, 3)
-    inv = np.linalg.inv(parent_to_world)
-    if np.array_equal(inv, np.eye(4)):  # the common case: float32 points as they are, no copy
+    if _parent_is_world(parent_to_world):  # the common case: float32 points as they are, no copy
         return np.ascontiguousarray(points, dtype=np.float32)
+    inv = np.linalg.inv(parent_to_world)
     out = np.empty(points.shape, np.float32)
     rot, move = inv[:3, :3].copy(), inv[3, :3].copy()
     chunk = 1 << 16
@@ -654,9 +659,10 @@ def layer_points_buffer(h: int, c: int, curve_type: str, curve_form: str):
     return buffer, view[: int(h) * int(c)].reshape(int(h), int(c), 3)
 
 
-def _pin_in_place(buffer, h: int, c: int, phantoms: int) -> None:
+def _pin_in_place(buffer, h: int, c: int, phantoms: int, block: int = 1 << 16) -> None:
     """The layer's curve form made inside ``buffer``, whose front holds ``(h, c, 3)`` points:
-    what :func:`_pin_into` writes from a separate array, the same bytes."""
+    what :func:`_pin_into` writes from a separate array, the same bytes (without the kernels:
+    numpy in blocks of ``block`` hairs, the last block first)."""
     if phantoms == 0 or h == 0:
         return
     view = _vt_view(buffer)
@@ -664,7 +670,7 @@ def _pin_in_place(buffer, h: int, c: int, phantoms: int) -> None:
     if lib is not None:
         lib.fu_pin_ends_in_place_f32(h, c, 3, phantoms, view.ctypes.data)
         return
-    flat, k, step = view.reshape(-1), c + 2 * phantoms, 1 << 16
+    flat, k, step = view.reshape(-1), c + 2 * phantoms, max(int(block), 1)
     for a in range(((h - 1) // step) * step, -1, -step):  # the last block first (see the kernel)
         b = min(h, a + step)
         rows = flat[a * c * 3: b * c * 3].reshape(b - a, c, 3).copy()
@@ -709,7 +715,7 @@ def _prepare_hairs(g: GroomLayerContent, arrays: dict, m: np.ndarray):
     # widths, the proxy's) is in the layer's form, C + 2 * phantoms points per hair
     phantoms = phantoms_for(g.curve_type, g.curve_form)
     c = hair_c + 2 * phantoms
-    if _fronts(g.points_buffer, arrays["points"], h * c) and np.array_equal(np.linalg.inv(m), np.eye(4)):
+    if _fronts(g.points_buffer, arrays["points"], h * c) and _parent_is_world(m):
         # grown into the front of the layer's own buffer (layer_points_buffer), in world space
         # that is the parent's: the form made in place
         vt_points = g.points_buffer
