@@ -1411,12 +1411,13 @@ native.declare("fu_flush_stop", native.c_int64, native.c_void_p)
 #: how often the flushing thread of :func:`_start_flushing` asks the kernel to write the
 #: export's dirty pages out (microseconds)
 FLUSH_INTERVAL_US = 5000
-#: flush layers while they are exported (see :func:`_start_flushing`). On: measured on the
-#: 1M-hair bench groom (a 153 MB part), 6 runs alternated with it off, the whole process
-#: 2.44-2.57 s against 2.62-2.71 s (median 0.21 s sooner): the disk writes while USD packs the
-#: file, so the fsync after the export has little left. (An earlier stop, on a machine shared
-#: with other jobs, saw 0.04 s on a quiet machine and none on a busy one.)
-FLUSH_WHILE_EXPORTING = True
+#: flush layers while they are exported (see :func:`_start_flushing`). Off: with both trees
+#: byte-compiled, 8 runs of the 1M-hair bench groom alternated on and off gave 2.32-2.54 s
+#: against 2.38-2.53 s (medians 2.415 / 2.435 s), within the noise: the fsync after the export
+#: is shorter but the export longer by about as much (the writeback's work moves into it). An
+#: earlier figure of 0.21 s for it compared against a tree that compiled its modules at every
+#: start. Kept for disks or hosts where that balance differs.
+FLUSH_WHILE_EXPORTING = False
 #: bytes behind the end of the file that the flushing leaves alone (USD may still be writing them)
 FLUSH_LAG = 8 << 20
 
