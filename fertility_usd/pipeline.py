@@ -476,8 +476,10 @@ def build_groom_style(skin, guide_curves, method, bases, basis_of_curve, *, log=
     with ThreadPoolExecutor(max_workers=2 if beside_early else 1) as pool:
         def start():
             if not started:
-                started["other"] = pool.submit(beside) if beside is not None else None
-                started["counting"] = pool.submit(topology_note, skin) if topology else None
+                # one core is the colouring's: the work beside it leaves that core alone
+                # (its blocks on every core would take the search's time slices)
+                started["other"] = pool.submit(_leaving_a_core, beside) if beside is not None else None
+                started["counting"] = pool.submit(_leaving_a_core, topology_note, skin) if topology else None
 
         if beside_early:
             start()
@@ -495,6 +497,14 @@ def build_groom_style(skin, guide_curves, method, bases, basis_of_curve, *, log=
     if note:  # proceed, and say so
         log(note)
     return style, usable, curve_reasons, other
+
+
+def _leaving_a_core(fn, *args):
+    """``fn(*args)`` with its array jobs on one core fewer (``core.threads.fewer_workers``)."""
+    from fertility_usd.core.threads import fewer_workers
+
+    with fewer_workers(1):
+        return fn(*args)
 
 
 def dropped_guides(req: GroomRequest, gsrc, style, curve_reasons) -> list:

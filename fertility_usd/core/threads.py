@@ -9,7 +9,11 @@ every operation (measured in ``benchmarks/bench_chain.py``; see ``gops.context.f
 from __future__ import annotations
 
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
+
+_this_thread = threading.local()  # .held: cores :func:`fewer_workers` leaves alone, on this thread
 
 
 def requested_workers() -> int | None:
@@ -19,8 +23,28 @@ def requested_workers() -> int | None:
 
 
 def worker_count() -> int:
-    """``FERTILITY_THREADS`` if set, else the core count (at most 8)."""
-    return requested_workers() or max(1, min(8, os.cpu_count() or 1))
+    """``FERTILITY_THREADS`` if set, else the core count (at most 8); on a thread inside
+    :func:`fewer_workers`, that many fewer (at least 1)."""
+    n = requested_workers() or max(1, min(8, os.cpu_count() or 1))
+    held = getattr(_this_thread, "held", 0)
+    return max(1, n - held)
+
+
+@contextmanager
+def fewer_workers(held: int = 1):
+    """Inside the block, array jobs started from this thread leave ``held`` cores alone.
+
+    For work that runs beside a compiled loop holding a core without the GIL (the style mesh's
+    search): with the usual worker count, its blocks would take that core's time slices too,
+    and the search, which everything after it waits for, would run slower than the work beside
+    it gains. Results do not change: they never depend on the worker count.
+    """
+    before = getattr(_this_thread, "held", 0)
+    _this_thread.held = before + int(held)
+    try:
+        yield
+    finally:
+        _this_thread.held = before
 
 
 def run_blocks(work, starts, threads: int | None = None) -> None:
