@@ -32,7 +32,7 @@ from fertility_usd.core import curves as curves_mod
 from fertility_usd.core import parts as parts_mod
 from fertility_usd.core import sampling
 from fertility_usd.core.skin import corner_values, interpolate_corners, triangle_bary_to_face_uv, triangulate
-from fertility_usd.core.threads import run_blocks
+from fertility_usd.core.threads import leaving_a_core, run_blocks
 from fertility_usd.core.topology import topology_counts, topology_note
 from fertility_usd.errors import InputError, UsageError
 from fertility_usd.gops import registry
@@ -478,8 +478,8 @@ def build_groom_style(skin, guide_curves, method, bases, basis_of_curve, *, log=
             if not started:
                 # one core is the colouring's: the work beside it leaves that core alone
                 # (its blocks on every core would take the search's time slices)
-                started["other"] = pool.submit(_leaving_a_core, beside) if beside is not None else None
-                started["counting"] = pool.submit(_leaving_a_core, topology_note, skin) if topology else None
+                started["other"] = pool.submit(leaving_a_core, beside) if beside is not None else None
+                started["counting"] = pool.submit(leaving_a_core, topology_note, skin) if topology else None
 
         if beside_early:
             start()
@@ -497,14 +497,6 @@ def build_groom_style(skin, guide_curves, method, bases, basis_of_curve, *, log=
     if note:  # proceed, and say so
         log(note)
     return style, usable, curve_reasons, other
-
-
-def _leaving_a_core(fn, *args):
-    """``fn(*args)`` with its array jobs on one core fewer (``core.threads.fewer_workers``)."""
-    from fertility_usd.core.threads import fewer_workers
-
-    with fewer_workers(1):
-        return fn(*args)
 
 
 def dropped_guides(req: GroomRequest, gsrc, style, curve_reasons) -> list:

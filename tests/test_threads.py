@@ -58,11 +58,9 @@ def test_run_blocks_gives_the_same_result_under_the_cap(monkeypatch):
     assert np.array_equal(free, capped)
 
 
-def test_the_work_beside_the_colouring_leaves_a_core(monkeypatch):
-    from fertility_usd import pipeline
-
+def test_leaving_a_core_runs_the_function_under_the_cap(monkeypatch):
     monkeypatch.setenv("FERTILITY_THREADS", "3")
-    assert pipeline._leaving_a_core(threads.worker_count) == 2
+    assert threads.leaving_a_core(threads.worker_count) == 2
     assert threads.worker_count() == 3
 
 

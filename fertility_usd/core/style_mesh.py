@@ -25,6 +25,7 @@ import numpy as np
 from fertility_usd.core import closest, geodesic, graph, native, neighbours, refine
 from fertility_usd.core.arrays import first_of_each, sorted_unique
 from fertility_usd.core.skin import Skin
+from fertility_usd.core.threads import leaving_a_core
 
 native.declare("fu_three_cells", native.c_int64, native.c_void_p, native.c_void_p, native.c_int64, native.c_int64,
                native.c_int64, native.c_void_p, native.c_void_p)
@@ -488,8 +489,8 @@ def build_style_mesh(skin: Skin, roots, *, method: str = "geodesic", far_toleran
     # tables that do not depend on the colouring: made on the second core while this one colours
     # (the compiled Dijkstra runs without the GIL)
     side = ThreadPoolExecutor(max_workers=1)
-    split_future = side.submit(_split_tables, skin, ref, split, root_bary)
-    spacing_future = side.submit(_guide_spacing, snapped, used, skin) if previous is None else None
+    split_future = side.submit(leaving_a_core, _split_tables, skin, ref, split, root_bary)
+    spacing_future = side.submit(leaving_a_core, _guide_spacing, snapped, used, skin) if previous is None else None
     side.shutdown(wait=False)
     seeds = ref.root_vertex[used]
     guide_of_seed = np.flatnonzero(used)

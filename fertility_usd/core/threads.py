@@ -47,6 +47,12 @@ def fewer_workers(held: int = 1):
         _this_thread.held = before
 
 
+def leaving_a_core(fn, *args):
+    """``fn(*args)`` inside :func:`fewer_workers` (for a pool's ``submit``)."""
+    with fewer_workers(1):
+        return fn(*args)
+
+
 def run_blocks(work, starts, threads: int | None = None) -> None:
     """Call ``work(start)`` for every start, on ``threads`` workers (default :func:`worker_count`).
 
