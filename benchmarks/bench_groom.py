@@ -17,6 +17,12 @@ start to exit, with its own peak memory (``wait4``); with several ``--curve-form
 side runs once per form in each repeat (forms alternated). The ratio of the walls in one repeat
 is what counts on a shared machine. Without a Python that has bpy, only our side runs. The
 installed package is byte-compiled first, as an install does (Blender's wheel comes compiled).
+
+Our side writes its fur layer where no earlier run left one (the outputs of an earlier
+invocation are removed before each timed run, outside the timing), as Blender's side, which
+writes nothing, starts from nothing: replacing an older output adds the filesystem's freeing of
+it to the run (~0.1 s for a 153 MB part on ext4 here). ``--over-existing`` keeps them, to time
+a re-groom over its last output.
 """
 
 from __future__ import annotations
@@ -148,6 +154,16 @@ def compile_package():
             compileall.compile_dir(folder, quiet=1)
 
 
+def remove_outputs(out):
+    """The fur layer ``out``, its entry layer and its parts folder, as an earlier run left them."""
+    stem = out[:-len(".usdc")]
+    for path in (out, stem + ".entry.usda"):
+        if os.path.exists(path):
+            os.unlink(path)
+    shutil.rmtree(stem + ".parts", ignore_errors=True)
+    os.sync()  # the freed blocks settle before the timed run, not inside it
+
+
 def find_blender_python(given):
     """A Python that can import bpy: ``given``, else this one, else none."""
     for py in ([given] if given else []) + [sys.executable]:
@@ -167,6 +183,8 @@ def main():
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--blender-python", help="a Python with the bpy wheel (default: this one, if it has bpy)")
     ap.add_argument("--no-blender", action="store_true", help="only our side")
+    ap.add_argument("--over-existing", action="store_true",
+                    help="groom over the outputs an earlier invocation left (timing the replace of an older layer)")
     ap.add_argument("--curve-form", nargs="+", default=["explicit"], choices=("explicit", "pinned"),
                     help="our curve forms to run, alternated within each repeat")
     args = ap.parse_args()
@@ -210,6 +228,8 @@ def main():
             for form in args.curve_form:
                 out = os.path.join(args.work, f"fur_{name}_{k}_{form}.usdc")
                 report = os.path.join(args.work, f"report_{name}_{k}_{form}.json")
+                if not args.over_existing:
+                    remove_outputs(out)
                 wall, peak, rc, _, err = run_process([exe, "groom", path, "-o", out, "--density", f"{density:.6f}",
                                                       "--report", report, "--curve-form", form, "-q"],
                                                      args.work, "ours")
@@ -249,6 +269,8 @@ def main():
                       f"{float(np.median(ratios)):.2f} (target <= 0.5); peak ours {max(r['ours'][1] for r in mine):.0f}"
                       f" MiB vs Blender {min(r['blender'][1] for r in mine):.0f} MiB")
     print("outside: the wall outside the report's timed stages (start-up, imports, exit)")
+    print("our outputs: " + ("groomed over an earlier invocation's (the replace timed)" if args.over_existing
+                             else "written where no earlier run left one (--over-existing: over them)"))
 
 
 if __name__ == "__main__":
