@@ -290,11 +290,11 @@ def skinned_prim(stage, path, kind: str = "skin") -> SkinnedPrim | None:
 
     Raises ``InputError`` for a binding UsdSkel would not pose (see the module docstring).
     """
-    from pxr import UsdSkel  # for a prim bound to a skeleton only: not imported by every read
-
     prim = stage.GetPrimAtPath(str(path))
     if not is_skinned(prim):
         return None
+    from pxr import UsdSkel  # for a prim bound to a skeleton only: not imported by every read
+
     root, skel, anim, joints = _check(prim, kind)
     cache = UsdSkel.Cache()
     cache.Populate(root, Usd.TraverseInstanceProxies())

@@ -1411,13 +1411,14 @@ native.declare("fu_flush_stop", native.c_int64, native.c_void_p)
 #: how often the flushing thread of :func:`_start_flushing` asks the kernel to write the
 #: export's dirty pages out (microseconds)
 FLUSH_INTERVAL_US = 5000
-#: flush layers while they are exported (see :func:`_start_flushing`). Off: with both trees
-#: byte-compiled, 8 runs of the 1M-hair bench groom alternated on and off gave 2.32-2.54 s
-#: against 2.38-2.53 s (medians 2.415 / 2.435 s), within the noise: the fsync after the export
-#: is shorter but the export longer by about as much (the writeback's work moves into it). An
-#: earlier figure of 0.21 s for it compared against a tree that compiled its modules at every
-#: start. Kept for disks or hosts where that balance differs.
-FLUSH_WHILE_EXPORTING = False
+#: flush layers while they are exported (see :func:`_start_flushing`). On: the 1M-hair bench
+#: groom, 16 runs alternated on and off, each to a fresh output, both trees byte-compiled: the
+#: write stage 0.565 s against 0.606 s (medians), the whole process 0.048 s sooner (13 pairs
+#: of 16). The disk writes while USD packs the file, so the fsync after it, which the end of
+#: the run waits for, has less left; the export itself is hardly slower. (Before the proxy,
+#: the float checks and the heap trim moved inside the part's fsync, the same comparison was
+#: within the noise.)
+FLUSH_WHILE_EXPORTING = True
 #: bytes behind the end of the file that the flushing leaves alone (USD may still be writing them)
 FLUSH_LAG = 8 << 20
 
