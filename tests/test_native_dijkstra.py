@@ -337,3 +337,19 @@ def test_closest_points_on_mesh_awkward_meshes_same_bits(n, seed, with_tables, l
             os.environ["FERTILITY_NATIVE"] = before
     for a, b in zip(got, want):
         assert a.tobytes() == b.tobytes()
+
+
+def test_markers_outside_32_bits_are_refused_for_scipy():
+    """The heap entries hold ids and markers in 32 bits: the kernel says no (-5) and the caller
+    runs scipy, rather than truncate a marker."""
+    lib = native.library()
+    g = sp.csr_matrix((np.array([1.0]), ([0], [1])), shape=(2, 2))
+    seeds = np.array([0], np.int64)
+    dist, pred, source = np.empty(2), np.empty(2, np.int64), np.empty(2, np.int64)
+    args = (2, native.ptr(g.indptr, g.indptr.dtype), native.ptr(g.indices, g.indices.dtype), g.indptr.dtype.itemsize,
+            native.ptr(g.data, np.float64), 1, native.ptr(seeds, np.int64), native.ptr(dist, np.float64),
+            native.ptr(pred, np.int64), native.ptr(source, np.int64))
+    assert lib.fu_dijkstra(*args, 1 << 40, -1) == -5
+    assert lib.fu_dijkstra(*args, -1, -(1 << 40)) == -5
+    assert lib.fu_dijkstra(*args, -9999, -9999) == 0
+    assert dist.tolist() == [0.0, 1.0] and pred.tolist() == [-9999, 0] and source.tolist() == [0, 0]

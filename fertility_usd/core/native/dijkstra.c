@@ -24,8 +24,12 @@
 /* The search reads the graph in scipy's visiting order, which jumps over the whole mesh: it
  * is bound by cache (and TLB) misses. It runs on a copy laid out for that: one 16-byte record
  * per vertex (distance, row start: half the lines of the CSR's and the outputs' arrays) and
- * each row's (column, weight) pairs side by side (one miss, not two), on huge pages. The
- * predecessors and sources, written only on an improvement, stay in the outputs. */
+ * each row's (column, weight) pairs side by side (one miss, not two), on huge pages. A heap
+ * entry carries the predecessor and source of the improvement that pushed it, and they are
+ * written to the outputs once, when the vertex is scanned (the live entry is the vertex's
+ * last strict improvement): no read of the source array at every scan (its miss was a fifth
+ * of the search's time), and one write of each output per vertex instead of one per
+ * improvement. */
 typedef struct {
     double dist;
     int64_t start;
@@ -62,8 +66,9 @@ static void *fu_alloc_big(size_t bytes, void **block)
  * Bucket 0, all of one distance, is a max-heap on the vertex: scipy's tie order. */
 typedef struct {
     uint64_t k;
-    int64_t v;
-    int64_t start, end; /* v's row: known with the entry, not only after v's record */
+    int64_t start;       /* v's row: known with the entry, not only after v's record */
+    int32_t v, degree;
+    int32_t pred, source; /* of the improvement that pushed it: v's own once it is scanned */
 } fu_entry;
 
 typedef struct {
@@ -158,13 +163,16 @@ static fu_entry fu_zero_pop(fu_bucket *b)
     return top;
 }
 
-static inline int fu_radix_push(fu_radix *h, uint64_t k, int64_t v, int64_t start, int64_t end)
+static inline int fu_radix_push(fu_radix *h, uint64_t k, int64_t v, int64_t start, int64_t end, int64_t pred,
+                                int64_t source)
 {
     fu_entry e;
     e.k = k;
-    e.v = v;
+    e.v = (int32_t)v;
     e.start = start;
-    e.end = end;
+    e.degree = (int32_t)(end - start);
+    e.pred = (int32_t)pred;
+    e.source = (int32_t)source;
     int b = fu_bucket_of(k, h->last);
     h->size++;
     return b == 0 ? fu_zero_push(&h->b[0], e) : fu_append(&h->b[b], e);
@@ -190,10 +198,14 @@ static int fu_radix_pop(fu_radix *h, fu_entry *v, const fu_vertex *vs, const fu_
         for (int64_t t = 0; t < count; t++) {
             fu_entry e = src->a[t];
             int b = fu_bucket_of(e.k, m);
-            /* it is among the next to be popped: its record and row, asked for now, come in
-             * while the vertices before it are scanned */
-            __builtin_prefetch(vs + e.v);
-            __builtin_prefetch(arcs + e.start);
+            /* bound for bucket 0, it is among the next popped: its record and row, asked for
+             * now, come in while the refill goes on. Entries bound for other buckets are moved
+             * again (~10 moves a pop on a skin): asking for their lines at every move cost
+             * more than it hid (the search ~10% slower) */
+            if (b == 0) {
+                __builtin_prefetch(vs + e.v);
+                __builtin_prefetch(arcs + e.start);
+            }
             if ((b == 0 ? fu_zero_push(&h->b[0], e) : fu_append(&h->b[b], e)))
                 return -1;
         }
@@ -236,7 +248,8 @@ FU_PACK(fu_pack_i64, int64_t)
  * index_bytes: 4 or 8, the width of indptr and indices. Unreached vertices get dist inf,
  * pred_none, source_none (seeds: pred_none). Returns 0, or with the outputs undefined: -1 out
  * of memory; -2 a negative weight (scipy warns, and its search may scan a vertex twice: the
- * caller runs scipy); -3 a seed out of range; -4 another index width. */
+ * caller runs scipy); -3 a seed out of range; -4 another index width; -5 2^31 - 1 vertices or
+ * more, or a marker outside 32 bits (the caller runs scipy). */
 int64_t fu_dijkstra(int64_t n, const void *indptr, const void *indices, int64_t index_bytes, const double *data,
                     int64_t n_seeds, const int64_t *seeds, double *dist, int64_t *pred, int64_t *source,
                     int64_t pred_none, int64_t source_none)
@@ -246,6 +259,10 @@ int64_t fu_dijkstra(int64_t n, const void *indptr, const void *indices, int64_t 
     for (int64_t k = 0; k < n_seeds; k++)
         if (seeds[k] < 0 || seeds[k] >= n)
             return -3;
+    /* the entries hold vertex ids, degrees and the markers in 32 bits */
+    if (n >= INT32_MAX || pred_none < INT32_MIN || pred_none > INT32_MAX || source_none < INT32_MIN ||
+        source_none > INT32_MAX)
+        return -5;
     int64_t first = index_bytes == 4 ? (int64_t)((const int32_t *)indptr)[0] : ((const int64_t *)indptr)[0];
     int64_t stop = index_bytes == 4 ? (int64_t)((const int32_t *)indptr)[n] : ((const int64_t *)indptr)[n];
     void *vs_block, *arcs_block;
@@ -276,8 +293,7 @@ int64_t fu_dijkstra(int64_t n, const void *indptr, const void *indices, int64_t 
     for (int64_t k = 0; k < n_seeds; k++) {
         int64_t s = seeds[k];
         vs[s].dist = 0.0;
-        source[s] = s;
-        if (fu_radix_push(&h, 0, s, vs[s].start, vs[s + 1].start)) {
+        if (fu_radix_push(&h, 0, s, vs[s].start, vs[s + 1].start, pred_none, s)) {
             rc = -1;
             goto done;
         }
@@ -290,11 +306,13 @@ int64_t fu_dijkstra(int64_t n, const void *indptr, const void *indices, int64_t 
         }
         int64_t u = top.v;
         double du = fu_value(h.last);
-        const fu_arc *row = arcs + top.start, *row_end = arcs + top.end;
+        const fu_arc *row = arcs + top.start, *row_end = row + top.degree;
         __builtin_prefetch(row); /* meanwhile, u's record: the two misses overlap */
         if (vs[u].dist < du)
             continue; /* stale: u was scanned at its better distance */
-        int64_t su = source[u];
+        int64_t su = top.source;
+        pred[u] = top.pred;
+        source[u] = su;
         /* the neighbours' records, all asked for before the first unpredictable test */
         for (const fu_arc *a = row; a < row_end; a++)
             __builtin_prefetch(vs + a->j);
@@ -303,9 +321,7 @@ int64_t fu_dijkstra(int64_t n, const void *indptr, const void *indices, int64_t 
             fu_vertex *t = vs + a->j;
             if (next <= INFINITY && t->dist > next) {
                 t->dist = next;
-                pred[a->j] = u;
-                source[a->j] = su;
-                if (fu_radix_push(&h, fu_bits(next), a->j, t->start, t[1].start)) {
+                if (fu_radix_push(&h, fu_bits(next), a->j, t->start, t[1].start, u, su)) {
                     rc = -1;
                     goto done;
                 }
