@@ -181,7 +181,7 @@ static inline int fu_radix_push(fu_radix *h, uint64_t k, int64_t v, int64_t star
 /* the next entry in scipy's order (h->last: its key); the heap must not be empty. Stale
  * entries come out too, and the caller skips them as scipy does (testing them here would read
  * a vertex record at every move of an entry between buckets). Returns 0, or -1 out of memory. */
-static int fu_radix_pop(fu_radix *h, fu_entry *v, const fu_vertex *vs, const fu_arc *arcs)
+static int fu_radix_pop(fu_radix *h, fu_entry *v, const fu_arc *arcs)
 {
     if (h->b[0].size == 0) {
         int i = 1;
@@ -198,14 +198,12 @@ static int fu_radix_pop(fu_radix *h, fu_entry *v, const fu_vertex *vs, const fu_
         for (int64_t t = 0; t < count; t++) {
             fu_entry e = src->a[t];
             int b = fu_bucket_of(e.k, m);
-            /* bound for bucket 0, it is among the next popped: its record and row, asked for
-             * now, come in while the refill goes on. Entries bound for other buckets are moved
-             * again (~10 moves a pop on a skin): asking for their lines at every move cost
-             * more than it hid (the search ~10% slower) */
-            if (b == 0) {
-                __builtin_prefetch(vs + e.v);
+            /* bound for bucket 0, it is among the next popped: its row, asked for now, comes
+             * in while the refill goes on. Entries bound for other buckets are moved again
+             * (~10 moves a pop on a skin): asking for their lines at every move cost more than
+             * it hid (the search ~10% slower) */
+            if (b == 0)
                 __builtin_prefetch(arcs + e.start);
-            }
             if ((b == 0 ? fu_zero_push(&h->b[0], e) : fu_append(&h->b[b], e)))
                 return -1;
         }
@@ -215,6 +213,8 @@ static int fu_radix_pop(fu_radix *h, fu_entry *v, const fu_vertex *vs, const fu_
     *v = fu_zero_pop(&h->b[0]);
     return 0;
 }
+
+#define FU_SCANNED(bits, v) ((bits)[(v) >> 6] >> ((v)&63) & 1)
 
 #define FU_PACK(NAME, IDX)                                                                      \
     static int NAME(int64_t n, const void *indptr_, const void *indices_, const double *data, \
@@ -268,6 +268,7 @@ int64_t fu_dijkstra(int64_t n, const void *indptr, const void *indices, int64_t 
     void *vs_block, *arcs_block;
     fu_vertex *vs = (fu_vertex *)fu_alloc_big((size_t)(n + 1) * sizeof(fu_vertex), &vs_block);
     fu_arc *arcs = (fu_arc *)fu_alloc_big((size_t)(stop > 0 ? stop : 1) * sizeof(fu_arc), &arcs_block);
+    uint64_t *scanned = (uint64_t *)calloc((size_t)(n / 64 + 1), sizeof(uint64_t));
     fu_radix h;
     for (int b = 0; b < 65; b++) {
         h.b[b].a = NULL;
@@ -276,7 +277,7 @@ int64_t fu_dijkstra(int64_t n, const void *indptr, const void *indices, int64_t 
     h.last = 0;
     h.size = 0;
     int64_t rc = 0;
-    if (!vs || !arcs || first < 0) {
+    if (!vs || !arcs || !scanned || first < 0) {
         rc = -1;
         goto done;
     }
@@ -289,7 +290,8 @@ int64_t fu_dijkstra(int64_t n, const void *indptr, const void *indices, int64_t 
         pred[i] = pred_none;
         source[i] = source_none;
     }
-    /* a repeated seed: scipy pushes it twice and its second scan changes nothing */
+    /* a repeated seed: scipy pushes it twice and its second scan changes nothing; here the
+     * second entry is stale (the same outputs) */
     for (int64_t k = 0; k < n_seeds; k++) {
         int64_t s = seeds[k];
         vs[s].dist = 0.0;
@@ -300,23 +302,31 @@ int64_t fu_dijkstra(int64_t n, const void *indptr, const void *indices, int64_t 
     }
     while (h.size > 0) {
         fu_entry top;
-        if (fu_radix_pop(&h, &top, vs, arcs)) {
+        if (fu_radix_pop(&h, &top, arcs)) {
             rc = -1;
             goto done;
         }
         int64_t u = top.v;
+        /* a vertex's live entry (its least key) comes out before any other of its entries:
+         * an entry of a vertex already scanned is stale. The bits of the scanned vertices fit
+         * in the core's cache; the vertex's record, which the test read before, does not */
+        if (FU_SCANNED(scanned, u))
+            continue;
+        scanned[u >> 6] |= (uint64_t)1 << (u & 63);
         double du = fu_value(h.last);
         const fu_arc *row = arcs + top.start, *row_end = row + top.degree;
-        __builtin_prefetch(row); /* meanwhile, u's record: the two misses overlap */
-        if (vs[u].dist < du)
-            continue; /* stale: u was scanned at its better distance */
         int64_t su = top.source;
         pred[u] = top.pred;
         source[u] = su;
-        /* the neighbours' records, all asked for before the first unpredictable test */
+        /* a scanned neighbour is at most du away, so no arc improves it (next >= du, or NaN):
+         * skipped without its record. The others' records, all asked for before the first
+         * unpredictable test */
         for (const fu_arc *a = row; a < row_end; a++)
-            __builtin_prefetch(vs + a->j);
+            if (!FU_SCANNED(scanned, a->j))
+                __builtin_prefetch(vs + a->j);
         for (const fu_arc *a = row; a < row_end; a++) {
+            if (FU_SCANNED(scanned, a->j))
+                continue;
             double next = du + a->w;
             fu_vertex *t = vs + a->j;
             if (next <= INFINITY && t->dist > next) {
@@ -335,6 +345,7 @@ done:
         free(h.b[b].a);
     free(vs_block);
     free(arcs_block);
+    free(scanned);
     return rc;
 }
 
