@@ -269,9 +269,57 @@ def test_curve_form_made_in_place_is_the_copy_s(monkeypatch, h, c, curve, seed, 
     front[...] = values
     phantoms = phantoms_for(*curve)
     assert len(buffer) == h * (c + 2 * phantoms)
-    write._pin_in_place(buffer, h, c, phantoms, block=block)  # numpy: several blocks, the last first
+    seen = write._pin_in_place(buffer, h, c, phantoms, block=block)  # numpy: several blocks, the last first
     want = write._pinned_vt(type(buffer), values, phantoms)
     assert np.asarray(buffer).tobytes() == np.asarray(want).tobytes()
+    assert seen == (-1 if compiled and phantoms else None)
+
+
+@settings(max_examples=40, deadline=None)
+@given(h=st.integers(1, 200), c=st.integers(2, 7), phantoms=st.integers(0, 2), seed=st.integers(0, 2**32 - 1))
+def test_the_in_place_form_finds_the_first_hair_that_is_not_finite(h, c, phantoms, seed):
+    """The kernel's look at the points on the way: the first hair holding a NaN or an infinity
+    (-1: none), whatever the other hairs hold, and the same moved bytes."""
+    lib = _LIBRARY()
+    if lib is None:
+        pytest.skip("needs the kernels")
+    rng = np.random.default_rng(seed)
+    values = rng.normal(size=(h, c, 3)).astype(np.float32)
+    bad = rng.random((h, c, 3)) < rng.choice([0.0, 0.01, 0.2])
+    values[bad] = rng.choice(np.array([np.nan, np.inf, -np.inf], np.float32), size=int(bad.sum()))
+    values[rng.random((h, c, 3)) < 0.05] = np.float32(3.0e38)  # large, finite
+    k = c + 2 * phantoms
+    buf = np.zeros(h * k * 3, np.float32)
+    buf[: h * c * 3] = values.reshape(-1)
+    got = lib.fu_pin_ends_in_place_f32(h, c, 3, phantoms, buf.ctypes.data)
+    rows = np.flatnonzero(~np.isfinite(values).all(axis=(1, 2)))
+    assert got == (int(rows[0]) if rows.size else -1)
+    want = np.asarray(write._pinned_vt(write.Vt.Vec3fArray, values, phantoms))
+    assert buf.tobytes() == want.tobytes()
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_hair_that_is_not_finite_fails_the_write_with_one_message(tmp_path, monkeypatch, compiled):
+    """Grown in the layer's buffer or not, with the kernels or not: the same error, naming the
+    count and the first hair, and nothing written."""
+    from fertility_usd.errors import FertilityError
+
+    if compiled and _LIBRARY() is None:
+        pytest.skip("needs the kernels")
+    monkeypatch.setattr(native, "library", _LIBRARY if compiled else (lambda: None))
+    sample = Path(__file__).resolve().parents[1] / "samples" / "creature_groomed.usda"
+    grow = pipeline.grow_fur
+
+    def poisoned(*a, **k):
+        fur = grow(*a, **k)
+        fur.points[3, 1, 0] = np.nan
+        fur.points[7, 0, 2] = np.inf
+        return fur
+
+    monkeypatch.setattr(pipeline, "grow_fur", poisoned)
+    with pytest.raises(FertilityError, match=r"points has 2 non-finite hair\(s\), first at hair 3"):
+        pipeline.groom(str(sample), str(tmp_path / "fur.usdc"), quiet=True)
+    assert not list(tmp_path.iterdir())
 
 
 def test_a_groom_grows_in_the_layer_buffer_and_writes_the_same_bytes(tmp_path, monkeypatch):

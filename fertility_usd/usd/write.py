@@ -480,7 +480,8 @@ def _check_hairs(g: GroomLayerContent, *, floats_later: bool = False) -> dict:
 
 def _check_written_floats(name: str, rows: dict) -> None:
     """:func:`_check_hairs`' finiteness checks left for later, on :func:`_written_rows` views."""
-    _finite(name, "points", rows["points"])
+    if not rows.get("points_checked"):  # the in-place curve form's kernel looked at them already
+        _finite(name, "points", rows["points"])
     _finite(name, "guide_weights", rows["gw"])
     _finite(name, "surface_bary", rows["sb"])
     if rows["uv"] is not None:
@@ -636,7 +637,7 @@ def _pinned_vt(vt_type, values: np.ndarray, phantoms: int):
     return out
 
 
-native.declare("fu_pin_ends_in_place_f32", None, native.c_int64, native.c_int64, native.c_int64, native.c_int64,
+native.declare("fu_pin_ends_in_place_f32", native.c_int64, native.c_int64, native.c_int64, native.c_int64, native.c_int64,
                native.c_void_p)
 
 
@@ -659,22 +660,26 @@ def layer_points_buffer(h: int, c: int, curve_type: str, curve_form: str):
     return buffer, view[: int(h) * int(c)].reshape(int(h), int(c), 3)
 
 
-def _pin_in_place(buffer, h: int, c: int, phantoms: int, block: int = 1 << 16) -> None:
+def _pin_in_place(buffer, h: int, c: int, phantoms: int, block: int = 1 << 16) -> int | None:
     """The layer's curve form made inside ``buffer``, whose front holds ``(h, c, 3)`` points:
     what :func:`_pin_into` writes from a separate array, the same bytes (without the kernels:
-    numpy in blocks of ``block`` hairs, the last block first)."""
+    numpy in blocks of ``block`` hairs, the last block first).
+
+    Returns what the kernel saw of the points on the way: the first hair with a point that is
+    not finite, -1 when every point is; None when nothing looked (no kernels, no phantoms: the
+    writer's own check runs later)."""
     if phantoms == 0 or h == 0:
-        return
+        return None
     view = _vt_view(buffer)
     lib = native.library()
     if lib is not None:
-        lib.fu_pin_ends_in_place_f32(h, c, 3, phantoms, view.ctypes.data)
-        return
+        return int(lib.fu_pin_ends_in_place_f32(h, c, 3, phantoms, view.ctypes.data))
     flat, k, step = view.reshape(-1), c + 2 * phantoms, max(int(block), 1)
     for a in range(((h - 1) // step) * step, -1, -step):  # the last block first (see the kernel)
         b = min(h, a + step)
         rows = flat[a * c * 3: b * c * 3].reshape(b - a, c, 3).copy()
         _pin_into(flat[a * k * 3: b * k * 3].reshape(b - a, k, 3), rows, phantoms, threads=1)
+    return None
 
 
 def _ints(a) -> Vt.IntArray:
@@ -719,10 +724,14 @@ def _prepare_hairs(g: GroomLayerContent, arrays: dict, m: np.ndarray):
         # grown into the front of the layer's own buffer (layer_points_buffer), in world space
         # that is the parent's: the form made in place
         vt_points = g.points_buffer
-        _pin_in_place(vt_points, h, hair_c, phantoms)
+        seen = _pin_in_place(vt_points, h, hair_c, phantoms)
+        if seen is not None and seen >= 0:  # the check's own message (count, first hair)
+            _finite(g.name, "points", np.asarray(vt_points).reshape(h, c, 3))
+        points_checked = seen == -1
     else:
         local = _to_parent(arrays["points"].reshape(-1, 3), m)
         vt_points = _pinned_vt(Vt.Vec3fArray, local.reshape(h, hair_c, 3), phantoms)
+        points_checked = False
     local = np.asarray(vt_points)  # a view of the Vt array: the proxy's hairs are taken from it
     vt_widths, widths_interp, widths = _widths_values(arrays["widths"], hair_c, phantoms)
     extent = UsdGeom.Curves.ComputeExtent(vt_points, vt_widths) if h else None
@@ -736,7 +745,8 @@ def _prepare_hairs(g: GroomLayerContent, arrays: dict, m: np.ndarray):
         ids=_ints(arrays["ids"]),
         uv=None if arrays["uv"] is None else
         _vt_copy(Vt.Vec2fArray, arrays["uv"], np.float32, 2),
-        hairs=int(h), guide_count=None if g.guide_count is None else int(g.guide_count))
+        hairs=int(h), guide_count=None if g.guide_count is None else int(g.guide_count),
+        points_checked=points_checked)
     return v, local, widths
 
 
@@ -771,7 +781,8 @@ def _written_rows(hv: dict, local: np.ndarray, h: int) -> dict:
         return None if hv.get(key) is None else np.asarray(hv[key])
 
     return dict(points=local.reshape(h, -1, 3) if h else local.reshape(0, 0, 3), ids=view("ids"), gi=view("gi"),
-                gw=view("gw"), sf=view("sf"), stri=view("stri"), sb=view("sb"), uv=view("uv"))
+                gw=view("gw"), sf=view("sf"), stri=view("stri"), sb=view("sb"), uv=view("uv"),
+                points_checked=bool(hv.get("points_checked")))
 
 
 class _ProxyRows:

@@ -148,19 +148,31 @@ void fu_pin_ends_f32(int64_t h, int64_t c, int64_t width, int64_t phantoms, cons
  * each row moves to its place among rows of c + 2 * phantoms values, its first and last value
  * repeated phantoms more times. Rows go from the last to the first: row i's new place starts
  * at i * (c + 2 phantoms) * width, at or after the end of row i - 1's old one, so no row is
- * overwritten before it has moved. Copies only: the bits are pin_ends'. */
-void fu_pin_ends_in_place_f32(int64_t h, int64_t c, int64_t width, int64_t phantoms, float *buf)
+ * overwritten before it has moved. Copies only: the bits are pin_ends'. Each row is looked at
+ * as it moves (in cache then): returns the first row holding a value that is not finite (NaN
+ * or infinite), -1 when there is none, the writer's check of the points made on the way. */
+int64_t fu_pin_ends_in_place_f32(int64_t h, int64_t c, int64_t width, int64_t phantoms, float *buf)
 {
-    int64_t row = c * width, k = (c + 2 * phantoms) * width;
-    if (phantoms == 0 || c == 0)
-        return;
+    int64_t row = c * width, k = (c + 2 * phantoms) * width, first_bad = -1;
+    if (c == 0)
+        return -1;
     for (int64_t i = h - 1; i >= 0; i--) {
         float *o = buf + i * k;
-        memmove(o + phantoms * width, buf + i * row, (size_t)row * sizeof(float));
+        if (phantoms)
+            memmove(o + phantoms * width, buf + i * row, (size_t)row * sizeof(float));
         const float *first = o + phantoms * width, *last = o + phantoms * width + (c - 1) * width;
+        uint32_t bits = 0;
+        for (int64_t v = 0; v < row; v++) {
+            uint32_t u;
+            memcpy(&u, first + v, sizeof u);
+            bits |= (u & 0x7f800000u) == 0x7f800000u; /* exponent all ones: inf or NaN */
+        }
+        if (bits)
+            first_bad = i;
         for (int64_t p = 0; p < phantoms; p++) {
             memcpy(o + p * width, first, (size_t)width * sizeof(float));
             memcpy(o + (phantoms + c + p) * width, last, (size_t)width * sizeof(float));
         }
     }
+    return first_bad;
 }
