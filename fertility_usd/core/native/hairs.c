@@ -144,6 +144,26 @@ void fu_pin_ends_f32(int64_t h, int64_t c, int64_t width, int64_t phantoms, cons
     }
 }
 
+/* 1 if one of the count floats at v is not finite. Without a compare a value: a float's bits
+ * less the sign, plus 2^23, reach 2^31 exactly when its exponent is all ones (inf, NaN), and
+ * two floats side by side in one 64-bit word never carry into each other (at most 0x807fffff
+ * each), so a pair costs three integer operations. */
+static int any_not_finite(const float *v, int64_t count)
+{
+    uint64_t acc = 0;
+    for (int64_t p = 0; p + 1 < count; p += 2) {
+        uint64_t w;
+        memcpy(&w, v + p, sizeof w);
+        acc |= (w & 0x7fffffff7fffffffULL) + 0x0080000000800000ULL;
+    }
+    if (count & 1) {
+        uint32_t u;
+        memcpy(&u, v + count - 1, sizeof u);
+        acc |= (uint64_t)((u & 0x7fffffffu) + 0x00800000u);
+    }
+    return (acc & 0x8000000080000000ULL) != 0;
+}
+
 /* fu_pin_ends_f32 inside one buffer: its front holds h rows of c values (width floats each);
  * each row moves to its place among rows of c + 2 * phantoms values, its first and last value
  * repeated phantoms more times. Rows go from the last to the first: row i's new place starts
@@ -161,13 +181,7 @@ int64_t fu_pin_ends_in_place_f32(int64_t h, int64_t c, int64_t width, int64_t ph
         if (phantoms)
             memmove(o + phantoms * width, buf + i * row, (size_t)row * sizeof(float));
         const float *first = o + phantoms * width, *last = o + phantoms * width + (c - 1) * width;
-        uint32_t bits = 0;
-        for (int64_t v = 0; v < row; v++) {
-            uint32_t u;
-            memcpy(&u, first + v, sizeof u);
-            bits |= (u & 0x7f800000u) == 0x7f800000u; /* exponent all ones: inf or NaN */
-        }
-        if (bits)
+        if (any_not_finite(first, row))
             first_bad = i;
         for (int64_t p = 0; p < phantoms; p++) {
             memcpy(o + p * width, first, (size_t)width * sizeof(float));
