@@ -278,15 +278,19 @@ class _Beside:
     first_roots: object = None     # part 0's roots under ``plan`` (a groom of one part)
     first_normals: np.ndarray = None  # (H, 3) the skin's smooth normals at ``first_roots``
     painted: object = None         # a painted density's roots (without a density primvar)
+    points_buffer: tuple = None    # ``usd.write.layer_points_buffer`` for ``first_roots`` (when asked)
 
 
-def _beside_style(req: GroomRequest, skin, src, shared, hairs_per_part, C) -> _Beside:
+def _beside_style(req: GroomRequest, skin, src, shared, hairs_per_part, C, layer_buffer=False) -> _Beside:
     """The maps, a painted density's roots, and for a plain density the hair counts, the part
     plan and a one-part groom's roots and their smooth normals, on another thread while the style mesh's colouring
     runs (its Dijkstra holds one core and no GIL; :func:`build_groom_style` starts this then, or at once when
     painted maps must be decoded); the skin's face normals are cached for the growth. Anything that
     fails here is left to the step after the style mesh, which makes it again and raises in
-    its usual place."""
+    its usual place. ``layer_buffer``: also the layer's points buffer for those roots
+    (``usd.write.layer_points_buffer``, ``C`` points a hair), whose zero-fill holds the GIL for
+    ~0.05 s on 1M hairs: here it costs the search nothing, after the weights it was the main
+    thread's."""
     out = _Beside(maps=_open_skin_maps(req, skin, src, shared))
     if req.density_map is not None and not req.density_primvar:
         try:  # the scatter needs the density map alone, not the guides
@@ -309,6 +313,10 @@ def _beside_style(req: GroomRequest, skin, src, shared, hairs_per_part, C) -> _B
             first = sampling.roots_at(skin, req.seed, tri, j)
             normals = skin.smooth_normals_at(first.tri, first.bary)
         skin.face_normals()
+        if layer_buffer and first is not None and first.count:
+            from fertility_usd.usd import write
+
+            out.points_buffer = write.layer_points_buffer(first.count, C, req.curve_type, req.curve_form)
     except Exception:  # noqa: BLE001 - made again (and raised) after the style mesh
         return out
     out.counts, out.plan, out.first_roots, out.first_normals = counts, plan, first, normals
@@ -699,6 +707,7 @@ class GroomSetup:
     painted_all: object = None      # triangles' hairs kept (:func:`sampled_roots`)
     first_roots: object = None      # part 0's roots, made beside the style mesh (taken once)
     first_normals: np.ndarray = None  # and the skin's smooth normals at them
+    points_buffer: tuple = None     # and the layer's points buffer for them (taken once; see _beside_style)
 
     @property
     def n_parts(self) -> int:
@@ -706,7 +715,7 @@ class GroomSetup:
 
 
 def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=False, shared=None,
-               hairs_per_part=None, bind_pose=None) -> GroomSetup:
+               hairs_per_part=None, bind_pose=None, layer_buffer=False) -> GroomSetup:
     """Read one groom, build its style mesh, count its hairs and plan its parts.
 
     ``rest_primvar``: bind on the skin's ``primvars:rest`` / ``primvars:pref`` when it has one.
@@ -743,7 +752,7 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         C_guess = max(int(req.points_per_curve) or (int(usable_counts.max()) if usable_counts.size else 2), 2)
         style, usable, curve_reasons, opening = build_groom_style(
             skin, guide_curves, req.method, bases, basis_of_curve, log=log,
-            beside=lambda: _beside_style(req, skin, src, shared, hairs_per_part, C_guess),
+            beside=lambda: _beside_style(req, skin, src, shared, hairs_per_part, C_guess, layer_buffer),
             beside_early=bool(request_maps(req)))
         if shared is not None:
             shared[key] = (src, gsrc, skin, guide_curves, usable, curve_reasons, style, notes, bases, basis_of_curve)
@@ -789,10 +798,11 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
     n = parts_mod.default_hairs_per_part(C) if hairs_per_part is None else int(hairs_per_part)
     if n <= 0:
         n = max(int(counts.sum()), 1)
-    first_roots = first_normals = None
+    first_roots = first_normals = points_buffer = None
     if pre.plan is not None and bald_tri is None and pre.plan.hairs_per_part == n:
         # made beside the style mesh, for these counts
         plan, first_roots, first_normals = pre.plan, pre.first_roots, pre.first_normals
+        points_buffer = pre.points_buffer
     else:
         # a triangle's first corner stands for it (a third of a centroid's gathers: the parts'
         # runs are the same blocks of skin); gathered only for a groom of several parts
@@ -805,7 +815,7 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
                       counts=counts, plan=plan, bald_planned=bald_planned, guide_bases=bases,
                       guide_basis_of_curve=basis_of_curve, maps=maps, painted=painted, painted_start=painted_start,
                       counts_all=counts_all, painted_all=painted_all, first_roots=first_roots,
-                      first_normals=first_normals)
+                      first_normals=first_normals, points_buffer=points_buffer)
 
 
 def part_roots(setup: GroomSetup, p: int) -> sampling.Roots:
@@ -1229,13 +1239,16 @@ def evaluate_groom(stage, req: GroomRequest, *, time=None, log=None, crosstalk_s
     return layer_content(binding, fur, log=log), report, timings
 
 
-def _layer_points_buffer(writer, h: int, c: int, req: GroomRequest):
+def _layer_points_buffer(writer, h: int, c: int, req: GroomRequest, made=None):
     """``usd.write.layer_points_buffer`` for a part written by ``writer`` (a FurWriter: one
-    that makes the layer's curve form from it), else None."""
+    that makes the layer's curve form from it), else None. ``made``: one made earlier
+    (:func:`_beside_style`), taken when it fits ``h`` hairs of ``c`` points."""
     from fertility_usd.usd import write
 
     if not isinstance(writer, write.FurWriter) or h == 0:
         return None
+    if made is not None and made[1].shape == (h, c, 3):
+        return made
     return write.layer_points_buffer(h, c, req.curve_type, req.curve_form)
 
 
@@ -1260,9 +1273,11 @@ def write_groom(writer, setup: GroomSetup, *, log=None, crosstalk_samples=0, cel
         binding = bind_part(setup, p, timings=timings)
         t = clock()
         # the hairs grow in the front of the layer's own points buffer: the writer makes the
-        # curve form inside it (one array of the layer's size, not two, and a copy less); the
-        # buffer is the write's (its zero-fill is timed there)
-        buffer = _layer_points_buffer(writer, binding.roots.count, setup.points_per_curve, req)
+        # curve form inside it (one array of the layer's size, not two, and a copy less). A
+        # one-part groom's was made beside the style mesh; another's zero-fill is timed here
+        made, setup.points_buffer = (setup.points_buffer, None) if p == 0 else (None, None)
+        buffer = _layer_points_buffer(writer, binding.roots.count, setup.points_per_curve, req, made)
+        del made
         timings["write"] += clock() - t
         t = clock()
         fur = grow_fur(binding, ctx=ctx, points_out=None if buffer is None else buffer[1])
@@ -1427,7 +1442,7 @@ def groom(input, output, *, skin=None, guides=None, density=None, seed=None, cvs
             log(f"groom {r.name!r}: skin {r.skin}, guides {', '.join(r.guides)}")
             with plan_mod.memory_errors(f"grooming {r.name!r} part by part", run_plan):
                 setup = bind_setup(st, r, time=time, log=log, rest_primvar=rest_primvar, shared=shared,
-                                   hairs_per_part=hairs_per_part, bind_pose=bind_pose)
+                                   hairs_per_part=hairs_per_part, bind_pose=bind_pose, layer_buffer=True)
                 if setup.n_parts > 1:
                     log(f"groom {r.name!r}: {setup.plan.total} hairs in {setup.n_parts} parts of at most "
                         f"{setup.plan.hairs_per_part}")

@@ -348,3 +348,23 @@ def test_a_groom_grows_in_the_layer_buffer_and_writes_the_same_bytes(tmp_path, m
     (tmp_path / "b").mkdir()
     pipeline.groom(str(sample), str(tmp_path / "b" / "fur.usdc"), quiet=True)
     assert digest(tmp_path / "a") == digest(tmp_path / "b")
+
+
+@pytest.mark.parametrize("sample, calls", [("hand.usda", ["beside"]),
+                                           # a bald island's hairs go after the buffer is made: made again
+                                           ("creature_head.usda", ["beside", "main"])])
+def test_a_one_part_groom_s_buffer_is_made_beside_the_style_mesh(tmp_path, monkeypatch, sample, calls):
+    """A plain-density groom of one part gets its layer buffer from the work beside the style
+    mesh (its zero-fill off the main thread), and takes it when it fits the hairs kept."""
+    import threading
+
+    made, where = write.layer_points_buffer, []
+
+    def spy(*a):
+        where.append("main" if threading.current_thread() is threading.main_thread() else "beside")
+        return made(*a)
+
+    monkeypatch.setattr(write, "layer_points_buffer", spy)
+    path = Path(__file__).resolve().parents[1] / "samples" / sample
+    pipeline.groom(str(path), str(tmp_path / "fur.usdc"), quiet=True)
+    assert where == calls
