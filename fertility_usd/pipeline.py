@@ -281,6 +281,13 @@ class _Beside:
     points_buffer: tuple = None    # ``usd.write.layer_points_buffer`` for ``first_roots`` (when asked)
 
 
+def _plan_parts(skin, counts, hairs_per_part):
+    """``core.parts.plan_parts`` of a skin's hair counts. A triangle's first corner stands for
+    it (a third of a centroid's gathers: the parts' runs are the same blocks of skin), gathered
+    only for a groom of several parts."""
+    return parts_mod.plan_parts(lambda: skin.points[skin.triangles[:, 0]], counts, hairs_per_part)
+
+
 def _beside_style(req: GroomRequest, skin, src, shared, hairs_per_part, C, layer_buffer=False) -> _Beside:
     """The maps, a painted density's roots, and for a plain density the hair counts, the part
     plan and a one-part groom's roots and their smooth normals, on another thread while the style mesh's colouring
@@ -306,7 +313,7 @@ def _beside_style(req: GroomRequest, skin, src, shared, hairs_per_part, C, layer
         n = parts_mod.default_hairs_per_part(C) if hairs_per_part is None else int(hairs_per_part)
         if n <= 0:
             n = max(int(counts.sum()), 1)
-        plan = parts_mod.plan_parts(lambda: skin.points[skin.triangles[:, 0]], counts, n)
+        plan = _plan_parts(skin, counts, n)
         first = normals = None
         if plan.n_parts == 1:
             tri, j = parts_mod.part_hairs(plan, 0)
@@ -804,9 +811,7 @@ def bind_setup(stage, req: GroomRequest, *, time=None, log=None, rest_primvar=Fa
         plan, first_roots, first_normals = pre.plan, pre.first_roots, pre.first_normals
         points_buffer = pre.points_buffer
     else:
-        # a triangle's first corner stands for it (a third of a centroid's gathers: the parts'
-        # runs are the same blocks of skin); gathered only for a groom of several parts
-        plan = parts_mod.plan_parts(lambda: skin.points[skin.triangles[:, 0]], counts, n)
+        plan = _plan_parts(skin, counts, n)
     if plan.n_parts > 1:  # kept for a groom of one part only (a GroomSession's edits)
         counts_all = painted_all = None
     timings["roots"] = clock() - t

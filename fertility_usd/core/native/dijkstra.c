@@ -179,8 +179,8 @@ static inline int fu_radix_push(fu_radix *h, uint64_t k, int64_t v, int64_t star
 }
 
 /* the next entry in scipy's order (h->last: its key); the heap must not be empty. Stale
- * entries come out too, and the caller skips them as scipy does (testing them here would read
- * a vertex record at every move of an entry between buckets). Returns 0, or -1 out of memory. */
+ * entries come out too, and the caller skips them by their vertex's scanned bit (dropping them
+ * here instead, as the refill moves them, saved nothing measurable). Returns 0, or -1 out of memory. */
 static int fu_radix_pop(fu_radix *h, fu_entry *v, const fu_arc *arcs)
 {
     if (h->b[0].size == 0) {
