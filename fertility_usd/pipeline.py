@@ -20,7 +20,7 @@ import re
 import sys
 import time as _time
 from collections.abc import Mapping
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -470,10 +470,11 @@ def build_groom_style(skin, guide_curves, method, bases, basis_of_curve, *, log=
     see :func:`core.style_mesh.build_style_mesh` (the same result, coloured locally).
     ``topology=False`` skips the skin's topology note (already logged). ``beside``: a function
     run on another thread meanwhile; its finished Future is returned (None without one).
-    ``beside_early=False``: ``beside`` and the topology note start when the colouring does, one
-    after the other on one thread (the colouring holds one core and no GIL; started with the
-    style mesh they would slow the edge graph the colouring waits for). True: at once (a
-    painted map's texture decode is long: it should start first).
+    ``beside_early=False``: the topology note then ``beside`` run one after the other on one
+    thread, from the moment the skin's edge graph started by
+    :func:`core.style_mesh.start_skin_graph` is done (they would slow it), else from the
+    colouring on (the colouring holds one core and no GIL). True: at once (a painted map's
+    texture decode is long: it should start first).
     """
     log = log or (lambda m: None)
     usable, curve_reasons = _usable_guides(guide_curves, bases, basis_of_curve)
@@ -487,20 +488,25 @@ def build_groom_style(skin, guide_curves, method, bases, basis_of_curve, *, log=
         from fertility_usd.core.graph import share_half_edges
 
         share_half_edges(skin)
+    from fertility_usd.core.style_mesh import build_style_mesh, started_skin_graph  # scipy: once the plan fits
+
+    graph_future = started_skin_graph(skin) if method == "geodesic" and not beside_early else None
     started = {}
     with ThreadPoolExecutor(max_workers=2 if beside_early else 1) as pool:
-        def start():
+        def start(after=None):
             if not started:
-                # one core is the colouring's: the work beside it leaves that core alone
-                # (its blocks on every core would take the search's time slices)
-                started["other"] = pool.submit(leaving_a_core, beside) if beside is not None else None
-                started["counting"] = pool.submit(leaving_a_core, topology_note, skin) if topology else None
+                # one core is the colouring's (or the snap's): the work beside it leaves that
+                # core alone (its blocks on every core would take the other's time slices)
+                started["counting"] = pool.submit(_after, after, topology_note, skin) if topology else None
+                started["other"] = pool.submit(_after, after, beside) if beside is not None else None
 
         if beside_early:
             start()
+        elif graph_future is not None:
+            # the graph's thread ends while this one still snaps the roots: its core is free
+            # from then on, not from the colouring on (1M triangles: ~0.1 s sooner)
+            start(after=graph_future)
         try:
-            from fertility_usd.core.style_mesh import build_style_mesh  # scipy: imported once the plan fits
-
             style = build_style_mesh(skin, roots, method=method, previous=previous, guide_map=guide_map,
                                      before_colour=start)
             start()  # a build that ended before its colouring
@@ -512,6 +518,14 @@ def build_groom_style(skin, guide_curves, method, bases, basis_of_curve, *, log=
     if note:  # proceed, and say so
         log(note)
     return style, usable, curve_reasons, other
+
+
+def _after(future, fn, *args):
+    """``fn(*args)`` on one worker (:func:`core.threads.leaving_a_core`) once ``future`` (if
+    any) is done, whatever its outcome: its failure is its waiter's to raise."""
+    if future is not None:
+        wait([future])
+    return leaving_a_core(fn, *args)
 
 
 def dropped_guides(req: GroomRequest, gsrc, style, curve_reasons) -> list:

@@ -107,9 +107,10 @@ def test_closest_on_prims_edge_cases(monkeypatch):
 
 
 def ring_style(rng, n_points, n_cells, n_prims):
-    """A stand-in style mesh: random rings (empty, short, long beyond the kernel's width, with
+    """A stand-in style mesh: random rings (empty, short, long beyond the kernel's width and its
+    four-prim lanes, with
     repeated prims: equal distances) and skin points without a cell."""
-    size = rng.choice([0, 1, 2, 5, 6, 6, 6, 7, 12, 30], n_cells)
+    size = rng.choice([0, 1, 2, 5, 6, 6, 6, 7, 12, 30, 70], n_cells)  # 70: past the kernel's lanes
     ring_ptr = np.concatenate([[0], np.cumsum(size)]).astype(np.int64)
     ring_prims = rng.integers(0, n_prims, int(size.sum()))
     dup = rng.random(ring_prims.size) < 0.2

@@ -343,8 +343,11 @@ def triangulate(points, face_counts, face_indices, hole_indices=None, *, left_ha
     points = np.asarray(points, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3:
         raise InputError(f"{name}: points must be an (N, 3) array, found shape {points.shape}")
-    bad = ~np.isfinite(points).all(axis=1)
-    if bad.any():
+    # a sum is finite only when every term is (one that overflows is looked at row by row)
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = np.add.reduce(points, axis=None)
+    bad = None if np.isfinite(total) else ~np.isfinite(points).all(axis=1)
+    if bad is not None and bad.any():
         raise InputError(f"{name}: {int(bad.sum())} point(s) are NaN or infinite, first at point index "
                          f"{int(np.flatnonzero(bad)[0])}")
     counts = np.asarray(face_counts, dtype=np.int64).reshape(-1)
@@ -357,8 +360,8 @@ def triangulate(points, face_counts, face_indices, hole_indices=None, *, left_ha
     if int(counts.sum()) != indices.size:
         raise InputError(f"{name}: faceVertexCounts add up to {int(counts.sum())} but faceVertexIndices "
                          f"has {indices.size} entries")
-    out_of_range = (indices < 0) | (indices >= points.shape[0])
-    if out_of_range.any():
+    if indices.size and (int(indices.min()) < 0 or int(indices.max()) >= points.shape[0]):
+        out_of_range = (indices < 0) | (indices >= points.shape[0])
         i = int(np.flatnonzero(out_of_range)[0])
         face = int(np.searchsorted(np.cumsum(counts), i, side="right"))
         raise InputError(f"{name}: face {face} uses point index {int(indices[i])}, but the mesh has "

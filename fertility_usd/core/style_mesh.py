@@ -384,6 +384,14 @@ def start_skin_graph(skin: Skin, *, share_with_topology: bool = False) -> bool:
     return True
 
 
+def started_skin_graph(skin: Skin) -> Future | None:
+    """The Future of the edge graph :func:`start_skin_graph` started on ``skin`` (done when the
+    graph's thread is), or None when none is under way. Work that should not take the graph's
+    core waits for it, then has that core while the caller snaps the roots."""
+    started = skin.__dict__.get("_graph_started")
+    return started[1] if started is not None else None
+
+
 def _skin_graph_layout(skin: Skin, edges_out: Future):
     """The skin's unique edges (handed over through ``edges_out`` as soon as they exist), then
     the CSR layout of its edge graph (:func:`core.graph.csr_layout`)."""

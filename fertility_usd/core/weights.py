@@ -31,8 +31,11 @@ from fertility_usd.core.threads import run_blocks, worker_count
 
 # the compiled counterparts (weights.c): the per-point closest prims of _vertex_prims_into, and
 # _weights_chunk's common rows merged as _merge_repeated does
+native.declare("fu_ring_lanes", None, native.c_void_p, native.c_void_p, native.c_void_p, native.c_int64,
+               native.c_void_p, native.c_void_p)
 native.declare("fu_vertex_prims", None, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p,
-               native.c_void_p, native.c_int64, native.c_void_p, native.c_int64, native.c_int64, native.c_void_p)
+               native.c_void_p, native.c_void_p, native.c_void_p, native.c_int64, native.c_void_p, native.c_int64,
+               native.c_int64, native.c_void_p)
 native.declare("fu_weights_rows", None, native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p,
                native.c_void_p, native.c_void_p, native.c_void_p, native.c_void_p, native.c_int64, native.c_void_p,
                native.c_void_p, native.c_void_p, native.c_void_p)
@@ -168,12 +171,20 @@ def _vertex_prims_native(lib, out, vertices, style, skin, prim_table, width, thr
         raise TypeError("vertex prims must be written into a C-contiguous (V,) int64 array")
     if verts is not None and verts.size and (int(verts.min()) < 0 or int(verts.max()) >= skin.n_points):
         raise IndexError("skin point index out of range")
+    if ring_prims.size and (int(ring_prims.min()) < 0 or int(ring_prims.max()) >= table.shape[0]):
+        raise IndexError("ring prim index out of range")
+    # every ring's prims four by four, field by field: the kernel measures four at once
+    groups = np.zeros(ring_ptr.size, np.int64)
+    np.cumsum((np.diff(ring_ptr) + 3) // 4, out=groups[1:])
+    lanes = np.empty((int(groups[-1]), 17, 4))
+    lib.fu_ring_lanes(native.ptr(table, np.float64), native.ptr(ring_ptr, np.int64), native.ptr(ring_prims, np.int64),
+                      ring_ptr.size - 1, native.ptr(groups, np.int64), native.ptr(lanes, np.float64))
 
     def work(s):
         m = min(chunk, n - s)
         vp = None if verts is None else native.ptr(verts, np.int64) + 8 * s      # verts[s:]
-        lib.fu_vertex_prims(native.ptr(table, np.float64), native.ptr(pts, np.float64),
-                            native.ptr(cell, np.int64), native.ptr(ring_ptr, np.int64),
+        lib.fu_vertex_prims(native.ptr(table, np.float64), native.ptr(lanes, np.float64), native.ptr(groups, np.int64),
+                            native.ptr(pts, np.float64), native.ptr(cell, np.int64), native.ptr(ring_ptr, np.int64),
                             native.ptr(ring_prims, np.int64), width, vp, s, m, native.ptr(out, np.int64))
 
     run_blocks(work, range(0, n, chunk), threads)

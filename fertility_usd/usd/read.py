@@ -300,8 +300,15 @@ def _choose_time(stage, time, animated: bool, attrs, what: str, extra_samples=()
     return Usd.TimeCode(t), f"{what} is animated and no time was given: read at its first time sample {t:g}"
 
 
+_IDENTITY = np.eye(4)
+
+
 def _to_world(points: np.ndarray, m: np.ndarray) -> np.ndarray:
     """``(P, 3)`` points times the USD row-vector matrix ``m`` (4, 4)."""
+    if np.array_equal(m, _IDENTITY):
+        # what the product gives then, bit for bit (zeros of either sign come out +0.0, as the
+        # translation's +0.0 makes them), in one pass instead of a product and a sum
+        return np.add(points, 0.0)
     with np.errstate(invalid="ignore", over="ignore"):  # a broken matrix gives NaN points: reported as such
         out = points @ m[:3, :3]
         out += m[3, :3]

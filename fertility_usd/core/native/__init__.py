@@ -21,7 +21,7 @@ import os
 import numpy as np
 
 #: the ABI the Python side was written against (``fu_abi_version`` in module.c)
-ABI_VERSION = 1
+ABI_VERSION = 2
 
 _state: dict = {}
 

@@ -9,7 +9,7 @@
 #include <stdint.h>
 
 /* raised whenever a kernel's signature or meaning changes: the loader refuses a stale build */
-int64_t fu_abi_version(void) { return 1; }
+int64_t fu_abi_version(void) { return 2; }
 
 #ifndef FU_SOURCE_HASH
 #define FU_SOURCE_HASH ""
