@@ -12,6 +12,7 @@ from fertility_usd import process as _process  # noqa: E402
 
 if _process.is_command_line():  # before USD's threads take malloc arenas of their own
     _process.tune_malloc()
+    _process.single_thread_blas_early()  # before numpy loads OpenBLAS
 
 from fertility_usd.errors import (  # noqa: F401  (re-exported)
     FertilityError,

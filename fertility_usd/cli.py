@@ -316,9 +316,12 @@ def single_thread_blas() -> None:
     """
     import os
 
-    if os.environ.get("OPENBLAS_NUM_THREADS") or os.environ.get("FERTILITY_MEMORY_TUNING", "1") == "0":
+    from fertility_usd.process import blas_set_here
+
+    if ((os.environ.get("OPENBLAS_NUM_THREADS") and not blas_set_here())
+            or os.environ.get("FERTILITY_MEMORY_TUNING", "1") == "0"):
         return
-    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"  # set at import already when numpy was not loaded yet
     try:
         import ctypes
 

@@ -25,6 +25,25 @@ def is_command_line() -> bool:
     return list(getattr(sys, "orig_argv", [])[1:3]) == ["-m", "fertility_usd"]
 
 
+_BLAS_SET_HERE = []
+
+
+def single_thread_blas_early() -> bool:
+    """``OPENBLAS_NUM_THREADS=1`` before numpy loads (unless it is set already): OpenBLAS then
+    makes no thread pool at all, where made at load and parked by ``cli.single_thread_blas``
+    it cost ~0.02 s of every start. True when set here."""
+    if os.environ.get("OPENBLAS_NUM_THREADS") or os.environ.get("FERTILITY_MEMORY_TUNING", "1") == "0":
+        return False
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    _BLAS_SET_HERE.append(True)
+    return True
+
+
+def blas_set_here() -> bool:
+    """Whether :func:`single_thread_blas_early` set ``OPENBLAS_NUM_THREADS`` (not the user)."""
+    return bool(_BLAS_SET_HERE)
+
+
 def tune_malloc() -> bool:
     """Keep freed heap and use one malloc arena for every thread; True when applied.
 
