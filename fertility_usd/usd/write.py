@@ -1467,8 +1467,13 @@ def _fsync_file(path: str) -> None:
         os.close(fd)
 
 
+#: fsyncs under way at once: the fur layer's beside the last part's (two files synced side by
+#: side here, 152 MB and 16 MB: 0.37-0.39 s against 0.43 s one after the other)
+SYNC_WORKERS = 2
+
+
 class _Syncs:
-    """fsyncs of exported layers on a thread of their own (``os.fsync`` releases the GIL): the
+    """fsyncs of exported layers on threads of their own (``os.fsync`` releases the GIL): the
     disk catches up while the run goes on (the next part, the fur layer, the checks), and
     :meth:`wait` is called before the first ``os.replace``, so no target is replaced by a file
     whose bytes are not on disk."""
@@ -1481,7 +1486,7 @@ class _Syncs:
         if self._pool is None:
             from concurrent.futures import ThreadPoolExecutor
 
-            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fertility-fsync")
+            self._pool = ThreadPoolExecutor(max_workers=SYNC_WORKERS, thread_name_prefix="fertility-fsync")
         self._pending.append((self._pool.submit(_fsync_file, path), target))
 
     def wait(self) -> None:
