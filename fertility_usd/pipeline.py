@@ -1571,22 +1571,19 @@ def _open_maps(requests, shared, log):
 
 
 def _output_validator(*, part=False):
-    """Our validators, run on a written layer before it replaces anything (when available).
+    """Our validators, run on a written layer before it replaces anything.
 
     ``part``: a part layer, checked for its structure only (:data:`usd.validators.STRUCTURE_RULES`:
     counts, topology, primvar sizes and interpolations, extent); its values (finite, int32,
     shapes, guide range) were checked on the arrays before writing, and ``fertility-usd
     validate`` runs every rule on the result.
     """
-    try:
-        from fertility_usd.usd import validators
-    except ImportError:  # pragma: no cover - validators ship with the package
-        return None
-    if not hasattr(validators, "raise_for_errors"):
-        return None
-    rules = validators.STRUCTURE_RULES if part else None
-
     def check(layer_path):
+        # imported at the first check: it runs while the part's fsync does, where its import
+        # (pxr.UsdValidation, ~0.01 s) costs nothing, not before the first hair
+        from fertility_usd.usd import validators
+
+        rules = validators.STRUCTURE_RULES if part else None
         # a fur layer is checked before its part layers are in place: parts are checked on their own
         issues = validators.validate_layer_file(layer_path, include_builtin=False, load_payloads=False, rules=rules)
         validators.raise_for_errors(issues, f"the {'part' if part else 'fur'} layer written for "
