@@ -728,7 +728,10 @@ class TrianglePrims:
         bary[..., 1] = v
         bary[..., 2] = w
         bary[..., 0] = 1.0 - v - w
-        np.clip(bary, 0.0, 1.0, out=bary)
+        # np.clip's rule, NaN kept, as numpy 1.x gives it (numpy 2's clip keeps a -0.0 that
+        # max-then-min turns into +0.0; the kernel follows this one)
+        np.maximum(bary, 0.0, out=bary)
+        np.minimum(bary, 1.0, out=bary)
         return bary, np.maximum(best, 0.0)
 
     def _closest_native(self, lib, p, prim):
