@@ -113,6 +113,23 @@ def test_open_stage_loads_payloads(tmp_path):
 # ---------------------------------------------------------------------------- read_skin
 
 
+def test_identity_transform_gives_the_products_bits():
+    """The identity's shortcut writes what the matrix product would: zeros of either sign come
+    out +0.0 (the translation's +0.0), every other value unchanged; other matrices multiply."""
+    rng = np.random.default_rng(3)
+    pts = rng.normal(size=(500, 3))
+    pts[rng.random(pts.shape) < 0.2] = -0.0
+    pts[rng.random(pts.shape) < 0.1] = 0.0
+    eye = np.eye(4)
+    with np.errstate(invalid="ignore", over="ignore"):
+        product = pts @ eye[:3, :3] + eye[3, :3]
+    fast = read._to_world(pts, eye)
+    assert fast.tobytes() == product.tobytes() and not np.signbit(fast[fast == 0]).any()
+    moved = eye.copy()
+    moved[3, :3] = [1.0, -2.0, 0.5]
+    assert np.array_equal(read._to_world(pts, moved), pts @ moved[:3, :3] + moved[3, :3])
+
+
 def test_read_skin_world_points_under_transformed_parent(tmp_path):
     stage, _ = _new(tmp_path)
     xf = UsdGeom.Xform.Define(stage, "/Creature")
