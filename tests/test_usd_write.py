@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 
 import numpy as np
 import pytest
@@ -571,9 +572,49 @@ def test_floats_checked_on_the_values_written_leave_the_output_as_it_was(setup):
         assert _no_temp_files(tmp_path) == []
 
 
-def test_while_flushing_runs_once_the_parts_are_exported_and_before_any_replace(setup):
-    """FurWriter's while_flushing: the caller's work beside the parts' fsyncs (the command trims
-    its heap there): called once, when the parts are temporary files and no target exists."""
+def test_part_checks_run_before_any_replace_and_a_failed_one_leaves_nothing(setup):
+    """validate_part sees every part; the last one is checked once the fur layer is exported
+    (beside its fsync), still before any target exists; a check that fails writes nothing."""
+    tmp_path, stage, input_path, skin = setup
+    seen = []
+
+    def check(path):
+        seen.append((os.path.basename(path).split(".tmp-")[0],
+                     sorted(p.name.split(".tmp-")[0] for p in tmp_path.rglob("*.tmp-*")),
+                     (tmp_path / "creature_fur.usdc").exists()))
+
+    def make(validate_part):
+        return write.FurWriter(tmp_path / "creature_fur.usdc", input_path, read.stage_metadata(stage),
+                               {"parameters": {"density": 100.0, "seed": 1, "method": "geodesic"}},
+                               input_stage=stage, validate_part=validate_part)
+
+    w = make(check)
+    g = _groom(skin)
+    w.begin_groom(g)
+    w.add_part(g)
+    w.add_part(_groom(skin))
+    w.finish()
+    assert [name for name, _, _ in seen] == [".Fur.part0000", ".Fur.part0001"]
+    assert seen[0][1] == [".Fur.part0000", ".Fur.part0001"]              # at the second part
+    assert seen[1][1] == [".Fur.part0000", ".Fur.part0001", ".creature_fur", ".creature_fur.entry"]
+    assert not any(there for _, _, there in seen)
+    for path in tmp_path.rglob("creature_fur*"):
+        path.unlink() if path.is_file() else shutil.rmtree(path)
+
+    def failing(path):
+        raise OutputError(f"{path}: broken on purpose")
+
+    w = make(failing)
+    w.begin_groom(g)
+    w.add_part(g)
+    with pytest.raises(OutputError, match="broken on purpose"):
+        w.finish()
+    assert not (tmp_path / "creature_fur.usdc").exists() and _no_temp_files(tmp_path) == []
+
+
+def test_while_flushing_runs_once_every_layer_is_exported_and_before_any_replace(setup):
+    """FurWriter's while_flushing: the caller's work beside the last fsyncs (the command trims
+    its heap there): called once, when every layer is a temporary file and no target exists."""
     tmp_path, stage, input_path, skin = setup
     seen = []
 
@@ -590,5 +631,6 @@ def test_while_flushing_runs_once_the_parts_are_exported_and_before_any_replace(
     w.finish()
     assert len(seen) == 1
     temps, fur_there, entry_there = seen[0]
-    assert len(temps) == 1 and temps[0].startswith(".Fur.part0000") and not fur_there and not entry_there
+    assert [t.split(".tmp-")[0] for t in temps] == [".Fur.part0000", ".creature_fur.entry", ".creature_fur"]
+    assert not fur_there and not entry_there
     assert (tmp_path / "creature_fur.usdc").exists() and _no_temp_files(tmp_path) == []

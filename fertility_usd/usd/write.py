@@ -1035,8 +1035,9 @@ class FurWriter:
     def __init__(self, output_path, input_path, metadata, provenance=None, *, input_stage=None,
                  validate=None, validate_part=None, timings: dict | None = None, parts_folder=None,
                  while_flushing=None):
-        """``while_flushing``: a function of no arguments that :meth:`finish` calls first, when
-        every part is exported and its fsync under way: the caller's own work beside the disk's
+        """``while_flushing``: a function of no arguments that :meth:`finish` runs on a thread
+        once every layer is exported, checked and its fsync under way, while it waits for the
+        disk: the caller's own work beside the disk's
         (the command gives its heap's free pages back to the OS there, which its exit would
         otherwise do while the caller waits)."""
         self._while_flushing = while_flushing
@@ -1062,6 +1063,12 @@ class FurWriter:
         self._stage_for_xform = input_stage
         self._spent = dict(check=0.0, prepare=0.0, author=0.0, export=0.0)
         self._syncs = _Syncs()
+        self._pending_part = None  # (tmp, its layer) exported last, not yet checked by validate_part
+
+    def _check_pending_part(self) -> None:
+        if self._pending_part is not None:
+            pending, self._pending_part = self._pending_part, None
+            self.validate_part(pending[0])  # finds the layer open: pending holds it (see _export_checked)
 
     # ------------------------------------------------------------------ grooms and parts
     def begin_groom(self, g: GroomLayerContent, *, share: float | None = None, cells_shared: bool = False):
@@ -1152,7 +1159,7 @@ class FurWriter:
         remove_stale_temps(target)
         tmp = temp_path(target)
         self.temps.append((tmp, target))
-        _export_checked(layer, tmp, target, ["/" + name], self._syncs)
+        written = _export_checked(layer, tmp, target, ["/" + name], self._syncs)
         # the floats' checks and the proxy's hairs once the part is on its way to disk (its fsync
         # runs meanwhile; a check that fails leaves nothing: the writer's temporary files go),
         # both on the values written: the proxy's bytes are the ones the arrays given would make
@@ -1162,7 +1169,11 @@ class FurWriter:
         del rows
         del layer, hv, local, widths  # the layer held the Vt values: freed with it
         if self.validate_part is not None:
-            self.validate_part(tmp)
+            # checked when the next part comes, or, the last, while the fur layer's fsync runs:
+            # the end of a run then waits on the disk, not on this check
+            self._check_pending_part()
+            self._pending_part = (tmp, written)
+        del written
         v["parts"].append(dict(name=name, asset=f"./{os.path.basename(self.parts_dir)}/{file_name}",
                                extent=extent, hairs=int(h)))
         v["hairs"] += int(h)
@@ -1189,8 +1200,6 @@ class FurWriter:
     def _finish(self) -> list[str]:
         if not self.grooms:
             raise OutputError("no groom to write")
-        if self._while_flushing is not None:
-            self._while_flushing()
         t = self._clock()
         from fertility_usd import __version__
         md, fur_target = self.md, self.fur_target
@@ -1240,10 +1249,19 @@ class FurWriter:
             tmp = temp_path(target)
             self.temps.append((tmp, target))
             layer_temps.append(tmp)
-            _export_checked(layer, tmp, target, must_have, self._syncs)
+            written = _export_checked(layer, tmp, target, must_have, self._syncs)
             if self.validate is not None and layer is fur_layer:
                 self.validate(tmp)
-        self._syncs.wait()  # every layer of the run on disk before the first replace
+            del written
+        self._check_pending_part()  # the last part's, beside the fsyncs
+        # the caller's own work (the command's heap trim) on a thread while this one only waits
+        # for the disk: its mallocs would queue behind the trim's arena lock
+        beside = _Beside(self._while_flushing) if self._while_flushing is not None else None
+        try:
+            self._syncs.wait()  # every layer of the run on disk before the first replace
+        finally:
+            if beside is not None:
+                beside.join()
         self._syncs.close()
         t4 = self._clock()
         written_parts = set()
@@ -1385,9 +1403,13 @@ def _check_against_input(g: GroomLayerContent, arrays: dict, stage, default_time
         _fail(g.name, f"skin_cell has {arrays['cell'].shape[0]} values but {g.skin_path} has {n} points")
 
 
-def _export_checked(layer, tmp: str, target: str, must_have, syncs: "_Syncs | None" = None) -> None:
+def _export_checked(layer, tmp: str, target: str, must_have, syncs: "_Syncs | None" = None):
     """Export ``layer`` to ``tmp``, reopen it, check it holds ``must_have``, fsync it (on
-    ``syncs``' thread when given: :meth:`_Syncs.wait` before anything replaces a target)."""
+    ``syncs``' thread when given: :meth:`_Syncs.wait` before anything replaces a target).
+
+    Returns the layer reopened from ``tmp``: while it is held, a validator's stage on ``tmp``
+    finds it open instead of reading the file again (measured: that second read often took
+    ~0.1 s, waiting on the fsync writing the same file out)."""
     if os.path.exists(tmp):
         os.unlink(tmp)
     flusher = _start_flushing(tmp)
@@ -1409,11 +1431,11 @@ def _export_checked(layer, tmp: str, target: str, must_have, syncs: "_Syncs | No
     for path in must_have:
         if not check.GetPrimAtPath(path):
             raise OutputError(f"{target}: the layer written lacks {path}")
-    del check
     if syncs is not None:
         syncs.start(tmp, target)
     else:
         _fsync_file(tmp)
+    return check
 
 
 native.declare("fu_flush_start", native.c_void_p, ctypes.c_char_p, ctypes.c_char_p, native.c_int64, native.c_int64)
@@ -1467,9 +1489,33 @@ def _fsync_file(path: str) -> None:
         os.close(fd)
 
 
-#: fsyncs under way at once: the fur layer's beside the last part's (two files synced side by
-#: side here, 152 MB and 16 MB: 0.37-0.39 s against 0.43 s one after the other)
-SYNC_WORKERS = 2
+#: fsyncs under way at once: the fur and entry layers' beside the last part's (two files synced
+#: side by side here, 152 MB and 16 MB: 0.37-0.39 s against 0.43 s one after the other; the
+#: entry's, queued behind the two, ended the run ~0.03 s after them)
+SYNC_WORKERS = 3
+
+
+class _Beside:
+    """``fn()`` on a thread of its own from now; :meth:`join` waits and raises what it raised."""
+
+    def __init__(self, fn):
+        import threading
+
+        self._error = None
+
+        def run():
+            try:
+                fn()
+            except BaseException as exc:  # noqa: BLE001 - handed to join's caller
+                self._error = exc
+
+        self._thread = threading.Thread(target=run, name="fertility-beside-fsync", daemon=True)
+        self._thread.start()
+
+    def join(self) -> None:
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
 
 
 class _Syncs:
