@@ -1585,7 +1585,9 @@ def _output_validator(*, part=False):
 
         rules = validators.STRUCTURE_RULES if part else None
         # a fur layer is checked before its part layers are in place: parts are checked on their own
-        issues = validators.validate_layer_file(layer_path, include_builtin=False, load_payloads=False, rules=rules)
+        # under_overs: the fur layer's own prims sit under the input's root, an over here
+        issues = validators.validate_layer_file(layer_path, include_builtin=False, load_payloads=False, rules=rules,
+                                                under_overs=True)
         validators.raise_for_errors(issues, f"the {'part' if part else 'fur'} layer written for "
                                             f"{os.path.basename(layer_path)}")
 

@@ -182,6 +182,24 @@ def test_save_and_validate_layer_file(tmp_path):
     assert V.errors_in(V.validate_layer_file(path)) == []
 
 
+def test_a_fur_layer_on_its_own_is_checked_below_its_over_root(tmp_path):
+    """A fur layer's prims sit under the input's root, an ``over`` in the fur layer alone, which
+    USD's own traversal skips: the groom's check (``under_overs``) still sees a defect there."""
+    stage = good_stage()
+    fur(stage).GetCurveVertexCountsAttr().Set([N_POINTS, N_POINTS])  # 2 counts for 12 points
+    layer = stage.GetRootLayer()
+    layer.GetPrimAtPath("/Groom").specifier = Sdf.SpecifierOver
+    path = tmp_path / "fur_alone.usda"
+    layer.Export(str(path))
+    assert V.errors_in(V.validate_layer_file(path, include_builtin=False, load_payloads=False)) == []
+    found = V.errors_in(V.validate_layer_file(path, include_builtin=False, load_payloads=False, under_overs=True))
+    assert any(i.prim == "/Groom/Fur" for i in found)
+    from fertility_usd.pipeline import _output_validator
+
+    with pytest.raises(ValidationError, match="/Groom/Fur"):
+        _output_validator()(str(path))
+
+
 def test_validate_layer_file_missing_raises_input_error(tmp_path):
     with pytest.raises(InputError, match="no such layer"):
         V.validate_layer_file(tmp_path / "nope.usda")

@@ -693,12 +693,14 @@ def _to_issues(errors, ours: set[str]) -> list[Issue]:
 STRUCTURE_RULES = ("CurveCounts", "CurveTopology", "PrimvarInterpolation", "PrimvarSize", "Extent")
 
 
-def validate_stage(stage, include_builtin: bool = True, *, rules=None) -> list[Issue]:
+def validate_stage(stage, include_builtin: bool = True, *, rules=None, under_overs: bool = False) -> list[Issue]:
     """Run our validators (and, with ``include_builtin``, every validator USD knows) on ``stage``.
 
     Issues come sorted by prim path then rule. With ``include_builtin`` the stage's composition
     errors (e.g. a missing sublayer, which USD only warns about) are reported too, as rule
     ``CompositionError``. ``rules``: only these of our rules (names, e.g. :data:`STRUCTURE_RULES`).
+    ``under_overs``: also the prims below an ``over`` (a fur layer opened on its own: its prims
+    sit under the input's root, which only the input defines; USD's traversal skips them).
     """
     ours = our_validators()
     if rules is not None:
@@ -715,17 +717,22 @@ def validate_stage(stage, include_builtin: bool = True, *, rules=None) -> list[I
         for ce in stage.GetCompositionErrors():
             issues.append(Issue("error", "CompositionError", "/",
                                 f"/: CompositionError: {str(ce).strip()}"))
-    errors = UsdValidation.ValidationContext(validators).Validate(stage)
+    context = UsdValidation.ValidationContext(validators)
+    if under_overs:
+        errors = context.Validate(stage, Usd.TraverseInstanceProxies(Usd.PrimAllPrimsPredicate))
+    else:
+        errors = context.Validate(stage)
     issues += _to_issues(errors, {r.validator_name for r in RULES})
     return sorted(issues, key=lambda i: (i.prim, i.rule, i.message))
 
 
 def validate_layer_file(path: str | os.PathLike, include_builtin: bool = True, *,
-                        load_payloads: bool = True, rules=None) -> list[Issue]:
+                        load_payloads: bool = True, rules=None, under_overs: bool = False) -> list[Issue]:
     """Open the layer file at ``path`` as a stage and :func:`validate_stage` it.
 
     ``load_payloads=False``: open it without loading payloads (the parts of a groom), e.g. a
-    fur layer checked before its part layers are in place.
+    fur layer checked before its part layers are in place. ``under_overs``: see
+    :func:`validate_stage` (a fur layer on its own).
     """
     from pxr import Tf
 
@@ -739,7 +746,7 @@ def validate_layer_file(path: str | os.PathLike, include_builtin: bool = True, *
         raise InputError(f"{path}: USD cannot open it: {str(exc).strip()}") from exc
     if stage is None:
         raise InputError(f"{path}: USD cannot open it")
-    return validate_stage(stage, include_builtin=include_builtin, rules=rules)
+    return validate_stage(stage, include_builtin=include_builtin, rules=rules, under_overs=under_overs)
 
 
 def errors_in(issues: list[Issue]) -> list[Issue]:
