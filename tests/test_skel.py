@@ -10,6 +10,7 @@ with ``--skel-bind``.
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 
@@ -460,11 +461,26 @@ def test_blender_importer_leaves_bound_fur_at_rest(samples_dir, tmp_path):
     assert np.linalg.norm(moved) > 1.0 and np.linalg.norm(still) < 1e-6
 
 
+def _without_exporter_stamp(data: bytes) -> bytes:
+    """The layer's bytes but the exporter's own release in its ``doc`` (``Blender v4.5.17 LTS``):
+    the interop extra takes the newest 4.5 patch, which stamps its number and nothing else."""
+    return re.sub(rb'doc = "Blender v4\.5\.\d+( LTS)?"', b'doc = "Blender v4.5"', data, count=1)
+
+
 def test_sample_rebuilds_with_blender(tmp_path, samples_dir):
-    """The committed sample is what samples/build_skinned_sample.py makes (Blender 4.5's exporter)."""
+    """The committed sample is what samples/build_skinned_sample.py makes (Blender 4.5's exporter),
+    byte for byte but the patch release in the exporter's stamp."""
     _bpy_or_skip()
     r = subprocess.run([sys.executable, str(samples_dir / "build_skinned_sample.py"), "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     for name in ("tail_skinned.usda", "tail_groomed.usda"):
-        assert (tmp_path / name).read_bytes() == (samples_dir / name).read_bytes(), name
+        made, committed = (tmp_path / name).read_bytes(), (samples_dir / name).read_bytes()
+        assert _without_exporter_stamp(made) == _without_exporter_stamp(committed), name
+
+
+def test_the_stamp_is_all_the_sample_comparison_leaves_out():
+    a = b'#usda 1.0\n(\n    doc = "Blender v4.5.17 LTS"\n    upAxis = "Z"\n)\n'
+    assert _without_exporter_stamp(a) == _without_exporter_stamp(a.replace(b"4.5.17", b"4.5.18"))
+    assert _without_exporter_stamp(a) != _without_exporter_stamp(a.replace(b'"Z"', b'"Y"'))
+    assert _without_exporter_stamp(a) != _without_exporter_stamp(a.replace(b"4.5.17", b"5.0.1"))
