@@ -1256,7 +1256,7 @@ class FurWriter:
         self._check_pending_part()  # the last part's, beside the fsyncs
         # the caller's own work (the command's heap trim) on a thread while this one only waits
         # for the disk: its mallocs would queue behind the trim's arena lock
-        beside = _Beside(self._while_flushing) if self._while_flushing is not None else None
+        beside = _OnAThread(self._while_flushing) if self._while_flushing is not None else None
         try:
             self._syncs.wait()  # every layer of the run on disk before the first replace
         finally:
@@ -1495,7 +1495,7 @@ def _fsync_file(path: str) -> None:
 SYNC_WORKERS = 3
 
 
-class _Beside:
+class _OnAThread:
     """``fn()`` on a thread of its own from now; :meth:`join` waits and raises what it raised."""
 
     def __init__(self, fn):
