@@ -1576,14 +1576,15 @@ def _output_validator(*, part=False):
     ``part``: a part layer, checked for its structure only (:data:`usd.validators.STRUCTURE_RULES`:
     counts, topology, primvar sizes and interpolations, extent); its values (finite, int32,
     shapes, guide range) were checked on the arrays before writing, and ``fertility-usd
-    validate`` runs every rule on the result.
+    validate`` runs every rule on the result. The fur layer: its structure, style mesh and
+    maps (:data:`usd.validators.FUR_LAYER_RULES`; its proxy's values are the parts').
     """
     def check(layer_path):
         # imported at the first check: it runs while the part's fsync does, where its import
         # (pxr.UsdValidation, ~0.01 s) costs nothing, not before the first hair
         from fertility_usd.usd import validators
 
-        rules = validators.STRUCTURE_RULES if part else None
+        rules = validators.STRUCTURE_RULES if part else validators.FUR_LAYER_RULES
         # a fur layer is checked before its part layers are in place: parts are checked on their own
         # under_overs: the fur layer's own prims sit under the input's root, an over here
         issues = validators.validate_layer_file(layer_path, include_builtin=False, load_payloads=False, rules=rules,

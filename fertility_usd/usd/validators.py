@@ -691,6 +691,10 @@ def _to_issues(errors, ours: set[str]) -> list[Issue]:
 #: the rules about a layer's structure (what a writer could get wrong about USD itself), as
 #: opposed to the values (finite, ranges, sums, ids) a writer checks on its arrays first
 STRUCTURE_RULES = ("CurveCounts", "CurveTopology", "PrimvarInterpolation", "PrimvarSize", "Extent")
+#: what the groom checks on its fur layer: the structure, the style mesh and the maps' files;
+#: the proxy's values are a sample of the parts' (checked on their arrays before writing), and
+#: ``fertility-usd validate`` runs every rule on the result
+FUR_LAYER_RULES = STRUCTURE_RULES + ("StyleMesh", "TextureReadable")
 
 
 def validate_stage(stage, include_builtin: bool = True, *, rules=None, under_overs: bool = False) -> list[Issue]:

@@ -107,7 +107,7 @@ Safety: each layer is exported to a temporary file beside its target
 ``Sdf.Layer.FindOrOpen`` to check it loads, checked by ``validate`` / ``validate_part`` (the
 groom command: every part layer on its own for its structure -- counts, topology, primvar sizes
 and interpolations, extent -- its values having been checked on the arrays before writing; the fur
-layer with every rule, without loading its payloads), fsynced (on a thread of its own while the
+layer for its structure, style mesh and maps, without loading its payloads), fsynced (on a thread of its own while the
 run goes on; every fsync is done before the first replace), and only when every layer of the run has
 been written and checked moved into place with ``os.replace``: the parts, then the fur layer,
 the entry layer last; then part layers an earlier run left that this run no longer has are
