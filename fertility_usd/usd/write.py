@@ -1023,12 +1023,14 @@ class FurWriter:
 
         w = FurWriter(output_path, input_path, metadata, provenance, input_stage=stage)
         w.begin_groom(content_of_the_first_part, share=proxy_share)  # style mesh, skin cells, ...
-        for each part: w.add_part(content_of_that_part)              # exported, checked, fsynced
+        for each part: w.add_part(content_of_that_part)              # exported, fsync started
         paths = w.finish()                                           # fur layer, entry, replace
 
     Each part is exported to a temporary file beside its target in ``<stem>.parts/`` as soon
-    as it is given (so only one part's arrays are alive), checked and fsynced; nothing replaces
-    anything before :meth:`finish` has exported and checked every layer. :meth:`abort` (or an
+    as it is given (so only one part's arrays are alive) and its fsync started; ``validate_part``
+    checks it when the next part comes (the last one, in :meth:`finish`, once the fur and entry
+    layers are exported); nothing replaces anything before :meth:`finish` has exported and
+    checked every layer and every fsync is done. :meth:`abort` (or an
     exception inside :meth:`finish`) removes every temporary file.
     """
 
