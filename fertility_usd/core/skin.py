@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fertility_usd.core import native
+from fertility_usd.core.arrays import surely_finite
 from fertility_usd.core.threads import run_blocks
 from fertility_usd.errors import InputError
 
@@ -343,10 +344,7 @@ def triangulate(points, face_counts, face_indices, hole_indices=None, *, left_ha
     points = np.asarray(points, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3:
         raise InputError(f"{name}: points must be an (N, 3) array, found shape {points.shape}")
-    # a sum is finite only when every term is (one that overflows is looked at row by row)
-    with np.errstate(over="ignore", invalid="ignore"):
-        total = np.add.reduce(points, axis=None)
-    bad = None if np.isfinite(total) else ~np.isfinite(points).all(axis=1)
+    bad = None if surely_finite(points) else ~np.isfinite(points).all(axis=1)
     if bad is not None and bad.any():
         raise InputError(f"{name}: {int(bad.sum())} point(s) are NaN or infinite, first at point index "
                          f"{int(np.flatnonzero(bad)[0])}")

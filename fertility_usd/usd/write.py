@@ -128,6 +128,7 @@ import ctypes
 import json
 import os
 import re
+import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -136,6 +137,7 @@ import numpy as np
 from pxr import Sdf, Usd, UsdGeom, Vt
 
 from fertility_usd.core import native
+from fertility_usd.core.arrays import surely_finite
 from fertility_usd.core.curves import pin_ends
 from fertility_usd.core.parts import default_hairs_per_part, proxy_mask, proxy_share
 from fertility_usd.core.threads import run_blocks
@@ -370,10 +372,8 @@ def _fail(groom: str, msg: str):
 
 
 def _finite(groom, field_name, a, unit="hair"):
-    with np.errstate(invalid="ignore", over="ignore"):  # inf - inf in the sum: the slow path says which
-        total = np.sum(a, dtype=np.float64) if a.size else 0.0
-    if np.isfinite(total):
-        return  # fast path: a NaN or inf anywhere makes the sum non-finite
+    if surely_finite(a):
+        return
     bad = ~np.isfinite(a.reshape(a.shape[0], -1)).all(axis=1) if a.shape[0] else np.zeros(0, bool)
     if bad.any():
         first = int(np.flatnonzero(bad)[0])
@@ -1501,8 +1501,6 @@ class _OnAThread:
     """``fn()`` on a thread of its own from now; :meth:`join` waits and raises what it raised."""
 
     def __init__(self, fn):
-        import threading
-
         self._error = None
 
         def run():
