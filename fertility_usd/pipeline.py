@@ -1543,15 +1543,20 @@ def fur_writer(output, input_path, stage, requests, overrides, *, skin=None, gui
 
 
 def write_grown(writer, binding: Binding, fur: Fur, *, total: int, hairs_per_part: int, cells_shared=False,
-                log=None) -> None:
+                log=None, points_buffer=None) -> None:
     """Write a groom of one part already grown (``binding``, ``fur``) into ``writer`` as
     :func:`write_groom` writes it: ``total`` the hairs its plan counted (the proxy's share
-    follows it), ``hairs_per_part`` the plan's."""
+    follows it), ``hairs_per_part`` the plan's. ``points_buffer``: the
+    ``usd.write.layer_points_buffer`` whose front ``fur.points`` is; the writer makes the
+    layer's curve form inside it and then the front again (the fur unchanged, no copy)."""
     log = log or (lambda m: None)
     uv_corners = _root_uvs(binding, log)
     writer.begin_groom(layer_content(binding, _empty_fur(binding), uv_corners=None), share=parts_mod.proxy_share(total),
                        cells_shared=cells_shared)
-    writer.add_part([layer_content(binding, fur, log=log, uv_corners=uv_corners)], hairs_per_part=hairs_per_part)
+    content = layer_content(binding, fur, log=log, uv_corners=uv_corners)
+    if points_buffer is not None:
+        content.points_buffer, content.keep_front = points_buffer, True
+    writer.add_part([content], hairs_per_part=hairs_per_part)
 
 
 def _open_maps(requests, shared, log):

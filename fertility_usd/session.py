@@ -112,6 +112,10 @@ class _Groom:
     clumps: dict = field(default_factory=dict)  # step index -> _ClumpCache
     guide_order: np.ndarray = None  # hair rows sorted by guide named (any slot)
     guide_start: np.ndarray = None  # (G + 1,)
+    # the Vt array (``usd.write.layer_points_buffer``) whose front ``fur.points`` is: a write
+    # makes the layer's curve form inside it and then the front again, instead of a copy of
+    # every point (None when the layout is not the one relied on)
+    points_buffer: object = None
 
     @property
     def request(self):
@@ -230,8 +234,9 @@ class GroomSession:
                                      hairs_per_part=self._hairs_per_part, parts_folder=parts_folder)
         try:
             for g, (total, n) in zip(self._grooms, plans):
+                buffer = g.points_buffer if write.is_front_of(g.points_buffer, g.fur.points) else None
                 pipeline.write_grown(writer, g.binding, g.fur, total=total, hairs_per_part=n,
-                                     cells_shared=skins[g.request.skin] > 1, log=self._log)
+                                     cells_shared=skins[g.request.skin] > 1, log=self._log, points_buffer=buffer)
             return writer.finish()
         except BaseException:
             writer.abort()
@@ -338,6 +343,8 @@ class GroomSession:
 
     def _grow_all(self, g: _Groom, start: int = 0) -> int:
         """Run the chain for every hair (from the checkpoint after MeshStyle when ``start`` > it)."""
+        from fertility_usd.usd import write
+
         steps = g.request.gops
         m = _mesh_style_step(steps)
         if start > m >= 0 and g.checkpoint is not None and g.fur is not None:
@@ -348,10 +355,18 @@ class GroomSession:
             fur = replace(fur, extra={})
             first = m + 1
         else:
-            fur, g.ctx = pipeline.grow_start(g.binding)
+            b = g.binding
+            # owned: the fur's points keep it alive wherever they go (session.fur() hands them out)
+            made = write.layer_points_buffer(b.roots.count, b.points_per_curve, b.request.curve_type,
+                                             b.request.curve_form, owned=True)
+            fur, g.ctx = pipeline.grow_start(b, points_out=None if made is None else made[1])
+            g.points_buffer = None if made is None else made[0]
+            del made
             first = 0
         fur = self._run_steps(g, fur, steps, first, rows=None)
         g.fur = pipeline.finish_widths(fur)
+        if g.points_buffer is not None and not write.is_front_of(g.points_buffer, g.fur.points):
+            g.points_buffer = None  # an operator made a new array: the buffer would only hold memory
         if g.binding.maps is not None:
             g.binding.maps.forget_roots()
         return g.fur.count

@@ -275,6 +275,46 @@ def test_curve_form_made_in_place_is_the_copy_s(monkeypatch, h, c, curve, seed, 
     assert seen == (-1 if compiled and phantoms else None)
 
 
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(h=st.integers(1, 300), c=st.integers(2, 9), phantoms=st.integers(0, 2), seed=st.integers(0, 2**32 - 1),
+       compiled=st.booleans(), block=st.integers(1, 70), unpin_block=st.integers(1, 70))
+def test_the_front_made_again_holds_the_bytes_it_held(monkeypatch, h, c, phantoms, seed, compiled, block, unpin_block):
+    """_unpin_in_place after _pin_in_place (a session's write): the buffer's front holds the
+    hairs' bytes again, -0.0 and all, whatever the blocks of either pass."""
+    monkeypatch.setattr(native, "library", _LIBRARY if compiled else (lambda: None))
+    rng = np.random.default_rng(seed)
+    values = rng.normal(size=(h, c, 3)).astype(np.float32)
+    values[rng.random((h, c)) < 0.05] = np.float32(-0.0)
+    buffer = write.Vt.Vec3fArray(h * (c + 2 * phantoms))
+    front = write._vt_view(buffer, owned=True)[: h * c].reshape(h, c, 3)
+    front[...] = values
+    write._pin_in_place(buffer, h, c, phantoms, block=block)
+    assert np.asarray(buffer).tobytes() == np.asarray(write._pinned_vt(type(buffer), values, phantoms)).tobytes()
+    write._unpin_in_place(buffer, h, c, phantoms, block=unpin_block)
+    assert front.tobytes() == values.tobytes()
+
+
+def test_an_owned_front_keeps_its_buffer_alive():
+    """layer_points_buffer(owned=True): the front's base chain holds the Vt array, so the hairs
+    stay readable after every other reference to the buffer is gone (a session's fur handed out)."""
+    import gc
+
+    def exporter(a):  # the object under a view's chain of bases: the memory's holder
+        while isinstance(a, np.ndarray):
+            a = a.base
+        return a
+
+    want = np.arange(50 * 4 * 3, dtype=np.float32).reshape(50, 4, 3)
+    buffer, front = write.layer_points_buffer(50, 4, "cubic", "explicit", owned=True)
+    front[...] = want
+    assert exporter(front).owner is buffer
+    del buffer
+    gc.collect()
+    assert np.array_equal(front, want)
+    _, loose = write.layer_points_buffer(50, 4, "cubic", "explicit")  # the groom's: the caller holds the buffer
+    assert not hasattr(exporter(loose), "owner")
+
+
 @settings(max_examples=40, deadline=None)
 @given(h=st.integers(1, 200), c=st.integers(2, 7), phantoms=st.integers(0, 2), seed=st.integers(0, 2**32 - 1))
 def test_the_in_place_form_finds_the_first_hair_that_is_not_finite(h, c, phantoms, seed):

@@ -188,6 +188,42 @@ def test_cubic_fur_and_a_second_groom_follow_too(tmp_path):
     assert _same_files(str(a), str(b))
 
 
+def test_writes_between_edits_leave_the_cubic_fur_as_it_was(tmp_path):
+    """A write makes the layer's curve form inside the fur's own points buffer (no copy of every
+    point), then the fur again: the session's points keep their bytes across a write, edits and
+    writes after it still equal fresh grooms, and a fur handed out before a rebind stays readable."""
+    from fertility_usd.usd import write
+
+    path, curves = ss.build(str(tmp_path), n=8, guides=25, density=700.0, points=5, curve_type="cubic")
+    session = GroomSession(path)
+    g = session._grooms[0]
+    assert g.points_buffer is not None and write.is_front_of(g.points_buffer, session.fur().points)
+    before = session.fur().points.copy()
+    assert _same_as_fresh(session, str(tmp_path), "w1")
+    assert session.fur().points.tobytes() == before.tobytes()
+    c = curves.copy()
+    c[3, 2:] += 0.02  # shapes: some hairs grown again in place
+    ss.set_guides(session.stage, "/Ball/Guides", c)
+    session.update()
+    assert _same_as_fresh(session, str(tmp_path), "w2")
+    c[6] += np.array([0.02, -0.01, 0.0])  # a root: the style mesh made again
+    ss.set_guides(session.stage, "/Ball/Guides", c)
+    session.update()
+    assert _same_as_fresh(session, str(tmp_path), "w3")
+    held = session.fur()
+    kept = held.points.copy()
+    attr = session.stage.GetPrimAtPath("/Ball/Groom").GetAttribute("fertility:density")
+    attr.Set(float(attr.Get()) * 1.3)  # other hairs: bound and grown again, into a new buffer
+    session.update()
+    assert session._grooms[0].points_buffer is not g.points_buffer or session._grooms[0] is not g
+    import gc
+
+    del g
+    gc.collect()
+    assert held.points.tobytes() == kept.tobytes()
+    assert _same_as_fresh(session, str(tmp_path), "w4")
+
+
 def test_cubic_guides_moving_a_second_control_point_moves_the_root(tmp_path):
     """A B-spline guide starts between its first control points: editing the second one is a
     root edit, which the session must see as one (as a fresh groom does)."""

@@ -186,6 +186,9 @@ class GroomLayerContent:
     #: the ``Vt.Vec3fArray`` of :func:`layer_points_buffer` whose front ``points`` is, when it is:
     #: the writer then makes the layer's curve form inside it (no copy); its front is spent then
     points_buffer: object = None
+    #: with ``points_buffer``: the writer makes its front ``points`` again once the part is
+    #: exported (:func:`_unpin_in_place`), for a caller that keeps its hairs there (a session)
+    keep_front: bool = False
 
     def rows(self, rows) -> "GroomLayerContent":
         """The same groom with only the hairs at ``rows`` (a slice or index array): one part."""
@@ -197,7 +200,7 @@ class GroomLayerContent:
         return replace(self, points=cut(self.points), widths=cut(self.widths), guide_indices=cut(self.guide_indices),
                        guide_weights=cut(self.guide_weights), surface_face=cut(self.surface_face),
                        surface_triangle=cut(self.surface_triangle), surface_bary=cut(self.surface_bary),
-                       ids=cut(self.ids), st=cut(self.st), points_buffer=None)
+                       ids=cut(self.ids), st=cut(self.st), points_buffer=None, keep_front=False)
 
     @property
     def fur_path(self) -> str:
@@ -550,7 +553,7 @@ def _to_parent(points: np.ndarray, parent_to_world: np.ndarray) -> np.ndarray:
     return out
 
 
-def _vt_view(out):
+def _vt_view(out, owned: bool = False):
     """A writable numpy view of a fresh Vt array's own buffer, or None when its layout is not
     the one relied on (C-contiguous rows of its scalar type) or it is empty.
 
@@ -563,6 +566,8 @@ def _vt_view(out):
     if ro.size == 0 or not ro.flags.c_contiguous:
         return None
     buf = (ctypes.c_char * ro.nbytes).from_address(ro.__array_interface__["data"][0])
+    if owned:  # the view (through its base) keeps the Vt array alive, however long it is held
+        buf.owner = out
     return np.frombuffer(buf, ro.dtype).reshape(ro.shape)
 
 
@@ -641,20 +646,22 @@ native.declare("fu_pin_ends_in_place_f32", native.c_int64, native.c_int64, nativ
                native.c_void_p)
 
 
-def layer_points_buffer(h: int, c: int, curve_type: str, curve_form: str):
+def layer_points_buffer(h: int, c: int, curve_type: str, curve_form: str, *, owned: bool = False):
     """``(buffer, front)``: a ``Vt.Vec3fArray`` as long as the layer's points of ``h`` hairs of
     ``c`` points in the curve form of ``curve_type`` / ``curve_form``, and ``front (h, c, 3)``
     float32, a writable C-contiguous view of its first ``h * c`` points. Grow the hairs into
     ``front`` and give the buffer as :attr:`GroomLayerContent.points_buffer`: the writer makes
     the curve form in place (:func:`_pin_in_place`) instead of copying every point into a new
     Vt array (one array of the layer's size instead of two, and a copy less). ``None`` when
-    the Vt array's layout is not the one relied on (see :func:`_vt_view`) or it is empty."""
+    the Vt array's layout is not the one relied on (see :func:`_vt_view`) or it is empty.
+    ``owned``: ``front`` keeps the buffer alive (else the caller must hold the buffer as long
+    as it uses ``front``: a session hands its fur, views included, to its callers)."""
     phantoms = phantoms_for(curve_type, curve_form)
     n = int(h) * (int(c) + 2 * phantoms)
     if n == 0:
         return None
     buffer = Vt.Vec3fArray(n)
-    view = _vt_view(buffer)
+    view = _vt_view(buffer, owned=owned)
     if view is None or view.dtype != np.float32 or view.shape != (n, 3):
         return None
     return buffer, view[: int(h) * int(c)].reshape(int(h), int(c), 3)
@@ -680,6 +687,19 @@ def _pin_in_place(buffer, h: int, c: int, phantoms: int, block: int = 1 << 16) -
         rows = flat[a * c * 3: b * c * 3].reshape(b - a, c, 3).copy()
         _pin_into(flat[a * k * 3: b * k * 3].reshape(b - a, k, 3), rows, phantoms, threads=1)
     return None
+
+
+def _unpin_in_place(buffer, h: int, c: int, phantoms: int, block: int = 1 << 16) -> None:
+    """Undo :func:`_pin_in_place`: the front of ``buffer`` holds the ``(h, c, 3)`` points again,
+    the bytes they had before it (each row moves towards the front, the first block first:
+    no row is overwritten before it has moved)."""
+    if phantoms == 0 or h == 0:
+        return
+    flat, k, step = _vt_view(buffer).reshape(-1), c + 2 * phantoms, max(int(block), 1)
+    for a in range(0, h, step):
+        b = min(h, a + step)
+        rows = flat[a * k * 3: b * k * 3].reshape(b - a, k, 3)[:, phantoms:phantoms + c].copy()
+        flat[a * c * 3: b * c * 3].reshape(b - a, c, 3)[...] = rows
 
 
 def _ints(a) -> Vt.IntArray:
@@ -712,6 +732,12 @@ def _fronts(buffer, points: np.ndarray, n: int) -> bool:
     return bool(front.size) and points.__array_interface__["data"][0] == front.__array_interface__["data"][0]
 
 
+def is_front_of(buffer, points) -> bool:
+    """``points`` is the front of ``buffer`` (:func:`layer_points_buffer`): what the writer
+    makes the layer's curve form in place from. False for a ``buffer`` of None."""
+    return buffer is not None and _fronts(buffer, np.asarray(points), len(buffer))
+
+
 def _prepare_hairs(g: GroomLayerContent, arrays: dict, m: np.ndarray):
     """The Vt values of one part's hairs, and for the proxy their points in P's space and widths,
     both in the layer's curve form: ``(values, points (H*c, 3), widths (H, c) or a float)``."""
@@ -725,13 +751,22 @@ def _prepare_hairs(g: GroomLayerContent, arrays: dict, m: np.ndarray):
         # that is the parent's: the form made in place
         vt_points = g.points_buffer
         seen = _pin_in_place(vt_points, h, hair_c, phantoms)
-        if seen is not None and seen >= 0:  # the check's own message (count, first hair)
-            _finite(g.name, "points", np.asarray(vt_points).reshape(h, c, 3))
-        points_checked = seen == -1
-    else:
-        local = _to_parent(arrays["points"].reshape(-1, 3), m)
-        vt_points = _pinned_vt(Vt.Vec3fArray, local.reshape(h, hair_c, 3), phantoms)
-        points_checked = False
+        try:
+            if seen is not None and seen >= 0:  # the check's own message (count, first hair)
+                _finite(g.name, "points", np.asarray(vt_points).reshape(h, c, 3))
+            return _hair_values(g, arrays, vt_points, seen == -1, hair_c, phantoms)
+        except BaseException:
+            if g.keep_front:  # the caller's hairs as they were
+                _unpin_in_place(vt_points, h, hair_c, phantoms)
+            raise
+    vt_points = _pinned_vt(Vt.Vec3fArray, _to_parent(arrays["points"].reshape(-1, 3), m).reshape(h, hair_c, 3),
+                           phantoms)
+    return _hair_values(g, arrays, vt_points, False, hair_c, phantoms)
+
+
+def _hair_values(g: GroomLayerContent, arrays: dict, vt_points, points_checked: bool, hair_c: int, phantoms: int):
+    """:func:`_prepare_hairs` once the points are in the layer's form (``vt_points``)."""
+    h, c = arrays["points"].shape[0], hair_c + 2 * phantoms
     local = np.asarray(vt_points)  # a view of the Vt array: the proxy's hairs are taken from it
     vt_widths, widths_interp, widths = _widths_values(arrays["widths"], hair_c, phantoms)
     extent = UsdGeom.Curves.ComputeExtent(vt_points, vt_widths) if h else None
@@ -1141,35 +1176,44 @@ class FurWriter:
         elif h and c != v["points_per_curve"]:
             _fail(g.name, f"every part needs the same points per curve; found {c} after {v['points_per_curve']}")
         t1 = self._clock()
+        # a session keeps its hairs in the buffer's front: made again once the part is out
+        kept = ((g.points_buffer, int(c), phantoms_for(g.curve_type, g.curve_form))
+                if g.keep_front and g.points_buffer is not None else None)
         hv, local, widths = _prepare_hairs(g, arrays, v["matrix"])
-        index = len(v["parts"])
-        hv["index"] = index
-        name_of_groom = g.name
-        del arrays, g  # the Vt values hold what is written (the proxy's rows are taken from them)
-        name = part_name(index)
-        layer = _part_layer(self.md, self.ext, name, hv)
-        extent = hv["extent"]
-        t2 = self._clock()
-        if not os.path.isdir(self.parts_dir):
-            os.makedirs(self.parts_dir, exist_ok=True)
-            self._made_dir = True
-        file_name = part_file_name(name_of_groom, index, self.ext)
-        target = os.path.join(self.parts_dir, file_name)
-        if index == 0:
-            for stale in _part_files(self.parts_dir, v["name"]):
-                remove_stale_temps(os.path.join(self.parts_dir, stale))
-        remove_stale_temps(target)
-        tmp = temp_path(target)
-        self.temps.append((tmp, target))
-        written = _export_checked(layer, tmp, target, ["/" + name], self._syncs)
-        # the floats' checks and the proxy's hairs once the part is on its way to disk (its fsync
-        # runs meanwhile; a check that fails leaves nothing: the writer's temporary files go),
-        # both on the values written: the proxy's bytes are the ones the arrays given would make
-        rows = _written_rows(hv, local, h)
-        _check_written_floats(name_of_groom, rows)
-        v["proxy_rows"].add(rows, local, widths, int(local.shape[0] // max(h, 1)) if h else int(c))
-        del rows
-        del layer, hv, local, widths  # the layer held the Vt values: freed with it
+        pinned = kept is not None and hv["points"] is kept[0]
+        try:
+            index = len(v["parts"])
+            hv["index"] = index
+            name_of_groom = g.name
+            del arrays, g  # the Vt values hold what is written (the proxy's rows are taken from them)
+            name = part_name(index)
+            layer = _part_layer(self.md, self.ext, name, hv)
+            extent = hv["extent"]
+            t2 = self._clock()
+            if not os.path.isdir(self.parts_dir):
+                os.makedirs(self.parts_dir, exist_ok=True)
+                self._made_dir = True
+            file_name = part_file_name(name_of_groom, index, self.ext)
+            target = os.path.join(self.parts_dir, file_name)
+            if index == 0:
+                for stale in _part_files(self.parts_dir, v["name"]):
+                    remove_stale_temps(os.path.join(self.parts_dir, stale))
+            remove_stale_temps(target)
+            tmp = temp_path(target)
+            self.temps.append((tmp, target))
+            written = _export_checked(layer, tmp, target, ["/" + name], self._syncs)
+            # the floats' checks and the proxy's hairs once the part is on its way to disk (its fsync
+            # runs meanwhile; a check that fails leaves nothing: the writer's temporary files go),
+            # both on the values written: the proxy's bytes are the ones the arrays given would make
+            rows = _written_rows(hv, local, h)
+            _check_written_floats(name_of_groom, rows)
+            v["proxy_rows"].add(rows, local, widths, int(local.shape[0] // max(h, 1)) if h else int(c))
+            del rows
+            del layer, hv, local, widths  # the layer held the Vt values: freed with it
+        finally:
+            if pinned:
+                _unpin_in_place(kept[0], h, kept[1], kept[2])
+            kept = None
         if self.validate_part is not None:
             # checked when the next part comes, or, the last, while the fur layer's fsync runs:
             # the end of a run then waits on the disk, not on this check
