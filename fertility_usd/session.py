@@ -234,9 +234,10 @@ class GroomSession:
                                      hairs_per_part=self._hairs_per_part, parts_folder=parts_folder)
         try:
             for g, (total, n) in zip(self._grooms, plans):
-                buffer = g.points_buffer if write.is_front_of(g.points_buffer, g.fur.points) else None
+                # the writer makes the curve form inside the buffer only when the points are its front
                 pipeline.write_grown(writer, g.binding, g.fur, total=total, hairs_per_part=n,
-                                     cells_shared=skins[g.request.skin] > 1, log=self._log, points_buffer=buffer)
+                                     cells_shared=skins[g.request.skin] > 1, log=self._log,
+                                     points_buffer=g.points_buffer)
             return writer.finish()
         except BaseException:
             writer.abort()
